@@ -1,0 +1,3 @@
+from quadplan.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,303 @@
+"""Cascaded quadrotor controller: position -> velocity -> acceleration -> attitude -> body rate -> mixer.
+
+    outer loop (default 100 Hz)   position P -> velocity PI -> desired acceleration, tilt-limited
+                                  -> collective thrust and desired attitude (thrust direction + yaw)
+    inner loop (default 500 Hz)   quaternion attitude error -> desired body rates (P)
+                                  -> rate PI on the gyro -> torques -> allocation -> rotor thrusts
+
+The allocation matrix is derived from the compiled MuJoCo model (rotor site positions about the
+centre of mass and the actuator gears), never typed by hand. Saturation is resolved with priority:
+collective thrust first, then roll/pitch, then yaw (yaw is the cheapest axis to give up).
+
+The inner loop runs at the physics rate, so it is written with plain floats: numpy's per-call
+overhead on 3-vectors costs more than the arithmetic.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+GRAVITY = 9.81
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Controller gains (SI units; 1/s for P gains on position/attitude)."""
+
+    kp_xy: float = 1.6          # position -> velocity
+    kp_z: float = 2.0
+    kv_xy: float = 3.2          # velocity -> acceleration (PI)
+    ki_xy: float = 0.4
+    kv_z: float = 5.0
+    ki_z: float = 5.0
+    v_max_xy: float = 2.0       # m/s, velocity command limit in position mode
+    v_max_z: float = 1.0        # m/s
+    tilt_max: float = math.radians(30.0)  # rad, the tilt the airframe must never exceed
+    tilt_margin: float = math.radians(1.0)  # rad, commanded tilt stays this far inside tilt_max to
+    #                                         absorb the attitude loop's transient overshoot
+    kq_rp: float = 8.0          # attitude error -> body rate
+    kq_yaw: float = 3.0
+    rate_max_rp: float = 6.0    # rad/s
+    rate_max_yaw: float = 2.0
+    kw_rp: float = 22.0         # body-rate PI (1/s, scaled by inertia)
+    ki_w_rp: float = 8.0
+    kw_yaw: float = 10.0
+    ki_w_yaw: float = 2.0
+    i_limit: float = 2.0        # anti-windup bound on each integral (in the integrand's units x s)
+
+
+@dataclass(frozen=True)
+class Target:
+    """A controller reference: hold `position` (x, y) or fly `velocity` (vx, vy); always hold
+    altitude `z` and yaw `yaw` (rad)."""
+
+    z: float
+    yaw: float = 0.0
+    position: tuple[float, float] | None = None
+    velocity: tuple[float, float] | None = None
+
+    def __post_init__(self):
+        if (self.position is None) == (self.velocity is None):
+            raise ValueError("a Target has exactly one of position and velocity")
+
+    @classmethod
+    def heading(cls, theta: float, speed: float, z: float, yaw: float = 0.0) -> Target:
+        """Heading mode: fly along `theta` (rad, 0 = +x, CCW) at `speed` m/s at altitude `z`."""
+        return cls(z=z, yaw=yaw, velocity=(speed * math.cos(theta), speed * math.sin(theta)))
+
+
+def wrap_angle(a: float) -> float:
+    """Wrap to [-pi, pi)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def allocation_matrix(model: mujoco.MjModel, body_id: int, actuator_ids) -> np.ndarray:
+    """4 x n matrix mapping rotor thrusts to [collective thrust, tau_x, tau_y, tau_z] in the body frame.
+
+    Read from the compiled model: each actuator's site position relative to the body's centre of
+    mass, its force direction (gear[0:3], in the site frame = body frame) and its yaw moment
+    (gear[5]). The controller therefore cannot disagree with the MJCF about arm length or spin.
+    """
+    com = model.body_ipos[body_id]
+    cols = []
+    for a in actuator_ids:
+        site = model.actuator_trnid[a, 0]
+        if model.site_bodyid[site] != body_id:
+            raise ValueError("rotor site is not on the quadrotor body")
+        r = model.site_pos[site] - com
+        rot = np.empty(9)
+        mujoco.mju_quat2Mat(rot, model.site_quat[site])
+        rot = rot.reshape(3, 3)
+        force = rot @ model.actuator_gear[a, 0:3]
+        moment = rot @ model.actuator_gear[a, 3:6] + np.cross(r, force)
+        cols.append([force[2], moment[0], moment[1], moment[2]])
+    return np.array(cols).T
+
+
+class Controller:
+    """The cascaded controller for one quadrotor in one MuJoCo model.
+
+    `update(pos, vel, quat, gyro, target)` is called every physics step; the outer loop runs every
+    `physics_rate / outer_rate` calls and the inner loop every `physics_rate / inner_rate` calls, the
+    rotor thrusts being held in between. Inputs: world position and linear velocity, body quaternion
+    (w, x, y, z) and the gyro's body rates. Output: rotor thrusts (N), within the actuators' ctrlrange.
+    """
+
+    def __init__(self, model: mujoco.MjModel, body: str = "quadrotor", actuators=None,
+                 gains: Gains | None = None, outer_rate: float = 100.0, inner_rate: float = 500.0,
+                 mass: float | None = None):
+        self.gains = gains or Gains()
+        self.body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)
+        if self.body_id < 0:
+            raise ValueError(f"no body {body!r} in the model")
+        if actuators is None:
+            actuators = [a for a in range(model.nu)
+                         if model.site_bodyid[model.actuator_trnid[a, 0]] == self.body_id]
+        self.actuator_ids = list(actuators)
+        if len(self.actuator_ids) != 4:
+            raise ValueError("the controller expects four rotor actuators")
+        # The controller's belief about the vehicle; deliberately separate from the simulated plant
+        # (tests change the plant's mass and check the integrators absorb it).
+        self.mass = float(model.body_subtreemass[self.body_id] if mass is None else mass)
+        self.inertia = tuple(float(v) for v in model.body_inertia[self.body_id])
+        self.A = allocation_matrix(model, self.body_id, self.actuator_ids)
+        self.A_inv = np.linalg.inv(self.A)
+        lo_hi = model.actuator_ctrlrange[self.actuator_ids]
+        self.f_min = tuple(float(v) for v in lo_hi[:, 0])
+        self.f_max = tuple(float(v) for v in lo_hi[:, 1])
+        # Rows of A^-1 as tuples: thrusts from (T, tx, ty, tz) in plain floats.
+        self._ainv = tuple(tuple(float(v) for v in row) for row in self.A_inv)
+
+        dt = float(model.opt.timestep)
+        physics_rate = 1.0 / dt
+        self.outer_every = max(1, round(physics_rate / outer_rate))
+        self.inner_every = max(1, round(physics_rate / inner_rate))
+        self.dt_outer = self.outer_every * dt
+        self.dt_inner = self.inner_every * dt
+        self.reset()
+
+    def reset(self) -> None:
+        self._tick = 0
+        self._iv = [0.0, 0.0, 0.0]       # velocity-error integrals (x, y, z)
+        self._iw = [0.0, 0.0, 0.0]       # body-rate-error integrals
+        self._qd = (1.0, 0.0, 0.0, 0.0)  # desired attitude
+        self._thrust = self.mass * GRAVITY
+        self._cmd = np.zeros(4)
+        self.last_acc = np.zeros(3)       # desired acceleration of the last outer update (for logs)
+        self.last_vel_sp = np.zeros(3)    # velocity setpoint of the last outer update
+
+    @property
+    def attitude_setpoint(self) -> tuple[float, float, float, float]:
+        return self._qd
+
+    # ---------------------------------------------------------------- outer loop
+    def _outer(self, pos, vel, quat, target: Target) -> None:
+        g = self.gains
+        if target.position is not None:
+            vx = g.kp_xy * (target.position[0] - pos[0])
+            vy = g.kp_xy * (target.position[1] - pos[1])
+            n = math.hypot(vx, vy)
+            if n > g.v_max_xy:
+                vx, vy = vx * g.v_max_xy / n, vy * g.v_max_xy / n
+        else:
+            vx, vy = target.velocity
+        vz = min(max(g.kp_z * (target.z - pos[2]), -g.v_max_z), g.v_max_z)
+
+        dt = self.dt_outer
+        ex, ey, ez = vx - vel[0], vy - vel[1], vz - vel[2]
+        iv = self._iv
+        lim = g.i_limit
+        iv[0] = min(max(iv[0] + ex * dt, -lim), lim)
+        iv[1] = min(max(iv[1] + ey * dt, -lim), lim)
+        iv[2] = min(max(iv[2] + ez * dt, -lim), lim)
+        ax = g.kv_xy * ex + g.ki_xy * iv[0]
+        ay = g.kv_xy * ey + g.ki_xy * iv[1]
+        az = g.kv_z * ez + g.ki_z * iv[2]
+
+        # Tilt limit: keep the vertical demand, shrink the horizontal part to fit the cone.
+        fz = max(az + GRAVITY, 0.2 * GRAVITY)
+        a_xy_max = fz * math.tan(g.tilt_max - g.tilt_margin)
+        n = math.hypot(ax, ay)
+        if n > a_xy_max:
+            ax, ay = ax * a_xy_max / n, ay * a_xy_max / n
+        self.last_acc = np.array((ax, ay, fz - GRAVITY))
+        self.last_vel_sp = np.array((vx, vy, vz))
+
+        # Desired body z along the thrust vector; collective = its projection on the current body z.
+        fn = math.sqrt(ax * ax + ay * ay + fz * fz)
+        b3 = (ax / fn, ay / fn, fz / fn)
+        w, x, y, z = quat
+        body_z = (2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y))
+        self._thrust = self.mass * max(fn * (b3[0] * body_z[0] + b3[1] * body_z[1] + b3[2] * body_z[2]), 0.0)
+        self._qd = _attitude_from_thrust_and_yaw(b3, target.yaw)
+
+    # ---------------------------------------------------------------- inner loop
+    def _inner(self, quat, gyro) -> None:
+        g = self.gains
+        # Attitude error q_e = q^-1 * q_d, taken the short way (w >= 0) so that a yaw setpoint
+        # across +-180 deg turns through the smaller angle.
+        w, x, y, z = quat
+        dw, dx, dy, dz = self._qd
+        ew = w * dw + x * dx + y * dy + z * dz
+        ex = w * dx - x * dw - y * dz + z * dy
+        ey = w * dy + x * dz - y * dw - z * dx
+        ez = w * dz - x * dy + y * dx - z * dw
+        if ew < 0.0:
+            ex, ey, ez = -ex, -ey, -ez
+        rr, ry = g.rate_max_rp, g.rate_max_yaw
+        wx = min(max(2.0 * g.kq_rp * ex, -rr), rr)
+        wy = min(max(2.0 * g.kq_rp * ey, -rr), rr)
+        wz = min(max(2.0 * g.kq_yaw * ez, -ry), ry)
+
+        p, q, r = gyro
+        ix, iy, iz = self.inertia
+        dt = self.dt_inner
+        iw = self._iw
+        lim = g.i_limit
+        e0, e1, e2 = wx - p, wy - q, wz - r
+        iw[0] = min(max(iw[0] + e0 * dt, -lim), lim)
+        iw[1] = min(max(iw[1] + e1 * dt, -lim), lim)
+        iw[2] = min(max(iw[2] + e2 * dt, -lim), lim)
+        # Rate PI scaled by inertia, plus the gyroscopic term w x Jw.
+        tx = ix * (g.kw_rp * e0 + g.ki_w_rp * iw[0]) + (iz - iy) * q * r
+        ty = iy * (g.kw_rp * e1 + g.ki_w_rp * iw[1]) + (ix - iz) * p * r
+        tz = iz * (g.kw_yaw * e2 + g.ki_w_yaw * iw[2]) + (iy - ix) * p * q
+        self._cmd = self._mix(self._thrust, tx, ty, tz)
+
+    def _mix(self, thrust: float, tx: float, ty: float, tz: float) -> np.ndarray:
+        """Rotor thrusts for (T, tau) within [f_min, f_max]: thrust, then roll/pitch, then yaw."""
+        ainv = self._ainv
+        lo, hi = self.f_min, self.f_max
+        t_max = sum(hi)
+        thrust = min(max(thrust, sum(lo)), t_max)
+        base = [row[0] * thrust for row in ainv]
+        rp = [row[1] * tx + row[2] * ty for row in ainv]
+        yaw = [row[3] * tz for row in ainv]
+        base = [b + _fit(base, rp, lo, hi) * d for b, d in zip(base, rp, strict=True)]
+        k = _fit(base, yaw, lo, hi)
+        return np.array([min(max(b + k * d, l), h) for b, d, l, h in zip(base, yaw, lo, hi, strict=True)])
+
+    # ---------------------------------------------------------------- entry point
+    def update(self, pos, vel, quat, gyro, target: Target) -> np.ndarray:
+        """One physics step; returns the four rotor thrusts (N)."""
+        if self._tick % self.outer_every == 0:
+            self._outer(pos, vel, quat, target)
+        if self._tick % self.inner_every == 0:
+            self._inner(quat, gyro)
+        self._tick += 1
+        return self._cmd
+
+
+def _fit(base, delta, lo, hi) -> float:
+    """Largest k in [0, 1] with lo <= base + k * delta <= hi wherever base itself is feasible."""
+    k = 1.0
+    for b, d, l, h in zip(base, delta, lo, hi, strict=True):
+        if d > 1e-12:
+            k = min(k, (h - b) / d)
+        elif d < -1e-12:
+            k = min(k, (l - b) / d)
+    return max(k, 0.0)
+
+
+def _attitude_from_thrust_and_yaw(b3, yaw: float) -> tuple[float, float, float, float]:
+    """Quaternion (w, x, y, z) whose body z is `b3` and whose heading is `yaw`."""
+    cx, cy = math.cos(yaw), math.sin(yaw)
+    # b2 = b3 x (cos yaw, sin yaw, 0), normalised; b1 = b2 x b3.
+    b2 = (-b3[2] * cy, b3[2] * cx, b3[0] * cy - b3[1] * cx)
+    n = math.sqrt(b2[0] ** 2 + b2[1] ** 2 + b2[2] ** 2)
+    b2 = (b2[0] / n, b2[1] / n, b2[2] / n)
+    b1 = (b2[1] * b3[2] - b2[2] * b3[1], b2[2] * b3[0] - b2[0] * b3[2], b2[0] * b3[1] - b2[1] * b3[0])
+    # Rotation matrix with columns b1, b2, b3 -> quaternion (Shepperd's method).
+    m00, m01, m02 = b1[0], b2[0], b3[0]
+    m10, m11, m12 = b1[1], b2[1], b3[1]
+    m20, m21, m22 = b1[2], b2[2], b3[2]
+    tr = m00 + m11 + m22
+    if tr > 0.0:
+        s = math.sqrt(tr + 1.0) * 2.0
+        q = (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
+    elif m00 > m11 and m00 > m22:
+        s = math.sqrt(1.0 + m00 - m11 - m22) * 2.0
+        q = ((m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s)
+    elif m11 > m22:
+        s = math.sqrt(1.0 + m11 - m00 - m22) * 2.0
+        q = ((m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s)
+    else:
+        s = math.sqrt(1.0 + m22 - m00 - m11) * 2.0
+        q = ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
+    return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
+
+
+def tilt_of(quat) -> float:
+    """Angle (rad) between the body z axis and the world z axis."""
+    _, x, y, _ = quat
+    return math.acos(min(max(1.0 - 2.0 * (x * x + y * y), -1.0), 1.0))
+
+
+def yaw_of(quat) -> float:
+    """Heading (rad) of the body x axis projected on the horizontal plane."""
+    w, x, y, z = quat
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))

@@ -201,3 +201,11 @@ def test_simulate_holds_and_clamps_the_input():
     np.testing.assert_array_equal(traj.u, np.tile(hi, (5, 1)))
     with pytest.raises(ValueError):
         dyn.simulate(_profile, _x0(), 0.0101, 0.002)
+
+
+def test_params_refuse_a_model_the_equations_cannot_represent():
+    model = mujoco.MjModel.from_xml_path(str(asset_path()))
+    sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "thrust1")
+    model.site_quat[sid] = [np.cos(0.1), np.sin(0.1), 0.0, 0.0]  # rotor tilted about x
+    with pytest.raises(ValueError, match="body z"):
+        dyn.QuadParams.from_model(model)

@@ -237,7 +237,8 @@ class Controller:
         base = [row[0] * thrust for row in ainv]
         rp = [row[1] * tx + row[2] * ty for row in ainv]
         yaw = [row[3] * tz for row in ainv]
-        base = [b + _fit(base, rp, lo, hi) * d for b, d in zip(base, rp, strict=True)]
+        k = _fit(base, rp, lo, hi)
+        base = [b + k * d for b, d in zip(base, rp, strict=True)]
         k = _fit(base, yaw, lo, hi)
         return np.array([min(max(b + k * d, l), h) for b, d, l, h in zip(base, yaw, lo, hi, strict=True)])
 

@@ -1,0 +1,190 @@
+"""The `quadplan` command line (SPEC §3).
+
+Exit status: 0 when the command did its job (whatever the episode's outcome), 2 for bad input with
+one line `error: <where>: <what>` on stderr and nothing written, 1 for an internal failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+
+os.environ.setdefault("MUJOCO_GL", "disable")
+
+
+class UsageError(Exception):
+    """Bad input: reported as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line instead of argparse's usage dump
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _planner_params(pairs: list[str]) -> dict:
+    params = {}
+    for p in pairs or []:
+        key, sep, value = p.partition("=")
+        if not sep or not key:
+            raise UsageError(f"--set: expected KEY=VALUE, got {p!r}")
+        try:
+            params[key.replace("-", "_")] = json.loads(value)
+        except json.JSONDecodeError:
+            params[key.replace("-", "_")] = value
+    return params
+
+
+def _make_planner(name: str, params: dict):
+    from quadplan.planners import make_planner
+
+    try:
+        return make_planner(name, **params)
+    except KeyError as e:
+        raise UsageError(f"--planner: {e.args[0]}") from None
+    except (TypeError, ValueError) as e:
+        raise UsageError(f"--planner {name}: {e}") from None
+
+
+def _load(ref: str):
+    from quadplan.scenario import ScenarioError, load_scenario
+
+    try:
+        return load_scenario(ref)
+    except ScenarioError as e:
+        raise UsageError(str(e)) from None
+
+
+def cmd_run(args) -> int:
+    from quadplan.sim import EpisodeConfig, run_episode
+
+    scenario = _load(args.scenario)
+    params = _planner_params(args.set)
+    planner = _make_planner(args.planner, params)
+    if args.rerun and not args.rerun.endswith(".rrd"):
+        raise UsageError(f"--rerun: {args.rerun}: expected a .rrd file name")
+    if args.rerun and not os.path.isdir(os.path.dirname(os.path.abspath(args.rerun))):
+        raise UsageError(f"--rerun: {args.rerun}: directory does not exist")
+    if not (math.isfinite(args.planner_rate) and args.planner_rate > 0):
+        raise UsageError("--planner-rate: must be a positive number")
+    if not (math.isfinite(args.gust) and args.gust >= 0):
+        raise UsageError("--gust: must be a non-negative number")
+    config = EpisodeConfig(planner_rate=args.planner_rate, gust_std=args.gust)
+    recorder = None
+    if args.rerun:
+        from quadplan.record import Recorder
+
+        recorder = Recorder(scenario, planner.name, args.seed)
+    episode = run_episode(scenario, planner, seed=args.seed, config=config, observer=recorder)
+    if recorder is not None:
+        recorder.finish(episode, args.rerun)
+    rec = episode.record
+    if args.json:
+        json.dump(rec, sys.stdout, allow_nan=False, default=_json_default)
+        sys.stdout.write("\n")
+    else:
+        print(format_summary(rec))
+        if args.rerun:
+            print(f"recording: {args.rerun}  (open it with: quadplan view {args.rerun})")
+    return 0
+
+
+def _json_default(o):
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def format_summary(rec: dict) -> str:
+    """A few readable lines about one episode."""
+
+    def num(v, unit="", fmt=".2f"):
+        return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:{fmt}}{unit}"
+
+    lines = [f"{rec['scenario']}  planner={rec['planner']}  seed={rec['seed']}  ->  {rec['status'].upper()}"]
+    if rec["status"] == "success":
+        lines.append(f"  time to goal   {num(rec['time_to_goal'], ' s')}")
+    else:
+        why = rec.get("error") or rec.get("message")
+        if why:
+            lines.append(f"  reason         {why}")
+    if rec["first_collision"]:
+        fc = rec["first_collision"]
+        lines.append(f"  first contact  {fc['obstacle']} at ({fc['position'][0]:.2f}, {fc['position'][1]:.2f})"
+                     f", t = {fc['time']:.2f} s")
+    lines.append(f"  path           {num(rec['path_length'], ' m')} flown, optimal {num(rec['optimal_length'], ' m')}")
+    lines.append(f"  clearance      min {num(rec['min_clearance'], ' m')} "
+                 f"(static {num(rec['min_clearance_static'], ' m')}, moving {num(rec['min_clearance_dynamic'], ' m')})")
+    lines.append(f"  sim            {num(rec['sim_time'], ' s')} in {num(rec['wall_time'], ' s')} wall "
+                 f"({num(rec['real_time_factor'], 'x', '.1f')} real time), planner tick "
+                 f"{num(rec['planner_tick_mean_ms'], ' ms', '.3f')} mean / "
+                 f"{num(rec['planner_tick_p95_ms'], ' ms', '.3f')} p95")
+    return "\n".join(lines)
+
+
+def cmd_scenarios(args) -> int:
+    from quadplan.scenario import builtin_descriptions, family_descriptions
+
+    for name, desc in builtin_descriptions().items():
+        print(f"{name:<16} {desc}")
+    for name, desc in family_descriptions().items():
+        print(f"{name + ':SEED':<16} {desc}")
+    return 0
+
+
+def cmd_planners(args) -> int:
+    from quadplan.planners import REGISTRY, planner_names
+
+    for name in planner_names():
+        print(f"{name:<12} {REGISTRY[name].description}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="quadplan", description="MuJoCo benchmark suite for quadrotor path planning: the FCD and "
+                "FCDAPF planners of 'Quadrotor Path Planning Based On Modified Fuzzy Cell Decomposition "
+                "Algorithm' and baselines, flown by a cascaded controller through four rotor actuators.",
+                epilog="Scenarios are given as a built-in name (see `quadplan scenarios`), a path to a .toml "
+                "file, or FAMILY:SEED for a generated world (e.g. crossing:17).")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    r = sub.add_parser("run", help="fly one episode and print its record",
+                       description="Fly one episode in MuJoCo and print a summary, or the episode record "
+                       "as one JSON object with --json.")
+    r.add_argument("scenario", metavar="SCENARIO", help="built-in name, path to a .toml file, or FAMILY:SEED")
+    r.add_argument("--planner", required=True, metavar="NAME", help="planner name (see `quadplan planners`)")
+    r.add_argument("--seed", type=int, default=0, help="episode seed: drives the gust disturbance (default 0)")
+    r.add_argument("--rerun", metavar="FILE.rrd", help="also write a rerun recording of the episode")
+    r.add_argument("--json", action="store_true", help="print exactly one JSON object (the episode record)")
+    r.add_argument("--planner-rate", type=float, default=20.0, metavar="HZ", help="planner rate (default 20)")
+    r.add_argument("--gust", type=float, default=0.05, metavar="N",
+                   help="std of the gust force per horizontal axis in newtons (default 0.05; 0 = calm)")
+    r.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="planner parameter, repeatable (e.g. --set cell=0.05 --set rules=mamdani)")
+    r.set_defaults(func=cmd_run)
+
+    s = sub.add_parser("scenarios", help="list built-in scenarios and generated families")
+    s.set_defaults(func=cmd_scenarios)
+    pl = sub.add_parser("planners", help="list planners")
+    pl.set_defaults(func=cmd_planners)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if not getattr(args, "func", None):
+            parser.print_help()
+            return 2
+        return args.func(args)
+    except UsageError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0

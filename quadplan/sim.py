@@ -107,8 +107,9 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
                 observer=None) -> Episode:
     """Fly one episode and return its record. Never raises for what happens inside the episode.
 
-    `observer`, if given, is told about planner ticks (`on_tick(t, obs, setpoint, debug)`) and events
-    (`on_event(t, kind, text)`); it cannot change the episode.
+    `observer`, if given, is shown the world and planner once (`on_start(world, planner)`), then
+    planner ticks (`on_tick(t, obs, setpoint, debug)`) and events (`on_event(t, kind, text)`); it only
+    reads, so a recorded episode is the same episode.
     """
     cfg = config or EpisodeConfig()
     planner_name = planner if isinstance(planner, str) else planner.name
@@ -162,6 +163,8 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
         if observer is not None:
             observer.on_event(now, kind, text)
 
+    if observer is not None:
+        observer.on_start(world, planner)
     target = Target(z=s.altitude, yaw=s.start_heading, position=tuple(s.start))
     cruising = False
     progress = deque()                        # (t, goal distance) at planner ticks during cruise

@@ -21,6 +21,7 @@ os.environ.setdefault("MUJOCO_GL", "disable")  # dm_control probes for a display
 from dm_control import mjcf  # noqa: E402
 
 QUAD = "quadrotor"          # the attached model's name: its elements are prefixed "quadrotor/"
+FREEJOINT = "quadrotor-free"
 GROUND_CLEARANCE = 0.045    # m: body origin height when resting on the floor (collision half-height 0.04)
 OBSTACLE_RGBA = {False: (0.55, 0.55, 0.6, 1.0), True: (0.95, 0.75, 0.1, 1.0)}
 
@@ -49,8 +50,9 @@ class World:
         self.actuators = [m.actuator(f"{QUAD}/rotor{i}").id for i in range(1, 5)]
         self.gyro_adr = int(m.sensor(f"{QUAD}/body_gyro").adr[0])
         self.quat_adr = int(m.sensor(f"{QUAD}/body_quat").adr[0])
-        self.qpos_adr = int(m.jnt_qposadr[m.body_jntadr[self.quad_body]])
-        self.qvel_adr = int(m.jnt_dofadr[m.body_jntadr[self.quad_body]])
+        joint = m.joint(f"{QUAD}/{FREEJOINT}/").id
+        self.qpos_adr = int(m.jnt_qposadr[joint])
+        self.qvel_adr = int(m.jnt_dofadr[joint])
         self.quad_radius = float(m.geom_size[self.quad_geom, 0])
         self.obstacles: list[ObstacleHandle] = []
         for ob in scenario.obstacles:
@@ -114,11 +116,14 @@ def compose_mjcf(scenario: Scenario) -> mjcf.RootElement:
                        pos=(gx, gy, 0.005), rgba=(0.1, 0.9, 0.2, 0.5))
 
     quad = mjcf.from_path(str(asset_path()))
-    quad.find("joint", "root").remove()          # re-added on the attachment frame (top level)
+    # The free joint moves to the attachment frame (it must be top level) and the airframe body sits
+    # at the frame's origin, so the joint's qpos is the airframe's pose.
+    quad.find("joint", "root").remove()
+    quad.find("body", QUAD).pos = (0.0, 0.0, 0.0)
     for key in quad.keyframe.all_children():
         key.remove()
     frame = root.worldbody.attach(quad)
-    frame.add("freejoint", name="root")
+    frame.add("freejoint", name=FREEJOINT)
 
     for ob in scenario.obstacles:
         _add_obstacle(root, ob)

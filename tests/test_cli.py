@@ -1,0 +1,64 @@
+"""The command line: exit codes, one-line errors, the JSON record."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from quadplan.cli import main
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "quadplan", *args], capture_output=True, text=True, timeout=120)
+
+
+def test_run_json_prints_exactly_one_record():
+    p = run_cli("run", "empty", "--planner", "straight", "--seed", "3", "--json")
+    assert p.returncode == 0, p.stderr
+    rec = json.loads(p.stdout)                       # exactly one JSON document
+    assert rec["scenario"] == "empty" and rec["planner"] == "straight" and rec["seed"] == 3
+    assert rec["status"] == "success"
+
+
+def test_run_summary_is_readable(capsys):
+    assert main(["run", "empty", "--planner", "straight"]) == 0
+    out = capsys.readouterr().out
+    assert "SUCCESS" in out and "time to goal" in out
+
+
+@pytest.mark.parametrize("args, where", [
+    (["run", "empty", "--planner", "nope"], "--planner"),
+    (["run", "no-such-scenario", "--planner", "straight"], "no-such-scenario"),
+    (["run", "empty", "--planner", "straight", "--seed", "x"], "--seed"),
+    (["run", "empty", "--planner", "straight", "--planner-rate", "0"], "--planner-rate"),
+    (["run", "empty", "--planner", "straight", "--set", "nokey"], "--set"),
+    (["frobnicate"], "invalid choice"),
+])
+def test_bad_input_is_one_line_and_exit_2(args, where):
+    p = run_cli(*args)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and where in lines[0]
+    assert "Traceback" not in p.stderr and p.stdout == ""
+
+
+def test_bad_scenario_file_names_the_field(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "bad"\n[arena]\nsize = [10.0, 10.0]\n[start]\nposition = [1.0, 1.0]\n'
+                   '[goal]\nposition = [9.0, 9.0]\n[[obstacles]]\nshape = "cylinder"\nposition = [5.0, 5.0]\n'
+                   'raduis = 0.5\n')
+    p = run_cli("run", str(bad), "--planner", "straight", "--json")
+    assert p.returncode == 2 and p.stdout == ""
+    line = p.stderr.strip()
+    assert "\n" not in line and "bad.toml" in line and "raduis" in line
+
+
+def test_listings():
+    p = run_cli("planners")
+    assert p.returncode == 0 and any(line.startswith("straight ") for line in p.stdout.splitlines())
+    p = run_cli("scenarios")
+    names = [line.split()[0] for line in p.stdout.splitlines()]
+    assert "paper-static" in names and "paper-dynamic" in names
+    p = run_cli("--help")
+    assert p.returncode == 0 and "run" in p.stdout

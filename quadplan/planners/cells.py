@@ -1,0 +1,233 @@
+"""Approximate cell decomposition of the arena and the weight maps of FCD and FCDAPF.
+
+Reference: "Quadrotor Path Planning Based On Modified Fuzzy Cell Decomposition Algorithm"
+(FCD / FCDAPF), §3.1 and Fig. 3 (the FCD environment matrix), §3.3–3.4, eqs. (7)–(10) and Figs. 8–9
+(the FCDAPF matrix built from the modified potential field).
+
+The grid. The arena [0, size_x] × [0, size_y] is cut into square cells of side K (default 0.1 m: the
+paper's 100 × 100 cells over 10 m, where `/10` turns an index into metres). Cell (i, j) covers
+[iK, (i+1)K) × [jK, (j+1)K) and is valued at its centre ((i + 0.5)K, (j + 0.5)K); a point on the far
+boundary (a goal at y = size_y) belongs to the last cell. The paper samples at `index/10`, i.e. at cell
+corners 0.1 … 10.0 m; centres are symmetric and put the goal's own cell within K/√2 of R_G = 0.
+
+The weights, with every value clipped at 300 (the paper's limit):
+
+    FCD (Fig. 3):        A = R_G + Σ_obstacles 1 / R_O
+    FCDAPF (eqs. 7–10):  F = k_a·R_G + Σ_static k_rs / R_s + Σ_moving k_rd / R_d
+
+R_G is the Euclidean distance from the cell centre to the goal, in metres. The printed formulas have a
+difference under the square root and `Y_G/10 − Y_G` in eq. (7); the evident intent, implemented here, is
+sqrt((Y_R/10 − Y)² + (X_R/10 − X)²) (docs/paper-corrections.md). With k_a = k_rs = k_rd = 1 and no
+moving obstacle the two maps are the same map; FCD is `CellMap` with unit gains and every obstacle in
+the static sum.
+
+Obstacle distance R, two modes:
+- "centre" (as printed): distance to the obstacle's centre. The paper's obstacles are small cylinders,
+  for which this is a fair proxy; the paper reproduction uses it.
+- "surface" (default everywhere else): distance to the footprint surface inflated by the quad's
+  radius, `obstacle.distance(p) − quad_radius`. A centre distance means nothing for a 4 m wall or a box:
+  its repulsion would peak in the middle and vanish along the faces the quad actually hits.
+R ≤ 0 (the centre itself, or inside the inflated footprint) is the singularity of 1/R: the cell gets the
+clip value 300, as do neighbours outside the arena (the walls).
+
+Evaluation. A decision needs only the eight neighbours of the current cell, so `CellMap.neighbour_values`
+evaluates those eight centres directly: O(obstacles) per tick and independent of the grid size. The
+whole map (`CellMap.array`) is computed, vectorised, only on request (figures, recordings); both go
+through the same element-wise arithmetic in the same order, so they agree bit for bit.
+
+Moving obstacles enter at their observed position now, or, with `lookahead` > 0 s (off by default),
+at position + lookahead · velocity: a short constant-velocity prediction the paper does not make.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from quadplan.airframe import QUAD_RADIUS
+from quadplan.planners.base import ObstacleState
+
+CLIP = 300.0
+"""The paper's limit on a cell value (Fig. 3: `if (A(I,J) > 300), (A(I,J) = 300)`)."""
+
+NEIGHBOUR_OFFSETS = ((1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1))
+"""Index steps to the eight neighbours in the fuzzy inputs' order u1..u8: 0°, 45°, …, 315° (0° = +x,
+counter-clockwise)."""
+
+DISTANCE_MODES = ("surface", "centre")
+
+
+@dataclass(frozen=True)
+class Gains:
+    """The modified potential-field gains of eqs. (7)–(9)."""
+
+    k_a: float = 1.0    # attraction of the goal, per metre of R_G
+    k_rs: float = 1.0   # repulsion of a static obstacle, m (k_rs / R_s)
+    k_rd: float = 1.0   # repulsion of a moving obstacle, m (k_rd / R_d)
+
+    def __post_init__(self):
+        if not (self.k_a > 0 and self.k_rs >= 0 and self.k_rd >= 0):
+            raise ValueError(f"gains need k_a > 0 and k_rs, k_rd >= 0, got {self}")
+
+
+FCD_GAINS = Gains(1.0, 1.0, 1.0)
+"""Fig. 3 has no gains: A = R_G + Σ 1/R_O."""
+
+FCDAPF_GAINS = {
+    "surface": Gains(k_a=1.0, k_rs=0.25, k_rd=3.0),
+    "centre": Gains(k_a=1.0, k_rs=1.0, k_rd=8.0),
+}
+"""Default FCDAPF gains per distance mode. The paper prints none; these make FCDAPF differ from FCD the
+way the paper says it does (Figs. 10–11: shorter paths, and avoiding the mover). Only the ratios to k_a
+matter for the decision (apart from where the clip at 300 starts), so k_a = 1 keeps F in metres of
+goal distance, like FCD.
+
+surface (R from the inflated footprint, R → 0 at contact, so 1/R is a hard barrier):
+- k_rs = 0.25: a quarter of FCD's static repulsion, so the valleys of the map hug static obstacles and
+  the path gets shorter (paper-static, kinematic point: 13.3 m against FCD's 14.9 m). Head on, or
+  sliding along a wall, the descent settles where k_a = k_rs/R², at R = √(k_rs/k_a) = 0.5 m from the
+  inflated surface: clearance stays about 0.4–0.5 m, room for a real controller's tracking error.
+- k_rd = 3: a mover's repulsion twelve times the static one; its head-on balance is √3 ≈ 1.7 m and
+  its gradient at 1 m three times the goal's, enough to turn aside at 1 m/s before a 0.6–1.5 m/s
+  mover arrives (paper-dynamic, kinematic point: FCD grazes or penetrates the mover at 1.0–1.2 m/s,
+  FCDAPF keeps ≥ 0.36 m).
+
+centre (as printed, R to the obstacle's centre, so R at contact is the obstacle's radius plus the
+quad's, 0.77 m for the paper's r = 0.5 m cylinders, and 1/R there is only 1.3: a soft barrier):
+- k_rs = 1: any k_rs < 1 lets the descent cut through the paper's inflated cylinders (k_rs = 0.5:
+  −0.13 m clearance), so on static worlds in centre mode FCDAPF coincides with FCD.
+- k_rd = 8: the soft barrier needs a strong gain to keep a crossing mover off (k_rd = 3 grazes it at
+  1 m/s; 8 keeps ≥ 0.2 m over mover speeds 0.6–1.5 m/s).
+"""
+
+
+@dataclass(frozen=True)
+class CellGrid:
+    """The approximate cell decomposition of an arena: square cells of side `cell` (m)."""
+
+    size: tuple[float, float]
+    cell: float = 0.1
+
+    def __post_init__(self):
+        if not self.cell > 0 or not (self.size[0] > 0 and self.size[1] > 0):
+            raise ValueError(f"need cell > 0 and a positive arena, got cell={self.cell}, size={self.size}")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(nx, ny): number of cells along x and y (a partial last cell counts as a cell)."""
+        # The small tolerance keeps 10 m / 0.1 m at 100 cells despite 10 / 0.1 = 100.00000000000001.
+        return (math.ceil(self.size[0] / self.cell - 1e-9), math.ceil(self.size[1] / self.cell - 1e-9))
+
+    def cell_of(self, xy) -> tuple[int, int]:
+        """The cell that contains point `xy` (clamped into the grid, so the far boundary belongs to it)."""
+        nx, ny = self.shape
+        i = min(max(math.floor(float(xy[0]) / self.cell), 0), nx - 1)
+        j = min(max(math.floor(float(xy[1]) / self.cell), 0), ny - 1)
+        return i, j
+
+    def centre(self, cell) -> tuple[float, float]:
+        """Centre (m) of cell (i, j)."""
+        return ((cell[0] + 0.5) * self.cell, (cell[1] + 0.5) * self.cell)
+
+    def centres(self, cells: np.ndarray) -> np.ndarray:
+        """Centres (..., 2) of integer cells (..., 2)."""
+        return (np.asarray(cells, dtype=float) + 0.5) * self.cell
+
+    def inside(self, cells: np.ndarray) -> np.ndarray:
+        """Whether each cell (..., 2) lies in the grid."""
+        cells = np.asarray(cells)
+        nx, ny = self.shape
+        return (cells[..., 0] >= 0) & (cells[..., 0] < nx) & (cells[..., 1] >= 0) & (cells[..., 1] < ny)
+
+    def neighbours(self, cell) -> np.ndarray:
+        """The eight neighbour cells (8, 2) of `cell`, in direction order 0°, 45°, …, 315°."""
+        return np.asarray(cell, dtype=int) + np.asarray(NEIGHBOUR_OFFSETS, dtype=int)
+
+
+@dataclass(frozen=True)
+class CellMap:
+    """A weight map: the grid, the goal, a snapshot of obstacles and the formula's parameters.
+
+    The map is a pure function of the cell; nothing is stored per cell. FCD freezes one `CellMap` before
+    take-off; FCDAPF makes a new one from every observation.
+    """
+
+    grid: CellGrid
+    goal: tuple[float, float]
+    static: tuple[ObstacleState, ...] = ()
+    moving: tuple[ObstacleState, ...] = ()
+    gains: Gains = FCD_GAINS
+    distance: str = "surface"
+    quad_radius: float = QUAD_RADIUS
+    clip: float = CLIP
+    lookahead: float = 0.0          # s of constant-velocity prediction for moving obstacles
+
+    def __post_init__(self):
+        if self.distance not in DISTANCE_MODES:
+            raise ValueError(f"distance must be one of {DISTANCE_MODES}, got {self.distance!r}")
+        if self.lookahead < 0:
+            raise ValueError("lookahead must be >= 0 s")
+
+    @classmethod
+    def fcd(cls, grid: CellGrid, goal, obstacles, **kwargs) -> CellMap:
+        """Fig. 3: A = R_G + Σ 1/R_O over every obstacle where it stands in `obstacles`."""
+        return cls(grid, tuple(map(float, goal)), static=tuple(obstacles), gains=FCD_GAINS, **kwargs)
+
+    @classmethod
+    def fcdapf(cls, grid: CellGrid, goal, static, moving, gains: Gains | None = None, **kwargs) -> CellMap:
+        """Eq. (10): F = k_a·R_G + Σ k_rs/R_s + Σ k_rd/R_d (gains default per distance mode)."""
+        gains = gains or FCDAPF_GAINS[kwargs.get("distance", "surface")]
+        return cls(grid, tuple(map(float, goal)), static=tuple(static), moving=tuple(moving), gains=gains,
+                   **kwargs)
+
+    # -- the formula -------------------------------------------------------------------------------
+
+    def _obstacle_range(self, obstacle: ObstacleState, points: np.ndarray, position) -> np.ndarray:
+        """R_O of eqs. (8)–(9): distance (m) from points to the obstacle, per the distance mode."""
+        if self.distance == "centre":
+            d = points - np.asarray(position, dtype=float)
+            return np.hypot(d[..., 0], d[..., 1])
+        return obstacle.distance(points, position) - self.quad_radius
+
+    def _repulsion(self, gain: float, r: np.ndarray) -> np.ndarray:
+        # gain / R, and +inf at and inside the singularity so that the sum clips to 300 there.
+        return np.divide(gain, r, out=np.full_like(r, np.inf), where=r > 0)
+
+    def weights_at(self, points) -> np.ndarray:
+        """F (or A) at points (..., 2), clipped at `clip`. Arena bounds are not applied here."""
+        points = np.asarray(points, dtype=float)
+        d = points - np.asarray(self.goal, dtype=float)
+        value = self.gains.k_a * np.hypot(d[..., 0], d[..., 1])
+        # One obstacle at a time, always in the same order: the sum is the same float for any batch.
+        for obstacle in self.static:
+            r = self._obstacle_range(obstacle, points, obstacle.position)
+            value = value + self._repulsion(self.gains.k_rs, r)
+        for obstacle in self.moving:
+            position = obstacle.position + self.lookahead * np.asarray(obstacle.velocity, dtype=float)
+            r = self._obstacle_range(obstacle, points, position)
+            value = value + self._repulsion(self.gains.k_rd, r)
+        return np.minimum(value, self.clip)
+
+    # -- cells -------------------------------------------------------------------------------------
+
+    def values(self, cells) -> np.ndarray:
+        """Values of integer cells (..., 2); cells outside the arena get the clip value (walls)."""
+        cells = np.asarray(cells, dtype=int)
+        inside = self.grid.inside(cells)
+        return np.where(inside, self.weights_at(self.grid.centres(cells)), self.clip)
+
+    def value(self, cell) -> float:
+        """Value of one cell."""
+        return float(self.values(np.asarray(cell, dtype=int)[None])[0])
+
+    def neighbour_values(self, cell) -> list[float]:
+        """The fuzzy inputs u1..u8: values of the eight neighbours of `cell` at 0°, 45°, …, 315°."""
+        return self.values(self.grid.neighbours(cell)).tolist()
+
+    def array(self) -> np.ndarray:
+        """The whole map, shape (nx, ny), index [i, j] = [x index, y index]. For figures only."""
+        nx, ny = self.grid.shape
+        cells = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"), axis=-1)
+        return self.values(cells)

@@ -1,0 +1,97 @@
+"""The one path follower every path-producing planner uses: a carrot on the path (pure pursuit).
+
+Reference: R. C. Coulter, "Implementation of the Pure Pursuit Path Tracking Algorithm",
+CMU-RI-TR-92-01, 1992 — here for a holonomic vehicle, so the command is simply the heading towards
+the carrot rather than a curvature.
+
+The follower projects the robot onto the path (never moving backwards along it, and looking only
+2 x lookahead ahead, so a path that doubles back is not short-cut), places the carrot `lookahead`
+metres further along the path (default 0.6 m) and commands the heading towards it at cruise speed.
+Within `slow_distance` of the path's end (default 1.0 m, measured along the path) the speed ramps down
+linearly, to no less than `min_speed_fraction` of cruise (default 0.25) so the goal is still reached
+in finite time.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from quadplan.planners.base import Setpoint
+
+
+class PathFollower:
+    def __init__(self, lookahead: float = 0.6, slow_distance: float = 1.0, min_speed_fraction: float = 0.25):
+        if not lookahead > 0 or slow_distance < 0 or not 0 < min_speed_fraction <= 1:
+            raise ValueError("need lookahead > 0, slow_distance >= 0, 0 < min_speed_fraction <= 1")
+        self.lookahead = float(lookahead)
+        self.slow_distance = float(slow_distance)
+        self.min_speed_fraction = float(min_speed_fraction)
+        self.set_path(None)
+
+    def set_path(self, path) -> None:
+        """A new path, (N, 2) waypoints with N >= 1 (None: no path); progress starts at its beginning."""
+        if path is None:
+            self.path = None
+            return
+        path = np.asarray(path, dtype=float).reshape(-1, 2)
+        if len(path) == 0:
+            raise ValueError("a path needs at least one waypoint")
+        if len(path) == 1:
+            path = np.vstack([path, path])
+        self.path = path
+        seg = np.hypot(*np.diff(path, axis=0).T)
+        self._arc = np.concatenate([[0.0], np.cumsum(seg)])   # arc length at each waypoint
+        self.segment = 0                                      # index of the segment the robot is on
+        self.progress = 0.0                                   # arc length of the robot's projection
+        self.carrot = path[0].copy()
+
+    @property
+    def length(self) -> float:
+        return 0.0 if self.path is None else float(self._arc[-1])
+
+    def _project(self, xy) -> None:
+        """Advance `segment`/`progress` to the closest point on the path at or ahead of the last one."""
+        # Look only a short way ahead, so a path that later passes near the robot again (a detour
+        # round an obstacle) is not short-cut through the obstacle.
+        end = max(int(np.searchsorted(self._arc, self.progress + 2.0 * self.lookahead, side="right")),
+                  self.segment + 1)
+        end = min(end, len(self.path) - 1)
+        a, b = self.path[self.segment:end], self.path[self.segment + 1:end + 1]
+        d = b - a
+        L2 = (d ** 2).sum(axis=1)
+        t = np.clip(((xy - a) * d).sum(axis=1) / np.where(L2 > 0, L2, 1.0), 0.0, 1.0)
+        foot = a + t[:, None] * d
+        k = int(np.argmin(((foot - xy) ** 2).sum(axis=1)))
+        s = self._arc[self.segment + k] + t[k] * math.sqrt(L2[k])
+        if s >= self.progress:
+            self.segment += k
+            self.progress = float(s)
+
+    def point_at(self, s: float) -> np.ndarray:
+        """The point at arc length s along the path (clipped to its ends)."""
+        s = min(max(s, 0.0), self._arc[-1])
+        k = min(int(np.searchsorted(self._arc, s, side="right")) - 1, len(self.path) - 2)
+        L = self._arc[k + 1] - self._arc[k]
+        t = 0.0 if L <= 0 else (s - self._arc[k]) / L
+        return self.path[k] + t * (self.path[k + 1] - self.path[k])
+
+    def distance_to_path(self, xy) -> float:
+        """Distance from xy to the robot's current projection on the path."""
+        return float(np.hypot(*(np.asarray(xy, dtype=float)[:2] - self.point_at(self.progress))))
+
+    def setpoint(self, xy, speed: float) -> Setpoint:
+        """Heading towards the carrot at cruise `speed`, slowing down near the end of the path."""
+        if self.path is None:
+            raise ValueError("no path to follow")
+        xy = np.asarray(xy, dtype=float)[:2]
+        self._project(xy)
+        self.carrot = self.point_at(self.progress + self.lookahead)
+        remaining = self._arc[-1] - self.progress
+        if self.slow_distance > 0:
+            speed *= min(1.0, max(self.min_speed_fraction, remaining / self.slow_distance))
+        dx, dy = self.carrot - xy
+        if math.hypot(dx, dy) < 1e-9:
+            return Setpoint(velocity=(0.0, 0.0))
+        return Setpoint.heading(math.atan2(dy, dx), speed)

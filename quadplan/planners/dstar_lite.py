@@ -1,0 +1,199 @@
+"""`dstar-lite`: incremental replanning with D* Lite as footprints enter and leave grid cells.
+
+Reference: S. Koenig, M. Likhachev, "D* Lite", AAAI 2002 — the optimized version (its Figure 4; also
+"Fast Replanning for Navigation in Unknown Terrain", IEEE Trans. Robotics 21(3), 2005).
+
+The search runs backwards from the goal, so when the robot moves only the heuristic's origin moves
+and the queue keys are kept valid lower bounds by the offset k_m. Between replans the grid planner
+hands over the new occupancy; every cell whose state changed (blocked -> free as well as free ->
+blocked: a moving obstacle frees the cells it leaves) changes the costs of the edges into and out of
+it and of the diagonal edges that cut its corners. For each vertex u with changed out-edges the
+optimized rules apply: a cheaper edge can only lower rhs(u) (take the min), a dearer edge forces a
+full recomputation of rhs(u) only if rhs(u) was achieved through it.
+
+All values are kept in cells with the grid's dyadic sqrt(2), so sums are exact: the lexicographic
+key comparisons see the ties that exist (keys tie along every shortest path with an exact heuristic)
+instead of breaking them by rounding, which would stop the search early with wrong g-values.
+
+Graph: the 8-connected grid of `quadplan.planners.grid` (no corner cutting), octile costs and
+heuristic, a binary heap with lazy deletion for the priority queue U (`_queued` holds each vertex's
+current key; heap entries with another key are stale). The start may be any free cell (the robot
+need not follow the planned path exactly), so ComputeShortestPath runs after every start move.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import numpy as np
+
+from quadplan.planners import register
+from quadplan.planners.grid import Cell, GridPlanner, OccupancyGrid, octile
+
+INF = math.inf
+
+
+class DStarLite:
+    """D* Lite on an occupancy grid. Construct, then `update(grid, start)` whenever the occupancy
+    changes or the robot moves; `path()` and `cost` give the current shortest path."""
+
+    def __init__(self, grid: OccupancyGrid, start: Cell, goal: Cell):
+        self.grid = grid.copy()
+        self.goal = goal
+        self.start = start
+        self._last = start
+        self.km = 0.0
+        self.g: dict[Cell, float] = {}
+        self.rhs: dict[Cell, float] = {goal: 0.0}
+        self._heap: list = []
+        self._queued: dict[Cell, tuple[float, float]] = {}
+        self._push(goal, (self.h(start, goal), 0.0))
+        self.compute_shortest_path()
+
+    # -- priority queue with lazy deletion ---------------------------------------------------------
+
+    def _push(self, u: Cell, key: tuple[float, float]) -> None:
+        self._queued[u] = key
+        heapq.heappush(self._heap, (key, u))
+
+    def _top(self) -> tuple[tuple[float, float], Cell | None]:
+        while self._heap:
+            key, u = self._heap[0]
+            if self._queued.get(u) == key:
+                return key, u
+            heapq.heappop(self._heap)
+        return (INF, INF), None
+
+    # -- the algorithm -----------------------------------------------------------------------------
+
+    def h(self, a: Cell, b: Cell) -> float:
+        return octile(a, b)           # cells
+
+    def key(self, s: Cell) -> tuple[float, float]:
+        m = min(self.g.get(s, INF), self.rhs.get(s, INF))
+        return m + self.h(self.start, s) + self.km, m
+
+    def _best_rhs(self, u: Cell) -> float:
+        """min over successors s' of c(u, s') + g(s')."""
+        g = self.g
+        return min((c + g.get(s, INF) for s, c in self.grid.neighbours(u)), default=INF)
+
+    def _update_vertex(self, u: Cell) -> None:
+        if self.g.get(u, INF) != self.rhs.get(u, INF):
+            self._push(u, self.key(u))          # insert, or update (the old heap entry goes stale)
+        else:
+            self._queued.pop(u, None)           # remove if queued
+
+    def compute_shortest_path(self) -> None:
+        g, rhs = self.g, self.rhs
+        while True:
+            k_old, u = self._top()
+            if u is None:
+                break
+            if not (k_old < self.key(self.start) or rhs.get(self.start, INF) > g.get(self.start, INF)):
+                break
+            k_new = self.key(u)
+            if k_old < k_new:
+                self._push(u, k_new)
+            elif g.get(u, INF) > rhs.get(u, INF):
+                g[u] = rhs[u]
+                del self._queued[u]
+                for s, c in self.grid.neighbours(u):   # predecessors = successors (symmetric moves)
+                    if s != self.goal:
+                        rhs[s] = min(rhs.get(s, INF), c + g[u])
+                    self._update_vertex(s)
+            else:
+                g_old = g.get(u, INF)
+                g[u] = INF
+                for s, c in self.grid.neighbours(u):
+                    if s != self.goal and rhs.get(s, INF) == c + g_old:
+                        rhs[s] = self._best_rhs(s)
+                    self._update_vertex(s)
+                # rhs(u) does not depend on g(u) (no self loops): only its queue state changes.
+                self._update_vertex(u)
+
+    def _out_costs(self, u: Cell) -> dict[Cell, float]:
+        """Costs of all 8 edges out of u (inf where illegal) on the current grid."""
+        out = {(u[0] + di, u[1] + dj): INF for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj}
+        out.update(self.grid.neighbours(u))
+        return out
+
+    def update(self, grid: OccupancyGrid, start: Cell) -> int:
+        """Move the start to `start`, take over the occupancy of `grid`, replan incrementally.
+
+        Returns the number of cells whose occupancy changed."""
+        if grid.shape != self.grid.shape:
+            raise ValueError("grid shape changed")
+        changed = np.argwhere(grid.blocked != self.grid.blocked)
+        self.km += self.h(self._last, start)
+        self._last = self.start = start
+        if len(changed):
+            # Every vertex with an out-edge whose cost may change: the changed cells and their 8
+            # neighbours (the 4-neighbours hold the diagonal edges that cut a changed cell's corner).
+            nx, ny = self.grid.shape
+            affected = {(int(i) + di, int(j) + dj) for i, j in changed
+                        for di in (-1, 0, 1) for dj in (-1, 0, 1)}
+            affected = [u for u in affected if 0 <= u[0] < nx and 0 <= u[1] < ny]
+            before = {u: self._out_costs(u) for u in affected}
+            self.grid = grid.copy()
+            g, rhs = self.g, self.rhs
+            for u in affected:
+                if u != self.goal:
+                    after = self._out_costs(u)
+                    rhs_u = rhs.get(u, INF)
+                    recompute = False
+                    for v, c_old in before[u].items():
+                        c_new = after[v]
+                        if c_new < c_old:
+                            rhs_u = min(rhs_u, c_new + g.get(v, INF))
+                        elif c_new > c_old and rhs.get(u, INF) == c_old + g.get(v, INF):
+                            recompute = True    # rhs(u) was achieved through an edge that got dearer
+                    rhs[u] = self._best_rhs(u) if recompute else rhs_u
+                self._update_vertex(u)
+        self.compute_shortest_path()
+        return len(changed)
+
+    @property
+    def cost(self) -> float:
+        """Cost of the shortest path from the start, in metres (inf if unreachable)."""
+        if self.start == self.goal:
+            return 0.0
+        return self.rhs.get(self.start, INF) * self.grid.resolution
+
+    def path(self) -> list[Cell] | None:
+        """Greedy descent on c + g from the start to the goal, or None if unreachable."""
+        if self.cost == INF:
+            return None
+        path = [self.start]
+        limit = self.grid.shape[0] * self.grid.shape[1]
+        while path[-1] != self.goal:
+            options = [(c + self.g.get(s, INF), s) for s, c in self.grid.neighbours(path[-1])]
+            best, nxt = min(options, default=(INF, None))
+            if best == INF or len(path) > limit:
+                return None
+            path.append(nxt)
+        return path
+
+
+@register
+class DStarLitePlanner(GridPlanner):
+    name = "dstar-lite"
+    description = "D* Lite (optimized) incremental replanning as moving footprints enter and leave cells"
+
+    def reset(self, obs) -> None:
+        super().reset(obs)
+        self._dstar: DStarLite | None = None
+
+    def search(self, grid: OccupancyGrid, start: Cell, goal: Cell) -> list[Cell] | None:
+        if self._dstar is None or self._dstar.goal != goal:
+            self._dstar = DStarLite(grid, start, goal)
+        else:
+            self._dstar.update(grid, start)
+        return self._dstar.path()
+
+    def debug(self) -> dict:
+        out = super().debug()
+        if self._dstar is not None:
+            out["queue"] = len(self._dstar._queued)
+        return out

@@ -1,0 +1,105 @@
+"""`apf`: the classic artificial potential field, local minima and all.
+
+Reference: O. Khatib, "Real-Time Obstacle Avoidance for Manipulators and Mobile Robots",
+International Journal of Robotics Research 5(1), 1986.
+
+Potential U = U_att + sum over obstacles of U_rep; the commanded velocity is -grad U, capped at
+cruise speed (its direction is the heading).
+
+- Attraction (conic far, quadratic near, continuous gradient at d = d*):
+  U_att = zeta d^2 / 2 for d <= d*, zeta d* d - zeta d*^2 / 2 beyond, with d the distance to the goal
+  and zeta = speed / d*, so the far-field pull is exactly cruise speed and the quadratic bowl slows the
+  quad down within d* of the goal.
+- Repulsion from every obstacle, static and moving (its footprint where it is observed now):
+  U_rep = eta (1/rho - 1/rho0)^2 / 2 for rho <= rho0, 0 beyond, with rho the clearance between the
+  quad's collision cylinder and the obstacle's surface (signed footprint distance - quad radius,
+  floored at 1 cm so a penetration still pushes out) and rho0 the influence distance. grad rho is
+  the footprint's outward normal, taken by central differences of `ObstacleState.distance`.
+
+APF is the textbook example of a planner caught in local minima (a U-shaped trap facing the goal).
+That is reported, not patched: `plan` raises `PlannerStuck` when the net progress towards the goal
+over the last `stuck_window` seconds of sim time is under `stuck_progress` metres (default 0.5 m in
+10 s), or when |grad U| falls below `min_gradient` (m/s) outside the goal tolerance.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+
+import numpy as np
+
+from quadplan.planners import register
+from quadplan.planners.base import Observation, Planner, PlannerStuck, Setpoint
+
+_EPS = 1e-4        # m, finite-difference step for the obstacle normal
+_MIN_RHO = 0.01    # m, clearance floor in the repulsive term
+
+
+@register
+class APF(Planner):
+    name = "apf"
+    description = "artificial potential field (Khatib 1986): conic/quadratic attraction, surface repulsion"
+
+    def __init__(self, speed: float = 1.0, d_star: float = 1.0, eta: float = 0.05, rho0: float = 1.0,
+                 stuck_window: float = 10.0, stuck_progress: float = 0.5, min_gradient: float = 0.01):
+        super().__init__(speed)
+        if not (d_star > 0 and eta >= 0 and rho0 > 0 and stuck_window > 0 and min_gradient >= 0):
+            raise ValueError("need d_star > 0, eta >= 0, rho0 > 0, stuck_window > 0, min_gradient >= 0")
+        self.d_star = float(d_star)
+        self.zeta = self.speed / self.d_star
+        self.eta = float(eta)
+        self.rho0 = float(rho0)
+        self.stuck_window = float(stuck_window)
+        self.stuck_progress = float(stuck_progress)
+        self.min_gradient = float(min_gradient)
+        self.reset(None)
+
+    def reset(self, obs: Observation | None) -> None:
+        self._history: collections.deque[tuple[float, float]] = collections.deque()
+        self._debug: dict = {}
+
+    def forces(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
+        """(-grad U_att, -grad U_rep) at the quad's position, in m/s."""
+        xy = np.asarray(obs.xy, dtype=float)
+        to_goal = np.asarray(obs.goal, dtype=float) - xy
+        d = math.hypot(*to_goal)
+        attract = self.zeta * to_goal if d <= self.d_star else self.zeta * self.d_star * to_goal / d
+        repulse = np.zeros(2)
+        probes = xy + np.array([[_EPS, 0.0], [-_EPS, 0.0], [0.0, _EPS], [0.0, -_EPS]])
+        for obstacle in obs.obstacles:
+            rho = float(obstacle.distance(xy)) - obs.quad_radius
+            if rho > self.rho0:
+                continue
+            dd = obstacle.distance(probes)
+            normal = np.array([dd[0] - dd[1], dd[2] - dd[3]]) / (2 * _EPS)
+            rho = max(rho, _MIN_RHO)
+            repulse += self.eta * (1.0 / rho - 1.0 / self.rho0) / rho ** 2 * normal
+        return attract, repulse
+
+    def plan(self, obs: Observation) -> Setpoint:
+        attract, repulse = self.forces(obs)
+        force = attract + repulse
+        magnitude = math.hypot(*force)
+        dist = math.hypot(*(np.asarray(obs.goal) - obs.xy))
+        self._debug = {"attractive": attract, "repulsive": repulse, "force": force}
+
+        if dist > obs.goal_tolerance and magnitude < self.min_gradient:
+            raise PlannerStuck(f"apf: potential gradient vanished ({magnitude:.3g} m/s) "
+                               f"{dist:.2f} m from the goal (local minimum)")
+        self._history.append((obs.time, dist))
+        # Keep exactly one sample at least a window old: the reference for the progress test.
+        while len(self._history) > 1 and self._history[1][0] <= obs.time - self.stuck_window:
+            self._history.popleft()
+        t0, d0 = self._history[0]
+        if obs.time - t0 >= self.stuck_window and d0 - dist < self.stuck_progress:
+            raise PlannerStuck(f"apf: {d0 - dist:.2f} m progress towards the goal in the last "
+                               f"{obs.time - t0:.1f} s (local minimum)")
+
+        if magnitude == 0:
+            return Setpoint(velocity=(0.0, 0.0))
+        v = force * (min(magnitude, self.speed) / magnitude)
+        return Setpoint(velocity=(float(v[0]), float(v[1])))
+
+    def debug(self) -> dict:
+        return dict(self._debug)

@@ -13,7 +13,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from quadplan.geometry import footprint_distance
 from quadplan.planners.astar import astar
-from quadplan.planners.base import ObstacleState
+from quadplan.planners.base import Observation, ObstacleState
 from quadplan.planners.grid import OccupancyGrid
 from quadplan.planners.thetastar import theta_star
 
@@ -203,6 +203,13 @@ def test_sweep_covers_the_path_of_a_moving_obstacle():
     capsule = np.hypot(c[..., 0] - along, c[..., 1] - 5.0) - 0.5
     assert np.all(swept.blocked[capsule < 0.4 - 0.01])
     assert not np.any(swept.blocked[capsule >= 0.4])
+    # From an observation: inflation = quad radius + margin; the static layer alone leaves it out.
+    obs = Observation(time=0.0, position=np.array([8.0, 8.0, 1.0]), velocity=np.zeros(3), yaw=0.0,
+                      goal=np.array([9.0, 9.0]), goal_tolerance=0.3, arena=(10.0, 10.0), altitude=1.0,
+                      quad_radius=0.25, obstacles=(o,))
+    full = OccupancyGrid.from_observation(obs, resolution=0.1, margin=0.15, sweep_horizon=2.0)
+    np.testing.assert_array_equal(full.blocked, swept.blocked)
+    assert not OccupancyGrid.from_observation(obs, include_moving=False).blocked.any()
 
 
 def test_world_cell_conversions_and_nearest_free():

@@ -95,6 +95,12 @@ def test_apf_is_stuck_in_a_u_trap_where_astar_gets_through():
     assert out.reached and out.min_clearance > 0
 
 
+def test_apf_progress_rule_alone_reports_the_trap():
+    # With the vanishing-gradient test off, the 0.5 m in 10 s progress rule must catch it.
+    with pytest.raises(PlannerStuck, match="progress"):
+        fly(APF(min_gradient=0.0), (1.5, 5.0), (8.0, 5.0), obstacles=U_TRAP, time_limit=60.0)
+
+
 def head_on():
     # A pillar flying straight at the quad along the start-goal line.
     return (cylinder("mover", 8.0, 5.0, 0.5, velocity=(-1.0, 0.0)),)

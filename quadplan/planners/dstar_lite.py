@@ -158,7 +158,7 @@ class DStarLite:
     def cost(self) -> float:
         """Cost of the shortest path from the start, in metres (inf if unreachable)."""
         if self.start == self.goal:
-            return 0.0
+            return 0.0 if self.grid.is_free(self.goal) else INF
         return self.rhs.get(self.start, INF) * self.grid.resolution
 
     def path(self) -> list[Cell] | None:

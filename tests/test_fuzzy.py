@@ -80,10 +80,14 @@ def test_fig5_terms_form_a_partition_over_0_300():
 
 
 def test_fast_small_membership_matches_skfuzzy():
-    x = np.concatenate([np.random.default_rng(0).uniform(0, 300, 2000), UNIVERSE])
-    ref = skfuzzy.interp_membership(UNIVERSE, membership_functions()["small"], x)
-    fast = np.array([fuzzy._small(v) for v in x])
-    assert np.max(np.abs(fast - ref)) < 1e-12
+    rng = np.random.default_rng(0)
+    u = np.vstack([rng.uniform(0, 300, (500, 8)), 7 + rng.normal(0, 0.1, (500, 8)), np.full((1, 8), 4.0)])
+    small = skfuzzy.membership.trapmf(UNIVERSE, BREAKPOINTS["small"])
+    for row in u:
+        span = row.max() - row.min()
+        x = (row - row.min()) * (CLIP / span) if span > 0 else np.zeros(8)
+        ref = skfuzzy.interp_membership(UNIVERSE, small, x)
+        assert np.max(np.abs(np.array(fuzzy.small_memberships(row.tolist())) - ref)) < 1e-9
 
 
 # -- paper mode (Fig. 6) ------------------------------------------------------------------------
@@ -146,6 +150,18 @@ def test_mamdani_fast_path_matches_skfuzzy_control_system():
     assert np.degrees(angle_error(got, want).max()) < 1.0
     for row in u[:50].tolist():
         assert np.allclose(fuzzy.mamdani_activations(row), ref.activations(row), atol=1e-9)
+
+
+def test_only_the_argmin_and_its_two_neighbours_can_fire():
+    # The fast path evaluates three terms only; check the claim on all eight rules.
+    u = random_inputs(3000, seed=6)
+    for row in u.tolist():
+        a = fuzzy.mamdani_activations(row)
+        m = row.index(min(row))
+        assert all(a[k] == 0 for k in range(8) if min((k - m) % 8, (m - k) % 8) > 1)
+        heading = fuzzy.circular_defuzz(a)
+        fast = HeadingInference("mamdani")(row)
+        assert angle_error(fast, HEADINGS[paper_rule(row)] if heading is None else heading) < 1e-9
 
 
 @settings(max_examples=300, deadline=None)

@@ -44,7 +44,8 @@ fallback is the paper's rule, argmin with ties to the later direction.
 
 Two implementations of each mode:
 - the fast path, `HeadingInference` (plain Python floats; numpy costs more than it saves on eight
-  numbers), used by the planners;
+  numbers; in Mamdani mode only the three terms that can fire are evaluated), used by the planners,
+  with `mamdani_activations` the readable evaluation of all eight rules;
 - the reference, built on `skfuzzy.control` (`reference_system`, `ReferenceHeading`), 10–20 ms a
   call, and a vectorised transcription over arrays (`reference_headings`) for testing many inputs.
 """
@@ -79,6 +80,7 @@ INHIBITING_STEPS = (2, 3, 4, 5, 6)
 """Mamdani rule R_k is inhibited by the directions k + s·45° for these s: 90°, 135°, 180°, 225°, 270°."""
 
 _SMALL_FLAT, _SMALL_ZERO = BREAKPOINTS["small"][2], BREAKPOINTS["small"][3]
+_INHIBITORS = tuple(tuple((k + s) % 8 for s in INHIBITING_STEPS) for k in range(8))
 _COS = tuple(math.cos(h) for h in HEADINGS)
 _SIN = tuple(math.sin(h) for h in HEADINGS)
 
@@ -108,28 +110,62 @@ def normalise(u) -> list[float]:
     return [(v - lo) * scale for v in u]
 
 
-def _small(x: float) -> float:
-    # trapmf(0, 0, 30, 120) on x ∈ [0, 300]
-    if x <= _SMALL_FLAT:
-        return 1.0
-    if x >= _SMALL_ZERO:
-        return 0.0
-    return (_SMALL_ZERO - x) / (_SMALL_ZERO - _SMALL_FLAT)
+def small_memberships(u) -> list[float]:
+    """μ_small of each normalised input, x_k = 300 (u_k − min)/(max − min) (all equal → 0 → 1)."""
+    lo = min(u)
+    span = max(u) - lo
+    if not span > 0:
+        return [1.0] * len(u)
+    # trapmf(0, 0, 30, 120) at x_k, with the breakpoints scaled back to raw units instead of scaling
+    # eight inputs: 1 up to `flat` above the minimum, 0 from `zero` on, linear in between.
+    flat, zero = span * (_SMALL_FLAT / CLIP), span * (_SMALL_ZERO / CLIP)
+    width = zero - flat
+    return [1.0 if d <= flat else 0.0 if d >= zero else (zero - d) / width for d in [v - lo for v in u]]
 
 
 def mamdani_activations(u) -> list[float]:
-    """Aggregated activation of each heading term h_0..h_7 for inputs u (raw, not normalised)."""
-    small = [_small(x) for x in normalise(u)]
-    return [min(small[k], *(1.0 - small[(k + s) % 8] for s in INHIBITING_STEPS)) for k in range(8)]
+    """Aggregated activation of each heading term h_0..h_7 for inputs u (raw, not normalised):
+    R_k = min(μ_small(x_k), 1 − μ_small(x_j) for the five j at 90° or more from k)."""
+    small = small_memberships(u)
+    not_small = [1.0 - s for s in small]
+    return [min(small[k], not_small[a], not_small[b], not_small[c], not_small[d], not_small[e])
+            for k, (a, b, c, d, e) in enumerate(_INHIBITORS)]
 
 
 def circular_defuzz(activations) -> float | None:
     """atan2 of the activation-weighted unit vectors of the heading terms, in [0, 2π); None if no
     term fired or the resultant vanishes."""
-    cx = sum(a * c for a, c in zip(activations, _COS, strict=True))
-    cy = sum(a * s for a, s in zip(activations, _SIN, strict=True))
-    if max(activations) <= 0 or math.hypot(cx, cy) < 1e-12:
+    if max(activations) <= 0:
         return None
+    cx = sum([a * c for a, c in zip(activations, _COS, strict=True)])
+    cy = sum([a * s for a, s in zip(activations, _SIN, strict=True)])
+    if math.hypot(cx, cy) < 1e-12:
+        return None
+    return math.atan2(cy, cx) % (2 * math.pi)
+
+
+def _mamdani_heading(u: list[float]) -> float | None:
+    """The Mamdani heading in as few operations as possible (None: no rule fired).
+
+    Only h_{m−1}, h_m, h_{m+1} can fire, m an argmin: the minimum has μ_small = 1, so it inhibits every
+    term 90° or more away from it. The other five activations are exactly 0 and are not computed.
+    """
+    lo = min(u)
+    span = max(u) - lo
+    if not span > 0:
+        return None                                 # all equal: every rule is inhibited
+    m = u.index(lo)
+    flat, zero = span * (_SMALL_FLAT / CLIP), span * (_SMALL_ZERO / CLIP)
+    width = zero - flat
+    small = [1.0 if d <= flat else 0.0 if d >= zero else (zero - d) / width for d in [v - lo for v in u]]
+    cx = cy = 0.0
+    for k in ((m - 1) % 8, m, (m + 1) % 8):
+        a, b, c, d, e = _INHIBITORS[k]
+        act = min(small[k], 1.0 - small[a], 1.0 - small[b], 1.0 - small[c], 1.0 - small[d], 1.0 - small[e])
+        cx += act * _COS[k]
+        cy += act * _SIN[k]
+    if cx == 0.0 and cy == 0.0:
+        return None                                 # the three fired terms span ≤ 90°: no cancellation
     return math.atan2(cy, cx) % (2 * math.pi)
 
 
@@ -142,9 +178,10 @@ class HeadingInference:
         self.rules = rules
 
     def infer(self, u) -> float:
+        u = u if isinstance(u, list) else list(u)
         if self.rules == "paper":
             return HEADINGS[paper_rule(u)]
-        heading = circular_defuzz(mamdani_activations(u))
+        heading = _mamdani_heading(u)
         return HEADINGS[paper_rule(u)] if heading is None else heading
 
     __call__ = infer

@@ -1,0 +1,257 @@
+"""`fcd`, `fcdapf` and `fcd-online`: fuzzy cell decomposition planners, with and without the modified
+potential field.
+
+Reference: "Quadrotor Path Planning Based On Modified Fuzzy Cell Decomposition Algorithm":
+FCD = §3.1–3.2 (map of Fig. 3, built once, and the fuzzy rule base of Fig. 6); FCDAPF = §3.3–3.4
+(weights of eqs. 7–10, re-created in the main loop as in Fig. 8 "modified cell decomposition").
+
+Each tick: find the cell that holds the quad, evaluate its eight neighbours on the weight map
+(`cells.CellMap`), infer a heading from them (`fuzzy.HeadingInference`), and turn it into a setpoint.
+
+- `fcd` freezes its map in `reset(obs)`, before take-off, from the obstacles it sees then: a moving
+  obstacle stays where it stood at t = 0 as far as FCD knows.
+- `fcdapf` re-creates its map from every observation, with separate static (k_rs) and moving (k_rd)
+  repulsion and an attraction gain k_a (defaults in `cells.FCDAPF_GAINS`, with their reasons).
+- `fcd-online` is the ablation between the two: FCD's weights, re-created every tick. FCD → fcd-online
+  isolates the online update, fcd-online → FCDAPF the gains.
+
+Following the grid (`follow`):
+- "grid" (default for the paper rules): the paper's "moves in each grid" with a controller that does
+  not creep. From the current cell, the rule's choice is rolled forward along the map (`ahead` cells,
+  default 3, stopping where the map stops descending or at the goal cell) and the quad flies at cruise
+  speed toward the centre of the last cell of that roll-out, re-deciding every tick from the cell it is
+  in. The first cell of the roll-out is exactly the paper's next cell; looking a few cells further only
+  smooths the 45° steps. A position setpoint one cell (0.1 m) away would make a position controller
+  creep at gain × 0.1 m/s.
+- "next": the paper literally. A position setpoint at the centre of the chosen neighbour, held until
+  the quad is within `capture` (default K/2) of it; then decide again from the quad's new cell.
+- "continuous" (default for the Mamdani rules): fly the inferred heading at cruise speed
+  (`Setpoint.heading`), re-decided every tick from the current cell.
+Once the goal's cell is the current cell or one of its neighbours, the setpoint is the goal itself
+(the goal cell has the minimum value R_G ≈ 0; flying at it avoids circling it at coarse K).
+
+No escape heuristic: a strict local minimum (the current cell's value below all eight neighbours) or an
+oscillation (the last `window` cell changes visited at most `max_cells` distinct cells) raises
+`PlannerStuck`. At a local minimum the quad holds its cell (the paper's rule would step uphill to the
+best neighbour and come back); a minimum of a map that cannot change (FCD, or no moving obstacle in
+view) ends the episode at once, one made by a moving obstacle after `patience` s without progress.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from quadplan.planners import register
+from quadplan.planners.base import Observation, Planner, PlannerStuck, Setpoint
+from quadplan.planners.cells import DISTANCE_MODES, FCDAPF_GAINS, NEIGHBOUR_OFFSETS, CellGrid, CellMap, Gains
+from quadplan.planners.fuzzy import RULE_MODES, HeadingInference
+
+FOLLOW_MODES = ("grid", "next", "continuous")
+
+
+class FuzzyCellPlanner(Planner):
+    """Shared loop of the three planners; subclasses say how the map is made (`_make_map`)."""
+
+    online: bool = True     # re-create the map every tick (False: frozen in reset)
+
+    def __init__(self, speed: float = 1.0, cell: float = 0.1, rules: str = "paper",
+                 distance: str = "surface", follow: str | None = None, ahead: int = 3,
+                 capture: float | None = None, patience: float = 1.0, window: int = 24,
+                 max_cells: int = 4):
+        super().__init__(speed)
+        if not cell > 0:
+            raise ValueError("cell must be > 0 m")
+        if rules not in RULE_MODES:
+            raise ValueError(f"rules must be one of {RULE_MODES}, got {rules!r}")
+        if distance not in DISTANCE_MODES:
+            raise ValueError(f"distance must be one of {DISTANCE_MODES}, got {distance!r}")
+        follow = follow or ("grid" if rules == "paper" else "continuous")
+        if follow not in FOLLOW_MODES:
+            raise ValueError(f"follow must be one of {FOLLOW_MODES}, got {follow!r}")
+        if ahead < 1 or window < 2 or max_cells < 1 or patience < 0:
+            raise ValueError("need ahead >= 1, window >= 2, max_cells >= 1, patience >= 0")
+        self.cell = float(cell)
+        self.rules = rules
+        self.distance = distance
+        self.follow = follow
+        self.ahead = int(ahead)
+        self.capture = 0.5 * self.cell if capture is None else float(capture)
+        self.patience = float(patience)
+        self.window = int(window)
+        self.max_cells = int(max_cells)
+        self.inference = HeadingInference(rules)
+        self._clear()
+
+    # -- the map -----------------------------------------------------------------------------------
+
+    def _make_map(self, grid: CellGrid, obs: Observation) -> CellMap:
+        raise NotImplementedError
+
+    def weight_map(self) -> np.ndarray | None:
+        """The full current map, shape (nx, ny), index [i, j] = [x index, y index] (None before the
+        first observation). Computed on request, for figures and recordings."""
+        return None if self._map is None else self._map.array()
+
+    # -- life cycle --------------------------------------------------------------------------------
+
+    def _clear(self) -> None:
+        self._grid: CellGrid | None = None
+        self._map: CellMap | None = None
+        self._target_cell: tuple[int, int] | None = None     # "next" mode: the neighbour being flown to
+        self._history: deque[tuple[int, int]] = deque(maxlen=self.window)
+        self._stall: tuple[float, float] | None = None       # (since, value) of the current local minimum
+        self._debug: dict = {}
+
+    def reset(self, obs: Observation) -> None:
+        self._clear()
+        self._grid = CellGrid(tuple(obs.arena), self.cell)
+        self._map = self._make_map(self._grid, obs)
+
+    def plan(self, obs: Observation) -> Setpoint:
+        if self._grid is None:
+            self.reset(obs)
+        grid = self._grid
+        if self.online:
+            self._map = self._make_map(grid, obs)
+        cmap = self._map
+        xy = np.asarray(obs.xy, dtype=float)
+        here = grid.cell_of(xy)
+        goal_cell = grid.cell_of(obs.goal)
+        self._note_cell(here)
+
+        # Values of the cells a decision (and the roll-out) can reach, in one vectorised call.
+        radius = self.ahead + 1 if self.follow == "grid" else 1
+        patch = _Patch(cmap, here, radius)
+        u = patch.neighbours(here)
+        heading = self.inference(u)
+        self._debug = {"cell": here, "neighbours": u, "value": patch[here], "heading": heading,
+                       "follow": self.follow}
+
+        if max(abs(here[0] - goal_cell[0]), abs(here[1] - goal_cell[1])) <= 1:
+            return self._aim(tuple(map(float, obs.goal)), position=True)
+
+        if patch[here] < min(u):
+            return self._at_local_minimum(obs, here, patch[here], min(u), frozen=not (
+                self.online and obs.moving_obstacles))
+        self._stall = None
+
+        if self.follow == "continuous":
+            target = tuple(xy + self.speed * np.array([math.cos(heading), math.sin(heading)]))
+            self._debug["target"] = target
+            return Setpoint.heading(heading, self.speed)
+        if self.follow == "next":
+            if self._target_cell is None or math.dist(xy, grid.centre(self._target_cell)) <= self.capture:
+                self._target_cell = _step(here, self.inference.direction(u))
+            return self._aim(grid.centre(self._target_cell), position=True)
+        # "grid": roll the decision forward while the map keeps descending.
+        path = [_step(here, self.inference.direction(u))]
+        while len(path) < self.ahead and path[-1] != goal_cell:
+            nxt = _step(path[-1], self.inference.direction(patch.neighbours(path[-1])))
+            if not patch[nxt] < patch[path[-1]]:
+                break
+            path.append(nxt)
+        self._debug["rollout"] = path
+        target = tuple(map(float, obs.goal)) if path[-1] == goal_cell else grid.centre(path[-1])
+        return self._aim(target, position=False, xy=xy)
+
+    def debug(self) -> dict:
+        return dict(self._debug)
+
+    # -- helpers -----------------------------------------------------------------------------------
+
+    def _aim(self, target, position: bool, xy=None) -> Setpoint:
+        self._debug["target"] = target
+        if position:
+            return Setpoint(position=target)
+        d = np.asarray(target) - xy
+        return Setpoint.heading(math.atan2(d[1], d[0]), self.speed)
+
+    def _note_cell(self, here: tuple[int, int]) -> None:
+        """Oscillation check on the sequence of cells entered."""
+        if self._history and self._history[-1] == here:
+            return
+        self._history.append(here)
+        distinct = set(self._history)
+        if len(self._history) == self.window and len(distinct) <= self.max_cells:
+            raise PlannerStuck(f"{self.name}: oscillating: the last {self.window} cell changes visited only "
+                               f"{len(distinct)} cells {sorted(distinct)}")
+
+    def _at_local_minimum(self, obs: Observation, here, value: float, best_neighbour: float,
+                          frozen: bool) -> Setpoint:
+        x, y = self._grid.centre(here)
+        message = (f"{self.name}: local minimum at cell {here} ({x:.2f}, {y:.2f}) m: its value {value:.4g} "
+                   f"is below all eight neighbours (lowest {best_neighbour:.4g})")
+        if frozen:
+            raise PlannerStuck(message)
+        if self._stall is None or value < self._stall[1]:
+            self._stall = (obs.time, value)      # a new, lower minimum counts as progress
+        self._debug["stuck_since"] = self._stall[0]
+        if obs.time - self._stall[0] >= self.patience:
+            raise PlannerStuck(f"{message}, for {obs.time - self._stall[0]:.2f} s with moving obstacles")
+        return self._aim((x, y), position=True)
+
+
+class _Patch:
+    """Map values of the (2r+1)² cells around a centre cell, evaluated in one call."""
+
+    def __init__(self, cmap: CellMap, centre: tuple[int, int], radius: int):
+        steps = np.arange(-radius, radius + 1)
+        cells = np.stack(np.meshgrid(centre[0] + steps, centre[1] + steps, indexing="ij"), axis=-1)
+        self.values = cmap.values(cells)
+        self.origin = (centre[0] - radius, centre[1] - radius)
+
+    def __getitem__(self, cell) -> float:
+        return float(self.values[cell[0] - self.origin[0], cell[1] - self.origin[1]])
+
+    def neighbours(self, cell) -> list[float]:
+        return [self[(cell[0] + di, cell[1] + dj)] for di, dj in NEIGHBOUR_OFFSETS]
+
+
+def _step(cell, direction: int) -> tuple[int, int]:
+    di, dj = NEIGHBOUR_OFFSETS[direction]
+    return (cell[0] + di, cell[1] + dj)
+
+
+@register
+class FCD(FuzzyCellPlanner):
+    name = "fcd"
+    description = "fuzzy cell decomposition (paper §3.1–3.2): map A = R_G + Σ 1/R_O frozen before take-off"
+    online = False
+
+    def _make_map(self, grid: CellGrid, obs: Observation) -> CellMap:
+        return CellMap.fcd(grid, obs.goal, obs.obstacles, distance=self.distance, quad_radius=obs.quad_radius)
+
+
+@register
+class FCDOnline(FuzzyCellPlanner):
+    name = "fcd-online"
+    description = "ablation: FCD's weights re-created every tick from the observed obstacles"
+
+    def _make_map(self, grid: CellGrid, obs: Observation) -> CellMap:
+        return CellMap.fcd(grid, obs.goal, obs.obstacles, distance=self.distance, quad_radius=obs.quad_radius)
+
+
+@register
+class FCDAPF(FuzzyCellPlanner):
+    name = "fcdapf"
+    description = ("fuzzy cell decomposition with the modified potential field (paper §3.3–3.4): "
+                   "F = k_a R_G + Σ k_rs/R_s + Σ k_rd/R_d re-created every tick")
+
+    def __init__(self, speed: float = 1.0, cell: float = 0.1, rules: str = "paper",
+                 distance: str = "surface", follow: str | None = None, k_a: float | None = None,
+                 k_rs: float | None = None, k_rd: float | None = None, lookahead: float = 0.0, **kwargs):
+        super().__init__(speed=speed, cell=cell, rules=rules, distance=distance, follow=follow, **kwargs)
+        # Unset gains take the defaults of the distance mode (cells.FCDAPF_GAINS, with the reasons).
+        default = FCDAPF_GAINS[distance]
+        self.gains = Gains(default.k_a if k_a is None else k_a, default.k_rs if k_rs is None else k_rs,
+                           default.k_rd if k_rd is None else k_rd)
+        if lookahead < 0:
+            raise ValueError("lookahead must be >= 0 s")
+        self.lookahead = float(lookahead)
+
+    def _make_map(self, grid: CellGrid, obs: Observation) -> CellMap:
+        return CellMap.fcdapf(grid, obs.goal, obs.static_obstacles, obs.moving_obstacles, self.gains,
+                              distance=self.distance, quad_radius=obs.quad_radius, lookahead=self.lookahead)

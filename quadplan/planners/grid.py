@@ -28,10 +28,10 @@ handed to the follower still begins at the robot and ends at the goal itself.
 The shell
 ---------
 `GridPlanner` rebuilds the grid at every tick (static layer cached, moving footprints re-marked and
-swept over `sweep_horizon` = 1.0 s by default),
-replans every `replan_period` seconds of sim time (default 0.5 s) or at once when the remaining path
-lost line of sight on the new grid, and turns the path into heading setpoints with the shared
-`PathFollower`. With no path to the goal it brakes (zero velocity) and keeps trying at every tick; after
+swept over `sweep_horizon` = 1.0 s by default), replans every `replan_period` seconds of sim time
+(default 0.5 s) or at once when the remaining path lost line of sight on the new grid, and turns the
+path into heading setpoints with the shared `PathFollower` (look-ahead 0.6 m).
+With no path to the goal it brakes (zero velocity) and keeps trying at every tick; after
 `stuck_timeout` seconds (default 10 s) without a path it raises `PlannerStuck`.
 """
 

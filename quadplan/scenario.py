@@ -329,7 +329,9 @@ def load_scenario_file(path: str | Path, source: str | None = None) -> Scenario:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(where, "syntax", str(e)) from None  # tomllib says "(at line L, column C)"
+        # tomllib says "(at line L, column C)", or "(at end of document)": give that a line too.
+        end = f"(at end of document, line {text.count(chr(10)) + 1})"
+        raise ScenarioError(where, "syntax", str(e).replace("(at end of document)", end)) from None
     return parse_scenario(data, where, source)
 
 

@@ -1,0 +1,401 @@
+"""Seeded scenario generators: `FAMILY:SEED` (SPEC §2).
+
+A family draws a random world from a `numpy.random.Generator` seeded by `[crc32(family), seed]`, so the
+same family and seed give the same scenario on every run and machine with this numpy (never Python's
+salted `hash`). Every world is feasible by construction, for the nominal quad of radius QUAD_RADIUS:
+- start and goal stay at least CLEARANCE = QUAD_RADIUS + 0.3 m from every obstacle surface during the
+  whole episode (for a moving obstacle: from every point of its path, a bound for any horizon);
+- a static path from start to goal exists: a 4-connected search on a 0.1 m grid whose cells are free
+  when their centre is more than QUAD_RADIUS + half a cell from every static footprint, which makes
+  each grid path a truly collision-free polyline (the distance function is 1-Lipschitz).
+A draw that fails is thrown away and the next draw of the same Generator is tried.
+
+Common to all families: a 10 x 10 m arena, 60 s, altitude 1 m, goal tolerance 0.3 m; the start and
+goal lie on opposite sides of the field centre (±0.5 m) along a random direction, 6.8-8.0 m apart
+(clipped 0.7 m inside the arena), and the start heading points at the goal. Values are rounded to
+millimetres (and yaws to 0.01°) so that a saved TOML file reads back to the same scenario.
+
+`crossing` times its movers against the nominal ego: it takes off for TAKEOFF_TIME = 3 s, then flies
+the start-goal line at CRUISE_SPEED = 1 m/s; a mover that crosses the line at distance s from the
+start is there at t = 3 + s / 1.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import MappingProxyType
+
+import numpy as np
+from scipy import ndimage
+
+from quadplan.airframe import QUAD_RADIUS
+from quadplan.geometry import bounding_radius
+from quadplan.motion import min_center_distance
+from quadplan.scenario import Motion, Obstacle, Scenario
+
+ARENA = (10.0, 10.0)
+TIME_LIMIT = 60.0
+CLEARANCE = QUAD_RADIUS + 0.3   # m: start/goal to any obstacle surface, whole episode
+GRID_CELL = 0.1                 # m: feasibility grid
+TAKEOFF_TIME = 3.0              # s: nominal take-off and climb before the ego cruises
+CRUISE_SPEED = 1.0              # m/s: nominal ego speed along the start-goal line
+MAX_DRAWS = 500                 # draws before giving up (none of the families comes close)
+
+
+@dataclass(frozen=True)
+class Family:
+    """A generator and its documented difficulty parameters."""
+
+    name: str
+    summary: str
+    params: MappingProxyType
+    # (rng, start, goal, params) -> obstacles, or None to reject the draw
+    build: Callable[[np.random.Generator, np.ndarray, np.ndarray, MappingProxyType], list[Obstacle] | None]
+
+    def describe(self) -> str:
+        def fmt(v):
+            if isinstance(v, tuple):
+                return "-".join(f"{x:g}" for x in v)
+            return f"{v:g}" if isinstance(v, float) else str(v)
+
+        return f"{self.summary} ({', '.join(f'{k} {fmt(v)}' for k, v in self.params.items())})"
+
+
+# ------------------------------------------------------------------------------------------- helpers
+
+def _r(x: float) -> float:
+    return round(float(x), 3)
+
+
+def _yaw(rng: np.random.Generator) -> float:
+    return math.radians(round(float(rng.uniform(0.0, 180.0)), 2))
+
+
+def _snap_yaw(rad: float) -> float:
+    return math.radians(round(math.degrees(rad), 2))
+
+
+def _endpoints(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    phi = rng.uniform(0.0, 2 * math.pi)
+    half = rng.uniform(3.4, 4.0)
+    centre = np.array(ARENA) / 2 + rng.uniform(-0.5, 0.5, 2)
+    u = np.array([math.cos(phi), math.sin(phi)])
+    lo, hi = 0.7, np.array(ARENA) - 0.7
+    start = np.round(np.clip(centre - half * u, lo, hi), 3)
+    goal = np.round(np.clip(centre + half * u, lo, hi), 3)
+    return start, goal
+
+
+def _along(start, goal, s: float, lateral: float) -> np.ndarray:
+    """The point s of the way from start to goal, moved `lateral` metres to the left of the line."""
+    d = goal - start
+    u = d / np.hypot(*d)
+    return start + s * d + lateral * np.array([-u[1], u[0]])
+
+
+def _pillar_or_box(rng, name, centre, box_share, radius, side) -> Obstacle:
+    pos = (_r(centre[0]), _r(centre[1]))
+    if rng.random() < box_share:
+        size = (_r(rng.uniform(*side)), _r(rng.uniform(*side)))
+        return Obstacle(name, "box", pos, size=size, yaw=_yaw(rng))
+    return Obstacle(name, "cylinder", pos, radius=_r(rng.uniform(*radius)))
+
+
+def _clear_of(o: Obstacle, points, margin: float = CLEARANCE) -> bool:
+    """Is every point at least `margin` from the obstacle's surface at all times?"""
+    if o.motion is None:
+        return bool(np.all(o.distance(np.asarray(points)) >= margin))
+    reach = bounding_radius(o.shape, o.radius, o.half_size)
+    return all(min_center_distance(o.motion, o.position, p) - reach >= margin for p in points)
+
+
+def _grid_centres(arena):
+    nx, ny = math.ceil(arena[0] / GRID_CELL), math.ceil(arena[1] / GRID_CELL)
+    return (np.arange(nx) + 0.5) * GRID_CELL, (np.arange(ny) + 0.5) * GRID_CELL
+
+
+def static_path_exists(obstacles, start, goal, arena=ARENA, inflate: float = QUAD_RADIUS) -> bool:
+    """Grid check that start and goal are connected around the static footprints inflated by `inflate`.
+
+    Conservative: a cell is free when its centre is more than inflate + GRID_CELL / 2 from every
+    footprint, so the segment between two 4-neighbours is clear. Start and goal must themselves have a
+    clearance of at least inflate + GRID_CELL (true for every generated world)."""
+    xs, ys = _grid_centres(arena)
+    blocked = np.zeros((len(xs), len(ys)), dtype=bool)
+    need = inflate + GRID_CELL / 2
+    for o in obstacles:
+        if o.moving:
+            continue
+        reach = bounding_radius(o.shape, o.radius, o.half_size) + need
+        i0, i1 = np.searchsorted(xs, [o.position[0] - reach, o.position[0] + reach])
+        j0, j1 = np.searchsorted(ys, [o.position[1] - reach, o.position[1] + reach])
+        if i0 >= i1 or j0 >= j1:
+            continue
+        gx, gy = np.meshgrid(xs[i0:i1], ys[j0:j1], indexing="ij")
+        blocked[i0:i1, j0:j1] |= o.distance(np.stack([gx, gy], axis=-1)) <= need
+    labels, _ = ndimage.label(~blocked)
+
+    def cell(p):
+        return (min(int(p[0] / GRID_CELL), len(xs) - 1), min(int(p[1] / GRID_CELL), len(ys) - 1))
+
+    a, b = labels[cell(start)], labels[cell(goal)]
+    return bool(a != 0 and a == b)
+
+
+def _place(rng, draw: Callable[[], Obstacle], keep_clear, tries: int = 30) -> Obstacle | None:
+    """Draw an obstacle until it keeps clear of `keep_clear`; None after `tries` draws."""
+    for _ in range(tries):
+        o = draw()
+        if _clear_of(o, keep_clear):
+            return o
+    return None
+
+
+# ------------------------------------------------------------------------------------------ families
+
+def _scatter(rng, start, goal, p, count_key="count"):
+    """Pillars and boxes: a share on the start-goal line, the rest anywhere in the field."""
+    n = int(rng.integers(p[count_key][0], p[count_key][1] + 1))
+    on_line = round(n * p["on_line_share"])
+    obstacles = []
+    for k in range(n):
+        def draw(k=k):
+            if k < on_line:
+                centre = _along(start, goal, rng.uniform(0.25, 0.75), rng.uniform(-0.5, 0.5))
+            else:
+                centre = rng.uniform(0.5, np.array(ARENA) - 0.5)
+            return _pillar_or_box(rng, f"obstacle-{k}", centre, p["box_share"], p["radius"], p["box_side"])
+
+        o = _place(rng, draw, (start, goal))
+        if o is not None:
+            obstacles.append(o)
+    return obstacles
+
+
+def _build_sparse(rng, start, goal, p):
+    return _scatter(rng, start, goal, p)
+
+
+def _build_dense(rng, start, goal, p):
+    return _scatter(rng, start, goal, p)
+
+
+def _build_crossing(rng, start, goal, p):
+    line = goal - start
+    length = float(np.hypot(*line))
+    heading = math.atan2(line[1], line[0])
+    n = int(rng.integers(p["movers"][0], p["movers"][1] + 1))
+    # Crossing points spread along the line so that encounters come one after another.
+    fractions = np.sort(rng.uniform(*p["cross_at"], n))
+    obstacles: list[Obstacle] = []
+    for k, f in enumerate(fractions):
+        cross = start + f * line
+        angle = heading + math.radians(rng.uniform(*p["cross_angle"])) * rng.choice([-1.0, 1.0])
+        u = np.array([math.cos(angle), math.sin(angle)])
+        speed = _r(rng.uniform(*p["speed"]))
+        t_cross = TAKEOFF_TIME + f * length / CRUISE_SPEED
+        # Enter from the arena edge behind the crossing point (or later, if that is too far to make it
+        # in time) and fly on to the edge ahead.
+        lead = min(_ray_to_edge(cross, -u), speed * t_cross)
+        origin = np.round(cross - lead * u, 3)
+        end = np.round(cross + _ray_to_edge(cross, u) * u, 3)
+        start_time = _r(max(t_cross - lead / speed, 0.0))
+        mode = str(rng.choice(["once", "pingpong"]))
+        motion = Motion("waypoints", speed, points=((float(end[0]), float(end[1])),), mode=mode,
+                        start_time=start_time)
+        o = Obstacle(f"mover-{k}", "cylinder", (float(origin[0]), float(origin[1])),
+                     radius=_r(rng.uniform(*p["mover_radius"])), motion=motion)
+        if _clear_of(o, (start, goal)):
+            obstacles.append(o)
+    if not obstacles:
+        return None  # a crossing world without a crossing: draw again
+    movers = list(obstacles)
+    for k in range(int(rng.integers(p["pillars"][0], p["pillars"][1] + 1))):
+        def draw(k=k):
+            centre = rng.uniform(0.5, np.array(ARENA) - 0.5)
+            return Obstacle(f"pillar-{k}", "cylinder", (_r(centre[0]), _r(centre[1])),
+                            radius=_r(rng.uniform(*p["radius"])))
+
+        # Off the line (the movers' timing assumes the ego flies it) and off the movers' paths.
+        o = _place(rng, draw, (start, goal))
+        if o is None or _line_clearance(o, start, goal) < CLEARANCE:
+            continue
+        if all(_clear_of(m, [np.asarray(o.position)], o.radius + 0.1) for m in movers):
+            obstacles.append(o)
+    return obstacles
+
+
+def _ray_to_edge(p, u, inset: float = 0.3) -> float:
+    """Distance from p along unit u to the arena boundary moved `inset` inwards."""
+    lo, hi = inset, np.array(ARENA) - inset
+    with np.errstate(divide="ignore"):
+        t = np.where(u > 0, (hi - p) / u, np.where(u < 0, (lo - p) / u, np.inf))
+    return max(float(np.min(t)), 0.0)
+
+
+def _line_clearance(o: Obstacle, start, goal) -> float:
+    d = goal - start
+    s = np.clip(np.dot(np.asarray(o.position) - start, d) / np.dot(d, d), 0.0, 1.0)
+    return float(o.distance(start + s * d))
+
+
+def _build_trap(rng, start, goal, p):
+    line = goal - start
+    length = float(np.hypot(*line))
+    heading = math.atan2(line[1], line[0])
+    obstacles: list[Obstacle] = []
+    n = int(rng.integers(p["traps"][0], p["traps"][1] + 1))
+    for k, f in enumerate(np.sort(rng.uniform(*p["back_at"], n))):
+        kind = "U" if rng.random() < p["u_share"] else "L"
+        width, depth = rng.uniform(*p["width"]), rng.uniform(*p["depth"])
+        thick = rng.uniform(*p["thickness"])
+        yaw = heading + math.radians(rng.uniform(-p["twist"], p["twist"]))
+        lateral = rng.uniform(-p["offset"], p["offset"]) if k == 0 else rng.uniform(-1.5, 1.5)
+        back = _along(start, goal, f, lateral)
+        u = np.array([math.cos(yaw), math.sin(yaw)])   # towards the goal: the U opens against it
+        v = np.array([-u[1], u[0]])
+        pieces = [("back", back, (thick, width + thick))]
+        sides = (1.0, -1.0) if kind == "U" else (float(rng.choice([1.0, -1.0])),)
+        for side in sides:
+            centre = back - (depth / 2) * u + side * (width / 2) * v
+            pieces.append(("left" if side > 0 else "right", centre, (depth, thick)))
+        trap = [Obstacle(f"trap-{k}-{part}", "box", (_r(c[0]), _r(c[1])), size=(_r(s[0]), _r(s[1])),
+                         yaw=_snap_yaw(yaw)) for part, c, s in pieces]
+        if all(_clear_of(o, (start, goal)) for o in trap) and f * length > depth + CLEARANCE:
+            obstacles.extend(trap)
+    if not obstacles:
+        return None  # no trap fitted: draw again
+    for k in range(int(rng.integers(p["pillars"][0], p["pillars"][1] + 1))):
+        def draw(k=k):
+            centre = rng.uniform(0.5, np.array(ARENA) - 0.5)
+            return Obstacle(f"pillar-{k}", "cylinder", (_r(centre[0]), _r(centre[1])),
+                            radius=_r(rng.uniform(*p["radius"])))
+
+        o = _place(rng, draw, (start, goal))
+        if o is not None:
+            obstacles.append(o)
+    return obstacles
+
+
+def _build_corridor(rng, start, goal, p):
+    # Walls across the field perpendicular to x; start and goal were set west and east by _endpoints_we.
+    n = int(rng.integers(p["walls"][0], p["walls"][1] + 1))
+    xs = np.linspace(2.6, 7.4, n) + rng.uniform(-0.3, 0.3, n)
+    obstacles = []
+    previous_gap = None
+    for k, x in enumerate(xs):
+        thick = rng.uniform(*p["thickness"])
+        gap = rng.uniform(*p["gap"])
+        # Successive gaps at least 2 m apart across the field force a zig-zag.
+        for _ in range(20):
+            y = rng.uniform(1.2, ARENA[1] - 1.2)
+            if previous_gap is None or abs(y - previous_gap) >= 2.0:
+                break
+        previous_gap = y
+        for part, lo, hi in (("south", 0.0, y - gap / 2), ("north", y + gap / 2, ARENA[1])):
+            if hi - lo > 0.05:
+                obstacles.append(Obstacle(f"wall-{k}-{part}", "box", (_r(x), _r((lo + hi) / 2)),
+                                          size=(_r(thick), _r(hi - lo))))
+    return [o for o in obstacles if _clear_of(o, (start, goal))]
+
+
+def _build_swarm(rng, start, goal, p):
+    obstacles: list[Obstacle] = []
+    n = int(rng.integers(p["movers"][0], p["movers"][1] + 1))
+    for k in range(n):
+        def draw(k=k):
+            radius = _r(rng.uniform(*p["mover_radius"]))
+            speed = _r(rng.uniform(*p["speed"]))
+            pos = np.round(rng.uniform(0.8, np.array(ARENA) - 0.8), 3)
+            if rng.random() < p["circle_share"]:
+                orbit = rng.uniform(*p["orbit"])
+                angle = rng.uniform(0, 2 * math.pi)
+                centre = np.round(pos - orbit * np.array([math.cos(angle), math.sin(angle)]), 3)
+                motion = Motion("circle", speed * float(rng.choice([-1.0, 1.0])),
+                                center=(float(centre[0]), float(centre[1])))
+            else:
+                count = int(rng.integers(1, 3))
+                pts = np.round(rng.uniform(0.8, np.array(ARENA) - 0.8, (count, 2)), 3)
+                motion = Motion("waypoints", speed, points=tuple((float(x), float(y)) for x, y in pts),
+                                mode=str(rng.choice(["loop", "pingpong"])))
+            return Obstacle(f"mover-{k}", "cylinder", (float(pos[0]), float(pos[1])), radius=radius,
+                            motion=motion)
+
+        o = _place(rng, draw, (start, goal))
+        if o is not None:
+            obstacles.append(o)
+    for k in range(int(rng.integers(p["pillars"][0], p["pillars"][1] + 1))):
+        def draw(k=k):
+            centre = rng.uniform(0.5, np.array(ARENA) - 0.5)
+            return Obstacle(f"pillar-{k}", "cylinder", (_r(centre[0]), _r(centre[1])),
+                            radius=_r(rng.uniform(*p["radius"])))
+
+        o = _place(rng, draw, (start, goal))
+        if o is not None:
+            obstacles.append(o)
+    return obstacles
+
+
+def _endpoints_we(rng) -> tuple[np.ndarray, np.ndarray]:
+    """West-to-east start and goal for `corridor` (its walls run north-south)."""
+    start = np.round([rng.uniform(0.6, 1.2), rng.uniform(1.0, ARENA[1] - 1.0)], 3)
+    goal = np.round([rng.uniform(ARENA[0] - 1.2, ARENA[0] - 0.6), rng.uniform(1.0, ARENA[1] - 1.0)], 3)
+    return start, goal
+
+
+def _family(name, summary, build, **params) -> Family:
+    return Family(name, summary, MappingProxyType(params), build)
+
+
+FAMILIES: dict[str, Family] = {f.name: f for f in (
+    _family("sparse", "a few pillars and boxes, half of them on the start-goal line", _build_sparse,
+            count=(3, 6), on_line_share=0.5, box_share=0.4, radius=(0.3, 0.7), box_side=(0.4, 1.6)),
+    _family("dense", "many pillars and boxes scattered over the field", _build_dense,
+            count=(14, 22), on_line_share=0.2, box_share=0.5, radius=(0.25, 0.55), box_side=(0.4, 1.2)),
+    _family("crossing", "quad-sized movers crossing the start-goal line just when the nominal ego "
+            "(3 s take-off, then 1 m/s along the line) gets there", _build_crossing,
+            movers=(2, 4), cross_at=(0.25, 0.8), cross_angle=(50.0, 130.0), speed=(0.6, 1.5),
+            mover_radius=(0.25, 0.35), pillars=(0, 2), radius=(0.3, 0.6)),
+    _family("trap", "U- and L-shaped box traps opening towards the start across the start-goal line",
+            _build_trap, traps=(1, 2), u_share=0.7, back_at=(0.4, 0.75), width=(1.6, 2.6),
+            depth=(1.0, 1.8), thickness=(0.2, 0.3), twist=10.0, offset=0.3, pillars=(0, 3),
+            radius=(0.25, 0.5)),
+    _family("corridor", "walls across the field, each with one gap, successive gaps >= 2 m apart",
+            _build_corridor, walls=(2, 3), gap=(1.0, 1.6), thickness=(0.2, 0.35)),
+    _family("swarm", "movers orbiting or shuttling all over the field, plus a few pillars", _build_swarm,
+            movers=(5, 8), speed=(0.4, 1.2), mover_radius=(0.2, 0.4), circle_share=0.5,
+            orbit=(0.8, 2.0), pillars=(0, 3), radius=(0.25, 0.5)),
+)}
+
+
+def family_rng(family: str, seed: int) -> np.random.Generator:
+    """The Generator for one family and seed: a stable function of both (crc32, not `hash`)."""
+    return np.random.default_rng([zlib.crc32(family.encode()), int(seed)])
+
+
+def generate(family: str, seed: int) -> Scenario:
+    """The scenario `FAMILY:SEED`: the first feasible draw of the family's Generator."""
+    if family not in FAMILIES:
+        raise KeyError(f"unknown family {family!r} (known: {', '.join(FAMILIES)})")
+    if isinstance(seed, bool) or int(seed) != seed or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    fam = FAMILIES[family]
+    rng = family_rng(family, seed)
+    for _ in range(MAX_DRAWS):
+        start, goal = _endpoints_we(rng) if family == "corridor" else _endpoints(rng)
+        obstacles = fam.build(rng, start, goal, fam.params)
+        if obstacles is None or not all(_clear_of(o, (start, goal)) for o in obstacles):
+            continue
+        if not static_path_exists(obstacles, start, goal):
+            continue
+        heading = math.atan2(goal[1] - start[1], goal[0] - start[0])
+        return Scenario(
+            name=f"{family}-{seed}", description=f"{family} seed {seed}: {fam.describe()}",
+            time_limit=TIME_LIMIT, altitude=1.0, arena=ARENA,
+            start=(float(start[0]), float(start[1])), start_heading=_snap_yaw(heading),
+            goal=(float(goal[0]), float(goal[1])), goal_tolerance=0.3, obstacles=tuple(obstacles),
+            source=f"{family}:{seed}")
+    raise RuntimeError(f"{family}:{seed}: no feasible draw in {MAX_DRAWS}")

@@ -20,7 +20,10 @@ Each tick:
    path handles the static map; this check keeps a dodge from running into it).
    Both minima over time are taken on samples at most 5 cm of relative travel apart and lowered by
    half that spacing: the footprint distance is 1-Lipschitz, so the test is conservative.
-4. The admissible candidate closest to the preferred velocity wins. With none admissible, the
+4. The admissible candidate with the least cost |v - v_pref| + `smoothing` |v - v_prev| wins: the
+   term in the previous command commits the quad to one side of an obstacle; without it the winner
+   flips between the two edges of a head-on obstacle's cone from tick to tick while the airframe,
+   which cannot change velocity instantly, flies into the middle. With none admissible, the
    least-penetrating candidate (largest worst clearance over both tests) is flown; hovering is among
    the candidates, so braking is chosen when it is the least bad.
 """
@@ -61,10 +64,10 @@ class VelocityObstacle(Planner):
     def __init__(self, speed: float = 1.0, horizon: float = 2.0, margin: float = 0.15,
                  n_headings: int = 32, n_speeds: int = 4, static_horizon: float = 0.5,
                  static_margin: float = 0.05, resolution: float = DEFAULT_RESOLUTION,
-                 lookahead: float = 0.6, replan_distance: float = 1.0):
+                 lookahead: float = 0.6, replan_distance: float = 1.0, smoothing: float = 0.5):
         super().__init__(speed)
         if not (horizon > 0 and margin >= 0 and n_headings >= 4 and n_speeds >= 1 and static_horizon >= 0
-                and static_margin >= 0 and replan_distance > 0):
+                and static_margin >= 0 and replan_distance > 0 and smoothing >= 0):
             raise ValueError("bad vo parameters")
         self.horizon = float(horizon)
         self.margin = float(margin)
@@ -72,6 +75,7 @@ class VelocityObstacle(Planner):
         self.static_margin = float(static_margin)
         self.resolution = float(resolution)
         self.replan_distance = float(replan_distance)
+        self.smoothing = float(smoothing)
         self.follower = PathFollower(lookahead=lookahead)
         angles = np.arange(n_headings) * (2 * math.pi / n_headings)
         fractions = np.arange(1, n_speeds + 1) / n_speeds
@@ -84,6 +88,7 @@ class VelocityObstacle(Planner):
         self._static: OccupancyGrid | None = None
         self.follower.set_path(None)
         self._debug: dict = {}
+        self._previous: np.ndarray | None = None
 
     def _plan_global(self, obs: Observation) -> None:
         if self._static is None:
@@ -119,11 +124,15 @@ class VelocityObstacle(Planner):
 
         admissible = clearance > 0
         if admissible.any():
-            miss = np.where(admissible, np.hypot(*(candidates - preferred).T), np.inf)
+            cost = np.hypot(*(candidates - preferred).T)
+            if self._previous is not None:
+                cost = cost + self.smoothing * np.hypot(*(candidates - self._previous).T)
+            miss = np.where(admissible, cost, np.inf)
             k = int(np.argmin(miss))
         else:
             k = int(np.argmax(clearance))   # least penetrating; hover is a candidate (brake)
         chosen = candidates[k]
+        self._previous = chosen.copy()
         self._debug = {"velocity": chosen.copy(), "preferred": preferred, "admissible": int(admissible.sum()),
                        "clearance": float(clearance[k]), "path": self.follower.path.copy()}
         return Setpoint(velocity=(float(chosen[0]), float(chosen[1])))

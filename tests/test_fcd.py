@@ -233,11 +233,37 @@ def test_u_trap_local_minimum_raises(cls, follow):
     assert planner.name in str(info.value)
 
 
-def test_u_trap_on_a_cell_boundary_oscillates_and_raises():
-    # Centred on a cell boundary, the minimum is shared by two rows: no strict minimum, the rule
-    # walks round a 2 × 2 block of tied cells, and the oscillation check ends it.
+def test_u_trap_on_a_cell_boundary_is_a_tied_minimum_and_raises():
+    # Centred on a cell boundary, the minimum is shared by two rows: no cell is strictly below all its
+    # neighbours, but no neighbour is lower either, and that is what counts.
+    planner = FCD()
+    with pytest.raises(PlannerStuck, match="local minimum"):
+        fly(planner, (1.0, 5.0), (9.0, 5.0), static(*u_trap(5.0)))
+    d = planner.debug()
+    assert d["value"] == min(d["neighbours"])
+    assert abs(d["cell"][1] - 49.5) == 0.5            # on one of the two rows either side of y = 5
+
+
+def feed(planner, points, dt=0.05, goal=(9.0, 9.0)):
+    """Call plan() along a given sequence of positions (the planner's setpoints are ignored)."""
+    planner.reset(observe(0.0, points[0], goal, []))
+    for k, xy in enumerate(points):
+        planner.plan(observe(k * dt, xy, goal, []))
+
+
+def test_oscillation_is_path_flown_inside_a_small_disc():
+    t = np.arange(0, 10, 0.05)
+    circling = np.c_[3 + 0.4 * np.cos(t / 0.4), 3 + 0.4 * np.sin(t / 0.4)]    # 1 m/s round a 0.4 m circle
+    with pytest.raises(PlannerStuck, match="oscillating: flew 4.0") as info:
+        feed(FCD(), circling)
+    assert "around (3.40, 3.00) m" in str(info.value)
+    feed(FCD(), circling[:75])                                                  # 3.75 m: not yet
+    creeping = np.c_[2 + 0.05 * t, 2 + 0.05 * t]                                # 5 cm/s straight on
+    feed(FCD(), creeping)
+    jitter = 4 + np.random.default_rng(0).normal(0, 0.005, (20 * len(t), 2))   # hovering for 100 s
+    feed(FCD(), jitter)
     with pytest.raises(PlannerStuck, match="oscillating"):
-        fly(FCD(), (1.0, 5.0), (9.0, 5.0), static(*u_trap(5.0)))
+        feed(FCD(churn=2.5), circling[:55])                                     # 2.7 m of circling
 
 
 def test_local_minimum_with_moving_obstacles_waits_patience():
@@ -317,7 +343,7 @@ def test_flat_tick_cost_does_not_scan_the_grid():
 
 def test_parameters_are_validated():
     for bad in (dict(rules="x"), dict(distance="edge"), dict(follow="astar"), dict(cell=0), dict(speed=0),
-                dict(ahead=0)):
+                dict(ahead=0), dict(confine=0), dict(churn=0.5)):
         with pytest.raises(ValueError):
             FCD(**bad)
     with pytest.raises(ValueError):

@@ -30,17 +30,23 @@ Following the grid (`follow`):
 Once the goal's cell is the current cell or one of its neighbours, the setpoint is the goal itself
 (the goal cell has the minimum value R_G ≈ 0; flying at it avoids circling it at coarse K).
 
-No escape heuristic: a strict local minimum (the current cell's value below all eight neighbours) or an
-oscillation (the last `window` cell changes visited at most `max_cells` distinct cells) raises
-`PlannerStuck`. At a local minimum the quad holds its cell (the paper's rule would step uphill to the
-best neighbour and come back); a minimum of a map that cannot change (FCD, or no moving obstacle in
-view) ends the episode at once, one made by a moving obstacle after `patience` s without progress.
+No escape heuristic. Two checks raise `PlannerStuck`:
+- local minimum: no neighbour is lower than the current cell (ties count: a minimum shared by two
+  cells, e.g. on the symmetry line of a U, is still a minimum). The quad holds its cell meanwhile (the
+  paper's rule would step uphill to the best neighbour and come back). A minimum of a map that cannot
+  change (FCD, or no moving obstacle in view) ends the episode at once; one that a moving obstacle may
+  take away ends it after `patience` s without a lower minimum.
+- oscillation: the quad has flown `churn` m (default 4 m) without leaving a disc of radius `confine`
+  (default 1 m) about the point where it entered it. Flight that makes progress never folds 4 m into
+  1 m. Measured in metres, not in cells, because a real quadrotor at cruise speed overshoots a
+  minimum and circles it through many cells (and skips cells between ticks on a fine grid); and in
+  path flown, not in time, so that creeping (the literal "next" mode) or hovering is not mistaken for
+  it.
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
 
 import numpy as np
 
@@ -50,6 +56,7 @@ from quadplan.planners.cells import DISTANCE_MODES, FCDAPF_GAINS, NEIGHBOUR_OFFS
 from quadplan.planners.fuzzy import RULE_MODES, HeadingInference
 
 FOLLOW_MODES = ("grid", "next", "continuous")
+_CHURN_STEP = 0.05   # m, resolution of the path flown that the oscillation check counts
 
 
 class FuzzyCellPlanner(Planner):
@@ -59,8 +66,8 @@ class FuzzyCellPlanner(Planner):
 
     def __init__(self, speed: float = 1.0, cell: float = 0.1, rules: str = "paper",
                  distance: str = "surface", follow: str | None = None, ahead: int = 3,
-                 capture: float | None = None, patience: float = 1.0, window: int = 24,
-                 max_cells: int = 4):
+                 capture: float | None = None, patience: float = 1.0, confine: float = 1.0,
+                 churn: float = 4.0):
         super().__init__(speed)
         if not cell > 0:
             raise ValueError("cell must be > 0 m")
@@ -71,8 +78,8 @@ class FuzzyCellPlanner(Planner):
         follow = follow or ("grid" if rules == "paper" else "continuous")
         if follow not in FOLLOW_MODES:
             raise ValueError(f"follow must be one of {FOLLOW_MODES}, got {follow!r}")
-        if ahead < 1 or window < 2 or max_cells < 1 or patience < 0:
-            raise ValueError("need ahead >= 1, window >= 2, max_cells >= 1, patience >= 0")
+        if ahead < 1 or patience < 0 or not confine > 0 or not churn > 2 * confine:
+            raise ValueError("need ahead >= 1, patience >= 0, confine > 0 and churn > 2 confine")
         self.cell = float(cell)
         self.rules = rules
         self.distance = distance
@@ -80,8 +87,8 @@ class FuzzyCellPlanner(Planner):
         self.ahead = int(ahead)
         self.capture = 0.5 * self.cell if capture is None else float(capture)
         self.patience = float(patience)
-        self.window = int(window)
-        self.max_cells = int(max_cells)
+        self.confine = float(confine)
+        self.churn = float(churn)
         self.inference = HeadingInference(rules)
         self._clear()
 
@@ -101,7 +108,9 @@ class FuzzyCellPlanner(Planner):
         self._grid: CellGrid | None = None
         self._map: CellMap | None = None
         self._target_cell: tuple[int, int] | None = None     # "next" mode: the neighbour being flown to
-        self._history: deque[tuple[int, int]] = deque(maxlen=self.window)
+        self._anchor: np.ndarray | None = None               # centre of the disc the quad is in
+        self._churned = 0.0                                   # m flown since it entered that disc
+        self._last_xy: np.ndarray | None = None
         self._stall: tuple[float, float] | None = None       # (since, value) of the current local minimum
         self._debug: dict = {}
 
@@ -120,7 +129,6 @@ class FuzzyCellPlanner(Planner):
         xy = np.asarray(obs.xy, dtype=float)
         here = grid.cell_of(xy)
         goal_cell = grid.cell_of(obs.goal)
-        self._note_cell(here)
 
         # Values of the cells a decision (and the roll-out) can reach, in one vectorised call.
         radius = self.ahead + 1 if self.follow == "grid" else 1
@@ -133,10 +141,11 @@ class FuzzyCellPlanner(Planner):
         if max(abs(here[0] - goal_cell[0]), abs(here[1] - goal_cell[1])) <= 1:
             return self._aim(tuple(map(float, obs.goal)), position=True)
 
-        if patch[here] < min(u):
+        if patch[here] <= min(u):
             return self._at_local_minimum(obs, here, patch[here], min(u), frozen=not (
                 self.online and obs.moving_obstacles))
         self._stall = None
+        self._check_oscillation(xy)
 
         if self.follow == "continuous":
             target = tuple(xy + self.speed * np.array([math.cos(heading), math.sin(heading)]))
@@ -169,23 +178,27 @@ class FuzzyCellPlanner(Planner):
         d = np.asarray(target) - xy
         return Setpoint.heading(math.atan2(d[1], d[0]), self.speed)
 
-    def _note_cell(self, here: tuple[int, int]) -> None:
-        """Oscillation check on the sequence of cells entered."""
-        if self._history and self._history[-1] == here:
-            return
-        self._history.append(here)
-        distinct = set(self._history)
-        if len(self._history) == self.window and len(distinct) <= self.max_cells:
-            raise PlannerStuck(f"{self.name}: oscillating: the last {self.window} cell changes visited only "
-                               f"{len(distinct)} cells {sorted(distinct)}")
+    def _check_oscillation(self, xy: np.ndarray) -> None:
+        """Has the quad flown `churn` m without leaving `confine` of one point?"""
+        if self._anchor is None or math.dist(xy, self._anchor) > self.confine:
+            self._anchor, self._churned, self._last_xy = xy.copy(), 0.0, xy.copy()
+        elif (step := math.dist(xy, self._last_xy)) >= _CHURN_STEP:
+            # Counted in steps of a few cm so that hover jitter does not add up to a path.
+            self._churned += step
+            self._last_xy = xy.copy()
+        if self._churned >= self.churn:
+            x, y = self._anchor
+            raise PlannerStuck(f"{self.name}: oscillating: flew {self._churned:.2f} m without leaving "
+                               f"{self.confine:g} m around ({x:.2f}, {y:.2f}) m")
 
     def _at_local_minimum(self, obs: Observation, here, value: float, best_neighbour: float,
                           frozen: bool) -> Setpoint:
         x, y = self._grid.centre(here)
-        message = (f"{self.name}: local minimum at cell {here} ({x:.2f}, {y:.2f}) m: its value {value:.4g} "
-                   f"is below all eight neighbours (lowest {best_neighbour:.4g})")
+        message = (f"{self.name}: local minimum at cell {here} ({x:.2f}, {y:.2f}) m: no neighbour is lower "
+                   f"than its value {value:.6g} (lowest neighbour {best_neighbour:.6g})")
         if frozen:
             raise PlannerStuck(message)
+        self._anchor = None                      # holding is this check's business, not the oscillation's
         if self._stall is None or value < self._stall[1]:
             self._stall = (obs.time, value)      # a new, lower minimum counts as progress
         self._debug["stuck_since"] = self._stall[0]

@@ -46,7 +46,7 @@ Two implementations of each mode:
 - the fast path, `HeadingInference` (plain Python floats; numpy costs more than it saves on eight
   numbers; in Mamdani mode only the three terms that can fire are evaluated), used by the planners,
   with `mamdani_activations` the readable evaluation of all eight rules;
-- the reference, built on `skfuzzy.control` (`reference_system`, `ReferenceHeading`), 10–20 ms a
+- the reference, built on `skfuzzy.control` (`reference_system`, `ReferenceHeading`), 1–20 ms a
   call, and a vectorised transcription over arrays (`reference_headings`) for testing many inputs.
 """
 
@@ -249,7 +249,7 @@ def reference_system(rules: str = "paper") -> control.ControlSystem:
 
 
 class ReferenceHeading:
-    """Heading through `skfuzzy.control.ControlSystemSimulation` (slow: 10–20 ms a call).
+    """Heading through `skfuzzy.control.ControlSystemSimulation` (slow: 1–20 ms a call, system and machine dependent).
 
     skfuzzy's own defuzzified `heading` is ignored (its centroid is wrong on a circle, and an unfired
     output silently disappears from `sim.output`); the activation of every heading term is read from

@@ -24,7 +24,9 @@ Following the grid (`follow`):
   smooths the 45° steps. A position setpoint one cell (0.1 m) away would make a position controller
   creep at gain × 0.1 m/s.
 - "next": the paper literally. A position setpoint at the centre of the chosen neighbour, held until
-  the quad is within `capture` (default K/2) of it; then decide again from the quad's new cell.
+  the quad is within `capture` (default K/2) of it; then decide again from the quad's new cell. With
+  quadplan's controller (position gain 1.6 /s) it creeps at about 0.1 m/s and runs out of time on
+  paper-static: there for comparison, not for use.
 - "continuous" (default for the Mamdani rules): fly the inferred heading at cruise speed
   (`Setpoint.heading`), re-decided every tick from the current cell.
 Once the goal's cell is the current cell or one of its neighbours, the setpoint is the goal itself

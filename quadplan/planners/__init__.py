@@ -32,7 +32,7 @@ def planner_names() -> list[str]:
 
 def _load_all() -> None:
     # Imported lazily so that a module can import the registry without a cycle.
-    from quadplan.planners import apf, astar, dstar_lite, straight, thetastar, vo  # noqa: F401
+    from quadplan.planners import apf, astar, dstar_lite, fcd, straight, thetastar, vo  # noqa: F401
 
 
 __all__ = ["Observation", "ObstacleState", "Planner", "PlannerStuck", "Setpoint", "REGISTRY", "register",

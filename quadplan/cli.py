@@ -142,6 +142,28 @@ def cmd_planners(args) -> int:
     return 0
 
 
+def cmd_view(args) -> int:
+    path = args.file
+    if not path.endswith(".rrd"):
+        raise UsageError(f"view: {path}: expected a .rrd file")
+    if not os.path.isfile(path):
+        raise UsageError(f"view: {path}: no such file")
+    import subprocess
+
+    from quadplan.record import rerun_executable
+
+    try:
+        exe = rerun_executable()
+    except FileNotFoundError as e:
+        print(f"error: view: {e}", file=sys.stderr)
+        return 1
+    print(f"opening {path} in the rerun viewer (without a display: rerun --web-viewer {path})", flush=True)
+    if subprocess.call([exe, path]) != 0:
+        print(f"error: view: the rerun viewer failed; try: rerun --web-viewer {path}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="quadplan", description="MuJoCo benchmark suite for quadrotor path planning: the FCD and "
                 "FCDAPF planners of 'Quadrotor Path Planning Based On Modified Fuzzy Cell Decomposition "
@@ -169,6 +191,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_scenarios)
     pl = sub.add_parser("planners", help="list planners")
     pl.set_defaults(func=cmd_planners)
+    v = sub.add_parser("view", help="open a recording (quadplan run --rerun FILE.rrd) in the rerun viewer",
+                       description="Open a .rrd recording in the rerun viewer. Without a display, serve it "
+                       "to a browser instead: rerun --web-viewer FILE.rrd")
+    v.add_argument("file", metavar="FILE.rrd", help="a recording written by quadplan run --rerun")
+    v.set_defaults(func=cmd_view)
     return p
 
 

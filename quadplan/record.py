@@ -1,0 +1,598 @@
+"""Rerun recordings of episodes: one `.rrd` file per episode, opened on a ready-made layout.
+
+`Recorder` is an episode observer (`run_episode(..., observer=recorder)`). While the episode runs it
+only buffers small Python values (per planner tick, and a copy of the cell map once per `map_period`
+of sim time); `finish(episode, path)` then writes everything in columns (`send_columns`, one call per
+entity) from those buffers and the episode's 50 Hz telemetry, through a `RecordingStream` of its own
+(application id "quadplan"; no global recording, no viewer). Recording reads, never writes, so a
+recorded episode is the same episode.
+
+Entity paths, on the timelines `sim_time` (duration, s) and `step` (physics step index):
+
+    world                      view coordinates (right-handed, z up)
+    world/floor, world/arena   floor slab and arena boundary (static)
+    world/goal, world/start    goal disc of the tolerance radius, start marker (static)
+    world/obstacles/NAME       true shape and size; moving ones follow their motion (Transform3D)
+    world/quad                 pose (Transform3D: translation + quaternion xyzw) with body axes
+    world/quad/hull|arms|rotors|footprint   airframe in the body frame; rotors at the model's rotor sites
+    world/trail                flown path (segments at 10 Hz, shown from t = 0 to the cursor)
+    world/map                  the planner's cell map as a heat map (GridMap), if it has weight_map()
+    world/heading              chosen heading (FCD planners) or velocity (vo, apf) as an arrow
+    world/target               the planner's aim point, world/path its current path (grid planners)
+    world/collision            first contact point
+    planner/neighbours         the eight neighbour values u1..u8 (bar chart over 0..315 deg)
+    planner/neighbours_relative  the same minus the current cell's value (what the decision compares)
+    planner/heading            chosen heading, deg
+    signals/position/actual|setpoint, signals/velocity/actual|setpoint,
+    signals/attitude/actual|setpoint (roll, pitch, yaw in deg), signals/thrust (rotors 1-4, N)
+    events                     take-off, cruise, collision, stuck, goal, ... (TextLog)
+    episode                    the episode record (TextDocument, static)
+
+MuJoCo's w-x-y-z quaternions become rerun's x-y-z-w here and nowhere else.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+APPLICATION_ID = "quadplan"
+NEIGHBOUR_ANGLES = [45.0 * k for k in range(8)]      # u1..u8: 0 deg = +x, counter-clockwise
+_AXIS_RGB = [(230, 70, 60), (70, 190, 80), (70, 120, 230), (200, 160, 40)]
+_LEVELS = {"collision": "ERROR", "diverged": "ERROR", "error": "ERROR", "stuck": "WARN", "timeout": "WARN"}
+
+
+def _rr():
+    import rerun as rr  # imported on use: a worker that never records never pays for it
+
+    return rr
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", text).strip("-") or "x"
+
+
+def scenario_label(scenario) -> str:
+    """A short name for a scenario: its source ("paper-static", "crossing:17") or a file's stem."""
+    src = scenario if isinstance(scenario, str) else (scenario.source or scenario.name)
+    return Path(src).stem if src.endswith(".toml") else src
+
+
+def record_path(out_dir, scenario, planner: str, seed: int) -> Path:
+    """Where the recording of one episode goes: OUT_DIR/SCENARIO__PLANNER__seedN.rrd."""
+    return Path(out_dir) / f"{_slug(scenario_label(scenario))}__{_slug(planner)}__seed{int(seed)}.rrd"
+
+
+def record_episode(scenario, planner, path, seed: int = 0, config=None, planner_params=None):
+    """Fly one episode with a `Recorder` and write its recording to `path`; returns the Episode."""
+    from quadplan.planners import make_planner
+    from quadplan.sim import run_episode
+
+    if isinstance(planner, str):
+        planner = make_planner(planner, **(planner_params or {}))
+    recorder = Recorder(scenario, planner.name, seed)
+    episode = run_episode(scenario, planner, seed=seed, config=config, observer=recorder)
+    recorder.finish(episode, path)
+    return episode
+
+
+def rerun_executable() -> str:
+    """The `rerun` CLI installed with rerun-sdk (next to this interpreter, else on PATH)."""
+    import shutil
+
+    here = Path(sys.executable).parent / "rerun"
+    if here.exists():
+        return str(here)
+    found = shutil.which("rerun")
+    if found is None:
+        raise FileNotFoundError("the rerun executable (installed with rerun-sdk) was not found")
+    return found
+
+
+def verify(path) -> subprocess.CompletedProcess:
+    """`rerun rrd verify PATH`: returncode 0 when the file is valid."""
+    return subprocess.run([rerun_executable(), "rrd", "verify", str(path)], capture_output=True, text=True,
+                          timeout=120)
+
+
+def screenshot(rrd, png, at: float | None = None, size: tuple[int, int] = (1600, 900),
+               settle: float = 2.0) -> Path:
+    """Save a PNG of the viewer showing `rrd` at sim time `at` (s; None = the end), headless.
+
+    Starts `rerun --headless` on a free port (a Vulkan driver is needed: Mesa's lavapipe will do),
+    drives it with the experimental `rerun.experimental.ViewerClient` and stops it again.
+    """
+    import os
+    import socket
+    import time
+
+    from rerun.experimental import ViewerClient
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = dict(os.environ, RUST_LOG="error")
+    proc = subprocess.Popen([rerun_executable(), "--headless", "--hide-welcome-screen", "--window-size",
+                             f"{size[0]}x{size[1]}", "--bind", "127.0.0.1", "--port", str(port)], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        client, deadline = None, time.monotonic() + 30.0
+        while client is None:
+            try:
+                client = ViewerClient.connect(f"rerun+http://127.0.0.1:{port}/proxy")
+                client.get_state()
+            except Exception:
+                client = None
+                if proc.poll() is not None or time.monotonic() > deadline:
+                    raise RuntimeError("the headless rerun viewer did not start") from None
+                time.sleep(0.2)
+        client.open([str(Path(rrd).resolve())])
+        if at is None:
+            rec = client.get_state().recordings[0]
+            at = next(t.end for t in rec.timelines if t.name == "sim_time") / 1e9
+        client.set_time("sim_time", duration=float(at), play_state="paused")
+        time.sleep(settle)                      # let the views fetch their chunks and repaint
+        client.save_screenshot(str(Path(png).resolve()))
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    return Path(png)
+
+
+class Recorder:
+    """Episode observer that writes a rerun recording in `finish`. One instance per episode.
+
+    Buffering costs little, so a sweep that keeps only some recordings (failures) attaches a
+    recorder to every episode and calls `finish` for the ones it keeps, in the worker process that
+    flew the episode (each `finish` opens its own `RecordingStream`, nothing is global).
+
+    map_period: sim seconds between cell-map snapshots (planners with `weight_map()` only).
+    trail_period: sim seconds between trail points.
+    """
+
+    def __init__(self, scenario, planner_name: str, seed: int = 0, *, map_period: float = 0.5,
+                 trail_period: float = 0.1):
+        self.scenario = scenario
+        self.planner_name = planner_name
+        self.seed = int(seed)
+        self.map_period = float(map_period)
+        self.trail_period = float(trail_period)
+        self._scene: dict | None = None
+        self._planner = None
+        self._ticks: list[tuple] = []              # (t, position, setpoint pos, setpoint vel, debug)
+        self._maps: list[tuple[float, np.ndarray]] = []
+        self._next_map = -math.inf
+        self._events: list[tuple[float, str, str]] = []
+
+    # -- the observer protocol ---------------------------------------------------------------------
+
+    def on_start(self, world, planner) -> None:
+        """Copy what the scene needs from the compiled world (nothing is kept of it)."""
+        self._scene = _scene_of(world)
+        self._planner = planner if callable(getattr(planner, "weight_map", None)) else None
+
+    def on_tick(self, t, obs, setpoint, debug) -> None:
+        self._ticks.append((t, obs.position, setpoint.position, setpoint.velocity, debug))
+        if self._planner is not None and t >= self._next_map:
+            wmap = self._planner.weight_map()
+            if wmap is not None:
+                wmap = np.asarray(wmap, dtype=np.float32)
+                if not self._maps or not np.array_equal(self._maps[-1][1], wmap):
+                    self._maps.append((t, wmap.copy()))
+            self._next_map = t + self.map_period
+
+    def on_event(self, t, kind, text) -> None:
+        self._events.append((float(t), kind, text))
+
+    # -- writing -----------------------------------------------------------------------------------
+
+    def finish(self, episode, path) -> Path:
+        """Write the recording of `episode` (whose run this recorder observed) to `path` (.rrd)."""
+        if self._scene is None:
+            raise RuntimeError("Recorder.finish before on_start: pass the recorder as run_episode's observer")
+        rr = _rr()
+        path = Path(path)
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
+        rec.save(path, default_blueprint=self.blueprint())
+        rec.send_recording_name(f"{scenario_label(self.scenario)} / {self.planner_name} / seed {self.seed}")
+        try:
+            _Writer(rr, rec, self, episode).write()
+        finally:
+            rec.flush()
+            rec.disconnect()
+        return path
+
+    def blueprint(self):
+        """The default layout: 3-D scene and top-down map, decision, signals, events."""
+        import rerun.blueprint as rrb
+
+        sx, sy = self._scene["arena"]
+        size = max(sx, sy)
+        centre = (sx / 2, sy / 2, 0.0)
+        has_map = bool(self._maps)
+        has_fuzzy = any("neighbours" in tk[4] for tk in self._ticks)
+        scene = rrb.Spatial3DView(
+            origin="/world", name="scene",
+            eye_controls=rrb.EyeControls3D(position=(sx / 2 - 0.35 * size, -0.45 * size, 0.75 * size),
+                                           look_target=centre, eye_up=(0, 0, 1)),
+            overrides={"/world/trail": rrb.VisibleTimeRanges([_all_until_cursor(rrb)])})
+        top = rrb.Spatial3DView(
+            origin="/world", name="cell map" if has_map else "top view",
+            contents=["+ /world/**", "- /world/quad/footprint"],
+            eye_controls=rrb.EyeControls3D(position=(sx / 2, sy / 2, 1.25 * size), look_target=centre,
+                                           eye_up=(0, 1, 0)),
+            overrides={"/world/trail": rrb.VisibleTimeRanges([_all_until_cursor(rrb)])})
+        decision = ([rrb.Tabs(rrb.BarChartView(origin="/planner/neighbours_relative",
+                                               name="u1..u8 minus the cell's value (0..315 deg)"),
+                              rrb.BarChartView(origin="/planner/neighbours", name="u1..u8 (0..315 deg)")),
+                     rrb.TimeSeriesView(origin="/planner/heading", name="chosen heading (deg)")]
+                    if has_fuzzy else [])
+        signals = [rrb.TimeSeriesView(origin="/signals/position", name="position (m): actual, setpoint"),
+                   rrb.TimeSeriesView(origin="/signals/velocity", name="velocity (m/s): actual, setpoint"),
+                   rrb.TimeSeriesView(origin="/signals/attitude", name="roll, pitch, yaw (deg): actual, setpoint"),
+                   rrb.TimeSeriesView(origin="/signals/thrust", name="rotor thrust (N)")]
+        left = rrb.Vertical(scene, rrb.TextLogView(origin="/events", name="events"), row_shares=[4, 1])
+        middle = rrb.Vertical(top, *decision, row_shares=[3] + [1] * len(decision))
+        right = rrb.Vertical(*signals)
+        return rrb.Blueprint(rrb.Horizontal(left, middle, right, column_shares=[4, 3, 3]),
+                             rrb.TimePanel(timeline="sim_time"), collapse_panels=True)
+
+
+def _all_until_cursor(rrb):
+    return rrb.VisibleTimeRange("sim_time", start=rrb.TimeRangeBoundary.infinite(),
+                                end=rrb.TimeRangeBoundary.cursor_relative(seconds=0.0))
+
+
+def _scene_of(world) -> dict:
+    """Static scene facts read from the compiled model (and the t = 0 state)."""
+    m, d, s = world.model, world.data, world.scenario
+    body = world.quad_body
+    rotors = []
+    for a in world.actuators:
+        site = int(m.actuator_trnid[a, 0])
+        rotors.append((m.site_pos[site].copy(), float(np.sign(m.actuator_gear[a, 5]))))
+    prop_r = _geom_size(m, "quadrotor/prop1", (0.1,))[0]
+    hull = _geom_size(m, "quadrotor/hull", (0.05, 0.05, 0.03))
+    obstacles = []
+    for h in world.obstacles:
+        g = h.geom_id
+        size = m.geom_size[g].copy()
+        xquat = np.empty(4)
+        mujoco.mju_mat2Quat(xquat, d.geom_xmat[g])
+        obstacles.append({"name": h.spec.name, "cylinder": m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER,
+                          "size": size, "pos": d.geom_xpos[g].copy(), "quat": xquat, "moving": h.mocap_id >= 0,
+                          "rgba": m.geom_rgba[g].copy()})
+    a = world.qpos_adr
+    return {"arena": tuple(s.arena), "goal": tuple(s.goal), "goal_tolerance": s.goal_tolerance,
+            "start": tuple(s.start), "altitude": s.altitude, "dt": float(m.opt.timestep),
+            "quad_radius": world.quad_radius, "rotors": rotors, "prop_radius": float(prop_r),
+            "hull": np.asarray(hull, dtype=float), "obstacles": obstacles,
+            "pose0": (float(d.time), d.qpos[a:a + 3].copy(), d.qpos[a + 3:a + 7].copy()),
+            "body_com": m.body_ipos[body].copy()}
+
+
+def _geom_size(m, name: str, default):
+    try:
+        return m.geom(name).size.copy()
+    except KeyError:
+        return np.asarray(default, dtype=float)
+
+
+def xyzw(wxyz) -> np.ndarray:
+    """MuJoCo w-x-y-z quaternions (..., 4) as rerun's x-y-z-w."""
+    q = np.asarray(wxyz, dtype=float)
+    return q[..., [1, 2, 3, 0]]
+
+
+def euler_deg(wxyz) -> np.ndarray:
+    """Roll, pitch, yaw (ZYX, deg) of w-x-y-z quaternions, shape (N, 3)."""
+    q = np.asarray(wxyz, dtype=float).reshape(-1, 4)
+    w, x, y, z = q.T
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.degrees(np.stack([roll, pitch, yaw], axis=1))
+
+
+def _rgba(c, alpha: int = 255) -> list[int]:
+    return [int(c[0]), int(c[1]), int(c[2]), alpha]
+
+
+def _lighter(c) -> tuple[int, int, int]:
+    return tuple(int(v + 0.55 * (255 - v)) for v in c)
+
+
+class _Writer:
+    """Everything that `Recorder.finish` sends, entity by entity."""
+
+    def __init__(self, rr, rec, recorder: Recorder, episode):
+        self.rr, self.rec, self.r, self.ep = rr, rec, recorder, episode
+        self.sc = recorder._scene
+        self.dt = self.sc["dt"]
+
+    def index(self, t):
+        t = np.asarray(t, dtype=float)
+        return [self.rr.TimeColumn("sim_time", duration=t),
+                self.rr.TimeColumn("step", sequence=np.rint(t / self.dt).astype(np.int64))]
+
+    def columns(self, path: str, t, cols) -> None:
+        if len(t):
+            self.rec.send_columns(path, indexes=self.index(t), columns=cols)
+
+    def static(self, path: str, *archetypes) -> None:
+        for a in archetypes:
+            self.rec.log(path, a, static=True)
+
+    def write(self) -> None:
+        self.scene()
+        self.quad()
+        self.planner()
+        self.signals()
+        self.events()
+
+    # -- the 3-D scene -----------------------------------------------------------------------------
+
+    def scene(self) -> None:
+        rr, sc = self.rr, self.sc
+        sx, sy = sc["arena"]
+        self.static("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP)
+        self.static("world/floor", rr.Boxes3D(centers=[[sx / 2, sy / 2, -0.01]], half_sizes=[[sx / 2, sy / 2, 0.01]],
+                                              colors=[[45, 55, 65, 255]], fill_mode="solid"))
+        corners = np.array([[0, 0, 0], [sx, 0, 0], [sx, sy, 0], [0, sy, 0], [0, 0, 0]], dtype=float)
+        self.static("world/arena", rr.LineStrips3D([corners], colors=[[220, 220, 220, 255]], radii=[0.02]))
+        gx, gy = sc["goal"]
+        self.static("world/goal", rr.Cylinders3D(centers=[[gx, gy, 0.01]], radii=[sc["goal_tolerance"]],
+                                                 lengths=[0.02], colors=[[30, 220, 60, 140]], labels=["goal"],
+                                                 fill_mode="solid"))
+        self.static("world/start", rr.Points3D([[sc["start"][0], sc["start"][1], 0.01]], radii=[0.06],
+                                               colors=[[240, 240, 240, 255]], labels=["start"]))
+        tele = self.ep.telemetry
+        moving_k = 0
+        for ob in sc["obstacles"]:
+            path = f"world/obstacles/{_slug(ob['name'])}"
+            colour = [_rgba(np.asarray(ob["rgba"][:3]) * 255, 230)]
+            local = np.zeros(3) if ob["moving"] else ob["pos"]
+            q = [xyzw(ob["quat"])]
+            if ob["cylinder"]:
+                shape = rr.Cylinders3D(centers=[local], radii=[ob["size"][0]], lengths=[2 * ob["size"][1]],
+                                       quaternions=q, colors=colour, labels=[ob["name"]], fill_mode="solid")
+            else:
+                shape = rr.Boxes3D(centers=[local], half_sizes=[ob["size"]], quaternions=q, colors=colour,
+                                   labels=[ob["name"]], fill_mode="solid")
+            self.static(path, shape)
+            if ob["moving"]:
+                xy = tele["movers"][:, moving_k, :] if len(tele["t"]) else np.zeros((0, 2))
+                t = np.concatenate([[0.0], tele["t"]])
+                xy = np.concatenate([ob["pos"][None, :2], xy])
+                pos = np.column_stack([xy, np.full(len(t), ob["pos"][2])])
+                self.columns(path, t, rr.Transform3D.columns(translation=pos))
+                moving_k += 1
+        fc = self.ep.record.get("first_collision")
+        if fc:
+            z = float(np.interp(fc["time"], tele["t"], tele["pos"][:, 2])) if len(tele["t"]) else sc["altitude"]
+            self.columns("world/collision", [fc["time"]], rr.Points3D.columns(
+                positions=[[fc["position"][0], fc["position"][1], z]], radii=[0.12], colors=[[255, 40, 40, 255]],
+                labels=[f"contact: {fc['obstacle']}"]))
+
+    def quad(self) -> None:
+        rr, sc, tele = self.rr, self.sc, self.ep.telemetry
+        t0, p0, q0 = sc["pose0"]
+        t = np.concatenate([[t0], tele["t"]])
+        pos = np.concatenate([p0[None], tele["pos"].reshape(-1, 3)])
+        quat = np.concatenate([q0[None], tele["quat"].reshape(-1, 4)])
+        self.static("world/quad", rr.TransformAxes3D(0.35))
+        self.columns("world/quad", t, rr.Transform3D.columns(translation=pos, quaternion=xyzw(quat)))
+        rotors = sc["rotors"]
+        centres = [p for p, _ in rotors]
+        colours = [[220, 60, 40, 200] if spin < 0 else [40, 90, 220, 200] for _, spin in rotors]
+        self.static("world/quad/rotors", rr.Cylinders3D(
+            centers=centres, radii=[sc["prop_radius"]] * len(rotors), lengths=[0.006] * len(rotors),
+            colors=colours, fill_mode="solid"))
+        self.static("world/quad/arms", rr.LineStrips3D([[np.zeros(3), c] for c in centres], radii=[0.008],
+                                                       colors=[[90, 90, 95, 255]]))
+        self.static("world/quad/hull", rr.Boxes3D(half_sizes=[sc["hull"]], colors=[[40, 40, 45, 255]],
+                                                  fill_mode="solid"))
+        self.static("world/quad/footprint", rr.Cylinders3D(radii=[sc["quad_radius"]], lengths=[0.08],
+                                                           colors=[[255, 255, 255, 60]],
+                                                           fill_mode="majorwireframe"))
+        # The trail: one segment per trail_period; the blueprint shows all segments up to the cursor.
+        spacing = float(np.median(np.diff(t))) if len(t) > 2 else self.r.trail_period
+        every = max(1, round(self.r.trail_period / max(spacing, 1e-9)))
+        idx = np.arange(0, len(t), every)
+        if idx[-1] != len(t) - 1:
+            idx = np.append(idx, len(t) - 1)
+        if len(idx) > 1:
+            strips = np.stack([pos[idx[:-1]], pos[idx[1:]]], axis=1)
+            self.columns("world/trail", t[idx[1:]], rr.LineStrips3D.columns(strips=strips))
+            self.static("world/trail", rr.LineStrips3D.from_fields(colors=[[255, 200, 40, 255]], radii=[0.025]))
+
+    # -- the planner -------------------------------------------------------------------------------
+
+    def planner(self) -> None:
+        rr, sc, ticks = self.rr, self.sc, self.r._ticks
+        if not ticks:
+            return
+        z = sc["altitude"]
+        t_h, o_h, v_h, c_h = [], [], [], []
+        t_n, u_n, du_n, t_d, heading = [], [], [], [], []
+        t_t, targets = [], []
+        t_p, paths, last_path = [], [], None
+        for t, pos, sp_pos, _sp_vel, dbg in ticks:
+            if "heading" in dbg:
+                h = float(dbg["heading"])
+                t_h.append(t)
+                o_h.append(pos)
+                v_h.append((math.cos(h), math.sin(h), 0.0))
+                c_h.append((255, 150, 40, 255))
+                t_d.append(t)
+                heading.append(math.degrees(h))
+            elif "velocity" in dbg or "force" in dbg:
+                v = np.asarray(dbg.get("velocity", dbg.get("force")), dtype=float)[:2]
+                t_h.append(t)
+                o_h.append(pos)
+                v_h.append((v[0], v[1], 0.0))
+                c_h.append((255, 60, 200, 255))
+            if "neighbours" in dbg:
+                t_n.append(t)
+                u_n.append(np.asarray(dbg["neighbours"], dtype=float))
+                du_n.append(u_n[-1] - float(dbg.get("value", 0.0)))
+            target = dbg.get("target", sp_pos)
+            if target is not None:
+                t_t.append(t)
+                targets.append((float(target[0]), float(target[1]), z))
+            if "path" in dbg:
+                p = np.asarray(dbg["path"], dtype=float).reshape(-1, 2)
+                if last_path is None or not np.array_equal(p, last_path):
+                    t_p.append(t)
+                    paths.append(np.column_stack([p, np.full(len(p), z)]))
+                    last_path = p
+        if t_h:
+            self.columns("world/heading", t_h, rr.Arrows3D.columns(origins=o_h, vectors=v_h, colors=c_h,
+                                                                   radii=[0.035] * len(t_h)))
+        if t_n:
+            for path, values, colour in (("planner/neighbours", u_n, (90, 200, 170)),
+                                         ("planner/neighbours_relative", du_n, (240, 150, 60))):
+                self.static(path, [
+                    rr.components.TensorDataBatch(np.array(NEIGHBOUR_ANGLES)).described(
+                        rr.BarChart.descriptor_abscissa()),
+                    rr.components.LengthBatch([30.0] * 8).described(rr.BarChart.descriptor_widths()),
+                    rr.components.ColorBatch([colour]).described(rr.BarChart.descriptor_color())])
+                self.columns(path, t_n, [_vector_column(rr, values, rr.BarChart.descriptor_values())])
+        if heading:
+            self.static("planner/heading", rr.SeriesLines(names=["heading"], colors=[[255, 120, 30]]))
+            self.columns("planner/heading", t_d, rr.Scalars.columns(scalars=heading))
+        if t_t:
+            self.columns("world/target", t_t, rr.Points3D.columns(positions=targets, radii=[0.07] * len(t_t),
+                                                                  colors=[[255, 60, 200, 255]] * len(t_t)))
+        if t_p:
+            self.static("world/path", rr.LineStrips3D.from_fields(colors=[[80, 230, 255, 255]], radii=[0.02]))
+            self.columns("world/path", t_p, rr.LineStrips3D.columns(strips=paths).partition([1] * len(paths)))
+        self.cell_map()
+
+    def cell_map(self) -> None:
+        """Snapshots of the weight map as a GridMap: log-scaled over the episode's range, viridis."""
+        rr, maps = self.rr, self.r._maps
+        if not maps:
+            return
+        nx, ny = maps[0][1].shape
+        cell = self.sc["arena"][0] / nx
+        finite = np.concatenate([m[np.isfinite(m)] for _, m in maps])
+        if not finite.size:
+            return
+        lo = max(float(finite.min()), 1e-6)
+        hi = max(float(finite.max()), lo * (1 + 1e-6))
+        data = []
+        for _, m in maps:
+            v = np.log(np.clip(np.nan_to_num(m, nan=hi, posinf=hi), lo, hi) / lo) / math.log(hi / lo)
+            # Image columns are x, rows y from the top (the last row is at the lower-left corner).
+            data.append(np.ascontiguousarray(np.rint(255 * v).astype(np.uint8).T[::-1]).tobytes())
+        fmt = rr.components.ImageFormat(width=nx, height=ny, color_model="L", channel_datatype="U8")
+        self.static("world/map", rr.GridMap.from_fields(format=fmt, cell_size=cell, translation=[0.0, 0.0, 0.003],
+                                                        colormap="viridis", opacity=0.85))
+        self.columns("world/map", [t for t, _ in maps], rr.GridMap.columns(data=data))
+
+    # -- signals and events ------------------------------------------------------------------------
+
+    def signals(self) -> None:
+        rr, sc, tele = self.rr, self.sc, self.ep.telemetry
+        t = tele["t"]
+        if not len(t):
+            return
+        axes = ["x", "y", "z"]
+
+        def series(path, values, names, colours, width, points=False):
+            style = (rr.SeriesPoints(names=names, colors=colours, marker_sizes=[1.5] * len(names)) if points else
+                     rr.SeriesLines(names=names, colors=colours, widths=[width] * len(names)))
+            self.static(path, style)
+            values = np.asarray(values, dtype=float)
+            self.columns(path, values_t[path], rr.Scalars.columns(scalars=values).partition(
+                [values.shape[1]] * len(values)))
+
+        strong = _AXIS_RGB[:3]
+        light = [_lighter(c) for c in strong]
+        values_t = {}
+        for path in ("signals/position/actual", "signals/velocity/actual", "signals/velocity/setpoint",
+                     "signals/attitude/actual", "signals/attitude/setpoint", "signals/thrust"):
+            values_t[path] = t
+        series("signals/position/actual", tele["pos"], axes, strong, 2.0)
+        # Position setpoints where the planner gave one (a take-off target first), as points.
+        sp_t = [0.0]
+        sp = [(sc["start"][0], sc["start"][1], sc["altitude"])]
+        for tk, _pos, sp_pos, _v, _d in self.r._ticks:
+            if sp_pos is not None:
+                sp_t.append(tk)
+                sp.append((float(sp_pos[0]), float(sp_pos[1]), sc["altitude"]))
+        values_t["signals/position/setpoint"] = sp_t
+        series("signals/position/setpoint", sp, [a + " setpoint" for a in axes], light, 1.0, points=True)
+        series("signals/velocity/actual", tele["vel"], ["vx", "vy", "vz"], strong, 2.0)
+        series("signals/velocity/setpoint", tele["vel_sp"], ["vx setpoint", "vy setpoint", "vz setpoint"], light, 1.0)
+        series("signals/attitude/actual", euler_deg(tele["quat"]), ["roll", "pitch", "yaw"], strong, 2.0)
+        series("signals/attitude/setpoint", euler_deg(tele["att_sp"]),
+               ["roll setpoint", "pitch setpoint", "yaw setpoint"], light, 1.0)
+        series("signals/thrust", tele["thrust"], [f"rotor{i}" for i in range(1, 5)], _AXIS_RGB, 1.5)
+
+    def events(self) -> None:
+        rr = self.rr
+        events = self.r._events or list(self.ep.events)
+        if events:
+            self.columns("events", [e[0] for e in events], rr.TextLog.columns(
+                text=[f"{kind}: {text}" for _, kind, text in events],
+                level=[_LEVELS.get(kind, "INFO") for _, kind, _ in events]))
+        rec = {k: v for k, v in self.ep.record.items() if k != "config"}
+        body = "```json\n" + json.dumps(rec, indent=1, default=_jsonable) + "\n```"
+        self.static("episode", rr.TextDocument(body, media_type="text/markdown"))
+
+
+class _Arrow:
+    def __init__(self, array):
+        self.array = array
+
+    def as_arrow_array(self):
+        return self.array
+
+
+def _vector_column(rr, values, descriptor):
+    """Rows of equal-length vectors as a column of 1-D tensors (BarChart values).
+
+    `BarChart.columns` cannot do this in 0.41 ("Tensors do not support batches"), and one
+    `TensorDataBatch` per row costs about 0.1 ms, so the arrow array is built here, in the layout
+    rerun itself produces for a single vector (the tests read the values back from the file)."""
+    import pyarrow as pa
+
+    values = np.asarray(values, dtype=np.float64)
+    n, k = values.shape
+    struct = rr.components.TensorDataBatch(values[0]).as_arrow_array().type
+    shape_f, names_f, buf_f = struct[0], struct[1], struct[2]
+    shape = pa.ListArray.from_arrays(pa.array(np.arange(n + 1, dtype=np.int32)), pa.array(np.full(n, k, np.uint64)),
+                                     type=shape_f.type)
+    ut = buf_f.type
+    children, code = [], None
+    for i in range(ut.num_fields):
+        f = ut.field(i)
+        if f.name == "F64":
+            code = ut.type_codes[i]
+            children.append(pa.ListArray.from_arrays(pa.array(np.arange(0, n * k + 1, k, dtype=np.int32)),
+                                                     pa.array(values.ravel()), type=f.type))
+        else:
+            children.append(pa.array([], type=f.type))
+    buf = pa.UnionArray.from_buffers(ut, n, [None, pa.py_buffer(np.full(n, code, np.int8).tobytes()),
+                                             pa.py_buffer(np.arange(n, dtype=np.int32).tobytes())], children=children)
+    array = pa.StructArray.from_arrays([shape, pa.nulls(n, type=names_f.type), buf], fields=[shape_f, names_f, buf_f])
+    return rr.ComponentColumn(descriptor, _Arrow(array))
+
+
+def _jsonable(o):
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    return str(o)

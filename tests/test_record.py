@@ -1,0 +1,281 @@
+"""Rerun recordings: contents read back from the file, validity, no effect on the episode, the CLI."""
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pyarrow as pa
+import pytest
+
+from quadplan.cli import main
+from quadplan.planners import planner_names
+from quadplan.planners.straight import Straight
+from quadplan.record import Recorder, record_path, verify, xyzw
+from quadplan.scenario import load_scenario
+from quadplan.sim import run_episode
+
+rr = pytest.importorskip("rerun")
+from rerun.chunk import RrdReader  # noqa: E402
+
+WALL_CLOCK = {"wall_time", "real_time_factor", "planner_tick_mean_ms", "planner_tick_p95_ms"}
+
+SMALL = """
+name = "small"
+time_limit = 8.0
+[arena]
+size = [6.0, 4.0]
+[start]
+position = [1.0, 1.0]
+heading = 60.0
+[goal]
+position = [5.0, 3.0]
+[[obstacles]]
+name = "crate"
+shape = "box"
+position = [3.0, 3.4]
+size = [0.6, 0.4]
+yaw = 30.0
+[[obstacles]]
+name = "drifter"
+shape = "cylinder"
+position = [5.0, 0.3]
+radius = 0.2
+[obstacles.motion]
+kind = "waypoints"
+points = [[1.0, 0.3]]
+speed = 0.5
+"""
+
+
+class MapPlanner(Straight):
+    """`straight` with a cell map (distance to the goal, 300 inside obstacles) and FCD-style debug."""
+
+    name = "test-map"
+    cell = 0.1
+
+    def reset(self, obs):
+        self.arena, self.goal = tuple(obs.arena), np.asarray(obs.goal, dtype=float)
+        self._debug, self.ticks = {}, 0
+
+    def weight_map(self):
+        nx, ny = round(self.arena[0] / self.cell), round(self.arena[1] / self.cell)
+        x = (np.arange(nx) + 0.5) * self.cell
+        y = (np.arange(ny) + 0.5) * self.cell
+        return np.hypot(x[:, None] - self.goal[0], y[None, :] - self.goal[1]) + 0.5
+
+    def plan(self, obs):
+        sp = super().plan(obs)
+        k, self.ticks = self.ticks % 8, self.ticks + 1
+        self._debug = {"neighbours": [float(k + i) for i in range(8)], "value": float(k),
+                       "heading": math.atan2(sp.velocity[1], sp.velocity[0]),
+                       "cell": (int(obs.xy[0] / self.cell), int(obs.xy[1] / self.cell))}
+        return sp
+
+    def debug(self):
+        return dict(self._debug)
+
+
+def read(path) -> dict[str, list]:
+    """Entity path -> its chunks, from the file."""
+    out: dict[str, list] = {}
+    for c in RrdReader(path).stream().to_chunks():
+        out.setdefault(c.entity_path, []).append(c)
+    return out
+
+
+def temporal(chunks, path: str) -> pa.Table:
+    batches = [c.to_record_batch() for c in chunks[path] if not c.is_static]
+    return pa.Table.from_batches(batches).sort_by("sim_time")
+
+
+def seconds(column) -> np.ndarray:
+    return column.cast(pa.int64()).to_numpy() / 1e9
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    d = tmp_path_factory.mktemp("small")
+    (d / "small.toml").write_text(SMALL)
+    return load_scenario(str(d / "small.toml"))
+
+
+@pytest.fixture(scope="module")
+def recorded(small, tmp_path_factory):
+    path = tmp_path_factory.mktemp("rec") / "small.rrd"
+    planner = MapPlanner()
+    recorder = Recorder(small, planner.name, 0)
+    episode = run_episode(small, planner, seed=0, observer=recorder)
+    recorder.finish(episode, path)
+    return episode, path, read(path)
+
+
+def test_recording_holds_scene_decision_signals_and_events(recorded):
+    episode, path, chunks = recorded
+    assert episode.record["status"] == "success"
+    expected = {"/world", "/world/floor", "/world/arena", "/world/goal", "/world/start", "/world/obstacles/crate",
+                "/world/obstacles/drifter", "/world/quad", "/world/quad/rotors", "/world/quad/hull",
+                "/world/trail", "/world/map", "/world/heading", "/planner/neighbours", "/planner/heading",
+                "/signals/position/actual", "/signals/position/setpoint", "/signals/velocity/actual",
+                "/signals/velocity/setpoint", "/signals/attitude/actual", "/signals/attitude/setpoint",
+                "/signals/thrust", "/events", "/episode"}
+    assert expected <= set(chunks), expected - set(chunks)
+    quad = temporal(chunks, "/world/quad")
+    t = seconds(quad.column("sim_time"))
+    assert t[0] == 0.0 and t[-1] == pytest.approx(episode.record["sim_time"])
+    assert len(t) == len(episode.telemetry["t"]) + 1
+    steps = quad.column("step").to_numpy()
+    assert steps[-1] == round(episode.record["sim_time"] / 0.002)
+
+
+def test_rrd_verify_passes(recorded):
+    p = verify(recorded[1])
+    assert p.returncode == 0, p.stderr
+
+
+def test_quad_pose_is_xyzw_and_follows_the_telemetry(recorded):
+    episode, _, chunks = recorded
+    quad = temporal(chunks, "/world/quad")
+    q0 = np.array(quad.column("Transform3D:quaternion")[0].as_py()[0])
+    half = math.radians(60.0) / 2                          # start heading 60 deg, level on the floor
+    assert q0 == pytest.approx([0.0, 0.0, math.sin(half), math.cos(half)], abs=1e-6)
+    q = np.array([r[0] for r in quad.column("Transform3D:quaternion").to_pylist()[1:]])
+    assert q == pytest.approx(xyzw(episode.telemetry["quat"]), abs=1e-6)
+    p = np.array([r[0] for r in quad.column("Transform3D:translation").to_pylist()[1:]])
+    assert p == pytest.approx(episode.telemetry["pos"], abs=1e-5)
+
+
+def test_obstacles_have_their_shapes_and_the_mover_moves(recorded):
+    episode, _, chunks = recorded
+    crate = [c.to_record_batch() for c in chunks["/world/obstacles/crate"] if c.is_static][0]
+    assert crate.column("Boxes3D:half_sizes")[0].as_py()[0] == pytest.approx([0.3, 0.2, 1.5])
+    q = crate.column("Boxes3D:quaternions")[0].as_py()[0]
+    assert q == pytest.approx([0, 0, math.sin(math.radians(15)), math.cos(math.radians(15))], abs=1e-6)
+    drifter = temporal(chunks, "/world/obstacles/drifter")
+    xy = np.array([r[0][:2] for r in drifter.column("Transform3D:translation").to_pylist()])
+    assert xy[0] == pytest.approx([5.0, 0.3])
+    assert xy[1:] == pytest.approx(episode.telemetry["movers"][:, 0, :], abs=1e-5)  # float32
+
+
+def test_cell_map_rows_are_y_from_the_top(recorded, small):
+    _, _, chunks = recorded
+    static = [c.to_record_batch() for c in chunks["/world/map"] if c.is_static][0]
+    fmt = static.column("GridMap:format")[0].as_py()[0]
+    nx, ny = fmt["width"], fmt["height"]
+    assert (nx, ny) == (60, 40) and static.column("GridMap:cell_size")[0].as_py()[0] == pytest.approx(0.1)
+    maps = temporal(chunks, "/world/map")
+    t = seconds(maps.column("sim_time"))
+    assert len(t) == 1                    # the map never changes: one snapshot
+    img = np.frombuffer(bytes(maps.column("GridMap:data")[0].as_py()[0]), dtype=np.uint8).reshape(ny, nx)
+    row, col = np.unravel_index(np.argmin(img), img.shape)
+    gi, gj = int(small.goal[0] / 0.1), int(small.goal[1] / 0.1)
+    assert abs(col - gi) <= 1 and abs((ny - 1 - row) - gj) <= 1
+
+
+def test_decision_neighbours_and_heading(recorded):
+    episode, _, chunks = recorded
+    bars = temporal(chunks, "/planner/neighbours")
+    values = [r[0]["buffer"] for r in bars.column("BarChart:values").to_pylist()]
+    assert len(values) == episode.record["planner_ticks"]
+    assert values[0] == [float(i) for i in range(8)] and values[1] == [float(1 + i) for i in range(8)]
+    relative = temporal(chunks, "/planner/neighbours_relative")
+    assert [r[0]["buffer"] for r in relative.column("BarChart:values").to_pylist()][1] == [float(i) for i in range(8)]
+    abscissa = [c.to_record_batch() for c in chunks["/planner/neighbours"] if c.is_static][0]
+    assert abscissa.column("BarChart:abscissa")[0].as_py()[0]["buffer"] == [45.0 * k for k in range(8)]
+    arrows = temporal(chunks, "/world/heading")
+    assert arrows.num_rows == episode.record["planner_ticks"]
+
+
+def test_signals_in_degrees_and_newtons(recorded):
+    episode, _, chunks = recorded
+    att = temporal(chunks, "/signals/attitude/actual")
+    yaw0 = att.column("Scalars:scalars")[0].as_py()[2]
+    assert yaw0 == pytest.approx(math.degrees(math.atan2(*reversed(_yaw_vec(episode.telemetry["quat"][0])))))
+    thrust = temporal(chunks, "/signals/thrust")
+    assert np.array(thrust.column("Scalars:scalars").to_pylist()) == pytest.approx(episode.telemetry["thrust"])
+
+
+def _yaw_vec(q):
+    w, x, y, z = q
+    return (1 - 2 * (y * y + z * z), 2 * (w * z + x * y))
+
+
+def test_events_text_log(recorded):
+    episode, _, chunks = recorded
+    log = temporal(chunks, "/events")
+    texts = [r[0] for r in log.column("TextLog:text").to_pylist()]
+    assert [s.split(":")[0] for s in texts] == [kind for _, kind, _ in episode.events]
+    assert texts[-1].startswith("goal:")
+
+
+def test_collision_is_an_error_event_with_a_point(tmp_path):
+    scenario = load_scenario("head-on")
+    path = tmp_path / "head-on.rrd"
+    recorder = Recorder(scenario, "straight", 0)
+    episode = run_episode(scenario, "straight", observer=recorder)
+    recorder.finish(episode, path)
+    assert episode.record["status"] == "collision"
+    chunks = read(path)
+    log = temporal(chunks, "/events")
+    last = (log.column("TextLog:text")[-1].as_py()[0], log.column("TextLog:level")[-1].as_py()[0])
+    assert last[0].startswith("collision: hit oncoming") and last[1] == "ERROR"
+    point = temporal(chunks, "/world/collision")
+    assert seconds(point.column("sim_time"))[0] == pytest.approx(episode.record["first_collision"]["time"])
+    assert rr.get_global_data_recording() is None          # no global recording state left behind
+
+
+def _without_wall_clock(rec):
+    return {k: v for k, v in rec.items() if k not in WALL_CLOCK}
+
+
+@pytest.mark.parametrize("planner", ["straight", "map", "astar", "fcdapf"])
+def test_recording_does_not_change_the_episode(planner, small, tmp_path):
+    if planner not in ("map", *planner_names()):
+        pytest.skip(f"{planner} is not registered")
+
+    def fly(observer):
+        return run_episode(small, MapPlanner() if planner == "map" else planner, seed=3, observer=observer)
+
+    plain = fly(None)
+    recorder = Recorder(small, planner, 3)
+    recorded = fly(recorder)
+    recorder.finish(recorded, tmp_path / "x.rrd")
+    assert _without_wall_clock(recorded.record) == _without_wall_clock(plain.record)
+    for k, v in plain.telemetry.items():
+        np.testing.assert_array_equal(recorded.telemetry[k], v)
+    assert verify(tmp_path / "x.rrd").returncode == 0
+    chunks = read(tmp_path / "x.rrd")
+    if planner == "astar":
+        assert "/world/path" in chunks
+    if planner == "fcdapf":
+        assert {"/world/map", "/planner/neighbours", "/world/heading"} <= set(chunks)
+
+
+def test_cli_run_writes_a_recording(tmp_path, capsys):
+    path = tmp_path / "run.rrd"
+    assert main(["run", "empty", "--planner", "straight", "--rerun", str(path)]) == 0
+    assert path.stat().st_size > 0 and verify(path).returncode == 0
+    assert "/world/quad" in read(path)
+    assert f"quadplan view {path}" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name, what", [("missing.rrd", "no such file"), ("notes.txt", "expected a .rrd")])
+def test_view_bad_file_is_one_line_and_exit_2(tmp_path, name, what):
+    (tmp_path / "notes.txt").write_text("x")
+    p = subprocess.run([sys.executable, "-m", "quadplan", "view", str(tmp_path / name)], capture_output=True,
+                       text=True, timeout=60)
+    assert p.returncode == 2 and p.stdout == ""
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: view: ") and what in lines[0]
+
+
+def test_record_path_names_episode(tmp_path, small):
+    assert record_path(tmp_path, "crossing:17", "fcdapf", 4) == tmp_path / "crossing-17__fcdapf__seed4.rrd"
+    assert record_path(tmp_path, small, "straight", 0).name == "small__straight__seed0.rrd"
+    assert record_path("out", load_scenario("paper-static"), "dstar-lite", 2).name == \
+        "paper-static__dstar-lite__seed2.rrd"
+
+
+def test_finish_without_start_is_an_error(tmp_path, small):
+    with pytest.raises(RuntimeError, match="on_start"):
+        Recorder(small, "straight").finish(None, tmp_path / "x.rrd")

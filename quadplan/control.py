@@ -127,8 +127,9 @@ class Controller:
         self.A = allocation_matrix(model, self.body_id, self.actuator_ids)
         self.A_inv = np.linalg.inv(self.A)
         lo_hi = model.actuator_ctrlrange[self.actuator_ids]
-        self.f_min = tuple(float(v) for v in lo_hi[:, 0])
-        self.f_max = tuple(float(v) for v in lo_hi[:, 1])
+        if not (lo_hi == lo_hi[0]).all():
+            raise ValueError("the mixer expects four identical rotors (one ctrlrange)")
+        self._f_lo, self._f_hi = float(lo_hi[0, 0]), float(lo_hi[0, 1])
         # Rows of A^-1 as tuples: thrusts from (T, tx, ty, tz) in plain floats.
         self._ainv = tuple(tuple(float(v) for v in row) for row in self.A_inv)
 
@@ -138,6 +139,9 @@ class Controller:
         self.inner_every = max(1, round(physics_rate / inner_rate))
         self.dt_outer = self.outer_every * dt
         self.dt_inner = self.inner_every * dt
+        g = self.gains
+        self._inner_gains = (2.0 * g.kq_rp, 2.0 * g.kq_yaw, g.rate_max_rp, g.rate_max_yaw, g.kw_rp, g.ki_w_rp,
+                             g.kw_yaw, g.ki_w_yaw, g.i_limit)
         self.reset()
 
     def reset(self) -> None:
@@ -146,7 +150,7 @@ class Controller:
         self._iw = [0.0, 0.0, 0.0]       # body-rate-error integrals
         self._qd = (1.0, 0.0, 0.0, 0.0)  # desired attitude
         self._thrust = self.mass * GRAVITY
-        self._cmd = np.zeros(4)
+        self._cmd = [0.0, 0.0, 0.0, 0.0]
         self.last_acc = np.zeros(3)       # desired acceleration of the last outer update (for logs)
         self.last_vel_sp = np.zeros(3)    # velocity setpoint of the last outer update
 
@@ -197,7 +201,7 @@ class Controller:
 
     # ---------------------------------------------------------------- inner loop
     def _inner(self, quat, gyro) -> None:
-        g = self.gains
+        kq_rp, kq_yaw, rr, ry, kw_rp, ki_rp, kw_yaw, ki_yaw, lim = self._inner_gains
         # Attitude error q_e = q^-1 * q_d, taken the short way (w >= 0) so that a yaw setpoint
         # across +-180 deg turns through the smaller angle.
         w, x, y, z = quat
@@ -208,43 +212,44 @@ class Controller:
         ez = w * dz - x * dy + y * dx - z * dw
         if ew < 0.0:
             ex, ey, ez = -ex, -ey, -ez
-        rr, ry = g.rate_max_rp, g.rate_max_yaw
-        wx = min(max(2.0 * g.kq_rp * ex, -rr), rr)
-        wy = min(max(2.0 * g.kq_rp * ey, -rr), rr)
-        wz = min(max(2.0 * g.kq_yaw * ez, -ry), ry)
+        wx = _clip(kq_rp * ex, rr)
+        wy = _clip(kq_rp * ey, rr)
+        wz = _clip(kq_yaw * ez, ry)
 
         p, q, r = gyro
         ix, iy, iz = self.inertia
         dt = self.dt_inner
         iw = self._iw
-        lim = g.i_limit
         e0, e1, e2 = wx - p, wy - q, wz - r
-        iw[0] = min(max(iw[0] + e0 * dt, -lim), lim)
-        iw[1] = min(max(iw[1] + e1 * dt, -lim), lim)
-        iw[2] = min(max(iw[2] + e2 * dt, -lim), lim)
+        i0 = iw[0] = _clip(iw[0] + e0 * dt, lim)
+        i1 = iw[1] = _clip(iw[1] + e1 * dt, lim)
+        i2 = iw[2] = _clip(iw[2] + e2 * dt, lim)
         # Rate PI scaled by inertia, plus the gyroscopic term w x Jw.
-        tx = ix * (g.kw_rp * e0 + g.ki_w_rp * iw[0]) + (iz - iy) * q * r
-        ty = iy * (g.kw_rp * e1 + g.ki_w_rp * iw[1]) + (ix - iz) * p * r
-        tz = iz * (g.kw_yaw * e2 + g.ki_w_yaw * iw[2]) + (iy - ix) * p * q
+        tx = ix * (kw_rp * e0 + ki_rp * i0) + (iz - iy) * q * r
+        ty = iy * (kw_rp * e1 + ki_rp * i1) + (ix - iz) * p * r
+        tz = iz * (kw_yaw * e2 + ki_yaw * i2) + (iy - ix) * p * q
         self._cmd = self._mix(self._thrust, tx, ty, tz)
 
-    def _mix(self, thrust: float, tx: float, ty: float, tz: float) -> np.ndarray:
-        """Rotor thrusts for (T, tau) within [f_min, f_max]: thrust, then roll/pitch, then yaw."""
-        ainv = self._ainv
-        lo, hi = self.f_min, self.f_max
-        t_max = sum(hi)
-        thrust = min(max(thrust, sum(lo)), t_max)
-        base = [row[0] * thrust for row in ainv]
-        rp = [row[1] * tx + row[2] * ty for row in ainv]
-        yaw = [row[3] * tz for row in ainv]
-        k = _fit(base, rp, lo, hi)
-        base = [b + k * d for b, d in zip(base, rp, strict=True)]
-        k = _fit(base, yaw, lo, hi)
-        return np.array([min(max(b + k * d, l), h) for b, d, l, h in zip(base, yaw, lo, hi, strict=True)])
+    def _mix(self, thrust: float, tx: float, ty: float, tz: float) -> list[float]:
+        """Rotor thrusts for (T, tau) within [f_min, f_max]: thrust, then roll/pitch, then yaw.
+
+        Unrolled for four rotors: this runs at the physics rate."""
+        (c00, c01, c02, c03), (c10, c11, c12, c13), (c20, c21, c22, c23), (c30, c31, c32, c33) = self._ainv
+        lo, hi = self._f_lo, self._f_hi
+        thrust = min(max(thrust, 4.0 * lo), 4.0 * hi)
+        b0, b1, b2, b3 = c00 * thrust, c10 * thrust, c20 * thrust, c30 * thrust
+        d0, d1, d2, d3 = c01 * tx + c02 * ty, c11 * tx + c12 * ty, c21 * tx + c22 * ty, c31 * tx + c32 * ty
+        k = _fit(b0, b1, b2, b3, d0, d1, d2, d3, lo, hi)
+        b0, b1, b2, b3 = b0 + k * d0, b1 + k * d1, b2 + k * d2, b3 + k * d3
+        d0, d1, d2, d3 = c03 * tz, c13 * tz, c23 * tz, c33 * tz
+        k = _fit(b0, b1, b2, b3, d0, d1, d2, d3, lo, hi)
+        return [min(max(b0 + k * d0, lo), hi), min(max(b1 + k * d1, lo), hi),
+                min(max(b2 + k * d2, lo), hi), min(max(b3 + k * d3, lo), hi)]
 
     # ---------------------------------------------------------------- entry point
-    def update(self, pos, vel, quat, gyro, target: Target) -> np.ndarray:
-        """One physics step; returns the four rotor thrusts (N)."""
+    def update(self, pos, vel, quat, gyro, target: Target) -> list[float]:
+        """One physics step; returns the four rotor thrusts (N). Inputs may be numpy arrays or lists
+        of floats (faster: numpy scalars are slow in plain arithmetic)."""
         if self._tick % self.outer_every == 0:
             self._outer(pos, vel, quat, target)
         if self._tick % self.inner_every == 0:
@@ -253,14 +258,19 @@ class Controller:
         return self._cmd
 
 
-def _fit(base, delta, lo, hi) -> float:
-    """Largest k in [0, 1] with lo <= base + k * delta <= hi wherever base itself is feasible."""
+def _clip(v: float, limit: float) -> float:
+    """v clamped to [-limit, limit]."""
+    return limit if v > limit else (-limit if v < -limit else v)
+
+
+def _fit(b0, b1, b2, b3, d0, d1, d2, d3, lo: float, hi: float) -> float:
+    """Largest k in [0, 1] with lo <= b_i + k * d_i <= hi for the four rotors (b_i feasible)."""
     k = 1.0
-    for b, d, l, h in zip(base, delta, lo, hi, strict=True):
+    for b, d in ((b0, d0), (b1, d1), (b2, d2), (b3, d3)):
         if d > 1e-12:
-            k = min(k, (h - b) / d)
+            k = min(k, (hi - b) / d)
         elif d < -1e-12:
-            k = min(k, (l - b) / d)
+            k = min(k, (lo - b) / d)
     return max(k, 0.0)
 
 

@@ -141,6 +141,11 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
     quad_geoms = world.quad_geoms
     geom_to_obstacle = world.geom_to_obstacle
     rotor_act = np.array([m.actuator_actadr[a] for a in world.actuators])
+    # The four rotors are consecutive actuators with consecutive activations (one attached airframe):
+    # plain slices then replace fancy indexing in the step loop.
+    act0, ctrl0 = int(rotor_act[0]), int(world.actuators[0])
+    if list(rotor_act) != list(range(act0, act0 + 4)) or world.actuators != list(range(ctrl0, ctrl0 + 4)):
+        raise ValueError("rotor actuators are not contiguous")
 
     min_clear = [math.inf, math.inf]          # static, moving
     near: list[int] = []
@@ -151,7 +156,8 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
     tick_ms: list[float] = []
     effort = 0.0
     path_length = 0.0
-    last_xy = d.qpos[qa:qa + 2].copy()
+    qpos, qvel, sensordata, act, ctrl = d.qpos, d.qvel, d.sensordata, d.act, d.ctrl
+    last_x, last_y = qpos[qa:qa + 2].tolist()
     gust = np.zeros(3)
     gust_decay = math.exp(-ctl.dt_outer / cfg.gust_tau)
     gust_kick = cfg.gust_std * math.sqrt(1.0 - gust_decay ** 2)
@@ -185,7 +191,7 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
                 world.move_obstacles(t)
                 mover_vel[:] = (d.mocap_pos[moving_ids, :2] - prev_mocap) / dt if step else 0.0
 
-            pos, vel = d.qpos[qa:qa + 3], d.qvel[va:va + 3]
+            pos, vel = qpos[qa:qa + 3].tolist(), qvel[va:va + 3].tolist()
             xy_dist = math.hypot(goal[0] - pos[0], goal[1] - pos[1])
             if xy_dist < s.goal_tolerance:
                 t_goal = t
@@ -224,15 +230,15 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
                 d.xfrc_applied[world.quad_body, 0:3] = gust
                 _update_near(world, near, cfg.near_distance, obstacle_geoms, is_moving, min_clear)
 
-            d.ctrl[world.actuators] = ctl.update(pos, vel, d.sensordata[quat_adr:quat_adr + 4],
-                                                 d.sensordata[gyro_adr:gyro_adr + 3], target)
+            ctrl[ctrl0:ctrl0 + 4] = ctl.update(pos, vel, sensordata[quat_adr:quat_adr + 4].tolist(),
+                                               sensordata[gyro_adr:gyro_adr + 3].tolist(), target)
             mujoco.mj_step(m, d)
             step += 1
 
-            effort += float(d.act[rotor_act].sum()) * dt
-            xy = d.qpos[qa:qa + 2]
-            path_length += math.hypot(xy[0] - last_xy[0], xy[1] - last_xy[1])
-            last_xy[:] = xy
+            effort += sum(act[act0:act0 + 4].tolist()) * dt
+            x, y = qpos[qa:qa + 2].tolist()
+            path_length += math.hypot(x - last_x, y - last_y)
+            last_x, last_y = x, y
             for i in near:
                 c = mujoco.mj_geomDistance(m, d, world.quad_geom, obstacle_geoms[i], 10.0, None)
                 k = 1 if is_moving[i] else 0
@@ -244,9 +250,9 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
                 collisions += 1
                 if first_collision is None:
                     name = world.obstacles[i].spec.name
-                    first_collision = {"time": step * dt, "position": [float(xy[0]), float(xy[1])],
+                    first_collision = {"time": step * dt, "position": [x, y],
                                        "obstacle": name}
-                    event("collision", f"hit {name} at ({xy[0]:.2f}, {xy[1]:.2f})")
+                    event("collision", f"hit {name} at ({x:.2f}, {y:.2f})")
             in_contact = touching
             if first_collision is not None and cfg.stop_on_collision:
                 raise _Terminal("collision")

@@ -22,6 +22,7 @@ start is there at t = 3 + s / 1.
 
 from __future__ import annotations
 
+import functools
 import math
 import zlib
 from collections.abc import Callable
@@ -32,7 +33,7 @@ import numpy as np
 from scipy import ndimage
 
 from quadplan.airframe import QUAD_RADIUS
-from quadplan.geometry import bounding_radius
+from quadplan.geometry import bounding_radius, footprint_distance
 from quadplan.motion import min_center_distance
 from quadplan.scenario import Motion, Obstacle, Scenario
 
@@ -107,14 +108,22 @@ def _pillar_or_box(rng, name, centre, box_share, radius, side) -> Obstacle:
 def _clear_of(o: Obstacle, points, margin: float = CLEARANCE) -> bool:
     """Is every point at least `margin` from the obstacle's surface at all times?"""
     if o.motion is None:
-        return bool(np.all(o.distance(np.asarray(points)) >= margin))
+        d = footprint_distance(np.asarray(points, dtype=float), o.shape, o.position, o.radius, o.half_size,
+                               o.yaw)
+        return bool(d.min() >= margin)
     reach = bounding_radius(o.shape, o.radius, o.half_size)
     return all(min_center_distance(o.motion, o.position, p) - reach >= margin for p in points)
 
 
-def _grid_centres(arena):
+@functools.cache
+def _grid(arena) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cell-centre coordinates along x and y, and all centres as an (nx, ny, 2) array."""
     nx, ny = math.ceil(arena[0] / GRID_CELL), math.ceil(arena[1] / GRID_CELL)
-    return (np.arange(nx) + 0.5) * GRID_CELL, (np.arange(ny) + 0.5) * GRID_CELL
+    xs, ys = (np.arange(nx) + 0.5) * GRID_CELL, (np.arange(ny) + 0.5) * GRID_CELL
+    centres = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1)
+    for a in (xs, ys, centres):
+        a.setflags(write=False)
+    return xs, ys, centres
 
 
 def static_path_exists(obstacles, start, goal, arena=ARENA, inflate: float = QUAD_RADIUS) -> bool:
@@ -123,7 +132,7 @@ def static_path_exists(obstacles, start, goal, arena=ARENA, inflate: float = QUA
     Conservative: a cell is free when its centre is more than inflate + GRID_CELL / 2 from every
     footprint, so the segment between two 4-neighbours is clear. Start and goal must themselves have a
     clearance of at least inflate + GRID_CELL (true for every generated world)."""
-    xs, ys = _grid_centres(arena)
+    xs, ys, centres = _grid(tuple(arena))
     blocked = np.zeros((len(xs), len(ys)), dtype=bool)
     need = inflate + GRID_CELL / 2
     for o in obstacles:
@@ -134,8 +143,8 @@ def static_path_exists(obstacles, start, goal, arena=ARENA, inflate: float = QUA
         j0, j1 = np.searchsorted(ys, [o.position[1] - reach, o.position[1] + reach])
         if i0 >= i1 or j0 >= j1:
             continue
-        gx, gy = np.meshgrid(xs[i0:i1], ys[j0:j1], indexing="ij")
-        blocked[i0:i1, j0:j1] |= o.distance(np.stack([gx, gy], axis=-1)) <= need
+        d = footprint_distance(centres[i0:i1, j0:j1], o.shape, o.position, o.radius, o.half_size, o.yaw)
+        blocked[i0:i1, j0:j1] |= d <= need
     labels, _ = ndimage.label(~blocked)
 
     def cell(p):
@@ -295,7 +304,8 @@ def _build_corridor(rng, start, goal, p):
             if previous_gap is None or abs(y - previous_gap) >= 2.0:
                 break
         previous_gap = y
-        for part, lo, hi in (("south", 0.0, y - gap / 2), ("north", y + gap / 2, ARENA[1])):
+        # The pieces run 0.1 m past the arena's edges so that millimetre rounding leaves no slit.
+        for part, lo, hi in (("south", -0.1, y - gap / 2), ("north", y + gap / 2, ARENA[1] + 0.1)):
             if hi - lo > 0.05:
                 obstacles.append(Obstacle(f"wall-{k}-{part}", "box", (_r(x), _r((lo + hi) / 2)),
                                           size=(_r(thick), _r(hi - lo))))

@@ -1,0 +1,472 @@
+"""Reproduce the FCD / FCDAPF paper's two experiments (§4, Figs. 10 and 11) in MuJoCo.
+
+Experiment 1 (Fig. 10) is `paper-dynamic`: a pillar at (5, 7) and an intruder flying (9, 1) -> (1, 7)
+across the diagonal from (1, 1) to (9, 9). The paper says FCD collides with it near (5, 5) and FCDAPF
+avoids it near (4.5, 4.5). Experiment 2 (Fig. 11) is `paper-static`: four pillars between (1, 1) and
+(9, 10). The paper says both planners reach the goal and FCDAPF gets there faster.
+
+Every episode is flown closed loop (take-off, cascaded controller, rotor actuators, seeded gusts) by
+`fcd`, `fcdapf` and the ablation `fcd-online` (FCD's map re-created every tick, which is FCDAPF with
+the paper's unit gains k_a = k_rs = k_rd = 1), in both obstacle-distance modes: `centre` (the paper's
+R_O to the obstacle centre) and `surface` (quadplan's default, to the inflated footprint). FCDAPF runs
+with the default gains of each mode (`cells.FCDAPF_GAINS`); nothing is tuned here. `astar` is the
+reference, and `straight` (no avoidance) in experiment 1 checks that the intruder meets the real flight.
+
+Prints a per-episode table, a summary per configuration and the verdict per claim; writes
+episodes.json, report.md, fig10-reproduction.png and fig11-reproduction.png to --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+
+from quadplan.airframe import QUAD_RADIUS
+from quadplan.planners import make_planner
+from quadplan.scenario import load_scenario
+from quadplan.sim import EpisodeConfig, run_episode
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib import patheffects  # noqa: E402
+from matplotlib.colors import LogNorm  # noqa: E402
+from matplotlib.patches import Circle, Rectangle  # noqa: E402
+
+EXPERIMENTS = {1: "paper-dynamic", 2: "paper-static"}
+MODES = ("centre", "surface")
+FUZZY = ("fcd", "fcd-online", "fcdapf")
+PAPER_HIT = (5.0, 5.0)        # Fig. 10(a): FCD collides here
+PAPER_AVOID = (4.5, 4.5)      # Fig. 10(b): FCDAPF avoids here
+CROSSING = (31 / 7, 31 / 7)   # where the intruder's track crosses the diagonal y = x
+COLOURS = {"fcd": "tab:green", "fcdapf": "tab:blue", "fcd-online": "tab:purple", "astar": "0.35",
+           "straight": "0.6"}
+
+
+# ------------------------------------------------------------------------------------------ running
+
+def configurations() -> list[tuple[int, str, str | None]]:
+    """(experiment, planner, distance mode or None) in table order."""
+    rows = []
+    for exp in EXPERIMENTS:
+        rows += [(exp, p, mode) for mode in MODES for p in FUZZY]
+        rows += [(exp, "astar", None)] + ([(exp, "straight", None)] if exp == 1 else [])
+    return rows
+
+
+class _FirstMap:
+    """Episode observer: keeps the planner's full weight map at its first tick."""
+
+    def __init__(self):
+        self.planner, self.map = None, None
+
+    def on_start(self, world, planner):
+        self.planner = planner
+
+    def on_tick(self, t, obs, setpoint, debug):
+        if self.map is None and hasattr(self.planner, "weight_map"):
+            self.map = self.planner.weight_map()
+
+    def on_event(self, t, kind, text):
+        pass
+
+
+def gains_of(planner) -> tuple[float, float, float] | None:
+    """(k_a, k_rs, k_rd) of a fuzzy-cell planner; FCD's map A = R_G + Σ 1/R_O has unit gains."""
+    if hasattr(planner, "gains"):
+        g = planner.gains
+        return (g.k_a, g.k_rs, g.k_rd)
+    return (1.0, 1.0, 1.0) if planner.name in FUZZY else None
+
+
+def closest_approach(telemetry: dict, radius: float, goal) -> dict | None:
+    """Closest approach of the ego's centre to the first mover's centre, from the 50 Hz telemetry, and
+    the turn-away point: where the ego was nearest the goal before that (its furthest advance)."""
+    movers = telemetry["movers"]
+    if movers.ndim != 3 or movers.shape[1] == 0:
+        return None
+    xy = telemetry["pos"][:, :2]
+    d = np.hypot(*(xy - movers[:, 0]).T)
+    k = int(np.argmin(d))
+    j = int(np.argmin(np.hypot(*(xy[:k + 1] - np.asarray(goal)).T)))
+    return {"time": float(telemetry["t"][k]), "position": xy[k].tolist(), "mover": movers[k, 0].tolist(),
+            "centre_distance": float(d[k]), "gap": float(d[k] - radius - QUAD_RADIUS),
+            "turn_time": float(telemetry["t"][j]), "turn_position": xy[j].tolist(),
+            "turn_distance": float(d[j])}
+
+
+def run_one(job: tuple[int, str, str | None, int, float]) -> dict:
+    """Fly one episode; returns the record plus what the table and figures need."""
+    exp, name, mode, seed, gust_std = job
+    scenario = load_scenario(EXPERIMENTS[exp])
+    planner = make_planner(name, **({"distance": mode} if mode else {}))
+    observer = _FirstMap()
+    ep = run_episode(scenario, planner, seed=seed, config=EpisodeConfig(gust_std=gust_std), observer=observer)
+    movers = scenario.moving_obstacles
+    return {"experiment": exp, "planner": name, "distance": mode, "seed": seed, "gains": gains_of(planner),
+            "record": ep.record, "track": ep.telemetry["pos"][:, :2], "track_t": ep.telemetry["t"],
+            "closest": closest_approach(ep.telemetry, movers[0].radius, scenario.goal) if movers else None,
+            "map0": observer.map}
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'0-4' -> [0, 1, 2, 3, 4]; '0,2,7' and '3' work too."""
+    seeds = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        seeds += list(range(int(lo), int(hi or lo) + 1))
+    return seeds
+
+
+# ------------------------------------------------------------------------------------------- tables
+
+def _f(x, fmt=".2f") -> str:
+    return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
+
+
+def _gains(g) -> str:
+    return "—" if g is None else "/".join(f"{v:g}" for v in g)
+
+
+def where(r: dict) -> str:
+    """Collision, or turn-away point and closest approach to the intruder (time, ego position, centre
+    distance)."""
+    hit = r["record"]["first_collision"]
+    if hit:
+        return f"hit {hit['obstacle']} t={hit['time']:.2f} {_xy(hit['position'])}"
+    c = r["closest"]
+    if c is None:
+        return "—"
+    return (f"turn t={c['turn_time']:.2f} {_xy(c['turn_position'])} d={c['turn_distance']:.2f}; "
+            f"closest t={c['time']:.2f} {_xy(c['position'])} d={c['centre_distance']:.2f}")
+
+
+def _xy(p) -> str:
+    return f"({p[0]:.2f}, {p[1]:.2f})"
+
+
+EPISODE_COLUMNS = ("exp", "distance", "planner", "k_a/k_rs/k_rd", "seed", "status", "t_goal s", "path m",
+                   "optimal m", "ratio", "clear static m", "clear moving m", "collision / closest approach")
+
+
+def episode_rows(results: list[dict]) -> list[tuple]:
+    rows = []
+    for r in results:
+        rec = r["record"]
+        rows.append((r["experiment"], r["distance"] or "—", r["planner"], _gains(r["gains"]), r["seed"],
+                     rec["status"], _f(rec["time_to_goal"]), _f(rec["path_length"]), _f(rec["optimal_length"]),
+                     _f(rec["path_length"] / rec["optimal_length"], ".3f"), _f(rec["min_clearance_static"], ".3f"),
+                     _f(rec["min_clearance_dynamic"], ".3f"), where(r)))
+    return rows
+
+
+SUMMARY_COLUMNS = ("exp", "distance", "planner", "k_a/k_rs/k_rd", "status", "t_goal s mean [min, max]",
+                   "ratio (successes)", "clear static min", "clear moving min", "collision / approach (mean)")
+
+
+def groups(results: list[dict]) -> dict[tuple, list[dict]]:
+    out: dict[tuple, list[dict]] = {}
+    for r in results:
+        out.setdefault((r["experiment"], r["planner"], r["distance"]), []).append(r)
+    return out
+
+
+def summary_rows(results: list[dict]) -> list[tuple]:
+    rows = []
+    for (exp, name, mode), eps in groups(results).items():
+        recs = [r["record"] for r in eps]
+        status = ", ".join(f"{n}/{len(recs)} {s}" for s, n in Counter(r["status"] for r in recs).most_common())
+        times = [r["time_to_goal"] for r in recs if r["time_to_goal"] is not None]
+        t = f"{np.mean(times):.2f} [{min(times):.2f}, {max(times):.2f}]" if times else "—"
+        done = [r["path_length"] / r["optimal_length"] for r in recs if r["status"] == "success"]
+        cs = [r["min_clearance_static"] for r in recs if r["min_clearance_static"] is not None]
+        cd = [r["min_clearance_dynamic"] for r in recs if r["min_clearance_dynamic"] is not None]
+        hits = [r["first_collision"] for r in recs if r["first_collision"]]
+        close = [r["closest"] for r in eps if r["closest"] and not r["record"]["first_collision"]]
+        parts = []
+        if hits:
+            names = "/".join(sorted({h["obstacle"] for h in hits}))
+            p = np.mean([h["position"] for h in hits], axis=0)
+            parts.append(f"{len(hits)} hit {names} t={np.mean([h['time'] for h in hits]):.2f} "
+                         f"({p[0]:.2f}, {p[1]:.2f})")
+        if close:
+            turn = np.mean([c["turn_position"] for c in close], axis=0)
+            p = np.mean([c["position"] for c in close], axis=0)
+            parts.append(f"{len(close)} turn t={np.mean([c['turn_time'] for c in close]):.2f} {_xy(turn)}, "
+                         f"closest t={np.mean([c['time'] for c in close]):.2f} {_xy(p)} "
+                         f"d≥{min(c['centre_distance'] for c in close):.2f}")
+        rows.append((exp, mode or "—", name, _gains(eps[0]["gains"]), status, t,
+                     f"{np.mean(done):.3f}" if done else "—",
+                     _f(min(cs), ".3f") if cs else "—", _f(min(cd), ".3f") if cd else "—",
+                     "; ".join(parts) or "—"))
+    return rows
+
+
+def text_table(columns, rows) -> str:
+    cells = [tuple(map(str, columns))] + [tuple(map(str, r)) for r in rows]
+    widths = [max(len(c[i]) for c in cells) for i in range(len(columns))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip() for row in cells]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def md_table(columns, rows) -> str:
+    lines = ["| " + " | ".join(map(str, columns)) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(map(str, r)) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------------------- verdicts
+
+def verdicts(results: list[dict]) -> list[str]:
+    """One paragraph per claim and distance mode, computed from the episodes."""
+    g = groups(results)
+    out = []
+    for mode in MODES:
+        fcd, onl, apf = (g[(1, p, mode)] for p in FUZZY)
+        n = len(fcd)
+        k = _gains(apf[0]["gains"])
+
+        hits = [r["record"]["first_collision"] for r in fcd if r["record"]["status"] == "collision"
+                and r["record"]["first_collision"]["obstacle"] == "intruder"]
+        if hits:
+            p = np.mean([h["position"] for h in hits], axis=0)
+            loc = (f"at ({p[0]:.2f}, {p[1]:.2f}), t = {np.mean([h['time'] for h in hits]):.2f} s, "
+                   f"{math.dist(p, PAPER_HIT):.2f} m from the paper's (5, 5) and {math.dist(p, CROSSING):.2f} m "
+                   f"from the crossing (4.43, 4.43) the scenario's intruder is timed to")
+        else:
+            loc = "nowhere"
+        word = "REPRODUCED" if len(hits) == n else ("PARTLY" if hits else "NOT REPRODUCED")
+        out.append(f"[{mode}] Exp. 1, FCD collides with the moving obstacle near (5, 5): {word}. "
+                   f"{len(hits)}/{n} seeds hit the intruder, {loc}.")
+
+        ok = [r for r in apf if r["record"]["status"] == "success" and r["record"]["min_clearance_dynamic"] > 0]
+        word = "REPRODUCED" if len(ok) == n else ("PARTLY" if ok else "NOT REPRODUCED")
+        unit_hits = sum(r["record"]["status"] == "collision" for r in onl)
+        text = (f"[{mode}] Exp. 1, FCDAPF avoids the moving obstacle: {word} with k_a/k_rs/k_rd = {k}: "
+                f"{len(ok)}/{n} seeds reach the goal without touching it")
+        if ok:
+            turn = np.mean([r["closest"]["turn_position"] for r in ok], axis=0)
+            p = np.mean([r["closest"]["position"] for r in ok], axis=0)
+            near = math.dist(turn, PAPER_AVOID) < 0.5 or math.dist(p, PAPER_AVOID) < 0.5
+            text += (f", clearance ≥ {min(r['record']['min_clearance_dynamic'] for r in ok):.3f} m, time to goal "
+                     f"{np.mean([r['record']['time_to_goal'] for r in ok]):.2f} s, path/optimal "
+                     f"{np.mean([r['record']['path_length'] / r['record']['optimal_length'] for r in ok]):.2f}. "
+                     f"Near (4.5, 4.5): {'REPRODUCED' if near else 'NOT REPRODUCED'}: it turns away at "
+                     f"{_xy(turn)}, t = {np.mean([r['closest']['turn_time'] for r in ok]):.2f} s "
+                     f"({math.dist(turn, PAPER_AVOID):.2f} m from (4.5, 4.5)); closest approach at {_xy(p)}, "
+                     f"t = {np.mean([r['closest']['time'] for r in ok]):.2f} s, "
+                     f"{math.dist(p, PAPER_AVOID):.2f} m from (4.5, 4.5)")
+        out.append(text + f". With the paper's unit gains (fcd-online = FCDAPF at 1/1/1) {unit_hits}/{n} seeds "
+                   f"collide with the intruder.")
+
+        sfcd, sapf = g[(2, "fcd", mode)], g[(2, "fcdapf", mode)]
+        both = sum(r["record"]["status"] == "success" for r in sfcd + sapf)
+        out.append(f"[{mode}] Exp. 2, FCD and FCDAPF both reach (9, 10): "
+                   f"{'REPRODUCED' if both == 2 * len(sfcd) else 'NOT REPRODUCED'} ({both}/{2 * len(sfcd)} "
+                   f"episodes succeed).")
+
+        same_map = sfcd[0]["map0"] is not None and np.array_equal(sfcd[0]["map0"], sapf[0]["map0"])
+        pairs = {r["seed"]: r["record"]["time_to_goal"] for r in sfcd}
+        dt = [pairs[r["seed"]] - r["record"]["time_to_goal"] for r in sapf
+              if r["record"]["time_to_goal"] is not None and pairs.get(r["seed"]) is not None]
+        ratio = [np.mean([r["record"]["path_length"] / r["record"]["optimal_length"] for r in rs])
+                 for rs in (sfcd, sapf)]
+        if same_map:
+            word = (f"CANNOT HOLD with k_a/k_rs/k_rd = {k}: on the static world FCDAPF's map equals FCD's cell "
+                    f"for cell, so both fly the same (FCD − FCDAPF time = "
+                    f"{', '.join(f'{x:+.3f}' for x in dt)} s)")
+        elif dt and all(x > 0 for x in dt):
+            word = (f"REPRODUCED with k_a/k_rs/k_rd = {k}: FCDAPF is faster in every seed, by "
+                    f"{np.mean(dt):.2f} s on average [{min(dt):.2f}, {max(dt):.2f}]")
+        else:
+            word = (f"NOT REPRODUCED with k_a/k_rs/k_rd = {k}: FCD − FCDAPF time = "
+                    f"{', '.join(f'{x:+.2f}' for x in dt)} s")
+        out.append(f"[{mode}] Exp. 2, FCDAPF reaches the goal faster than FCD: {word}. "
+                   f"Path/optimal: FCD {ratio[0]:.3f}, FCDAPF {ratio[1]:.3f}; with unit gains FCDAPF is FCD.")
+    def mean_time(key):
+        return np.mean([r["record"]["time_to_goal"] or math.nan for r in g[key]])
+
+    same = all(np.array_equal(g[(2, "fcd", m)][0]["map0"], g[(2, "fcd-online", m)][0]["map0"])
+               and [r["record"]["time_to_goal"] for r in g[(2, "fcd", m)]]
+               == [r["record"]["time_to_goal"] for r in g[(2, "fcd-online", m)]] for m in MODES)
+    out.append("[unit gains] Exp. 2, FCDAPF faster than FCD with the paper's k_a = k_r = 1 (fcd-online = FCDAPF at "
+               "1/1/1): " + ("CANNOT HOLD in either mode: with no moving obstacle its map is FCD's, and every "
+                             "seed's time to goal equals FCD's." if same else "maps or times differ (see table)."))
+    astar = [r["record"] for r in g[(2, "astar", None)]]
+    ratio = np.mean([r["path_length"] / r["optimal_length"] for r in astar])
+    out.append(f"Across modes on paper-static: FCD with the paper's centre distance takes "
+               f"{mean_time((2, 'fcd', 'centre')):.2f} s, FCDAPF with surface distance and its default gains "
+               f"{mean_time((2, 'fcdapf', 'surface')):.2f} s; reference A* {mean_time((2, 'astar', None)):.2f} s, "
+               f"path/optimal {ratio:.3f}.")
+    out.append("Caveat: the default FCDAPF gains (cells.FCDAPF_GAINS) were chosen by hand with these two "
+               "experiments in view; where they agree with the paper that is a consistency check, not "
+               "independent evidence. The gains are not tuned here.")
+    return out
+
+
+# ------------------------------------------------------------------------------------------ figures
+
+_HALO = [patheffects.withStroke(linewidth=2.5, foreground="white")]
+MARKS = (2.0, 4.0, 6.0, 8.0, 10.0)   # s: time marks on the intruder's track and the bold ego track
+
+
+def _mark(ax, p, text, colour, dx=5, dy=-10):
+    ax.annotate(text, p, xytext=(dx, dy), textcoords="offset points", fontsize=7, color=colour, zorder=10,
+                path_effects=_HALO)
+
+
+def _draw_world(ax, scenario):
+    """Pillars to scale, the intruder's dashed track with time marks, start and goal."""
+    for ob in scenario.static_obstacles:
+        ax.add_patch(Circle(ob.position, ob.radius, fc="sienna", ec="k", lw=0.8, zorder=3))
+    for ob in scenario.moving_obstacles:
+        ax.plot(*ob.position_at(np.linspace(0.0, 12.0, 241)).T, "--", color="magenta", lw=1.3, zorder=4,
+                label="intruder track, t = 0 disc (2 s marks)")
+        ax.add_patch(Circle(ob.position, ob.radius, fc="none", ec="magenta", lw=1.0, zorder=4))
+        for tm in MARKS:
+            p = ob.position_at(tm)
+            ax.plot(*p, "o", color="magenta", ms=3.5, zorder=5)
+            _mark(ax, p, f"{tm:g} s", "magenta")
+    ax.plot(*scenario.start, "s", color="k", ms=7, zorder=6, label="start")
+    ax.plot(*scenario.goal, "*", color="gold", mec="k", ms=14, zorder=6, label="goal")
+    ax.add_patch(Rectangle((0, 0), *scenario.arena, fc="none", ec="k", lw=1.0, zorder=5))
+    ax.set(xlim=(-0.3, scenario.arena[0] + 0.3), ylim=(-0.3, scenario.arena[1] + 0.3), xlabel="x (m)",
+           ylabel="y (m)", aspect="equal")
+
+
+def _draw_background(ax, values, scenario, norm):
+    """The weight map, one pixel per cell, with a few contours."""
+    nx, ny = values.shape
+    image = ax.imshow(values.T, origin="lower", extent=(0, scenario.arena[0], 0, scenario.arena[1]),
+                      cmap="Greys", norm=norm, interpolation="nearest", zorder=0)
+    xs = (np.arange(nx) + 0.5) * scenario.arena[0] / nx
+    ys = (np.arange(ny) + 0.5) * scenario.arena[1] / ny
+    ax.contour(xs, ys, values.T, levels=[1, 2, 4, 6, 8, 10, 12, 15, 30], colors="0.45", linewidths=0.4, zorder=1)
+    return image
+
+
+def _draw_runs(ax, eps, colour, label, scenario):
+    """Every seed's track (the first seed bold, with 2 s marks), its collision (x, with the intruder
+    there to scale) or turn-away point (triangle) and closest approach (circle)."""
+    first = eps[0]["seed"]
+    mover = scenario.moving_obstacles[0] if scenario.moving_obstacles else None
+    for r in sorted(eps, key=lambda r: -r["seed"]):
+        bold = r["seed"] == first
+        ax.plot(*r["track"].T, color=colour, lw=2.0 if bold else 0.8, alpha=1.0 if bold else 0.6, zorder=7,
+                label=f"{label} (seed {first} bold, 2 s marks; seeds {first + 1}… thin)" if bold else None)
+        hit, c = r["record"]["first_collision"], r["closest"]
+        if bold:
+            for tm in MARKS:
+                k = int(np.searchsorted(r["track_t"], tm))
+                if k < len(r["track_t"]) and not (hit and tm > hit["time"]):
+                    ax.plot(*r["track"][k], "o", color=colour, ms=3.5, zorder=8)
+        if hit:
+            ax.plot(*hit["position"], "x", color="red", ms=10, mew=2.5, zorder=9,
+                    label="collision (intruder disc at contact)" if bold else None)
+            if bold and mover is not None and hit["obstacle"] == mover.name:
+                ax.add_patch(Circle(mover.position_at(hit["time"]), mover.radius, fc="none", ec="red", lw=1.2,
+                                    zorder=8))
+                _mark(ax, hit["position"], f"hit t={hit['time']:.1f} s", "red", dx=-60, dy=6)
+        elif c is not None:
+            ax.plot(*c["turn_position"], "^", mfc="white", mec=colour, ms=7, mew=1.5, zorder=9,
+                    label="turn-away point (furthest advance)" if bold else None)
+            ax.plot(*c["position"], "o", mfc="white", mec=colour, ms=7, mew=1.5, zorder=9,
+                    label="closest approach (intruder disc then)" if bold else None)
+            if bold:
+                ax.add_patch(Circle(c["mover"], mover.radius, fc="none", ec=colour, lw=1.5, zorder=8))
+                ax.plot(*np.array([c["position"], c["mover"]]).T, ":", color=colour, lw=1.2, zorder=8)
+                _mark(ax, c["position"], f"closest t={c['time']:.1f} s\nd={c['centre_distance']:.2f} m",
+                      colour, dx=10, dy=-22)
+                _mark(ax, c["turn_position"], f"turn t={c['turn_time']:.1f} s", colour, dx=8, dy=-3)
+
+
+def figure(results: list[dict], exp: int, path: Path) -> None:
+    """Fig. 10 or 11: rows = distance mode, columns = (a) FCD over its frozen map and (b) FCDAPF over
+    its map at the first planner tick (t ≈ 1.2 s, before the intruder starts at 1.46 s)."""
+    scenario = load_scenario(EXPERIMENTS[exp])
+    g = groups(results)
+    norm = LogNorm(vmin=0.5, vmax=300.0)
+    fig, axes = plt.subplots(2, 2, figsize=(11, 11), constrained_layout=True)
+    image, legend = None, {}
+    for row, mode in enumerate(MODES):
+        for col, name in enumerate(("fcd", "fcdapf")):
+            ax = axes[row, col]
+            eps = sorted(g[(exp, name, mode)], key=lambda r: r["seed"])
+            image = _draw_background(ax, eps[0]["map0"], scenario, norm)
+            _draw_world(ax, scenario)
+            if exp == 2:   # the other planner and A* for comparison, first seed only
+                other = "fcdapf" if name == "fcd" else "fcd"
+                for ref, style in ((other, "--"), ("astar", ":")):
+                    r = min(g[(exp, ref, None if ref == "astar" else mode)], key=lambda r: r["seed"])
+                    ax.plot(*r["track"].T, style, color=COLOURS[ref], lw=1.3, zorder=6,
+                            label=f"{ref} (seed {r['seed']}) for comparison")
+            _draw_runs(ax, eps, COLOURS[name], name, scenario)
+            st = Counter(r["record"]["status"] for r in eps)
+            times = [r["record"]["time_to_goal"] for r in eps if r["record"]["time_to_goal"] is not None]
+            tg = f", mean t_goal {np.mean(times):.2f} s" if times else ""
+            k = _gains(eps[0]["gains"])
+            what = "FCD map A = R_G + Σ 1/R_O" if name == "fcd" else f"FCDAPF map F, k_a/k_rs/k_rd = {k}, t ≈ 1.2 s"
+            ax.set_title(f"({'ab'[col]}) {name.upper()}, {mode} distance: "
+                         f"{', '.join(f'{v}/{len(eps)} {s}' for s, v in st.items())}{tg}\n"
+                         f"background: {what}", fontsize=9)
+            for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+                legend.setdefault(lab, h)
+    fig.colorbar(image, ax=axes, shrink=0.5, label="cell weight (log scale; 300 = clip)")
+    fig.legend(legend.values(), legend.keys(), loc="outside lower center", ncol=3, fontsize=8)
+    what = "a static and a moving obstacle" if exp == 1 else "four static pillars"
+    seeds = sorted(r["seed"] for r in g[(exp, "fcd", "centre")])
+    fig.suptitle(f"Fig. {9 + exp} reproduction: experiment {exp} ({EXPERIMENTS[exp]}, {what}), MuJoCo closed "
+                 f"loop, seeds {', '.join(map(str, seeds))}")
+    fig.savefig(path, dpi=72)
+    plt.close(fig)
+
+
+# --------------------------------------------------------------------------------------------- main
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--seeds", default="0-4", help="seeds, e.g. 0-4 or 0,2,5")
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/out/paper"), help="output directory")
+    ap.add_argument("--gust-std", type=float, default=EpisodeConfig().gust_std,
+                    help="gust force std per horizontal axis, N (0 = calm)")
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
+    args = ap.parse_args(argv)
+    seeds = parse_seeds(args.seeds)
+    jobs = [(exp, p, mode, s, args.gust_std) for exp, p, mode in configurations() for s in seeds]
+    if args.jobs > 1:
+        with ProcessPoolExecutor(args.jobs) as pool:
+            results = list(pool.map(run_one, jobs))
+    else:
+        results = [run_one(j) for j in jobs]
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    head = (f"Paper reproduction: seeds {seeds}, gusts {args.gust_std:g} N std (tau 1 s), "
+            f"{len(results)} MuJoCo episodes. Distances: centre = the paper's R_O to the obstacle centre, "
+            f"surface = to the footprint inflated by the quad radius. Gains k_a/k_rs/k_rd; "
+            f"FCD and fcd-online have unit gains.")
+    ep_rows, sum_rows, verdict = episode_rows(results), summary_rows(results), verdicts(results)
+    print(head, "\n\nPer episode:\n" + text_table(EPISODE_COLUMNS, ep_rows))
+    print("\nSummary over seeds:\n" + text_table(SUMMARY_COLUMNS, sum_rows))
+    print("\nVerdicts:\n" + "\n".join(f"- {v}" for v in verdict))
+
+    for exp in EXPERIMENTS:
+        figure(results, exp, args.out / f"fig{9 + exp}-reproduction.png")
+    (args.out / "report.md").write_text(
+        f"{head}\n\n## Summary over seeds\n\n{md_table(SUMMARY_COLUMNS, sum_rows)}\n\n## Per episode\n\n"
+        f"{md_table(EPISODE_COLUMNS, ep_rows)}\n\n## Verdicts\n\n" + "\n".join(f"- {v}" for v in verdict) + "\n")
+    keep = [{k: v for k, v in r.items() if k not in ("track", "track_t", "map0")} for r in results]
+    (args.out / "episodes.json").write_text(json.dumps(keep, indent=1, default=float))
+    print(f"\nwrote {args.out}/report.md, episodes.json, fig10-reproduction.png, fig11-reproduction.png")
+
+
+if __name__ == "__main__":
+    main()

@@ -18,6 +18,29 @@ millimetres (and yaws to 0.01°) so that a saved TOML file reads back to the sam
 `crossing` times its movers against the nominal ego: it takes off for TAKEOFF_TIME = 3 s, then flies
 the start-goal line at CRUISE_SPEED = 1 m/s; a mover that crosses the line at distance s from the
 start is there at t = 3 + s / 1.
+
+The families and their difficulty parameters (`FAMILIES[name].params`; a pair is a uniform range,
+counts inclusive):
+- `sparse`: `count` 3-6 obstacles, `box_share` 40 % boxes (sides `box_side` 0.4-1.6 m, any yaw), the
+  rest pillars (`radius` 0.3-0.7 m); `on_line_share` half of them centred within 0.5 m of the
+  start-goal line between 25 % and 75 % of the way, the rest anywhere.
+- `dense`: the same with `count` 14-22, radius 0.25-0.55 m, sides 0.4-1.2 m, half boxes, a fifth on
+  the line.
+- `crossing`: `movers` 2-4 quad-sized cylinders (`mover_radius` 0.25-0.35 m) at `speed` 0.6-1.5 m/s,
+  crossing the line at `cross_at` 25-80 % of its length at `cross_angle` 50-130° to it, entering
+  from the arena edge (or starting later/closer so as to be on time), flying on to the far edge and
+  halting (`once`) or shuttling back (`pingpong`); plus `pillars` 0-2 static pillars off the line and
+  off the movers' paths.
+- `trap`: `traps` 1-2 traps of 0.2-0.3 m thick boxes, a U (`u_share` 70 %: back wall and two arms)
+  or an L (back wall and one arm), `width` 1.6-2.6 m inside, `depth` 1.0-1.8 m, opening towards the
+  start, the back wall at `back_at` 40-75 % of the line, the first trap centred on it (`offset`
+  ±0.3 m), a second one within ±1.5 m of it, turned by up to `twist` ±10° against it; plus `pillars`
+  0-3.
+- `corridor`: start in the west, goal in the east; `walls` 2-3 north-south walls, `thickness`
+  0.2-0.35 m, each with one `gap` of 1.0-1.6 m, successive gaps at least 2 m apart (a zig-zag).
+- `swarm`: `movers` 5-8 cylinders (0.2-0.4 m) at 0.4-1.2 m/s, half of them (`circle_share`) on
+  circles of radius `orbit` 0.8-2.0 m, the others shuttling (`loop`/`pingpong`) through 1-2 random
+  points, none of them ever near the start or goal; plus `pillars` 0-3 off their paths.
 """
 
 from __future__ import annotations
@@ -57,12 +80,18 @@ class Family:
     build: Callable[[np.random.Generator, np.ndarray, np.ndarray, MappingProxyType], list[Obstacle] | None]
 
     def describe(self) -> str:
-        def fmt(v):
-            if isinstance(v, tuple):
-                return "-".join(f"{x:g}" for x in v)
-            return f"{v:g}" if isinstance(v, float) else str(v)
+        """One line: the summary and every parameter with its unit."""
+        def fmt(key, v):
+            text = "-".join(f"{x:g}" for x in v) if isinstance(v, tuple) else f"{v:g}"
+            unit = _UNITS.get(key, "")
+            return f"{key} {text}{unit and ' ' + unit}"
 
-        return f"{self.summary} ({', '.join(f'{k} {fmt(v)}' for k, v in self.params.items())})"
+        return f"{self.summary} ({', '.join(fmt(k, v) for k, v in self.params.items())})"
+
+
+_UNITS = {"radius": "m", "box_side": "m", "mover_radius": "m", "speed": "m/s", "cross_angle": "deg",
+          "width": "m", "depth": "m", "thickness": "m", "twist": "deg", "offset": "m", "gap": "m",
+          "orbit": "m"}
 
 
 # ------------------------------------------------------------------------------------------- helpers
@@ -163,6 +192,24 @@ def _place(rng, draw: Callable[[], Obstacle], keep_clear, tries: int = 30) -> Ob
     return None
 
 
+def _pillars(rng, p, start, goal, movers=(), off_line: bool = False) -> list[Obstacle]:
+    """`pillars` static pillars (`radius`) clear of start and goal, of the movers' paths (by 0.1 m) and,
+    with `off_line`, of the start-goal line (by CLEARANCE)."""
+    out = []
+    for k in range(int(rng.integers(p["pillars"][0], p["pillars"][1] + 1))):
+        def draw(k=k):
+            centre = rng.uniform(0.5, np.array(ARENA) - 0.5)
+            return Obstacle(f"pillar-{k}", "cylinder", (_r(centre[0]), _r(centre[1])),
+                            radius=_r(rng.uniform(*p["radius"])))
+
+        o = _place(rng, draw, (start, goal))
+        if o is None or (off_line and _line_clearance(o, start, goal) < CLEARANCE):
+            continue
+        if all(_clear_of(m, [np.asarray(o.position)], o.radius + 0.1) for m in movers):
+            out.append(o)
+    return out
+
+
 # ------------------------------------------------------------------------------------------ families
 
 def _scatter(rng, start, goal, p, count_key="count"):
@@ -221,20 +268,8 @@ def _build_crossing(rng, start, goal, p):
             obstacles.append(o)
     if not obstacles:
         return None  # a crossing world without a crossing: draw again
-    movers = list(obstacles)
-    for k in range(int(rng.integers(p["pillars"][0], p["pillars"][1] + 1))):
-        def draw(k=k):
-            centre = rng.uniform(0.5, np.array(ARENA) - 0.5)
-            return Obstacle(f"pillar-{k}", "cylinder", (_r(centre[0]), _r(centre[1])),
-                            radius=_r(rng.uniform(*p["radius"])))
-
-        # Off the line (the movers' timing assumes the ego flies it) and off the movers' paths.
-        o = _place(rng, draw, (start, goal))
-        if o is None or _line_clearance(o, start, goal) < CLEARANCE:
-            continue
-        if all(_clear_of(m, [np.asarray(o.position)], o.radius + 0.1) for m in movers):
-            obstacles.append(o)
-    return obstacles
+    # Pillars off the line: the movers' timing assumes the ego flies it.
+    return obstacles + _pillars(rng, p, start, goal, movers=obstacles, off_line=True)
 
 
 def _ray_to_edge(p, u, inset: float = 0.3) -> float:
@@ -277,16 +312,7 @@ def _build_trap(rng, start, goal, p):
             obstacles.extend(trap)
     if not obstacles:
         return None  # no trap fitted: draw again
-    for k in range(int(rng.integers(p["pillars"][0], p["pillars"][1] + 1))):
-        def draw(k=k):
-            centre = rng.uniform(0.5, np.array(ARENA) - 0.5)
-            return Obstacle(f"pillar-{k}", "cylinder", (_r(centre[0]), _r(centre[1])),
-                            radius=_r(rng.uniform(*p["radius"])))
-
-        o = _place(rng, draw, (start, goal))
-        if o is not None:
-            obstacles.append(o)
-    return obstacles
+    return obstacles + _pillars(rng, p, start, goal)
 
 
 def _build_corridor(rng, start, goal, p):
@@ -337,16 +363,7 @@ def _build_swarm(rng, start, goal, p):
         o = _place(rng, draw, (start, goal))
         if o is not None:
             obstacles.append(o)
-    for k in range(int(rng.integers(p["pillars"][0], p["pillars"][1] + 1))):
-        def draw(k=k):
-            centre = rng.uniform(0.5, np.array(ARENA) - 0.5)
-            return Obstacle(f"pillar-{k}", "cylinder", (_r(centre[0]), _r(centre[1])),
-                            radius=_r(rng.uniform(*p["radius"])))
-
-        o = _place(rng, draw, (start, goal))
-        if o is not None:
-            obstacles.append(o)
-    return obstacles
+    return obstacles + _pillars(rng, p, start, goal, movers=obstacles)
 
 
 def _endpoints_we(rng) -> tuple[np.ndarray, np.ndarray]:

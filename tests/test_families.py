@@ -19,7 +19,7 @@ from quadplan.optimal import optimal_length
 from quadplan.scenario import load_scenario, parse_scenario, scenario_to_toml
 
 SEEDS = range(1000)
-DT = 0.05  # s: sampling of moving obstacles over the episode
+DT = 0.1   # s: sampling of moving obstacles over the episode (movers cover <= 0.15 m in it)
 
 
 @functools.cache

@@ -119,15 +119,38 @@ def _not_degenerate(m, origin) -> bool:
     return len(legs) > 0 and bool(np.all(np.hypot(legs[:, 0], legs[:, 1]) >= 0.05))
 
 
+def _kink_within(m, origin, t0, t1) -> bool:
+    """Does the motion start, turn a corner, turn round or halt at a time in (t0, t1]?"""
+    if t0 < m.start_time <= t1:
+        return True
+    if m.kind == "circle":
+        return False
+    s0, s1 = (abs(m.speed) * max(t - m.start_time, 0.0) for t in (t0, t1))
+    legs = np.diff(waypoint_path(m, origin), axis=0)
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(legs[:, 0], legs[:, 1]))])
+    total = cum[-1]
+    if m.mode == "once":
+        breaks, period = cum, None
+    elif m.mode == "loop":
+        breaks, period = cum, total
+    else:
+        breaks, period = np.concatenate([cum, 2 * total - cum]), 2 * total
+    if period is not None:
+        n = math.floor(s0 / period)
+        breaks = np.concatenate([breaks + n * period, breaks + (n + 1) * period])
+    return bool(np.any((breaks > s0) & (breaks <= s1)))
+
+
 @settings(max_examples=150, deadline=None)
 @given(motions(), st.floats(0.0, 40.0))
 def test_velocity_is_the_derivative_of_position(case, t):
     m, origin = case
     assume(_not_degenerate(m, origin))
     h = 1e-6
+    assume(not _kink_within(m, origin, t, t + h))
     p0, v = at(m, t, origin)
     p1 = motion_position(m, origin, t + h)
-    # The right derivative: a corner inside (t, t + h] is vanishingly unlikely for a drawn t.
+    # The right derivative, which the forward difference approaches when no corner lies in (t, t + h].
     np.testing.assert_allclose((p1 - p0) / h, v, atol=1e-4 * max(1.0, abs(m.speed)))
     assert np.hypot(*v) == pytest.approx(abs(m.speed)) or np.hypot(*v) == 0.0
 

@@ -164,6 +164,15 @@ def cmd_view(args) -> int:
     return 0
 
 
+def cmd_bench(args) -> int:
+    from quadplan.bench import BenchError, cli
+
+    try:
+        return cli(args)
+    except BenchError as e:
+        raise UsageError(str(e)) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="quadplan", description="MuJoCo benchmark suite for quadrotor path planning: the FCD and "
                 "FCDAPF planners of 'Quadrotor Path Planning Based On Modified Fuzzy Cell Decomposition "
@@ -196,6 +205,30 @@ def build_parser() -> argparse.ArgumentParser:
                        "to a browser instead: rerun --web-viewer FILE.rrd")
     v.add_argument("file", metavar="FILE.rrd", help="a recording written by quadplan run --rerun")
     v.set_defaults(func=cmd_view)
+
+    from quadplan.bench import HELP_DESCRIPTION, HELP_EPILOG
+
+    b = sub.add_parser("bench", help="sweep planners x scenarios x seeds on worker processes into a results "
+                       "directory", description=HELP_DESCRIPTION, epilog=HELP_EPILOG,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    b.add_argument("--planners", metavar="A,B,..", help="comma-separated planner names (default: all of "
+                   "`quadplan planners`)")
+    b.add_argument("--scenarios", metavar="S1,S2,..", help="comma-separated scenario references: built-in "
+                   "names, .toml paths, FAMILY (seeded by --seeds), FAMILY:SEED or FAMILY:A-B (default: "
+                   "paper-static, paper-dynamic and every family; --full: every built-in and family)")
+    b.add_argument("--seeds", metavar="A-B", help="seeds: a range A-B (inclusive), N, or a comma-separated "
+                   "mix such as 0-4,10 (default 0-4; 0-29 with --full)")
+    b.add_argument("--workers", type=int, metavar="N", help="worker processes (default: one per core, "
+                   "os.cpu_count(); 1 runs in this process)")
+    b.add_argument("--out", default="results", metavar="DIR", help="results directory (default ./results); "
+                   "one that already holds a sweep needs --resume")
+    b.add_argument("--resume", action="store_true", help="continue the sweep in --out: skip every episode "
+                   "already in episodes.jsonl (by scenario, planner, seed) and run the rest")
+    b.add_argument("--quiet", action="store_true", help="no progress bar: one plain line per finished "
+                   "episode on stderr (for logs)")
+    b.add_argument("--full", action="store_true", help="the larger default suite for papers: every built-in "
+                   "scenario and every family at seeds 0-29")
+    b.set_defaults(func=cmd_bench)
     return p
 
 

@@ -1,0 +1,726 @@
+"""A sweep's tables, statistics and figures, from its `episodes.jsonl` alone.
+
+`generate(DIR)` writes `episodes.csv`, `episodes.parquet`, `summary.md` and `plots/*.png`; `quadplan
+bench` calls it at the end of a sweep, and `python -m quadplan.report DIR` reruns it on any sweep
+directory (after a resume, or after changing this file).
+
+The statistics are chosen for small samples of binary and skewed outcomes:
+- success rates with Wilson score intervals (sane at 0 % and 100 %, unlike the normal interval);
+- medians with percentile-bootstrap intervals from a fixed seed (times to goal are skewed, and the
+  same episodes must give the same summary);
+- paired comparisons with a reference planner over the same (scenario, seed) pairs: the exact
+  McNemar test on success (a binomial test on the discordant pairs) and the Wilcoxon signed-rank test
+  on the time to goal where both succeed. Pairing removes the world-to-world variance that dominates
+  unpaired comparisons.
+Every rate and median is printed with the number of episodes it is computed from.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import math
+import os
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("MUJOCO_GL", "disable")
+
+REFERENCE_PLANNER = "fcdapf"
+CONFIDENCE = 0.95
+BOOTSTRAP_SAMPLES = 4000
+BOOTSTRAP_SEED = 0
+
+SPEC_COLUMNS = [
+    "scenario", "planner", "seed", "family", "status", "time_to_goal", "sim_time", "path_length",
+    "optimal_length", "min_clearance", "min_clearance_static", "min_clearance_dynamic", "collisions",
+    "first_collision_time", "first_collision_x", "first_collision_y", "first_collision_obstacle",
+    "planner_tick_mean_ms", "planner_tick_p95_ms", "control_effort", "wall_time", "real_time_factor", "error",
+]
+"""The CSV/parquet columns for SPEC §4, in this order; extra record keys follow, flattened with `_`."""
+
+INT_COLUMNS = {"seed", "collisions", "planner_ticks"}
+STR_COLUMNS = {"scenario", "planner", "family", "status", "first_collision_obstacle", "error", "message",
+               "trajectory"}
+STATUSES = ("success", "collision", "timeout", "stuck", "diverged", "error")
+
+
+# ------------------------------------------------------------------------------------------- statistics
+
+def _z(confidence: float) -> float:
+    from scipy.stats import norm
+
+    return float(norm.ppf(0.5 + confidence / 2))
+
+
+def wilson_interval(k: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """Wilson score interval for k successes in n trials (no continuity correction); NaNs for n = 0."""
+    if n <= 0:
+        return (math.nan, math.nan)
+    z = _z(confidence)
+    p = k / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z / denom * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def mcnemar_exact(b: int, c: int) -> float:
+    """Two-sided exact McNemar p-value from the discordant counts b and c: under the null each
+    discordant pair goes either way with probability 1/2, so p = P(Binomial(b + c, 1/2) as extreme)."""
+    n = b + c
+    if n == 0:
+        return 1.0
+    k = min(b, c)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n
+    return min(1.0, 2 * tail)
+
+
+def bootstrap_median_ci(values, confidence: float = CONFIDENCE, samples: int = BOOTSTRAP_SAMPLES,
+                        seed: int = BOOTSTRAP_SEED) -> tuple[float, float]:
+    """Percentile-bootstrap interval of the median; deterministic for a given seed. NaNs if empty."""
+    x = np.asarray([v for v in values if v is not None and np.isfinite(v)], dtype=float)
+    if len(x) == 0:
+        return (math.nan, math.nan)
+    if len(x) == 1:
+        return (float(x[0]), float(x[0]))
+    rng = np.random.default_rng(seed)
+    medians = np.median(x[rng.integers(0, len(x), size=(samples, len(x)))], axis=1)
+    alpha = (1 - confidence) / 2
+    lo, hi = np.quantile(medians, [alpha, 1 - alpha])
+    return (float(lo), float(hi))
+
+
+def wilcoxon_paired(a, b) -> tuple[int, float, float]:
+    """(n, median of a − b, two-sided Wilcoxon signed-rank p); p is NaN when it is undefined (no pairs,
+    or every difference zero)."""
+    from scipy.stats import wilcoxon
+
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    d = d[np.isfinite(d)]
+    if len(d) == 0:
+        return (0, math.nan, math.nan)
+    med = float(np.median(d))
+    if not np.any(d != 0):
+        return (len(d), med, math.nan)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # scipy warns on ties / small n and then uses a normal approx.
+        p = float(wilcoxon(d).pvalue)
+    return (len(d), med, p)
+
+
+# ----------------------------------------------------------------------------------------- the table
+
+def flatten(record: dict) -> dict:
+    """One CSV row from a record: nested fields joined with `_`; `first_collision.position` becomes
+    `first_collision_x`/`_y`, `final_position` `_x`/`_y`/`_z`, `config.k` `config_k`."""
+    row = {}
+    fc = record.get("first_collision") or {}
+    pos = fc.get("position") or [None, None]
+    row.update(first_collision_time=fc.get("time"), first_collision_x=pos[0], first_collision_y=pos[1],
+               first_collision_obstacle=fc.get("obstacle"))
+    for key, value in record.items():
+        if key == "first_collision":
+            continue
+        if key == "final_position":
+            v = value or [None, None, None]
+            row.update(final_position_x=v[0], final_position_y=v[1], final_position_z=v[2])
+        else:
+            _flatten_into(row, key, value)
+    return row
+
+
+def _flatten_into(row: dict, key: str, value) -> None:
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _flatten_into(row, f"{key}_{k}", v)
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _flatten_into(row, f"{key}_{i}", v)
+    else:
+        row[key] = value
+
+
+_NUM = re.compile(r"(\d+)")
+
+
+def natural_key(text: str):
+    """`crossing:2` before `crossing:10`."""
+    return [int(t) if t.isdigit() else t for t in _NUM.split(str(text))]
+
+
+def load_records(out: str | Path) -> list[dict]:
+    """Every complete episode of a sweep directory, sorted by (scenario, planner, seed)."""
+    from quadplan.bench import read_episodes
+
+    recs = list(read_episodes(Path(out)).values())
+    recs.sort(key=lambda r: (natural_key(r["scenario"]), r["planner"], int(r["seed"])))
+    return recs
+
+
+def episodes_frame(records: list[dict]):
+    """The one-row-per-episode table with fixed SPEC columns first and stable dtypes."""
+    import pandas as pd
+
+    rows = [flatten(r) for r in records]
+    extra = []
+    for row in rows:
+        for k in row:
+            if k not in SPEC_COLUMNS and k not in extra:
+                extra.append(k)
+    config_cols = sorted(k for k in extra if k.startswith("config_"))
+    others = [k for k in extra if not k.startswith("config_")]
+    columns = SPEC_COLUMNS + others + config_cols
+    data = {}
+    for col in columns:
+        values = [row.get(col) for row in rows]
+        if col in STR_COLUMNS or any(isinstance(v, str) for v in values):
+            data[col] = pd.Series(values, dtype="string")
+        elif col in INT_COLUMNS and all(v is not None for v in values):
+            data[col] = pd.Series(values, dtype="int64")
+        elif any(isinstance(v, bool) for v in values) and all(isinstance(v, bool) for v in values):
+            data[col] = pd.Series(values, dtype="bool")
+        else:
+            data[col] = pd.Series([math.nan if v is None else v for v in values], dtype="float64")
+    return pd.DataFrame(data, columns=columns)
+
+
+# --------------------------------------------------------------------------------------- aggregation
+
+def _ordered_planners(names) -> list[str]:
+    try:
+        from quadplan.planners import planner_names
+
+        order = {n: i for i, n in enumerate(planner_names())}
+    except Exception:  # the report must not depend on the registry importing cleanly
+        order = {}
+    return sorted(set(names), key=lambda n: (order.get(n, len(order)), n))
+
+
+def _families(records) -> list[str]:
+    """The paper's experiments first, then the rest in natural order."""
+    return sorted({r["family"] for r in records}, key=lambda f: (not f.startswith("paper-"), natural_key(f)))
+
+
+def _median(values) -> tuple[float, int]:
+    x = [v for v in values if v is not None and math.isfinite(v)]
+    return (float(np.median(x)) if x else math.nan, len(x))
+
+
+def cell_stats(recs: list[dict]) -> dict:
+    """Statistics of one planner × family cell."""
+    n = len(recs)
+    counts = {s: sum(r["status"] == s for r in recs) for s in STATUSES}
+    ok = [r for r in recs if r["status"] == "success"]
+    times = [r["time_to_goal"] for r in ok]
+    ratios = [r["path_length"] / r["optimal_length"] for r in ok
+              if r.get("optimal_length") and r.get("path_length") is not None]
+    return {
+        "n": n, "counts": counts, "success": counts["success"],
+        "success_ci": wilson_interval(counts["success"], n),
+        "time": _median(times), "time_ci": bootstrap_median_ci(times),
+        "ratio": _median(ratios),
+        "clearance": _median([r.get("min_clearance") for r in recs]),
+        "effort": _median([r.get("control_effort") for r in ok]),
+        "tick_p95": _median([r.get("planner_tick_p95_ms") for r in recs]),
+        "times": [t for t in times if t is not None],
+    }
+
+
+def aggregate(records: list[dict]) -> dict[tuple[str, str], dict]:
+    """(family, planner) -> cell_stats, plus ("all", planner) when there is more than one family."""
+    fams = _families(records)
+    groups: dict[tuple[str, str], list] = {}
+    for r in records:
+        groups.setdefault((r["family"], r["planner"]), []).append(r)
+        if len(fams) > 1:
+            groups.setdefault(("all", r["planner"]), []).append(r)
+    return {k: cell_stats(v) for k, v in groups.items()}
+
+
+def paired(records: list[dict], reference: str = REFERENCE_PLANNER) -> dict[tuple[str, str], dict]:
+    """(family, planner) -> paired comparison with `reference` over the (scenario, seed) pairs both ran."""
+    ref = {(r["scenario"], r["seed"]): r for r in records if r["planner"] == reference}
+    if not ref:
+        return {}
+    fams = _families(records)
+    groups: dict[tuple[str, str], list] = {}
+    for r in records:
+        if r["planner"] == reference or (r["scenario"], r["seed"]) not in ref:
+            continue
+        pair = (r, ref[(r["scenario"], r["seed"])])
+        groups.setdefault((r["family"], r["planner"]), []).append(pair)
+        if len(fams) > 1:
+            groups.setdefault(("all", r["planner"]), []).append(pair)
+    out = {}
+    for key, pairs in groups.items():
+        a_ok = [a["status"] == "success" for a, _ in pairs]
+        b_ok = [b["status"] == "success" for _, b in pairs]
+        both = sum(x and y for x, y in zip(a_ok, b_ok, strict=True))
+        only_a = sum(x and not y for x, y in zip(a_ok, b_ok, strict=True))
+        only_b = sum(y and not x for x, y in zip(a_ok, b_ok, strict=True))
+        ta = [a["time_to_goal"] for (a, b), x, y in zip(pairs, a_ok, b_ok, strict=True) if x and y]
+        tb = [b["time_to_goal"] for (a, b), x, y in zip(pairs, a_ok, b_ok, strict=True) if x and y]
+        n_t, med_dt, p_t = wilcoxon_paired(ta, tb)
+        out[key] = {"pairs": len(pairs), "both": both, "only_planner": only_a, "only_reference": only_b,
+                    "neither": len(pairs) - both - only_a - only_b, "mcnemar_p": mcnemar_exact(only_a, only_b),
+                    "time_n": n_t, "time_median_diff": med_dt, "wilcoxon_p": p_t}
+    return out
+
+
+# ----------------------------------------------------------------------------------------- markdown
+
+def _f(v, fmt=".2f", unit="") -> str:
+    return "–" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:{fmt}}{unit}"
+
+
+def _pct(k: int, n: int) -> str:
+    return "–" if n == 0 else f"{k}/{n} ({100 * k / n:.0f} %)"
+
+
+def _p(p: float) -> str:
+    if p is None or not math.isfinite(p):
+        return "–"
+    return "<0.001" if p < 0.001 else f"{p:.3f}"
+
+
+def summary_markdown(records: list[dict], run: dict | None = None, reference: str = REFERENCE_PLANNER) -> str:
+    """summary.md: how to read it, outcomes, performance, paired comparisons, errors."""
+    stats = aggregate(records)
+    planners = _ordered_planners(r["planner"] for r in records)
+    fams = _families(records)
+    rows = [f for f in fams] + (["all"] if len(fams) > 1 else [])
+    L = ["# Benchmark summary", ""]
+    if run:
+        git = run.get("git") or {}
+        commit = (git.get("commit") or "unknown")[:12] + (" (with local changes)" if git.get("dirty") else "")
+        L.append(f"{len(records)} episodes: {len(planners)} planners × {len({r['scenario'] for r in records})} "
+                 f"scenarios in {len(fams)} families; run {run.get('start', '?')}, "
+                 f"{_f(run.get('duration_s'), '.0f', ' s')} wall on {run.get('workers', '?')} workers; "
+                 f"quadplan {(run.get('versions') or {}).get('quadplan', '?')}, commit {commit}. "
+                 "Configuration and versions: run.json.")
+    else:
+        L.append(f"{len(records)} episodes, {len(planners)} planners, {len(fams)} families.")
+    L += ["", "## How to read this", "",
+          "- One row per planner × scenario family (`all`: every family pooled). A family is a generator "
+          "(`crossing:0` … `crossing:4` are the family `crossing`); a built-in or file scenario is its own "
+          "family, its seeds are trials that differ only in the gust disturbance.",
+          "- **N** is the number of episodes in the row; every rate is `k/N`. **success** carries a 95 % "
+          "Wilson score interval: with N = 5 even 5/5 only says the rate is above 57 %.",
+          "- **time**, **path/opt** and **effort** are medians over the successful episodes only (their N "
+          "is `ok`), because a failed episode has no time to goal. time to goal carries a 95 % percentile-"
+          f"bootstrap interval ({BOOTSTRAP_SAMPLES} resamples, seed {BOOTSTRAP_SEED}). **path/opt** is the "
+          "flown horizontal path over the shortest collision-free path (inflated by the quad's radius); it "
+          "can be slightly below 1 because an episode ends within the goal tolerance.",
+          "- **clearance** is the median over all episodes (n in brackets) of the episode's smallest signed "
+          "distance to any obstacle surface, in m; negative means penetration (a collision).",
+          "- **tick p95** is the median over episodes of each episode's 95th-percentile planner wall time "
+          "per tick, in ms: it depends on the machine, unlike everything else here.",
+          f"- **Paired vs {reference}**: the same (scenario, seed) run by both planners. `+` counts pairs "
+          f"where only the planner succeeded, `−` where only {reference} did; McNemar p (exact, two-sided) "
+          "tests whether they differ in success. Δt is the median over pairs where both succeeded of the "
+          f"planner's time minus {reference}'s (negative = faster than {reference}); Wilcoxon p is the "
+          "signed-rank test on those differences. p-values are not corrected for the many comparisons.",
+          ""]
+
+    L += ["## Outcomes", "",
+          "| family | planner | N | success [95 % CI] | collision | timeout | stuck | diverged | error |",
+          "|---|---|---:|---|---|---|---|---|---|"]
+    for fam in rows:
+        for p in planners:
+            s = stats.get((fam, p))
+            if s is None:
+                continue
+            lo, hi = s["success_ci"]
+            c, n = s["counts"], s["n"]
+            L.append(f"| {fam} | {p} | {n} | {_pct(s['success'], n)} [{_f(100 * lo, '.0f')}, "
+                     f"{_f(100 * hi, '.0f')}] % | " + " | ".join(_pct(c[k], n) for k in STATUSES[1:]) + " |")
+    L += ["", "## Performance", "",
+          "| family | planner | ok | time to goal, s: median [95 % CI] | path/opt | clearance, m (n) "
+          "| effort, N·s | tick p95, ms |",
+          "|---|---|---:|---|---|---|---|---|"]
+    for fam in rows:
+        for p in planners:
+            s = stats.get((fam, p))
+            if s is None:
+                continue
+            t, nt = s["time"]
+            lo, hi = s["time_ci"]
+            cl, ncl = s["clearance"]
+            tcell = f"{_f(t)} [{_f(lo)}, {_f(hi)}]" if nt else "–"
+            L.append(f"| {fam} | {p} | {nt} | {tcell} | {_f(s['ratio'][0], '.3f')} | {_f(cl, '.3f')} ({ncl}) | "
+                     f"{_f(s['effort'][0], '.1f')} | {_f(s['tick_p95'][0], '.3f')} |")
+
+    pairs = paired(records, reference)
+    L += ["", f"## Paired comparison with {reference}", ""]
+    if not pairs:
+        L.append(f"{reference} is not in this sweep (or shares no scenario and seed with another planner): "
+                 "no paired comparison.")
+    else:
+        L += ["| family | planner | pairs | both ok | + only planner | − only " + reference + " | neither "
+              "| McNemar p | both ok (n) | Δt median, s | Wilcoxon p |",
+              "|---|---|---:|---:|---:|---:|---:|---|---:|---|---|"]
+        for fam in rows:
+            for p in planners:
+                c = pairs.get((fam, p))
+                if c is None:
+                    continue
+                L.append(f"| {fam} | {p} | {c['pairs']} | {c['both']} | {c['only_planner']} | "
+                         f"{c['only_reference']} | {c['neither']} | {_p(c['mcnemar_p'])} | {c['time_n']} | "
+                         f"{_f(c['time_median_diff'], '+.2f')} | {_p(c['wilcoxon_p'])} |")
+
+    errors = [r for r in records if r["status"] == "error"]
+    if errors:
+        L += ["", "## Errors", "", f"{len(errors)} episodes ended in `error` (first 20):", ""]
+        for r in errors[:20]:
+            L.append(f"- {r['scenario']} / {r['planner']} / seed {r['seed']}: `{r.get('error')}`")
+    L += ["", "## Figures", "",
+          "- `plots/success_rate.png`: success rate per planner and family with 95 % Wilson intervals.",
+          "- `plots/time_to_goal.png`: time to goal of the successful episodes, per planner and family.",
+          "- `plots/trajectory_<scenario>.png`: every planner's track over the static FCD cell map "
+          "(x = first contact, dashed = moving obstacles' tracks).", ""]
+    return "\n".join(L)
+
+
+# ----------------------------------------------------------------------------------------- figures
+
+def _colours(planners: list[str]) -> dict[str, tuple]:
+    import matplotlib
+
+    cmap = matplotlib.colormaps["tab10" if len(planners) <= 10 else "tab20"]
+    return {p: cmap(i % cmap.N) for i, p in enumerate(planners)}
+
+
+def _grid(n: int, ncols_max: int = 4):
+    ncols = min(ncols_max, max(1, n))
+    return ncols, math.ceil(n / ncols)
+
+
+def plot_success(records, path: Path) -> None:
+    """Small multiples, one panel per family: success rate per planner with Wilson 95 % intervals."""
+    import matplotlib.pyplot as plt
+
+    stats = aggregate(records)
+    planners = _ordered_planners(r["planner"] for r in records)
+    fams = _families(records)
+    colours = _colours(planners)
+    ncols, nrows = _grid(len(fams))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.4 * ncols + 1.2, 0.32 * len(planners) * nrows + 1.4 * nrows),
+                             sharex=True, squeeze=False)
+    for ax, fam in zip(axes.flat, fams, strict=False):
+        ys, rates, errs, cols, labels = [], [], [[], []], [], []
+        for i, p in enumerate(planners):
+            s = stats.get((fam, p))
+            if s is None:
+                continue
+            rate = s["success"] / s["n"]
+            lo, hi = s["success_ci"]
+            ys.append(i)
+            rates.append(100 * rate)
+            errs[0].append(100 * max(0.0, rate - lo))  # rounding can put the bound a hair past the rate
+            errs[1].append(100 * max(0.0, hi - rate))
+            cols.append(colours[p])
+            labels.append(f"{s['success']}/{s['n']}")
+        ax.barh(ys, rates, color=cols, height=0.7, xerr=errs, error_kw={"ecolor": "black", "capsize": 2, "lw": 1})
+        for y, lab in zip(ys, labels, strict=True):
+            ax.text(103, y, lab, va="center", fontsize=7)
+        ax.set_yticks(range(len(planners)), planners, fontsize=8)
+        ax.set_ylim(len(planners) - 0.5, -0.5)
+        ax.set_xlim(0, 118)
+        ax.set_xticks([0, 25, 50, 75, 100])
+        ax.grid(axis="x", alpha=0.3)
+        ax.set_title(fam, fontsize=10)
+    for ax in list(axes.flat)[len(fams):]:
+        ax.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel("success rate [%]")
+    fig.suptitle("Success rate per planner and scenario family (bars: 95 % Wilson interval; k/N at right)",
+                 fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_times(records, path: Path) -> None:
+    """Box plots of the time to goal over successful episodes, one panel per family."""
+    import matplotlib.pyplot as plt
+
+    stats = aggregate(records)
+    planners = _ordered_planners(r["planner"] for r in records)
+    fams = _families(records)
+    colours = _colours(planners)
+    ncols, nrows = _grid(len(fams))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.4 * ncols + 1.2, 0.32 * len(planners) * nrows + 1.4 * nrows),
+                             squeeze=False)
+    for ax, fam in zip(axes.flat, fams, strict=False):
+        data, pos, cols = [], [], []
+        for i, p in enumerate(planners):
+            s = stats.get((fam, p))
+            if s is None or not s["times"]:
+                if s is not None:
+                    ax.text(0.02, i, "no success", va="center", fontsize=7, color="grey",
+                            transform=ax.get_yaxis_transform())
+                continue
+            data.append(s["times"])
+            pos.append(i)
+            cols.append(colours[p])
+        if data:
+            bp = ax.boxplot(data, positions=pos, orientation="horizontal", widths=0.6, patch_artist=True,
+                            flierprops={"markersize": 3}, medianprops={"color": "black", "lw": 1.5})
+            for patch, c in zip(bp["boxes"], cols, strict=True):
+                patch.set_facecolor(c)
+                patch.set_alpha(0.7)
+            for i, d in zip(pos, data, strict=True):
+                ax.text(1.0, i, f" n={len(d)}", va="center", fontsize=7, transform=ax.get_yaxis_transform())
+        ax.set_yticks(range(len(planners)), planners, fontsize=8)
+        ax.set_ylim(len(planners) - 0.5, -0.5)
+        ax.grid(axis="x", alpha=0.3)
+        ax.set_title(fam, fontsize=10)
+        ax.set_xlabel("time to goal [s]")
+    for ax in list(axes.flat)[len(fams):]:
+        ax.set_visible(False)
+    fig.suptitle("Time to goal of the successful episodes (box: quartiles, whiskers: 1.5 IQR)", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def load_world(out: Path, ref: str):
+    """The scenario a sweep ran: its saved TOML first (the results are self-contained), else the reference."""
+    from quadplan.bench import SCENARIOS, scenario_file_name
+    from quadplan.scenario import load_scenario, load_scenario_file
+
+    saved = Path(out) / SCENARIOS / scenario_file_name(ref)
+    with contextlib.suppress(Exception):
+        if saved.exists():
+            return load_scenario_file(saved, source=ref)
+    with contextlib.suppress(Exception):
+        return load_scenario(ref)
+    return None
+
+
+def static_cell_map(scenario):
+    """The FCD weight map of the static obstacles (the background planners like FCD see), or None when
+    quadplan.planners.cells is missing or its interface changed."""
+    try:
+        from quadplan.airframe import QUAD_RADIUS
+        from quadplan.planners.base import ObstacleState
+        from quadplan.planners.cells import CLIP, CellGrid, CellMap
+
+        statics = [ObstacleState(name=o.name, shape=o.shape, position=np.asarray(o.position, dtype=float),
+                                 velocity=np.zeros(2), radius=o.radius,
+                                 half_size=(o.size[0] / 2, o.size[1] / 2), yaw=o.yaw, height=o.height)
+                   for o in scenario.static_obstacles]
+        grid = CellGrid(tuple(scenario.arena))
+        values = np.asarray(CellMap.fcd(grid, scenario.goal, statics, quad_radius=QUAD_RADIUS).array(), dtype=float)
+        nx, ny = grid.shape
+        return values, (0.0, nx * grid.cell, 0.0, ny * grid.cell), float(CLIP)
+    except Exception:
+        return None
+
+
+def _footprint_patch(ax, o, position=None, inflate: float = 0.0, **kw):
+    """An obstacle's footprint in data coordinates; a box grown by `inflate` gets rounded corners."""
+    from matplotlib.patches import Circle, FancyBboxPatch, Rectangle
+    from matplotlib.transforms import Affine2D
+
+    x, y = position if position is not None else o.position
+    if o.shape == "cylinder":
+        return Circle((x, y), o.radius + inflate, **kw)
+    w, h = o.size
+    if inflate > 0:
+        patch = FancyBboxPatch((x - w / 2, y - h / 2), w, h, boxstyle=f"round,pad={inflate}", **kw)
+    else:
+        patch = Rectangle((x - w / 2, y - h / 2), w, h, **kw)
+    patch.set_transform(Affine2D().rotate_around(x, y, o.yaw) + ax.transData)
+    return patch
+
+
+def plot_trajectories(out: Path, ref: str, recs: list[dict], path: Path, colours: dict) -> None:
+    """Every planner's tracks in one scenario over its static cell map."""
+    import matplotlib.pyplot as plt
+
+    scenario = load_world(out, ref)
+    fig, ax = plt.subplots(figsize=(8.6, 6.6))
+    if scenario is not None:
+        sx, sy = scenario.arena
+        cmap_info = static_cell_map(scenario)
+        if cmap_info is not None:
+            from matplotlib.colors import LogNorm
+
+            values, extent, clip = cmap_info
+            below = values[values < clip]
+            vmax = float(below.max()) if below.size else clip
+            vmin = max(float(values.min()), 0.1)
+            cmap = plt.get_cmap("Greys").with_extremes(over="#f2b8b0")
+            # Log scale: the goal's gentle slope and the obstacles' steep halos both stay visible.
+            im = ax.imshow(values.T, origin="lower", extent=extent, cmap=cmap,
+                           norm=LogNorm(vmin=vmin, vmax=max(vmax, vmin * 1.01)), alpha=0.4,
+                           interpolation="nearest", zorder=0)
+            cb = fig.colorbar(im, ax=ax, fraction=0.04, pad=0.02, extend="max")
+            cb.set_label(f"static FCD cell weight R_G + Σ 1/R_O [m], log scale  (pink: clipped at {clip:g})",
+                         fontsize=8)
+        else:
+            from quadplan.airframe import QUAD_RADIUS
+
+            for o in scenario.static_obstacles:
+                ax.add_patch(_footprint_patch(ax, o, inflate=QUAD_RADIUS, facecolor="#dddddd", edgecolor="none",
+                                              zorder=0))
+            ax.text(0.01, 0.01, "cell map unavailable: light grey = footprints inflated by the quad radius",
+                    transform=ax.transAxes, fontsize=7, color="grey")
+        for o in scenario.static_obstacles:
+            ax.add_patch(_footprint_patch(ax, o, facecolor="#555555", edgecolor="black", lw=0.8, zorder=2))
+        for o in scenario.moving_obstacles:
+            ax.add_patch(_footprint_patch(ax, o, facecolor="none", edgecolor="black", ls="--", lw=1.0, zorder=2))
+            ax.annotate(f"{o.name} (t = 0)", (o.position[0], o.position[1] + _extent(o) + 0.1), fontsize=7,
+                        ha="center", va="bottom", zorder=6)
+        ax.plot(*scenario.start, marker="^", color="green", ms=10, ls="none", label="start", zorder=6)
+        ax.plot(*scenario.goal, marker="*", color="gold", mec="black", ms=15, ls="none", label="goal", zorder=6)
+        from matplotlib.patches import Circle
+
+        ax.add_patch(Circle(scenario.goal, scenario.goal_tolerance, fill=False, ec="black", lw=0.6, ls=":",
+                            zorder=6))
+        ax.set_xlim(-0.2, sx + 0.2)
+        ax.set_ylim(-0.2, sy + 0.2)
+        ax.plot([0, sx, sx, 0, 0], [0, 0, sy, sy, 0], color="black", lw=0.8, zorder=1)
+    longest_movers = None
+    by_planner: dict[str, list] = {}
+    for r in recs:
+        by_planner.setdefault(r["planner"], []).append(r)
+    for p in _ordered_planners(by_planner):
+        group = by_planner[p]
+        ok = sum(r["status"] == "success" for r in group)
+        first = True
+        for r in group:
+            traj = _load_trajectory(out, r)
+            if traj is not None and len(traj["pos"]):
+                label = f"{p} ({ok}/{len(group)} ok)" if first else None
+                ax.plot(traj["pos"][:, 0], traj["pos"][:, 1], color=colours[p], lw=1.3, alpha=0.85, label=label,
+                        zorder=4)
+                first = False
+                mv = traj.get("movers")
+                if mv is not None and mv.ndim == 3 and mv.shape[1] and (
+                        longest_movers is None or len(mv) > len(longest_movers)):
+                    longest_movers = mv
+            fc = r.get("first_collision")
+            if fc and fc.get("position"):
+                ax.plot(*fc["position"][:2], marker="x", color=colours[p], mew=2.5, ms=10, ls="none", zorder=5)
+    if longest_movers is not None:
+        for k in range(longest_movers.shape[1]):
+            ax.plot(longest_movers[:, k, 0], longest_movers[:, k, 1], color="black", ls="--", lw=1.0,
+                    label="moving obstacle track" if k == 0 else None, zorder=3)
+    ax.plot([], [], marker="x", color="black", ls="none", mew=2, label="first contact")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    seeds = sorted({int(r["seed"]) for r in recs})
+    seed_text = f"seed {seeds[0]}" if len(seeds) == 1 else f"{len(seeds)} seeds"
+    label = Path(ref).name if ref.endswith(".toml") else ref
+    ax.set_title(f"{label}: tracks of every planner ({seed_text})", fontsize=11)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.22 if scenario is not None else 1.02, 1.0), fontsize=8,
+              frameon=False)
+    fig.savefig(path, dpi=100, bbox_inches="tight")
+    plt.close(fig)
+
+
+def _extent(o) -> float:
+    return o.radius if o.shape == "cylinder" else 0.5 * math.hypot(*o.size)
+
+
+def _load_trajectory(out: Path, rec: dict):
+    name = rec.get("trajectory")
+    if not name:
+        return None
+    try:
+        with np.load(Path(out) / name) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError):
+        return None
+
+
+# ----------------------------------------------------------------------------------------- top level
+
+def write_tables(out: Path, records: list[dict]) -> None:
+    """episodes.csv and episodes.parquet, written atomically."""
+    from quadplan.bench import atomic_write
+
+    df = episodes_frame(records)
+    atomic_write(out / "episodes.csv", df.to_csv(index=False).encode())
+    buf = io.BytesIO()
+    df.to_parquet(buf, index=False)
+    atomic_write(out / "episodes.parquet", buf.getvalue())
+
+
+def generate(out: str | Path, plots: bool = True) -> dict[str, Path]:
+    """Regenerate every table, the summary and (unless `plots` is false) the figures of a sweep."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from quadplan.bench import RUN_JSON, atomic_write, scenario_file_name
+
+    out = Path(out)
+    records = load_records(out)
+    run = None
+    with contextlib.suppress(OSError, ValueError):
+        run = json.loads((out / RUN_JSON).read_text())
+    written = {}
+    write_tables(out, records)
+    written["csv"], written["parquet"] = out / "episodes.csv", out / "episodes.parquet"
+    atomic_write(out / "summary.md", summary_markdown(records, run).encode())
+    written["summary"] = out / "summary.md"
+    if plots and records:
+        pdir = out / "plots"
+        pdir.mkdir(exist_ok=True)
+        plot_success(records, pdir / "success_rate.png")
+        plot_times(records, pdir / "time_to_goal.png")
+        colours = _colours(_ordered_planners(r["planner"] for r in records))
+        by_scenario: dict[str, list] = {}
+        for r in records:
+            by_scenario.setdefault(r["scenario"], []).append(r)
+        used: set[str] = set()
+        for ref, recs in by_scenario.items():
+            label = Path(ref).stem if ref.endswith(".toml") else ref.replace(":", "-")
+            name = "trajectory_" + re.sub(r"[^A-Za-z0-9_.-]+", "_", label).strip("._") + ".png"
+            if name in used:  # two references that only differ in replaced characters
+                name = "trajectory_" + scenario_file_name(ref).removesuffix(".toml") + ".png"
+            used.add(name)
+            try:
+                plot_trajectories(out, ref, recs, pdir / name, colours)
+            except Exception as e:  # one odd scenario must not cost the whole report
+                print(f"warning: {ref}: trajectory figure failed: {type(e).__name__}: {e}", file=sys.stderr)
+        written["plots"] = pdir
+    return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m quadplan.report",
+                                 description="Regenerate episodes.csv/.parquet, summary.md and plots/ of a "
+                                 "`quadplan bench` directory from its episodes.jsonl.")
+    ap.add_argument("out", metavar="DIR", help="the sweep directory (quadplan bench --out)")
+    ap.add_argument("--no-plots", action="store_true", help="tables and summary only")
+    args = ap.parse_args(argv)
+    from quadplan.bench import EPISODES, BenchError
+
+    out = Path(args.out)
+    if not (out / EPISODES).exists():
+        print(f"error: {out}: no {EPISODES} here (not a quadplan bench directory)", file=sys.stderr)
+        return 2
+    try:
+        written = generate(out, plots=not args.no_plots)
+    except BenchError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    for path in written.values():
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

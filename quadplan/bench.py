@@ -506,6 +506,23 @@ class _Worker:
 
 
 @contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM (a scheduler, `timeout`) stops the sweep as cleanly as Ctrl-C does."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+@contextlib.contextmanager
 def _sigint_ignored():
     try:
         old = signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -709,7 +726,9 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, resume:
         bar.set_postfix_str(_postfix(counts))
     log = EpisodeLog(out)
     pool = None
+    stop = contextlib.ExitStack()
     try:
+        stop.enter_context(_sigterm_as_interrupt())
         if n_workers == 1:
             import_plugins(plugins)
             stream = ((j, run_job(j, sweep.config, observer_factory)) for j in todo)
@@ -735,6 +754,7 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, resume:
             pool.terminate()
             pool = None
     finally:
+        stop.close()
         if pool is not None:
             pool.close()
         log.close()
@@ -785,8 +805,11 @@ def resume_command(args) -> str:
     return shlex.join(parts + ["--resume"])
 
 
-def cli(args) -> int:
-    """`quadplan bench`: validate, sweep, report. Bad input raises BenchError before anything is written."""
+def cli(args, observer_factory: ObserverFactory | None = None) -> int:
+    """`quadplan bench`: validate, sweep, report. Bad input raises BenchError before anything is written.
+
+    `observer_factory` is handed to the workers (see ObserverFactory): the place for recordings.
+    """
     if args.workers is not None and args.workers < 1:
         raise BenchError(f"--workers: {args.workers}: need at least 1")
     sweep = plan_sweep(args.planners, args.scenarios, args.seeds, full=args.full)
@@ -794,7 +817,7 @@ def cli(args) -> int:
     check_out_dir(out, args.resume)
     command = resume_command(args)
     result = run_sweep(sweep, out, workers=args.workers, resume=args.resume,
-                       progress="log" if args.quiet else "bar", command=command)
+                       progress="log" if args.quiet else "bar", command=command, observer_factory=observer_factory)
     done = result.skipped + result.ran
     if result.interrupted:
         print(f"interrupted: {done} of {result.total} episodes are kept in {out / EPISODES}; "

@@ -182,6 +182,29 @@ def test_resume_after_sigkill(worlds, tmp_path):
     assert len(run["previous_sessions"]) == 1
 
 
+def test_ctrl_c_stops_cleanly_and_prints_the_resume_command(worlds, tmp_path):
+    tiny, obs = worlds
+    out = tmp_path / "res"
+    cmd = [sys.executable, "-m", "quadplan", "bench", "--planners", "straight", "--scenarios", f"{tiny},{obs}",
+           "--seeds", "0-19", "--workers", "2", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, env=dict(os.environ, MUJOCO_GL="disable"),
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    path = out / bench.EPISODES
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and (not path.exists() or path.read_bytes().count(b"\n") < 2):
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGINT)  # what the terminal does: the whole process group
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130
+    assert "Traceback" not in err
+    resume = err.strip().splitlines()[-1].strip()
+    assert resume.startswith("quadplan bench ") and resume.endswith(f"--out {out} --resume")
+    kept = lines(out)
+    assert 2 <= len(kept) < 40 and len(set(keys(kept))) == len(kept)
+    assert json.loads((out / "run.json").read_text())["interrupted"] is True
+
+
 def test_torn_last_line_is_rerun_and_corruption_refused(worlds, tmp_path, capsys):
     tiny, _ = worlds
     out = tmp_path / "res"

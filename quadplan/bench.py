@@ -801,6 +801,8 @@ def resume_command(args) -> str:
         if value is not None:
             parts += [f"--{opt}", str(value)]
     parts += ["--out", str(args.out)]
+    if getattr(args, "record", "none") != "none":
+        parts += ["--record", args.record]
     parts += [f"--{flag}" for flag in ("full", "quiet") if getattr(args, flag, False)]
     return shlex.join(parts + ["--resume"])
 

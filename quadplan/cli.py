@@ -167,8 +167,13 @@ def cmd_view(args) -> int:
 def cmd_bench(args) -> int:
     from quadplan.bench import BenchError, cli
 
+    factory = None
+    if args.record != "none":
+        from quadplan.record import SweepRecordings
+
+        factory = SweepRecordings(args.out, args.record)
     try:
-        return cli(args)
+        return cli(args, observer_factory=factory)
     except BenchError as e:
         raise UsageError(str(e)) from None
 
@@ -226,6 +231,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "already in episodes.jsonl (by scenario, planner, seed) and run the rest")
     b.add_argument("--quiet", action="store_true", help="no progress bar: one plain line per finished "
                    "episode on stderr (for logs)")
+    b.add_argument("--record", choices=("none", "failures", "all"), default="none",
+                   help="write rerun recordings into DIR/recordings/: of every episode that did not succeed "
+                   "(failures) or of all of them (all); default none")
     b.add_argument("--full", action="store_true", help="the larger default suite for papers: every built-in "
                    "scenario and every family at seeds 0-29")
     b.set_defaults(func=cmd_bench)

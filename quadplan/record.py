@@ -596,3 +596,36 @@ def _jsonable(o):
     if hasattr(o, "tolist"):
         return o.tolist()
     return str(o)
+
+
+class SweepRecordings:
+    """Observer factory for `quadplan bench --record failures|all` (picklable: it crosses to workers).
+
+    Every episode gets a `Recorder`; after it, the recording is written next to the results, in
+    `OUT/recordings/`, for every episode (`all`) or only for those that did not succeed (`failures`),
+    and its path is stored in the episode's line."""
+
+    def __init__(self, out_dir, mode: str):
+        if mode not in ("failures", "all"):
+            raise ValueError(f"--record: {mode!r}: expected 'failures' or 'all'")
+        self.out_dir = Path(out_dir) / "recordings"
+        self.mode = mode
+
+    def __call__(self, job, scenario) -> _SweepRecorder:
+        return _SweepRecorder(self, scenario, job.planner, job.seed, job.scenario)
+
+
+class _SweepRecorder(Recorder):
+    def __init__(self, owner: SweepRecordings, scenario, planner_name: str, seed: int, key: str):
+        super().__init__(scenario, planner_name, seed)
+        self.owner, self.key = owner, key
+
+    def episode_done(self, episode) -> str | None:
+        if self.owner.mode == "failures" and episode.record["status"] == "success":
+            return None
+        path = record_path(self.owner.out_dir, self.key, self.planner_name, self.seed)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".rrd.part")
+        self.finish(episode, tmp)
+        tmp.replace(path)       # a killed sweep never leaves a half-written .rrd under the final name
+        return str(path)

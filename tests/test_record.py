@@ -1,5 +1,6 @@
 """Rerun recordings: contents read back from the file, validity, no effect on the episode, the CLI."""
 
+import json
 import math
 import subprocess
 import sys
@@ -11,7 +12,7 @@ import pytest
 from quadplan.cli import main
 from quadplan.planners import planner_names
 from quadplan.planners.straight import Straight
-from quadplan.record import Recorder, record_path, verify, xyzw
+from quadplan.record import Recorder, record_path, rerun_executable, verify, xyzw
 from quadplan.scenario import load_scenario
 from quadplan.sim import run_episode
 
@@ -279,3 +280,16 @@ def test_record_path_names_episode(tmp_path, small):
 def test_finish_without_start_is_an_error(tmp_path, small):
     with pytest.raises(RuntimeError, match="on_start"):
         Recorder(small, "straight").finish(None, tmp_path / "x.rrd")
+
+
+def test_bench_records_failures_only(tmp_path):
+    out = tmp_path / "res"
+    assert main(["bench", "--planners", "straight", "--scenarios", "empty,slalom", "--seeds", "0",
+                     "--workers", "1", "--out", str(out), "--record", "failures", "--quiet"]) == 0
+    files = sorted(p.name for p in (out / "recordings").iterdir())
+    assert files == ["slalom__straight__seed0.rrd"]            # straight collides there, succeeds in empty
+    lines = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    kept = {line["scenario"]: line.get("observer") for line in lines}
+    assert kept["empty"] is None and kept["slalom"].endswith("slalom__straight__seed0.rrd")
+    subprocess.run([rerun_executable(), "rrd", "verify", str(out / "recordings" / files[0])], check=True,
+                   capture_output=True)

@@ -15,9 +15,12 @@ goal lie on opposite sides of the field centre (±0.5 m) along a random directio
 (clipped 0.7 m inside the arena), and the start heading points at the goal. Values are rounded to
 millimetres (and yaws to 0.01°) so that a saved TOML file reads back to the same scenario.
 
-`crossing` times its movers against the nominal ego: it takes off for TAKEOFF_TIME = 3 s, then flies
-the start-goal line at CRUISE_SPEED = 1 m/s; a mover that crosses the line at distance s from the
-start is there at t = 3 + s / 1.
+`crossing` times its movers against the nominal ego, which flies the start-goal line at CRUISE_SPEED
+= 1 m/s as if it had started at TAKEOFF_TIME = 1.37 s: a mover that crosses the line at distance s
+from the start is there at t = 1.37 + s / 1. The offset is measured in MuJoCo (the `straight`
+planner, as for paper-dynamic): the climb to 1 m ends at 1.16 s and the point 4.85 m along the line
+is passed at 6.22 s. (With the 3 s a take-off was first guessed to take, the ego passed before
+almost every mover: 2 encounters in 40 worlds, against 40 in 40 with 1.37 s.)
 
 The families and their difficulty parameters (`FAMILIES[name].params`; a pair is a uniform range,
 counts inclusive):
@@ -64,7 +67,7 @@ ARENA = (10.0, 10.0)
 TIME_LIMIT = 60.0
 CLEARANCE = QUAD_RADIUS + 0.3   # m: start/goal to any obstacle surface, whole episode
 GRID_CELL = 0.1                 # m: feasibility grid
-TAKEOFF_TIME = 3.0              # s: nominal take-off and climb before the ego cruises
+TAKEOFF_TIME = 1.37             # s: when a 1 m/s cruise along the line would have begun (measured)
 CRUISE_SPEED = 1.0              # m/s: nominal ego speed along the start-goal line
 MAX_DRAWS = 500                 # draws before giving up (none of the families comes close)
 
@@ -141,7 +144,8 @@ def _clear_of(o: Obstacle, points, margin: float = CLEARANCE) -> bool:
                                o.yaw)
         return bool(d.min() >= margin)
     reach = bounding_radius(o.shape, o.radius, o.half_size)
-    return all(min_center_distance(o.motion, o.position, p) - reach >= margin for p in points)
+    return bool(np.min(min_center_distance(o.motion, o.position, np.asarray(points, dtype=float).reshape(-1, 2)))
+                - reach >= margin)
 
 
 @functools.cache
@@ -383,7 +387,7 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
     _family("dense", "many pillars and boxes scattered over the field", _build_dense,
             count=(14, 22), on_line_share=0.2, box_share=0.5, radius=(0.25, 0.55), box_side=(0.4, 1.2)),
     _family("crossing", "quad-sized movers crossing the start-goal line just when the nominal ego "
-            "(3 s take-off, then 1 m/s along the line) gets there", _build_crossing,
+            f"(1 m/s along the line from t = {TAKEOFF_TIME:g} s) gets there", _build_crossing,
             movers=(2, 4), cross_at=(0.25, 0.8), cross_angle=(50.0, 130.0), speed=(0.6, 1.5),
             mover_radius=(0.25, 0.35), pillars=(0, 2), radius=(0.3, 0.6)),
     _family("trap", "U- and L-shaped box traps opening towards the start across the start-goal line",
@@ -414,7 +418,7 @@ def generate(family: str, seed: int) -> Scenario:
     for _ in range(MAX_DRAWS):
         start, goal = _endpoints_we(rng) if family == "corridor" else _endpoints(rng)
         obstacles = fam.build(rng, start, goal, fam.params)
-        if obstacles is None or not all(_clear_of(o, (start, goal)) for o in obstacles):
+        if obstacles is None:  # every builder keeps its obstacles clear of start and goal
             continue
         if not static_path_exists(obstacles, start, goal):
             continue

@@ -187,3 +187,15 @@ def test_generate_rejects_unknown_family_and_bad_seed():
         generate("nosuch", 1)
     with pytest.raises(ValueError):
         generate("sparse", -1)
+
+
+def test_crossing_forces_an_encounter_in_mujoco():
+    # The straight planner flies the line and never dodges: the timing must bring a mover onto it.
+    from quadplan.sim import run_episode
+
+    hits = 0
+    for seed in range(6):
+        record = run_episode(world("crossing", seed), "straight", seed=0).record
+        first = record["first_collision"]
+        hits += first is not None and first["obstacle"].startswith("mover")
+    assert hits >= 5

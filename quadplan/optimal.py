@@ -15,10 +15,16 @@ The arena is convex and an obstacle reaching past its wall only makes convex cor
 so the walls never bend a shortest path: they only prune (tangent points outside are dropped, arcs
 leaving the arena are rejected). The path's centre may touch the boundary (a goal on it is legal).
 
-Accuracy: segments are checked exactly. Arcs are checked at points every ARC_STEP = 2 cm against the
-other obstacles and the arena, so a path can cut into a neighbouring inflated obstacle by at most the
-sagitta of a 2 cm chord (< 0.1 mm for radii above 0.5 mm). Lengths are exact to floating point: no
-over-estimate from polygonised discs (a 64-gon would add up to 1/cos(pi/64) - 1 = 0.12 %).
+Accuracy: segments are checked exactly; so are arcs on circles that no other obstacle and no wall
+cuts (there an arc is clear exactly when its midpoint is). Arcs on the other circles are checked at
+points every ARC_STEP = 2 cm, so a path can cut into a neighbouring inflated obstacle between two of
+them by at most ARC_STEP^2 / (8 * inflate) (0.2 mm for the quad's 0.27 m: every inflated boundary
+bends with a radius of at least `inflate`). Lengths are exact to floating point: no over-estimate from
+polygonised discs (a 64-gon would add up to 1/cos(pi/64) - 1 = 0.12 %).
+
+Cost: a few milliseconds for the generated worlds (about 4 ms for `dense`, 45 circles). Most of the
+O(N^2) candidate tangents die in cheap tests (their tangent points lie inside another obstacle)
+before the exact segment test.
 
 If the start or goal is closer than `inflate` to a static footprint (possible in hand-written files:
 validation only keeps them out of the footprints), the inflation is reduced to that clearance so the
@@ -61,7 +67,7 @@ def optimal_path(scenario: Scenario, inflate: float = QUAD_RADIUS) -> np.ndarray
 
 def _rows(a: np.ndarray, idx) -> np.ndarray:
     """a[idx] for an (N, 2) array and integer indices (np.take is many times faster here)."""
-    return np.take(a, idx, axis=0)
+    return a.take(idx, axis=0)
 
 
 def _point_segment_distance(p, a, b) -> np.ndarray:
@@ -69,7 +75,7 @@ def _point_segment_distance(p, a, b) -> np.ndarray:
     ax, ay = a[..., 0], a[..., 1]
     dx, dy = b[..., 0] - ax, b[..., 1] - ay
     qx, qy = p[..., 0] - ax, p[..., 1] - ay
-    u = np.clip((qx * dx + qy * dy) / np.maximum(dx * dx + dy * dy, 1e-300), 0.0, 1.0)
+    u = np.minimum(np.maximum((qx * dx + qy * dy) / np.maximum(dx * dx + dy * dy, 1e-300), 0.0), 1.0)
     return np.hypot(qx - u * dx, qy - u * dy)
 
 

@@ -254,7 +254,7 @@ def _parse_obstacle(where: str, data, index: int, altitude: float) -> Obstacle:
     path = f"obstacles[{index}]"
     r = _Reader(where, data, path, _OBSTACLE_KEYS)
     name = r.string("name", f"obstacle-{index}")
-    if not OBSTACLE_NAME_PATTERN.match(name):
+    if not OBSTACLE_NAME_PATTERN.fullmatch(name):
         r.fail("name", f"{name!r} must match {OBSTACLE_NAME_PATTERN.pattern}")
     shape = r.choice("shape", SHAPES)
     for key, owner in _SHAPE_ONLY.items():
@@ -289,7 +289,7 @@ def parse_scenario(data: dict, where: str, source: str | None = None) -> Scenari
     """Validate a parsed TOML document and build the Scenario; `where` names it in errors."""
     r = _Reader(where, data, "", _TOP_KEYS)
     name = r.string("name")
-    if not NAME_PATTERN.match(name):
+    if not NAME_PATTERN.fullmatch(name):
         r.fail("name", f"{name!r} must match {NAME_PATTERN.pattern} (lowercase letters, digits, '-')")
     description = r.string("description", "")
     time_limit = r.number("time_limit", DEFAULT_TIME_LIMIT, positive=True)

@@ -160,6 +160,8 @@ BAD = [
     ({"name": "Paper-Static"}, "name", "must match"),
     ({"name": "paper_static"}, "name", "must match"),
     ({"name": ""}, "name", "must match"),
+    ({"name": "base\n"}, "name", "must match"),
+    ({"obstacles.0.name": "pillar\n"}, "obstacles[0].name", "must match"),
 ]
 
 

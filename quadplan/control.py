@@ -239,9 +239,13 @@ class Controller:
         thrust = min(max(thrust, 4.0 * lo), 4.0 * hi)
         b0, b1, b2, b3 = c00 * thrust, c10 * thrust, c20 * thrust, c30 * thrust
         d0, d1, d2, d3 = c01 * tx + c02 * ty, c11 * tx + c12 * ty, c21 * tx + c22 * ty, c31 * tx + c32 * ty
+        e0, e1, e2, e3 = c03 * tz, c13 * tz, c23 * tz, c33 * tz
+        f0, f1, f2, f3 = b0 + d0 + e0, b1 + d1 + e1, b2 + d2 + e2, b3 + d3 + e3
+        if lo <= f0 <= hi and lo <= f1 <= hi and lo <= f2 <= hi and lo <= f3 <= hi:
+            return [f0, f1, f2, f3]          # nothing saturates: the common case, no priorities needed
         k = _fit(b0, b1, b2, b3, d0, d1, d2, d3, lo, hi)
         b0, b1, b2, b3 = b0 + k * d0, b1 + k * d1, b2 + k * d2, b3 + k * d3
-        d0, d1, d2, d3 = c03 * tz, c13 * tz, c23 * tz, c33 * tz
+        d0, d1, d2, d3 = e0, e1, e2, e3
         k = _fit(b0, b1, b2, b3, d0, d1, d2, d3, lo, hi)
         return [min(max(b0 + k * d0, lo), hi), min(max(b1 + k * d1, lo), hi),
                 min(max(b2 + k * d2, lo), hi), min(max(b3 + k * d3, lo), hi)]

@@ -35,6 +35,7 @@ from quadplan.scenario import Scenario
 from quadplan.world import World, build_world
 
 STATUSES = ("success", "collision", "timeout", "stuck", "diverged", "error")
+DIVERGENCE_EVERY = 10   # physics steps between divergence checks: a diverging state grows over many steps
 
 
 @dataclass(frozen=True)
@@ -259,7 +260,7 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
 
             if step % tele_every == 0:
                 _log(tele, d, world, qa, va, quat_adr, ctl, rotor_act)
-            if step % outer_every == 0:
+            if step % DIVERGENCE_EVERY == 0:
                 _check_divergence(d, qa, s)
         except _Terminal as term:
             status, message = term.status, term.message
@@ -330,7 +331,7 @@ def _obstacle_contacts(d, quad_geoms, geom_to_obstacle) -> set[int]:
 
 
 def _check_divergence(d, qa: int, s: Scenario) -> None:
-    """At the outer rate: a diverging state grows over many steps, one check in five is enough."""
+    """Non-finite state, MuJoCo warnings, flipped over, or out of the arena (every DIVERGENCE_EVERY steps)."""
     qpos = d.qpos[qa:qa + 7]
     if not (np.isfinite(qpos).all() and np.isfinite(d.qvel).all()):
         raise _Terminal("diverged", "non-finite state")

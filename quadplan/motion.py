@@ -119,21 +119,26 @@ def motion_velocity(motion: Motion, origin, t) -> np.ndarray:
     return motion.speed * _waypoint_state(motion, origin, t)[1]
 
 
-def min_center_distance(motion: Motion, origin, point) -> float:
-    """Smallest distance from `point` to the obstacle's centre over all t >= 0.
+def min_center_distance(motion: Motion, origin, point):
+    """Smallest distance from `point` (2,) or points (P, 2) to the obstacle's centre over all t >= 0.
 
     Exact over an unbounded horizon (every point of the path is visited eventually), hence a safe
-    lower bound over any finite episode."""
+    lower bound over any finite episode. A float for one point, an array (P,) for several."""
     p = np.asarray(point, dtype=float)
+    q = p.reshape(-1, 2)
     if motion.kind == "circle":
         c = np.asarray(motion.center, dtype=float)
         r = math.hypot(origin[0] - c[0], origin[1] - c[1])
-        return abs(math.hypot(*(p - c)) - r)
-    v = waypoint_path(motion, origin)
-    if len(v) == 1:
-        return float(np.hypot(*(p - v[0])))
-    a, b = v[:-1], v[1:]
-    ab = b - a
-    u = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
-    d = p - (a + u[:, None] * ab)
-    return float(np.min(np.hypot(d[:, 0], d[:, 1])))
+        d = np.abs(np.hypot(q[:, 0] - c[0], q[:, 1] - c[1]) - r)
+    else:
+        v = waypoint_path(motion, origin)
+        if len(v) == 1:
+            d = np.hypot(q[:, 0] - v[0, 0], q[:, 1] - v[0, 1])
+        else:
+            a, ab = v[:-1], np.diff(v, axis=0)
+            w = q[:, None, :] - a                                    # (P, legs, 2)
+            u = np.minimum(np.maximum(np.einsum("pij,ij->pi", w, ab) / np.einsum("ij,ij->i", ab, ab), 0.0),
+                           1.0)
+            off = w - u[..., None] * ab
+            d = np.hypot(off[..., 0], off[..., 1]).min(axis=1)
+    return float(d[0]) if p.ndim == 1 else d

@@ -571,8 +571,8 @@ class WorkerPool:
                     w.conn.close()
                     w = self.workers[i] = _Worker(self.ctx, self.observer_factory, self.plugins)
                 w.job = None
+                self._feed(w, pending, config)   # before the caller's durable write: the worker never idles
                 yield job, result
-                self._feed(w, pending, config)
 
     @staticmethod
     def _feed(w: _Worker, pending: deque, config) -> None:

@@ -151,8 +151,8 @@ class Controller:
         self._qd = (1.0, 0.0, 0.0, 0.0)  # desired attitude
         self._thrust = self.mass * GRAVITY
         self._cmd = [0.0, 0.0, 0.0, 0.0]
-        self.last_acc = np.zeros(3)       # desired acceleration of the last outer update (for logs)
-        self.last_vel_sp = np.zeros(3)    # velocity setpoint of the last outer update
+        self.last_acc = (0.0, 0.0, 0.0)      # desired acceleration of the last outer update (for logs)
+        self.last_vel_sp = (0.0, 0.0, 0.0)   # velocity setpoint of the last outer update
 
     @property
     def attitude_setpoint(self) -> tuple[float, float, float, float]:
@@ -188,8 +188,8 @@ class Controller:
         n = math.hypot(ax, ay)
         if n > a_xy_max:
             ax, ay = ax * a_xy_max / n, ay * a_xy_max / n
-        self.last_acc = np.array((ax, ay, fz - GRAVITY))
-        self.last_vel_sp = np.array((vx, vy, vz))
+        self.last_acc = (ax, ay, fz - GRAVITY)
+        self.last_vel_sp = (vx, vy, vz)
 
         # Desired body z along the thrust vector; collective = its projection on the current body z.
         fn = math.sqrt(ax * ax + ay * ay + fz * fz)

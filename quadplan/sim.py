@@ -35,7 +35,7 @@ from quadplan.scenario import Scenario
 from quadplan.world import World, build_world
 
 STATUSES = ("success", "collision", "timeout", "stuck", "diverged", "error")
-DIVERGENCE_EVERY = 10   # physics steps between divergence checks: a diverging state grows over many steps
+DIVERGENCE_EVERY = 25   # physics steps between divergence checks: a diverging state grows over many steps
 
 
 @dataclass(frozen=True)
@@ -301,6 +301,7 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
         "config": asdict(cfg),
     }
     telemetry = {k: np.asarray(v, dtype=float) for k, v in tele.items()}
+    telemetry["movers"] = telemetry["movers"].reshape(len(tele["t"]), len(world.moving), 2)
     return Episode(record=record, telemetry=telemetry, events=events)
 
 
@@ -346,14 +347,15 @@ def _check_divergence(d, qa: int, s: Scenario) -> None:
 
 
 def _log(tele, d, world, qa, va, quat_adr, ctl, rotor_act) -> None:
+    # Lists of floats: cheap to append at 50 Hz; turned into arrays once at the end of the episode.
     tele["t"].append(float(d.time))
-    tele["pos"].append(d.qpos[qa:qa + 3].copy())
-    tele["quat"].append(d.sensordata[quat_adr:quat_adr + 4].copy())
-    tele["vel"].append(d.qvel[va:va + 3].copy())
-    tele["vel_sp"].append(ctl.last_vel_sp.copy())
-    tele["att_sp"].append(np.asarray(ctl.attitude_setpoint))
-    tele["thrust"].append(d.act[rotor_act].copy())
-    tele["movers"].append(np.array([d.mocap_pos[h.mocap_id, :2] for h in world.moving]).reshape(-1, 2))
+    tele["pos"].append(d.qpos[qa:qa + 3].tolist())
+    tele["quat"].append(d.sensordata[quat_adr:quat_adr + 4].tolist())
+    tele["vel"].append(d.qvel[va:va + 3].tolist())
+    tele["vel_sp"].append(ctl.last_vel_sp)
+    tele["att_sp"].append(ctl.attitude_setpoint)
+    tele["thrust"].append(d.act[rotor_act].tolist())
+    tele["movers"].append([d.mocap_pos[h.mocap_id, :2].tolist() for h in world.moving])
 
 
 def _one_line(e: BaseException) -> str:

@@ -36,6 +36,9 @@ from quadplan.world import World, build_world
 
 STATUSES = ("success", "collision", "timeout", "stuck", "diverged", "error")
 DIVERGENCE_EVERY = 25   # physics steps between divergence checks: a diverging state grows over many steps
+NEAR_EVERY = 25         # physics steps between clearance checks of every obstacle (20 Hz): those nearer than
+#                         near_distance (0.5 m) are then checked every step; at up to 2 m/s the quad moves
+#                         0.1 m between checks, so every clearance minimum under 0.4 m is exact to the step
 
 
 @dataclass(frozen=True)
@@ -229,6 +232,7 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
                 gust = gust_decay * gust + gust_kick * rng.standard_normal(3)
                 gust[2] = 0.0
                 d.xfrc_applied[world.quad_body, 0:3] = gust
+            if step % NEAR_EVERY == 0:
                 _update_near(world, near, cfg.near_distance, obstacle_geoms, is_moving, min_clear)
 
             ctrl[ctrl0:ctrl0 + 4] = ctl.update(pos, vel, sensordata[quat_adr:quat_adr + 4].tolist(),
@@ -306,8 +310,8 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
 
 
 def _update_near(world, near, near_distance, geoms, is_moving, min_clear):
-    """At the outer rate: clearance to every obstacle, and which ones are near enough to be checked
-    at every physics step (so that the minimum is exact where it matters)."""
+    """Every NEAR_EVERY steps: clearance to every obstacle, and which ones are near enough to be
+    checked at every physics step (so that the minimum is exact where it matters)."""
     near.clear()
     m, d = world.model, world.data
     for i, g in enumerate(geoms):

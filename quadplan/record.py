@@ -173,6 +173,7 @@ class Recorder:
         self._ticks: list[tuple] = []              # (t, position, setpoint pos, setpoint vel, debug)
         self._maps: list[tuple[float, np.ndarray]] = []
         self._next_map = -math.inf
+        self._map_key: bytes | None = None
         self._events: list[tuple[float, str, str]] = []
 
     # -- the observer protocol ---------------------------------------------------------------------
@@ -184,7 +185,9 @@ class Recorder:
 
     def on_tick(self, t, obs, setpoint, debug) -> None:
         self._ticks.append((t, obs.position, setpoint.position, setpoint.velocity, debug))
-        if self._planner is not None and t >= self._next_map:
+        # A planner's map is a function of the obstacles it observes, and only moving ones change:
+        # while none has moved since the last snapshot, the map is not recomputed.
+        if self._planner is not None and t >= self._next_map and self._movers_moved(obs):
             wmap = self._planner.weight_map()
             if wmap is not None:
                 wmap = np.asarray(wmap, dtype=np.float32)
@@ -194,6 +197,12 @@ class Recorder:
 
     def on_event(self, t, kind, text) -> None:
         self._events.append((float(t), kind, text))
+
+    def _movers_moved(self, obs) -> bool:
+        key = b"".join(o.position.tobytes() for o in obs.moving_obstacles)
+        moved = key != self._map_key
+        self._map_key = key
+        return moved
 
     # -- writing -----------------------------------------------------------------------------------
 

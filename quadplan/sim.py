@@ -137,9 +137,14 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
 
     static_states = tuple(_obstacle_state(world, h, np.array(h.spec.position, dtype=float), np.zeros(2))
                           for h in world.obstacles if h.mocap_id < 0)
-    moving_ids = np.array([h.mocap_id for h in world.moving], dtype=int)
-    prev_mocap = d.mocap_pos[moving_ids, :2].copy() if len(moving_ids) else np.zeros((0, 2))
-    mover_vel = np.zeros((len(moving_ids), 2))
+    # Moving obstacles follow their motion spec as a function of sim time: evaluated for every physics
+    # step at once. Mocap ids 0..k-1 are exactly the movers (they are the world's only mocap bodies).
+    n_movers = len(world.moving)
+    if [h.mocap_id for h in world.moving] != list(range(n_movers)):
+        raise ValueError("moving obstacles are not the mocap bodies 0..k-1")
+    track = world.obstacle_track(np.arange(n_steps + 1) * dt)
+    mocap_xy = d.mocap_pos[:n_movers, :2]      # a view: assigning into it moves the bodies
+    mover_vel = np.zeros((n_movers, 2))
     obstacle_geoms = [h.geom_id for h in world.obstacles]
     is_moving = [h.mocap_id >= 0 for h in world.obstacles]
     quad_geoms = world.quad_geoms
@@ -190,10 +195,8 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
     while status is None:
         try:
             t = step * dt
-            if len(moving_ids):
-                prev_mocap[:] = d.mocap_pos[moving_ids, :2]
-                world.move_obstacles(t)
-                mover_vel[:] = (d.mocap_pos[moving_ids, :2] - prev_mocap) / dt if step else 0.0
+            if n_movers:
+                mocap_xy[:] = track[step]
 
             pos, vel = qpos[qa:qa + 3].tolist(), qvel[va:va + 3].tolist()
             xy_dist = math.hypot(goal[0] - pos[0], goal[1] - pos[1])
@@ -207,6 +210,8 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
                 cruising = True
                 event("cruise", f"reached {s.altitude:.2f} m, planner {planner_name} takes over")
             if cruising and step % tick_every == 0:
+                if n_movers and step:      # the velocity over the last physics step, as observed
+                    mover_vel = (track[step] - track[step - 1]) / dt
                 obs = observe(world, s.goal_tolerance, mover_vel, static_states)
                 w0 = time.perf_counter()
                 try:

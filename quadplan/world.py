@@ -13,6 +13,7 @@ import os
 from dataclasses import dataclass
 
 import mujoco
+import numpy as np
 
 from quadplan.airframe import asset_path
 from quadplan.scenario import Obstacle, Scenario
@@ -72,6 +73,14 @@ class World:
         d.qpos[a + 3:a + 7] = (math.cos(s.start_heading / 2), 0.0, 0.0, math.sin(s.start_heading / 2))
         self.move_obstacles(0.0)
         mujoco.mj_forward(m, d)
+
+    def obstacle_track(self, times) -> np.ndarray:
+        """Positions (len(times), n_moving, 2) of the moving obstacles at the given times, in one
+        vectorised evaluation of their motion specs (the episode loop precomputes its steps)."""
+        times = np.asarray(times, dtype=float)
+        if not self.moving:
+            return np.zeros((len(times), 0, 2))
+        return np.stack([np.asarray(h.spec.position_at(times)) for h in self.moving], axis=1)
 
     def move_obstacles(self, t: float) -> None:
         """Put every moving obstacle where its motion spec says it is at sim time t."""

@@ -10,6 +10,7 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
 
 os.environ.setdefault("MUJOCO_GL", "disable")
@@ -45,6 +46,9 @@ def _make_planner(name: str, params: dict):
     except KeyError as e:
         raise UsageError(f"--planner: {e.args[0]}") from None
     except (TypeError, ValueError) as e:
+        unknown = re.search(r"unexpected keyword argument '(\w+)'", str(e))
+        if unknown:
+            raise UsageError(f"--set {unknown.group(1)}: not a parameter of planner {name}") from None
         raise UsageError(f"--planner {name}: {e}") from None
 
 

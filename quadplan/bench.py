@@ -46,6 +46,8 @@ from dataclasses import asdict, dataclass, field
 from multiprocessing.connection import wait
 from pathlib import Path
 
+from quadplan.metrics import WALL_CLOCK_KEYS
+
 os.environ.setdefault("MUJOCO_GL", "disable")  # workers never render; dm_control warns without it
 
 EPISODES = "episodes.jsonl"
@@ -58,7 +60,7 @@ FULL_SEEDS = "0-29"
 PAPER_SCENARIOS = ("paper-static", "paper-dynamic")
 TRAJECTORY_RATE = 10.0  # Hz: enough for a figure, a fifth of the 50 Hz telemetry
 
-WALL_CLOCK_FIELDS = ("wall_time", "real_time_factor", "planner_tick_mean_ms", "planner_tick_p95_ms")
+WALL_CLOCK_FIELDS = WALL_CLOCK_KEYS
 """Record fields that measure this machine, not the episode: they differ between runs."""
 
 ObserverFactory = Callable[["Job", object], object]

@@ -29,6 +29,7 @@ import mujoco
 import numpy as np
 
 from quadplan.control import Controller, Target, tilt_of, yaw_of
+from quadplan.metrics import episode_record
 from quadplan.optimal import optimal_length
 from quadplan.planners import Observation, ObstacleState, Planner, PlannerStuck, Setpoint, make_planner
 from quadplan.scenario import Scenario
@@ -286,29 +287,14 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
         event(status, message or error or status)
     _log(tele, d, world, qa, va, quat_adr, ctl, rotor_act)
 
-    sim_time = float(step * dt)
-    has_static = any(not mv for mv in is_moving)
-    has_moving = any(is_moving)
-    clear_s = min_clear[0] if has_static else None
-    clear_d = min_clear[1] if has_moving else None
-    clear_all = [c for c in (clear_s, clear_d) if c is not None]
-    ticks = np.asarray(tick_ms) if tick_ms else np.zeros(1)
-    record = {
-        "scenario": s.source, "planner": planner_name, "seed": int(seed), "status": status,
-        "time_to_goal": t_goal, "sim_time": sim_time, "path_length": path_length,
-        "optimal_length": optimal_length(s, world.quad_radius),
-        "min_clearance": min(clear_all) if clear_all else None,
-        "min_clearance_static": clear_s, "min_clearance_dynamic": clear_d,
-        "collisions": collisions, "first_collision": first_collision,
-        "planner_tick_mean_ms": float(ticks.mean()), "planner_tick_p95_ms": float(np.percentile(ticks, 95)),
-        "planner_ticks": len(tick_ms),
-        "control_effort": effort,
-        "wall_time": wall, "real_time_factor": sim_time / wall if wall > 0 else None,
-        "error": error, "message": message,
-        "final_position": [float(v) for v in d.qpos[qa:qa + 3]],
-        "goal_distance": float(math.hypot(*(goal - d.qpos[qa:qa + 2]))),
-        "config": asdict(cfg),
-    }
+    record = episode_record(
+        scenario=s, planner=planner_name, seed=seed, status=status, message=message, error=error,
+        time_to_goal=t_goal, sim_time=step * dt, wall_time=wall, path_length=path_length,
+        optimal_length=optimal_length(s, world.quad_radius),
+        clearance_static=min_clear[0] if not all(is_moving) else None,
+        clearance_moving=min_clear[1] if any(is_moving) else None,
+        collisions=collisions, first_collision=first_collision, tick_ms=tick_ms, control_effort=effort,
+        final_position=d.qpos[qa:qa + 3], goal=s.goal, config=asdict(cfg))
     telemetry = {k: np.asarray(v, dtype=float) for k, v in tele.items()}
     telemetry["movers"] = telemetry["movers"].reshape(len(tele["t"]), len(world.moving), 2)
     return Episode(record=record, telemetry=telemetry, events=events)

@@ -180,3 +180,24 @@ def test_same_seed_same_record_other_seed_other_flight():
     assert strip(a) == strip(b)
     assert a["path_length"] != c["path_length"]
     assert a["status"] in STATUSES
+
+
+def test_a_planner_that_fails_to_start_gives_a_valid_record():
+    import json
+
+    @register
+    class NoStart(Planner):
+        name = "test-no-start"
+        description = "raises in reset (tests)"
+
+        def reset(self, obs):
+            raise RuntimeError("cannot start")
+
+        def plan(self, obs):
+            raise AssertionError("never called")
+
+    pillar = {"name": "p", "shape": "cylinder", "position": [5.0, 5.0], "radius": 0.5}
+    rec = run_episode(world([pillar]), "test-no-start", config=CALM).record
+    assert rec["status"] == "error" and "cannot start" in rec["error"]
+    assert rec["sim_time"] == 0.0 and rec["min_clearance"] is None
+    json.dumps(rec, allow_nan=False)          # strict JSON: no inf or nan anywhere

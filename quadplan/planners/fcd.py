@@ -48,6 +48,7 @@ No escape heuristic. Two checks raise `PlannerStuck`:
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -213,16 +214,21 @@ class _Patch:
     """Map values of the (2r+1)² cells around a centre cell, evaluated in one call."""
 
     def __init__(self, cmap: CellMap, centre: tuple[int, int], radius: int):
-        steps = np.arange(-radius, radius + 1)
-        cells = np.stack(np.meshgrid(centre[0] + steps, centre[1] + steps, indexing="ij"), axis=-1)
-        self.values = cmap.values(cells)
+        self.values = cmap.values(_patch_offsets(radius) + np.asarray(centre)).tolist()  # plain floats
         self.origin = (centre[0] - radius, centre[1] - radius)
 
     def __getitem__(self, cell) -> float:
-        return float(self.values[cell[0] - self.origin[0], cell[1] - self.origin[1]])
+        return self.values[cell[0] - self.origin[0]][cell[1] - self.origin[1]]
 
     def neighbours(self, cell) -> list[float]:
         return [self[(cell[0] + di, cell[1] + dj)] for di, dj in NEIGHBOUR_OFFSETS]
+
+
+@functools.cache
+def _patch_offsets(radius: int) -> np.ndarray:
+    """(2r+1, 2r+1, 2) integer offsets of a patch, index [i, j] = (di, dj) + radius."""
+    steps = np.arange(-radius, radius + 1)
+    return np.stack(np.meshgrid(steps, steps, indexing="ij"), axis=-1)
 
 
 def _step(cell, direction: int) -> tuple[int, int]:

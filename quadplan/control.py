@@ -16,10 +16,16 @@ overhead on 3-vectors costs more than the arithmetic.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+
+try:  # the compiled fast path, built from quadplan/_fastctl.c when a C compiler was at hand
+    from quadplan import _fastctl
+except ImportError:  # pragma: no cover - depends on the installation
+    _fastctl = None
 
 GRAVITY = 9.81
 
@@ -140,6 +146,7 @@ class Controller:
         self.dt_outer = self.outer_every * dt
         self.dt_inner = self.inner_every * dt
         g = self.gains
+        self._tan_tilt = math.tan(g.tilt_max - g.tilt_margin)
         self._inner_gains = (2.0 * g.kq_rp, 2.0 * g.kq_yaw, g.rate_max_rp, g.rate_max_yaw, g.kw_rp, g.ki_w_rp,
                              g.kw_yaw, g.ki_w_yaw, g.i_limit)
         self.reset()
@@ -164,7 +171,7 @@ class Controller:
         if target.position is not None:
             vx = g.kp_xy * (target.position[0] - pos[0])
             vy = g.kp_xy * (target.position[1] - pos[1])
-            n = math.hypot(vx, vy)
+            n = math.sqrt(vx * vx + vy * vy)   # not math.hypot: the compiled path must match to the bit
             if n > g.v_max_xy:
                 vx, vy = vx * g.v_max_xy / n, vy * g.v_max_xy / n
         else:
@@ -184,8 +191,8 @@ class Controller:
 
         # Tilt limit: keep the vertical demand, shrink the horizontal part to fit the cone.
         fz = max(az + GRAVITY, 0.2 * GRAVITY)
-        a_xy_max = fz * math.tan(g.tilt_max - g.tilt_margin)
-        n = math.hypot(ax, ay)
+        a_xy_max = fz * self._tan_tilt
+        n = math.sqrt(ax * ax + ay * ay)
         if n > a_xy_max:
             ax, ay = ax * a_xy_max / n, ay * a_xy_max / n
         self.last_acc = (ax, ay, fz - GRAVITY)
@@ -260,6 +267,58 @@ class Controller:
             self._inner(quat, gyro)
         self._tick += 1
         return self._cmd
+
+
+    # ---------------------------------------------------------------- bound to one MjData
+    def stepper(self, data: mujoco.MjData, qpos_adr: int, qvel_adr: int, quat_adr: int, gyro_adr: int,
+                ctrl_adr: int, compiled: bool | None = None):
+        """This controller bound to `data`: `set_target(target)` when the target changes, `step()`
+        every physics step (reads the state from qpos/qvel/sensordata, writes the thrusts into ctrl).
+
+        The compiled stepper (quadplan/_fastctl.c) repeats this module's arithmetic to the bit and
+        costs a fraction of the Python one; `compiled=None` takes it when it was built (the
+        environment variable QUADPLAN_PURE_PYTHON=1 forbids it), True requires it, False refuses it.
+        Starts from this controller's current state only when that is the reset state.
+        """
+        if compiled is None:
+            compiled = _fastctl is not None and not os.environ.get("QUADPLAN_PURE_PYTHON")
+        if not compiled:
+            return _PyStepper(self, data, qpos_adr, qvel_adr, quat_adr, gyro_adr, ctrl_adr)
+        if _fastctl is None:
+            raise RuntimeError("quadplan._fastctl was not built (no C compiler at install time?)")
+        params = (self.outer_every, self.inner_every, self.dt_outer, self.dt_inner, self.mass, *self.inertia,
+                  self._f_lo, self._f_hi, *(v for row in self._ainv for v in row),
+                  self.gains.kp_xy, self.gains.kp_z, self.gains.kv_xy, self.gains.ki_xy, self.gains.kv_z,
+                  self.gains.ki_z, self.gains.v_max_xy, self.gains.v_max_z, self._tan_tilt,
+                  *self._inner_gains, self.mass * GRAVITY)
+        return _fastctl.Stepper(data.qpos, data.qvel, data.sensordata, data.ctrl,
+                                (qpos_adr, qvel_adr, quat_adr, gyro_adr, ctrl_adr), tuple(map(float, params)))
+
+
+class _PyStepper:
+    """The pure-Python stepper: the reference the compiled one is tested against."""
+
+    def __init__(self, ctl: Controller, data, qa: int, va: int, quat_adr: int, gyro_adr: int, ctrl0: int):
+        self._ctl, self._target = ctl, None
+        self._qpos, self._qvel, self._sens, self._ctrl = data.qpos, data.qvel, data.sensordata, data.ctrl
+        self._adr = (qa, va, quat_adr, gyro_adr, ctrl0)
+
+    def set_target(self, target: Target) -> None:
+        self._target = target
+
+    def step(self) -> None:
+        qa, va, qu, gy, c0 = self._adr
+        s = self._sens
+        self._ctrl[c0:c0 + 4] = self._ctl.update(self._qpos[qa:qa + 3].tolist(), self._qvel[va:va + 3].tolist(),
+                                                 s[qu:qu + 4].tolist(), s[gy:gy + 3].tolist(), self._target)
+
+    @property
+    def attitude_setpoint(self):
+        return self._ctl.attitude_setpoint
+
+    @property
+    def last_vel_sp(self):
+        return self._ctl.last_vel_sp
 
 
 def _clip(v: float, limit: float) -> float:

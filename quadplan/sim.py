@@ -130,7 +130,6 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
     s = scenario
     qa, va = world.qpos_adr, world.qvel_adr
     gyro_adr, quat_adr = world.gyro_adr, world.quat_adr
-    goal = np.asarray(s.goal, dtype=float)
     tick_every = max(1, round(1.0 / (cfg.planner_rate * dt)))
     outer_every = ctl.outer_every
     tele_every = max(1, round(1.0 / (cfg.telemetry_rate * dt)))
@@ -166,8 +165,10 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
     tick_ms: list[float] = []
     effort = 0.0
     path_length = 0.0
-    qpos, qvel, sensordata, act, ctrl = d.qpos, d.qvel, d.sensordata, d.act, d.ctrl
-    last_x, last_y = qpos[qa:qa + 2].tolist()
+    qpos, act = d.qpos, d.act
+    x, y, z = qpos[qa:qa + 3].tolist()      # the quad's position, read once per step
+    last_x, last_y = x, y
+    gx, gy = s.goal
     gust = np.zeros(3)
     gust_decay = math.exp(-ctl.dt_outer / cfg.gust_tau)
     gust_kick = cfg.gust_std * math.sqrt(1.0 - gust_decay ** 2)
@@ -181,7 +182,8 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
 
     if observer is not None:
         observer.on_start(world, planner)
-    target = Target(z=s.altitude, yaw=s.start_heading, position=tuple(s.start))
+    stepper = ctl.stepper(d, qa, va, quat_adr, gyro_adr, ctrl0)
+    stepper.set_target(Target(z=s.altitude, yaw=s.start_heading, position=tuple(s.start)))
     cruising = False
     progress = deque()                        # (t, goal distance) at planner ticks during cruise
     status, message, error, t_goal = None, None, None, None
@@ -199,15 +201,14 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
             if n_movers:
                 mocap_xy[:] = track[step]
 
-            pos, vel = qpos[qa:qa + 3].tolist(), qvel[va:va + 3].tolist()
-            xy_dist = math.hypot(goal[0] - pos[0], goal[1] - pos[1])
+            xy_dist = math.hypot(gx - x, gy - y)
             if xy_dist < s.goal_tolerance:
                 t_goal = t
                 raise _Terminal("success")
             if step >= n_steps:
                 raise _Terminal("timeout", f"time limit {s.time_limit:g} s reached")
 
-            if not cruising and abs(pos[2] - s.altitude) < cfg.takeoff_tolerance:
+            if not cruising and abs(z - s.altitude) < cfg.takeoff_tolerance:
                 cruising = True
                 event("cruise", f"reached {s.altitude:.2f} m, planner {planner_name} takes over")
             if cruising and step % tick_every == 0:
@@ -222,9 +223,9 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
                 tick_ms.append((time.perf_counter() - w0) * 1e3)
                 if not isinstance(sp, Setpoint):
                     raise TypeError(f"planner returned {type(sp).__name__}, not a Setpoint")
-                target = (Target(z=s.altitude, yaw=s.start_heading, position=sp.position)
-                          if sp.position is not None
-                          else Target(z=s.altitude, yaw=s.start_heading, velocity=sp.velocity))
+                stepper.set_target(Target(z=s.altitude, yaw=s.start_heading, position=sp.position)
+                                   if sp.position is not None
+                                   else Target(z=s.altitude, yaw=s.start_heading, velocity=sp.velocity))
                 if observer is not None:
                     observer.on_tick(t, obs, sp, planner.debug())
                 progress.append((t, xy_dist))
@@ -241,13 +242,12 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
             if step % NEAR_EVERY == 0:
                 _update_near(world, near, cfg.near_distance, obstacle_geoms, is_moving, min_clear)
 
-            ctrl[ctrl0:ctrl0 + 4] = ctl.update(pos, vel, sensordata[quat_adr:quat_adr + 4].tolist(),
-                                               sensordata[gyro_adr:gyro_adr + 3].tolist(), target)
+            stepper.step()
             mujoco.mj_step(m, d)
             step += 1
 
             effort += sum(act[act0:act0 + 4].tolist()) * dt
-            x, y = qpos[qa:qa + 2].tolist()
+            x, y, z = qpos[qa:qa + 3].tolist()
             path_length += math.hypot(x - last_x, y - last_y)
             last_x, last_y = x, y
             for i in near:
@@ -256,20 +256,20 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
                 if c < min_clear[k]:
                     min_clear[k] = c
 
-            touching = _obstacle_contacts(d, quad_geoms, geom_to_obstacle) if d.ncon else set()
-            for i in sorted(touching - in_contact):      # a new contact event per obstacle touched
-                collisions += 1
-                if first_collision is None:
-                    name = world.obstacles[i].spec.name
-                    first_collision = {"time": step * dt, "position": [x, y],
-                                       "obstacle": name}
-                    event("collision", f"hit {name} at ({x:.2f}, {y:.2f})")
-            in_contact = touching
-            if first_collision is not None and cfg.stop_on_collision:
-                raise _Terminal("collision")
+            if d.ncon or in_contact:
+                touching = _obstacle_contacts(d, quad_geoms, geom_to_obstacle) if d.ncon else set()
+                for i in sorted(touching - in_contact):      # a new contact event per obstacle touched
+                    collisions += 1
+                    if first_collision is None:
+                        name = world.obstacles[i].spec.name
+                        first_collision = {"time": step * dt, "position": [x, y], "obstacle": name}
+                        event("collision", f"hit {name} at ({x:.2f}, {y:.2f})")
+                in_contact = touching
+                if first_collision is not None and cfg.stop_on_collision:
+                    raise _Terminal("collision")
 
             if step % tele_every == 0:
-                _log(tele, d, world, qa, va, quat_adr, ctl, rotor_act)
+                _log(tele, d, world, qa, va, quat_adr, stepper, rotor_act)
             if step % DIVERGENCE_EVERY == 0:
                 _check_divergence(d, qa, s)
         except _Terminal as term:
@@ -285,7 +285,7 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
         event("goal", f"goal reached at t = {t_goal:.2f} s")
     elif status in ("stuck", "timeout", "diverged", "error"):
         event(status, message or error or status)
-    _log(tele, d, world, qa, va, quat_adr, ctl, rotor_act)
+    _log(tele, d, world, qa, va, quat_adr, stepper, rotor_act)
 
     record = episode_record(
         scenario=s, planner=planner_name, seed=seed, status=status, message=message, error=error,
@@ -341,14 +341,14 @@ def _check_divergence(d, qa: int, s: Scenario) -> None:
         raise _Terminal("diverged", f"left the arena at ({x:.2f}, {y:.2f})")
 
 
-def _log(tele, d, world, qa, va, quat_adr, ctl, rotor_act) -> None:
+def _log(tele, d, world, qa, va, quat_adr, stepper, rotor_act) -> None:
     # Lists of floats: cheap to append at 50 Hz; turned into arrays once at the end of the episode.
     tele["t"].append(float(d.time))
     tele["pos"].append(d.qpos[qa:qa + 3].tolist())
     tele["quat"].append(d.sensordata[quat_adr:quat_adr + 4].tolist())
     tele["vel"].append(d.qvel[va:va + 3].tolist())
-    tele["vel_sp"].append(ctl.last_vel_sp)
-    tele["att_sp"].append(ctl.attitude_setpoint)
+    tele["vel_sp"].append(stepper.last_vel_sp)
+    tele["att_sp"].append(stepper.attitude_setpoint)
     tele["thrust"].append(d.act[rotor_act].tolist())
     tele["movers"].append([d.mocap_pos[h.mocap_id, :2].tolist() for h in world.moving])
 

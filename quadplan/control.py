@@ -10,7 +10,10 @@ centre of mass and the actuator gears), never typed by hand. Saturation is resol
 collective thrust first, then roll/pitch, then yaw (yaw is the cheapest axis to give up).
 
 The inner loop runs at the physics rate, so it is written with plain floats: numpy's per-call
-overhead on 3-vectors costs more than the arithmetic.
+overhead on 3-vectors costs more than the arithmetic. The episode loop runs it through `stepper()`,
+which uses the compiled twin in quadplan/_fastctl.c when it was built: the same operations in the same
+order, so the thrusts are identical to the bit (tests/test_fastctl.py), at a fraction of the cost.
+This module stays the reference and the documentation of the controller.
 """
 
 from __future__ import annotations

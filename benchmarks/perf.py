@@ -132,7 +132,7 @@ def main(argv=None) -> int:
         checks["recording"] = out["recording_ratio"] = recording_ratio(scenario, "fcdapf", args.repeat)
         print(f"4. recording on / off (fcdapf, best of {args.repeat}): {checks['recording']:.3f}")
 
-        suite = ("straight,apf,fcdapf", "paper-static,paper-dynamic,sparse:0-5,crossing:0-5", "0-5")
+        suite = ("straight,apf,fcdapf", "paper-static,paper-dynamic,sparse:0-19,crossing:0-19", "0-9")
         sweep = [sweep_throughput.run(*suite, w) for w in (1, 2)]
         out["sweep"] = [{k: v for k, v in r.items() if k != "records"} for r in sweep]
         checks["sweep_scaling"] = sweep[1]["sim_s_per_s"] / sweep[0]["sim_s_per_s"]

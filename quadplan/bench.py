@@ -505,6 +505,7 @@ class _Worker:
             self.proc.start()
         child.close()
         self.job: Job | None = None
+        self.last_scenario: str | None = None
 
 
 @contextlib.contextmanager
@@ -547,7 +548,11 @@ class WorkerPool:
         self.workers = [_Worker(self.ctx, observer_factory, self.plugins) for _ in range(n)]
 
     def run(self, jobs: Iterable[Job], config) -> Iterator[tuple[Job, dict]]:
-        pending = deque(jobs)
+        # Jobs grouped by scenario, in order: a worker keeps to one scenario while it has jobs, so each
+        # process compiles a world once (see world.build_world) instead of every worker compiling all.
+        pending: dict[str, deque] = {}
+        for job in jobs:
+            pending.setdefault(job.scenario, deque()).append(job)
         for w in self.workers:
             self._feed(w, pending, config)
         while any(w.job is not None for w in self.workers):
@@ -577,9 +582,14 @@ class WorkerPool:
                 yield job, result
 
     @staticmethod
-    def _feed(w: _Worker, pending: deque, config) -> None:
+    def _feed(w: _Worker, pending: dict, config) -> None:
         if pending:
-            w.job = pending.popleft()
+            key = w.last_scenario if w.last_scenario in pending else next(iter(pending))
+            group = pending[key]
+            w.job = group.popleft()
+            if not group:
+                del pending[key]
+            w.last_scenario = key
             w.conn.send((w.job, config))
 
     def close(self) -> None:

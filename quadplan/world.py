@@ -8,6 +8,8 @@ static geometry). After composition only the plain `mujoco` API is used, with id
 
 from __future__ import annotations
 
+import copy
+import functools
 import math
 import os
 from dataclasses import dataclass
@@ -92,10 +94,15 @@ class World:
 
 
 def build_world(scenario: Scenario) -> World:
-    """Compose and compile the scenario's world."""
-    root = compose_mjcf(scenario)
-    model = mjcf.Physics.from_mjcf_model(root).model.ptr
-    return World(scenario, model)
+    """The scenario's world with a fresh MjData and a private copy of its compiled model."""
+    return World(scenario, copy.copy(_compiled(scenario)))
+
+
+@functools.lru_cache(maxsize=64)
+def _compiled(scenario: Scenario) -> mujoco.MjModel:
+    # Composing and compiling costs ~25 ms, as much as a short episode; a sweep flies every scenario
+    # with every planner, so each process compiles a scenario once and copies the model (~0.2 ms).
+    return mjcf.Physics.from_mjcf_model(compose_mjcf(scenario)).model.ptr
 
 
 def compose_mjcf(scenario: Scenario) -> mjcf.RootElement:

@@ -54,10 +54,15 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import TYPE_CHECKING
 
 import numpy as np
-import skfuzzy
-from skfuzzy import control
+
+if TYPE_CHECKING:
+    from skfuzzy import control
+
+# skfuzzy (and networkx under skfuzzy.control) is imported only by the references below: it costs
+# ~0.4 s per process, which every bench worker and CLI run would pay for a fast path that never uses it.
 
 CLIP = 300.0
 HEADINGS_DEG = tuple(45 * k for k in range(8))
@@ -87,6 +92,8 @@ _SIN = tuple(math.sin(h) for h in HEADINGS)
 
 def membership_functions() -> dict[str, np.ndarray]:
     """The Fig. 5 input terms sampled on `UNIVERSE`, made with `skfuzzy.membership`."""
+    import skfuzzy
+
     return {name: skfuzzy.membership.trapmf(UNIVERSE, abcd) for name, abcd in BREAKPOINTS.items()}
 
 
@@ -216,6 +223,9 @@ def reference_system(rules: str = "paper") -> control.ControlSystem:
     `false`) and the rules are its else-if chain: rule k fires when c_k is true and c_1..c_{k-1} false.
     mamdani: antecedents `u1`..`u8` take normalised inputs over [0, 300] with the Fig. 5 terms.
     """
+    import skfuzzy
+    from skfuzzy import control
+
     heading = control.Consequent(np.arange(0.0, 360.0, 1.0), "heading")
     for deg in HEADINGS_DEG:
         heading[f"h{deg}"] = _cyclic_triangle(heading.universe, deg)
@@ -257,6 +267,8 @@ class ReferenceHeading:
     """
 
     def __init__(self, rules: str = "paper"):
+        from skfuzzy import control
+
         self.rules = rules
         self.system = reference_system(rules)
         # Never flush: skfuzzy clears the stored activations on every flush_after_run-th compute.
@@ -317,6 +329,8 @@ def reference_headings(u, rules: str = "paper") -> np.ndarray:
     lo, hi = u.min(axis=1, keepdims=True), u.max(axis=1, keepdims=True)
     span = hi - lo
     x = np.where(span > 0, (u - lo) * (CLIP / np.where(span > 0, span, 1.0)), 0.0)
+    import skfuzzy
+
     small = skfuzzy.interp_membership(UNIVERSE, membership_functions()["small"], x)
     activations = np.empty_like(small)
     for k in range(8):

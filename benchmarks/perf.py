@@ -6,7 +6,7 @@
 2. the fast fuzzy path vs skfuzzy's ControlSystemSimulation per decision (benchmarks/fuzzy_speed.py);
 3. the fcdapf planner tick at cell sizes 0.2, 0.1, 0.05, 0.025 m (benchmarks/fuzzy_speed.py);
 4. recording on vs off (benchmarks/recording_cost.py);
-5. sweep throughput with 1 and 2 workers (benchmarks/sweep_throughput.py).
+5. sweep throughput of the default suite with 1 and 2 workers (benchmarks/sweep_throughput.py).
 
 Physics is cheap (MuJoCo steps this airframe at a few hundred thousand steps per second from Python),
 so the cost of an episode is ours: controller, planner, observation, metrics. Every figure is
@@ -129,11 +129,17 @@ def main(argv=None) -> int:
         medians = [v["median_us"] for v in ticks.values()]
         checks["tick_flatness"] = max(medians) / min(medians)
 
-        checks["recording"] = out["recording_ratio"] = recording_ratio(scenario, "fcdapf", args.repeat)
-        print(f"4. recording on / off (fcdapf, best of {args.repeat}): {checks['recording']:.3f}")
+        # The file's fixed cost (~25 ms of rerun work) weighs most on the shortest episodes: both paper
+        # worlds are measured, the worse one is checked.
+        rec = {name: recording_ratio(load_scenario(name), "fcdapf", args.repeat)
+               for name in ("paper-static", "paper-dynamic")}
+        out["recording_ratio"] = rec
+        checks["recording"] = max(rec.values())
+        print(f"4. recording on / off (fcdapf, best of {args.repeat}): "
+              + ", ".join(f"{k} {v:.3f}" for k, v in rec.items()))
 
-        suite = ("straight,apf,fcdapf", "paper-static,paper-dynamic,sparse:0-19,crossing:0-19", "0-9")
-        sweep = [sweep_throughput.run(*suite, w) for w in (1, 2)]
+        # The default suite (`quadplan bench` with no options): what a user's sweep scales like.
+        sweep = [sweep_throughput.run(None, None, None, w) for w in (1, 2)]
         out["sweep"] = [{k: v for k, v in r.items() if k != "records"} for r in sweep]
         checks["sweep_scaling"] = sweep[1]["sim_s_per_s"] / sweep[0]["sim_s_per_s"]
         print(f"5. sweep: 1 worker {sweep[0]['sim_s_per_s']:.1f} sim-s/s, 2 workers "

@@ -161,7 +161,7 @@ class Recorder:
     trail_period: sim seconds between trail points.
     """
 
-    def __init__(self, scenario, planner_name: str, seed: int = 0, *, map_period: float = 0.5,
+    def __init__(self, scenario, planner_name: str, seed: int = 0, *, map_period: float = 1.0,
                  trail_period: float = 0.1):
         self.scenario = scenario
         self.planner_name = planner_name

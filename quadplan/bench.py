@@ -84,7 +84,7 @@ HELP_DESCRIPTION = _paragraphs(
     bootstrap intervals, paired tests against fcdapf), plots/ and run.json (configuration, package
     versions, git commit, machine, times).""",
     """With no options: the default suite, every planner on paper-static and paper-dynamic at seeds 0-4
-    and on every generated family at seeds 0-4 (a few minutes on two cores). --full: every built-in and
+    and on every generated family at seeds 0-4 (about a minute on two cores). --full: every built-in and
     every family at seeds 0-29, for papers.""")
 
 HELP_EPILOG = _paragraphs(

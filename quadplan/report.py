@@ -403,17 +403,22 @@ def _grid(n: int, ncols_max: int = 4):
     return ncols, math.ceil(n / ncols)
 
 
+def _family_panels(plt, records, **subplots):
+    """The shared layout of the per-family figures: one panel per family, one row per planner."""
+    stats = aggregate(records)
+    planners = _ordered_planners(r["planner"] for r in records)
+    fams = _families(records)
+    ncols, nrows = _grid(len(fams))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.4 * ncols + 1.2, 0.32 * len(planners) * nrows + 1.4 * nrows),
+                             squeeze=False, **subplots)
+    return stats, planners, fams, _colours(planners), fig, axes
+
+
 def plot_success(records, path: Path) -> None:
     """Small multiples, one panel per family: success rate per planner with Wilson 95 % intervals."""
     import matplotlib.pyplot as plt
 
-    stats = aggregate(records)
-    planners = _ordered_planners(r["planner"] for r in records)
-    fams = _families(records)
-    colours = _colours(planners)
-    ncols, nrows = _grid(len(fams))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(3.4 * ncols + 1.2, 0.32 * len(planners) * nrows + 1.4 * nrows),
-                             sharex=True, squeeze=False)
+    stats, planners, fams, colours, fig, axes = _family_panels(plt, records, sharex=True)
     for ax, fam in zip(axes.flat, fams, strict=False):
         ys, rates, errs, cols, labels = [], [], [[], []], [], []
         for i, p in enumerate(planners):
@@ -452,13 +457,7 @@ def plot_times(records, path: Path) -> None:
     """Box plots of the time to goal over successful episodes, one panel per family."""
     import matplotlib.pyplot as plt
 
-    stats = aggregate(records)
-    planners = _ordered_planners(r["planner"] for r in records)
-    fams = _families(records)
-    colours = _colours(planners)
-    ncols, nrows = _grid(len(fams))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(3.4 * ncols + 1.2, 0.32 * len(planners) * nrows + 1.4 * nrows),
-                             squeeze=False)
+    stats, planners, fams, colours, fig, axes = _family_panels(plt, records)
     for ax, fam in zip(axes.flat, fams, strict=False):
         data, pos, cols = [], [], []
         for i, p in enumerate(planners):

@@ -443,19 +443,19 @@ class _Writer:
                 t_h.append(t)
                 o_h.append(pos)
                 v_h.append((math.cos(h), math.sin(h), 0.0))
-                c_h.append((255, 150, 40, 255))
+                c_h.append(_HEADING_RGBA)
                 t_d.append(t)
                 heading.append(math.degrees(h))
             elif "velocity" in dbg or "force" in dbg:
-                v = np.asarray(dbg.get("velocity", dbg.get("force")), dtype=float)[:2]
+                v = dbg.get("velocity", dbg.get("force"))
                 t_h.append(t)
                 o_h.append(pos)
-                v_h.append((v[0], v[1], 0.0))
-                c_h.append((255, 60, 200, 255))
+                v_h.append((float(v[0]), float(v[1]), 0.0))
+                c_h.append(_VELOCITY_RGBA)
             if "neighbours" in dbg:
                 t_n.append(t)
-                u_n.append(np.asarray(dbg["neighbours"], dtype=float))
-                du_n.append(u_n[-1] - float(dbg.get("value", 0.0)))
+                u_n.append(dbg["neighbours"])
+                du_n.append(float(dbg.get("value", 0.0)))
             target = dbg.get("target", sp_pos)
             if target is not None:
                 t_t.append(t)
@@ -467,9 +467,17 @@ class _Writer:
                     paths.append(np.column_stack([p, np.full(len(p), z)]))
                     last_path = p
         if t_h:
-            self.columns("world/heading", t_h, rr.Arrows3D.columns(origins=o_h, vectors=v_h, colors=c_h,
-                                                                   radii=[0.035] * len(t_h)))
+            # Colour and radius are the same for a whole episode (one planner): logged once, statically.
+            if len(set(c_h)) == 1:
+                self.static("world/heading", rr.Arrows3D.from_fields(colors=[c_h[0]], radii=[0.035]))
+                arrows = rr.Arrows3D.columns(origins=np.asarray(o_h), vectors=np.asarray(v_h))
+            else:
+                arrows = rr.Arrows3D.columns(origins=np.asarray(o_h), vectors=np.asarray(v_h), colors=c_h,
+                                             radii=[0.035] * len(t_h))
+            self.columns("world/heading", t_h, arrows)
         if t_n:
+            u_n = np.asarray(u_n, dtype=float)
+            du_n = u_n - np.asarray(du_n)[:, None]
             for path, values, colour in (("planner/neighbours", u_n, (90, 200, 170)),
                                          ("planner/neighbours_relative", du_n, (240, 150, 60))):
                 self.static(path, [
@@ -482,8 +490,8 @@ class _Writer:
             self.static("planner/heading", rr.SeriesLines(names=["heading"], colors=[[255, 120, 30]]))
             self.columns("planner/heading", t_d, rr.Scalars.columns(scalars=heading))
         if t_t:
-            self.columns("world/target", t_t, rr.Points3D.columns(positions=targets, radii=[0.07] * len(t_t),
-                                                                  colors=[[255, 60, 200, 255]] * len(t_t)))
+            self.static("world/target", rr.Points3D.from_fields(radii=[0.07], colors=[[255, 60, 200, 255]]))
+            self.columns("world/target", t_t, rr.Points3D.columns(positions=np.asarray(targets)))
         if t_p:
             self.static("world/path", rr.LineStrips3D.from_fields(colors=[[80, 230, 255, 255]], radii=[0.02]))
             self.columns("world/path", t_p, rr.LineStrips3D.columns(strips=paths).partition([1] * len(paths)))
@@ -569,6 +577,10 @@ class _Arrow:
 
     def as_arrow_array(self):
         return self.array
+
+
+_HEADING_RGBA = (255, 150, 40, 255)     # the paper planners' chosen heading
+_VELOCITY_RGBA = (255, 60, 200, 255)    # a velocity or force command (vo, apf)
 
 
 def _vector_column(rr, values, descriptor):

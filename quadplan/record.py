@@ -33,6 +33,7 @@ MuJoCo's w-x-y-z quaternions become rerun's x-y-z-w here and nowhere else.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import re
@@ -187,13 +188,14 @@ class Recorder:
         self._ticks.append((t, obs.position, setpoint.position, setpoint.velocity, debug))
         # A planner's map is a function of the obstacles it observes, and only moving ones change:
         # while none has moved since the last snapshot, the map is not recomputed.
-        if self._planner is not None and t >= self._next_map and self._movers_moved(obs):
-            wmap = self._planner.weight_map()
-            if wmap is not None:
-                wmap = np.asarray(wmap, dtype=np.float32)
-                if not self._maps or not np.array_equal(self._maps[-1][1], wmap):
-                    self._maps.append((t, wmap.copy()))
+        if self._planner is not None and t >= self._next_map:
             self._next_map = t + self.map_period
+            if self._movers_moved(obs):
+                wmap = self._planner.weight_map()
+                if wmap is not None:
+                    wmap = np.asarray(wmap, dtype=np.float32)
+                    if not self._maps or not np.array_equal(self._maps[-1][1], wmap):
+                        self._maps.append((t, wmap.copy()))
 
     def on_event(self, t, kind, text) -> None:
         self._events.append((float(t), kind, text))
@@ -213,7 +215,7 @@ class Recorder:
         rr = _rr()
         path = Path(path)
         rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
-        rec.save(path, default_blueprint=self.blueprint())
+        _save_with_layout(rec, path, self._layout_key())
         rec.send_recording_name(f"{scenario_label(self.scenario)} / {self.planner_name} / seed {self.seed}")
         try:
             _Writer(rr, rec, self, episode).write()
@@ -222,40 +224,83 @@ class Recorder:
             rec.disconnect()
         return path
 
-    def blueprint(self):
-        """The default layout: 3-D scene and top-down map, decision, signals, events."""
-        import rerun.blueprint as rrb
+    def _layout_key(self) -> tuple:
+        return (tuple(self._scene["arena"]), bool(self._maps), any("neighbours" in tk[4] for tk in self._ticks))
 
-        sx, sy = self._scene["arena"]
-        size = max(sx, sy)
-        centre = (sx / 2, sy / 2, 0.0)
-        has_map = bool(self._maps)
-        has_fuzzy = any("neighbours" in tk[4] for tk in self._ticks)
-        scene = rrb.Spatial3DView(
-            origin="/world", name="scene",
-            eye_controls=rrb.EyeControls3D(position=(sx / 2 - 0.35 * size, -0.45 * size, 0.75 * size),
-                                           look_target=centre, eye_up=(0, 0, 1)),
-            overrides={"/world/trail": rrb.VisibleTimeRanges([_all_until_cursor(rrb)])})
-        top = rrb.Spatial3DView(
-            origin="/world", name="cell map" if has_map else "top view",
-            contents=["+ /world/**", "- /world/quad/footprint"],
-            eye_controls=rrb.EyeControls3D(position=(sx / 2, sy / 2, 1.25 * size), look_target=centre,
-                                           eye_up=(0, 1, 0)),
-            overrides={"/world/trail": rrb.VisibleTimeRanges([_all_until_cursor(rrb)])})
-        decision = ([rrb.Tabs(rrb.BarChartView(origin="/planner/neighbours_relative",
-                                               name="u1..u8 minus the cell's value (0..315 deg)"),
-                              rrb.BarChartView(origin="/planner/neighbours", name="u1..u8 (0..315 deg)")),
-                     rrb.TimeSeriesView(origin="/planner/heading", name="chosen heading (deg)")]
-                    if has_fuzzy else [])
-        signals = [rrb.TimeSeriesView(origin="/signals/position", name="position (m): actual, setpoint"),
-                   rrb.TimeSeriesView(origin="/signals/velocity", name="velocity (m/s): actual, setpoint"),
-                   rrb.TimeSeriesView(origin="/signals/attitude", name="roll, pitch, yaw (deg): actual, setpoint"),
-                   rrb.TimeSeriesView(origin="/signals/thrust", name="rotor thrust (N)")]
-        left = rrb.Vertical(scene, rrb.TextLogView(origin="/events", name="events"), row_shares=[4, 1])
-        middle = rrb.Vertical(top, *decision, row_shares=[3] + [1] * len(decision))
-        right = rrb.Vertical(*signals)
-        return rrb.Blueprint(rrb.Horizontal(left, middle, right, column_shares=[4, 3, 3]),
-                             rrb.TimePanel(timeline="sim_time"), collapse_panels=True)
+    def blueprint(self):
+        """The default layout of this episode's recording (see `layout`)."""
+        return layout(*self._layout_key())
+
+
+def layout(arena, has_map: bool, has_fuzzy: bool):
+    """The default blueprint: 3-D scene and top-down map, decision (FCD planners), signals, events."""
+    import rerun.blueprint as rrb
+
+    sx, sy = arena
+    size = max(sx, sy)
+    centre = (sx / 2, sy / 2, 0.0)
+    scene = rrb.Spatial3DView(
+        origin="/world", name="scene",
+        eye_controls=rrb.EyeControls3D(position=(sx / 2 - 0.35 * size, -0.45 * size, 0.75 * size),
+                                       look_target=centre, eye_up=(0, 0, 1)),
+        overrides={"/world/trail": rrb.VisibleTimeRanges([_all_until_cursor(rrb)])})
+    top = rrb.Spatial3DView(
+        origin="/world", name="cell map" if has_map else "top view",
+        contents=["+ /world/**", "- /world/quad/footprint"],
+        eye_controls=rrb.EyeControls3D(position=(sx / 2, sy / 2, 1.25 * size), look_target=centre,
+                                       eye_up=(0, 1, 0)),
+        overrides={"/world/trail": rrb.VisibleTimeRanges([_all_until_cursor(rrb)])})
+    decision = ([rrb.Tabs(rrb.BarChartView(origin="/planner/neighbours_relative",
+                                           name="u1..u8 minus the cell's value (0..315 deg)"),
+                          rrb.BarChartView(origin="/planner/neighbours", name="u1..u8 (0..315 deg)")),
+                 rrb.TimeSeriesView(origin="/planner/heading", name="chosen heading (deg)")]
+                if has_fuzzy else [])
+    signals = [rrb.TimeSeriesView(origin="/signals/position", name="position (m): actual, setpoint"),
+               rrb.TimeSeriesView(origin="/signals/velocity", name="velocity (m/s): actual, setpoint"),
+               rrb.TimeSeriesView(origin="/signals/attitude", name="roll, pitch, yaw (deg): actual, setpoint"),
+               rrb.TimeSeriesView(origin="/signals/thrust", name="rotor thrust (N)")]
+    left = rrb.Vertical(scene, rrb.TextLogView(origin="/events", name="events"), row_shares=[4, 1])
+    middle = rrb.Vertical(top, *decision, row_shares=[3] + [1] * len(decision))
+    right = rrb.Vertical(*signals)
+    return rrb.Blueprint(rrb.Horizontal(left, middle, right, column_shares=[4, 3, 3]),
+                         rrb.TimePanel(timeline="sim_time"), collapse_panels=True)
+
+
+@functools.lru_cache(maxsize=16)
+def _layout_chunks(arena, has_map: bool, has_fuzzy: bool):
+    """`layout(...)` as blueprint chunks, rendered once per process and layout.
+
+    Logging a blueprint entity by entity costs about 5 ms of rerun's Python API per file, as much as
+    the rest of an episode's scene; re-sending the same chunks costs a few tenths of that."""
+    import tempfile
+
+    from rerun.blueprint.api import create_in_memory_blueprint
+    from rerun.chunk import ChunkStore, RrdReader
+
+    memory = create_in_memory_blueprint(application_id=APPLICATION_ID, blueprint=layout(arena, has_map, has_fuzzy))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "layout.rbl"
+        path.write_bytes(memory.storage.concat_as_bytes())
+        reader = RrdReader(path)
+        return ChunkStore.from_chunks(list(reader.stream(store=reader.blueprints()[0]).to_chunks()))
+
+
+def _blueprint_stream():
+    from rerun import RecordingStream, bindings
+
+    # What rerun's own `save(default_blueprint=...)` creates for a blueprint: a stream of that kind.
+    return RecordingStream._from_native(bindings.new_blueprint(application_id=APPLICATION_ID, make_default=False,
+                                                               make_thread_default=False, default_enabled=True))
+
+
+def _save_with_layout(rec, path: Path, key: tuple) -> None:
+    """`rec.save(path, default_blueprint=layout(*key))`, with the blueprint sent from its cached chunks."""
+    from rerun import bindings
+
+    stream = _blueprint_stream()
+    memory = stream.memory_recording()
+    stream.send_chunks(_layout_chunks(*key))
+    bindings.save(path=str(path), default_blueprint=memory.storage, recording=rec.to_native(), write_footer=True)
 
 
 def _all_until_cursor(rrb):
@@ -355,7 +400,7 @@ class _Writer:
     def scene(self) -> None:
         rr, sc = self.rr, self.sc
         sx, sy = sc["arena"]
-        self.static("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP)
+        self.static("world", _styles()["world"])
         self.static("world/floor", rr.Boxes3D(centers=[[sx / 2, sy / 2, -0.01]], half_sizes=[[sx / 2, sy / 2, 0.01]],
                                               colors=[[45, 55, 65, 255]], fill_mode="solid"))
         corners = np.array([[0, 0, 0], [sx, 0, 0], [sx, sy, 0], [0, sy, 0], [0, 0, 0]], dtype=float)
@@ -400,7 +445,7 @@ class _Writer:
         t = np.concatenate([[t0], tele["t"]])
         pos = np.concatenate([p0[None], tele["pos"].reshape(-1, 3)])
         quat = np.concatenate([q0[None], tele["quat"].reshape(-1, 4)])
-        self.static("world/quad", rr.TransformAxes3D(0.35))
+        self.static("world/quad", _styles()["world/quad"])
         self.columns("world/quad", t, rr.Transform3D.columns(translation=pos, quaternion=xyzw(quat)))
         rotors = sc["rotors"]
         centres = [p for p, _ in rotors]
@@ -424,7 +469,7 @@ class _Writer:
         if len(idx) > 1:
             strips = np.stack([pos[idx[:-1]], pos[idx[1:]]], axis=1)
             self.columns("world/trail", t[idx[1:]], rr.LineStrips3D.columns(strips=strips))
-            self.static("world/trail", rr.LineStrips3D.from_fields(colors=[[255, 200, 40, 255]], radii=[0.025]))
+            self.static("world/trail", _styles()["world/trail"])
 
     # -- the planner -------------------------------------------------------------------------------
 
@@ -469,7 +514,7 @@ class _Writer:
         if t_h:
             # Colour and radius are the same for a whole episode (one planner): logged once, statically.
             if len(set(c_h)) == 1:
-                self.static("world/heading", rr.Arrows3D.from_fields(colors=[c_h[0]], radii=[0.035]))
+                self.static("world/heading", _styles()["world/heading", c_h[0]])
                 arrows = rr.Arrows3D.columns(origins=np.asarray(o_h), vectors=np.asarray(v_h))
             else:
                 arrows = rr.Arrows3D.columns(origins=np.asarray(o_h), vectors=np.asarray(v_h), colors=c_h,
@@ -478,22 +523,17 @@ class _Writer:
         if t_n:
             u_n = np.asarray(u_n, dtype=float)
             du_n = u_n - np.asarray(du_n)[:, None]
-            for path, values, colour in (("planner/neighbours", u_n, (90, 200, 170)),
-                                         ("planner/neighbours_relative", du_n, (240, 150, 60))):
-                self.static(path, [
-                    rr.components.TensorDataBatch(np.array(NEIGHBOUR_ANGLES)).described(
-                        rr.BarChart.descriptor_abscissa()),
-                    rr.components.LengthBatch([30.0] * 8).described(rr.BarChart.descriptor_widths()),
-                    rr.components.ColorBatch([colour]).described(rr.BarChart.descriptor_color())])
+            for path, values in (("planner/neighbours", u_n), ("planner/neighbours_relative", du_n)):
+                self.static(path, _styles()[path])
                 self.columns(path, t_n, [_vector_column(rr, values, rr.BarChart.descriptor_values())])
         if heading:
-            self.static("planner/heading", rr.SeriesLines(names=["heading"], colors=[[255, 120, 30]]))
+            self.static("planner/heading", _styles()["planner/heading"])
             self.columns("planner/heading", t_d, rr.Scalars.columns(scalars=heading))
         if t_t:
-            self.static("world/target", rr.Points3D.from_fields(radii=[0.07], colors=[[255, 60, 200, 255]]))
+            self.static("world/target", _styles()["world/target"])
             self.columns("world/target", t_t, rr.Points3D.columns(positions=np.asarray(targets)))
         if t_p:
-            self.static("world/path", rr.LineStrips3D.from_fields(colors=[[80, 230, 255, 255]], radii=[0.02]))
+            self.static("world/path", _styles()["world/path"])
             self.columns("world/path", t_p, rr.LineStrips3D.columns(strips=paths).partition([1] * len(paths)))
         self.cell_map()
 
@@ -502,18 +542,18 @@ class _Writer:
         rr, maps = self.rr, self.r._maps
         if not maps:
             return
-        nx, ny = maps[0][1].shape
+        stack = np.stack([m for _, m in maps])                  # (frames, nx, ny)
+        nx, ny = stack.shape[1:]
         cell = self.sc["arena"][0] / nx
-        finite = np.concatenate([m[np.isfinite(m)] for _, m in maps])
+        finite = stack[np.isfinite(stack)]
         if not finite.size:
             return
         lo = max(float(finite.min()), 1e-6)
         hi = max(float(finite.max()), lo * (1 + 1e-6))
-        data = []
-        for _, m in maps:
-            v = np.log(np.clip(np.nan_to_num(m, nan=hi, posinf=hi), lo, hi) / lo) / math.log(hi / lo)
-            # Image columns are x, rows y from the top (the last row is at the lower-left corner).
-            data.append(np.ascontiguousarray(np.rint(255 * v).astype(np.uint8).T[::-1]).tobytes())
+        v = np.log(np.clip(np.nan_to_num(stack, nan=hi, posinf=hi), lo, hi) / lo) / math.log(hi / lo)
+        # Image columns are x, rows y from the top (the last row is at the lower-left corner).
+        images = np.ascontiguousarray(np.rint(255 * v).astype(np.uint8).transpose(0, 2, 1)[:, ::-1])
+        data = [image.tobytes() for image in images]
         fmt = rr.components.ImageFormat(width=nx, height=ny, color_model="L", channel_datatype="U8")
         self.static("world/map", rr.GridMap.from_fields(format=fmt, cell_size=cell, translation=[0.0, 0.0, 0.003],
                                                         colormap="viridis", opacity=0.85))
@@ -526,23 +566,13 @@ class _Writer:
         t = tele["t"]
         if not len(t):
             return
-        axes = ["x", "y", "z"]
 
-        def series(path, values, names, colours, width, points=False):
-            style = (rr.SeriesPoints(names=names, colors=colours, marker_sizes=[1.5] * len(names)) if points else
-                     rr.SeriesLines(names=names, colors=colours, widths=[width] * len(names)))
-            self.static(path, style)
+        def series(path, t, values):
+            self.static(path, _styles()[path])
             values = np.asarray(values, dtype=float)
-            self.columns(path, values_t[path], rr.Scalars.columns(scalars=values).partition(
-                [values.shape[1]] * len(values)))
+            self.columns(path, t, rr.Scalars.columns(scalars=values).partition([values.shape[1]] * len(values)))
 
-        strong = _AXIS_RGB[:3]
-        light = [_lighter(c) for c in strong]
-        values_t = {}
-        for path in ("signals/position/actual", "signals/velocity/actual", "signals/velocity/setpoint",
-                     "signals/attitude/actual", "signals/attitude/setpoint", "signals/thrust"):
-            values_t[path] = t
-        series("signals/position/actual", tele["pos"], axes, strong, 2.0)
+        series("signals/position/actual", t, tele["pos"])
         # Position setpoints where the planner gave one (a take-off target first), as points.
         sp_t = [0.0]
         sp = [(sc["start"][0], sc["start"][1], sc["altitude"])]
@@ -550,14 +580,12 @@ class _Writer:
             if sp_pos is not None:
                 sp_t.append(tk)
                 sp.append((float(sp_pos[0]), float(sp_pos[1]), sc["altitude"]))
-        values_t["signals/position/setpoint"] = sp_t
-        series("signals/position/setpoint", sp, [a + " setpoint" for a in axes], light, 1.0, points=True)
-        series("signals/velocity/actual", tele["vel"], ["vx", "vy", "vz"], strong, 2.0)
-        series("signals/velocity/setpoint", tele["vel_sp"], ["vx setpoint", "vy setpoint", "vz setpoint"], light, 1.0)
-        series("signals/attitude/actual", euler_deg(tele["quat"]), ["roll", "pitch", "yaw"], strong, 2.0)
-        series("signals/attitude/setpoint", euler_deg(tele["att_sp"]),
-               ["roll setpoint", "pitch setpoint", "yaw setpoint"], light, 1.0)
-        series("signals/thrust", tele["thrust"], [f"rotor{i}" for i in range(1, 5)], _AXIS_RGB, 1.5)
+        series("signals/position/setpoint", sp_t, sp)
+        series("signals/velocity/actual", t, tele["vel"])
+        series("signals/velocity/setpoint", t, tele["vel_sp"])
+        series("signals/attitude/actual", t, euler_deg(tele["quat"]))
+        series("signals/attitude/setpoint", t, euler_deg(tele["att_sp"]))
+        series("signals/thrust", t, tele["thrust"])
 
     def events(self) -> None:
         rr = self.rr
@@ -571,6 +599,48 @@ class _Writer:
         self.static("episode", rr.TextDocument(body, media_type="text/markdown"))
 
 
+_HEADING_RGBA = (255, 150, 40, 255)     # the paper planners' chosen heading
+_VELOCITY_RGBA = (255, 60, 200, 255)    # a velocity or force command (vo, apf)
+
+
+@functools.lru_cache(maxsize=1)
+def _styles() -> dict:
+    """The static appearance that every recording shares, by entity path: built once per process
+    (rerun's archetype constructors cost as much as logging them)."""
+    rr = _rr()
+    strong = _AXIS_RGB[:3]
+    light = [_lighter(c) for c in strong]
+
+    def lines(names, colours, width):
+        return rr.SeriesLines(names=names, colors=colours, widths=[width] * len(names))
+
+    def bars(colour):
+        return [rr.components.TensorDataBatch(np.array(NEIGHBOUR_ANGLES)).described(rr.BarChart.descriptor_abscissa()),
+                rr.components.LengthBatch([30.0] * 8).described(rr.BarChart.descriptor_widths()),
+                rr.components.ColorBatch([colour]).described(rr.BarChart.descriptor_color())]
+
+    return {
+        "world": rr.ViewCoordinates.RIGHT_HAND_Z_UP,
+        "world/quad": rr.TransformAxes3D(0.35),
+        "world/trail": rr.LineStrips3D.from_fields(colors=[[255, 200, 40, 255]], radii=[0.025]),
+        ("world/heading", _HEADING_RGBA): rr.Arrows3D.from_fields(colors=[_HEADING_RGBA], radii=[0.035]),
+        ("world/heading", _VELOCITY_RGBA): rr.Arrows3D.from_fields(colors=[_VELOCITY_RGBA], radii=[0.035]),
+        "world/target": rr.Points3D.from_fields(radii=[0.07], colors=[[255, 60, 200, 255]]),
+        "world/path": rr.LineStrips3D.from_fields(colors=[[80, 230, 255, 255]], radii=[0.02]),
+        "planner/neighbours": bars((90, 200, 170)),
+        "planner/neighbours_relative": bars((240, 150, 60)),
+        "planner/heading": rr.SeriesLines(names=["heading"], colors=[[255, 120, 30]]),
+        "signals/position/actual": lines(["x", "y", "z"], strong, 2.0),
+        "signals/position/setpoint": rr.SeriesPoints(names=["x setpoint", "y setpoint", "z setpoint"], colors=light,
+                                                     marker_sizes=[1.5] * 3),
+        "signals/velocity/actual": lines(["vx", "vy", "vz"], strong, 2.0),
+        "signals/velocity/setpoint": lines(["vx setpoint", "vy setpoint", "vz setpoint"], light, 1.0),
+        "signals/attitude/actual": lines(["roll", "pitch", "yaw"], strong, 2.0),
+        "signals/attitude/setpoint": lines(["roll setpoint", "pitch setpoint", "yaw setpoint"], light, 1.0),
+        "signals/thrust": lines([f"rotor{i}" for i in range(1, 5)], _AXIS_RGB, 1.5),
+    }
+
+
 class _Arrow:
     def __init__(self, array):
         self.array = array
@@ -579,8 +649,10 @@ class _Arrow:
         return self.array
 
 
-_HEADING_RGBA = (255, 150, 40, 255)     # the paper planners' chosen heading
-_VELOCITY_RGBA = (255, 60, 200, 255)    # a velocity or force command (vo, apf)
+@functools.lru_cache(maxsize=1)
+def _tensor_type():
+    """The arrow type of rerun's TensorData component."""
+    return _rr().components.TensorDataBatch(np.zeros(8)).as_arrow_array().type
 
 
 def _vector_column(rr, values, descriptor):
@@ -593,7 +665,7 @@ def _vector_column(rr, values, descriptor):
 
     values = np.asarray(values, dtype=np.float64)
     n, k = values.shape
-    struct = rr.components.TensorDataBatch(values[0]).as_arrow_array().type
+    struct = _tensor_type()
     shape_f, names_f, buf_f = struct[0], struct[1], struct[2]
     shape = pa.ListArray.from_arrays(pa.array(np.arange(n + 1, dtype=np.int32)), pa.array(np.full(n, k, np.uint64)),
                                      type=shape_f.type)

@@ -189,3 +189,19 @@ def test_bad_parameters_are_rejected():
         CellGrid((10, 10), 0.0)
     with pytest.raises(ValueError):
         CellMap(GRID, (1, 1), lookahead=-1)
+
+
+def test_static_part_reused_for_a_moved_mover_gives_the_same_floats():
+    mover = cylinder(2.0, 7.0, 0.3, moving=True, velocity=(0.5, -1.0))
+    earlier = CellMap.fcdapf(GRID, (9.0, 8.0), PAPER_STATIC, (mover,), lookahead=0.4)
+    moved = cylinder(3.5, 4.0, 0.3, moving=True, velocity=(0.5, -1.0))
+    later = CellMap.fcdapf(GRID, (9.0, 8.0), PAPER_STATIC, (moved,), lookahead=0.4)
+    assert later.same_static(earlier)
+    assert np.array_equal(later.array(earlier.static_array()), later.array())
+    assert not np.array_equal(later.array(), earlier.array())
+    # Anything but the moving obstacles differs: not the same static part.
+    assert not later.same_static(CellMap.fcdapf(GRID, (9.0, 7.0), PAPER_STATIC, (moved,), lookahead=0.4))
+    assert not later.same_static(CellMap.fcdapf(GRID, (9.0, 8.0), PAPER_STATIC[:3], (moved,), lookahead=0.4))
+    equal_copies = tuple(cylinder(*o.position, o.radius) for o in PAPER_STATIC)
+    assert not later.same_static(CellMap.fcdapf(GRID, (9.0, 8.0), equal_copies, (moved,), lookahead=0.4))
+    assert not later.same_static(CellMap.fcdapf(GRID, (9.0, 8.0), PAPER_STATIC, (moved,), Gains(1, 1, 1)))

@@ -355,3 +355,17 @@ def test_parameters_are_validated():
     assert FCDAPF(distance="centre").gains == FCDAPF_GAINS["centre"]
     assert FCDAPF(k_rd=5.0).gains.k_rd == 5.0
     assert FCD().weight_map() is None
+
+
+def test_fcdapf_weight_map_follows_the_static_obstacles_it_is_shown():
+    """weight_map keeps the goal-and-static part between ticks; a new static set must not reuse it."""
+    goal = (9.0, 10.0)
+    mover = cylinder(8.0, 2.0, 0.4, moving=True, velocity=(-1.0, 1.0), name="m")
+    planner = FCDAPF()
+    planner.reset(observe(0.0, (1.0, 1.0), goal, [cylinder(2.0, 8.0, 0.5, name="p"), mover]))
+    planner.weight_map()
+    for t, statics in [(0.5, [cylinder(5.0, 5.0, 0.5, name="p")]), (1.0, [box(6.0, 7.0, 2.0, 0.5)])]:
+        obstacles = [*statics, cylinder(8.0 - t, 2.0 + t, 0.4, moving=True, velocity=(-1.0, 1.0), name="m")]
+        planner.plan(observe(t, (1.0, 1.0), goal, obstacles))
+        fresh = CellMap.fcdapf(CellGrid(ARENA, 0.1), goal, statics, obstacles[-1:], quad_radius=R_QUAD).array()
+        assert np.array_equal(planner.weight_map(), fresh)

@@ -198,12 +198,18 @@ class CellMap:
     def weights_at(self, points) -> np.ndarray:
         """F (or A) at points (..., 2), clipped at `clip`. Arena bounds are not applied here."""
         points = np.asarray(points, dtype=float)
+        return self._plus_moving(self._goal_and_static(points), points)
+
+    def _goal_and_static(self, points: np.ndarray) -> np.ndarray:
         d = points - np.asarray(self.goal, dtype=float)
         value = self.gains.k_a * np.hypot(d[..., 0], d[..., 1])
         # One obstacle at a time, always in the same order: the sum is the same float for any batch.
         for obstacle in self.static:
             r = self._obstacle_range(obstacle, points, obstacle.position)
             value = value + self._repulsion(self.gains.k_rs, r)
+        return value
+
+    def _plus_moving(self, value: np.ndarray, points: np.ndarray) -> np.ndarray:
         for obstacle in self.moving:
             position = obstacle.position + self.lookahead * np.asarray(obstacle.velocity, dtype=float)
             r = self._obstacle_range(obstacle, points, position)
@@ -226,8 +232,27 @@ class CellMap:
         """The fuzzy inputs u1..u8: values of the eight neighbours of `cell` at 0°, 45°, …, 315°."""
         return self.values(self.grid.neighbours(cell)).tolist()
 
-    def array(self) -> np.ndarray:
-        """The whole map, shape (nx, ny), index [i, j] = [x index, y index]. For figures only."""
+    def array(self, static_part: np.ndarray | None = None) -> np.ndarray:
+        """The whole map, shape (nx, ny), index [i, j] = [x index, y index]. For figures and recordings.
+
+        static_part: `static_array()` of a map that differs from this one in its moving obstacles only
+        (`same_static`); then only the moving terms are evaluated. The floats are the same, since the
+        goal and static terms are summed first."""
+        points = self._all_centres()
+        base = self._goal_and_static(points) if static_part is None else static_part
+        return self._plus_moving(base, points)
+
+    def static_array(self) -> np.ndarray:
+        """The goal and static-obstacle terms of `array()` (unclipped), to pass back to it."""
+        return self._goal_and_static(self._all_centres())
+
+    def same_static(self, other: CellMap) -> bool:
+        """Whether `other` has this map's grid, goal, parameters and static obstacles (the same objects)."""
+        return (self.grid == other.grid and self.goal == other.goal and self.gains == other.gains
+                and self.distance == other.distance and self.quad_radius == other.quad_radius
+                and len(self.static) == len(other.static)
+                and all(a is b for a, b in zip(self.static, other.static, strict=True)))
+
+    def _all_centres(self) -> np.ndarray:
         nx, ny = self.grid.shape
-        cells = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"), axis=-1)
-        return self.values(cells)
+        return self.grid.centres(np.stack(np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"), axis=-1))

@@ -134,6 +134,34 @@ def test_rrd_verify_passes(recorded):
     assert p.returncode == 0, p.stderr
 
 
+def _view_names(path) -> list[str]:
+    reader = RrdReader(path)
+    (store,) = reader.blueprints()
+    names = []
+    for c in reader.stream(store=store).to_chunks():
+        batch = c.to_record_batch()
+        if "ViewBlueprint:display_name" in batch.schema.names:
+            names += [row[0] for row in batch.column("ViewBlueprint:display_name").to_pylist()]
+    return sorted(names)
+
+
+def test_every_file_opens_on_the_default_layout(recorded, small, tmp_path):
+    """The layout is rendered once per process and re-sent: the second file must carry it as well."""
+    names = _view_names(recorded[1])
+    assert {"scene", "cell map", "events", "rotor thrust (N)", "u1..u8 (0..315 deg)"} <= set(names)
+    recorder = Recorder(small, MapPlanner.name, 1)
+    recorder.finish(run_episode(small, MapPlanner(), seed=1, observer=recorder), tmp_path / "again.rrd")
+    assert _view_names(tmp_path / "again.rrd") == names
+    printed = subprocess.run([rerun_executable(), "rrd", "print", str(tmp_path / "again.rrd")], capture_output=True,
+                             text=True, timeout=60).stdout
+    assert "BlueprintActivationCommand" in printed and "make_default: true" in printed
+    # A planner without a map or neighbour values gets the layout without those views.
+    recorder = Recorder(small, "straight", 1)
+    recorder.finish(run_episode(small, "straight", seed=1, observer=recorder), tmp_path / "plain.rrd")
+    plain = _view_names(tmp_path / "plain.rrd")
+    assert "top view" in plain and "cell map" not in plain and "u1..u8 (0..315 deg)" not in plain
+
+
 def test_quad_pose_is_xyzw_and_follows_the_telemetry(recorded):
     episode, _, chunks = recorded
     quad = temporal(chunks, "/world/quad")

@@ -66,18 +66,21 @@ def episode_steps_per_second(scenario, planner: str, seed: int = 0) -> tuple[flo
 
 
 def episode_table(scenario, planners, repeat: int) -> tuple[float, list[dict]]:
-    raw = statistics.median(raw_steps_per_second(scenario) for _ in range(repeat))
-    rows = []
+    """Per planner, `repeat` alternating pairs (raw `mj_step`, episode); the ratio is best over best, the
+    runs least disturbed by other load on the machine, measured moments apart."""
+    raws, rows = [], []
     for name in planners:
-        rates, rec = [], None
+        raw, rates, rec = [], [], None
         for _ in range(repeat):
+            raw.append(raw_steps_per_second(scenario))
             r, rec = episode_steps_per_second(scenario, name)
             rates.append(r)
-        rate = statistics.median(rates)
+        raws += raw
+        rate = max(rates)
         rows.append({"planner": name, "status": rec["status"], "sim_time": rec["sim_time"],
-                     "steps_per_s": rate, "ratio_to_raw": rate / raw,
+                     "steps_per_s": rate, "ratio_to_raw": rate / max(raw),
                      "real_time_factor": rate * 0.002, "tick_p95_ms": rec["planner_tick_p95_ms"]})
-    return raw, rows
+    return statistics.median(raws), rows
 
 
 def recording_ratio(scenario, planner: str, repeat: int) -> float:
@@ -94,7 +97,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--scenario", default="paper-static", help="world to measure on (default paper-static)")
     p.add_argument("--planners", default=None, help="comma-separated planners (default: all registered)")
-    p.add_argument("--repeat", type=int, default=3, help="repetitions; the median is reported (default 3)")
+    p.add_argument("--repeat", type=int, default=3,
+                   help="repetitions; the best (least disturbed) run is reported (default 3)")
     p.add_argument("--quick", action="store_true", help="only section 1 (episodes vs raw physics)")
     p.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     args = p.parse_args(argv)

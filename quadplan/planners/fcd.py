@@ -103,19 +103,13 @@ class FuzzyCellPlanner(Planner):
     def weight_map(self) -> np.ndarray | None:
         """The full current map, shape (nx, ny), index [i, j] = [x index, y index] (None before the
         first observation). Computed on request, for figures and recordings."""
-        if self._map is None:
-            return None
-        # An online map changes only in its moving terms from tick to tick: the rest is kept.
-        if self._static_part is None or not self._static_part[0].same_static(self._map):
-            self._static_part = (self._map, self._map.static_array())
-        return self._map.array(self._static_part[1])
+        return None if self._map is None else self._map.array()
 
     # -- life cycle --------------------------------------------------------------------------------
 
     def _clear(self) -> None:
         self._grid: CellGrid | None = None
         self._map: CellMap | None = None
-        self._static_part: tuple[CellMap, np.ndarray] | None = None   # (map, its static_array()) for weight_map
         self._target_cell: tuple[int, int] | None = None     # "next" mode: the neighbour being flown to
         self._anchor: np.ndarray | None = None               # centre of the disc the quad is in
         self._churned = 0.0                                   # m flown since it entered that disc
@@ -126,14 +120,16 @@ class FuzzyCellPlanner(Planner):
     def reset(self, obs: Observation) -> None:
         self._clear()
         self._grid = CellGrid(tuple(obs.arena), self.cell)
-        self._map = self._make_map(self._grid, obs)
+        cmap = self._make_map(self._grid, obs)
+        # A frozen map is evaluated around the quad every tick: its values are kept for the whole grid.
+        self._map = cmap if self.online else cmap.with_static_of(cmap)
 
     def plan(self, obs: Observation) -> Setpoint:
         if self._grid is None:
             self.reset(obs)
         grid = self._grid
         if self.online:
-            self._map = self._make_map(grid, obs)
+            self._map = self._make_map(grid, obs).with_static_of(self._map)
         cmap = self._map
         xy = np.asarray(obs.xy, dtype=float)
         here = grid.cell_of(xy)

@@ -133,7 +133,7 @@ def main(argv=None) -> int:
         medians = [v["median_us"] for v in ticks.values()]
         checks["tick_flatness"] = max(medians) / min(medians)
 
-        # The file's fixed cost (~25 ms of rerun work) weighs most on the shortest episodes: both paper
+        # The file's near-fixed cost (~20 ms of rerun work) weighs most on the shortest episodes: both paper
         # worlds are measured, the worse one is checked.
         rec = {name: recording_ratio(load_scenario(name), "fcdapf", args.repeat)
                for name in ("paper-static", "paper-dynamic")}

@@ -374,6 +374,7 @@ class _Writer:
         self.rr, self.rec, self.r, self.ep = rr, rec, recorder, episode
         self.sc = recorder._scene
         self.dt = self.sc["dt"]
+        self.chunks: list = []
 
     def index(self, t):
         t = np.asarray(t, dtype=float)
@@ -381,8 +382,9 @@ class _Writer:
                 self.rr.TimeColumn("step", sequence=np.rint(t / self.dt).astype(np.int64))]
 
     def columns(self, path: str, t, cols) -> None:
+        # Chunks made here and sent together at the end: one `send_columns` per entity costs twice as much.
         if len(t):
-            self.rec.send_columns(path, indexes=self.index(t), columns=cols)
+            self.chunks.append(self.rr.chunk.Chunk.from_columns(path, self.index(t), cols))
 
     def static(self, path: str, *archetypes) -> None:
         for a in archetypes:
@@ -394,6 +396,7 @@ class _Writer:
         self.planner()
         self.signals()
         self.events()
+        self.rec.send_chunks(self.chunks)
 
     # -- the 3-D scene -----------------------------------------------------------------------------
 

@@ -2,10 +2,11 @@
 
 `Recorder` is an episode observer (`run_episode(..., observer=recorder)`). While the episode runs it
 only buffers small Python values (per planner tick, and a copy of the cell map once per `map_period`
-of sim time); `finish(episode, path)` then writes everything in columns (`send_columns`, one call per
-entity) from those buffers and the episode's 50 Hz telemetry, through a `RecordingStream` of its own
-(application id "quadplan"; no global recording, no viewer). Recording reads, never writes, so a
-recorded episode is the same episode.
+of sim time); `finish(episode, path)` then writes everything in columns (one chunk per entity, all
+sent in one call) from those buffers and the episode's 50 Hz telemetry, through a `RecordingStream` of
+its own (application id "quadplan"; no global recording, no viewer). What every recording shares, the
+default layout and the entities' styles, is built once per process. Recording reads, never writes, so
+a recorded episode is the same episode.
 
 Entity paths, on the timelines `sim_time` (duration, s) and `step` (physics step index):
 

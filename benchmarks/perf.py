@@ -84,10 +84,13 @@ def episode_table(scenario, planners, repeat: int) -> tuple[float, list[dict]]:
 
 
 def recording_ratio(scenario, planner: str, repeat: int) -> float:
-    """Best recorded / best unrecorded wall time, alternating runs so that load drifts hit both."""
+    """Best recorded / best unrecorded wall time, alternating runs so that load drifts hit both, after
+    one recorded episode that pays the once-per-process costs (importing rerun, rendering the layout;
+    `recording_cost.py` reports them apart). At least 5 pairs: a best of 2 or 3 is mostly noise here."""
     on, off = [], []
     with tempfile.TemporaryDirectory() as tmp:
-        for i in range(repeat):
+        recording_cost.timed(scenario, planner, 0, Path(tmp) / "warm-up.rrd")
+        for i in range(max(repeat, 5)):
             off.append(recording_cost.timed(scenario, planner, 0, None)[0])
             on.append(recording_cost.timed(scenario, planner, 0, Path(tmp) / f"{i}.rrd")[0])
     return min(on) / min(off)
@@ -139,7 +142,7 @@ def main(argv=None) -> int:
                for name in ("paper-static", "paper-dynamic")}
         out["recording_ratio"] = rec
         checks["recording"] = max(rec.values())
-        print(f"4. recording on / off (fcdapf, best of {args.repeat}): "
+        print(f"4. recording on / off (fcdapf, best of {max(args.repeat, 5)}): "
               + ", ".join(f"{k} {v:.3f}" for k, v in rec.items()))
 
         # The default suite (`quadplan bench` with no options): what a user's sweep scales like.

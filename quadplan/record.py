@@ -171,6 +171,7 @@ class Recorder:
         self.map_period = float(map_period)
         self.trail_period = float(trail_period)
         self._scene: dict | None = None
+        self._scene_key = None
         self._planner = None
         self._ticks: list[tuple] = []              # (t, position, setpoint pos, setpoint vel, debug)
         self._maps: list[tuple[float, np.ndarray]] = []
@@ -183,6 +184,7 @@ class Recorder:
     def on_start(self, world, planner) -> None:
         """Copy what the scene needs from the compiled world (nothing is kept of it)."""
         self._scene = _scene_of(world)
+        self._scene_key = world.scenario           # the scene is a function of it (and of the one airframe)
         self._planner = planner if callable(getattr(planner, "weight_map", None)) else None
 
     def on_tick(self, t, obs, setpoint, debug) -> None:
@@ -391,7 +393,11 @@ class _Writer:
         for a in archetypes:
             self.rec.log(path, a, static=True)
 
+    def style(self, key) -> None:
+        self.chunks.append(_style_chunks()[key])
+
     def write(self) -> None:
+        self.chunks += _scene_chunks(self.r._scene_key, self.scene_statics)
         self.scene()
         self.quad()
         self.planner()
@@ -401,26 +407,26 @@ class _Writer:
 
     # -- the 3-D scene -----------------------------------------------------------------------------
 
-    def scene(self) -> None:
+    def scene_statics(self) -> list:
+        """The world and the airframe as static chunks: the same for every episode in one world."""
         rr, sc = self.rr, self.sc
         sx, sy = sc["arena"]
-        self.static("world", _styles()["world"])
-        self.static("world/floor", rr.Boxes3D(centers=[[sx / 2, sy / 2, -0.01]], half_sizes=[[sx / 2, sy / 2, 0.01]],
-                                              colors=[[45, 55, 65, 255]], fill_mode="solid"))
         corners = np.array([[0, 0, 0], [sx, 0, 0], [sx, sy, 0], [0, sy, 0], [0, 0, 0]], dtype=float)
-        self.static("world/arena", rr.LineStrips3D([corners], colors=[[220, 220, 220, 255]], radii=[0.02]))
         gx, gy = sc["goal"]
-        self.static("world/goal", rr.Cylinders3D(centers=[[gx, gy, 0.01]], radii=[sc["goal_tolerance"]],
-                                                 lengths=[0.02], colors=[[30, 220, 60, 140]], labels=["goal"],
-                                                 fill_mode="solid"))
-        self.static("world/start", rr.Points3D([[sc["start"][0], sc["start"][1], 0.01]], radii=[0.06],
-                                               colors=[[240, 240, 240, 255]], labels=["start"]))
-        tele = self.ep.telemetry
-        moving_k = 0
+        chunks = [
+            _static_chunk("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP),
+            _static_chunk("world/floor", rr.Boxes3D(centers=[[sx / 2, sy / 2, -0.01]],
+                                                    half_sizes=[[sx / 2, sy / 2, 0.01]], colors=[[45, 55, 65, 255]],
+                                                    fill_mode="solid")),
+            _static_chunk("world/arena", rr.LineStrips3D([corners], colors=[[220, 220, 220, 255]], radii=[0.02])),
+            _static_chunk("world/goal", rr.Cylinders3D(centers=[[gx, gy, 0.01]], radii=[sc["goal_tolerance"]],
+                                                       lengths=[0.02], colors=[[30, 220, 60, 140]], labels=["goal"],
+                                                       fill_mode="solid")),
+            _static_chunk("world/start", rr.Points3D([[sc["start"][0], sc["start"][1], 0.01]], radii=[0.06],
+                                                     colors=[[240, 240, 240, 255]], labels=["start"]))]
         for ob in sc["obstacles"]:
-            path = f"world/obstacles/{_slug(ob['name'])}"
             colour = [_rgba(np.asarray(ob["rgba"][:3]) * 255, 230)]
-            local = np.zeros(3) if ob["moving"] else ob["pos"]
+            local = np.zeros(3) if ob["moving"] else ob["pos"]          # a moving one is placed by its transform
             q = [xyzw(ob["quat"])]
             if ob["cylinder"]:
                 shape = rr.Cylinders3D(centers=[local], radii=[ob["size"][0]], lengths=[2 * ob["size"][1]],
@@ -428,7 +434,29 @@ class _Writer:
             else:
                 shape = rr.Boxes3D(centers=[local], half_sizes=[ob["size"]], quaternions=q, colors=colour,
                                    labels=[ob["name"]], fill_mode="solid")
-            self.static(path, shape)
+            chunks.append(_static_chunk(f"world/obstacles/{_slug(ob['name'])}", shape))
+        rotors = sc["rotors"]
+        centres = [p for p, _ in rotors]
+        colours = [[220, 60, 40, 200] if spin < 0 else [40, 90, 220, 200] for _, spin in rotors]
+        return chunks + [
+            _static_chunk("world/quad", rr.TransformAxes3D(0.35)),
+            _static_chunk("world/quad/rotors", rr.Cylinders3D(
+                centers=centres, radii=[sc["prop_radius"]] * len(rotors), lengths=[0.006] * len(rotors),
+                colors=colours, fill_mode="solid")),
+            _static_chunk("world/quad/arms", rr.LineStrips3D([[np.zeros(3), c] for c in centres], radii=[0.008],
+                                                             colors=[[90, 90, 95, 255]])),
+            _static_chunk("world/quad/hull", rr.Boxes3D(half_sizes=[sc["hull"]], colors=[[40, 40, 45, 255]],
+                                                        fill_mode="solid")),
+            _static_chunk("world/quad/footprint", rr.Cylinders3D(radii=[sc["quad_radius"]], lengths=[0.08],
+                                                                 colors=[[255, 255, 255, 60]],
+                                                                 fill_mode="majorwireframe"))]
+
+    def scene(self) -> None:
+        rr, sc = self.rr, self.sc
+        tele = self.ep.telemetry
+        moving_k = 0
+        for ob in sc["obstacles"]:
+            path = f"world/obstacles/{_slug(ob['name'])}"
             if ob["moving"]:
                 xy = tele["movers"][:, moving_k, :] if len(tele["t"]) else np.zeros((0, 2))
                 t = np.concatenate([[0.0], tele["t"]])
@@ -449,21 +477,7 @@ class _Writer:
         t = np.concatenate([[t0], tele["t"]])
         pos = np.concatenate([p0[None], tele["pos"].reshape(-1, 3)])
         quat = np.concatenate([q0[None], tele["quat"].reshape(-1, 4)])
-        self.static("world/quad", _styles()["world/quad"])
         self.columns("world/quad", t, rr.Transform3D.columns(translation=pos, quaternion=xyzw(quat)))
-        rotors = sc["rotors"]
-        centres = [p for p, _ in rotors]
-        colours = [[220, 60, 40, 200] if spin < 0 else [40, 90, 220, 200] for _, spin in rotors]
-        self.static("world/quad/rotors", rr.Cylinders3D(
-            centers=centres, radii=[sc["prop_radius"]] * len(rotors), lengths=[0.006] * len(rotors),
-            colors=colours, fill_mode="solid"))
-        self.static("world/quad/arms", rr.LineStrips3D([[np.zeros(3), c] for c in centres], radii=[0.008],
-                                                       colors=[[90, 90, 95, 255]]))
-        self.static("world/quad/hull", rr.Boxes3D(half_sizes=[sc["hull"]], colors=[[40, 40, 45, 255]],
-                                                  fill_mode="solid"))
-        self.static("world/quad/footprint", rr.Cylinders3D(radii=[sc["quad_radius"]], lengths=[0.08],
-                                                           colors=[[255, 255, 255, 60]],
-                                                           fill_mode="majorwireframe"))
         # The trail: one segment per trail_period; the blueprint shows all segments up to the cursor.
         spacing = float(np.median(np.diff(t))) if len(t) > 2 else self.r.trail_period
         every = max(1, round(self.r.trail_period / max(spacing, 1e-9)))
@@ -473,7 +487,7 @@ class _Writer:
         if len(idx) > 1:
             strips = np.stack([pos[idx[:-1]], pos[idx[1:]]], axis=1)
             self.columns("world/trail", t[idx[1:]], rr.LineStrips3D.columns(strips=strips))
-            self.static("world/trail", _styles()["world/trail"])
+            self.style("world/trail")
 
     # -- the planner -------------------------------------------------------------------------------
 
@@ -518,7 +532,7 @@ class _Writer:
         if t_h:
             # Colour and radius are the same for a whole episode (one planner): logged once, statically.
             if len(set(c_h)) == 1:
-                self.static("world/heading", _styles()["world/heading", c_h[0]])
+                self.style(("world/heading", c_h[0]))
                 arrows = rr.Arrows3D.columns(origins=np.asarray(o_h), vectors=np.asarray(v_h))
             else:
                 arrows = rr.Arrows3D.columns(origins=np.asarray(o_h), vectors=np.asarray(v_h), colors=c_h,
@@ -528,16 +542,16 @@ class _Writer:
             u_n = np.asarray(u_n, dtype=float)
             du_n = u_n - np.asarray(du_n)[:, None]
             for path, values in (("planner/neighbours", u_n), ("planner/neighbours_relative", du_n)):
-                self.static(path, _styles()[path])
+                self.style(path)
                 self.columns(path, t_n, [_vector_column(rr, values, rr.BarChart.descriptor_values())])
         if heading:
-            self.static("planner/heading", _styles()["planner/heading"])
+            self.style("planner/heading")
             self.columns("planner/heading", t_d, rr.Scalars.columns(scalars=heading))
         if t_t:
-            self.static("world/target", _styles()["world/target"])
+            self.style("world/target")
             self.columns("world/target", t_t, rr.Points3D.columns(positions=np.asarray(targets)))
         if t_p:
-            self.static("world/path", _styles()["world/path"])
+            self.style("world/path")
             self.columns("world/path", t_p, rr.LineStrips3D.columns(strips=paths).partition([1] * len(paths)))
         self.cell_map()
 
@@ -572,7 +586,7 @@ class _Writer:
             return
 
         def series(path, t, values):
-            self.static(path, _styles()[path])
+            self.style(path)
             values = np.asarray(values, dtype=float)
             self.columns(path, t, rr.Scalars.columns(scalars=values).partition([values.shape[1]] * len(values)))
 
@@ -608,9 +622,13 @@ _VELOCITY_RGBA = (255, 60, 200, 255)    # a velocity or force command (vo, apf)
 
 
 @functools.lru_cache(maxsize=1)
+def _style_chunks() -> dict:
+    """The static appearance that every recording shares, as chunks by entity path (or (path, colour)):
+    built once per process. Making and logging them anew costs more than the data they style."""
+    return {key: _static_chunk(key if isinstance(key, str) else key[0], style) for key, style in _styles().items()}
+
+
 def _styles() -> dict:
-    """The static appearance that every recording shares, by entity path: built once per process
-    (rerun's archetype constructors cost as much as logging them)."""
     rr = _rr()
     strong = _AXIS_RGB[:3]
     light = [_lighter(c) for c in strong]
@@ -624,8 +642,6 @@ def _styles() -> dict:
                 rr.components.ColorBatch([colour]).described(rr.BarChart.descriptor_color())]
 
     return {
-        "world": rr.ViewCoordinates.RIGHT_HAND_Z_UP,
-        "world/quad": rr.TransformAxes3D(0.35),
         "world/trail": rr.LineStrips3D.from_fields(colors=[[255, 200, 40, 255]], radii=[0.025]),
         ("world/heading", _HEADING_RGBA): rr.Arrows3D.from_fields(colors=[_HEADING_RGBA], radii=[0.035]),
         ("world/heading", _VELOCITY_RGBA): rr.Arrows3D.from_fields(colors=[_VELOCITY_RGBA], radii=[0.035]),
@@ -643,6 +659,30 @@ def _styles() -> dict:
         "signals/attitude/setpoint": lines(["roll setpoint", "pitch setpoint", "yaw setpoint"], light, 1.0),
         "signals/thrust": lines([f"rotor{i}" for i in range(1, 5)], _AXIS_RGB, 1.5),
     }
+
+
+_SCENES: dict = {}    # world (its Scenario) -> `_Writer.scene_statics()` of it
+
+
+def _scene_chunks(key, build) -> list:
+    """`build()` once per world and process: a sweep records many episodes of one world."""
+    if key not in _SCENES:
+        if len(_SCENES) >= 64:
+            _SCENES.clear()
+        _SCENES[key] = build()
+    return _SCENES[key]
+
+
+def _static_chunk(path: str, *archetypes):
+    """A static chunk of `archetypes` (or lists of described component batches) at `path`: made once, it
+    can be sent to any number of recordings (`send_chunks`)."""
+    rr = _rr()
+    columns = []
+    for a in archetypes:
+        for batch in (a.as_component_batches() if hasattr(a, "as_component_batches") else a):
+            columns.append(rr.ComponentColumn(batch.component_descriptor(), batch).partition(
+                [len(batch.as_arrow_array())]))
+    return rr.chunk.Chunk.from_columns(path, [], columns)
 
 
 class _Arrow:

@@ -162,6 +162,26 @@ def test_every_file_opens_on_the_default_layout(recorded, small, tmp_path):
     assert "top view" in plain and "cell map" not in plain and "u1..u8 (0..315 deg)" not in plain
 
 
+def test_scene_made_once_per_world_is_each_files_own(recorded, small, tmp_path):
+    """The static scene is built once per world and process: a second episode there gets the same
+    shapes, another world gets its own."""
+    first = recorded[2]
+    recorder = Recorder(small, "straight", 2)
+    recorder.finish(run_episode(small, "straight", seed=2, observer=recorder), tmp_path / "same.rrd")
+    again = read(tmp_path / "same.rrd")
+    for path in ("/world/obstacles/crate", "/world/floor", "/world/quad/rotors"):
+        (a,), (b,) = ([c.to_record_batch() for c in chunks[path] if c.is_static] for chunks in (first, again))
+        assert a.drop_columns(["rerun.controls.RowId"]).equals(b.drop_columns(["rerun.controls.RowId"]))
+    other = load_scenario("slalom")
+    recorder = Recorder(other, "straight", 0)
+    recorder.finish(run_episode(other, "straight", seed=0, observer=recorder), tmp_path / "other.rrd")
+    chunks = read(tmp_path / "other.rrd")
+    names = {p.rsplit("/", 1)[1] for p in chunks if p.startswith("/world/obstacles/")}
+    assert names == {o.name for o in other.obstacles}
+    floor = [c.to_record_batch() for c in chunks["/world/floor"] if c.is_static][0]
+    assert floor.column("Boxes3D:half_sizes")[0].as_py()[0][:2] == pytest.approx([a / 2 for a in other.arena])
+
+
 def test_quad_pose_is_xyzw_and_follows_the_telemetry(recorded):
     episode, _, chunks = recorded
     quad = temporal(chunks, "/world/quad")

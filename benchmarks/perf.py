@@ -1,6 +1,7 @@
 """Performance of the whole stack, measured side by side in one run, against the targets of issue 8.
 
-    python benchmarks/perf.py [--planners straight,fcdapf,...] [--repeat 3] [--quick] [--json out.json]
+    python benchmarks/perf.py [--planners straight,fcdapf,...] [--repeat 3] [--sweep-repeat 2] [--quick]
+                               [--json out.json]
 
 1. raw `mj_step` on the paper-static world vs whole closed-loop episodes of every planner (ratio);
 2. the fast fuzzy path vs skfuzzy's ControlSystemSimulation per decision (benchmarks/fuzzy_speed.py);
@@ -102,6 +103,8 @@ def main(argv=None) -> int:
     p.add_argument("--planners", default=None, help="comma-separated planners (default: all registered)")
     p.add_argument("--repeat", type=int, default=3,
                    help="repetitions; the best (least disturbed) run is reported (default 3)")
+    p.add_argument("--sweep-repeat", type=int, default=2,
+                   help="pairs of 1- and 2-worker runs of the default suite, ~2 min each (default 2)")
     p.add_argument("--quick", action="store_true", help="only section 1 (episodes vs raw physics)")
     p.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     args = p.parse_args(argv)
@@ -145,11 +148,13 @@ def main(argv=None) -> int:
         print(f"4. recording on / off (fcdapf, best of {max(args.repeat, 5)}): "
               + ", ".join(f"{k} {v:.3f}" for k, v in rec.items()))
 
-        # The default suite (`quadplan bench` with no options): what a user's sweep scales like.
-        sweep = [sweep_throughput.run(None, None, None, w) for w in (1, 2)]
-        out["sweep"] = [{k: v for k, v in r.items() if k != "records"} for r in sweep]
+        # The default suite (`quadplan bench` with no options): what a user's sweep scales like. Pairs of
+        # 1- and 2-worker runs alternate; each count's best run is the least disturbed by other load.
+        runs = [sweep_throughput.run(None, None, None, w) for _ in range(args.sweep_repeat) for w in (1, 2)]
+        sweep = [max((r for r in runs if r["workers"] == w), key=lambda r: r["sim_s_per_s"]) for w in (1, 2)]
+        out["sweep"] = [{k: v for k, v in r.items() if k != "records"} for r in runs]
         checks["sweep_scaling"] = sweep[1]["sim_s_per_s"] / sweep[0]["sim_s_per_s"]
-        print(f"5. sweep: 1 worker {sweep[0]['sim_s_per_s']:.1f} sim-s/s, 2 workers "
+        print(f"5. sweep (best of {args.sweep_repeat}): 1 worker {sweep[0]['sim_s_per_s']:.1f} sim-s/s, 2 workers "
               f"{sweep[1]['sim_s_per_s']:.1f} sim-s/s = {checks['sweep_scaling']:.2f}x")
 
     print("targets:")

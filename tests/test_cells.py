@@ -195,18 +195,17 @@ def test_static_part_kept_for_a_moved_mover_gives_the_same_floats():
     mover = cylinder(2.0, 7.0, 0.3, moving=True, velocity=(0.5, -1.0))
     earlier = CellMap.fcdapf(GRID, (9.0, 8.0), PAPER_STATIC, (mover,), lookahead=0.4)
     moved = cylinder(3.5, 4.0, 0.3, moving=True, velocity=(0.5, -1.0))
-    fresh = CellMap.fcdapf(GRID, (9.0, 8.0), PAPER_STATIC, (moved,), lookahead=0.4)
-    kept = fresh.with_static_of(earlier)
-    assert kept.base is not None and fresh.base is None
-    assert kept.with_static_of(kept).base is kept.base                     # computed once, then passed on
-    assert np.array_equal(kept.array(), fresh.array())
-    assert not np.array_equal(kept.array(), earlier.array())
+    later = CellMap.fcdapf(GRID, (9.0, 8.0), PAPER_STATIC, (moved,), lookahead=0.4)
+    assert later.same_static(earlier)
+    part = earlier.static_array()
+    assert np.array_equal(later.array(part), later.array())
+    assert not np.array_equal(later.array(), earlier.array())
     # Patches, also across the arena edge (walls), are the same floats as without the kept part.
     rng = np.random.default_rng(5)
     for centre in [(0, 0), (99, 99), (0, 57)] + [tuple(c) for c in rng.integers(0, 100, (50, 2))]:
         cells = np.asarray(centre) + np.stack(np.meshgrid(np.arange(-4, 5), np.arange(-4, 5), indexing="ij"), -1)
-        assert np.array_equal(kept.values(cells), fresh.values(cells))
-    # Anything but the moving obstacles differs: the part is not kept.
+        assert np.array_equal(later.values(cells, part), later.values(cells))
+    # Anything but the moving obstacles differs: not the same static part.
     others = [CellMap.fcdapf(GRID, (9.0, 7.0), PAPER_STATIC, (moved,), lookahead=0.4),
               CellMap.fcdapf(GRID, (9.0, 8.0), PAPER_STATIC[:3], (moved,), lookahead=0.4),
               CellMap.fcdapf(GRID, (9.0, 8.0), tuple(cylinder(*o.position, o.radius) for o in PAPER_STATIC), (moved,),
@@ -214,4 +213,4 @@ def test_static_part_kept_for_a_moved_mover_gives_the_same_floats():
               CellMap.fcdapf(GRID, (9.0, 8.0), PAPER_STATIC, (moved,), Gains(1, 1, 1)),
               CellMap.fcdapf(CellGrid((10.0, 10.0), 0.2), (9.0, 8.0), PAPER_STATIC, (moved,), lookahead=0.4)]
     for other in others:
-        assert other.with_static_of(kept).base is None
+        assert not other.same_static(later)

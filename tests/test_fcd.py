@@ -317,13 +317,18 @@ def test_goal_on_the_arena_boundary():
 
 
 def test_flat_tick_cost_does_not_scan_the_grid():
-    # The map is evaluated only around the quad: a finer grid must not change what a tick evaluates.
-    calls = []
+    # The map is evaluated only around the quad: a finer grid must not change what a tick evaluates. The
+    # goal-and-static part over the whole grid is made once, on the second tick with the same statics.
+    calls, wholes = [], []
 
     class Counting(CellMap):
-        def values(self, cells):
+        def values(self, cells, static_part=None):
             calls.append(np.asarray(cells).size // 2)
-            return super().values(cells)
+            return super().values(cells, static_part)
+
+        def static_array(self):
+            wholes.append(self.grid.shape)
+            return super().static_array()
 
     class CountingFCDAPF(FCDAPF):
         name = "counting"
@@ -332,13 +337,16 @@ def test_flat_tick_cost_does_not_scan_the_grid():
             m = super()._make_map(grid, obs)
             return Counting(**{f: getattr(m, f) for f in m.__dataclass_fields__})
 
+    pillar = cylinder(5, 5, 0.5)
     for cell in (0.2, 0.025):
         calls.clear()
+        wholes.clear()
         planner = CountingFCDAPF(cell=cell)
-        obs = observe(0.0, (1.0, 1.0), (9.0, 10.0), [cylinder(5, 5, 0.5)])
-        planner.reset(obs)
-        planner.plan(obs)
-        assert sum(calls) == (2 * (planner.ahead + 1) + 1) ** 2
+        planner.reset(observe(0.0, (1.0, 1.0), (9.0, 10.0), [pillar]))
+        for k in range(4):
+            planner.plan(observe(0.05 * k, (1.0, 1.0 + 0.05 * k), (9.0, 10.0), [pillar]))
+            assert calls[-1] == (2 * (planner.ahead + 1) + 1) ** 2
+        assert len(calls) == 4 and wholes == [planner._grid.shape]
 
 
 def test_parameters_are_validated():

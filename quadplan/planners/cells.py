@@ -35,7 +35,8 @@ evaluates those eight centres directly: O(obstacles) per tick and independent of
 whole map (`CellMap.array`) is computed, vectorised, only on request (figures, recordings); both go
 through the same element-wise arithmetic in the same order, so they agree bit for bit. The goal and
 static terms come first in every sum, so a planner whose static obstacles stay the same keeps them for
-the whole grid once (`CellMap.with_static_of`) and then evaluates only the moving terms: the same floats.
+the whole grid (`CellMap.static_array`, passed back as `static_part`) and then evaluates only the moving
+terms: the same floats.
 
 Moving obstacles enter at their observed position now, or, with `lookahead` > 0 s (off by default),
 at position + lookahead · velocity: a short constant-velocity prediction the paper does not make.
@@ -44,7 +45,7 @@ at position + lookahead · velocity: a short constant-velocity prediction the pa
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -152,8 +153,8 @@ class CellGrid:
 class CellMap:
     """A weight map: the grid, the goal, a snapshot of obstacles and the formula's parameters.
 
-    The map is a pure function of the cell; only `base` (optional) stores the goal-and-static terms per
-    cell. FCD freezes one `CellMap` before take-off; FCDAPF makes a new one from every observation.
+    The map is a pure function of the cell; nothing is stored per cell. FCD freezes one `CellMap` before
+    take-off; FCDAPF makes a new one from every observation.
     """
 
     grid: CellGrid
@@ -165,9 +166,6 @@ class CellMap:
     quad_radius: float = QUAD_RADIUS
     clip: float = CLIP
     lookahead: float = 0.0          # s of constant-velocity prediction for moving obstacles
-    # The goal and static terms over the whole grid (`static_array()`), when a planner keeps them
-    # (`with_static_of`): then only the moving terms are evaluated per call, and the floats are the same.
-    base: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self):
         if self.distance not in DISTANCE_MODES:
@@ -223,16 +221,19 @@ class CellMap:
 
     # -- cells -------------------------------------------------------------------------------------
 
-    def values(self, cells) -> np.ndarray:
-        """Values of integer cells (..., 2); cells outside the arena get the clip value (walls)."""
+    def values(self, cells, static_part: np.ndarray | None = None) -> np.ndarray:
+        """Values of integer cells (..., 2); cells outside the arena get the clip value (walls).
+
+        static_part: this map's `static_array()` (or that of a map with `same_static`), kept by the
+        caller: then only the moving terms are evaluated. The floats are the same."""
         cells = np.asarray(cells, dtype=int)
         inside = self.grid.inside(cells)
-        if self.base is None:
+        if static_part is None:
             value = self.weights_at(self.grid.centres(cells))
         else:
-            nx, ny = self.grid.shape
-            base = self.base[np.clip(cells[..., 0], 0, nx - 1), np.clip(cells[..., 1], 0, ny - 1)]
-            value = self._plus_moving(base, self.grid.centres(cells))
+            # Cells outside the grid read some other cell here; `where` below gives them the wall value.
+            part = static_part.take(cells[..., 0] * static_part.shape[1] + cells[..., 1], mode="wrap")
+            value = self._plus_moving(part, self.grid.centres(cells))
         return np.where(inside, value, self.clip)
 
     def value(self, cell) -> float:
@@ -243,21 +244,15 @@ class CellMap:
         """The fuzzy inputs u1..u8: values of the eight neighbours of `cell` at 0°, 45°, …, 315°."""
         return self.values(self.grid.neighbours(cell)).tolist()
 
-    def array(self) -> np.ndarray:
-        """The whole map, shape (nx, ny), index [i, j] = [x index, y index]. For figures and recordings."""
+    def array(self, static_part: np.ndarray | None = None) -> np.ndarray:
+        """The whole map, shape (nx, ny), index [i, j] = [x index, y index]. For figures and recordings.
+        static_part: as for `values`."""
         points = self._all_centres()
-        return self._plus_moving(self._goal_and_static(points) if self.base is None else self.base, points)
+        return self._plus_moving(self._goal_and_static(points) if static_part is None else static_part, points)
 
     def static_array(self) -> np.ndarray:
-        """The goal and static-obstacle terms of `array()` (unclipped), summed first in every value."""
+        """The goal and static-obstacle terms over the whole grid (unclipped): they come first in every sum."""
         return self._goal_and_static(self._all_centres())
-
-    def with_static_of(self, earlier: CellMap | None) -> CellMap:
-        """This map, keeping `earlier`'s goal-and-static part when it has the same one (`same_static`):
-        an online map changes only in its moving terms from tick to tick. Otherwise this map as it is."""
-        if earlier is None or not self.same_static(earlier):
-            return self
-        return replace(self, base=earlier.base if earlier.base is not None else earlier.static_array())
 
     def same_static(self, other: CellMap) -> bool:
         """Whether `other` has this map's grid, goal, parameters and static obstacles (the same objects)."""

@@ -103,13 +103,17 @@ class FuzzyCellPlanner(Planner):
     def weight_map(self) -> np.ndarray | None:
         """The full current map, shape (nx, ny), index [i, j] = [x index, y index] (None before the
         first observation). Computed on request, for figures and recordings."""
-        return None if self._map is None else self._map.array()
+        return None if self._map is None else self._map.array(self._static_part)
 
     # -- life cycle --------------------------------------------------------------------------------
 
     def _clear(self) -> None:
         self._grid: CellGrid | None = None
         self._map: CellMap | None = None
+        # The goal-and-static terms over the whole grid (`CellMap.static_array`) while they stay the same,
+        # with the map they were checked against: an online map changes only in its moving terms.
+        self._static_part: np.ndarray | None = None
+        self._static_of: CellMap | None = None
         self._target_cell: tuple[int, int] | None = None     # "next" mode: the neighbour being flown to
         self._anchor: np.ndarray | None = None               # centre of the disc the quad is in
         self._churned = 0.0                                   # m flown since it entered that disc
@@ -120,16 +124,17 @@ class FuzzyCellPlanner(Planner):
     def reset(self, obs: Observation) -> None:
         self._clear()
         self._grid = CellGrid(tuple(obs.arena), self.cell)
-        cmap = self._make_map(self._grid, obs)
-        # A frozen map is evaluated around the quad every tick: its values are kept for the whole grid.
-        self._map = cmap if self.online else cmap.with_static_of(cmap)
+        self._map = self._make_map(self._grid, obs)
+        if not self.online:       # a frozen map is evaluated around the quad every tick: keep its values
+            self._static_of, self._static_part = self._map, self._map.static_array()
 
     def plan(self, obs: Observation) -> Setpoint:
         if self._grid is None:
             self.reset(obs)
         grid = self._grid
         if self.online:
-            self._map = self._make_map(grid, obs).with_static_of(self._map)
+            self._map = self._make_map(grid, obs)
+            self._keep_static_part()
         cmap = self._map
         xy = np.asarray(obs.xy, dtype=float)
         here = grid.cell_of(xy)
@@ -137,7 +142,7 @@ class FuzzyCellPlanner(Planner):
 
         # Values of the cells a decision (and the roll-out) can reach, in one vectorised call.
         radius = self.ahead + 1 if self.follow == "grid" else 1
-        patch = _Patch(cmap, here, radius)
+        patch = _Patch(cmap, here, radius, self._static_part)
         u = patch.neighbours(here)
         heading = self.inference(u)
         self._debug = {"cell": here, "neighbours": u, "value": patch[here], "heading": heading,
@@ -175,6 +180,14 @@ class FuzzyCellPlanner(Planner):
         return dict(self._debug)
 
     # -- helpers -----------------------------------------------------------------------------------
+
+    def _keep_static_part(self) -> None:
+        """Reuse the static part while the new map has the same (computed on the second tick that does,
+        so that a map whose "static" obstacles move, fcd-online's, never pays for the whole grid)."""
+        if self._static_of is None or not self._map.same_static(self._static_of):
+            self._static_of, self._static_part = self._map, None
+        elif self._static_part is None:
+            self._static_part = self._map.static_array()
 
     def _aim(self, target, position: bool, xy=None) -> Setpoint:
         self._debug["target"] = target
@@ -215,8 +228,8 @@ class FuzzyCellPlanner(Planner):
 class _Patch:
     """Map values of the (2r+1)² cells around a centre cell, evaluated in one call."""
 
-    def __init__(self, cmap: CellMap, centre: tuple[int, int], radius: int):
-        self.values = cmap.values(_patch_offsets(radius) + np.asarray(centre)).tolist()  # plain floats
+    def __init__(self, cmap: CellMap, centre: tuple[int, int], radius: int, static_part=None):
+        self.values = cmap.values(_patch_offsets(radius) + np.asarray(centre), static_part).tolist()  # floats
         self.origin = (centre[0] - radius, centre[1] - radius)
 
     def __getitem__(self, cell) -> float:

@@ -230,10 +230,6 @@ class Recorder:
     def _layout_key(self) -> tuple:
         return (tuple(self._scene["arena"]), bool(self._maps), any("neighbours" in tk[4] for tk in self._ticks))
 
-    def blueprint(self):
-        """The default layout of this episode's recording (see `layout`)."""
-        return layout(*self._layout_key())
-
 
 def layout(arena, has_map: bool, has_fuzzy: bool):
     """The default blueprint: 3-D scene and top-down map, decision (FCD planners), signals, events."""
@@ -625,10 +621,6 @@ _VELOCITY_RGBA = (255, 60, 200, 255)    # a velocity or force command (vo, apf)
 def _style_chunks() -> dict:
     """The static appearance that every recording shares, as chunks by entity path (or (path, colour)):
     built once per process. Making and logging them anew costs more than the data they style."""
-    return {key: _static_chunk(key if isinstance(key, str) else key[0], style) for key, style in _styles().items()}
-
-
-def _styles() -> dict:
     rr = _rr()
     strong = _AXIS_RGB[:3]
     light = [_lighter(c) for c in strong]
@@ -641,7 +633,7 @@ def _styles() -> dict:
                 rr.components.LengthBatch([30.0] * 8).described(rr.BarChart.descriptor_widths()),
                 rr.components.ColorBatch([colour]).described(rr.BarChart.descriptor_color())]
 
-    return {
+    styles = {
         "world/trail": rr.LineStrips3D.from_fields(colors=[[255, 200, 40, 255]], radii=[0.025]),
         ("world/heading", _HEADING_RGBA): rr.Arrows3D.from_fields(colors=[_HEADING_RGBA], radii=[0.035]),
         ("world/heading", _VELOCITY_RGBA): rr.Arrows3D.from_fields(colors=[_VELOCITY_RGBA], radii=[0.035]),
@@ -659,6 +651,7 @@ def _styles() -> dict:
         "signals/attitude/setpoint": lines(["roll setpoint", "pitch setpoint", "yaw setpoint"], light, 1.0),
         "signals/thrust": lines([f"rotor{i}" for i in range(1, 5)], _AXIS_RGB, 1.5),
     }
+    return {key: _static_chunk(key if isinstance(key, str) else key[0], style) for key, style in styles.items()}
 
 
 _SCENES: dict = {}    # world (its Scenario) -> `_Writer.scene_statics()` of it

@@ -110,8 +110,8 @@ class FuzzyCellPlanner(Planner):
     def _clear(self) -> None:
         self._grid: CellGrid | None = None
         self._map: CellMap | None = None
-        # The goal-and-static terms over the whole grid (`CellMap.static_array`) while they stay the same,
-        # with the map they were checked against: an online map changes only in its moving terms.
+        # The goal-and-static terms over the whole grid (`CellMap.static_array`) while they stay the same;
+        # an online map is checked against `_static_of`, since it changes only in its moving terms.
         self._static_part: np.ndarray | None = None
         self._static_of: CellMap | None = None
         self._target_cell: tuple[int, int] | None = None     # "next" mode: the neighbour being flown to
@@ -126,7 +126,7 @@ class FuzzyCellPlanner(Planner):
         self._grid = CellGrid(tuple(obs.arena), self.cell)
         self._map = self._make_map(self._grid, obs)
         if not self.online:       # a frozen map is evaluated around the quad every tick: keep its values
-            self._static_of, self._static_part = self._map, self._map.static_array()
+            self._static_part = self._map.static_array()
 
     def plan(self, obs: Observation) -> Setpoint:
         if self._grid is None:

@@ -58,6 +58,8 @@ RUN_JSON = "run.json"
 DEFAULT_SEEDS = "0-4"
 FULL_SEEDS = "0-29"
 PAPER_SCENARIOS = ("paper-static", "paper-dynamic")
+DEFAULT_EPISODE_TIMEOUT = 300.0   # s of wall time: the slowest built-in on the largest default world
+#                                   takes ~10 s, a world at the scenario limits a few minutes
 TRAJECTORY_RATE = 10.0  # Hz: enough for a figure, a fifth of the 50 Hz telemetry
 
 WALL_CLOCK_FIELDS = WALL_CLOCK_KEYS
@@ -127,6 +129,9 @@ class Sweep:
     worlds: dict                          # expanded reference -> Scenario (validated in the parent)
     config: object                        # EpisodeConfig
     full: bool = False
+    baseline: str | None = None           # the planner label paired comparisons are made against
+    plugins: tuple[str, ...] = ()         # --plugin modules and files every worker imports
+    episode_timeout: float = 300.0        # s of wall time per episode before the worker is killed
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -176,26 +181,29 @@ def _split_list(text: str, option: str) -> list[str]:
 
 
 def plan_sweep(planners: str | list[str] | None = None, scenarios: str | list[str] | None = None,
-               seeds: str | list[int] | None = None, full: bool = False, config=None) -> Sweep:
+               seeds: str | list[int] | None = None, full: bool = False, config=None,
+               baseline: str | None = None, plugins=(), episode_timeout: float = DEFAULT_EPISODE_TIMEOUT) -> Sweep:
     """Validate the options and expand them into jobs; nothing runs and nothing is written.
 
     None means the default: every registered planner, `default_scenarios(full)`, seeds 0-4 (0-29 with
-    `full`). Every scenario is loaded (files read, families generated) so that a bad one fails here.
+    `full`). Planners are specs (`NAME` or `NAME[key=value,...]`), each validated against its declared
+    parameters and constructed once; jobs carry their normalised labels. `plugins` (modules or .py
+    files) are imported and checked first. `baseline` (a spec; default `fcdapf` when it is in the
+    sweep, else the first planner) is what the summary's paired comparisons are made against. Every
+    scenario is loaded (files read, families generated) so that a bad one fails here.
     """
-    from quadplan.planners import planner_names
+    from quadplan.plugins import PluginError, check_plugins
     from quadplan.scenario import ScenarioError, expand_scenario_refs, load_scenario
     from quadplan.sim import EpisodeConfig
 
-    known = planner_names()
-    if planners is None:
-        planner_list = known
-    else:
-        planner_list = _split_list(planners, "--planners") if isinstance(planners, str) else list(planners)
-        for p in planner_list:
-            if p not in known:
-                raise BenchError(f"--planners: unknown planner {p!r} (known: {', '.join(known)})")
-    if not planner_list:
-        raise BenchError("--planners: no planner to run")
+    try:
+        check_plugins(plugins)
+    except PluginError as e:
+        raise BenchError(str(e)) from None
+    planner_list = planner_labels(planners)
+    baseline = choose_baseline(planner_list, baseline)
+    if not (isinstance(episode_timeout, int | float) and math.isfinite(episode_timeout) and episode_timeout > 0):
+        raise BenchError(f"--episode-timeout: {episode_timeout!r}: must be a positive number of seconds")
 
     if seeds is None:
         seed_list = parse_seeds(FULL_SEEDS if full else DEFAULT_SEEDS)
@@ -240,7 +248,62 @@ def plan_sweep(planners: str | list[str] | None = None, scenarios: str | list[st
 
     jobs = list(dict.fromkeys(Job(r, p, s) for r, s in pairs for p in planner_list))
     return Sweep(planners=list(planner_list), scenarios=refs, seeds=seed_list, jobs=jobs, families=fams,
-                 worlds=worlds, config=config or EpisodeConfig(), full=full)
+                 worlds=worlds, config=config or EpisodeConfig(), full=full, baseline=baseline,
+                 plugins=tuple(plugins), episode_timeout=float(episode_timeout))
+
+
+def planner_labels(planners: str | list[str] | None, option: str = "--planners") -> list[str]:
+    """Planner specs -> their normalised labels (de-duplicated, order kept), each constructed once so
+    that a bad spec or combination fails here. None: every registered planner with its defaults."""
+    from quadplan.planners import SpecError, make_planner, planner_names
+
+    if planners is None:
+        specs = planner_names()
+    else:
+        specs = split_planner_specs(planners, option) if isinstance(planners, str) else list(planners)
+    labels = []
+    for spec in specs:
+        try:
+            labels.append(make_planner(spec).label)
+        except KeyError as e:
+            raise BenchError(f"{option}: {e.args[0]}") from None
+        except SpecError as e:
+            raise BenchError(f"{option}: {e}") from None
+        except Exception as e:  # the planner's own checks of a combination, or a plug-in's constructor
+            raise BenchError(f"{option}: {spec}: {_one_line(e)}") from None
+    if not labels:
+        raise BenchError(f"{option}: no planner to run")
+    return list(dict.fromkeys(labels))
+
+
+def split_planner_specs(text: str, option: str = "--planners") -> list[str]:
+    """`a,b[k=1,m=2],c` -> ["a", "b[k=1,m=2]", "c"]: commas inside brackets belong to the spec."""
+    items, depth, cur = [], 0, ""
+    for ch in str(text):
+        depth += (ch == "[") - (ch == "]")
+        if depth < 0 or depth > 1:
+            raise BenchError(f"{option}: {text!r}: unbalanced brackets")
+        if ch == "," and depth == 0:
+            items.append(cur.strip())
+            cur = ""
+        else:
+            cur += ch
+    items.append(cur.strip())
+    if depth or any(not x for x in items):
+        raise BenchError(f"{option}: {text!r}: expected a comma-separated list of planner specs "
+                         "(NAME or NAME[key=value,...])")
+    return items
+
+
+def choose_baseline(labels: list[str], baseline: str | None) -> str:
+    """The paired comparisons' reference: the given spec (normalised; it must be in the sweep), else
+    fcdapf when it is in the sweep, else the first planner."""
+    if baseline is None:
+        return "fcdapf" if "fcdapf" in labels else labels[0]
+    (label,) = planner_labels([baseline], "--baseline")
+    if label not in labels:
+        raise BenchError(f"--baseline: {baseline}: not one of the sweep's planners ({', '.join(labels)})")
+    return label
 
 
 def _is_file(ref: str) -> bool:
@@ -264,6 +327,7 @@ def error_record(job: Job, message: str, config=None, scenario=None) -> dict:
             optimal = optimal_length(scenario, QUAD_RADIUS)
     return {
         "scenario": job.scenario, "planner": job.planner, "seed": job.seed, "status": "error",
+        "planner_params": _params_of(job.planner), "condition": "oracle", "conditions": {},
         "time_to_goal": None, "sim_time": 0.0, "path_length": 0.0, "optimal_length": optimal,
         "min_clearance": None, "min_clearance_static": None, "min_clearance_dynamic": None,
         "collisions": 0, "first_collision": None, "planner_tick_mean_ms": None, "planner_tick_p95_ms": None,
@@ -271,6 +335,14 @@ def error_record(job: Job, message: str, config=None, scenario=None) -> dict:
         "error": message, "message": None, "final_position": None, "goal_distance": None,
         "config": asdict(config) if config is not None else None,
     }
+
+
+def _params_of(label: str) -> dict:
+    with contextlib.suppress(Exception):
+        from quadplan.planners import parse_planner
+
+        return parse_planner(label).kwargs
+    return {}
 
 
 def trajectory_of(telemetry: dict, rate: float = TRAJECTORY_RATE) -> dict:
@@ -312,6 +384,7 @@ def run_job(job: Job, config=None, observer_factory: ObserverFactory | None = No
             extra = done(episode)
         record = dict(episode.record)
         record["scenario"] = job.scenario  # the key, whatever the loader calls its source
+        record["planner"] = job.planner
         return {"record": record, "trajectory": trajectory_of(episode.telemetry), "observer": extra}
     except Exception as e:
         return {"record": error_record(job, _one_line(e), config, scenario), "trajectory": None,
@@ -458,23 +531,16 @@ def check_out_dir(out: Path, resume: bool) -> None:
 
 # ------------------------------------------------------------------------------------------ workers
 
-def import_plugins(modules: Iterable[str]) -> None:
-    """Import modules that register planners outside the package (a worker starts with only the
-    built-in registry)."""
-    import importlib
-
-    for name in modules:
-        importlib.import_module(name)
-
-
 def _worker_main(conn, observer_factory, plugins) -> None:
     """A worker process: run jobs from the pipe until told to stop or the parent goes away."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     os.environ.setdefault("MUJOCO_GL", "disable")
+    from quadplan.plugins import load_plugins
+
     plugin_error = None
     try:
-        import_plugins(plugins)
-    except Exception as e:  # every job then reports it, rather than a silent dead pool
+        load_plugins(plugins)
+    except BaseException as e:  # every job then reports it, rather than a silent dead pool
         plugin_error = f"importing planner plug-ins {list(plugins)}: {_one_line(e)}"
     while True:
         try:
@@ -484,8 +550,14 @@ def _worker_main(conn, observer_factory, plugins) -> None:
         if msg is None:
             return
         job, config = msg
+        result = None
         if plugin_error is None:
-            result = run_job(job, config, observer_factory)
+            try:
+                result = run_job(job, config, observer_factory)
+            except BaseException as e:  # SystemExit or KeyboardInterrupt from a plug-in's code
+                plugin_error_now = f"{_one_line(e)} raised outside the episode loop"
+                result = {"record": error_record(job, plugin_error_now, config), "trajectory": None,
+                          "observer": None}
         else:
             result = {"record": error_record(job, plugin_error, config), "trajectory": None, "observer": None}
         try:
@@ -506,6 +578,19 @@ class _Worker:
         child.close()
         self.job: Job | None = None
         self.last_scenario: str | None = None
+        self.deadline = math.inf
+        self.started = False
+
+
+STARTUP_GRACE = 30.0  # s: a new worker imports MuJoCo, the planners and the plug-ins before its first job
+
+
+def _exit_text(proc) -> str:
+    code = proc.exitcode
+    if code is not None and code < 0:
+        with contextlib.suppress(ValueError):
+            return f"killed by {signal.Signals(-code).name}"
+    return f"exit code {code}"
 
 
 @contextlib.contextmanager
@@ -541,10 +626,12 @@ def _sigint_ignored():
 class WorkerPool:
     """N spawned processes, one job each at a time; a dead worker's job becomes an error record."""
 
-    def __init__(self, n: int, observer_factory: ObserverFactory | None = None, plugins: Iterable[str] = ()):
+    def __init__(self, n: int, observer_factory: ObserverFactory | None = None, plugins: Iterable[str] = (),
+                 episode_timeout: float | None = None):
         self.ctx = multiprocessing.get_context("spawn")
         self.observer_factory = observer_factory
         self.plugins = tuple(plugins)
+        self.episode_timeout = episode_timeout
         self.workers = [_Worker(self.ctx, observer_factory, self.plugins) for _ in range(n)]
 
     def run(self, jobs: Iterable[Job], config) -> Iterator[tuple[Job, dict]]:
@@ -557,9 +644,16 @@ class WorkerPool:
             self._feed(w, pending, config)
         while any(w.job is not None for w in self.workers):
             busy = [w for w in self.workers if w.job is not None]
-            ready = set(wait([w.conn for w in busy] + [w.proc.sentinel for w in busy]))
+            timeout = None
+            if self.episode_timeout is not None:
+                timeout = max(0.0, min(w.deadline for w in busy) - time.monotonic())
+            ready = set(wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout))
+            now = time.monotonic()
             for i, w in enumerate(self.workers):
-                if w.job is None or not (w.conn in ready or w.proc.sentinel in ready):
+                if w.job is None:
+                    continue
+                overdue = self.episode_timeout is not None and now >= w.deadline
+                if not (w.conn in ready or w.proc.sentinel in ready or overdue):
                     continue
                 job, result = w.job, None
                 try:
@@ -567,22 +661,23 @@ class WorkerPool:
                         result = w.conn.recv()
                 except (EOFError, OSError):
                     result = None
-                if result is None and w.proc.is_alive() and w.proc.sentinel not in ready:
+                if result is None and w.proc.is_alive() and w.proc.sentinel not in ready and not overdue:
                     continue
-                if result is None:  # the process died holding this job
-                    w.proc.join(1)
-                    code = w.proc.exitcode
-                    result = {"record": error_record(job, f"worker process died (exit code {code}) during "
-                                                          "the episode", config),
-                              "trajectory": None, "observer": None}
+                if result is None:  # the process died holding this job, or hangs past the limit
+                    hung = overdue and w.proc.is_alive()
+                    if hung:
+                        w.proc.kill()
+                    w.proc.join(5)
+                    message = (f"planner exceeded the wall-clock limit of {self.episode_timeout:g} s" if hung
+                               else f"worker process died ({_exit_text(w.proc)}) during the episode")
+                    result = {"record": error_record(job, message, config), "trajectory": None, "observer": None}
                     w.conn.close()
                     w = self.workers[i] = _Worker(self.ctx, self.observer_factory, self.plugins)
                 w.job = None
                 self._feed(w, pending, config)   # before the caller's durable write: the worker never idles
                 yield job, result
 
-    @staticmethod
-    def _feed(w: _Worker, pending: dict, config) -> None:
+    def _feed(self, w: _Worker, pending: dict, config) -> None:
         if pending:
             key = w.last_scenario if w.last_scenario in pending else next(iter(pending))
             group = pending[key]
@@ -590,6 +685,10 @@ class WorkerPool:
             if not group:
                 del pending[key]
             w.last_scenario = key
+            # The limit counts from the hand-over; a fresh worker's start-up (imports) is not the
+            # planner's fault, so it gets that much longer.
+            w.deadline = time.monotonic() + (self.episode_timeout or 0.0) + (0.0 if w.started else STARTUP_GRACE)
+            w.started = True
             w.conn.send((w.job, config))
 
     def close(self) -> None:
@@ -670,14 +769,15 @@ def _now() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%S%z")
 
 
-def _run_info(sweep: Sweep, workers: int, command: str | None, resume: bool) -> dict:
+def _run_info(sweep: Sweep, workers: int, command: str | None, resume: bool, plugins: list[dict]) -> dict:
     import platform
 
     return {
         "command": command,
         "resume": resume,
-        "planners": sweep.planners, "scenarios": sweep.scenarios, "seeds": sweep.seeds, "full": sweep.full,
-        "episodes": len(sweep.jobs), "workers": workers,
+        "planners": sweep.planners, "baseline": sweep.baseline, "plugins": plugins,
+        "scenarios": sweep.scenarios, "seeds": sweep.seeds, "full": sweep.full,
+        "episodes": len(sweep.jobs), "workers": workers, "episode_timeout_s": sweep.episode_timeout,
         "episode_config": asdict(sweep.config),
         "versions": versions(), "git": git_commit(),
         "machine": {"platform": platform.platform(), "python": platform.python_version(),
@@ -693,9 +793,13 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, resume:
     """Run the sweep's missing episodes into `out`; returns when done or interrupted (Ctrl-C).
 
     progress: "bar" (tqdm on stderr), "log" (one plain line per finished episode on stderr) or "none".
-    `command` is recorded in run.json. `plugins`: modules every worker imports first (planners
-    registered outside quadplan). Call `check_out_dir` first; this writes whatever it is given.
+    `command` is recorded in run.json. `plugins`: modules or files every worker imports first (planners
+    registered outside quadplan), on top of the sweep's own. Episodes always run in spawned worker
+    processes (also with one worker), so that a planner that crashes, exits or hangs costs only its own
+    episode. Call `check_out_dir` first; this writes whatever it is given.
     """
+    from quadplan.plugins import fingerprint, plugins_for, same_plugin
+
     out = Path(out)
     workers = (os.cpu_count() or 1) if workers is None else workers
     if workers < 1:
@@ -703,6 +807,11 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, resume:
     t0 = time.perf_counter()
     if not resume and (out / EPISODES).exists():
         raise BenchError(f"--out: {out}: already holds a sweep; resume it or choose another directory")
+    plugins = list(dict.fromkeys((*sweep.plugins, *plugins)))
+    plugins += [p for p in plugins_for(sweep.planners) if not any(same_plugin(p, q) for q in plugins)]
+    prints = fingerprint(plugins)
+    if resume:
+        _check_same_plugins(out, prints)
     done = read_episodes(out) if resume else {}
     # Resuming under another EpisodeConfig (changed defaults) would mix two experiments in one table.
     config, wanted = _finite(asdict(sweep.config)), {j.key for j in sweep.jobs}
@@ -714,7 +823,7 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, resume:
     if resume:
         read_episodes(out, repair=True)  # cut off a torn last line before appending
 
-    info = _run_info(sweep, workers, command, resume)
+    info = _run_info(sweep, workers, command, resume, prints)
     old = out / RUN_JSON
     if resume and old.exists():
         with contextlib.suppress(ValueError, OSError):
@@ -741,12 +850,8 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, resume:
     stop = contextlib.ExitStack()
     try:
         stop.enter_context(_sigterm_as_interrupt())
-        if n_workers == 1:
-            import_plugins(plugins)
-            stream = ((j, run_job(j, sweep.config, observer_factory)) for j in todo)
-        else:
-            pool = WorkerPool(n_workers, observer_factory, plugins)
-            stream = pool.run(todo, sweep.config)
+        pool = WorkerPool(n_workers, observer_factory, plugins, sweep.episode_timeout) if todo else None
+        stream = pool.run(todo, sweep.config) if todo else iter(())
         for job, res in stream:
             line = log.append(job, sweep.families.get(job.scenario, job.scenario), res)
             result.ran += 1
@@ -780,6 +885,17 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, resume:
     return result
 
 
+def _check_same_plugins(out: Path, prints: list[dict]) -> None:
+    """A resumed sweep must run the plug-in code the finished episodes ran (by sha256 of the source)."""
+    with contextlib.suppress(OSError, ValueError):
+        before = {p["plugin"]: p.get("sha256") for p in json.loads((out / RUN_JSON).read_text()).get("plugins", [])}
+        for p in prints:
+            if p["plugin"] in before and before[p["plugin"]] != p["sha256"]:
+                raise BenchError(f"--resume: {out}: plug-in {p['plugin']} changed since the sweep began "
+                                 f"(sha256 {str(before[p['plugin']])[:12]}... -> {str(p['sha256'])[:12]}...); "
+                                 "start a new --out")
+
+
 def _write_scenarios(out: Path, sweep: Sweep) -> None:
     """The exact worlds of the sweep as TOML: the results stay plottable and re-runnable on their own."""
     from quadplan.scenario import scenario_to_toml
@@ -808,10 +924,12 @@ def resume_command(args) -> str:
     import shlex
 
     parts = ["quadplan", "bench"]
-    for opt in ("planners", "scenarios", "seeds", "workers"):
+    for ref in getattr(args, "plugin", None) or ():
+        parts += ["--plugin", ref]
+    for opt in ("planners", "baseline", "scenarios", "seeds", "workers", "episode_timeout"):
         value = getattr(args, opt, None)
         if value is not None:
-            parts += [f"--{opt}", str(value)]
+            parts += [f"--{opt.replace('_', '-')}", format(value, "g") if isinstance(value, float) else str(value)]
     parts += ["--out", str(args.out)]
     if getattr(args, "record", "none") != "none":
         parts += ["--record", args.record]
@@ -824,14 +942,19 @@ def cli(args, observer_factory: ObserverFactory | None = None) -> int:
 
     `observer_factory` is handed to the workers (see ObserverFactory): the place for recordings.
     """
+    import shlex
+
     if args.workers is not None and args.workers < 1:
         raise BenchError(f"--workers: {args.workers}: need at least 1")
-    sweep = plan_sweep(args.planners, args.scenarios, args.seeds, full=args.full)
+    timeout = DEFAULT_EPISODE_TIMEOUT if args.episode_timeout is None else args.episode_timeout
+    sweep = plan_sweep(args.planners, args.scenarios, args.seeds, full=args.full, baseline=args.baseline,
+                       plugins=tuple(args.plugin or ()), episode_timeout=timeout)
     out = Path(args.out)
     check_out_dir(out, args.resume)
     command = resume_command(args)
+    typed = shlex.join(["quadplan", *args.argv]) if getattr(args, "argv", None) is not None else command
     result = run_sweep(sweep, out, workers=args.workers, resume=args.resume,
-                       progress="log" if args.quiet else "bar", command=command, observer_factory=observer_factory)
+                       progress="log" if args.quiet else "bar", command=typed, observer_factory=observer_factory)
     done = result.skipped + result.ran
     if result.interrupted:
         print(f"interrupted: {done} of {result.total} episodes are kept in {out / EPISODES}; "
@@ -839,7 +962,7 @@ def cli(args, observer_factory: ObserverFactory | None = None) -> int:
         return 130
     from quadplan import report
 
-    report.generate(out)
+    report.generate(out, baseline=sweep.baseline)
     print(f"{result.total} episodes ({result.ran} run now, {result.skipped} from before) in "
           f"{result.duration:.0f} s: {_postfix(result.counts) or 'none'}")
     print(f"results in {out}/: summary.md, episodes.csv, episodes.parquet, plots/, run.json")

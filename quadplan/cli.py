@@ -26,30 +26,39 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _planner_params(pairs: list[str]) -> dict:
+    """`--set KEY=VALUE` pairs as text; the planner's declaration types and checks them."""
     params = {}
     for p in pairs or []:
         key, sep, value = p.partition("=")
-        if not sep or not key:
+        key = key.strip().replace("-", "_")
+        if not sep or not re.fullmatch(r"[A-Za-z_]\w*", key) or not value.strip():
             raise UsageError(f"--set: expected KEY=VALUE, got {p!r}")
-        try:
-            params[key.replace("-", "_")] = json.loads(value)
-        except json.JSONDecodeError:
-            params[key.replace("-", "_")] = value
+        if key in params:
+            raise UsageError(f"--set: {key} given twice")
+        params[key] = value.strip()
     return params
 
 
-def _make_planner(name: str, params: dict):
-    from quadplan.planners import make_planner
+def _make_planner(spec: str, params: dict):
+    from quadplan.planners import SpecError, make_planner
 
     try:
-        return make_planner(name, **params)
+        return make_planner(spec, **params)
     except KeyError as e:
         raise UsageError(f"--planner: {e.args[0]}") from None
-    except (TypeError, ValueError) as e:
-        unknown = re.search(r"unexpected keyword argument '(\w+)'", str(e))
-        if unknown:
-            raise UsageError(f"--set {unknown.group(1)}: not a parameter of planner {name}") from None
-        raise UsageError(f"--planner {name}: {e}") from None
+    except SpecError as e:
+        raise UsageError(f"--planner: {e}") from None
+    except Exception as e:  # the planner's own checks of a combination
+        raise UsageError(f"--planner: {spec}: {' '.join(str(e).split())}") from None
+
+
+def _load_plugins(refs) -> None:
+    from quadplan.plugins import PluginError, check_plugins
+
+    try:
+        check_plugins(refs or ())
+    except PluginError as e:
+        raise UsageError(str(e)) from None
 
 
 def _load(ref: str):
@@ -64,7 +73,10 @@ def _load(ref: str):
 def cmd_run(args) -> int:
     from quadplan.sim import EpisodeConfig, run_episode
 
+    _load_plugins(args.plugin)
     scenario = _load(args.scenario)
+    if args.seed < 0:
+        raise UsageError(f"--seed: {args.seed}: seeds are non-negative integers")
     params = _planner_params(args.set)
     planner = _make_planner(args.planner, params)
     if args.rerun and not args.rerun.endswith(".rrd"):
@@ -80,7 +92,7 @@ def cmd_run(args) -> int:
     if args.rerun:
         from quadplan.record import Recorder
 
-        recorder = Recorder(scenario, planner.name, args.seed)
+        recorder = Recorder(scenario, planner.label, args.seed)
     episode = run_episode(scenario, planner, seed=args.seed, config=config, observer=recorder)
     if recorder is not None:
         recorder.finish(episode, args.rerun)
@@ -139,10 +151,21 @@ def cmd_scenarios(args) -> int:
 
 
 def cmd_planners(args) -> int:
-    from quadplan.planners import REGISTRY, planner_names
+    from quadplan.planners import ENTRY_POINT_ERRORS, REGISTRY, planner_class, planner_names
+    from quadplan.planners.params import describe
 
+    _load_plugins(args.plugin)
+    if args.name:
+        try:
+            cls = planner_class(args.name)
+        except KeyError as e:
+            raise UsageError(f"planners: {e.args[0]}") from None
+        print("\n".join(describe(cls)))
+        return 0
     for name in planner_names():
         print(f"{name:<12} {REGISTRY[name].description}")
+    for name, why in ENTRY_POINT_ERRORS.items():
+        print(f"warning: installed planner {name!r} does not load: {why}", file=sys.stderr)
     return 0
 
 
@@ -194,7 +217,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Fly one episode in MuJoCo and print a summary, or the episode record "
                        "as one JSON object with --json.")
     r.add_argument("scenario", metavar="SCENARIO", help="built-in name, path to a .toml file, or FAMILY:SEED")
-    r.add_argument("--planner", required=True, metavar="NAME", help="planner name (see `quadplan planners`)")
+    r.add_argument("--planner", required=True, metavar="SPEC", help="planner name or NAME[key=value,...] "
+                   "(see `quadplan planners` and `quadplan planners NAME`)")
     r.add_argument("--seed", type=int, default=0, help="episode seed: drives the gust disturbance (default 0)")
     r.add_argument("--rerun", metavar="FILE.rrd", help="also write a rerun recording of the episode")
     r.add_argument("--json", action="store_true", help="print exactly one JSON object (the episode record)")
@@ -202,12 +226,18 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--gust", type=float, default=0.05, metavar="N",
                    help="std of the gust force per horizontal axis in newtons (default 0.05; 0 = calm)")
     r.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="planner parameter, repeatable (e.g. --set cell=0.05 --set rules=mamdani)")
+                   help="planner parameter, repeatable; shorthand for --planner 'NAME[KEY=VALUE,...]' "
+                   "(e.g. --set cell=0.05 --set rules=mamdani)")
+    _plugin_option(r)
     r.set_defaults(func=cmd_run)
 
     s = sub.add_parser("scenarios", help="list built-in scenarios and generated families")
     s.set_defaults(func=cmd_scenarios)
-    pl = sub.add_parser("planners", help="list planners")
+    pl = sub.add_parser("planners", help="list planners, or one planner's parameters",
+                        description="List the planners (built-in, installed plug-ins and --plugin ones), or "
+                        "with NAME that planner's parameters: name, type, default, range and meaning.")
+    pl.add_argument("name", nargs="?", metavar="NAME", help="a planner name: print its parameters")
+    _plugin_option(pl)
     pl.set_defaults(func=cmd_planners)
     v = sub.add_parser("view", help="open a recording (quadplan run --rerun FILE.rrd) in the rerun viewer",
                        description="Open a .rrd recording in the rerun viewer. Without a display, serve it "
@@ -220,8 +250,14 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="sweep planners x scenarios x seeds on worker processes into a results "
                        "directory", description=HELP_DESCRIPTION, epilog=HELP_EPILOG,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    b.add_argument("--planners", metavar="A,B,..", help="comma-separated planner names (default: all of "
+    b.add_argument("--planners", metavar="A,B,..", help="comma-separated planner specs, NAME or "
+                   "NAME[key=value,...] (e.g. fcdapf,'fcdapf[rules=mamdani]',astar; default: all of "
                    "`quadplan planners`)")
+    b.add_argument("--baseline", metavar="SPEC", help="the planner the paired comparisons in summary.md are "
+                   "made against (default: fcdapf when it is in the sweep, else the first planner)")
+    _plugin_option(b)
+    b.add_argument("--episode-timeout", type=float, metavar="S", help="wall-clock limit per episode in "
+                   "seconds; past it the worker is killed and the episode recorded as an error (default 300)")
     b.add_argument("--scenarios", metavar="S1,S2,..", help="comma-separated scenario references: built-in "
                    "names, .toml paths, FAMILY (seeded by --seeds), FAMILY:SEED or FAMILY:A-B (default: "
                    "paper-static, paper-dynamic and every family; --full: every built-in and family)")
@@ -244,10 +280,18 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _plugin_option(parser) -> None:
+    parser.add_argument("--plugin", action="append", metavar="MODULE_OR_FILE.py",
+                        help="import planner plug-ins first: a module name or a path to a .py file that "
+                        "registers Planner subclasses (repeatable; installed entry points need none)")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
     try:
         args = parser.parse_args(argv)
+        args.argv = argv
         if not getattr(args, "func", None):
             parser.print_help()
             return 2

@@ -32,6 +32,12 @@ import numpy as np
 os.environ.setdefault("MUJOCO_GL", "disable")
 
 REFERENCE_PLANNER = "fcdapf"
+
+
+class ReportError(ValueError):
+    """Bad report input (one line)."""
+
+
 CONFIDENCE = 0.95
 BOOTSTRAP_SAMPLES = 4000
 BOOTSTRAP_SEED = 0
@@ -195,13 +201,14 @@ def episodes_frame(records: list[dict]):
 # --------------------------------------------------------------------------------------- aggregation
 
 def _ordered_planners(names) -> list[str]:
+    """Registry order; a variant `NAME[...]` right after its planner."""
     try:
         from quadplan.planners import planner_names
 
         order = {n: i for i, n in enumerate(planner_names())}
     except Exception:  # the report must not depend on the registry importing cleanly
         order = {}
-    return sorted(set(names), key=lambda n: (order.get(n, len(order)), n))
+    return sorted(set(names), key=lambda n: (order.get(n.partition("[")[0], len(order)), n))
 
 
 def _families(records) -> list[str]:
@@ -657,8 +664,29 @@ def write_tables(out: Path, records: list[dict]) -> None:
     atomic_write(out / "episodes.parquet", buf.getvalue())
 
 
-def generate(out: str | Path, plots: bool = True) -> dict[str, Path]:
-    """Regenerate every table, the summary and (unless `plots` is false) the figures of a sweep."""
+def choose_reference(records: list[dict], run: dict | None, baseline: str | None = None) -> str:
+    """The planner the paired comparisons are made against: `baseline` (a spec, normalised), else the
+    sweep's own (run.json), else fcdapf when it ran, else the first planner in the records."""
+    labels = _ordered_planners(r["planner"] for r in records)
+    if baseline is not None:
+        from quadplan.planners import parse_planner
+
+        try:
+            label = parse_planner(baseline).label
+        except (KeyError, ValueError):    # a plug-in that is not loaded here: take the spec as written
+            label = baseline
+        if labels and label not in labels:
+            raise ReportError(f"--baseline: {baseline}: not one of the sweep's planners ({', '.join(labels)})")
+        return label
+    chosen = (run or {}).get("baseline")
+    if chosen in labels:
+        return chosen
+    return REFERENCE_PLANNER if REFERENCE_PLANNER in labels or not labels else labels[0]
+
+
+def generate(out: str | Path, plots: bool = True, baseline: str | None = None) -> dict[str, Path]:
+    """Regenerate every table, the summary and (unless `plots` is false) the figures of a sweep;
+    `baseline` (a planner spec) overrides the sweep's reference for the paired comparisons."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -672,7 +700,8 @@ def generate(out: str | Path, plots: bool = True) -> dict[str, Path]:
     written = {}
     write_tables(out, records)
     written["csv"], written["parquet"] = out / "episodes.csv", out / "episodes.parquet"
-    atomic_write(out / "summary.md", summary_markdown(records, run).encode())
+    reference = choose_reference(records, run, baseline)
+    atomic_write(out / "summary.md", summary_markdown(records, run, reference).encode())
     written["summary"] = out / "summary.md"
     if plots and records:
         pdir = out / "plots"
@@ -704,6 +733,8 @@ def main(argv: list[str] | None = None) -> int:
                                  "`quadplan bench` directory from its episodes.jsonl.")
     ap.add_argument("out", metavar="DIR", help="the sweep directory (quadplan bench --out)")
     ap.add_argument("--no-plots", action="store_true", help="tables and summary only")
+    ap.add_argument("--baseline", metavar="SPEC", help="planner the paired comparisons are made against "
+                    "(default: the sweep's --baseline, else fcdapf when it ran, else the first planner)")
     args = ap.parse_args(argv)
     from quadplan.bench import EPISODES, BenchError
 
@@ -712,8 +743,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {out}: no {EPISODES} here (not a quadplan bench directory)", file=sys.stderr)
         return 2
     try:
-        written = generate(out, plots=not args.no_plots)
-    except BenchError as e:
+        written = generate(out, plots=not args.no_plots, baseline=args.baseline)
+    except (BenchError, ReportError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     for path in written.values():

@@ -30,7 +30,8 @@ import math
 import numpy as np
 
 from quadplan.planners import register
-from quadplan.planners.base import Observation, Planner, PlannerStuck, Setpoint
+from quadplan.planners.base import SPEED, Observation, Planner, PlannerStuck, Setpoint
+from quadplan.planners.params import Param
 
 _EPS = 1e-4        # m, finite-difference step for the obstacle normal
 _MIN_RHO = 0.01    # m, clearance floor in the repulsive term
@@ -40,6 +41,16 @@ _MIN_RHO = 0.01    # m, clearance floor in the repulsive term
 class APF(Planner):
     name = "apf"
     description = "artificial potential field (Khatib 1986): conic/quadratic attraction, surface repulsion"
+    params = (
+        SPEED,
+        Param("d_star", float, 1.0, "goal distance where attraction turns from quadratic to conic, m", 0.0, 100.0,
+              exclusive_minimum=True),
+        Param("eta", float, 0.05, "repulsion gain", 0.0, 1e3),
+        Param("rho0", float, 1.0, "repulsion influence distance, m", 0.0, 20.0, exclusive_minimum=True),
+        Param("stuck_window", float, 10.0, "s over which progress is measured", 0.0, 600.0, exclusive_minimum=True),
+        Param("stuck_progress", float, 0.5, "m of progress towards the goal needed per window", 0.0, 100.0),
+        Param("min_gradient", float, 0.01, "|grad U| below which it is stuck, m/s", 0.0, 10.0),
+    )
 
     def __init__(self, speed: float = 1.0, d_star: float = 1.0, eta: float = 0.05, rho0: float = 1.0,
                  stuck_window: float = 10.0, stuck_progress: float = 0.5, min_gradient: float = 0.01):

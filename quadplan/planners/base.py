@@ -15,6 +15,9 @@ from typing import ClassVar
 import numpy as np
 
 from quadplan.geometry import bounding_radius, footprint_distance
+from quadplan.planners.params import Param
+
+SPEED = Param("speed", float, 1.0, "cruise speed, m/s", minimum=0.0, exclusive_minimum=True, maximum=5.0)
 
 
 @dataclass(frozen=True)
@@ -95,6 +98,9 @@ class PlannerStuck(Exception):
 class Planner(ABC):
     """Base class. Subclasses set `name` and `description` and implement `plan`.
 
+    A planner made from a spec by `make_planner` also has `label` (the normalised spec) and
+    `spec_params` (its non-default parameters).
+
     Life cycle per episode: `reset(obs)` once before take-off (after the climb the first `plan`
     follows), then `plan(obs)` at the planner rate. `debug()` returns what the recorder may show
     (neighbour values, chosen heading, current path, ...), never used for control.
@@ -102,6 +108,9 @@ class Planner(ABC):
 
     name: ClassVar[str] = ""
     description: ClassVar[str] = ""
+    params: ClassVar[tuple[Param, ...]] = (SPEED,)
+    """The constructor's keyword parameters, declared once (see `quadplan.planners.params`); a subclass
+    with other parameters declares them all (usually `Parent.params + (...)`)."""
 
     def __init__(self, speed: float = 1.0):
         if not speed > 0:

@@ -54,9 +54,10 @@ import math
 import numpy as np
 
 from quadplan.planners import register
-from quadplan.planners.base import Observation, Planner, PlannerStuck, Setpoint
+from quadplan.planners.base import SPEED, Observation, Planner, PlannerStuck, Setpoint
 from quadplan.planners.cells import DISTANCE_MODES, FCDAPF_GAINS, NEIGHBOUR_OFFSETS, CellGrid, CellMap, Gains
 from quadplan.planners.fuzzy import RULE_MODES, HeadingInference
+from quadplan.planners.params import Param
 
 FOLLOW_MODES = ("grid", "next", "continuous")
 _CHURN_STEP = 0.05   # m, resolution of the path flown that the oscillation check counts
@@ -66,6 +67,24 @@ class FuzzyCellPlanner(Planner):
     """Shared loop of the three planners; subclasses say how the map is made (`_make_map`)."""
 
     online: bool = True     # re-create the map every tick (False: frozen in reset)
+    params = (
+        SPEED,
+        Param("cell", float, 0.1, "cell size K, m (0.1: the paper's 100 x 100 grid)", 0.01, 1.0),
+        Param("rules", str, "paper", "fuzzy rules: the paper's Fig. 6, or a normalised Mamdani system",
+              choices=RULE_MODES),
+        Param("distance", str, "surface", "obstacle distance: to the inflated footprint, or the paper's "
+              "distance to the centre", choices=DISTANCE_MODES),
+        Param("follow", str, None, "how the decision is flown (auto: grid for paper rules, else continuous)",
+              choices=FOLLOW_MODES),
+        Param("ahead", int, 3, "cells the decision is rolled forward in grid mode", 1, 50),
+        Param("capture", float, None, "next mode: distance at which a cell counts as reached, m (auto: K/2)",
+              0.0, 5.0, exclusive_minimum=True),
+        Param("patience", float, 1.0, "s at a local minimum before stuck, while a mover may lift it", 0.0, 60.0),
+        Param("confine", float, 1.0, "oscillation check: radius of the disc, m", 0.0, 10.0,
+              exclusive_minimum=True),
+        Param("churn", float, 4.0, "oscillation check: m flown inside the disc before stuck (> 2 confine)",
+              0.0, 100.0, exclusive_minimum=True),
+    )
 
     def __init__(self, speed: float = 1.0, cell: float = 0.1, rules: str = "paper",
                  distance: str = "surface", follow: str | None = None, ahead: int = 3,
@@ -275,6 +294,13 @@ class FCDAPF(FuzzyCellPlanner):
     name = "fcdapf"
     description = ("fuzzy cell decomposition with the modified potential field (paper §3.3–3.4): "
                    "F = k_a R_G + Σ k_rs/R_s + Σ k_rd/R_d re-created every tick")
+    params = FuzzyCellPlanner.params + (
+        Param("k_a", float, None, "attraction gain (auto: the distance mode's default, cells.FCDAPF_GAINS)",
+              0.0, 1e6),
+        Param("k_rs", float, None, "static repulsion gain (auto: the distance mode's default)", 0.0, 1e6),
+        Param("k_rd", float, None, "moving repulsion gain (auto: the distance mode's default)", 0.0, 1e6),
+        Param("lookahead", float, 0.0, "s a mover's observed velocity is extrapolated", 0.0, 10.0),
+    )
 
     def __init__(self, speed: float = 1.0, cell: float = 0.1, rules: str = "paper",
                  distance: str = "surface", follow: str | None = None, k_a: float | None = None,

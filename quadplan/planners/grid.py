@@ -42,8 +42,9 @@ from abc import abstractmethod
 
 import numpy as np
 
-from quadplan.planners.base import Observation, ObstacleState, Planner, PlannerStuck, Setpoint
+from quadplan.planners.base import SPEED, Observation, ObstacleState, Planner, PlannerStuck, Setpoint
 from quadplan.planners.follower import PathFollower
+from quadplan.planners.params import Param
 
 Cell = tuple[int, int]
 
@@ -251,6 +252,16 @@ class GridPlanner(Planner):
     """Replanning shell: occupancy grid each tick, a search at the replan rate, the shared follower.
 
     Subclasses implement `search(grid, start, goal) -> list of cells from start to goal, or None`."""
+
+    params = (
+        SPEED,
+        Param("resolution", float, DEFAULT_RESOLUTION, "cell size, m", 0.01, 1.0),
+        Param("margin", float, DEFAULT_MARGIN, "inflation beyond the quad's radius, m", 0.0, 5.0),
+        Param("replan_period", float, 0.5, "s of sim time between replans", 0.0, 60.0, exclusive_minimum=True),
+        Param("sweep_horizon", float, 1.0, "s a mover's footprint is swept along its velocity", 0.0, 10.0),
+        Param("lookahead", float, 0.6, "path follower look-ahead, m", 0.0, 10.0, exclusive_minimum=True),
+        Param("stuck_timeout", float, 10.0, "s without a path before stuck", 0.0, 600.0, exclusive_minimum=True),
+    )
 
     def __init__(self, speed: float = 1.0, resolution: float = DEFAULT_RESOLUTION,
                  margin: float = DEFAULT_MARGIN, replan_period: float = 0.5, sweep_horizon: float = 1.0,

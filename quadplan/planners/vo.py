@@ -35,9 +35,10 @@ import math
 import numpy as np
 
 from quadplan.planners import register
-from quadplan.planners.base import Observation, Planner, PlannerStuck, Setpoint
+from quadplan.planners.base import SPEED, Observation, Planner, PlannerStuck, Setpoint
 from quadplan.planners.follower import PathFollower
 from quadplan.planners.grid import DEFAULT_RESOLUTION, OccupancyGrid, world_path
+from quadplan.planners.params import Param
 from quadplan.planners.thetastar import theta_star
 
 _SAMPLE = 0.05     # m, largest relative travel between two time samples
@@ -60,6 +61,20 @@ def horizon_clearance(xy, velocities: np.ndarray, obstacle, horizon: float, own_
 class VelocityObstacle(Planner):
     name = "vo"
     description = "velocity obstacles (Fiorini & Shiller 1998) on a global Theta* path over the static map"
+    params = (
+        SPEED,
+        Param("horizon", float, 2.0, "s of the velocity-obstacle time horizon", 0.0, 30.0, exclusive_minimum=True),
+        Param("margin", float, 0.15, "extra clearance to moving obstacles, m", 0.0, 5.0),
+        Param("n_headings", int, 32, "candidate headings", 4, 720),
+        Param("n_speeds", int, 4, "candidate speeds per heading", 1, 50),
+        Param("static_horizon", float, 0.5, "s of look-ahead against static obstacles", 0.0, 30.0),
+        Param("static_margin", float, 0.05, "extra clearance to static obstacles, m", 0.0, 5.0),
+        Param("resolution", float, DEFAULT_RESOLUTION, "cell size of the global Theta* grid, m", 0.01, 1.0),
+        Param("lookahead", float, 0.6, "path follower look-ahead, m", 0.0, 10.0, exclusive_minimum=True),
+        Param("replan_distance", float, 1.0, "m off the global path before it is replanned", 0.0, 100.0,
+              exclusive_minimum=True),
+        Param("smoothing", float, 0.5, "weight of the previous velocity in the choice", 0.0, 100.0),
+    )
 
     def __init__(self, speed: float = 1.0, horizon: float = 2.0, margin: float = 0.15,
                  n_headings: int = 32, n_speeds: int = 4, static_horizon: float = 0.5,

@@ -11,7 +11,8 @@ import math
 
 import numpy as np
 
-RECORD_KEYS = ("scenario", "planner", "seed", "status", "time_to_goal", "sim_time", "path_length", "optimal_length",
+RECORD_KEYS = ("scenario", "planner", "seed", "planner_params", "condition", "conditions", "status", "time_to_goal",
+               "sim_time", "path_length", "optimal_length",
                "min_clearance", "min_clearance_static", "min_clearance_dynamic", "collisions", "first_collision",
                "planner_tick_mean_ms", "planner_tick_p95_ms", "control_effort", "wall_time", "real_time_factor",
                "error")
@@ -25,7 +26,9 @@ def _finite_or_none(v: float) -> float | None:
     return float(v) if math.isfinite(v) else None
 
 
-def episode_record(*, scenario, planner: str, seed: int, status: str, message: str | None, error: str | None,
+def episode_record(*, scenario, planner: str, seed: int, planner_params: dict | None = None,
+                   condition: str = "oracle", conditions: dict | None = None, status: str, message: str | None,
+                   error: str | None,
                    time_to_goal: float | None, sim_time: float, wall_time: float, path_length: float,
                    optimal_length: float, clearance_static: float | None, clearance_moving: float | None,
                    collisions: int, first_collision: dict | None, tick_ms: list[float], control_effort: float,
@@ -37,7 +40,9 @@ def episode_record(*, scenario, planner: str, seed: int, status: str, message: s
     ticks = np.asarray(tick_ms) if tick_ms else np.zeros(1)
     final = [float(v) for v in final_position]
     return {
-        "scenario": scenario.source, "planner": planner, "seed": int(seed), "status": status,
+        "scenario": scenario.source, "planner": planner, "seed": int(seed),
+        "planner_params": dict(planner_params or {}), "condition": condition, "conditions": dict(conditions or {}),
+        "status": status,
         "time_to_goal": time_to_goal, "sim_time": float(sim_time), "path_length": float(path_length),
         "optimal_length": _finite_or_none(optimal_length),
         "min_clearance": min(clear_all) if clear_all else None,

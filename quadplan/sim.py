@@ -11,16 +11,29 @@ its four actuators until one of the terminal events below. First event wins:
                the goal over any `stuck_window` s of cruise
     diverged   non-finite state, a MuJoCo warning, flipped over (tilt > 90 deg) or left the arena by
                more than 1 m
-    error      an exception in the planner (its message is recorded)
+    error      the planner raised (its message is recorded; SystemExit and KeyboardInterrupt raised by
+               planner code included)
 
 The planner only ever sees an `Observation` read from the MuJoCo model and data. The seed drives a
 gust disturbance (an Ornstein-Uhlenbeck force on the airframe) so that seeds are distinct trials of the
 same scenario; with `gust_std=0` every seed flies the same.
+
+The module in the order of the block diagram:
+
+    Physics          named accessors on the world's MuJoCo model and data (ids resolved once)
+    _PySegment       the physics segment between two planner ticks (the take-off climb, then cruise):
+                     movers, gusts, controller, mj_step and the tallies (effort, path length,
+                     clearance, contact events, telemetry); quadplan/_fastctl.c has its compiled twin
+    terminal checks  one function per status: _success, _timeout, _collision (in the segment),
+                     _diverged, _stuck
+    EpisodeRun       the steppable episode: start, then next_tick / apply per planner tick, finish
+    run_episode      the planner's loop on an EpisodeRun
 """
 
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections import deque
 from dataclasses import asdict, dataclass, field
@@ -40,6 +53,7 @@ DIVERGENCE_EVERY = 25   # physics steps between divergence checks: a diverging s
 NEAR_EVERY = 25         # physics steps between clearance checks of every obstacle (20 Hz): those nearer than
 #                         near_distance (0.5 m) are then checked every step; at up to 2 m/s the quad moves
 #                         0.1 m between checks, so every clearance minimum under 0.4 m is exact to the step
+TELEMETRY = ("t", "pos", "quat", "vel", "vel_sp", "att_sp", "thrust", "movers")
 
 
 @dataclass(frozen=True)
@@ -68,10 +82,80 @@ class Episode:
     events: list[tuple[float, str, str]] = field(default_factory=list)
 
 
-class _Terminal(Exception):
-    def __init__(self, status: str, message: str | None = None):
-        super().__init__(message or status)
-        self.status, self.message = status, message
+# --------------------------------------------------------------------------- world and physics access
+
+class Physics:
+    """Named accessors on one world's MuJoCo model and data, as dm_control's `Physics`.
+
+    Ids and addresses are resolved once here. The accessors return lists of floats: the step loop's
+    scalar arithmetic is faster on those than on numpy scalars."""
+
+    def __init__(self, world: World):
+        m, d = world.model, world.data
+        self.world, self.model, self.data = world, m, d
+        self.dt = float(m.opt.timestep)
+        self.qa, self.va = world.qpos_adr, world.qvel_adr
+        self.quat_adr, self.gyro_adr = world.quat_adr, world.gyro_adr
+        self.quad_body, self.quad_geom, self.quad_geoms = world.quad_body, world.quad_geom, world.quad_geoms
+        self.obstacle_geoms = [h.geom_id for h in world.obstacles]
+        self.is_moving = [h.mocap_id >= 0 for h in world.obstacles]
+        self.geom_to_obstacle = world.geom_to_obstacle
+        # Mocap ids 0..k-1 are exactly the movers (the world's only mocap bodies), and the four rotors are
+        # consecutive actuators with consecutive activations (one attached airframe): plain slices then
+        # replace fancy indexing in the step loop.
+        self.n_movers = len(world.moving)
+        if [h.mocap_id for h in world.moving] != list(range(self.n_movers)):
+            raise ValueError("moving obstacles are not the mocap bodies 0..k-1")
+        rotor_act = [int(m.actuator_actadr[a]) for a in world.actuators]
+        self.act0, self.ctrl0 = rotor_act[0], int(world.actuators[0])
+        if (rotor_act != list(range(self.act0, self.act0 + 4))
+                or world.actuators != list(range(self.ctrl0, self.ctrl0 + 4))):
+            raise ValueError("rotor actuators are not contiguous")
+        self._mocap_xy = d.mocap_pos[:self.n_movers, :2]      # a view: assigning into it moves the bodies
+
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def position(self) -> list[float]:
+        return self.data.qpos[self.qa:self.qa + 3].tolist()
+
+    def velocity(self) -> list[float]:
+        return self.data.qvel[self.va:self.va + 3].tolist()
+
+    def quat(self) -> list[float]:
+        return self.data.sensordata[self.quat_adr:self.quat_adr + 4].tolist()
+
+    def thrusts(self) -> list[float]:
+        return self.data.act[self.act0:self.act0 + 4].tolist()
+
+    def movers(self) -> list[list[float]]:
+        return self._mocap_xy.tolist()
+
+    def set_movers(self, xy) -> None:
+        self._mocap_xy[:] = xy
+
+    def set_gust(self, force) -> None:
+        self.data.xfrc_applied[self.quad_body, 0:3] = force
+
+    def clearance(self, i: int) -> float:
+        """Signed distance between the quad's collision geom and obstacle i's surface."""
+        return mujoco.mj_geomDistance(self.model, self.data, self.quad_geom, self.obstacle_geoms[i], 10.0, None)
+
+    def has_contacts(self) -> bool:
+        return self.data.ncon > 0
+
+    def obstacle_contacts(self) -> set[int]:
+        """Indices of the obstacles the quad touches in the current contact list."""
+        touching, quad, obstacle_of = set(), self.quad_geoms, self.geom_to_obstacle
+        for g1, g2 in self.data.contact.geom[:self.data.ncon]:
+            if g1 in quad and g2 in obstacle_of:
+                touching.add(obstacle_of[g2])
+            elif g2 in quad and g1 in obstacle_of:
+                touching.add(obstacle_of[g1])
+        return touching
+
+    def step(self) -> None:
+        mujoco.mj_step(self.model, self.data)
 
 
 def observe(world: World, goal_tolerance: float, velocities: np.ndarray,
@@ -107,250 +191,419 @@ def _obstacle_state(world: World, h, position, velocity) -> ObstacleState:
                          height=2.0 * float(size[2] if shape == "box" else size[1]), moving=h.mocap_id >= 0)
 
 
+# --------------------------------------------------------------------------- the physics segment
+
+class _PySegment:
+    """The physics steps between two planner ticks, and the episode's tallies, in Python.
+
+    `advance()` runs steps until the next stop and says why:
+        "tick"      a planner tick is due at `step` (before its physics): set the controller's target,
+                    then advance again
+        "cruise"    the take-off climb ended at `step`; advance again (a tick may be due at once)
+        "success", "timeout", "collision", "diverged"   terminal (`detail` says why it diverged)
+    The readable reference: the compiled segment (quadplan/_fastctl.c) repeats it operation for
+    operation, and the tests compare whole episodes flown by either."""
+
+    def __init__(self, phys: Physics, stepper, track: np.ndarray, rng: np.random.Generator, cfg: EpisodeConfig,
+                 scenario: Scenario, n_steps: int, tick_every: int, outer_every: int, dt_outer: float):
+        self.phys, self._stepper, self._track, self._rng = phys, stepper, track, rng
+        self._goal, self._tol, self._alt, self._arena = tuple(scenario.goal), scenario.goal_tolerance, \
+            scenario.altitude, tuple(scenario.arena)
+        self._takeoff_tol, self._near_distance = cfg.takeoff_tolerance, cfg.near_distance
+        self._stop_on_collision = cfg.stop_on_collision
+        self._n_steps, self._tick_every, self._outer_every = n_steps, tick_every, outer_every
+        self._tele_every = max(1, round(1.0 / (cfg.telemetry_rate * phys.dt)))
+        self._gust = np.zeros(3)
+        self._gust_decay = math.exp(-dt_outer / cfg.gust_tau)
+        self._gust_kick = cfg.gust_std * math.sqrt(1.0 - self._gust_decay ** 2)
+        self.step, self.cruising, self._pre_done = 0, False, False
+        self.x, self.y, self.z = phys.position()      # the quad's position, read once per step
+        self._last_x, self._last_y = self.x, self.y
+        # The tallies (metrics accumulation): inline, at 500 Hz a call per quantity costs more than it.
+        self.effort, self.path_length = 0.0, 0.0
+        self.min_clear = [math.inf, math.inf]         # static, moving
+        self.collisions, self.first_hit = 0, None     # first_hit: (obstacle index, step, x, y)
+        self.detail = None                            # why it diverged: (kind, *values)
+        self._near: list[int] = []
+        self._in_contact: set[int] = set()
+        self._tele = {k: [] for k in TELEMETRY}
+
+    def advance(self) -> str:
+        if self._pre_done:              # the tick's setpoint is set: fly this step's physics
+            self._pre_done = False
+            why = self._physics_step()
+            if why:
+                return why
+        while True:
+            why = self._pre_step() or self._physics_step()
+            if why:
+                return why
+
+    def _pre_step(self) -> str | None:
+        """The start of a step: movers to their place, then the checks that end or pause the segment."""
+        s = self.step
+        if self.phys.n_movers:
+            self.phys.set_movers(self._track[s])
+        if _success(self.x, self.y, self._goal, self._tol):
+            return "success"
+        if _timeout(s, self._n_steps):
+            return "timeout"
+        if not self.cruising and abs(self.z - self._alt) < self._takeoff_tol:
+            self.cruising = True
+            return "cruise"
+        if self.cruising and s % self._tick_every == 0:
+            self._pre_done = True
+            return "tick"
+        return None
+
+    def _physics_step(self) -> str | None:
+        """Gust, controller, mj_step, then the tallies and the checks on the new state."""
+        s, ph = self.step, self.phys
+        if s % self._outer_every == 0:      # the gust changes at the controller's outer rate
+            gust = self._gust = self._gust_decay * self._gust + self._gust_kick * self._rng.standard_normal(3)
+            gust[2] = 0.0
+            ph.set_gust(gust)
+        if s % NEAR_EVERY == 0:
+            self._update_near()
+        self._stepper.step()
+        ph.step()
+        self.step = s = s + 1
+        self._tally()
+        if self._collision():
+            return "collision"
+        if s % self._tele_every == 0:
+            self.log()
+        if s % DIVERGENCE_EVERY == 0:
+            self.detail = _diverged(ph, self._arena)
+            if self.detail:
+                return "diverged"
+        return None
+
+    def _tally(self) -> None:
+        """Control effort, path length and the near obstacles' clearances after a step."""
+        ph = self.phys
+        self.effort += sum(ph.thrusts()) * ph.dt
+        self.x, self.y, self.z = ph.position()
+        self.path_length += math.hypot(self.x - self._last_x, self.y - self._last_y)
+        self._last_x, self._last_y = self.x, self.y
+        for i in self._near:
+            self._clearance(i)
+
+    def _clearance(self, i: int) -> float:
+        c = self.phys.clearance(i)
+        k = 1 if self.phys.is_moving[i] else 0
+        if c < self.min_clear[k]:
+            self.min_clear[k] = c
+        return c
+
+    def _update_near(self) -> None:
+        """Every NEAR_EVERY steps: clearance to every obstacle, and which ones are near enough to be
+        checked at every physics step (so that the minimum is exact where it matters)."""
+        self._near = [i for i in range(len(self.phys.obstacle_geoms)) if self._clearance(i) < self._near_distance]
+
+    def final_clearances(self) -> None:
+        """Every obstacle's clearance at the terminal step (far ones were last seen up to NEAR_EVERY
+        steps earlier)."""
+        for i in range(len(self.phys.obstacle_geoms)):
+            self._clearance(i)
+
+    def _collision(self) -> bool:
+        """A new contact event per obstacle touched anew; True when the episode stops on it."""
+        ph = self.phys
+        if not (ph.has_contacts() or self._in_contact):
+            return False
+        touching = ph.obstacle_contacts() if ph.has_contacts() else set()
+        for i in sorted(touching - self._in_contact):
+            self.collisions += 1
+            if self.first_hit is None:
+                self.first_hit = (i, self.step, self.x, self.y)
+        self._in_contact = touching
+        return self.first_hit is not None and self._stop_on_collision
+
+    def log(self) -> None:
+        """One telemetry sample. Lists of floats: cheap to append at 50 Hz, arrays once at the end."""
+        ph, st, tele = self.phys, self._stepper, self._tele
+        tele["t"].append(ph.time())
+        tele["pos"].append(ph.position())
+        tele["quat"].append(ph.quat())
+        tele["vel"].append(ph.velocity())
+        tele["vel_sp"].append(st.last_vel_sp)
+        tele["att_sp"].append(st.attitude_setpoint)
+        tele["thrust"].append(ph.thrusts())
+        tele["movers"].append(ph.movers())
+
+    def telemetry(self) -> dict[str, np.ndarray]:
+        out = {k: np.asarray(v, dtype=float) for k, v in self._tele.items()}
+        out["movers"] = out["movers"].reshape(len(out["t"]), self.phys.n_movers, 2)
+        return out
+
+
+# --------------------------------------------------------------------------- terminal checks
+
+def _success(x: float, y: float, goal, tolerance: float) -> bool:
+    return math.hypot(goal[0] - x, goal[1] - y) < tolerance
+
+
+def _timeout(step: int, n_steps: int) -> bool:
+    return step >= n_steps
+
+
+def _diverged(ph: Physics, arena) -> tuple | None:
+    """Non-finite state, MuJoCo warnings, flipped over, or out of the arena: (kind, *values), else None."""
+    d = ph.data
+    qpos = d.qpos[ph.qa:ph.qa + 7]
+    if not (np.isfinite(qpos).all() and np.isfinite(d.qvel).all()):
+        return ("non-finite",)
+    warnings = d.warning.number
+    if warnings.any():
+        return ("warning", int(np.argmax(warnings > 0)))
+    if tilt_of(qpos[3:7]) > math.pi / 2:
+        return ("flipped",)
+    x, y = qpos[0], qpos[1]
+    if not (-1.0 <= x <= arena[0] + 1.0 and -1.0 <= y <= arena[1] + 1.0):
+        return ("arena", float(x), float(y))
+    return None
+
+
+def _divergence_message(detail: tuple) -> str:
+    kind = detail[0]
+    if kind == "non-finite":
+        return "non-finite state"
+    if kind == "warning":
+        return f"MuJoCo warning {mujoco.mjtWarning(detail[1]).name}"
+    if kind == "flipped":
+        return "flipped over"
+    return f"left the arena at ({detail[1]:.2f}, {detail[2]:.2f})"
+
+
+def _stuck(progress: deque, t: float, goal_distance: float, cfg: EpisodeConfig) -> str | None:
+    """Less than stuck_progress m closer to the goal over any stuck_window s of cruise: the message."""
+    progress.append((t, goal_distance))
+    while progress and progress[0][0] < t - cfg.stuck_window:
+        old = progress.popleft()
+        if old[1] - goal_distance < cfg.stuck_progress:
+            return f"less than {cfg.stuck_progress:g} m of progress towards the goal in {cfg.stuck_window:g} s"
+    return None
+
+
+# --------------------------------------------------------------------------- the steppable episode
+
+class EpisodeRun:
+    """One episode, driven one planner tick at a time (by `run_episode`, or by an RL environment):
+
+        run = EpisodeRun(scenario, "my-planner", seed=0)
+        obs = run.start()                       # the world at t = 0: what planner.reset gets
+        while (obs := run.next_tick()) is not None:   # physics up to the next tick; None once terminal
+            run.apply(setpoint_for(obs))        # the tick's setpoint becomes the controller's target
+        episode = run.finish()                  # the record (SPEC §4), telemetry and events
+
+    `end_with(status, message, error)` ends it from outside (the planner raised, or declared itself
+    stuck); `done` and `status` say where it stands. The first terminal event wins. `planner`, if
+    given, is what the observer's `on_start` is shown and where the record's `planner_params` come
+    from. `compiled`: None takes the compiled physics segment when it was built (QUADPLAN_PURE_PYTHON=1
+    forbids it), True requires it, False flies the pure-Python reference (controller included).
+    """
+
+    def __init__(self, scenario: Scenario, planner_label: str, seed: int = 0, config: EpisodeConfig | None = None,
+                 observer=None, planner: Planner | None = None, *, planner_params: dict | None = None,
+                 compiled: bool | None = None):
+        self.scenario, self.label, self.seed = scenario, planner_label, seed
+        self.config = config or EpisodeConfig()
+        self.observer, self.planner = observer, planner
+        self.planner_params = dict(planner_params if planner_params is not None
+                                   else getattr(planner, "spec_params", {}))
+        self._compiled = compiled
+        self.done, self.status, self.message, self.error = False, None, None, None
+        self.events: list[tuple[float, str, str]] = []
+        self.tick_ms: list[float] = []
+        self.time_to_goal, self.first_collision = None, None
+        self._obs, self._wall0, self._wall = None, None, 0.0
+        self._progress = deque()                 # (t, goal distance) at planner ticks during cruise
+
+    def start(self) -> Observation:
+        """Build the world (the quad resting at the start) and return the t = 0 observation."""
+        cfg, s = self.config, self.scenario
+        self.world = world = build_world(s)
+        self.phys = ph = Physics(world)
+        ctl = Controller(world.model, body="quadrotor/quadrotor", actuators=world.actuators,
+                         outer_rate=cfg.outer_rate, inner_rate=cfg.inner_rate)
+        self._n_steps = n_steps = int(math.ceil(s.time_limit / ph.dt - 1e-9))
+        tick_every = max(1, round(1.0 / (cfg.planner_rate * ph.dt)))
+        # Moving obstacles follow their motion spec as a function of sim time: evaluated for every
+        # physics step at once.
+        self._track = world.obstacle_track(np.arange(n_steps + 1) * ph.dt)
+        self._mover_vel = np.zeros((ph.n_movers, 2))
+        self._static = tuple(_obstacle_state(world, h, np.array(h.spec.position, dtype=float), np.zeros(2))
+                             for h in world.obstacles if h.mocap_id < 0)
+        if self.observer is not None:
+            self.observer.on_start(world, self.planner)
+        pure = self._compiled is False or (self._compiled is None and os.environ.get("QUADPLAN_PURE_PYTHON"))
+        self._stepper = ctl.stepper(world.data, ph.qa, ph.va, ph.quat_adr, ph.gyro_adr, ph.ctrl0,
+                                    compiled=False if pure else self._compiled)
+        self._stepper.set_target(Target(z=s.altitude, yaw=s.start_heading, position=tuple(s.start)))
+        self._seg = _PySegment(ph, self._stepper, self._track, np.random.default_rng(self.seed), cfg, s, n_steps,
+                               tick_every, ctl.outer_every, ctl.dt_outer)
+        self._event("takeoff", f"take-off from ({s.start[0]:.2f}, {s.start[1]:.2f}) to {s.altitude:.2f} m")
+        self._wall0 = time.perf_counter()
+        return self._observe()
+
+    def next_tick(self) -> Observation | None:
+        """Fly the physics (the take-off climb, then cruise) up to the next planner tick and return its
+        observation; None once the episode has ended."""
+        if self.done:
+            return None
+        if self._obs is not None:
+            raise RuntimeError("apply() the last tick's setpoint before asking for the next tick")
+        try:
+            while (why := self._seg.advance()) != "tick":
+                self._note_first_collision()
+                if why == "cruise":
+                    self._event("cruise", f"reached {self.scenario.altitude:.2f} m, planner {self.label} takes over")
+                    continue
+                self._terminal(why)
+                return None
+            self._note_first_collision()
+            step = self._seg.step
+            if self.phys.n_movers and step:      # the velocity over the last physics step, as observed
+                self._mover_vel = (self._track[step] - self._track[step - 1]) / self.phys.dt
+            self._obs = self._observe()
+        except Exception as e:  # noqa: BLE001 - e.g. an observer that failed: recorded, the sweep goes on
+            self.end_with("error", error=_one_line(e))
+            return None
+        return self._obs
+
+    def apply(self, setpoint: Setpoint, debug: dict | None = None, *, tick_ms: float | None = None) -> None:
+        """The tick's setpoint becomes the controller's target (altitude and heading held); then the
+        stuck-progress check and the observer's `on_tick`. `tick_ms`: the planner's wall time, for
+        the record's planner_tick_* figures."""
+        obs, self._obs = self._obs, None
+        if obs is None:
+            raise RuntimeError("apply() without a pending tick (call next_tick() first)")
+        if self.done:
+            return
+        s = self.scenario
+        try:
+            if tick_ms is not None:
+                self.tick_ms.append(tick_ms)
+            if not isinstance(setpoint, Setpoint):
+                raise TypeError(f"planner returned {type(setpoint).__name__}, not a Setpoint")
+            self._stepper.set_target(Target(z=s.altitude, yaw=s.start_heading, position=setpoint.position)
+                                     if setpoint.position is not None
+                                     else Target(z=s.altitude, yaw=s.start_heading, velocity=setpoint.velocity))
+            if self.observer is not None:
+                self.observer.on_tick(obs.time, obs, setpoint, debug)
+            x, y, _ = self.phys.position()
+            why = _stuck(self._progress, self._seg.step * self.phys.dt, math.hypot(s.goal[0] - x, s.goal[1] - y),
+                         self.config)
+            if why:
+                self.end_with("stuck", why)
+        except Exception as e:  # noqa: BLE001 - a planner's bad answer: recorded, the sweep goes on
+            self.end_with("error", error=_one_line(e))
+
+    def end_with(self, status: str, message: str | None = None, error: str | None = None) -> None:
+        """End the episode now with `status` (a no-op once it has ended: the first event wins)."""
+        if self.done:
+            return
+        if status not in STATUSES:
+            raise ValueError(f"unknown status {status!r}")
+        if self.first_collision is not None:
+            # Flying on after a contact (stop_on_collision=False) ends later; the first event wins.
+            status, message = "collision", f"contact with {self.first_collision['obstacle']}"
+        self.status, self.message, self.error = status, message, error
+        self.done = True
+        self._wall = time.perf_counter() - self._wall0 if self._wall0 is not None else 0.0
+        self._obs = None
+
+    def finish(self) -> Episode:
+        """The final telemetry sample, the closing event and the record (SPEC §4)."""
+        if not self.done:
+            raise RuntimeError("finish() before the episode ended (next_tick() returned None, or end_with())")
+        if self.status == "success":
+            self._event("goal", f"goal reached at t = {self.time_to_goal:.2f} s")
+        elif self.status in ("stuck", "timeout", "diverged", "error"):
+            self._event(self.status, self.message or self.error or self.status)
+        self._seg.log()
+        seg, ph, s = self._seg, self.phys, self.scenario
+        record = episode_record(
+            scenario=s, planner=self.label, seed=self.seed, planner_params=self.planner_params,
+            status=self.status, message=self.message, error=self.error, time_to_goal=self.time_to_goal,
+            sim_time=seg.step * ph.dt, wall_time=self._wall, path_length=seg.path_length,
+            optimal_length=optimal_length(s, self.world.quad_radius),
+            clearance_static=seg.min_clear[0] if not all(ph.is_moving) else None,
+            clearance_moving=seg.min_clear[1] if any(ph.is_moving) else None,
+            collisions=seg.collisions, first_collision=self.first_collision, tick_ms=self.tick_ms,
+            control_effort=seg.effort, final_position=ph.position(), goal=s.goal, config=asdict(self.config))
+        return Episode(record=record, telemetry=seg.telemetry(), events=self.events)
+
+    # ---------------------------------------------------------------- helpers
+    def _observe(self) -> Observation:
+        return observe(self.world, self.scenario.goal_tolerance, self._mover_vel, self._static)
+
+    def _event(self, kind: str, text: str, at: float | None = None) -> None:
+        now = self._seg.step * self.phys.dt if at is None else at
+        self.events.append((now, kind, text))
+        if self.observer is not None:
+            self.observer.on_event(now, kind, text)
+
+    def _note_first_collision(self) -> None:
+        """The segment's first contact event, as the record's first_collision and an event at its time."""
+        hit = self._seg.first_hit
+        if hit is None or self.first_collision is not None:
+            return
+        i, step, x, y = hit
+        name = self.world.obstacles[i].spec.name
+        self.first_collision = {"time": step * self.phys.dt, "position": [x, y], "obstacle": name}
+        self._event("collision", f"hit {name} at ({x:.2f}, {y:.2f})", at=step * self.phys.dt)
+
+    def _terminal(self, why: str) -> None:
+        if why == "success":
+            self.time_to_goal = self._seg.step * self.phys.dt
+            self.end_with("success")
+        elif why == "timeout":
+            self.end_with("timeout", f"time limit {self.scenario.time_limit:g} s reached")
+        elif why == "diverged":
+            self.end_with("diverged", _divergence_message(self._seg.detail))
+        else:
+            self.end_with(why)
+
+
 def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
                 config: EpisodeConfig | None = None, planner_params: dict | None = None,
-                observer=None) -> Episode:
+                observer=None, *, compiled: bool | None = None) -> Episode:
     """Fly one episode and return its record. Never raises for what happens inside the episode.
 
     `observer`, if given, is shown the world and planner once (`on_start(world, planner)`), then
     planner ticks (`on_tick(t, obs, setpoint, debug)`) and events (`on_event(t, kind, text)`); it only
     reads, so a recorded episode is the same episode.
     """
-    cfg = config or EpisodeConfig()
-    planner_name = planner if isinstance(planner, str) else planner.name
     if isinstance(planner, str):
         planner = make_planner(planner, **(planner_params or {}))
-    world = build_world(scenario)
-    m, d = world.model, world.data
-    dt = float(m.opt.timestep)
-    ctl = Controller(m, body="quadrotor/quadrotor", actuators=world.actuators,
-                     outer_rate=cfg.outer_rate, inner_rate=cfg.inner_rate)
-    rng = np.random.default_rng(seed)
-
-    s = scenario
-    qa, va = world.qpos_adr, world.qvel_adr
-    gyro_adr, quat_adr = world.gyro_adr, world.quat_adr
-    tick_every = max(1, round(1.0 / (cfg.planner_rate * dt)))
-    outer_every = ctl.outer_every
-    tele_every = max(1, round(1.0 / (cfg.telemetry_rate * dt)))
-    n_steps = int(math.ceil(s.time_limit / dt - 1e-9))
-
-    static_states = tuple(_obstacle_state(world, h, np.array(h.spec.position, dtype=float), np.zeros(2))
-                          for h in world.obstacles if h.mocap_id < 0)
-    # Moving obstacles follow their motion spec as a function of sim time: evaluated for every physics
-    # step at once. Mocap ids 0..k-1 are exactly the movers (they are the world's only mocap bodies).
-    n_movers = len(world.moving)
-    if [h.mocap_id for h in world.moving] != list(range(n_movers)):
-        raise ValueError("moving obstacles are not the mocap bodies 0..k-1")
-    track = world.obstacle_track(np.arange(n_steps + 1) * dt)
-    mocap_xy = d.mocap_pos[:n_movers, :2]      # a view: assigning into it moves the bodies
-    mover_vel = np.zeros((n_movers, 2))
-    obstacle_geoms = [h.geom_id for h in world.obstacles]
-    is_moving = [h.mocap_id >= 0 for h in world.obstacles]
-    quad_geoms = world.quad_geoms
-    geom_to_obstacle = world.geom_to_obstacle
-    rotor_act = np.array([m.actuator_actadr[a] for a in world.actuators])
-    # The four rotors are consecutive actuators with consecutive activations (one attached airframe):
-    # plain slices then replace fancy indexing in the step loop.
-    act0, ctrl0 = int(rotor_act[0]), int(world.actuators[0])
-    if list(rotor_act) != list(range(act0, act0 + 4)) or world.actuators != list(range(ctrl0, ctrl0 + 4)):
-        raise ValueError("rotor actuators are not contiguous")
-
-    min_clear = [math.inf, math.inf]          # static, moving
-    near: list[int] = []
-    in_contact: set[int] = set()
-    collisions = 0
-    first_collision = None
-    events: list[tuple[float, str, str]] = []
-    tick_ms: list[float] = []
-    effort = 0.0
-    path_length = 0.0
-    qpos, act = d.qpos, d.act
-    x, y, z = qpos[qa:qa + 3].tolist()      # the quad's position, read once per step
-    last_x, last_y = x, y
-    gx, gy = s.goal
-    gust = np.zeros(3)
-    gust_decay = math.exp(-ctl.dt_outer / cfg.gust_tau)
-    gust_kick = cfg.gust_std * math.sqrt(1.0 - gust_decay ** 2)
-    tele = {k: [] for k in ("t", "pos", "quat", "vel", "vel_sp", "att_sp", "thrust", "movers")}
-
-    def event(kind: str, text: str) -> None:
-        now = step * dt
-        events.append((now, kind, text))
-        if observer is not None:
-            observer.on_event(now, kind, text)
-
-    if observer is not None:
-        observer.on_start(world, planner)
-    stepper = ctl.stepper(d, qa, va, quat_adr, gyro_adr, ctrl0)
-    stepper.set_target(Target(z=s.altitude, yaw=s.start_heading, position=tuple(s.start)))
-    cruising = False
-    progress = deque()                        # (t, goal distance) at planner ticks during cruise
-    status, message, error, t_goal = None, None, None, None
-    step = 0
-    event("takeoff", f"take-off from ({s.start[0]:.2f}, {s.start[1]:.2f}) to {s.altitude:.2f} m")
-
-    wall0 = time.perf_counter()
+    run = EpisodeRun(scenario, getattr(planner, "label", planner.name), seed, config, observer, planner,
+                     compiled=compiled)
+    obs = run.start()
     try:
-        planner.reset(observe(world, s.goal_tolerance, mover_vel, static_states))
-    except Exception as e:  # a planner that cannot even start is an episode error, not a crash
-        status, error = "error", _one_line(e)
-    while status is None:
+        planner.reset(obs)
+    except BaseException as e:  # noqa: BLE001 - a planner that cannot even start is an episode error
+        run.end_with("error", error=_planner_error(e))
+    while (obs := run.next_tick()) is not None:
         try:
-            t = step * dt
-            if n_movers:
-                mocap_xy[:] = track[step]
-
-            xy_dist = math.hypot(gx - x, gy - y)
-            if xy_dist < s.goal_tolerance:
-                t_goal = t
-                raise _Terminal("success")
-            if step >= n_steps:
-                raise _Terminal("timeout", f"time limit {s.time_limit:g} s reached")
-
-            if not cruising and abs(z - s.altitude) < cfg.takeoff_tolerance:
-                cruising = True
-                event("cruise", f"reached {s.altitude:.2f} m, planner {planner_name} takes over")
-            if cruising and step % tick_every == 0:
-                if n_movers and step:      # the velocity over the last physics step, as observed
-                    mover_vel = (track[step] - track[step - 1]) / dt
-                obs = observe(world, s.goal_tolerance, mover_vel, static_states)
-                w0 = time.perf_counter()
-                try:
-                    sp = planner.plan(obs)
-                except PlannerStuck as e:
-                    raise _Terminal("stuck", _one_line(e)) from None
-                tick_ms.append((time.perf_counter() - w0) * 1e3)
-                if not isinstance(sp, Setpoint):
-                    raise TypeError(f"planner returned {type(sp).__name__}, not a Setpoint")
-                stepper.set_target(Target(z=s.altitude, yaw=s.start_heading, position=sp.position)
-                                   if sp.position is not None
-                                   else Target(z=s.altitude, yaw=s.start_heading, velocity=sp.velocity))
-                if observer is not None:
-                    observer.on_tick(t, obs, sp, planner.debug())
-                progress.append((t, xy_dist))
-                while progress and progress[0][0] < t - cfg.stuck_window:
-                    old = progress.popleft()
-                    if old[1] - xy_dist < cfg.stuck_progress:
-                        raise _Terminal("stuck", f"less than {cfg.stuck_progress:g} m of progress towards "
-                                                 f"the goal in {cfg.stuck_window:g} s")
-
-            if step % outer_every == 0:
-                gust = gust_decay * gust + gust_kick * rng.standard_normal(3)
-                gust[2] = 0.0
-                d.xfrc_applied[world.quad_body, 0:3] = gust
-            if step % NEAR_EVERY == 0:
-                _update_near(world, near, cfg.near_distance, obstacle_geoms, is_moving, min_clear)
-
-            stepper.step()
-            mujoco.mj_step(m, d)
-            step += 1
-
-            effort += sum(act[act0:act0 + 4].tolist()) * dt
-            x, y, z = qpos[qa:qa + 3].tolist()
-            path_length += math.hypot(x - last_x, y - last_y)
-            last_x, last_y = x, y
-            for i in near:
-                c = mujoco.mj_geomDistance(m, d, world.quad_geom, obstacle_geoms[i], 10.0, None)
-                k = 1 if is_moving[i] else 0
-                if c < min_clear[k]:
-                    min_clear[k] = c
-
-            if d.ncon or in_contact:
-                touching = _obstacle_contacts(d, quad_geoms, geom_to_obstacle) if d.ncon else set()
-                for i in sorted(touching - in_contact):      # a new contact event per obstacle touched
-                    collisions += 1
-                    if first_collision is None:
-                        name = world.obstacles[i].spec.name
-                        first_collision = {"time": step * dt, "position": [x, y], "obstacle": name}
-                        event("collision", f"hit {name} at ({x:.2f}, {y:.2f})")
-                in_contact = touching
-                if first_collision is not None and cfg.stop_on_collision:
-                    raise _Terminal("collision")
-
-            if step % tele_every == 0:
-                _log(tele, d, world, qa, va, quat_adr, stepper, rotor_act)
-            if step % DIVERGENCE_EVERY == 0:
-                _check_divergence(d, qa, s)
-        except _Terminal as term:
-            status, message = term.status, term.message
-        except Exception as e:  # a planner bug: recorded, the caller's sweep goes on
-            status, error = "error", _one_line(e)
-        if status is not None and first_collision is not None:
-            # Flying on after a contact (stop_on_collision=False) ends later; the first event wins.
-            status, message = "collision", f"contact with {first_collision['obstacle']}"
-    wall = time.perf_counter() - wall0
-
-    if status == "success":
-        event("goal", f"goal reached at t = {t_goal:.2f} s")
-    elif status in ("stuck", "timeout", "diverged", "error"):
-        event(status, message or error or status)
-    _log(tele, d, world, qa, va, quat_adr, stepper, rotor_act)
-
-    record = episode_record(
-        scenario=s, planner=planner_name, seed=seed, status=status, message=message, error=error,
-        time_to_goal=t_goal, sim_time=step * dt, wall_time=wall, path_length=path_length,
-        optimal_length=optimal_length(s, world.quad_radius),
-        clearance_static=min_clear[0] if not all(is_moving) else None,
-        clearance_moving=min_clear[1] if any(is_moving) else None,
-        collisions=collisions, first_collision=first_collision, tick_ms=tick_ms, control_effort=effort,
-        final_position=d.qpos[qa:qa + 3], goal=s.goal, config=asdict(cfg))
-    telemetry = {k: np.asarray(v, dtype=float) for k, v in tele.items()}
-    telemetry["movers"] = telemetry["movers"].reshape(len(tele["t"]), len(world.moving), 2)
-    return Episode(record=record, telemetry=telemetry, events=events)
+            w0 = time.perf_counter()
+            sp = planner.plan(obs)
+            ms = (time.perf_counter() - w0) * 1e3
+            debug = planner.debug() if observer is not None else None
+        except PlannerStuck as e:
+            run.end_with("stuck", _one_line(e))
+        except BaseException as e:  # noqa: BLE001 - whatever planner code raises (SystemExit too) ends its episode
+            run.end_with("error", error=_planner_error(e))
+        else:
+            run.apply(sp, debug, tick_ms=ms)
+    return run.finish()
 
 
-def _update_near(world, near, near_distance, geoms, is_moving, min_clear):
-    """Every NEAR_EVERY steps: clearance to every obstacle, and which ones are near enough to be
-    checked at every physics step (so that the minimum is exact where it matters)."""
-    near.clear()
-    m, d = world.model, world.data
-    for i, g in enumerate(geoms):
-        c = mujoco.mj_geomDistance(m, d, world.quad_geom, g, 10.0, None)
-        k = 1 if is_moving[i] else 0
-        if c < min_clear[k]:
-            min_clear[k] = c
-        if c < near_distance:
-            near.append(i)
-
-
-def _obstacle_contacts(d, quad_geoms, geom_to_obstacle) -> set[int]:
-    """Indices of the obstacles the quad touches in the current contact list."""
-    touching = set()
-    pairs = d.contact.geom[:d.ncon]
-    for g1, g2 in pairs:
-        if g1 in quad_geoms and g2 in geom_to_obstacle:
-            touching.add(geom_to_obstacle[g2])
-        elif g2 in quad_geoms and g1 in geom_to_obstacle:
-            touching.add(geom_to_obstacle[g1])
-    return touching
-
-
-def _check_divergence(d, qa: int, s: Scenario) -> None:
-    """Non-finite state, MuJoCo warnings, flipped over, or out of the arena (every DIVERGENCE_EVERY steps)."""
-    qpos = d.qpos[qa:qa + 7]
-    if not (np.isfinite(qpos).all() and np.isfinite(d.qvel).all()):
-        raise _Terminal("diverged", "non-finite state")
-    warnings = d.warning.number
-    if warnings.any():
-        raise _Terminal("diverged", f"MuJoCo warning {mujoco.mjtWarning(int(np.argmax(warnings > 0))).name}")
-    if tilt_of(qpos[3:7]) > math.pi / 2:
-        raise _Terminal("diverged", "flipped over")
-    x, y = qpos[0], qpos[1]
-    if not (-1.0 <= x <= s.arena[0] + 1.0 and -1.0 <= y <= s.arena[1] + 1.0):
-        raise _Terminal("diverged", f"left the arena at ({x:.2f}, {y:.2f})")
-
-
-def _log(tele, d, world, qa, va, quat_adr, stepper, rotor_act) -> None:
-    # Lists of floats: cheap to append at 50 Hz; turned into arrays once at the end of the episode.
-    tele["t"].append(float(d.time))
-    tele["pos"].append(d.qpos[qa:qa + 3].tolist())
-    tele["quat"].append(d.sensordata[quat_adr:quat_adr + 4].tolist())
-    tele["vel"].append(d.qvel[va:va + 3].tolist())
-    tele["vel_sp"].append(stepper.last_vel_sp)
-    tele["att_sp"].append(stepper.attitude_setpoint)
-    tele["thrust"].append(d.act[rotor_act].tolist())
-    tele["movers"].append([d.mocap_pos[h.mocap_id, :2].tolist() for h in world.moving])
+def _planner_error(e: BaseException) -> str:
+    """One line for what the planner raised. Sweeps run episodes in workers that ignore SIGINT, so a
+    KeyboardInterrupt there is the planner's own, as is a SystemExit."""
+    return _one_line(e) if str(e) else f"{type(e).__name__} raised by the planner"
 
 
 def _one_line(e: BaseException) -> str:

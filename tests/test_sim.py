@@ -7,7 +7,7 @@ import pytest
 
 from quadplan.planners import Planner, PlannerStuck, Setpoint, register
 from quadplan.scenario import parse_scenario
-from quadplan.sim import STATUSES, EpisodeConfig, run_episode
+from quadplan.sim import STATUSES, EpisodeConfig, EpisodeRun, run_episode
 
 REQUIRED = ["scenario", "planner", "seed", "status", "time_to_goal", "sim_time", "path_length", "optimal_length",
             "min_clearance", "min_clearance_static", "min_clearance_dynamic", "collisions", "first_collision",
@@ -201,3 +201,96 @@ def test_a_planner_that_fails_to_start_gives_a_valid_record():
     assert rec["status"] == "error" and "cannot start" in rec["error"]
     assert rec["sim_time"] == 0.0 and rec["min_clearance"] is None
     json.dumps(rec, allow_nan=False)          # strict JSON: no inf or nan anywhere
+
+
+class Raises(Planner):
+    """Test planner: raises `what` in `where` ("reset", "plan" or "debug")."""
+
+    name = "test-raises"
+    description = "raises what it is told to (tests)"
+
+    def __init__(self, where, what):
+        super().__init__()
+        self.where, self.what = where, what
+
+    def reset(self, obs):
+        if self.where == "reset":
+            raise self.what
+
+    def plan(self, obs):
+        if self.where == "plan":
+            raise self.what
+        return Setpoint.heading(0.0, 1.0)
+
+    def debug(self):
+        if self.where == "debug":
+            raise self.what
+        return {}
+
+
+class Quiet:
+    def on_start(self, world, planner):
+        pass
+
+    def on_tick(self, t, obs, setpoint, debug):
+        pass
+
+    def on_event(self, t, kind, text):
+        pass
+
+
+@pytest.mark.parametrize("where", ["reset", "plan", "debug"])
+@pytest.mark.parametrize("what, text", [
+    (SystemExit(3), "SystemExit: 3"),
+    (KeyboardInterrupt(), "KeyboardInterrupt raised by the planner"),
+    (ValueError("bad\nvalue"), "ValueError: bad value"),
+])
+def test_whatever_the_planner_raises_ends_its_episode_as_an_error(where, what, text):
+    # debug() is only asked for when an observer looks on.
+    rec = run_episode(world(time_limit=5.0), Raises(where, what), config=CALM, observer=Quiet()).record
+    assert rec["status"] == "error" and rec["error"] == text
+    assert (rec["sim_time"] == 0.0) == (where == "reset")
+
+
+def test_the_record_names_the_planner_variant_and_the_condition():
+    planner = Hover()
+    planner.label, planner.spec_params = "test-hover[speed=1.5]", {"speed": 1.5}
+    rec = run_episode(world(time_limit=2.0), planner, config=CALM).record
+    assert rec["planner"] == "test-hover[speed=1.5]" and rec["planner_params"] == {"speed": 1.5}
+    assert rec["condition"] == "oracle" and rec["conditions"] == {}
+    plain = run_episode(world(time_limit=2.0), "test-hover", config=CALM).record
+    assert plain["planner"] == "test-hover" and plain["planner_params"] == {}
+
+
+def test_an_episode_driven_tick_by_tick_is_the_episode_run_episode_flies():
+    s = world([{"name": "side", "shape": "cylinder", "position": [5.0, 6.0], "radius": 0.5}])
+    from quadplan.planners import make_planner
+
+    planner = make_planner("straight")
+    run = EpisodeRun(s, "by-hand", seed=4)
+    first = run.start()
+    assert first.time == 0.0 and first.position[2] < 0.1 and not run.done
+    planner.reset(first)
+    ticks = []
+    while (obs := run.next_tick()) is not None:
+        ticks.append(obs.time)
+        with pytest.raises(RuntimeError):
+            run.next_tick()                    # a tick's setpoint comes first
+        run.apply(planner.plan(obs), tick_ms=0.0)
+    assert run.done and run.status == "success" and run.next_tick() is None
+    assert ticks[0] > 1.0 and np.allclose(np.diff(ticks), 0.05)     # after the climb, at 20 Hz
+    by_hand = run.finish().record
+    flown = run_episode(s, "straight", seed=4).record
+    strip = lambda r: {k: v for k, v in r.items() if k not in WALL_CLOCK | {"planner"}}  # noqa: E731
+    assert strip(by_hand) == strip(flown) and by_hand["planner"] == "by-hand"
+
+
+def test_an_episode_ended_from_outside_keeps_its_first_event():
+    run = EpisodeRun(world(), "by-hand", config=CALM)
+    run.start()
+    assert run.next_tick() is not None
+    run.end_with("stuck", "given up")
+    run.end_with("error", error="too late")           # the first event wins
+    rec = run.finish().record
+    assert (rec["status"], rec["message"], rec["error"]) == ("stuck", "given up", None)
+    assert rec["sim_time"] > 1.0

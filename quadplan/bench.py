@@ -553,6 +553,10 @@ def _worker_main(conn, observer_factory, plugins) -> None:
         result = None
         if plugin_error is None:
             try:
+                conn.send(STARTED)       # the wall-clock limit counts from here
+            except (BrokenPipeError, OSError):
+                return
+            try:
                 result = run_job(job, config, observer_factory)
             except BaseException as e:  # SystemExit or KeyboardInterrupt from a plug-in's code
                 plugin_error_now = f"{_one_line(e)} raised outside the episode loop"
@@ -579,10 +583,10 @@ class _Worker:
         self.job: Job | None = None
         self.last_scenario: str | None = None
         self.deadline = math.inf
-        self.started = False
 
 
 STARTUP_GRACE = 30.0  # s: a new worker imports MuJoCo, the planners and the plug-ins before its first job
+STARTED = "started"  # worker -> parent: the job was taken up
 
 
 def _exit_text(proc) -> str:
@@ -657,8 +661,11 @@ class WorkerPool:
                     continue
                 job, result = w.job, None
                 try:
-                    if w.conn.poll():
+                    while result is None and w.conn.poll():
                         result = w.conn.recv()
+                        if result == STARTED:
+                            w.deadline, result = now + (self.episode_timeout or 0.0), None
+                            overdue = False
                 except (EOFError, OSError):
                     result = None
                 if result is None and w.proc.is_alive() and w.proc.sentinel not in ready and not overdue:
@@ -685,10 +692,9 @@ class WorkerPool:
             if not group:
                 del pending[key]
             w.last_scenario = key
-            # The limit counts from the hand-over; a fresh worker's start-up (imports) is not the
-            # planner's fault, so it gets that much longer.
-            w.deadline = time.monotonic() + (self.episode_timeout or 0.0) + (0.0 if w.started else STARTUP_GRACE)
-            w.started = True
+            # Until the worker says it started the job, a fresh worker's start-up (imports) is not the
+            # planner's fault: it gets STARTUP_GRACE on top.
+            w.deadline = time.monotonic() + (self.episode_timeout or 0.0) + STARTUP_GRACE
             w.conn.send((w.job, config))
 
     def close(self) -> None:
@@ -887,13 +893,15 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, resume:
 
 def _check_same_plugins(out: Path, prints: list[dict]) -> None:
     """A resumed sweep must run the plug-in code the finished episodes ran (by sha256 of the source)."""
-    with contextlib.suppress(OSError, ValueError):
+    try:
         before = {p["plugin"]: p.get("sha256") for p in json.loads((out / RUN_JSON).read_text()).get("plugins", [])}
-        for p in prints:
-            if p["plugin"] in before and before[p["plugin"]] != p["sha256"]:
-                raise BenchError(f"--resume: {out}: plug-in {p['plugin']} changed since the sweep began "
-                                 f"(sha256 {str(before[p['plugin']])[:12]}... -> {str(p['sha256'])[:12]}...); "
-                                 "start a new --out")
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return
+    for p in prints:
+        if p["plugin"] in before and before[p["plugin"]] != p["sha256"]:
+            raise BenchError(f"--resume: {out}: plug-in {p['plugin']} changed since the sweep began "
+                             f"(sha256 {str(before[p['plugin']])[:12]}... -> {str(p['sha256'])[:12]}...); "
+                             "start a new --out")
 
 
 def _write_scenarios(out: Path, sweep: Sweep) -> None:

@@ -5,8 +5,11 @@ Minimum Cost Paths", IEEE Trans. Systems Science and Cybernetics 4(2), 1968.
 
 Octile moves and heuristic (the heuristic is exact on an empty grid, hence consistent), no corner
 cutting, a binary-heap open list with lazy deletion (a node may sit in the heap several times; stale
-entries are skipped when popped), ties on f broken towards the larger g. The grid, replan rate and
-follower are those of `quadplan.planners.grid`.
+entries are skipped when popped), ties on f broken towards the larger g, then towards the earlier
+push. The grid, replan rate and follower are those of `quadplan.planners.grid`.
+
+This function is the reference; `quadplan._fastgrid.astar` (C, an indexed heap on flat cell indices)
+repeats it with the same tie-breaking and is used when it was built (see `grid.compiled_grid`).
 """
 
 from __future__ import annotations
@@ -15,12 +18,18 @@ import heapq
 import itertools
 
 from quadplan.planners import register
-from quadplan.planners.grid import Cell, GridPlanner, OccupancyGrid, octile
+from quadplan.planners.grid import Cell, GridPlanner, OccupancyGrid, compiled_grid, octile
 
 
-def astar(grid: OccupancyGrid, start: Cell, goal: Cell) -> tuple[list[Cell] | None, float]:
+def astar(grid: OccupancyGrid, start: Cell, goal: Cell,
+          compiled: bool | None = None) -> tuple[list[Cell] | None, float]:
     """Shortest 8-connected path from start to goal on `grid`: (cells, cost in metres), or
-    (None, inf) when the goal is unreachable or either end is blocked."""
+    (None, inf) when the goal is unreachable or either end is blocked. `compiled` as in
+    `grid.compiled_grid` (None: the compiled twin when it was built)."""
+    fast = compiled_grid(compiled, grid.shape)
+    if fast is not None:
+        cells, cost = fast.astar(grid.blocked, start, goal)
+        return cells, cost * grid.resolution
     if not (grid.is_free(start) and grid.is_free(goal)):
         return None, float("inf")
     g = {start: 0.0}            # in cells; metres only in the result

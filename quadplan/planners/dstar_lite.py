@@ -19,6 +19,12 @@ Graph: the 8-connected grid of `quadplan.planners.grid` (no corner cutting), oct
 heuristic, a binary heap with lazy deletion for the priority queue U (`_queued` holds each vertex's
 current key; heap entries with another key are stale). The start may be any free cell (the robot
 need not follow the planned path exactly), so ComputeShortestPath runs after every start move.
+
+The class `DStarLite` is the reference; `quadplan._fastgrid.DStarLite` (C, an indexed binary heap on
+flat cell indices ordered by (k1, k2, cell) exactly as the lazy heap pops) repeats it step for step,
+and `make_dstar_lite` picks it when it was built (see `grid.compiled_grid`). Either is fed the new
+occupancy and finds the cells that changed by comparing it with its own copy: exactly those cells and
+their neighbours are repaired.
 """
 
 from __future__ import annotations
@@ -29,7 +35,7 @@ import math
 import numpy as np
 
 from quadplan.planners import register
-from quadplan.planners.grid import Cell, GridPlanner, OccupancyGrid, octile
+from quadplan.planners.grid import Cell, GridPlanner, OccupancyGrid, compiled_grid, octile
 
 INF = math.inf
 
@@ -155,6 +161,11 @@ class DStarLite:
         return len(changed)
 
     @property
+    def queue_size(self) -> int:
+        """Vertices in the priority queue U."""
+        return len(self._queued)
+
+    @property
     def cost(self) -> float:
         """Cost of the shortest path from the start, in metres (inf if unreachable)."""
         if self.start == self.goal:
@@ -176,6 +187,42 @@ class DStarLite:
         return path
 
 
+class CompiledDStarLite:
+    """`DStarLite`'s interface over its compiled twin `quadplan._fastgrid.DStarLite`."""
+
+    def __init__(self, grid: OccupancyGrid, start: Cell, goal: Cell):
+        self._c = compiled_grid(True).DStarLite(grid.blocked, grid.resolution, tuple(start), tuple(goal))
+        self.goal = self._c.goal
+        self.shape = grid.shape
+
+    @property
+    def start(self) -> Cell:
+        return self._c.start
+
+    @property
+    def cost(self) -> float:
+        return self._c.cost
+
+    @property
+    def queue_size(self) -> int:
+        return self._c.queue_size
+
+    def update(self, grid: OccupancyGrid, start: Cell) -> int:
+        return self._c.update(grid.blocked, tuple(start))
+
+    def path(self) -> list[Cell] | None:
+        return self._c.path()
+
+
+def make_dstar_lite(grid: OccupancyGrid, start: Cell, goal: Cell,
+                    compiled: bool | None = None) -> DStarLite | CompiledDStarLite:
+    """D* Lite on `grid`: the compiled twin when it was built (`compiled` as in `grid.compiled_grid`),
+    else the Python reference."""
+    if compiled_grid(compiled, grid.shape) is not None:
+        return CompiledDStarLite(grid, start, goal)
+    return DStarLite(grid, start, goal)
+
+
 @register
 class DStarLitePlanner(GridPlanner):
     name = "dstar-lite"
@@ -183,11 +230,11 @@ class DStarLitePlanner(GridPlanner):
 
     def reset(self, obs) -> None:
         super().reset(obs)
-        self._dstar: DStarLite | None = None
+        self._dstar: DStarLite | CompiledDStarLite | None = None
 
     def search(self, grid: OccupancyGrid, start: Cell, goal: Cell) -> list[Cell] | None:
         if self._dstar is None or self._dstar.goal != goal:
-            self._dstar = DStarLite(grid, start, goal)
+            self._dstar = make_dstar_lite(grid, start, goal)
         else:
             self._dstar.update(grid, start)
         return self._dstar.path()
@@ -195,5 +242,5 @@ class DStarLitePlanner(GridPlanner):
     def debug(self) -> dict:
         out = super().debug()
         if self._dstar is not None:
-            out["queue"] = len(self._dstar._queued)
+            out["queue"] = self._dstar.queue_size
         return out

@@ -33,11 +33,20 @@ swept over `sweep_horizon` = 1.0 s by default), replans every `replan_period` se
 path into heading setpoints with the shared `PathFollower` (look-ahead 0.6 m).
 With no path to the goal it brakes (zero velocity) and keeps trying at every tick; after
 `stuck_timeout` seconds (default 10 s) without a path it raises `PlannerStuck`.
+
+The compiled fast path
+----------------------
+The Python code here and in astar.py, thetastar.py and dstar_lite.py is the reference and the
+documentation. quadplan/_fastgrid.c, when it was built, repeats the footprint marking, the line of
+sight walk, the three searches and the path check operation for operation, with the same tie-breaking,
+so that occupancy, paths and costs are identical (tests/test_fastgrid.py); `compiled_grid()` picks it
+unless the environment variable QUADPLAN_PURE_PYTHON=1 forbids it.
 """
 
 from __future__ import annotations
 
 import math
+import os
 from abc import abstractmethod
 
 import numpy as np
@@ -45,6 +54,11 @@ import numpy as np
 from quadplan.planners.base import SPEED, Observation, ObstacleState, Planner, PlannerStuck, Setpoint
 from quadplan.planners.follower import PathFollower
 from quadplan.planners.params import Param
+
+try:  # the compiled fast path, built from quadplan/_fastgrid.c when a C compiler was at hand
+    from quadplan import _fastgrid
+except ImportError:  # pragma: no cover - depends on the installation
+    _fastgrid = None
 
 Cell = tuple[int, int]
 
@@ -59,6 +73,26 @@ MOVES = ((1, 0, 1.0), (-1, 0, 1.0), (0, 1, 1.0), (0, -1, 1.0),
 
 DEFAULT_RESOLUTION = 0.1
 DEFAULT_MARGIN = 0.15
+
+
+# The compiled euclid (sqrt of an exact integer) equals math.hypot on integer differences up to here
+# (checked exhaustively by tests/test_fastgrid.py); larger grids use the Python searches.
+COMPILED_MAX_CELLS = 1200
+
+
+def compiled_grid(compiled: bool | None = None, shape: tuple[int, int] | None = None):
+    """The compiled module `quadplan._fastgrid`, or None for the pure-Python reference.
+
+    compiled=None takes it when it was built (and `shape` is within COMPILED_MAX_CELLS) unless the
+    environment variable QUADPLAN_PURE_PYTHON is set; True requires it, False refuses it."""
+    if compiled is None:
+        return None if (_fastgrid is None or os.environ.get("QUADPLAN_PURE_PYTHON")
+                        or (shape is not None and max(shape) > COMPILED_MAX_CELLS)) else _fastgrid
+    if not compiled:
+        return None
+    if _fastgrid is None:
+        raise RuntimeError("quadplan._fastgrid was not built (no C compiler at install time?)")
+    return _fastgrid
 
 
 def octile(a: Cell, b: Cell) -> float:
@@ -116,9 +150,24 @@ class OccupancyGrid:
         r = self.resolution
         return (np.arange(self.shape[0]) + 0.5) * r, (np.arange(self.shape[1]) + 0.5) * r
 
-    def mark(self, obstacle: ObstacleState, inflation: float, sweep_horizon: float = 0.0) -> None:
+    def mark(self, obstacle: ObstacleState, inflation: float, sweep_horizon: float = 0.0,
+             compiled: bool | None = None) -> None:
         """Block every cell whose centre is closer than `inflation` to the obstacle's footprint, at its
         observed position and, with `sweep_horizon` > 0, at positions along its velocity up to then."""
+        self._free_rows = None
+        fast = compiled_grid(compiled)
+        if fast is not None:
+            box = obstacle.shape == "box"
+            if not box and obstacle.shape != "cylinder":
+                raise ValueError(f"unknown shape {obstacle.shape!r}")
+            hx, hy = (float(obstacle.half_size[0]), float(obstacle.half_size[1])) if box else (0.0, 0.0)
+            # cos and sin by numpy, as geometry.rect_distance takes them
+            cs, sn = (float(np.cos(obstacle.yaw)), float(np.sin(obstacle.yaw))) if box else (1.0, 0.0)
+            p, v = obstacle.position, obstacle.velocity
+            fast.mark(self.blocked, self.resolution, box, (float(p[0]), float(p[1])), (float(v[0]), float(v[1])),
+                      float(sweep_horizon), float(obstacle.radius), hx, hy, cs, sn,
+                      float(obstacle.bounding_radius + inflation), float(inflation))
+            return
         centres = [np.asarray(obstacle.position, dtype=float)]
         speed = float(np.hypot(*obstacle.velocity))
         if sweep_horizon > 0 and speed > 0:
@@ -135,7 +184,6 @@ class OccupancyGrid:
                 continue
             points = np.stack(np.meshgrid(cx[i0:i1], cy[j0:j1], indexing="ij"), axis=-1)
             self.blocked[i0:i1, j0:j1] |= obstacle.distance(points, position=c) < inflation
-        self._free_rows = None
 
     # -- queries -----------------------------------------------------------------------------------
 
@@ -150,7 +198,7 @@ class OccupancyGrid:
         return 0 <= cell[0] < self.shape[0] and 0 <= cell[1] < self.shape[1]
 
     def is_free(self, cell: Cell) -> bool:
-        return self.in_bounds(cell) and self.free_rows[cell[0]][cell[1]]
+        return self.in_bounds(cell) and not self.blocked[cell[0], cell[1]]
 
     def cell_of(self, xy) -> Cell:
         """The cell holding a point; points on or beyond the arena edge map to the nearest edge cell."""
@@ -309,6 +357,9 @@ class GridPlanner(Planner):
         cells = self._cells
         # World path = [robot, c0, ..., cn, goal]: follower segment k runs from cell k-1 to cell k.
         first = max(self.follower.segment - 1, 0)
+        fast = compiled_grid(shape=grid.shape)
+        if fast is not None:
+            return fast.path_blocked(grid.blocked, cells, first)
         for k in range(first, len(cells) - 1):
             # The robot may sit in a blocked cell (the margin): judge only what lies ahead of it.
             if not grid.line_of_sight(cells[k], cells[k + 1], check_start=(k > first)):

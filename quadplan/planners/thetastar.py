@@ -9,6 +9,9 @@ that parent with the Euclidean cost; otherwise it is linked to the node itself a
 is the Euclidean distance. Since every legal 8-connected move has line of sight, the shortcut is never
 worse than the A* edge (triangle inequality) and Theta*'s path is never longer than A*'s. The grid,
 replan rate and follower are those of `quadplan.planners.grid`.
+
+This function is the reference; `quadplan._fastgrid.theta_star` (C) repeats it with the same
+tie-breaking and is used when it was built (see `grid.compiled_grid`).
 """
 
 from __future__ import annotations
@@ -18,12 +21,18 @@ import itertools
 import math
 
 from quadplan.planners import register
-from quadplan.planners.grid import Cell, GridPlanner, OccupancyGrid, euclid
+from quadplan.planners.grid import Cell, GridPlanner, OccupancyGrid, compiled_grid, euclid
 
 
-def theta_star(grid: OccupancyGrid, start: Cell, goal: Cell) -> tuple[list[Cell] | None, float]:
+def theta_star(grid: OccupancyGrid, start: Cell, goal: Cell,
+               compiled: bool | None = None) -> tuple[list[Cell] | None, float]:
     """Any-angle path from start to goal: (vertex cells joined by line of sight, length in metres),
-    or (None, inf) when the goal is unreachable or either end is blocked."""
+    or (None, inf) when the goal is unreachable or either end is blocked. `compiled` as in
+    `grid.compiled_grid` (None: the compiled twin when it was built)."""
+    fast = compiled_grid(compiled, grid.shape)
+    if fast is not None:
+        cells, cost = fast.theta_star(grid.blocked, start, goal)
+        return cells, cost * grid.resolution
     if not (grid.is_free(start) and grid.is_free(goal)):
         return None, math.inf
     g = {start: 0.0}            # in cells; metres only in the result

@@ -1,0 +1,780 @@
+/*
+ * quadplan._fastgrid: the inner loops of the grid planners, compiled.
+ *
+ * quadplan/planners/grid.py, astar.py, thetastar.py and dstar_lite.py are the reference and the
+ * documentation; this file repeats their arithmetic operation for operation, in the same order, and
+ * breaks every tie the same way, so that both give the same occupancy, the same paths and the same
+ * costs to the last bit (tests/test_fastgrid.py compares them on random grids). Built with
+ * -ffp-contract=off so that no multiply-add is fused.
+ *
+ *   mark(...)              footprint marking with the sweep (OccupancyGrid.mark)
+ *   line_of_sight(...)     the supercover walk (OccupancyGrid.line_of_sight)
+ *   path_blocked(...)      GridPlanner._path_blocked
+ *   astar(...), theta_star(...)
+ *   DStarLite              the optimized D* Lite (dstar_lite.DStarLite)
+ *
+ * Grids are C-contiguous numpy bool arrays (nx, ny); cell (i, j) is the flat index i * ny + j, so
+ * the order of flat indices is the order of Python's (i, j) tuples (D* Lite's heap ties).
+ *
+ * The open lists are one indexed binary heap (a vertex sits in it at most once, with its current
+ * key). Python's lazy-deletion heaps pop a vertex at its *smallest* pushed entry, so when a search
+ * lowers a vertex's g the heap keeps min(old key, new key): equal f after rounding keeps the older
+ * entry's place, as Python's heap does.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* grid.SQRT2: sqrt(2) rounded to 30 fractional bits (dyadic, so sums of costs are exact). */
+#define SQRT2 (1518500250.0 / 1073741824.0)
+
+/* grid.MOVES: 4 orthogonal moves first, then the 4 diagonals. */
+static const int MDI[8] = {1, -1, 0, 0, 1, 1, -1, -1};
+static const int MDJ[8] = {0, 0, 1, -1, 1, -1, 1, -1};
+
+typedef struct {
+    const unsigned char *b;   /* nonzero = blocked */
+    int nx, ny;
+} Grid;
+
+/* -- grid access ------------------------------------------------------------------------------ */
+
+static int take_grid(PyObject *o, Py_buffer *view, int writable, Grid *g) {
+    if (PyObject_GetBuffer(o, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
+        return -1;
+    if (view->ndim != 2 || view->itemsize != 1 || view->format == NULL || strcmp(view->format, "?") != 0) {
+        PyErr_SetString(PyExc_TypeError, "the grid must be a C-contiguous 2-D bool array");
+        PyBuffer_Release(view);
+        return -1;
+    }
+    if (view->shape[0] * view->shape[1] > (Py_ssize_t)1 << 28) {
+        PyErr_SetString(PyExc_ValueError, "grid too large");
+        PyBuffer_Release(view);
+        return -1;
+    }
+    g->b = (const unsigned char *)view->buf;
+    g->nx = (int)view->shape[0];
+    g->ny = (int)view->shape[1];
+    return 0;
+}
+
+static inline int in_bounds(const Grid *g, int i, int j) { return 0 <= i && i < g->nx && 0 <= j && j < g->ny; }
+static inline int free_at(const Grid *g, int i, int j) { return !g->b[(Py_ssize_t)i * g->ny + j]; }
+
+/* OccupancyGrid.neighbours: the legal moves out of u in MOVES order; none out of a blocked cell. */
+static int neighbours(const Grid *g, int u, int *v, double *c) {
+    int i = u / g->ny, j = u % g->ny, n = 0;
+    if (g->b[u]) return 0;
+    for (int k = 0; k < 8; k++) {
+        int a = i + MDI[k], b = j + MDJ[k];
+        if (in_bounds(g, a, b) && free_at(g, a, b) && (k < 4 || (free_at(g, a, j) && free_at(g, i, b)))) {
+            v[n] = a * g->ny + b;
+            c[n] = k < 4 ? 1.0 : SQRT2;
+            n++;
+        }
+    }
+    return n;
+}
+
+/* Cost of the move out of u in direction k (inf where illegal). */
+static double move_cost(const Grid *g, int u, int k) {
+    int i = u / g->ny, j = u % g->ny, a = i + MDI[k], b = j + MDJ[k];
+    if (g->b[u] || !in_bounds(g, a, b) || !free_at(g, a, b)) return INFINITY;
+    if (k >= 4 && !(free_at(g, a, j) && free_at(g, i, b))) return INFINITY;
+    return k < 4 ? 1.0 : SQRT2;
+}
+
+/* grid.octile and grid.euclid, in cells. sqrt of an exact integer equals Python's math.hypot on
+ * integer differences (checked exhaustively below 1200 cells by tests/test_fastgrid.py). */
+static inline double octile(const Grid *g, int a, int b) {
+    int dx = abs(a / g->ny - b / g->ny), dy = abs(a % g->ny - b % g->ny);
+    int hi = dx > dy ? dx : dy, lo = dx > dy ? dy : dx;
+    return (double)hi + (SQRT2 - 1.0) * (double)lo;
+}
+
+static inline double euclid(const Grid *g, int a, int b) {
+    long dx = a / g->ny - b / g->ny, dy = a % g->ny - b % g->ny;
+    return sqrt((double)(dx * dx + dy * dy));
+}
+
+/* OccupancyGrid.line_of_sight: the integer supercover walk, corners need both side cells free. */
+static int los(const Grid *g, int x, int y, int x1, int y1, int check_start) {
+    if (!in_bounds(g, x, y) || !in_bounds(g, x1, y1)) return 0;
+    if (check_start && !free_at(g, x, y)) return 0;
+    long dx = labs((long)x1 - x), dy = labs((long)y1 - y);
+    int sx = x1 > x ? 1 : -1, sy = y1 > y ? 1 : -1;
+    long err = dx - dy;
+    while (x != x1 || y != y1) {
+        if (err > 0) {
+            x += sx;
+            err -= 2 * dy;
+        } else if (err < 0) {
+            y += sy;
+            err += 2 * dx;
+        } else {
+            if (!(free_at(g, x + sx, y) && free_at(g, x, y + sy))) return 0;
+            x += sx;
+            y += sy;
+            err += 2 * dx - 2 * dy;
+        }
+        if (!free_at(g, x, y)) return 0;
+    }
+    return 1;
+}
+
+/* -- an indexed binary heap on flat cell indices ------------------------------------------------ */
+
+typedef struct {
+    double a, b;
+    long c;
+} Key;
+
+static inline int key_less(const Key *x, const Key *y) {
+    if (x->a != y->a) return x->a < y->a;
+    if (x->b != y->b) return x->b < y->b;
+    return x->c < y->c;
+}
+
+typedef struct {
+    int *heap;   /* heap[k]: a vertex */
+    int *pos;    /* pos[v]: its place in heap, -1 when not queued */
+    Key *key;    /* key[v]: its current key */
+    int n;
+} Heap;
+
+static int heap_init(Heap *h, int size) {
+    h->heap = malloc(sizeof(int) * (size_t)size);
+    h->pos = malloc(sizeof(int) * (size_t)size);
+    h->key = malloc(sizeof(Key) * (size_t)size);
+    h->n = 0;
+    if (!h->heap || !h->pos || !h->key) return -1;
+    for (int v = 0; v < size; v++) h->pos[v] = -1;
+    return 0;
+}
+
+static void heap_free(Heap *h) {
+    free(h->heap);
+    free(h->pos);
+    free(h->key);
+    h->heap = h->pos = NULL;
+    h->key = NULL;
+}
+
+static void sift_up(Heap *h, int k) {
+    int v = h->heap[k];
+    while (k > 0) {
+        int p = (k - 1) / 2;
+        if (!key_less(&h->key[v], &h->key[h->heap[p]])) break;
+        h->heap[k] = h->heap[p];
+        h->pos[h->heap[k]] = k;
+        k = p;
+    }
+    h->heap[k] = v;
+    h->pos[v] = k;
+}
+
+static void sift_down(Heap *h, int k) {
+    int v = h->heap[k];
+    for (;;) {
+        int c = 2 * k + 1;
+        if (c >= h->n) break;
+        if (c + 1 < h->n && key_less(&h->key[h->heap[c + 1]], &h->key[h->heap[c]])) c++;
+        if (!key_less(&h->key[h->heap[c]], &h->key[v])) break;
+        h->heap[k] = h->heap[c];
+        h->pos[h->heap[k]] = k;
+        k = c;
+    }
+    h->heap[k] = v;
+    h->pos[v] = k;
+}
+
+/* Insert v with key, or give the queued v this key. */
+static void heap_set(Heap *h, int v, Key key) {
+    if (h->pos[v] < 0) {
+        h->key[v] = key;
+        h->heap[h->n] = v;
+        h->pos[v] = h->n++;
+        sift_up(h, h->pos[v]);
+    } else {
+        int up = key_less(&key, &h->key[v]);
+        h->key[v] = key;
+        if (up) sift_up(h, h->pos[v]); else sift_down(h, h->pos[v]);
+    }
+}
+
+/* Insert v, or lower its key to min(current, key): where Python's lazy heap would pop it first. */
+static void heap_push_min(Heap *h, int v, Key key) {
+    if (h->pos[v] < 0 || key_less(&key, &h->key[v])) heap_set(h, v, key);
+}
+
+static void heap_remove(Heap *h, int v) {
+    int k = h->pos[v];
+    if (k < 0) return;
+    h->pos[v] = -1;
+    if (--h->n == k) return;
+    int moved = h->heap[h->n];   /* the last vertex fills the hole, then finds its place */
+    h->heap[k] = moved;
+    h->pos[moved] = k;
+    sift_up(h, k);
+    sift_down(h, h->pos[moved]);
+}
+
+static int heap_pop(Heap *h) {
+    int v = h->heap[0];
+    heap_remove(h, v);
+    return v;
+}
+
+/* -- results ------------------------------------------------------------------------------------ */
+
+static PyObject *cell_tuple(const Grid *g, int u) { return Py_BuildValue("(ii)", u / g->ny, u % g->ny); }
+
+/* The cells from start to goal following parent pointers, as a list of (i, j). */
+static PyObject *trace(const Grid *g, const int *parent, int start, int goal) {
+    Py_ssize_t n = 1;
+    for (int u = goal; u != start; u = parent[u]) n++;
+    PyObject *path = PyList_New(n);
+    if (path == NULL) return NULL;
+    int u = goal;
+    for (Py_ssize_t k = n - 1; k >= 0; k--, u = parent[u]) {
+        PyObject *t = cell_tuple(g, u);
+        if (t == NULL) { Py_DECREF(path); return NULL; }
+        PyList_SET_ITEM(path, k, t);
+    }
+    return path;
+}
+
+static PyObject *no_path(void) { return Py_BuildValue("(Od)", Py_None, INFINITY); }
+
+/* -- A* and Theta* -------------------------------------------------------------------------------- */
+
+typedef struct {
+    double *g;
+    int *parent;
+    unsigned char *closed;
+    Heap open;
+} Search;
+
+static int search_init(Search *s, int size) {
+    s->g = malloc(sizeof(double) * (size_t)size);
+    s->parent = malloc(sizeof(int) * (size_t)size);
+    s->closed = calloc((size_t)size, 1);
+    if (heap_init(&s->open, size) < 0 || !s->g || !s->parent || !s->closed) return -1;
+    for (int v = 0; v < size; v++) s->g[v] = INFINITY;
+    return 0;
+}
+
+static void search_free(Search *s) {
+    free(s->g);
+    free(s->parent);
+    free(s->closed);
+    heap_free(&s->open);
+}
+
+/* astar.astar: heap entries (f, -g, counter); theta=1 gives theta_star.theta_star's (f, counter). */
+static PyObject *grid_search(PyObject *args, int theta) {
+    PyObject *arr, *result = NULL;
+    int si, sj, ti, tj;
+    Py_buffer view;
+    Grid g;
+    Search s;
+    if (!PyArg_ParseTuple(args, "O(ii)(ii)", &arr, &si, &sj, &ti, &tj)) return NULL;
+    if (take_grid(arr, &view, 0, &g) < 0) return NULL;
+    if (!(in_bounds(&g, si, sj) && free_at(&g, si, sj) && in_bounds(&g, ti, tj) && free_at(&g, ti, tj))) {
+        PyBuffer_Release(&view);
+        return no_path();
+    }
+    int size = g.nx * g.ny, start = si * g.ny + sj, goal = ti * g.ny + tj;
+    if (search_init(&s, size) < 0) {
+        search_free(&s);
+        PyBuffer_Release(&view);
+        return PyErr_NoMemory();
+    }
+    long tie = 0;
+    int nv[8];
+    double nc[8];
+    s.g[start] = 0.0;
+    s.parent[start] = start;
+    Key k0 = {theta ? euclid(&g, start, goal) : octile(&g, start, goal), 0.0, tie++};
+    heap_set(&s.open, start, k0);
+    while (s.open.n > 0) {
+        int u = heap_pop(&s.open);
+        if (u == goal) {
+            PyObject *path = trace(&g, s.parent, start, goal);
+            if (path != NULL) result = Py_BuildValue("(Nd)", path, s.g[goal]);
+            goto done;
+        }
+        s.closed[u] = 1;
+        int pu = s.parent[u];
+        int n = neighbours(&g, u, nv, nc);
+        for (int k = 0; k < n; k++) {
+            int t = nv[k];
+            if (s.closed[t]) continue;
+            int src = u;
+            double gt;
+            /* Theta*: path 2 (through the parent of u) when visible, else path 1 (the grid edge). */
+            if (theta && pu != u && los(&g, pu / g.ny, pu % g.ny, t / g.ny, t % g.ny, 1)) {
+                src = pu;
+                gt = s.g[pu] + euclid(&g, pu, t);
+            } else {
+                gt = s.g[u] + nc[k];
+            }
+            if (gt < s.g[t]) {
+                s.g[t] = gt;
+                s.parent[t] = src;
+                Key key;
+                if (theta) { key.a = gt + euclid(&g, t, goal); key.b = 0.0; }
+                else { key.a = gt + octile(&g, t, goal); key.b = -gt; }
+                key.c = tie++;
+                heap_push_min(&s.open, t, key);
+            }
+        }
+    }
+    result = no_path();
+done:
+    search_free(&s);
+    PyBuffer_Release(&view);
+    return result;
+}
+
+static PyObject *fg_astar(PyObject *self, PyObject *args) { return grid_search(args, 0); }
+static PyObject *fg_theta_star(PyObject *self, PyObject *args) { return grid_search(args, 1); }
+
+/* -- line of sight -------------------------------------------------------------------------------- */
+
+static PyObject *fg_line_of_sight(PyObject *self, PyObject *args) {
+    PyObject *arr;
+    int x, y, x1, y1, check_start = 1;
+    Py_buffer view;
+    Grid g;
+    if (!PyArg_ParseTuple(args, "O(ii)(ii)|p", &arr, &x, &y, &x1, &y1, &check_start)) return NULL;
+    if (take_grid(arr, &view, 0, &g) < 0) return NULL;
+    int ok = los(&g, x, y, x1, y1, check_start);
+    PyBuffer_Release(&view);
+    return PyBool_FromLong(ok);
+}
+
+static int cell_item(PyObject *cells, Py_ssize_t k, int *i, int *j) {
+    PyObject *c = PyList_GET_ITEM(cells, k);
+    if (!PyTuple_Check(c) || PyTuple_GET_SIZE(c) != 2) {
+        PyErr_SetString(PyExc_TypeError, "cells must be (i, j) tuples");
+        return -1;
+    }
+    *i = (int)PyLong_AsLong(PyTuple_GET_ITEM(c, 0));
+    *j = (int)PyLong_AsLong(PyTuple_GET_ITEM(c, 1));
+    return PyErr_Occurred() ? -1 : 0;
+}
+
+/* GridPlanner._path_blocked: whether some segment cells[k] -> cells[k + 1], k >= first, lost line of
+ * sight; the start cell of the first one is not judged (the robot may sit in the margin). */
+static PyObject *fg_path_blocked(PyObject *self, PyObject *args) {
+    PyObject *arr, *cells;
+    Py_ssize_t first;
+    Py_buffer view;
+    Grid g;
+    if (!PyArg_ParseTuple(args, "OO!n", &arr, &PyList_Type, &cells, &first)) return NULL;
+    if (take_grid(arr, &view, 0, &g) < 0) return NULL;
+    int blocked = 0, ai, aj, bi, bj;
+    Py_ssize_t n = PyList_GET_SIZE(cells);
+    if (first < 0) first = 0;
+    if (first < n - 1 && cell_item(cells, first, &ai, &aj) < 0) goto fail;
+    for (Py_ssize_t k = first; k < n - 1; k++) {
+        if (cell_item(cells, k + 1, &bi, &bj) < 0) goto fail;
+        if (!los(&g, ai, aj, bi, bj, k > first)) { blocked = 1; break; }
+        ai = bi;
+        aj = bj;
+    }
+    PyBuffer_Release(&view);
+    return PyBool_FromLong(blocked);
+fail:
+    PyBuffer_Release(&view);
+    return NULL;
+}
+
+/* -- footprint marking ------------------------------------------------------------------------------ */
+
+/* OccupancyGrid.mark: block every cell whose centre is closer than `inflation` to the footprint at
+ * the observed position and at the sweep samples np.linspace(0, horizon, n + 1)[1:] along the
+ * velocity. Cells already blocked are not evaluated again (the result is an or), and cells beyond
+ * `reach` of a sample (by a squared distance with a relative margin of 1e-9) cannot be blocked by it. */
+static PyObject *fg_mark(PyObject *self, PyObject *args) {
+    PyObject *arr;
+    int box;
+    double res, px, py, vx, vy, horizon, radius, hx, hy, cs, sn, reach, inflation;
+    Py_buffer view;
+    Grid g;
+    if (!PyArg_ParseTuple(args, "Odp(dd)(dd)dddddddd", &arr, &res, &box, &px, &py, &vx, &vy, &horizon,
+                          &radius, &hx, &hy, &cs, &sn, &reach, &inflation))
+        return NULL;
+    if (take_grid(arr, &view, 1, &g) < 0) return NULL;
+    unsigned char *b = (unsigned char *)view.buf;
+    long n = 0;
+    double step = 0.0, speed = hypot(vx, vy);
+    if (horizon > 0 && speed > 0) {
+        n = (long)ceil(speed * horizon / (0.5 * res));
+        step = horizon / (double)n;   /* np.linspace(0, horizon, n + 1): k * step, the last one exact */
+    }
+    double reach2 = reach * reach * (1.0 + 1e-9);
+    for (long k = 0; k <= n; k++) {
+        double cx = px, cy = py;
+        if (k > 0) {
+            double t = k == n ? horizon : (step == 0.0 ? (double)k / (double)n * horizon : (double)k * step);
+            cx = px + t * vx;
+            cy = py + t * vy;
+        }
+        /* the window of np.searchsorted on the cell centres (i + 0.5) * res */
+        double xlo = cx - reach, xhi = cx + reach, ylo = cy - reach, yhi = cy + reach;
+        int i0 = 0, i1, j0 = 0, j1;
+        while (i0 < g.nx && ((double)i0 + 0.5) * res < xlo) i0++;
+        for (i1 = i0; i1 < g.nx && ((double)i1 + 0.5) * res <= xhi; i1++) {}
+        while (j0 < g.ny && ((double)j0 + 0.5) * res < ylo) j0++;
+        for (j1 = j0; j1 < g.ny && ((double)j1 + 0.5) * res <= yhi; j1++) {}
+        for (int i = i0; i < i1; i++) {
+            double dx = ((double)i + 0.5) * res - cx;
+            unsigned char *row = b + (Py_ssize_t)i * g.ny;
+            for (int j = j0; j < j1; j++) {
+                if (row[j]) continue;
+                double dy = ((double)j + 0.5) * res - cy;
+                if (dx * dx + dy * dy > reach2) continue;
+                double d;
+                if (box) {   /* geometry.rect_distance */
+                    double lx = fabs(cs * dx + sn * dy) - hx;
+                    double ly = fabs(-sn * dx + cs * dy) - hy;
+                    double outside = hypot(lx > 0.0 ? lx : 0.0, ly > 0.0 ? ly : 0.0);
+                    double m = lx > ly ? lx : ly;
+                    d = outside + (m < 0.0 ? m : 0.0);
+                } else {     /* geometry.disc_distance */
+                    d = hypot(dx, dy) - radius;
+                }
+                if (d < inflation) row[j] = 1;
+            }
+        }
+    }
+    PyBuffer_Release(&view);
+    Py_RETURN_NONE;
+}
+
+/* -- D* Lite ---------------------------------------------------------------------------------------- */
+
+typedef struct {
+    PyObject_HEAD
+    Grid grid;               /* over the object's own copy `cells` */
+    unsigned char *cells;
+    int size, start, goal, last;
+    double resolution, km;
+    double *g, *rhs;
+    Heap U;                  /* keys (k1, k2, vertex) */
+    int *mark;               /* scratch for update: affected-vertex stamps */
+    int stamp;
+} DStar;
+
+static inline Key dkey(DStar *d, int s) {
+    double m = d->g[s] < d->rhs[s] ? d->g[s] : d->rhs[s];
+    Key k = {m + octile(&d->grid, d->start, s) + d->km, m, s};
+    return k;
+}
+
+/* the (k1, k2) part of a key: a tuple comparison in Python */
+static inline int key2_less(const Key *x, const Key *y) {
+    if (x->a != y->a) return x->a < y->a;
+    return x->b < y->b;
+}
+
+static double best_rhs(DStar *d, int u) {
+    int nv[8];
+    double nc[8], best = INFINITY;
+    int n = neighbours(&d->grid, u, nv, nc);
+    for (int k = 0; k < n; k++) {
+        double v = nc[k] + d->g[nv[k]];
+        if (v < best) best = v;
+    }
+    return best;
+}
+
+static void update_vertex(DStar *d, int u) {
+    if (d->g[u] != d->rhs[u]) heap_set(&d->U, u, dkey(d, u));
+    else heap_remove(&d->U, u);
+}
+
+static void compute_shortest_path(DStar *d) {
+    int nv[8];
+    double nc[8];
+    while (d->U.n > 0) {
+        int u = d->U.heap[0];
+        Key k_old = d->U.key[u], k_start = dkey(d, d->start);
+        if (!(key2_less(&k_old, &k_start) || d->rhs[d->start] > d->g[d->start])) break;
+        Key k_new = dkey(d, u);
+        if (key2_less(&k_old, &k_new)) {
+            heap_set(&d->U, u, k_new);
+        } else if (d->g[u] > d->rhs[u]) {
+            d->g[u] = d->rhs[u];
+            heap_remove(&d->U, u);
+            int n = neighbours(&d->grid, u, nv, nc);
+            for (int k = 0; k < n; k++) {
+                int s = nv[k];
+                if (s != d->goal) {
+                    double v = nc[k] + d->g[u];
+                    if (v < d->rhs[s]) d->rhs[s] = v;
+                }
+                update_vertex(d, s);
+            }
+        } else {
+            double g_old = d->g[u];
+            d->g[u] = INFINITY;
+            int n = neighbours(&d->grid, u, nv, nc);
+            for (int k = 0; k < n; k++) {
+                int s = nv[k];
+                if (s != d->goal && d->rhs[s] == nc[k] + g_old) d->rhs[s] = best_rhs(d, s);
+                update_vertex(d, s);
+            }
+            update_vertex(d, u);
+        }
+    }
+}
+
+static int parse_cell(DStar *d, PyObject *o, int *u) {
+    int i, j;
+    if (!PyArg_ParseTuple(o, "ii", &i, &j)) return -1;
+    if (!in_bounds(&d->grid, i, j)) {
+        PyErr_SetString(PyExc_ValueError, "cell outside the grid");
+        return -1;
+    }
+    *u = i * d->grid.ny + j;
+    return 0;
+}
+
+static int DStar_init(DStar *d, PyObject *args, PyObject *kwds) {
+    PyObject *arr, *start, *goal;
+    Py_buffer view;
+    Grid g;
+    if (!PyArg_ParseTuple(args, "OdO!O!", &arr, &d->resolution, &PyTuple_Type, &start, &PyTuple_Type, &goal))
+        return -1;
+    if (d->cells != NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "DStarLite is initialised once");
+        return -1;
+    }
+    if (take_grid(arr, &view, 0, &g) < 0) return -1;
+    d->size = g.nx * g.ny;
+    d->cells = malloc((size_t)d->size);
+    d->g = malloc(sizeof(double) * (size_t)d->size);
+    d->rhs = malloc(sizeof(double) * (size_t)d->size);
+    d->mark = calloc((size_t)d->size, sizeof(int));
+    if (!d->cells || !d->g || !d->rhs || !d->mark || heap_init(&d->U, d->size) < 0) {
+        PyBuffer_Release(&view);
+        PyErr_NoMemory();
+        return -1;
+    }
+    memcpy(d->cells, g.b, (size_t)d->size);
+    PyBuffer_Release(&view);
+    d->grid.b = d->cells;
+    d->grid.nx = g.nx;
+    d->grid.ny = g.ny;
+    if (parse_cell(d, start, &d->start) < 0 || parse_cell(d, goal, &d->goal) < 0) return -1;
+    d->last = d->start;
+    d->km = 0.0;
+    for (int v = 0; v < d->size; v++) d->g[v] = d->rhs[v] = INFINITY;
+    d->rhs[d->goal] = 0.0;
+    Key k = {octile(&d->grid, d->start, d->goal), 0.0, d->goal};
+    heap_set(&d->U, d->goal, k);
+    compute_shortest_path(d);
+    return 0;
+}
+
+static void DStar_dealloc(DStar *d) {
+    free(d->cells);
+    free(d->g);
+    free(d->rhs);
+    free(d->mark);
+    heap_free(&d->U);
+    Py_TYPE(d)->tp_free((PyObject *)d);
+}
+
+/* DStarLite.update: move the start, take over the occupancy, repair; returns the changed cells. */
+static PyObject *DStar_update(DStar *d, PyObject *args) {
+    PyObject *arr, *start;
+    Py_buffer view;
+    Grid ng;
+    int s;
+    if (d->cells == NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "DStarLite not initialised");
+        return NULL;
+    }
+    if (!PyArg_ParseTuple(args, "OO!", &arr, &PyTuple_Type, &start)) return NULL;
+    if (take_grid(arr, &view, 0, &ng) < 0) return NULL;
+    if (ng.nx != d->grid.nx || ng.ny != d->grid.ny) {
+        PyBuffer_Release(&view);
+        PyErr_SetString(PyExc_ValueError, "grid shape changed");
+        return NULL;
+    }
+    if (parse_cell(d, start, &s) < 0) { PyBuffer_Release(&view); return NULL; }
+    d->km += octile(&d->grid, d->last, s);
+    d->last = d->start = s;
+    /* Every vertex with an out-edge whose cost may change: the changed cells and their 8 neighbours
+     * (the 4-neighbours hold the diagonal edges that cut a changed cell's corner). */
+    int nx = d->grid.nx, ny = d->grid.ny, n_changed = 0, n_aff = 0;
+    int *aff = NULL;
+    double *before = NULL;
+    if (++d->stamp == 0x7fffffff) {   /* stamps wrapped: clear them */
+        memset(d->mark, 0, sizeof(int) * (size_t)d->size);
+        d->stamp = 1;
+    }
+    for (int u = 0; u < d->size; u++) {
+        if ((ng.b[u] != 0) == (d->cells[u] != 0)) continue;
+        n_changed++;
+        if (aff == NULL && !(aff = malloc(sizeof(int) * (size_t)d->size))) goto nomem;
+        int i = u / ny, j = u % ny;
+        for (int a = i - 1; a <= i + 1; a++)
+            for (int b = j - 1; b <= j + 1; b++)
+                if (0 <= a && a < nx && 0 <= b && b < ny && d->mark[a * ny + b] != d->stamp) {
+                    d->mark[a * ny + b] = d->stamp;
+                    aff[n_aff++] = a * ny + b;
+                }
+    }
+    if (n_changed) {
+        if (!(before = malloc(sizeof(double) * 8 * (size_t)n_aff))) goto nomem;
+        for (int k = 0; k < n_aff; k++)
+            for (int m = 0; m < 8; m++) before[8 * k + m] = move_cost(&d->grid, aff[k], m);
+        for (int u = 0; u < d->size; u++) d->cells[u] = ng.b[u] != 0;
+        /* The optimized rules: a cheaper edge can only lower rhs(u); a dearer one forces a full
+         * recomputation only if rhs(u) was achieved through it. */
+        for (int k = 0; k < n_aff; k++) {
+            int u = aff[k];
+            if (u != d->goal) {
+                double rhs_u = d->rhs[u];
+                int recompute = 0;
+                for (int m = 0; m < 8; m++) {
+                    double c_old = before[8 * k + m], c_new = move_cost(&d->grid, u, m);
+                    int a = u / ny + MDI[m], b = u % ny + MDJ[m];
+                    double g_v = in_bounds(&d->grid, a, b) ? d->g[a * ny + b] : INFINITY;
+                    if (c_new < c_old) {
+                        if (c_new + g_v < rhs_u) rhs_u = c_new + g_v;
+                    } else if (c_new > c_old && d->rhs[u] == c_old + g_v) {
+                        recompute = 1;
+                    }
+                }
+                d->rhs[u] = recompute ? best_rhs(d, u) : rhs_u;
+            }
+            update_vertex(d, u);
+        }
+    }
+    free(aff);
+    free(before);
+    PyBuffer_Release(&view);
+    compute_shortest_path(d);
+    return PyLong_FromLong(n_changed);
+nomem:
+    free(aff);
+    PyBuffer_Release(&view);
+    return PyErr_NoMemory();
+}
+
+static double cost_cells(DStar *d) {
+    if (d->start == d->goal) return d->cells[d->goal] ? INFINITY : 0.0;
+    return d->rhs[d->start];
+}
+
+/* DStarLite.path: greedy descent on c + g, ties towards the smaller cell (Python's tuple min). */
+static PyObject *DStar_path(DStar *d, PyObject *noargs) {
+    if (d->cells == NULL || cost_cells(d) * d->resolution == INFINITY) Py_RETURN_NONE;
+    int nv[8];
+    double nc[8];
+    PyObject *path = PyList_New(0);
+    if (path == NULL) return NULL;
+    int u = d->start;
+    Py_ssize_t limit = d->size;
+    PyObject *t = cell_tuple(&d->grid, u);
+    if (t == NULL || PyList_Append(path, t) < 0) goto fail;
+    Py_DECREF(t);
+    while (u != d->goal) {
+        int n = neighbours(&d->grid, u, nv, nc), next = -1;
+        double best = INFINITY;
+        for (int k = 0; k < n; k++) {
+            double v = nc[k] + d->g[nv[k]];
+            if (next < 0 || v < best || (v == best && nv[k] < next)) { best = v; next = nv[k]; }
+        }
+        if (best == INFINITY || PyList_GET_SIZE(path) > limit) {
+            Py_DECREF(path);
+            Py_RETURN_NONE;
+        }
+        u = next;
+        t = cell_tuple(&d->grid, u);
+        if (t == NULL || PyList_Append(path, t) < 0) goto fail;
+        Py_DECREF(t);
+    }
+    return path;
+fail:
+    Py_XDECREF(t);
+    Py_DECREF(path);
+    return NULL;
+}
+
+static PyObject *DStar_get_cost(DStar *d, void *closure) {
+    return PyFloat_FromDouble(d->cells == NULL ? INFINITY : cost_cells(d) * d->resolution);
+}
+static PyObject *DStar_get_start(DStar *d, void *closure) { return cell_tuple(&d->grid, d->start); }
+static PyObject *DStar_get_goal(DStar *d, void *closure) { return cell_tuple(&d->grid, d->goal); }
+static PyObject *DStar_get_queue_size(DStar *d, void *closure) { return PyLong_FromLong(d->U.n); }
+
+static PyMethodDef DStar_methods[] = {
+    {"update", (PyCFunction)DStar_update, METH_VARARGS, "update(blocked, start) -> number of changed cells"},
+    {"path", (PyCFunction)DStar_path, METH_NOARGS, "The current shortest path as (i, j) cells, or None."},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyGetSetDef DStar_getset[] = {
+    {"cost", (getter)DStar_get_cost, NULL, "cost of the shortest path from the start, metres (inf if none)", NULL},
+    {"start", (getter)DStar_get_start, NULL, "the current start cell", NULL},
+    {"goal", (getter)DStar_get_goal, NULL, "the goal cell", NULL},
+    {"queue_size", (getter)DStar_get_queue_size, NULL, "vertices in the priority queue", NULL},
+    {NULL, NULL, NULL, NULL, NULL},
+};
+
+static PyTypeObject DStarType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "quadplan._fastgrid.DStarLite",
+    .tp_basicsize = sizeof(DStar),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "DStarLite(blocked, resolution, start, goal): the compiled twin of dstar_lite.DStarLite.",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)DStar_init,
+    .tp_dealloc = (destructor)DStar_dealloc,
+    .tp_methods = DStar_methods,
+    .tp_getset = DStar_getset,
+};
+
+/* -- the module ------------------------------------------------------------------------------------- */
+
+static PyMethodDef module_methods[] = {
+    {"mark", fg_mark, METH_VARARGS,
+     "mark(blocked, resolution, is_box, position, velocity, sweep_horizon, radius, hx, hy, cos_yaw, sin_yaw, "
+     "reach, inflation)"},
+    {"line_of_sight", fg_line_of_sight, METH_VARARGS, "line_of_sight(blocked, a, b, check_start=True) -> bool"},
+    {"path_blocked", fg_path_blocked, METH_VARARGS, "path_blocked(blocked, cells, first) -> bool"},
+    {"astar", fg_astar, METH_VARARGS, "astar(blocked, start, goal) -> (cells or None, cost in cells)"},
+    {"theta_star", fg_theta_star, METH_VARARGS, "theta_star(blocked, start, goal) -> (cells or None, cost in cells)"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef fastgrid_module = {
+    PyModuleDef_HEAD_INIT, "_fastgrid", "Compiled fast path of the grid planners (quadplan.planners.grid).", -1,
+    module_methods,
+};
+
+PyMODINIT_FUNC PyInit__fastgrid(void) {
+    if (PyType_Ready(&DStarType) < 0) return NULL;
+    PyObject *m = PyModule_Create(&fastgrid_module);
+    if (m == NULL) return NULL;
+    if (PyModule_AddObject(m, "SQRT2", PyFloat_FromDouble(SQRT2)) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_INCREF(&DStarType);
+    if (PyModule_AddObject(m, "DStarLite", (PyObject *)&DStarType) < 0) {
+        Py_DECREF(&DStarType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

@@ -1,0 +1,473 @@
+"""Reinforcement-learning environments on the benchmark's own episode loop, and policies as planners.
+
+`PlanningEnv` is a `dm_env.Environment` and `GymPlanningEnv` the same as a `gymnasium.Env`: one
+step is one planner tick of the very episode `quadplan.sim.run_episode` flies (an `EpisodeRun`): same
+physics, controller, take-off climb, gusts from the seed, terminal statuses and record (SPEC §4).
+`PolicyPlanner` runs a policy (any callable `observation dict -> action`) as a `Planner`, with the
+same encoding and action semantics, so a policy trained here enters a sweep like any planner.
+
+    env = PlanningEnv("paper-dynamic", seed=0)
+    ts = env.reset()                         # the take-off climb, then the first tick (StepType.FIRST)
+    while not ts.last():
+        ts = env.step(policy(ts.observation))
+    record = env.record()                    # the episode record, as `quadplan run --json` prints it
+
+Options (keywords of both environments; `PolicyPlanner` takes `k`, `action` and `v_max`):
+
+    k          8           obstacles in the observation (the nearest, padded and masked)
+    action     "velocity"  or "heading" (see Action)
+    v_max      2.0         m/s (`V_MAX`, the controller's velocity limit): bound of the action
+    name       "policy"    the record's `planner`
+    reward     Reward()    the reward's weights (see Reward)
+    config     None        a `quadplan.sim.EpisodeConfig` (planner rate, stuck window, gusts...)
+    compiled   None        as `EpisodeRun`: the compiled physics segment when built
+
+Seeds: the episode seed (the gusts) is `env.seed`, the constructor's `seed`. `reset()` replays it:
+every episode of an environment is the same trial unless you set `env.seed = n` before `reset()`.
+`GymPlanningEnv.reset(seed=n)` sets `env.seed = n` (and seeds Gymnasium's `np_random`, which
+nothing here draws from); `reset()` with no seed keeps the last one.
+
+Observation: a dict of float64 arrays (`encode`, shared with `PolicyPlanner`), world frame, m, m/s, rad:
+
+    position           (3,)    ego position
+    velocity           (3,)    ego velocity
+    yaw                (1,)    ego yaw, [-pi, pi]
+    time               (1,)    s of sim time (the time limit is the scenario's)
+    goal               (2,)    goal position
+    goal_relative      (2,)    goal - ego (x, y)
+    obstacle_position  (k, 2)  obstacle footprint centre - ego (x, y)
+    obstacle_velocity  (k, 2)  the obstacle's own velocity (subtract `velocity[:2]` for the relative one)
+    obstacle_size      (k, 2)  half extents of the footprint's world-axis bounding box: (r, r) for a
+                               cylinder of radius r; a box's rotated rectangle's extents
+    obstacle_distance  (k,)    signed distance from the ego centre to the footprint's surface (the quad's
+                               own radius not subtracted; it is about 0.16 m)
+    obstacle_mask      (k,)    1 for an obstacle, 0 for a padding row (all its values 0)
+
+Rows are the k obstacles nearest by `obstacle_distance`, nearest first (ties by scenario order),
+static and moving alike; fewer than k obstacles leave padding rows at the end.
+
+Action: `action_spec()`, clipped to its bounds (a non-finite action raises ValueError):
+
+    "velocity"  (vx, vy) in [-v_max, v_max]^2, m/s; a norm above v_max is scaled down to v_max
+    "heading"   (heading, speed): heading in [-pi, pi] rad (0 = +x, counter-clockwise), speed in
+                [0, v_max] m/s
+
+The controller holds the altitude and the start heading; the action is its horizontal velocity target
+until the next tick (20 Hz by default).
+
+Reward per step (`Reward`, weights as options), d = horizontal distance to the goal:
+
+    progress * (d_before - d_after)     progress towards the goal over the tick (1 per m)
+    - time_cost                         every step (0.01)
+    + success                           on reaching the goal (10)
+    - collision                         on a collision, or when the episode diverged (10)
+
+Episode ends (the record's `status`, also `env.status` and the Gymnasium `info["status"]`):
+
+    success              termination, discount 0
+    collision, diverged  termination, discount 0
+    timeout              truncation, discount 1 (the time limit is not part of the task's state)
+    stuck                truncation, discount 1 (the benchmark's no-progress rule: less than 0.5 m in
+                         10 s of cruise by default; bootstrapping from the last state is right)
+    error                truncation, discount 1 (the loop recorded an internal failure; see `record()`)
+
+After a LAST step, `step()` starts a new episode and returns its FIRST step, ignoring the action (the
+dm_env convention); Gymnasium wants `reset()`. An episode that ends before its first tick (e.g. a
+time limit shorter than the climb) returns FIRST, then LAST at the first step. `record()` gives the
+ended episode's record until the next episode starts; the record's planner tick times are the
+policy's: the wall time between an observation's return and the next `step()`.
+
+A trained policy in a sweep: a plug-in file that registers a `PolicyPlanner` subclass. The class takes
+no constructor parameters (`params = ()`) and builds its policy in `__init__`:
+
+    # my_policy.py:  quadplan bench --plugin my_policy.py --planners my-policy,fcdapf --baseline my-policy
+    import numpy as np
+    from quadplan.env import PolicyPlanner
+    from quadplan.planners import register
+
+    @register
+    class MyPolicy(PolicyPlanner):
+        name = "my-policy"
+        description = "straight at the goal at 1 m/s (a stand-in for a trained network)"
+        params = ()
+
+        def __init__(self):
+            super().__init__(self.act)        # e.g. load weights here, then pass the network's forward
+
+        @staticmethod
+        def act(ob):
+            g = ob["goal_relative"]
+            return g / max(np.linalg.norm(g), 1e-9)     # a velocity action (vx, vy), m/s
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import dm_env
+import numpy as np
+from dm_env import specs
+
+from quadplan.control import Gains
+from quadplan.planners import Observation, Planner, Setpoint
+from quadplan.scenario import Scenario, load_scenario
+from quadplan.sim import Episode, EpisodeConfig, EpisodeRun
+
+K_NEAREST = 8
+V_MAX = Gains().v_max_xy    # m/s: the controller's own velocity limit (position mode)
+ACTIONS = ("velocity", "heading")
+TERMINATIONS = frozenset({"success", "collision", "diverged"})   # discount 0; every other end truncates
+FAILURES = frozenset({"collision", "diverged"})
+
+_VECTOR_KEYS = (("position", 3), ("velocity", 3), ("yaw", 1), ("time", 1), ("goal", 2), ("goal_relative", 2))
+_OBSTACLE_KEYS = (("obstacle_position", 2), ("obstacle_velocity", 2), ("obstacle_size", 2),
+                  ("obstacle_distance", 0), ("obstacle_mask", 0))
+
+
+# --------------------------------------------------------------------------- observation and action
+
+def _shapes(k: int) -> dict[str, tuple[int, ...]]:
+    out = {key: (n,) for key, n in _VECTOR_KEYS}
+    out.update({key: (k, n) if n else (k,) for key, n in _OBSTACLE_KEYS})
+    return out
+
+
+def _half_extents(o) -> tuple[float, float]:
+    if o.shape == "cylinder":
+        return o.radius, o.radius
+    c, s = abs(math.cos(o.yaw)), abs(math.sin(o.yaw))
+    hx, hy = o.half_size
+    return c * hx + s * hy, s * hx + c * hy
+
+
+def encode(obs: Observation, k: int = K_NEAREST) -> dict[str, np.ndarray]:
+    """The observation dict (see the module docstring) of one planner tick; fresh arrays every call."""
+    xy = np.asarray(obs.position[:2], dtype=np.float64)
+    goal = np.asarray(obs.goal, dtype=np.float64)
+    out = {"position": np.array(obs.position, dtype=np.float64), "velocity": np.array(obs.velocity, dtype=np.float64),
+           "yaw": np.array([obs.yaw], dtype=np.float64), "time": np.array([obs.time], dtype=np.float64),
+           "goal": goal.copy(), "goal_relative": goal - xy}
+    rows = {key: np.zeros(shape) for key, shape in _shapes(k).items() if key.startswith("obstacle_")}
+    if obs.obstacles and k:
+        dist = np.array([float(o.distance(xy)) for o in obs.obstacles])
+        for row, i in enumerate(np.argsort(dist, kind="stable")[:k]):   # stable: ties in scenario order
+            o = obs.obstacles[i]
+            rows["obstacle_position"][row] = np.asarray(o.position, dtype=np.float64) - xy
+            rows["obstacle_velocity"][row] = o.velocity
+            rows["obstacle_size"][row] = _half_extents(o)
+            rows["obstacle_distance"][row] = dist[i]
+            rows["obstacle_mask"][row] = 1.0
+    out.update(rows)
+    return out
+
+
+def observation_spec(k: int = K_NEAREST) -> dict[str, specs.Array]:
+    """dm_env specs of `encode`'s dict."""
+    out = {}
+    for key, shape in _shapes(k).items():
+        if key == "yaw":
+            out[key] = specs.BoundedArray(shape, np.float64, -math.pi, math.pi, name=key)
+        elif key == "obstacle_mask":
+            out[key] = specs.BoundedArray(shape, np.float64, 0.0, 1.0, name=key)
+        elif key in ("time", "obstacle_size"):
+            out[key] = specs.BoundedArray(shape, np.float64, 0.0, np.inf, name=key)
+        else:
+            out[key] = specs.Array(shape, np.float64, name=key)
+    return out
+
+
+def action_spec(action: str = "velocity", v_max: float = V_MAX) -> specs.BoundedArray:
+    """The bounded spec of an action of kind `action` ("velocity" or "heading")."""
+    if action == "velocity":
+        # Per-component bounds (not scalars), so that rng.uniform(spec.minimum, spec.maximum) is an action.
+        return specs.BoundedArray((2,), np.float64, np.full(2, -v_max), np.full(2, v_max), name="velocity")
+    if action == "heading":
+        return specs.BoundedArray((2,), np.float64, [-math.pi, 0.0], [math.pi, v_max], name="heading_speed")
+    raise ValueError(f"action must be one of {', '.join(ACTIONS)}, got {action!r}")
+
+
+def to_setpoint(action, kind: str = "velocity", v_max: float = V_MAX) -> Setpoint:
+    """The controller's velocity setpoint for an action, clipped to its spec (see the module docstring)."""
+    a = np.asarray(action, dtype=np.float64)
+    if a.shape != (2,):
+        raise ValueError(f"an action has shape (2,), got {a.shape}")
+    if not np.isfinite(a).all():
+        raise ValueError(f"non-finite action {a.tolist()}")
+    if kind == "heading":
+        theta = min(max(float(a[0]), -math.pi), math.pi)
+        return Setpoint.heading(theta, min(max(float(a[1]), 0.0), v_max))
+    if kind != "velocity":
+        raise ValueError(f"action must be one of {', '.join(ACTIONS)}, got {kind!r}")
+    vx, vy = (min(max(float(v), -v_max), v_max) for v in a)
+    n = math.hypot(vx, vy)
+    if n > v_max:                       # the box allows sqrt(2) v_max along a diagonal: cap the speed
+        vx, vy = vx * v_max / n, vy * v_max / n
+    return Setpoint(velocity=(vx, vy))
+
+
+def _check_action_options(k: int, action: str, v_max: float) -> None:
+    if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+        raise ValueError(f"k must be a non-negative integer, got {k!r}")
+    if action not in ACTIONS:
+        raise ValueError(f"action must be one of {', '.join(ACTIONS)}, got {action!r}")
+    if not (isinstance(v_max, int | float) and math.isfinite(v_max) and v_max > 0):
+        raise ValueError(f"v_max must be a positive number, got {v_max!r}")
+
+
+# --------------------------------------------------------------------------- reward
+
+@dataclass(frozen=True)
+class Reward:
+    """The reward's weights: progress (per m closer to the goal), a time cost per step, a success bonus
+    and a collision (or divergence) penalty."""
+
+    progress: float = 1.0
+    time_cost: float = 0.01
+    success: float = 10.0
+    collision: float = 10.0
+
+    def __call__(self, distance_before: float, distance_after: float, status: str | None) -> float:
+        r = self.progress * (distance_before - distance_after) - self.time_cost
+        if status == "success":
+            r += self.success
+        elif status in FAILURES:
+            r -= self.collision
+        return float(r)
+
+
+# --------------------------------------------------------------------------- a policy as a planner
+
+class PolicyPlanner(Planner):
+    """A policy (callable: `encode`'s observation dict -> action) as a planner.
+
+    `name` (default: the class's, "policy") is the record's planner label; `k`, `action` and `v_max`
+    must be those the policy was trained with (class attributes, so a subclass can set them). A policy
+    with a `reset()` method has it called at the start of every episode. A policy that raises, or
+    returns a non-finite action, ends its episode with status `error` as any planner would."""
+
+    name = "policy"
+    description = "a policy (observation dict -> action) through quadplan.env's encoding"
+    params = ()
+    k: int = K_NEAREST
+    action: str = "velocity"
+    v_max: float = V_MAX
+
+    def __init__(self, policy: Callable[[dict[str, np.ndarray]], object], name: str | None = None, *,
+                 k: int | None = None, action: str | None = None, v_max: float | None = None):
+        super().__init__()
+        if not callable(policy):
+            raise TypeError(f"policy must be callable, got {type(policy).__name__}")
+        self.policy = policy
+        if name is not None:
+            self.name = name
+        self.k = self.k if k is None else k
+        self.action = self.action if action is None else action
+        self.v_max = self.v_max if v_max is None else v_max
+        _check_action_options(self.k, self.action, self.v_max)
+
+    def reset(self, obs: Observation) -> None:
+        if callable(getattr(self.policy, "reset", None)):
+            self.policy.reset()
+
+    def plan(self, obs: Observation) -> Setpoint:
+        return to_setpoint(self.policy(encode(obs, self.k)), self.action, self.v_max)
+
+
+# --------------------------------------------------------------------------- dm_env
+
+class PlanningEnv(dm_env.Environment):
+    """The benchmark's episode as a `dm_env.Environment`: one step per planner tick (module docstring).
+
+    `scenario`: a reference (a built-in name, a .toml path, `FAMILY:SEED`) or a loaded `Scenario`."""
+
+    def __init__(self, scenario: str | Scenario, seed: int = 0, *, k: int = K_NEAREST, action: str = "velocity",
+                 v_max: float = V_MAX, name: str = "policy", reward: Reward | None = None,
+                 config: EpisodeConfig | None = None, compiled: bool | None = None):
+        _check_action_options(k, action, v_max)
+        self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(str(scenario))
+        self.seed = int(seed)
+        self.k, self.action, self.v_max, self.name = k, action, float(v_max), str(name)
+        self.reward_fn = reward if reward is not None else Reward()
+        self.config, self.compiled = config, compiled
+        self._run: EpisodeRun | None = None
+        self._episode: Episode | None = None
+        self._last = True                   # the next step() starts an episode (a fresh env, or after LAST)
+        self._distance = 0.0                # goal distance at the last tick
+        self._t_obs = 0.0                   # when the last observation went to the agent
+
+    # ---------------------------------------------------------------- dm_env API
+    def reset(self) -> dm_env.TimeStep:
+        """A fresh episode with `self.seed`: the take-off climb, then the first tick's observation."""
+        self._episode = None
+        self._run = run = EpisodeRun(self.scenario, self.name, self.seed, self.config, planner_params={},
+                                     compiled=self.compiled)
+        run.start()
+        obs = run.next_tick()
+        if obs is None:                     # ended during the climb: the first step() reports it
+            obs = self._final_observation()
+        self._last = False
+        return dm_env.restart(self._emit(obs))
+
+    def step(self, action) -> dm_env.TimeStep:
+        """Fly `action` (see `action_spec`) until the next planner tick, or to the episode's end."""
+        if self._last:
+            return self.reset()
+        setpoint = to_setpoint(action, self.action, self.v_max)   # a bad action raises before anything moves
+        run = self._run
+        if not run.done:
+            run.apply(setpoint, tick_ms=(time.perf_counter() - self._t_obs) * 1e3)
+        obs = run.next_tick() if not run.done else None
+        if obs is None:
+            obs = self._final_observation()
+        before = self._distance
+        reward = self.reward_fn(before, self._goal_distance(obs), run.status)
+        observation = self._emit(obs)
+        if not run.done:
+            return dm_env.transition(reward, observation)
+        self._last = True
+        if run.status in TERMINATIONS:
+            return dm_env.termination(reward, observation)
+        return dm_env.truncation(reward, observation)
+
+    def observation_spec(self) -> dict[str, specs.Array]:
+        return observation_spec(self.k)
+
+    def action_spec(self) -> specs.BoundedArray:
+        return action_spec(self.action, self.v_max)
+
+    def close(self) -> None:
+        self._run = None
+        self._last = True
+
+    # ---------------------------------------------------------------- the episode
+    @property
+    def status(self) -> str | None:
+        """The episode's status (SPEC §4) once it has ended, else None."""
+        return self._run.status if self._run is not None else None
+
+    def record(self) -> dict:
+        """The ended episode's record (SPEC §4), the same as `run_episode` gives."""
+        return self.episode().record
+
+    def episode(self) -> Episode:
+        """The ended episode: its record, telemetry and events (what `quadplan.record` draws)."""
+        if self._run is None or not self._run.done:
+            raise RuntimeError("record() before the episode ended (step until a LAST step)")
+        if self._episode is None:
+            self._episode = self._run.finish()      # finish() once: it appends the closing event
+        return self._episode
+
+    # ---------------------------------------------------------------- helpers
+    def _emit(self, obs: Observation) -> dict[str, np.ndarray]:
+        self._distance = self._goal_distance(obs)
+        out = encode(obs, self.k)
+        self._t_obs = time.perf_counter()
+        return out
+
+    def _goal_distance(self, obs: Observation) -> float:
+        return math.hypot(obs.goal[0] - obs.position[0], obs.goal[1] - obs.position[1])
+
+    def _final_observation(self) -> Observation:
+        # EpisodeRun returns no observation once it has ended; the agent still gets the final state.
+        # _observe() is EpisodeRun's own reader (moving obstacles at their last observed velocity).
+        return self._run._observe()
+
+
+# --------------------------------------------------------------------------- Gymnasium (optional)
+
+_GYM_MISSING = "GymPlanningEnv needs gymnasium: pip install 'quadplan[gym]' (or 'gymnasium>=1.0,<2')"
+
+
+def _box(spec: specs.Array):
+    from gymnasium import spaces
+
+    low = getattr(spec, "minimum", -np.inf)
+    high = getattr(spec, "maximum", np.inf)
+    return spaces.Box(np.broadcast_to(low, spec.shape).astype(np.float64),
+                      np.broadcast_to(high, spec.shape).astype(np.float64), spec.shape, np.float64)
+
+
+def _make_gym_class():
+    try:
+        import gymnasium
+        from gymnasium import spaces
+    except ImportError as e:
+        raise ImportError(_GYM_MISSING) from e
+
+    class GymPlanningEnv(gymnasium.Env):
+        """`PlanningEnv` as a `gymnasium.Env`: the same episodes, observations, actions and rewards.
+
+        `reset(seed=n)` sets the episode seed (`env.seed`), `reset()` replays the last one.
+        `step` returns (obs, reward, terminated, truncated, info); `info["status"]` is the episode's
+        status once it has ended (None before), `info["time"]` the sim time. After the end, `reset()`."""
+
+        metadata = {"render_modes": []}
+
+        def __init__(self, scenario: str | Scenario, seed: int = 0, **options):
+            self.env = PlanningEnv(scenario, seed, **options)
+            self.observation_space = spaces.Dict({k: _box(s) for k, s in self.env.observation_spec().items()})
+            self.action_space = _box(self.env.action_spec())
+            self._needs_reset = True
+
+        @property
+        def seed(self) -> int:
+            return self.env.seed
+
+        @seed.setter
+        def seed(self, value: int) -> None:
+            self.env.seed = int(value)
+
+        def reset(self, *, seed: int | None = None, options: dict | None = None):
+            super().reset(seed=seed)
+            if seed is not None:
+                self.env.seed = int(seed)
+            ts = self.env.reset()
+            self._needs_reset = False
+            return ts.observation, self._info(ts)
+
+        def step(self, action):
+            if self._needs_reset:
+                raise RuntimeError("step() before reset(), or after the episode ended: call reset()")
+            ts = self.env.step(action)
+            terminated = bool(ts.last() and ts.discount == 0.0)
+            truncated = bool(ts.last() and not terminated)
+            self._needs_reset = bool(ts.last())
+            return ts.observation, float(ts.reward), terminated, truncated, self._info(ts)
+
+        def record(self) -> dict:
+            """The ended episode's record (SPEC §4)."""
+            return self.env.record()
+
+        def episode(self) -> Episode:
+            return self.env.episode()
+
+        @property
+        def status(self) -> str | None:
+            return self.env.status
+
+        def close(self) -> None:
+            self.env.close()
+            self._needs_reset = True
+
+        def _info(self, ts) -> dict:
+            return {"status": self.env.status, "time": float(ts.observation["time"][0])}
+
+    GymPlanningEnv.__module__ = __name__
+    return GymPlanningEnv
+
+
+def __getattr__(name: str):
+    # GymPlanningEnv is built on first use, so that this module imports without gymnasium.
+    if name == "GymPlanningEnv":
+        cls = _make_gym_class()
+        globals()[name] = cls
+        return cls
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+# GymPlanningEnv is left out of __all__: `from quadplan.env import *` must work without gymnasium.
+__all__ = ["K_NEAREST", "V_MAX", "PlanningEnv", "PolicyPlanner", "Reward", "action_spec", "encode", "observation_spec",
+           "to_setpoint"]

@@ -54,10 +54,12 @@ EPISODES = "episodes.jsonl"
 TRAJECTORIES = "trajectories"
 SCENARIOS = "scenarios"
 RUN_JSON = "run.json"
+LOCK = ".lock"
 
 DEFAULT_SEEDS = "0-4"
 FULL_SEEDS = "0-29"
 PAPER_SCENARIOS = ("paper-static", "paper-dynamic")
+MAX_SEED = 2**31 - 1             # seeds are non-negative and fit every C int on the way
 DEFAULT_EPISODE_TIMEOUT = 300.0   # s of wall time: the slowest built-in on the largest default world
 #                                   takes ~10 s, a world at the scenario limits a few minutes
 TRAJECTORY_RATE = 10.0  # Hz: enough for a figure, a fifth of the 50 Hz telemetry
@@ -147,6 +149,8 @@ def parse_seeds(text: str) -> list[int]:
         b = int(m[2]) if m[2] is not None else a
         if a > b:
             raise BenchError(f"--seeds: {part!r}: empty range (need A <= B)")
+        if b > MAX_SEED:
+            raise BenchError(f"--seeds: {part!r}: seeds go up to {MAX_SEED}")
         if b - a > 1_000_000:
             raise BenchError(f"--seeds: {part!r}: more than a million seeds")
         seeds.update(range(a, b + 1))
@@ -397,19 +401,23 @@ def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("._") or "x"
 
 
+NAME_MAX = 120  # characters of a file name before its hash and suffix (file systems allow 255 bytes)
+
+
 def trajectory_name(key: tuple[str, str, int]) -> str:
-    """A file name unique to the key: readable, with a short hash when characters had to be replaced."""
+    """A file name unique to the key: readable, with a short hash when characters had to be replaced
+    or the name cut to NAME_MAX."""
     scenario, planner, seed = key
     base = f"{_slug(scenario)}__{_slug(planner)}__{seed}"
-    if _slug(scenario) != scenario or _slug(planner) != planner:
-        base += "__" + hashlib.sha1(json.dumps(list(key)).encode()).hexdigest()[:8]
+    if _slug(scenario) != scenario or _slug(planner) != planner or len(base) > NAME_MAX:
+        base = base[:NAME_MAX] + "__" + hashlib.sha1(json.dumps(list(key)).encode()).hexdigest()[:8]
     return base + ".npz"
 
 
 def scenario_file_name(ref: str) -> str:
     name = _slug(ref)
-    if name != ref:
-        name += "__" + hashlib.sha1(ref.encode()).hexdigest()[:8]
+    if name != ref or len(name) > NAME_MAX:
+        name = name[:NAME_MAX] + "__" + hashlib.sha1(ref.encode()).hexdigest()[:8]
     return name + ".toml"
 
 
@@ -458,14 +466,16 @@ def read_episodes(out: Path, repair: bool = False) -> dict[tuple[str, str, int],
             continue
         try:
             rec = json.loads(line)
-            key = (rec["scenario"], rec["planner"], int(rec["seed"]))
-        except (ValueError, KeyError, TypeError):
-            if pos >= len(data):  # the last line, newline and all, but garbled: treat as torn
+            problem = record_problem(rec)
+        except ValueError:
+            rec, problem = None, "not JSON"
+        if problem is not None:
+            if rec is None and pos >= len(data):  # the last line, newline and all, but garbled: torn
                 break
             lineno = data[:pos].count(b"\n")
-            raise BenchError(f"{path}: line {lineno}: not an episode record; "
+            raise BenchError(f"{path}: line {lineno}: not an episode record ({problem}); "
                              "the file was edited or is corrupt") from None
-        done[key] = rec
+        done[(rec["scenario"], rec["planner"], rec["seed"])] = rec
         good_end = pos
     if repair and good_end < len(data):
         with open(path, "r+b") as f:
@@ -473,6 +483,39 @@ def read_episodes(out: Path, repair: bool = False) -> dict[tuple[str, str, int],
             f.flush()
             os.fsync(f.fileno())
     return done
+
+
+_NUMBER = (int, float)
+_SCHEMA = {"scenario": str, "planner": str, "seed": int, "family": str, "status": str, "sim_time": _NUMBER,
+           "path_length": _NUMBER, "collisions": int, "control_effort": _NUMBER}
+_OPTIONAL_NUMBERS = ("time_to_goal", "optimal_length", "min_clearance", "min_clearance_static",
+                     "min_clearance_dynamic", "planner_tick_mean_ms", "planner_tick_p95_ms", "wall_time",
+                     "real_time_factor")
+_ADDED_LATER = ("planner_params", "condition", "conditions")   # absent from logs written before them
+
+
+def record_problem(rec) -> str | None:
+    """What makes a line of episodes.jsonl not an episode record (None when it is one): every SPEC §4
+    key present with its type, `status` one of the statuses."""
+    from quadplan.metrics import RECORD_KEYS
+    from quadplan.sim import STATUSES
+
+    if not isinstance(rec, dict):
+        return "not an object"
+    missing = [k for k in (*RECORD_KEYS, "family") if k not in rec and k not in _ADDED_LATER]
+    if missing:
+        return f"missing {', '.join(missing)}"
+    for key, kind in _SCHEMA.items():
+        if isinstance(rec[key], bool) or not isinstance(rec[key], kind):
+            return f"{key} is {type(rec[key]).__name__}"
+    for key in _OPTIONAL_NUMBERS:
+        if rec[key] is not None and (isinstance(rec[key], bool) or not isinstance(rec[key], _NUMBER)):
+            return f"{key} is {type(rec[key]).__name__}"
+    if rec["status"] not in STATUSES:
+        return f"status {rec['status']!r}"
+    if rec["first_collision"] is not None and not isinstance(rec["first_collision"], dict):
+        return "first_collision is not an object"
+    return None
 
 
 class EpisodeLog:
@@ -520,8 +563,16 @@ def has_results(out: Path) -> bool:
 def check_out_dir(out: Path, resume: bool) -> None:
     """Refuse to write a new sweep over old results (and a --out that is not a directory)."""
     out = Path(out)
+    if any(len(part.encode()) > 255 for part in out.absolute().parts):
+        raise BenchError(f"--out: {out}: a path component is longer than 255 bytes")
     if out.exists() and not out.is_dir():
         raise BenchError(f"--out: {out}: exists and is not a directory")
+    # Where it would be created: the nearest existing ancestor must be a writable directory.
+    parent = out.absolute()
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise BenchError(f"--out: {out}: cannot be created or written ({parent} is not a writable directory)")
     if has_results(out) and not resume:
         raise BenchError(f"--out: {out}: already holds a sweep ({EPISODES}); add --resume to continue it, "
                          "or choose another --out")
@@ -816,6 +867,11 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, resume:
     plugins = list(dict.fromkeys((*sweep.plugins, *plugins)))
     plugins += [p for p in plugins_for(sweep.planners) if not any(same_plugin(p, q) for q in plugins)]
     prints = fingerprint(plugins)
+    with DirectoryLock(out):
+        return _run_locked(sweep, out, workers, resume, progress, observer_factory, command, plugins, prints, t0)
+
+
+def _run_locked(sweep, out, workers, resume, progress, observer_factory, command, plugins, prints, t0):
     if resume:
         _check_same_plugins(out, prints)
     done = read_episodes(out) if resume else {}
@@ -889,6 +945,37 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, resume:
                 status_counts=dict(counts))
     atomic_write(old, (json.dumps(info, indent=2) + "\n").encode())
     return result
+
+
+class DirectoryLock:
+    """One sweep at a time per results directory: an advisory `flock` on DIR/.lock, which the kernel
+    releases when the process exits, however it exits. The holder's pid is in the file."""
+
+    def __init__(self, out: Path):
+        self.path = Path(out) / LOCK
+
+    def __enter__(self):
+        import fcntl
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.pread(self.fd, 64, 0).decode(errors="replace").strip() or "unknown"
+            os.close(self.fd)
+            raise BenchError(f"--out: {self.path.parent}: in use by another sweep (pid {holder}); wait for it "
+                             "to finish or choose another --out") from None
+        os.ftruncate(self.fd, 0)
+        os.pwrite(self.fd, f"{os.getpid()}\n".encode(), 0)
+        return self
+
+    def __exit__(self, *exc):
+        import fcntl
+
+        os.ftruncate(self.fd, 0)
+        fcntl.flock(self.fd, fcntl.LOCK_UN)
+        os.close(self.fd)
 
 
 def _check_same_plugins(out: Path, prints: list[dict]) -> None:

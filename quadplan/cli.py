@@ -81,8 +81,13 @@ def cmd_run(args) -> int:
     planner = _make_planner(args.planner, params)
     if args.rerun and not args.rerun.endswith(".rrd"):
         raise UsageError(f"--rerun: {args.rerun}: expected a .rrd file name")
-    if args.rerun and not os.path.isdir(os.path.dirname(os.path.abspath(args.rerun))):
-        raise UsageError(f"--rerun: {args.rerun}: directory does not exist")
+    if args.rerun:
+        folder = os.path.dirname(os.path.abspath(args.rerun))
+        if not os.path.isdir(folder):
+            raise UsageError(f"--rerun: {args.rerun}: directory does not exist")
+        if not os.access(folder, os.W_OK | os.X_OK) or (os.path.exists(args.rerun)
+                                                        and not os.access(args.rerun, os.W_OK)):
+            raise UsageError(f"--rerun: {args.rerun}: not writable")
     if not (math.isfinite(args.planner_rate) and args.planner_rate > 0):
         raise UsageError("--planner-rate: must be a positive number")
     if not (math.isfinite(args.gust) and args.gust >= 0):
@@ -184,11 +189,21 @@ def cmd_view(args) -> int:
     except FileNotFoundError as e:
         print(f"error: view: {e}", file=sys.stderr)
         return 1
-    print(f"opening {path} in the rerun viewer (without a display: rerun --web-viewer {path})", flush=True)
-    if subprocess.call([exe, path]) != 0:
-        print(f"error: view: the rerun viewer failed; try: rerun --web-viewer {path}", file=sys.stderr)
+    # The viewer's own server listens on every interface unless told otherwise: keep it on this machine.
+    web = f"rerun --bind {VIEWER_BIND} --web-viewer {path}"
+    print(f"opening {path} in the rerun viewer (without a display: {web})", flush=True)
+    if subprocess.call(viewer_command(exe, path)) != 0:
+        print(f"error: view: the rerun viewer failed; try: {web}", file=sys.stderr)
         return 1
     return 0
+
+
+VIEWER_BIND = "127.0.0.1"
+
+
+def viewer_command(exe: str, path: str) -> list[str]:
+    """The rerun viewer on `path`, its server bound to the loopback interface only."""
+    return [exe, "--bind", VIEWER_BIND, path]
 
 
 def cmd_bench(args) -> int:
@@ -240,8 +255,9 @@ def build_parser() -> argparse.ArgumentParser:
     _plugin_option(pl)
     pl.set_defaults(func=cmd_planners)
     v = sub.add_parser("view", help="open a recording (quadplan run --rerun FILE.rrd) in the rerun viewer",
-                       description="Open a .rrd recording in the rerun viewer. Without a display, serve it "
-                       "to a browser instead: rerun --web-viewer FILE.rrd")
+                       description="Open a .rrd recording in the rerun viewer (its server bound to "
+                       "127.0.0.1). Without a display, serve it to a browser instead: rerun --bind 127.0.0.1 "
+                       "--web-viewer FILE.rrd")
     v.add_argument("file", metavar="FILE.rrd", help="a recording written by quadplan run --rerun")
     v.set_defaults(func=cmd_view)
 

@@ -58,47 +58,101 @@ STATUSES = ("success", "collision", "timeout", "stuck", "diverged", "error")
 
 # ------------------------------------------------------------------------------------------- statistics
 
-def _z(confidence: float) -> float:
-    from scipy.stats import norm
-
-    return float(norm.ppf(0.5 + confidence / 2))
+MIN_N = 3
+"""No interval and no test on fewer values than this: the cell prints `–` and its n."""
 
 
 def wilson_interval(k: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
-    """Wilson score interval for k successes in n trials (no continuity correction); NaNs for n = 0."""
+    """Wilson score interval for k successes in n trials (no continuity correction), from
+    `scipy.stats.binomtest(k, n).proportion_ci(method="wilson")`; NaNs for n = 0."""
+    from scipy.stats import binomtest
+
     if n <= 0:
         return (math.nan, math.nan)
-    z = _z(confidence)
-    p = k / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z / denom * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
+    return (float(ci.low), float(ci.high))
 
 
 def mcnemar_exact(b: int, c: int) -> float:
     """Two-sided exact McNemar p-value from the discordant counts b and c: under the null each
-    discordant pair goes either way with probability 1/2, so p = P(Binomial(b + c, 1/2) as extreme)."""
-    n = b + c
-    if n == 0:
+    discordant pair goes either way with probability 1/2, so it is `binomtest(b, b + c, 0.5)`; 1 when
+    there is no discordant pair. (The same test on worlds that favour either side is the sign test.)"""
+    from scipy.stats import binomtest
+
+    if b + c == 0:
         return 1.0
-    k = min(b, c)
-    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n
-    return min(1.0, 2 * tail)
+    return float(binomtest(int(b), int(b + c), 0.5).pvalue)
 
 
 def bootstrap_median_ci(values, confidence: float = CONFIDENCE, samples: int = BOOTSTRAP_SAMPLES,
                         seed: int = BOOTSTRAP_SEED) -> tuple[float, float]:
-    """Percentile-bootstrap interval of the median; deterministic for a given seed. NaNs if empty."""
+    """Percentile-bootstrap interval of the median (`scipy.stats.bootstrap`, method "percentile", a
+    seeded generator: the same values give the same interval). NaNs if empty; the value itself for one."""
+    from scipy.stats import bootstrap
+
     x = np.asarray([v for v in values if v is not None and np.isfinite(v)], dtype=float)
     if len(x) == 0:
         return (math.nan, math.nan)
     if len(x) == 1:
         return (float(x[0]), float(x[0]))
-    rng = np.random.default_rng(seed)
-    medians = np.median(x[rng.integers(0, len(x), size=(samples, len(x)))], axis=1)
+    res = bootstrap((x,), np.median, confidence_level=confidence, n_resamples=samples, method="percentile",
+                    rng=np.random.default_rng(seed), vectorized=True)
+    return (float(res.confidence_interval.low), float(res.confidence_interval.high))
+
+
+def resampling_units(recs: list[dict]) -> list[list[list[dict]]]:
+    """The independent units of a set of episodes, by stratum, for the stratified bootstrap and the
+    tests pooled by world. Strata are the families; within a family the unit is the world (scenario),
+    with all its trials together, since the gust trials of one world are not independent worlds. A
+    family of a single world (a built-in or file scenario) has nothing but its trials to resample: there
+    each trial is a unit."""
+    fams: dict[str, dict[str, list]] = {}
+    for r in recs:
+        fams.setdefault(r["family"], {}).setdefault(r["scenario"], []).append(r)
+    strata = []
+    for fam in sorted(fams, key=natural_key):
+        worlds = fams[fam]
+        if len(worlds) == 1:
+            strata.append([[r] for r in next(iter(worlds.values()))])
+        else:
+            strata.append([worlds[w] for w in sorted(worlds, key=natural_key)])
+    return strata
+
+
+def stratified_bootstrap_ci(strata: list[list], statistic, confidence: float = CONFIDENCE,
+                            samples: int = BOOTSTRAP_SAMPLES, seed: int = BOOTSTRAP_SEED) -> tuple[float, float]:
+    """Percentile interval of `statistic(units)` from a bootstrap that resamples the units of every
+    stratum with replacement within that stratum (the stratified bootstrap `rliable` uses for benchmark
+    aggregates), drawn by `scipy.stats.bootstrap` on the units' indices, one sample per stratum. A
+    stratum of one unit is held fixed. `statistic` takes the list of units of one resample and may
+    return NaN (e.g. a median time of a resample without a success): such resamples are left out.
+    NaNs when no stratum has two units."""
+    from scipy.stats import bootstrap
+
+    fixed = [u for s in strata if len(s) == 1 for u in s]
+    varying = [s for s in strata if len(s) >= 2]
+    if not varying:
+        return (math.nan, math.nan)
+
+    def stat(*idx):
+        units = list(fixed)
+        for s, ix in zip(varying, idx, strict=True):
+            units.extend(s[int(i)] for i in ix)
+        return statistic(units)
+
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a degenerate (constant) distribution is a fine answer here
+        res = bootstrap(tuple(np.arange(len(s)) for s in varying), stat, confidence_level=confidence,
+                        n_resamples=samples, method="percentile", rng=np.random.default_rng(seed),
+                        vectorized=False)
+    dist = np.asarray(res.bootstrap_distribution, dtype=float)
+    dist = dist[np.isfinite(dist)]
+    if len(dist) == 0:
+        return (math.nan, math.nan)
     alpha = (1 - confidence) / 2
-    lo, hi = np.quantile(medians, [alpha, 1 - alpha])
+    lo, hi = np.quantile(dist, [alpha, 1 - alpha])
     return (float(lo), float(hi))
 
 
@@ -164,7 +218,7 @@ def natural_key(text: str):
 
 def load_records(out: str | Path) -> list[dict]:
     """Every complete episode of a sweep directory, sorted by (scenario, planner, seed)."""
-    from quadplan.bench import read_episodes
+    from quadplan.episodelog import read_episodes
 
     recs = list(read_episodes(Path(out)).values())
     recs.sort(key=lambda r: (natural_key(r["scenario"]), r["planner"], int(r["seed"])))
@@ -221,18 +275,80 @@ def _median(values) -> tuple[float, int]:
     return (float(np.median(x)) if x else math.nan, len(x))
 
 
+def generated_families() -> set[str]:
+    """The names of the generated families (`FAMILY:SEED` scenarios), from quadplan.families."""
+    try:
+        from quadplan.families import FAMILIES
+
+        return set(FAMILIES)
+    except Exception:  # the report must not depend on the generators importing cleanly
+        return set()
+
+
+def _ok_times(units) -> list[float]:
+    return [r["time_to_goal"] for u in units for r in u
+            if r["status"] == "success" and r.get("time_to_goal") is not None]
+
+
+def _success_rate(units) -> float:
+    n = sum(len(u) for u in units)
+    return sum(r["status"] == "success" for u in units for r in u) / n if n else math.nan
+
+
+def _median_time(units) -> float:
+    t = _ok_times(units)
+    return float(np.median(t)) if t else math.nan
+
+
+def success_interval(recs: list[dict]) -> tuple[float, float, str]:
+    """(low, high, method) of the success rate of `recs`; NaNs with fewer than MIN_N units.
+
+    - `wilson`: the units are the episodes themselves (one family whose worlds each ran once, or one
+      world and its trials): the Wilson score interval on k/N.
+    - `bootstrap`: the stratified bootstrap over worlds (`resampling_units`).
+    - `wilson-worlds`: the bootstrap of a rate of 0 or 1 is a single point, however few worlds agree:
+      then every unit agrees, and the Wilson interval on the units (k = 0 or U of U) says how far that
+      goes.
+    """
+    strata = resampling_units(recs)
+    units = [u for s in strata for u in s]
+    if len(units) < MIN_N:
+        return (math.nan, math.nan, "")
+    k = sum(r["status"] == "success" for r in recs)
+    if len(strata) == 1 and all(len(u) == 1 for u in units):
+        return (*wilson_interval(k, len(recs)), "wilson")
+    if k in (0, len(recs)):
+        return (*wilson_interval(0 if k == 0 else len(units), len(units)), "wilson-worlds")
+    return (*stratified_bootstrap_ci(strata, _success_rate), "bootstrap")
+
+
+def time_interval(recs: list[dict]) -> tuple[float, float]:
+    """Bootstrap interval of the median time to goal of the successful episodes of `recs`: over the
+    episodes when they are independent (one stratum of single-episode units), else stratified over
+    worlds. NaNs with fewer than MIN_N successful episodes or MIN_N units."""
+    strata = resampling_units(recs)
+    units = [u for s in strata for u in s]
+    times = _ok_times(units)
+    if len(times) < MIN_N or len(units) < MIN_N:
+        return (math.nan, math.nan)
+    if len(strata) == 1 and all(len(u) == 1 for u in units):
+        return bootstrap_median_ci(times)
+    return stratified_bootstrap_ci(strata, _median_time)
+
+
 def cell_stats(recs: list[dict]) -> dict:
-    """Statistics of one planner × family cell."""
+    """Statistics of one planner × family cell (or of a pooled row)."""
     n = len(recs)
     counts = {s: sum(r["status"] == s for r in recs) for s in STATUSES}
     ok = [r for r in recs if r["status"] == "success"]
     times = [r["time_to_goal"] for r in ok]
     ratios = [r["path_length"] / r["optimal_length"] for r in ok
               if r.get("optimal_length") and r.get("path_length") is not None]
+    lo, hi, how = success_interval(recs)
     return {
-        "n": n, "counts": counts, "success": counts["success"],
-        "success_ci": wilson_interval(counts["success"], n),
-        "time": _median(times), "time_ci": bootstrap_median_ci(times),
+        "n": n, "worlds": len({r["scenario"] for r in recs}), "counts": counts, "success": counts["success"],
+        "success_ci": (lo, hi), "success_ci_method": how,
+        "time": _median(times), "time_ci": time_interval(recs),
         "ratio": _median(ratios),
         "clearance": _median([r.get("min_clearance") for r in recs]),
         "effort": _median([r.get("control_effort") for r in ok]),
@@ -242,22 +358,44 @@ def cell_stats(recs: list[dict]) -> dict:
 
 
 def aggregate(records: list[dict]) -> dict[tuple[str, str], dict]:
-    """(family, planner) -> cell_stats, plus ("all", planner) when there is more than one family."""
+    """(family, planner) -> cell_stats, plus ("all", planner) when there is more than one family and
+    ("generated", planner) pooled over the generated families when the sweep ran any."""
     fams = _families(records)
+    gen = generated_families()
     groups: dict[tuple[str, str], list] = {}
     for r in records:
         groups.setdefault((r["family"], r["planner"]), []).append(r)
         if len(fams) > 1:
             groups.setdefault(("all", r["planner"]), []).append(r)
+        if r["family"] in gen:
+            groups.setdefault(("generated", r["planner"]), []).append(r)
     return {k: cell_stats(v) for k, v in groups.items()}
 
 
+def _unit_key(r: dict, single_world_families: set[str]):
+    """The unit an episode pair belongs to: its world, or its trial in a family of one world."""
+    return (r["family"], r["scenario"], r["seed"] if r["family"] in single_world_families else None)
+
+
 def paired(records: list[dict], reference: str = REFERENCE_PLANNER) -> dict[tuple[str, str], dict]:
-    """(family, planner) -> paired comparison with `reference` over the (scenario, seed) pairs both ran."""
+    """(family, planner) -> paired comparison with `reference` over the (scenario, seed) pairs both ran;
+    ("all", planner) and ("generated", planner) pooled as in `aggregate`.
+
+    The counts (`both`, `only_planner`, ...) are over episode pairs. The tests are over the independent
+    units (`resampling_units`: worlds, or the trials of a family of one world): per unit the difference
+    in success rate over its pairs; `mcnemar_p` is the two-sided sign test on the units that favour either
+    side (`binomtest`), which is the exact McNemar test when every unit is one pair. Δt is the median over
+    units of each unit's median time difference where both succeeded, `wilcoxon_p` the signed-rank test
+    on those. Tests on fewer than MIN_N units are NaN."""
     ref = {(r["scenario"], r["seed"]): r for r in records if r["planner"] == reference}
     if not ref:
         return {}
     fams = _families(records)
+    gen = generated_families()
+    worlds_of: dict[str, set] = {}
+    for r in records:
+        worlds_of.setdefault(r["family"], set()).add(r["scenario"])
+    single = {f for f, w in worlds_of.items() if len(w) == 1}
     groups: dict[tuple[str, str], list] = {}
     for r in records:
         if r["planner"] == reference or (r["scenario"], r["seed"]) not in ref:
@@ -266,6 +404,8 @@ def paired(records: list[dict], reference: str = REFERENCE_PLANNER) -> dict[tupl
         groups.setdefault((r["family"], r["planner"]), []).append(pair)
         if len(fams) > 1:
             groups.setdefault(("all", r["planner"]), []).append(pair)
+        if r["family"] in gen:
+            groups.setdefault(("generated", r["planner"]), []).append(pair)
     out = {}
     for key, pairs in groups.items():
         a_ok = [a["status"] == "success" for a, _ in pairs]
@@ -273,12 +413,21 @@ def paired(records: list[dict], reference: str = REFERENCE_PLANNER) -> dict[tupl
         both = sum(x and y for x, y in zip(a_ok, b_ok, strict=True))
         only_a = sum(x and not y for x, y in zip(a_ok, b_ok, strict=True))
         only_b = sum(y and not x for x, y in zip(a_ok, b_ok, strict=True))
-        ta = [a["time_to_goal"] for (a, b), x, y in zip(pairs, a_ok, b_ok, strict=True) if x and y]
-        tb = [b["time_to_goal"] for (a, b), x, y in zip(pairs, a_ok, b_ok, strict=True) if x and y]
-        n_t, med_dt, p_t = wilcoxon_paired(ta, tb)
-        out[key] = {"pairs": len(pairs), "both": both, "only_planner": only_a, "only_reference": only_b,
-                    "neither": len(pairs) - both - only_a - only_b, "mcnemar_p": mcnemar_exact(only_a, only_b),
-                    "time_n": n_t, "time_median_diff": med_dt, "wilcoxon_p": p_t}
+        units: dict[tuple, list] = {}
+        for (a, b), x, y in zip(pairs, a_ok, b_ok, strict=True):
+            units.setdefault(_unit_key(a, single), []).append((x, y, a["time_to_goal"], b["time_to_goal"]))
+        diffs = [np.mean([int(x) - int(y) for x, y, _, _ in u]) for u in units.values()]
+        better, worse = sum(d > 0 for d in diffs), sum(d < 0 for d in diffs)
+        dts = [float(np.median([ta - tb for x, y, ta, tb in u if x and y])) for u in units.values()
+               if any(x and y for x, y, _, _ in u)]
+        n_t, med_dt, p_t = wilcoxon_paired(dts, [0.0] * len(dts))
+        enough = len(units) >= MIN_N
+        out[key] = {"pairs": len(pairs), "units": len(units), "both": both, "only_planner": only_a,
+                    "only_reference": only_b, "neither": len(pairs) - both - only_a - only_b,
+                    "units_better": better, "units_worse": worse,
+                    "mcnemar_p": mcnemar_exact(better, worse) if enough else math.nan,
+                    "time_n": n_t, "time_median_diff": med_dt,
+                    "wilcoxon_p": p_t if n_t >= MIN_N else math.nan}
     return out
 
 
@@ -298,57 +447,171 @@ def _p(p: float) -> str:
     return "<0.001" if p < 0.001 else f"{p:.3f}"
 
 
+def md(text) -> str:
+    """A value made safe for a markdown table cell: `|` escaped, line breaks flattened."""
+    return str(text).replace("\\", "\\\\").replace("|", "\\|").replace("\n", " ")
+
+
+_CI_MARK = {"wilson": "", "bootstrap": "ᵇ", "wilson-worlds": "ʷ", "": ""}
+
+
+def _success_cell(s: dict) -> str:
+    lo, hi = s["success_ci"]
+    if not math.isfinite(lo):
+        return f"{_pct(s['success'], s['n'])} [–]"
+    return (f"{_pct(s['success'], s['n'])} [{100 * lo:.0f}, {100 * hi:.0f}] %"
+            f"{_CI_MARK[s['success_ci_method']]}")
+
+
+def _time_cell(s: dict) -> str:
+    t, nt = s["time"]
+    if not nt:
+        return "–"
+    lo, hi = s["time_ci"]
+    return f"{t:.2f} [{lo:.2f}, {hi:.2f}]" if math.isfinite(lo) else f"{t:.2f} [–, n = {nt}]"
+
+
+def _plural(n: int, word: str) -> str:
+    many = word[:-1] + "ies" if word.endswith("y") else word + "s"
+    return f"{n} {word if n == 1 else many}"
+
+
+def _world_groups(recs: list[dict], gen: set[str]) -> str:
+    """`2 fixed worlds × 5 trials + 30 generated worlds × 1 trial`: the design of one planner's episodes."""
+    trials: dict[str, set] = {}
+    for r in recs:
+        trials.setdefault(r["scenario"], set()).add(r["seed"])
+    fam = {r["scenario"]: r["family"] for r in recs}
+    counts: dict[tuple[bool, int], int] = {}
+    for scen, seeds in trials.items():
+        key = (fam[scen] in gen, len(seeds))
+        counts[key] = counts.get(key, 0) + 1
+    parts = []
+    for (is_gen, t), w in sorted(counts.items(), key=lambda kv: (kv[0][0], -kv[0][1])):
+        kind = "generated " if is_gen else "fixed "
+        parts.append(f"{w} {kind}world{'' if w == 1 else 's'} × {_plural(t, 'trial')}")
+    return " + ".join(parts)
+
+
+def design_line(records: list[dict]) -> str:
+    """The sweep's arithmetic: planners × worlds × trials = episodes."""
+    gen = generated_families()
+    by_planner: dict[str, list] = {}
+    for r in records:
+        by_planner.setdefault(r["planner"], []).append(r)
+    if not by_planner:
+        return "0 episodes"
+    designs = {frozenset((r["scenario"], r["seed"]) for r in recs) for recs in by_planner.values()}
+    worlds = len({r["scenario"] for r in records})
+    fams = len({r["family"] for r in records})
+    if len(designs) == 1:
+        groups = _world_groups(next(iter(by_planner.values())), gen)
+        groups = f"({groups})" if "+" in groups else groups
+        return (f"{len(records)} episodes = {_plural(len(by_planner), 'planner')} × {groups}, "
+                f"in {_plural(fams, 'family')}")
+    return (f"{len(records)} episodes of {_plural(len(by_planner), 'planner')} on {_plural(worlds, 'world')} "
+            f"in {_plural(fams, 'family')}; the planners did not all run the same worlds and trials (see each "
+            "row's N and worlds)")
+
+
 def summary_markdown(records: list[dict], run: dict | None = None, reference: str = REFERENCE_PLANNER) -> str:
-    """summary.md: how to read it, outcomes, performance, paired comparisons, errors."""
+    """summary.md: the headline (pooled over the generated families), how to read it, outcomes,
+    performance, paired comparisons, errors."""
     stats = aggregate(records)
     planners = _ordered_planners(r["planner"] for r in records)
     fams = _families(records)
-    rows = [f for f in fams] + (["all"] if len(fams) > 1 else [])
+    gen = generated_families()
+    gen_fams = [f for f in fams if f in gen]
+    rows = list(fams)
+    if 2 <= len(gen_fams) < len(fams):
+        rows.append("generated")
+    if len(fams) > 1:
+        rows.append("all")
     L = ["# Benchmark summary", ""]
     if run:
         git = run.get("git") or {}
         commit = (git.get("commit") or "unknown")[:12] + (" (with local changes)" if git.get("dirty") else "")
-        L.append(f"{len(records)} episodes: {len(planners)} planners × {len({r['scenario'] for r in records})} "
-                 f"scenarios in {len(fams)} families; run {run.get('start', '?')}, "
+        L.append(f"{design_line(records)}; run {run.get('start', '?')}, "
                  f"{_f(run.get('duration_s'), '.0f', ' s')} wall on {run.get('workers', '?')} workers; "
                  f"quadplan {(run.get('versions') or {}).get('quadplan', '?')}, commit {commit}. "
                  "Configuration and versions: run.json.")
     else:
-        L.append(f"{len(records)} episodes, {len(planners)} planners, {len(fams)} families.")
+        L.append(f"{design_line(records)}.")
+
+    # The headline: pooled over the generated families.
+    head_key = "generated" if gen_fams else ("all" if len(fams) > 1 else (fams[0] if fams else None))
+    L += ["", "## Headline", ""]
+    if gen_fams:
+        L.append(f"Pooled over the generated families ({', '.join(md(f) for f in gen_fams)}): each world "
+                 "counts with all its trials, and the intervals (95 %) treat the worlds, not the episodes, as the "
+                 "independent units (see How to read this).")
+    else:
+        L.append("This sweep ran no generated family: the headline pools every scenario it ran.")
+    L += ["", "| planner | worlds | N | success [95 % CI] | time to goal, s: median [95 % CI] | ok | path/opt |",
+          "|---|---:|---:|---|---|---:|---|"]
+    for p in planners:
+        s = stats.get((head_key, p))
+        if s is None:
+            continue
+        L.append(f"| {md(p)} | {s['worlds']} | {s['n']} | {_success_cell(s)} | {_time_cell(s)} | "
+                 f"{s['time'][1]} | {_f(s['ratio'][0], '.3f')} |")
+
     L += ["", "## How to read this", "",
-          "- One row per planner × scenario family (`all`: every family pooled). A family is a generator "
-          "(`crossing:0` … `crossing:4` are the family `crossing`); a built-in or file scenario is its own "
-          "family, its seeds are trials that differ only in the gust disturbance.",
-          "- **N** is the number of episodes in the row; every rate is `k/N`. **success** carries a 95 % "
-          "Wilson score interval: with N = 5 even 5/5 only says the rate is above 57 %.",
-          "- **time**, **path/opt** and **effort** are medians over the successful episodes only (their N "
-          "is `ok`), because a failed episode has no time to goal. time to goal carries a 95 % percentile-"
-          f"bootstrap interval ({BOOTSTRAP_SAMPLES} resamples, seed {BOOTSTRAP_SEED}). **path/opt** is the "
-          "flown horizontal path over the shortest collision-free path (inflated by the quad's radius); it "
-          "can be slightly below 1 because an episode ends within the goal tolerance.",
+          "- A **world** is one scenario: a generated `FAMILY:SEED` (`crossing:0` … `crossing:4` are five "
+          "worlds of the family `crossing`) or a fixed (built-in or file) scenario, which is its own family. "
+          "A world's **trials** are its episodes with different seeds, which differ only in the gust "
+          "disturbance: they are not independent worlds.",
+          "- One row per planner × family; `generated` pools the generated families, `all` every family. "
+          "**N** is the number of episodes in the row, **worlds** the number of worlds; every rate is `k/N`.",
+          f"- No interval and no test is computed from fewer than {MIN_N} values: such a cell shows `–` "
+          "(with its n).",
+          "- **success** carries a 95 % interval. Where the episodes are independent (one world and its "
+          "trials, or one family whose worlds each ran once) it is the Wilson score interval "
+          "(`scipy.stats.binomtest(k, n).proportion_ci(method=\"wilson\")`): with N = 5 even 5/5 only says "
+          "the rate is above 57 %. Otherwise (pooled rows, worlds with several trials) it is a stratified "
+          f"bootstrap (ᵇ; `scipy.stats.bootstrap`, percentile, {BOOTSTRAP_SAMPLES} resamples, seed "
+          f"{BOOTSTRAP_SEED}): within each family the worlds are resampled with replacement, each with all "
+          "its trials, and a family of one world resamples its trials; the rate is then over the resampled "
+          "episodes. When every episode of the row succeeded (or none did) that bootstrap is a single point, "
+          "so the interval is Wilson's on the worlds instead (ʷ).",
+          "- **time to goal** includes the take-off (≈ 1.2 s: the climb to the cruise altitude before the "
+          "planner starts flying) and is a median over the successful episodes only (their number is "
+          "**ok**), because a failed episode has no time to goal; its 95 % interval is the same bootstrap "
+          "(over episodes where they are independent, else stratified over worlds; resamples without a "
+          "success are left out). **path/opt** and **effort** are medians over the successful episodes too. "
+          "**path/opt** is the flown horizontal path over the shortest collision-free path (inflated by the "
+          "quad's radius); it can be slightly below 1 because an episode ends within the goal tolerance.",
           "- **clearance** is the median over all episodes (n in brackets) of the episode's smallest signed "
           "distance to any obstacle surface, in m; negative means penetration (a collision).",
           "- **tick p95** is the median over episodes of each episode's 95th-percentile planner wall time "
           "per tick, in ms: it depends on the machine, unlike everything else here.",
-          f"- **Paired vs {reference}**: the same (scenario, seed) run by both planners. `+` counts pairs "
-          f"where only the planner succeeded, `−` where only {reference} did; McNemar p (exact, two-sided) "
-          "tests whether they differ in success. Δt is the median over pairs where both succeeded of the "
-          f"planner's time minus {reference}'s (negative = faster than {reference}); Wilcoxon p is the "
-          "signed-rank test on those differences. p-values are not corrected for the many comparisons.",
+          f"- **Paired vs {md(reference)}**: the same (scenario, seed) run by both planners. `+` counts "
+          f"pairs where only the planner succeeded, `−` where only {md(reference)} did. The tests are over "
+          "independent **units**: the worlds (a family of one world: its trials). Per unit, the planner's "
+          f"success rate minus {md(reference)}'s over its pairs; **units +/−** counts the units in favour of "
+          "either side, and **p** is the exact two-sided sign test on them (`binomtest`; with one pair per "
+          "unit this is the exact McNemar test). **Δt** is the median over units of each unit's median time "
+          f"difference where both succeeded (planner minus {md(reference)}; negative = faster), over **Δt "
+          "units**; **Wilcoxon p** is the signed-rank test on those per-unit differences. p-values are not "
+          "corrected for the many comparisons.",
           ""]
 
-    L += ["## Outcomes", "",
-          "| family | planner | N | success [95 % CI] | collision | timeout | stuck | diverged | error |",
-          "|---|---|---:|---|---|---|---|---|---|"]
+    shown = ["success"] + [k for k in STATUSES[1:]
+                           if any(stats[(f, p)]["counts"][k] for f in fams for p in planners if (f, p) in stats)]
+    hidden = [k for k in STATUSES[1:] if k not in shown]
+    L += ["## Outcomes", ""]
+    if hidden:
+        L += [f"No episode ended in {', '.join(f'`{k}`' for k in hidden)}: those columns are left out.", ""]
+    L += ["| " + " | ".join(["family", "planner", "N", "worlds", "success [95 % CI]", *shown[1:]]) + " |",
+          "|---|---|---:|---:|---|" + "---|" * len(shown[1:])]
     for fam in rows:
         for p in planners:
             s = stats.get((fam, p))
             if s is None:
                 continue
-            lo, hi = s["success_ci"]
             c, n = s["counts"], s["n"]
-            L.append(f"| {fam} | {p} | {n} | {_pct(s['success'], n)} [{_f(100 * lo, '.0f')}, "
-                     f"{_f(100 * hi, '.0f')}] % | " + " | ".join(_pct(c[k], n) for k in STATUSES[1:]) + " |")
+            L.append(f"| {md(fam)} | {md(p)} | {n} | {s['worlds']} | {_success_cell(s)} |"
+                     + "".join(f" {_pct(c[k], n)} |" for k in shown[1:]))
     L += ["", "## Performance", "",
           "| family | planner | ok | time to goal, s: median [95 % CI] | path/opt | clearance, m (n) "
           "| effort, N·s | tick p95, ms |",
@@ -358,30 +621,28 @@ def summary_markdown(records: list[dict], run: dict | None = None, reference: st
             s = stats.get((fam, p))
             if s is None:
                 continue
-            t, nt = s["time"]
-            lo, hi = s["time_ci"]
             cl, ncl = s["clearance"]
-            tcell = f"{_f(t)} [{_f(lo)}, {_f(hi)}]" if nt else "–"
-            L.append(f"| {fam} | {p} | {nt} | {tcell} | {_f(s['ratio'][0], '.3f')} | {_f(cl, '.3f')} ({ncl}) | "
-                     f"{_f(s['effort'][0], '.1f')} | {_f(s['tick_p95'][0], '.3f')} |")
+            L.append(f"| {md(fam)} | {md(p)} | {s['time'][1]} | {_time_cell(s)} | {_f(s['ratio'][0], '.3f')} | "
+                     f"{_f(cl, '.3f')} ({ncl}) | {_f(s['effort'][0], '.1f')} | {_f(s['tick_p95'][0], '.3f')} |")
 
     pairs = paired(records, reference)
     L += ["", f"## Paired comparison with {reference}", ""]
     if not pairs:
-        L.append(f"{reference} is not in this sweep (or shares no scenario and seed with another planner): "
+        L.append(f"{md(reference)} is not in this sweep (or shares no scenario and seed with another planner): "
                  "no paired comparison.")
     else:
-        L += ["| family | planner | pairs | both ok | + only planner | − only " + reference + " | neither "
-              "| McNemar p | both ok (n) | Δt median, s | Wilcoxon p |",
-              "|---|---|---:|---:|---:|---:|---:|---|---:|---|---|"]
+        L += ["| family | planner | pairs | units | both ok | + only planner | − only " + md(reference)
+              + " | neither | units +/− | p | Δt units | Δt median, s | Wilcoxon p |",
+              "|---|---|---:|---:|---:|---:|---:|---:|---|---|---:|---|---|"]
         for fam in rows:
             for p in planners:
                 c = pairs.get((fam, p))
                 if c is None:
                     continue
-                L.append(f"| {fam} | {p} | {c['pairs']} | {c['both']} | {c['only_planner']} | "
-                         f"{c['only_reference']} | {c['neither']} | {_p(c['mcnemar_p'])} | {c['time_n']} | "
-                         f"{_f(c['time_median_diff'], '+.2f')} | {_p(c['wilcoxon_p'])} |")
+                L.append(f"| {md(fam)} | {md(p)} | {c['pairs']} | {c['units']} | {c['both']} | {c['only_planner']} | "
+                         f"{c['only_reference']} | {c['neither']} | {c['units_better']}/{c['units_worse']} | "
+                         f"{_p(c['mcnemar_p'])} | {c['time_n']} | {_f(c['time_median_diff'], '+.2f')} | "
+                         f"{_p(c['wilcoxon_p'])} |")
 
     errors = [r for r in records if r["status"] == "error"]
     if errors:
@@ -389,10 +650,12 @@ def summary_markdown(records: list[dict], run: dict | None = None, reference: st
         for r in errors[:20]:
             L.append(f"- {r['scenario']} / {r['planner']} / seed {r['seed']}: `{r.get('error')}`")
     L += ["", "## Figures", "",
-          "- `plots/success_rate.png`: success rate per planner and family with 95 % Wilson intervals.",
-          "- `plots/time_to_goal.png`: time to goal of the successful episodes, per planner and family.",
+          "- `plots/success_rate.png`: success rate per planner and family with the 95 % intervals above.",
+          "- `plots/time_to_goal.png`: time to goal of the successful episodes, per planner and family (box "
+          "plots where a cell has at least 5, the points themselves otherwise).",
           "- `plots/trajectory_<scenario>.png`: every planner's track over the static FCD cell map "
-          "(x = first contact, dashed = moving obstacles' tracks).", ""]
+          "(x = first contact, square = where a `stuck` track ended, diamond = a `timeout`; dashed = one "
+          "period of each moving obstacle's track).", ""]
     return "\n".join(L)
 
 
@@ -410,19 +673,47 @@ def _grid(n: int, ncols_max: int = 4):
     return ncols, math.ceil(n / ncols)
 
 
+def plot_label(planner: str, width: int = 22) -> str:
+    """A planner label for a figure: a variant `NAME[k=v,...]` broken after its name and between its
+    parameters when it is long, so that tick labels and legends stay readable."""
+    name, bracket, params = planner.partition("[")
+    if not bracket or len(planner) <= width:
+        return planner
+    lines, line = [name], "["
+    for i, item in enumerate(params.removesuffix("]").split(",")):
+        piece = item + ("," if i < params.count(",") else "]")
+        if len(line) + len(piece) > width and line != "[":
+            lines.append(line)
+            line = " "
+        line += piece
+    lines.append(line)
+    return "\n".join(lines)
+
+
 def _family_panels(plt, records, **subplots):
-    """The shared layout of the per-family figures: one panel per family, one row per planner."""
+    """The shared layout of the per-family figures: one panel per family (and one for the generated
+    families pooled, when there are several), one row per planner."""
     stats = aggregate(records)
     planners = _ordered_planners(r["planner"] for r in records)
     fams = _families(records)
+    gen_fams = [f for f in fams if f in generated_families()]
+    if len(gen_fams) >= 2:
+        fams = [*fams, "generated"]
     ncols, nrows = _grid(len(fams))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(3.4 * ncols + 1.2, 0.32 * len(planners) * nrows + 1.4 * nrows),
+    lines = max((plot_label(p).count("\n") + 1 for p in planners), default=1)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.4 * ncols + 1.2 + 0.4 * (lines > 1),
+                                                    (0.32 + 0.2 * (lines - 1)) * len(planners) * nrows + 1.4 * nrows),
                              squeeze=False, **subplots)
     return stats, planners, fams, _colours(planners), fig, axes
 
 
+def _panel_title(fam: str) -> str:
+    return "generated families, pooled" if fam == "generated" else fam
+
+
 def plot_success(records, path: Path) -> None:
-    """Small multiples, one panel per family: success rate per planner with Wilson 95 % intervals."""
+    """Small multiples, one panel per family: success rate per planner with its 95 % interval (none
+    where the cell has fewer than MIN_N units)."""
     import matplotlib.pyplot as plt
 
     stats, planners, fams, colours, fig, axes = _family_panels(plt, records, sharex=True)
@@ -436,32 +727,38 @@ def plot_success(records, path: Path) -> None:
             lo, hi = s["success_ci"]
             ys.append(i)
             rates.append(100 * rate)
-            errs[0].append(100 * max(0.0, rate - lo))  # rounding can put the bound a hair past the rate
-            errs[1].append(100 * max(0.0, hi - rate))
+            ok_ci = math.isfinite(lo)
+            errs[0].append(100 * max(0.0, rate - lo) if ok_ci else 0.0)  # rounding: a hair past the rate
+            errs[1].append(100 * max(0.0, hi - rate) if ok_ci else 0.0)
             cols.append(colours[p])
-            labels.append(f"{s['success']}/{s['n']}")
+            labels.append(f"{s['success']}/{s['n']}" + ("" if ok_ci else " (no CI)"))
         ax.barh(ys, rates, color=cols, height=0.7, xerr=errs, error_kw={"ecolor": "black", "capsize": 2, "lw": 1})
         for y, lab in zip(ys, labels, strict=True):
             ax.text(103, y, lab, va="center", fontsize=7)
-        ax.set_yticks(range(len(planners)), planners, fontsize=8)
+        ax.set_yticks(range(len(planners)), [plot_label(p) for p in planners], fontsize=8)
         ax.set_ylim(len(planners) - 0.5, -0.5)
-        ax.set_xlim(0, 118)
+        ax.set_xlim(0, 125)
         ax.set_xticks([0, 25, 50, 75, 100])
         ax.grid(axis="x", alpha=0.3)
-        ax.set_title(fam, fontsize=10)
+        ax.set_title(_panel_title(fam), fontsize=10)
     for ax in list(axes.flat)[len(fams):]:
         ax.set_visible(False)
     for ax in axes[-1]:
         ax.set_xlabel("success rate [%]")
-    fig.suptitle("Success rate per planner and scenario family (bars: 95 % Wilson interval; k/N at right)",
-                 fontsize=11)
+    fig.suptitle("Success rate per planner and scenario family\n(bars: 95 % interval as in summary.md; k/N at "
+                 "right)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
+BOX_MIN_N = 5
+"""A time-to-goal cell gets a box plot from this many values on; below, its points are drawn."""
+
+
 def plot_times(records, path: Path) -> None:
-    """Box plots of the time to goal over successful episodes, one panel per family."""
+    """Time to goal over successful episodes, one panel per family: a box plot where a cell has at least
+    BOX_MIN_N values, the values themselves as points otherwise."""
     import matplotlib.pyplot as plt
 
     stats, planners, fams, colours, fig, axes = _family_panels(plt, records)
@@ -474,25 +771,30 @@ def plot_times(records, path: Path) -> None:
                     ax.text(0.02, i, "no success", va="center", fontsize=7, color="grey",
                             transform=ax.get_yaxis_transform())
                 continue
-            data.append(s["times"])
-            pos.append(i)
-            cols.append(colours[p])
+            d = s["times"]
+            if len(d) >= BOX_MIN_N:
+                data.append(d)
+                pos.append(i)
+                cols.append(colours[p])
+            else:
+                ax.plot(d, [i] * len(d), ls="none", marker="o", ms=5, mfc=colours[p], mec="black", mew=0.6,
+                        zorder=3)
+            ax.text(1.0, i, f" n={len(d)}", va="center", fontsize=7, transform=ax.get_yaxis_transform())
         if data:
             bp = ax.boxplot(data, positions=pos, orientation="horizontal", widths=0.6, patch_artist=True,
                             flierprops={"markersize": 3}, medianprops={"color": "black", "lw": 1.5})
             for patch, c in zip(bp["boxes"], cols, strict=True):
                 patch.set_facecolor(c)
                 patch.set_alpha(0.7)
-            for i, d in zip(pos, data, strict=True):
-                ax.text(1.0, i, f" n={len(d)}", va="center", fontsize=7, transform=ax.get_yaxis_transform())
-        ax.set_yticks(range(len(planners)), planners, fontsize=8)
+        ax.set_yticks(range(len(planners)), [plot_label(p) for p in planners], fontsize=8)
         ax.set_ylim(len(planners) - 0.5, -0.5)
         ax.grid(axis="x", alpha=0.3)
-        ax.set_title(fam, fontsize=10)
-        ax.set_xlabel("time to goal [s]")
+        ax.set_title(_panel_title(fam), fontsize=10)
+        ax.set_xlabel("time to goal [s], take-off included")
     for ax in list(axes.flat)[len(fams):]:
         ax.set_visible(False)
-    fig.suptitle("Time to goal of the successful episodes (box: quartiles, whiskers: 1.5 IQR)", fontsize=11)
+    fig.suptitle(f"Time to goal of the successful episodes\n(box: quartiles, whiskers 1.5 IQR, where n ≥ "
+                 f"{BOX_MIN_N}; the points otherwise)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -500,7 +802,7 @@ def plot_times(records, path: Path) -> None:
 
 def load_world(out: Path, ref: str):
     """The scenario a sweep ran: its saved TOML first (the results are self-contained), else the reference."""
-    from quadplan.bench import SCENARIOS, scenario_file_name
+    from quadplan.episodelog import SCENARIOS, scenario_file_name
     from quadplan.scenario import load_scenario, load_scenario_file
 
     saved = Path(out) / SCENARIOS / scenario_file_name(ref)
@@ -597,6 +899,7 @@ def plot_trajectories(out: Path, ref: str, recs: list[dict], path: Path, colours
         ax.set_ylim(-0.2, sy + 0.2)
         ax.plot([0, sx, sx, 0, 0], [0, 0, sy, sy, 0], color="black", lw=0.8, zorder=1)
     longest_movers = None
+    ended = set()
     by_planner: dict[str, list] = {}
     for r in recs:
         by_planner.setdefault(r["planner"], []).append(r)
@@ -606,23 +909,39 @@ def plot_trajectories(out: Path, ref: str, recs: list[dict], path: Path, colours
         first = True
         for r in group:
             traj = _load_trajectory(out, r)
+            end = None
             if traj is not None and len(traj["pos"]):
-                label = f"{p} ({ok}/{len(group)} ok)" if first else None
+                label = f"{plot_label(p, 30)} ({ok}/{len(group)} ok)" if first else None
                 ax.plot(traj["pos"][:, 0], traj["pos"][:, 1], color=colours[p], lw=1.3, alpha=0.85, label=label,
                         zorder=4)
                 first = False
+                end = traj["pos"][-1, :2]
                 mv = traj.get("movers")
                 if mv is not None and mv.ndim == 3 and mv.shape[1] and (
                         longest_movers is None or len(mv) > len(longest_movers)):
                     longest_movers = mv
+            elif r.get("final_position"):
+                end = r["final_position"][:2]
+            if r["status"] in _END_MARKERS and end is not None and all(v is not None for v in end):
+                ax.plot(*end, marker=_END_MARKERS[r["status"]], mfc="white", mec=colours[p], mew=2.0, ms=9,
+                        ls="none", zorder=5)
+                ended.add(r["status"])
             fc = r.get("first_collision")
             if fc and fc.get("position"):
                 ax.plot(*fc["position"][:2], marker="x", color=colours[p], mew=2.5, ms=10, ls="none", zorder=5)
-    if longest_movers is not None:
+    tracks = mover_tracks(scenario) if scenario is not None else []
+    if tracks:
+        for k, xy in enumerate(tracks):
+            ax.plot(xy[:, 0], xy[:, 1], color="black", ls=(0, (5, 4)), lw=1.0,
+                    label="moving obstacle path (one period)" if k == 0 else None, zorder=3)
+    elif longest_movers is not None:  # no scenario to read the motions from: the recorded tracks, faint
         for k in range(longest_movers.shape[1]):
-            ax.plot(longest_movers[:, k, 0], longest_movers[:, k, 1], color="black", ls="--", lw=1.0,
+            ax.plot(longest_movers[:, k, 0], longest_movers[:, k, 1], color="black", ls="--", lw=0.8, alpha=0.35,
                     label="moving obstacle track" if k == 0 else None, zorder=3)
     ax.plot([], [], marker="x", color="black", ls="none", mew=2, label="first contact")
+    for status in (s for s in _END_MARKERS if s in ended):
+        ax.plot([], [], marker=_END_MARKERS[status], mfc="white", mec="black", mew=1.5, ls="none",
+                label=f"end of a {status} track")
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -634,6 +953,29 @@ def plot_trajectories(out: Path, ref: str, recs: list[dict], path: Path, colours
               frameon=False)
     fig.savefig(path, dpi=100, bbox_inches="tight")
     plt.close(fig)
+
+
+_END_MARKERS = {"stuck": "s", "timeout": "D"}
+"""Where a track that neither reached the goal nor collided ended."""
+
+
+def mover_tracks(scenario) -> list[np.ndarray]:
+    """One period of each moving obstacle's centre path, (M, 2) each: the waypoint polyline (closed for
+    `loop`; a `pingpong` retraces it) or the circle, so that a repeating motion is drawn once."""
+    from quadplan.motion import waypoint_path
+
+    tracks = []
+    for o in scenario.moving_obstacles:
+        m = o.motion
+        with contextlib.suppress(Exception):
+            if m.kind == "circle":
+                c = np.asarray(m.center, dtype=float)
+                rad = math.hypot(o.position[0] - c[0], o.position[1] - c[1])
+                a = np.linspace(0.0, 2 * math.pi, 181)
+                tracks.append(np.column_stack([c[0] + rad * np.cos(a), c[1] + rad * np.sin(a)]))
+            else:
+                tracks.append(np.asarray(waypoint_path(m, o.position), dtype=float))
+    return tracks
 
 
 def _extent(o) -> float:
@@ -655,7 +997,7 @@ def _load_trajectory(out: Path, rec: dict):
 
 def write_tables(out: Path, records: list[dict]) -> None:
     """episodes.csv and episodes.parquet, written atomically."""
-    from quadplan.bench import atomic_write
+    from quadplan.episodelog import atomic_write
 
     df = episodes_frame(records)
     atomic_write(out / "episodes.csv", df.to_csv(index=False).encode())
@@ -690,7 +1032,7 @@ def generate(out: str | Path, plots: bool = True, baseline: str | None = None) -
     import matplotlib
 
     matplotlib.use("Agg")
-    from quadplan.bench import RUN_JSON, atomic_write, scenario_file_name
+    from quadplan.episodelog import RUN_JSON, atomic_write, scenario_file_name
 
     out = Path(out)
     records = load_records(out)
@@ -736,7 +1078,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--baseline", metavar="SPEC", help="planner the paired comparisons are made against "
                     "(default: the sweep's --baseline, else fcdapf when it ran, else the first planner)")
     args = ap.parse_args(argv)
-    from quadplan.bench import EPISODES, BenchError
+    from quadplan.episodelog import EPISODES, BenchError
 
     out = Path(args.out)
     if not (out / EPISODES).exists():

@@ -1,5 +1,6 @@
-"""quadplan.report: the statistics against scipy on known inputs, the flattened table, the summary's
-paired counts, and regeneration of a sweep directory on its own (also without the cell map)."""
+"""quadplan.report: the statistics against pinned textbook values and scipy, the units pooled by world,
+the flattened table, the summary's headline, arithmetic, n < 3 rule and paired counts, and regeneration
+of a sweep directory on its own (also without the cell map)."""
 
 from __future__ import annotations
 
@@ -21,6 +22,21 @@ def test_wilson_matches_scipy(k, n):
     assert report.wilson_interval(k, n) == pytest.approx((ci.low, ci.high), abs=1e-12)
     ci90 = binomtest(k, n).proportion_ci(confidence_level=0.9, method="wilson")
     assert report.wilson_interval(k, n, 0.9) == pytest.approx((ci90.low, ci90.high), abs=1e-12)
+
+
+# Independent values: the Wilson score interval from the textbook formula (Wilson 1927, z = 1.959964,
+# evaluated apart from scipy), and exact McNemar p-values from the binomial sum by hand:
+# (1, 6): 2 · (C(7,0) + C(7,1)) / 2^7 = 16/128; (2, 9): 2 · (1 + 11 + 55) / 2^11 = 134/2048.
+@pytest.mark.parametrize("k, n, low, high", [(7, 10, 0.3968, 0.8922), (4, 10, 0.1682, 0.6873),
+                                             (0, 5, 0.0, 0.4345), (5, 5, 0.5655, 1.0), (3, 5, 0.2307, 0.8824)])
+def test_wilson_pinned_values(k, n, low, high):
+    assert report.wilson_interval(k, n) == pytest.approx((low, high), abs=5e-5)
+
+
+@pytest.mark.parametrize("b, c, p", [(1, 6, 0.125), (6, 1, 0.125), (0, 6, 2 / 64), (2, 9, 134 / 2048),
+                                     (0, 0, 1.0), (3, 3, 1.0)])
+def test_mcnemar_pinned_values(b, c, p):
+    assert report.mcnemar_exact(b, c) == pytest.approx(p, rel=1e-12)
 
 
 def test_wilson_empty_is_nan():
@@ -106,11 +122,94 @@ def test_paired_counts_and_tests():
 
 def test_summary_markdown_states_n_and_intervals():
     md = report.summary_markdown(synthetic())
-    lo, hi = report.wilson_interval(4, 10)
-    assert f"| crossing | astar | 10 | 4/10 (40 %) [{100 * lo:.0f}, {100 * hi:.0f}] % |" in md
-    assert f"| crossing | astar | 10 | 3 | 1 | 6 | 0 | {binomtest(1, 7).pvalue:.3f} | 3 | +1.00 |" in md
+    # Wilson 4/10 = [0.1682, 0.6873] (pinned above); McNemar (1, 6) = 0.125; each world ran once, so the
+    # sign test over worlds is McNemar's.
+    assert "| crossing | astar | 10 | 10 | 4/10 (40 %) [17, 69] % |" in md
+    assert "| crossing | astar | 10 | 10 | 3 | 1 | 6 | 0 | 1/6 | 0.125 | 3 | +1.00 | 0.250 |" in md
     assert "## Errors" in md and "ValueError: x" in md and "How to read" in md
-    assert "| all | astar | 11 |" in md
+    assert "| all | astar | 11 | 11 |" in md
+    # Zero-everywhere statuses are left out, the rest stay.
+    header = next(line for line in md.splitlines() if line.startswith("| family | planner | N |"))
+    assert header == "| family | planner | N | worlds | success [95 % CI] | collision | timeout | error |"
+    assert "take-off (≈ 1.2 s" in md
+
+
+def generated_sweep() -> list[dict]:
+    """3 planners × (1 fixed world × 5 trials + 4 crossing worlds × 1 + 2 dense worlds × 1)."""
+    recs = []
+    for p, t0 in (("fcdapf", 12.0), ("astar", 10.0), ("straight", 8.0)):
+        for seed in range(5):
+            recs.append(record(p, "paper-dynamic", seed, "success" if p != "straight" else "collision", t0 + seed))
+        for w in range(4):
+            ok = p == "astar" or (p == "fcdapf" and w < 3)
+            recs.append(record(p, f"crossing:{w}", w, "success" if ok else "collision", t0 + w))
+        for w in range(2):
+            recs.append(record(p, f"dense:{w}", w, "success" if p != "straight" else "stuck", t0 + 4 + w))
+    return recs
+
+
+def test_headline_pools_the_generated_families_first():
+    md = report.summary_markdown(generated_sweep())
+    assert md.index("## Headline") < md.index("## How to read") < md.index("## Outcomes")
+    head = md[md.index("## Headline"):md.index("## How to read")]
+    assert "crossing, dense" in head
+    # astar: 6/6 generated worlds (the fixed world's 5 trials are not in the headline); every world
+    # succeeded, so the interval is Wilson's on the 6 worlds, [0.6097, 1] by the textbook formula.
+    rows = {line.split(" | ")[0].strip("| "): line for line in head.splitlines() if line.startswith("| ")}
+    assert rows["astar"].startswith("| astar | 6 | 6 | 6/6 (100 %) [61, 100] %ʷ | ")
+    # fcdapf: 5 of 6 worlds; times 12, 13, 14 (crossing) and 16, 17 (dense): the median is 14.00.
+    assert rows["fcdapf"].startswith("| fcdapf | 6 | 6 | 5/6 (83 %) [")
+    assert "| 14.00 [" in rows["fcdapf"] and rows["fcdapf"].endswith("| 5 | 1.200 |")
+    assert rows["straight"].startswith("| straight | 6 | 6 | 0/6 (0 %) [0, 39] %ʷ | – |")
+    # The arithmetic of the header: worlds × trials.
+    assert md.splitlines()[2].startswith(
+        "33 episodes = 3 planners × (1 fixed world × 5 trials + 6 generated worlds × 1 trial), in 3 families")
+    # The generated pool also has its rows in the detail tables, between the families and `all`.
+    assert "| generated | astar | 6 | 6 |" in md and "| all | astar | 11 | 7 |" in md
+
+
+def test_fewer_than_three_values_get_no_interval_and_no_test():
+    recs = [record("fcdapf", "tiny", 0, "success", 19.3), record("fcdapf", "tiny", 1, "collision"),
+            record("astar", "tiny", 0, "success", 18.0), record("astar", "tiny", 1, "success", 18.5)]
+    md = report.summary_markdown(recs)
+    assert "| tiny | fcdapf | 2 | 1 | 1/2 (50 %) [–] |" in md
+    assert "19.30 [–, n = 1]" in md and "19.30 [19.30" not in md
+    assert "| tiny | astar | 2 | 2 | 1 | 1 | 0 | 0 | 1/0 | – | 1 | -1.30 | – |" in md
+    c = report.paired(recs)[("tiny", "astar")]
+    assert math.isnan(c["mcnemar_p"]) and math.isnan(c["wilcoxon_p"])
+    s = report.cell_stats([r for r in recs if r["planner"] == "astar"])
+    assert all(math.isnan(v) for v in (*s["success_ci"], *s["time_ci"]))
+
+
+def test_trials_of_one_world_are_not_independent_worlds():
+    # 10 worlds × 5 trials, every trial of a world alike: 4 worlds succeed. Treated as 50 independent
+    # episodes the interval would be Wilson's 20/50 = [0.276, 0.538]; over the 10 worlds it must be about
+    # as wide as for 4/10 (a binomial SD of 0.155 around 0.4).
+    recs = [record("fcdapf", f"crossing:{w}", s, "success" if w < 4 else "collision", 10.0 + w)
+            for w in range(10) for s in range(5)]
+    strata = report.resampling_units(recs)
+    assert len(strata) == 1 and len(strata[0]) == 10 and all(len(u) == 5 for u in strata[0])
+    lo, hi, how = report.success_interval(recs)
+    assert how == "bootstrap" and lo <= 0.2 and hi >= 0.6
+    assert report.success_interval(recs) == (lo, hi, how)  # seeded
+    # A fixed world's trials are its units; a generated world is one unit with all its trials.
+    mixed = report.resampling_units(generated_sweep()[:11])  # strata: crossing, dense, paper-dynamic
+    assert [len(s) for s in mixed] == [4, 2, 5] and all(len(u) == 1 for s in mixed for u in s)
+    # Paired by world: 10 worlds with 5 pairs each count as 10 units, not 50.
+    other = [dict(r, planner="astar", status="success") for r in recs]
+    c = report.paired(recs + other)[("crossing", "astar")]
+    assert (c["pairs"], c["units"], c["units_better"], c["units_worse"]) == (50, 10, 6, 0)
+    assert c["mcnemar_p"] == pytest.approx(2 / 64)  # the sign test: 6 of 6 worlds favour astar
+
+
+def test_labels_are_readable_and_escaped():
+    recs = [record("fcdapf[k_rd=3,rules=mamdani]", f"crossing:{w}", w, "success", 10.0) for w in range(3)]
+    recs += [record("odd|name", f"crossing:{w}", w, "success", 11.0) for w in range(3)]
+    md = report.summary_markdown(recs)
+    assert "| crossing | fcdapf[k_rd=3,rules=mamdani] | 3 |" in md and "| crossing | odd\\|name | 3 |" in md
+    assert report.plot_label("fcdapf[k_rd=3,rules=mamdani]") == "fcdapf\n[k_rd=3,rules=mamdani]"
+    assert report.plot_label("fcdapf[k_rd=3,rules=mamdani,alpha=0.5]") == "fcdapf\n[k_rd=3,rules=mamdani,\n alpha=0.5]"
+    assert report.plot_label("astar") == "astar" and report.plot_label("mine[speed=1.5]") == "mine[speed=1.5]"
 
 
 def test_report_regenerates_a_directory_standalone(tmp_path, monkeypatch, capsys):

@@ -24,6 +24,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
+#include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -229,7 +230,13 @@ static int heap_pop(Heap *h) {
 
 /* -- results ------------------------------------------------------------------------------------ */
 
-static PyObject *cell_tuple(const Grid *g, int u) { return Py_BuildValue("(ii)", u / g->ny, u % g->ny); }
+static PyObject *cell_tuple(const Grid *g, int u) {
+    PyObject *i = PyLong_FromLong(u / g->ny), *j = PyLong_FromLong(u % g->ny), *t = NULL;
+    if (i != NULL && j != NULL) t = PyTuple_Pack(2, i, j);
+    Py_XDECREF(i);
+    Py_XDECREF(j);
+    return t;
+}
 
 /* The cells from start to goal following parent pointers, as a list of (i, j). */
 static PyObject *trace(const Grid *g, const int *parent, int start, int goal) {
@@ -250,27 +257,58 @@ static PyObject *no_path(void) { return Py_BuildValue("(Od)", Py_None, INFINITY)
 
 /* -- A* and Theta* -------------------------------------------------------------------------------- */
 
+/* One workspace for all searches, kept between calls (the GIL is held throughout a search): no
+ * allocation per call, and no clearing either, a vertex's entries are valid only when its stamp is
+ * this search's (touch() resets them on first sight). */
 typedef struct {
     double *g;
     int *parent;
     unsigned char *closed;
+    unsigned int *stamp;
+    unsigned int gen;
+    int size;
     Heap open;
 } Search;
 
-static int search_init(Search *s, int size) {
-    s->g = malloc(sizeof(double) * (size_t)size);
-    s->parent = malloc(sizeof(int) * (size_t)size);
-    s->closed = calloc((size_t)size, 1);
-    if (heap_init(&s->open, size) < 0 || !s->g || !s->parent || !s->closed) return -1;
-    for (int v = 0; v < size; v++) s->g[v] = INFINITY;
-    return 0;
-}
+static Search ws;
 
 static void search_free(Search *s) {
     free(s->g);
     free(s->parent);
     free(s->closed);
+    free(s->stamp);
     heap_free(&s->open);
+    memset(s, 0, sizeof(*s));
+}
+
+static int search_init(Search *s, int size) {
+    if (size > s->size) {
+        search_free(s);
+        s->g = malloc(sizeof(double) * (size_t)size);
+        s->parent = malloc(sizeof(int) * (size_t)size);
+        s->closed = malloc((size_t)size);
+        s->stamp = calloc((size_t)size, sizeof(unsigned int));
+        if (heap_init(&s->open, size) < 0 || !s->g || !s->parent || !s->closed || !s->stamp) {
+            search_free(s);
+            return -1;
+        }
+        s->size = size;
+    }
+    if (++s->gen == 0) {   /* stamps wrapped: clear them */
+        memset(s->stamp, 0, sizeof(unsigned int) * (size_t)s->size);
+        s->gen = 1;
+    }
+    s->open.n = 0;
+    return 0;
+}
+
+static inline void touch(Search *s, int v) {
+    if (s->stamp[v] != s->gen) {
+        s->stamp[v] = s->gen;
+        s->g[v] = INFINITY;
+        s->closed[v] = 0;
+        s->open.pos[v] = -1;
+    }
 }
 
 /* astar.astar: heap entries (f, -g, counter); theta=1 gives theta_star.theta_star's (f, counter). */
@@ -279,7 +317,7 @@ static PyObject *grid_search(PyObject *args, int theta) {
     int si, sj, ti, tj;
     Py_buffer view;
     Grid g;
-    Search s;
+    Search *s = &ws;
     if (!PyArg_ParseTuple(args, "O(ii)(ii)", &arr, &si, &sj, &ti, &tj)) return NULL;
     if (take_grid(arr, &view, 0, &g) < 0) return NULL;
     if (!(in_bounds(&g, si, sj) && free_at(&g, si, sj) && in_bounds(&g, ti, tj) && free_at(&g, ti, tj))) {
@@ -287,54 +325,54 @@ static PyObject *grid_search(PyObject *args, int theta) {
         return no_path();
     }
     int size = g.nx * g.ny, start = si * g.ny + sj, goal = ti * g.ny + tj;
-    if (search_init(&s, size) < 0) {
-        search_free(&s);
+    if (search_init(s, size) < 0) {
         PyBuffer_Release(&view);
         return PyErr_NoMemory();
     }
     long tie = 0;
     int nv[8];
     double nc[8];
-    s.g[start] = 0.0;
-    s.parent[start] = start;
+    touch(s, start);
+    s->g[start] = 0.0;
+    s->parent[start] = start;
     Key k0 = {theta ? euclid(&g, start, goal) : octile(&g, start, goal), 0.0, tie++};
-    heap_set(&s.open, start, k0);
-    while (s.open.n > 0) {
-        int u = heap_pop(&s.open);
+    heap_set(&s->open, start, k0);
+    while (s->open.n > 0) {
+        int u = heap_pop(&s->open);
         if (u == goal) {
-            PyObject *path = trace(&g, s.parent, start, goal);
-            if (path != NULL) result = Py_BuildValue("(Nd)", path, s.g[goal]);
+            PyObject *path = trace(&g, s->parent, start, goal);
+            if (path != NULL) result = Py_BuildValue("(Nd)", path, s->g[goal]);
             goto done;
         }
-        s.closed[u] = 1;
-        int pu = s.parent[u];
+        s->closed[u] = 1;
+        int pu = s->parent[u];
         int n = neighbours(&g, u, nv, nc);
         for (int k = 0; k < n; k++) {
             int t = nv[k];
-            if (s.closed[t]) continue;
+            touch(s, t);
+            if (s->closed[t]) continue;
             int src = u;
             double gt;
             /* Theta*: path 2 (through the parent of u) when visible, else path 1 (the grid edge). */
             if (theta && pu != u && los(&g, pu / g.ny, pu % g.ny, t / g.ny, t % g.ny, 1)) {
                 src = pu;
-                gt = s.g[pu] + euclid(&g, pu, t);
+                gt = s->g[pu] + euclid(&g, pu, t);
             } else {
-                gt = s.g[u] + nc[k];
+                gt = s->g[u] + nc[k];
             }
-            if (gt < s.g[t]) {
-                s.g[t] = gt;
-                s.parent[t] = src;
+            if (gt < s->g[t]) {
+                s->g[t] = gt;
+                s->parent[t] = src;
                 Key key;
                 if (theta) { key.a = gt + euclid(&g, t, goal); key.b = 0.0; }
                 else { key.a = gt + octile(&g, t, goal); key.b = -gt; }
                 key.c = tie++;
-                heap_push_min(&s.open, t, key);
+                heap_push_min(&s->open, t, key);
             }
         }
     }
     result = no_path();
 done:
-    search_free(&s);
     PyBuffer_Release(&view);
     return result;
 }
@@ -395,10 +433,25 @@ fail:
 
 /* -- footprint marking ------------------------------------------------------------------------------ */
 
+/* np.searchsorted(centres, v, side) on the cell centres (i + 0.5) * res, i < n: the first i whose
+ * centre is >= v (side "left") or > v (side "right"), found from a guess and then by the same
+ * comparisons on the exact centres. */
+static int first_centre(double v, double res, int n, int right) {
+    double guess = ceil(v / res - 0.5);
+    int i = !(guess >= 0.0) ? 0 : (guess > (double)n ? n : (int)guess);   /* NaN -> 0 */
+#define BEFORE(k) (right ? ((double)(k) + 0.5) * res <= v : ((double)(k) + 0.5) * res < v)
+    while (i > 0 && !BEFORE(i - 1)) i--;
+    while (i < n && BEFORE(i)) i++;
+#undef BEFORE
+    return i;
+}
+
 /* OccupancyGrid.mark: block every cell whose centre is closer than `inflation` to the footprint at
  * the observed position and at the sweep samples np.linspace(0, horizon, n + 1)[1:] along the
- * velocity. Cells already blocked are not evaluated again (the result is an or), and cells beyond
- * `reach` of a sample (by a squared distance with a relative margin of 1e-9) cannot be blocked by it. */
+ * velocity. Cells already blocked are not evaluated again (the result is an or). Squared distances
+ * with a relative margin of 1e-9, far wider than any rounding, settle most cells without the exact
+ * formula: beyond `reach` of a sample a cell cannot be blocked by it, and well inside a disc's
+ * inflated radius it is blocked; only the cells in between are judged by the reference's formula. */
 static PyObject *fg_mark(PyObject *self, PyObject *args) {
     PyObject *arr;
     int box;
@@ -417,6 +470,8 @@ static PyObject *fg_mark(PyObject *self, PyObject *args) {
         step = horizon / (double)n;   /* np.linspace(0, horizon, n + 1): k * step, the last one exact */
     }
     double reach2 = reach * reach * (1.0 + 1e-9);
+    /* A disc's cells certainly inside, where hypot(d) - radius < inflation whatever the rounding. */
+    double inner2 = box ? -1.0 : (radius + inflation) * (radius + inflation) * (1.0 - 1e-9);
     for (long k = 0; k <= n; k++) {
         double cx = px, cy = py;
         if (k > 0) {
@@ -424,20 +479,16 @@ static PyObject *fg_mark(PyObject *self, PyObject *args) {
             cx = px + t * vx;
             cy = py + t * vy;
         }
-        /* the window of np.searchsorted on the cell centres (i + 0.5) * res */
-        double xlo = cx - reach, xhi = cx + reach, ylo = cy - reach, yhi = cy + reach;
-        int i0 = 0, i1, j0 = 0, j1;
-        while (i0 < g.nx && ((double)i0 + 0.5) * res < xlo) i0++;
-        for (i1 = i0; i1 < g.nx && ((double)i1 + 0.5) * res <= xhi; i1++) {}
-        while (j0 < g.ny && ((double)j0 + 0.5) * res < ylo) j0++;
-        for (j1 = j0; j1 < g.ny && ((double)j1 + 0.5) * res <= yhi; j1++) {}
+        int i0 = first_centre(cx - reach, res, g.nx, 0), i1 = first_centre(cx + reach, res, g.nx, 1);
+        int j0 = first_centre(cy - reach, res, g.ny, 0), j1 = first_centre(cy + reach, res, g.ny, 1);
         for (int i = i0; i < i1; i++) {
             double dx = ((double)i + 0.5) * res - cx;
             unsigned char *row = b + (Py_ssize_t)i * g.ny;
             for (int j = j0; j < j1; j++) {
                 if (row[j]) continue;
-                double dy = ((double)j + 0.5) * res - cy;
-                if (dx * dx + dy * dy > reach2) continue;
+                double dy = ((double)j + 0.5) * res - cy, d2 = dx * dx + dy * dy;
+                if (d2 > reach2) continue;
+                if (d2 < inner2) { row[j] = 1; continue; }
                 double d;
                 if (box) {   /* geometry.rect_distance */
                     double lx = fabs(cs * dx + sn * dy) - hx;
@@ -621,6 +672,12 @@ static PyObject *DStar_update(DStar *d, PyObject *args) {
         d->stamp = 1;
     }
     for (int u = 0; u < d->size; u++) {
+        uint64_t wa, wb;   /* skip 8 equal cells at a time (bools are 0 or 1) */
+        if ((u & 7) == 0 && u + 8 <= d->size) {
+            memcpy(&wa, ng.b + u, 8);
+            memcpy(&wb, d->cells + u, 8);
+            if (wa == wb) { u += 7; continue; }
+        }
         if ((ng.b[u] != 0) == (d->cells[u] != 0)) continue;
         n_changed++;
         if (aff == NULL && !(aff = malloc(sizeof(int) * (size_t)d->size))) goto nomem;
@@ -633,7 +690,19 @@ static PyObject *DStar_update(DStar *d, PyObject *args) {
                 }
     }
     if (n_changed) {
-        if (!(before = malloc(sizeof(double) * 8 * (size_t)n_aff))) goto nomem;
+        /* A vertex with g = rhs = inf whose neighbours all have g = inf keeps rhs = inf whatever its
+         * edges cost, and stays out of the queue: the reference's rules leave it as it is. */
+        int kept = 0;
+        for (int k = 0; k < n_aff; k++) {
+            int u = aff[k], i = u / ny, j = u % ny, live = d->g[u] != INFINITY || d->rhs[u] != INFINITY;
+            for (int m = 0; m < 8 && !live; m++) {
+                int a = i + MDI[m], b = j + MDJ[m];
+                live = in_bounds(&d->grid, a, b) && d->g[a * ny + b] != INFINITY;
+            }
+            if (live) aff[kept++] = u;
+        }
+        n_aff = kept;
+        if (!(before = malloc(sizeof(double) * 8 * (size_t)(n_aff + 1)))) goto nomem;
         for (int k = 0; k < n_aff; k++)
             for (int m = 0; m < 8; m++) before[8 * k + m] = move_cost(&d->grid, aff[k], m);
         for (int u = 0; u < d->size; u++) d->cells[u] = ng.b[u] != 0;

@@ -348,8 +348,9 @@ class GridPlanner(Planner):
             # The goal never moves: pick its search cell on the static map, once.
             self._goal_cell = self._static.nearest_free(self._static.cell_of(obs.goal))
         grid = self._static.copy()
+        compiled = compiled_grid() is not None   # looked up once per tick, not per obstacle
         for obstacle in obs.moving_obstacles:
-            grid.mark(obstacle, inflation, self.sweep_horizon)
+            grid.mark(obstacle, inflation, self.sweep_horizon, compiled=compiled)
         return grid
 
     def _path_blocked(self, grid: OccupancyGrid) -> bool:

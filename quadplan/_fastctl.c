@@ -5,6 +5,8 @@
  * operation, in the same order, so that both give the same rotor thrusts to the last bit
  * (tests/test_fastctl.py checks it). Built with -ffp-contract=off so that no multiply-add is fused.
  *
+ * The second half of the file is the physics segment of quadplan/sim.py, compiled (see there).
+ *
  * Why it exists: the inner loop runs at the physics rate (500 Hz). In Python it costs more than the
  * MuJoCo step itself; here a step is one call with no arguments: the stepper reads the state straight
  * from MjData's qpos / qvel / sensordata arrays and writes the thrusts into ctrl.
@@ -171,11 +173,8 @@ static void inner(Stepper *c, const double *quat, const double *gyro) {
     mix(c, c->thrust, tx, ty, tz);
 }
 
-static PyObject *Stepper_step(Stepper *c, PyObject *Py_UNUSED(ignored)) {
-    if (!c->has_target) {
-        PyErr_SetString(PyExc_RuntimeError, "set_target before step");
-        return NULL;
-    }
+/* One physics step of the controller: read the state from MjData's arrays, write the thrusts into ctrl. */
+static void stepper_step(Stepper *c) {
     const double *qpos = (const double *)c->qpos.buf + c->qa;
     const double *qvel = (const double *)c->qvel.buf + c->va;
     const double *sens = (const double *)c->sens.buf;
@@ -185,6 +184,14 @@ static PyObject *Stepper_step(Stepper *c, PyObject *Py_UNUSED(ignored)) {
     if (c->tick % c->inner_every == 0) inner(c, quat, gyro);
     c->tick += 1;
     for (int i = 0; i < 4; i++) ctrl[i] = c->cmd[i];
+}
+
+static PyObject *Stepper_step(Stepper *c, PyObject *Py_UNUSED(ignored)) {
+    if (!c->has_target) {
+        PyErr_SetString(PyExc_RuntimeError, "set_target before step");
+        return NULL;
+    }
+    stepper_step(c);
     Py_RETURN_NONE;
 }
 
@@ -344,8 +351,549 @@ static PyTypeObject StepperType = {
     .tp_getset = Stepper_getset,
 };
 
+/* ====================================================================================================
+ * The physics segment: the steps between two planner ticks, in C (quadplan/sim.py's _PySegment is the
+ * reference and the documentation; this repeats it operation for operation, in the same order).
+ *
+ * Why it exists: around a 3-4 us mj_step, the Python loop spent about 10 us per step on its own
+ * bookkeeping. Here a segment of steps (up to the next planner tick) runs without returning to Python:
+ * movers, gust, controller, mj_step, effort, path length, clearances, contact events, divergence,
+ * success / timeout checks and telemetry.
+ *
+ * MuJoCo is reached through function pointers that Python resolves in the very libmujoco the mujoco
+ * package loaded (bind_mujoco), so the extension has no link-time dependency on it; the structs come
+ * from the headers the mujoco wheel ships, and bind_mujoco refuses a library whose mj_version() differs
+ * from the headers' (quadplan then flies the Python segment). Built without those headers
+ * (QUADPLAN_NO_MUJOCO_HEADERS), only the controller above is compiled.
+ * ================================================================================================== */
+#ifndef QUADPLAN_NO_MUJOCO_HEADERS
+#include <mujoco/mujoco.h>
+
+#define NEAR_EVERY 25          /* as quadplan/sim.py */
+#define DIVERGENCE_EVERY 25
+#define NORMALS_BLOCK 64       /* gust normals drawn from the Generator this many rows at a time */
+#define BOUND_MARGIN 0.01      /* m: a cheap lower bound this far above what a clearance could change skips
+                                  mj_geomDistance (~2 us a call, the segment's largest cost after mj_step) */
+
+static int (*p_mj_version)(void);
+static void (*p_mj_step)(const mjModel *, mjData *);
+static mjtNum (*p_mj_geomDistance)(const mjModel *, mjData *, int, int, mjtNum, mjtNum *);
+
+enum { R_NONE = 0, R_TICK, R_CRUISE, R_SUCCESS, R_TIMEOUT, R_COLLISION, R_DIVERGED, R_NREASON };
+static const char *REASON_NAMES[R_NREASON] = {"", "tick", "cruise", "success", "timeout", "collision", "diverged"};
+static PyObject *REASONS[R_NREASON];
+
+typedef struct {
+    PyObject_HEAD
+    PyObject *model_obj, *data_obj, *stepper_obj, *rng;   /* kept alive: the pointers below are theirs */
+    Py_buffer track;
+    int have_track;
+    const mjModel *m;
+    mjData *d;
+    Stepper *ctl;
+    /* constants */
+    int qa, va, quat_adr, act0, quad_body, quad_geom, n_movers, n_obstacles, stop_on_collision;
+    long n_steps, tick_every, outer_every, tele_every;
+    double dt, gx, gy, tol, alt, takeoff_tol, near_distance, gust_decay, gust_kick, arena_x, arena_y, quad_rbound;
+    double *obstacle_radius;         /* per obstacle: horizontal radius about its centre's vertical line */
+    unsigned char *is_quad;          /* per geom */
+    int *obstacle_of;                /* per geom: obstacle index or -1 */
+    int *obstacle_geoms;             /* per obstacle */
+    unsigned char *is_moving;        /* per obstacle */
+    /* state */
+    long step;
+    int cruising, pre_done;
+    double x, y, z, last_x, last_y, gust[3];
+    /* tallies */
+    double effort, path_length, min_clear[2];
+    long collisions, first_step;
+    int first_obstacle;
+    double first_x, first_y;
+    int *near, n_near, n_in_contact;
+    unsigned char *in_contact, *touching;
+    PyObject *detail;
+    double *normals;                 /* drawn, not yet used: rows [normals_pos, normals_n) */
+    long normals_pos, normals_n;
+    double *tele;
+    long tele_rows, tele_cap;
+    int tele_width;
+} Segment;
+
+/* Obstacle i's clearance into the minima, as _PySegment._clearance; but when a lower bound shows that
+ * it is at least `above` + BOUND_MARGIN (so that it could change nothing the caller needs), the bound is
+ * returned instead of the exact call. The bound: the horizontal distance between the geoms' centres,
+ * less the quad's bounding sphere and the obstacle's horizontal radius (obstacles are vertical prisms;
+ * any other geom gets its bounding sphere). Results are therefore the same as the reference's. */
+static double clearance(Segment *s, int i, double above) {
+    int k = s->is_moving[i] ? 1 : 0, g = s->obstacle_geoms[i];
+    const double *q = s->d->geom_xpos + 3 * s->quad_geom, *o = s->d->geom_xpos + 3 * g;
+    double dx = q[0] - o[0], dy = q[1] - o[1];
+    double bound = sqrt(dx * dx + dy * dy) - s->quad_rbound - s->obstacle_radius[i];
+    if (above < s->min_clear[k]) above = s->min_clear[k];
+    if (bound >= above + BOUND_MARGIN) return bound;
+    double c = p_mj_geomDistance(s->m, s->d, s->quad_geom, g, 10.0, NULL);
+    if (c < s->min_clear[k]) s->min_clear[k] = c;
+    return c;
+}
+
+static void update_near(Segment *s) {
+    s->n_near = 0;
+    for (int i = 0; i < s->n_obstacles; i++)
+        if (clearance(s, i, s->near_distance) < s->near_distance) s->near[s->n_near++] = i;
+}
+
+/* The next row of three standard normals, drawn from the episode's Generator in blocks: the same
+ * sequence as one standard_normal(3) per outer step (rows drawn past the episode's end are never used,
+ * and nothing else draws from that Generator). */
+static const double *next_normals(Segment *s) {
+    if (s->normals_pos >= s->normals_n) {
+        PyObject *arr = PyObject_CallMethod(s->rng, "standard_normal", "((ii))", NORMALS_BLOCK, 3);
+        if (arr == NULL) return NULL;
+        Py_buffer view;
+        int bad = PyObject_GetBuffer(arr, &view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0;
+        if (!bad && (view.len != NORMALS_BLOCK * 3 * 8 || strcmp(view.format, "d") != 0)) {
+            PyErr_SetString(PyExc_TypeError, "standard_normal gave an unexpected array");
+            PyBuffer_Release(&view);
+            bad = 1;
+        }
+        if (!bad) {
+            memcpy(s->normals, view.buf, NORMALS_BLOCK * 3 * sizeof(double));
+            PyBuffer_Release(&view);
+        }
+        Py_DECREF(arr);
+        if (bad) return NULL;
+        s->normals_pos = 0;
+        s->normals_n = NORMALS_BLOCK;
+    }
+    return s->normals + 3 * s->normals_pos++;
+}
+
+static int log_sample(Segment *s) {
+    if (s->tele_rows == s->tele_cap) {
+        long cap = s->tele_cap ? 2 * s->tele_cap : 256;
+        double *t = PyMem_Realloc(s->tele, (size_t)cap * s->tele_width * sizeof(double));
+        if (t == NULL) { PyErr_NoMemory(); return -1; }
+        s->tele = t;
+        s->tele_cap = cap;
+    }
+    const mjData *d = s->d;
+    double *r = s->tele + (size_t)s->tele_rows++ * s->tele_width;
+    *r++ = d->time;
+    for (int i = 0; i < 3; i++) *r++ = d->qpos[s->qa + i];
+    for (int i = 0; i < 4; i++) *r++ = d->sensordata[s->quat_adr + i];
+    for (int i = 0; i < 3; i++) *r++ = d->qvel[s->va + i];
+    for (int i = 0; i < 3; i++) *r++ = s->ctl->vel_sp[i];
+    for (int i = 0; i < 4; i++) *r++ = s->ctl->qd[i];
+    for (int i = 0; i < 4; i++) *r++ = d->act[s->act0 + i];
+    for (int i = 0; i < s->n_movers; i++) { *r++ = d->mocap_pos[3 * i]; *r++ = d->mocap_pos[3 * i + 1]; }
+    return 0;
+}
+
+/* _success, _timeout and the cruise / tick checks at the start of a step (movers placed first). */
+static int pre_step(Segment *s) {
+    long st = s->step;
+    if (s->n_movers) {
+        const double *tr = (const double *)s->track.buf + (size_t)st * s->n_movers * 2;
+        for (int i = 0; i < s->n_movers; i++) {
+            s->d->mocap_pos[3 * i] = tr[2 * i];
+            s->d->mocap_pos[3 * i + 1] = tr[2 * i + 1];
+        }
+    }
+    double dx = s->gx - s->x, dy = s->gy - s->y;
+    if (sqrt(dx * dx + dy * dy) < s->tol) return R_SUCCESS;
+    if (st >= s->n_steps) return R_TIMEOUT;
+    if (!s->cruising && fabs(s->z - s->alt) < s->takeoff_tol) {
+        s->cruising = 1;
+        return R_CRUISE;
+    }
+    if (s->cruising && st % s->tick_every == 0) {
+        s->pre_done = 1;
+        return R_TICK;
+    }
+    return R_NONE;
+}
+
+/* _PySegment._collision: a new contact event per obstacle touched anew; 1 when the episode stops. */
+static int collision(Segment *s) {
+    const mjData *d = s->d;
+    if (d->ncon == 0 && s->n_in_contact == 0) return 0;
+    memset(s->touching, 0, (size_t)s->n_obstacles);
+    int ngeom = s->m->ngeom;
+    for (int c = 0; c < d->ncon; c++) {
+        int g1 = d->contact[c].geom[0], g2 = d->contact[c].geom[1];
+        int q1 = g1 >= 0 && g1 < ngeom && s->is_quad[g1], q2 = g2 >= 0 && g2 < ngeom && s->is_quad[g2];
+        int o1 = (g1 >= 0 && g1 < ngeom) ? s->obstacle_of[g1] : -1;
+        int o2 = (g2 >= 0 && g2 < ngeom) ? s->obstacle_of[g2] : -1;
+        if (q1 && o2 >= 0) s->touching[o2] = 1;
+        else if (q2 && o1 >= 0) s->touching[o1] = 1;
+    }
+    s->n_in_contact = 0;
+    for (int i = 0; i < s->n_obstacles; i++) {       /* in obstacle order, as sorted() in Python */
+        if (s->touching[i] && !s->in_contact[i]) {
+            s->collisions += 1;
+            if (s->first_obstacle < 0) {
+                s->first_obstacle = i;
+                s->first_step = s->step;
+                s->first_x = s->x;
+                s->first_y = s->y;
+            }
+        }
+        s->in_contact[i] = s->touching[i];
+        s->n_in_contact += s->touching[i];
+    }
+    return s->first_obstacle >= 0 && s->stop_on_collision;
+}
+
+/* _diverged: 1 with s->detail set, 0, or -1 on a Python error. */
+static int diverged(Segment *s) {
+    const mjData *d = s->d;
+    const double *q = d->qpos + s->qa;
+    int finite = 1;
+    for (int i = 0; i < 7; i++) finite = finite && isfinite(q[i]);
+    for (int i = 0; i < s->m->nv; i++) finite = finite && isfinite(d->qvel[i]);
+    PyObject *detail = NULL;
+    if (!finite) {
+        detail = Py_BuildValue("(s)", "non-finite");
+    } else {
+        int warning = -1;
+        for (int i = 0; i < mjNWARNING && warning < 0; i++)
+            if (d->warning[i].number > 0) warning = i;
+        double x = q[4], y = q[5];
+        if (warning >= 0)
+            detail = Py_BuildValue("(si)", "warning", warning);
+        else if (acos(clamp(1.0 - 2.0 * (x * x + y * y), -1.0, 1.0)) > M_PI / 2)
+            detail = Py_BuildValue("(s)", "flipped");
+        else if (!(-1.0 <= q[0] && q[0] <= s->arena_x + 1.0 && -1.0 <= q[1] && q[1] <= s->arena_y + 1.0))
+            detail = Py_BuildValue("(sdd)", "arena", q[0], q[1]);
+        else
+            return 0;
+    }
+    if (detail == NULL) return -1;
+    Py_XSETREF(s->detail, detail);
+    return 1;
+}
+
+/* _PySegment._physics_step: gust, controller, mj_step, the tallies and the checks on the new state. */
+static int physics_step(Segment *s) {
+    mjData *d = s->d;
+    long st = s->step;
+    if (st % s->outer_every == 0) {      /* the gust changes at the controller's outer rate */
+        const double *n = next_normals(s);
+        if (n == NULL) return -1;
+        for (int i = 0; i < 3; i++) s->gust[i] = s->gust_decay * s->gust[i] + s->gust_kick * n[i];
+        s->gust[2] = 0.0;
+        for (int i = 0; i < 3; i++) d->xfrc_applied[6 * s->quad_body + i] = s->gust[i];
+    }
+    if (st % NEAR_EVERY == 0) update_near(s);
+    stepper_step(s->ctl);
+    p_mj_step(s->m, d);
+    s->step = st = st + 1;
+    /* _tally */
+    const double *a = d->act + s->act0;
+    s->effort += (a[0] + a[1] + a[2] + a[3]) * s->dt;
+    s->x = d->qpos[s->qa];
+    s->y = d->qpos[s->qa + 1];
+    s->z = d->qpos[s->qa + 2];
+    double dx = s->x - s->last_x, dy = s->y - s->last_y;
+    s->path_length += sqrt(dx * dx + dy * dy);
+    s->last_x = s->x;
+    s->last_y = s->y;
+    for (int k = 0; k < s->n_near; k++) clearance(s, s->near[k], -INFINITY);
+    if (collision(s)) return R_COLLISION;
+    if (st % s->tele_every == 0 && log_sample(s) < 0) return -1;
+    if (st % DIVERGENCE_EVERY == 0) {
+        int why = diverged(s);
+        if (why) return why < 0 ? -1 : R_DIVERGED;
+    }
+    return R_NONE;
+}
+
+static PyObject *reason(int why) {
+    if (why < 0) return NULL;
+    Py_INCREF(REASONS[why]);
+    return REASONS[why];
+}
+
+static PyObject *Segment_advance(Segment *s, PyObject *Py_UNUSED(ignored)) {
+    if (s->m == NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "Segment not initialised");
+        return NULL;
+    }
+    if (!s->ctl->has_target) {
+        PyErr_SetString(PyExc_RuntimeError, "set the controller's target before advancing");
+        return NULL;
+    }
+    int why;
+    if (s->pre_done) {                /* the tick's setpoint is set: fly this step's physics */
+        s->pre_done = 0;
+        if ((why = physics_step(s)) != R_NONE) return reason(why);
+    }
+    for (;;) {
+        why = pre_step(s);
+        if (why == R_NONE) why = physics_step(s);
+        if (why != R_NONE) return reason(why);
+    }
+}
+
+static PyObject *Segment_log(Segment *s, PyObject *Py_UNUSED(ignored)) {
+    if (log_sample(s) < 0) return NULL;
+    Py_RETURN_NONE;
+}
+
+static PyObject *Segment_final_clearances(Segment *s, PyObject *Py_UNUSED(ignored)) {
+    for (int i = 0; i < s->n_obstacles; i++) clearance(s, i, -INFINITY);
+    Py_RETURN_NONE;
+}
+
+static PyObject *Segment_telemetry_rows(Segment *s, PyObject *Py_UNUSED(ignored)) {
+    return PyBytes_FromStringAndSize((const char *)s->tele, (Py_ssize_t)(s->tele_rows * s->tele_width * 8));
+}
+
+static int int_list(PyObject *seq, int n, int lo, int hi, int *out, const char *what) {
+    PyObject *f = PySequence_Fast(seq, what);
+    if (f == NULL) return -1;
+    if (PySequence_Fast_GET_SIZE(f) != n) {
+        PyErr_Format(PyExc_ValueError, "%s: expected %d items", what, n);
+        Py_DECREF(f);
+        return -1;
+    }
+    for (int i = 0; i < n; i++) {
+        long v = PyLong_AsLong(PySequence_Fast_GET_ITEM(f, i));
+        if (v == -1 && PyErr_Occurred()) { Py_DECREF(f); return -1; }
+        if (v < lo || v > hi) {
+            PyErr_Format(PyExc_ValueError, "%s: %ld is out of range", what, v);
+            Py_DECREF(f);
+            return -1;
+        }
+        out[i] = (int)v;
+    }
+    Py_DECREF(f);
+    return 0;
+}
+
+static void *zalloc(size_t n) {
+    void *p = PyMem_Calloc(n ? n : 1, 1);
+    if (p == NULL) PyErr_NoMemory();
+    return p;
+}
+
+/* Segment(model, data, stepper, rng, track, quad_geoms, obstacle_geoms, is_moving, ints, floats)
+ *   ints   = (qa, va, quat_adr, act0, quad_body, quad_geom, n_steps, tick_every, outer_every, tele_every,
+ *             stop_on_collision)
+ *   floats = (dt, goal_x, goal_y, goal_tolerance, altitude, takeoff_tolerance, near_distance, gust_decay,
+ *             gust_kick, arena_x, arena_y) */
+static int Segment_init(Segment *s, PyObject *args, PyObject *kwds) {
+    PyObject *model, *data, *stepper, *rng, *track, *quad_geoms, *geoms, *moving;
+    long qa, va, quat_adr, act0, body, qgeom, n_steps, tick_every, outer_every, tele_every, stop;
+    double f[11];
+    if (s->m != NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "Segment already initialised");
+        return -1;
+    }
+    if (p_mj_step == NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "MuJoCo not bound (bind_mujoco)");
+        return -1;
+    }
+    if (!PyArg_ParseTuple(args, "OOO!OOOOO(lllllllllll)(ddddddddddd)", &model, &data, &StepperType, &stepper,
+                          &rng, &track, &quad_geoms, &geoms, &moving, &qa, &va, &quat_adr, &act0, &body, &qgeom,
+                          &n_steps, &tick_every, &outer_every, &tele_every, &stop, &f[0], &f[1], &f[2], &f[3],
+                          &f[4], &f[5], &f[6], &f[7], &f[8], &f[9], &f[10]))
+        return -1;
+    PyObject *ma = PyObject_GetAttrString(model, "_address"), *da = PyObject_GetAttrString(data, "_address");
+    const mjModel *m = ma ? PyLong_AsVoidPtr(ma) : NULL;
+    mjData *d = da ? PyLong_AsVoidPtr(da) : NULL;
+    Py_XDECREF(ma);
+    Py_XDECREF(da);
+    if (m == NULL || d == NULL) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_TypeError, "expected a mujoco MjModel and MjData");
+        return -1;
+    }
+    Stepper *ctl = (Stepper *)stepper;
+    if (ctl->qpos.buf != (void *)d->qpos || ctl->ctrl.buf != (void *)d->ctrl) {
+        PyErr_SetString(PyExc_ValueError, "the stepper is bound to another MjData");
+        return -1;
+    }
+    s->n_obstacles = (int)PySequence_Size(geoms);
+    s->n_movers = m->nmocap;
+    if (s->n_obstacles < 0) return -1;
+    if (qa < 0 || qa + 7 > m->nq || va < 0 || va + 3 > m->nv || quat_adr < 0 || quat_adr + 4 > m->nsensordata ||
+        act0 < 0 || act0 + 4 > m->na || body < 0 || body >= m->nbody || qgeom < 0 || qgeom >= m->ngeom ||
+        n_steps < 0 || tick_every < 1 || outer_every < 1 || tele_every < 1) {
+        PyErr_SetString(PyExc_ValueError, "an address or period is out of range");
+        return -1;
+    }
+    if (PyObject_GetBuffer(track, &s->track, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
+    s->have_track = 1;
+    if (strcmp(s->track.format, "d") != 0 || s->track.len != (n_steps + 1) * s->n_movers * 2 * 8) {
+        PyErr_SetString(PyExc_ValueError, "track: expected (n_steps + 1, nmocap, 2) float64");
+        return -1;
+    }
+    int ngeom = m->ngeom, nob = s->n_obstacles;
+    int *quad = zalloc(sizeof(int) * (size_t)ngeom), *is_mov = zalloc(sizeof(int) * (size_t)nob);
+    s->is_quad = zalloc((size_t)ngeom);
+    s->obstacle_of = zalloc(sizeof(int) * (size_t)ngeom);
+    s->obstacle_geoms = zalloc(sizeof(int) * (size_t)nob);
+    s->is_moving = zalloc((size_t)nob);
+    s->near = zalloc(sizeof(int) * (size_t)nob);
+    s->in_contact = zalloc((size_t)nob);
+    s->touching = zalloc((size_t)nob);
+    s->obstacle_radius = zalloc(sizeof(double) * (size_t)nob);
+    s->normals = zalloc(NORMALS_BLOCK * 3 * sizeof(double));
+    int ok = quad && is_mov && s->is_quad && s->obstacle_of && s->obstacle_geoms && s->is_moving && s->near &&
+             s->in_contact && s->touching && s->obstacle_radius && s->normals;
+    Py_ssize_t nquad = ok ? PySequence_Size(quad_geoms) : -1;
+    ok = ok && nquad >= 0 && nquad <= ngeom && int_list(quad_geoms, (int)nquad, 0, ngeom - 1, quad, "quad_geoms") == 0 &&
+         int_list(geoms, nob, 0, ngeom - 1, s->obstacle_geoms, "obstacle_geoms") == 0 &&
+         int_list(moving, nob, 0, 1, is_mov, "is_moving") == 0;
+    if (ok) {
+        for (int g = 0; g < ngeom; g++) s->obstacle_of[g] = -1;
+        for (int k = 0; k < nquad; k++) s->is_quad[quad[k]] = 1;
+        for (int i = 0; i < nob; i++) {
+            int g = s->obstacle_geoms[i];
+            const double *size = m->geom_size + 3 * g;
+            s->obstacle_of[g] = i;
+            s->is_moving[i] = (unsigned char)is_mov[i];
+            /* Obstacles only ever turn about the vertical (yaw), so their footprint bounds them; a geom
+             * of any other kind or pose is never skipped. */
+            int upright = d->geom_xmat[9 * g + 8] == 1.0;
+            if (upright && m->geom_type[g] == mjGEOM_CYLINDER) s->obstacle_radius[i] = size[0];
+            else if (upright && m->geom_type[g] == mjGEOM_BOX) s->obstacle_radius[i] = sqrt(size[0] * size[0] + size[1] * size[1]);
+            else s->obstacle_radius[i] = INFINITY;
+        }
+    }
+    PyMem_Free(quad);
+    PyMem_Free(is_mov);
+    if (!ok) return -1;
+
+    s->qa = (int)qa; s->va = (int)va; s->quat_adr = (int)quat_adr; s->act0 = (int)act0;
+    s->quad_body = (int)body; s->quad_geom = (int)qgeom; s->stop_on_collision = stop != 0;
+    s->n_steps = n_steps; s->tick_every = tick_every; s->outer_every = outer_every; s->tele_every = tele_every;
+    s->dt = f[0]; s->gx = f[1]; s->gy = f[2]; s->tol = f[3]; s->alt = f[4]; s->takeoff_tol = f[5];
+    s->near_distance = f[6]; s->gust_decay = f[7]; s->gust_kick = f[8]; s->arena_x = f[9]; s->arena_y = f[10];
+    s->quad_rbound = m->geom_rbound[qgeom] > 0 ? m->geom_rbound[qgeom] : INFINITY;
+    s->x = d->qpos[qa]; s->y = d->qpos[qa + 1]; s->z = d->qpos[qa + 2];
+    s->last_x = s->x; s->last_y = s->y;
+    s->min_clear[0] = s->min_clear[1] = INFINITY;
+    s->first_obstacle = -1;
+    s->tele_width = 22 + 2 * s->n_movers;
+    Py_INCREF(model); Py_INCREF(data); Py_INCREF(stepper); Py_INCREF(rng);
+    s->model_obj = model; s->data_obj = data; s->stepper_obj = stepper; s->rng = rng;
+    s->ctl = ctl;
+    s->d = d;
+    s->m = m;                         /* last: marks the segment initialised */
+    return 0;
+}
+
+static void Segment_dealloc(Segment *s) {
+    if (s->have_track) PyBuffer_Release(&s->track);
+    PyMem_Free(s->is_quad); PyMem_Free(s->obstacle_of); PyMem_Free(s->obstacle_geoms); PyMem_Free(s->is_moving);
+    PyMem_Free(s->near); PyMem_Free(s->in_contact); PyMem_Free(s->touching); PyMem_Free(s->normals);
+    PyMem_Free(s->obstacle_radius);
+    PyMem_Free(s->tele);
+    Py_XDECREF(s->model_obj); Py_XDECREF(s->data_obj); Py_XDECREF(s->stepper_obj); Py_XDECREF(s->rng);
+    Py_XDECREF(s->detail);
+    Py_TYPE(s)->tp_free((PyObject *)s);
+}
+
+static PyObject *Segment_get_min_clear(Segment *s, void *closure) {
+    return Py_BuildValue("(dd)", s->min_clear[0], s->min_clear[1]);
+}
+
+static PyObject *Segment_get_first_hit(Segment *s, void *closure) {
+    if (s->first_obstacle < 0) Py_RETURN_NONE;
+    return Py_BuildValue("(ildd)", s->first_obstacle, s->first_step, s->first_x, s->first_y);
+}
+
+static PyObject *Segment_get_detail(Segment *s, void *closure) {
+    PyObject *v = s->detail ? s->detail : Py_None;
+    Py_INCREF(v);
+    return v;
+}
+
+static PyObject *Segment_get_step(Segment *s, void *c) { return PyLong_FromLong(s->step); }
+static PyObject *Segment_get_collisions(Segment *s, void *c) { return PyLong_FromLong(s->collisions); }
+static PyObject *Segment_get_cruising(Segment *s, void *c) { return PyBool_FromLong(s->cruising); }
+static PyObject *Segment_get_effort(Segment *s, void *c) { return PyFloat_FromDouble(s->effort); }
+static PyObject *Segment_get_path_length(Segment *s, void *c) { return PyFloat_FromDouble(s->path_length); }
+static PyObject *Segment_get_tele_width(Segment *s, void *c) { return PyLong_FromLong(s->tele_width); }
+
+static PyMethodDef Segment_methods[] = {
+    {"advance", (PyCFunction)Segment_advance, METH_NOARGS,
+     "Run physics steps to the next stop; returns tick, cruise, success, timeout, collision or diverged."},
+    {"log", (PyCFunction)Segment_log, METH_NOARGS, "Append one telemetry sample."},
+    {"final_clearances", (PyCFunction)Segment_final_clearances, METH_NOARGS,
+     "Every obstacle's clearance now, into the minima."},
+    {"telemetry_rows", (PyCFunction)Segment_telemetry_rows, METH_NOARGS, "The telemetry samples as float64 bytes."},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyGetSetDef Segment_getset[] = {
+    {"step", (getter)Segment_get_step, NULL, "physics steps flown", NULL},
+    {"cruising", (getter)Segment_get_cruising, NULL, "the take-off climb is over", NULL},
+    {"effort", (getter)Segment_get_effort, NULL, "control effort so far, N s", NULL},
+    {"path_length", (getter)Segment_get_path_length, NULL, "horizontal path flown, m", NULL},
+    {"min_clear", (getter)Segment_get_min_clear, NULL, "smallest clearance (static, moving)", NULL},
+    {"collisions", (getter)Segment_get_collisions, NULL, "contact events", NULL},
+    {"first_hit", (getter)Segment_get_first_hit, NULL, "(obstacle, step, x, y) of the first contact, or None", NULL},
+    {"detail", (getter)Segment_get_detail, NULL, "why it diverged: (kind, *values), or None", NULL},
+    {"tele_width", (getter)Segment_get_tele_width, NULL, "floats per telemetry sample", NULL},
+    {NULL, NULL, NULL, NULL, NULL},
+};
+
+static PyTypeObject SegmentType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "quadplan._fastctl.Segment",
+    .tp_basicsize = sizeof(Segment),
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_BASETYPE,
+    .tp_doc = "The compiled physics segment (see quadplan.sim._PySegment, its reference).",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)Segment_init,
+    .tp_dealloc = (destructor)Segment_dealloc,
+    .tp_methods = Segment_methods,
+    .tp_getset = Segment_getset,
+};
+
+/* bind_mujoco(mj_version, mj_step, mj_geomDistance): addresses of the loaded library's functions.
+ * True when that library is the version of the headers this was compiled with (else nothing is bound). */
+static PyObject *bind_mujoco(PyObject *self, PyObject *args) {
+    PyObject *a_version, *a_step, *a_distance;
+    if (!PyArg_ParseTuple(args, "OOO", &a_version, &a_step, &a_distance)) return NULL;
+    void *v = PyLong_AsVoidPtr(a_version), *st = PyLong_AsVoidPtr(a_step), *gd = PyLong_AsVoidPtr(a_distance);
+    if (PyErr_Occurred()) return NULL;
+    if (v == NULL || st == NULL || gd == NULL) Py_RETURN_FALSE;
+    int (*version)(void) = (int (*)(void))v;
+    if (version() != mjVERSION_HEADER) Py_RETURN_FALSE;
+    p_mj_version = version;
+    p_mj_step = (void (*)(const mjModel *, mjData *))st;
+    p_mj_geomDistance = (mjtNum (*)(const mjModel *, mjData *, int, int, mjtNum, mjtNum *))gd;
+    Py_RETURN_TRUE;
+}
+
+static PyMethodDef module_methods[] = {
+    {"bind_mujoco", bind_mujoco, METH_VARARGS,
+     "bind_mujoco(mj_version, mj_step, mj_geomDistance) -> bool: the functions the segment calls."},
+    {NULL, NULL, 0, NULL},
+};
+
+static int add_segment(PyObject *m) {
+    for (int i = 0; i < R_NREASON; i++)
+        if ((REASONS[i] = PyUnicode_InternFromString(REASON_NAMES[i])) == NULL) return -1;
+    if (PyType_Ready(&SegmentType) < 0) return -1;
+    Py_INCREF(&SegmentType);
+    if (PyModule_AddObject(m, "Segment", (PyObject *)&SegmentType) < 0) {
+        Py_DECREF(&SegmentType);
+        return -1;
+    }
+    return PyModule_AddIntConstant(m, "MJ_VERSION_HEADER", mjVERSION_HEADER);
+}
+#else
+static PyMethodDef module_methods[] = {{NULL, NULL, 0, NULL}};
+static int add_segment(PyObject *m) { return 0; }
+#endif
+
 static struct PyModuleDef fastctl_module = {
-    PyModuleDef_HEAD_INIT, "_fastctl", "Compiled fast path of quadplan.control.", -1, NULL,
+    PyModuleDef_HEAD_INIT, "_fastctl", "Compiled fast paths of quadplan.control and quadplan.sim.", -1,
+    module_methods,
 };
 
 PyMODINIT_FUNC PyInit__fastctl(void) {
@@ -355,6 +903,10 @@ PyMODINIT_FUNC PyInit__fastctl(void) {
     Py_INCREF(&StepperType);
     if (PyModule_AddObject(m, "Stepper", (PyObject *)&StepperType) < 0) {
         Py_DECREF(&StepperType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    if (add_segment(m) < 0) {
         Py_DECREF(m);
         return NULL;
     }

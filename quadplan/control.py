@@ -345,7 +345,7 @@ def _attitude_from_thrust_and_yaw(b3, yaw: float) -> tuple[float, float, float, 
     cx, cy = math.cos(yaw), math.sin(yaw)
     # b2 = b3 x (cos yaw, sin yaw, 0), normalised; b1 = b2 x b3.
     b2 = (-b3[2] * cy, b3[2] * cx, b3[0] * cy - b3[1] * cx)
-    n = math.sqrt(b2[0] ** 2 + b2[1] ** 2 + b2[2] ** 2)
+    n = math.sqrt(b2[0] * b2[0] + b2[1] * b2[1] + b2[2] * b2[2])   # not ** 2 (libm pow): C squares by multiplying
     b2 = (b2[0] / n, b2[1] / n, b2[2] / n)
     b1 = (b2[1] * b3[2] - b2[2] * b3[1], b2[2] * b3[0] - b2[0] * b3[2], b2[0] * b3[1] - b2[1] * b3[0])
     # Rotation matrix with columns b1, b2, b3 -> quaternion (Shepperd's method).

@@ -41,7 +41,7 @@ from dataclasses import asdict, dataclass, field
 import mujoco
 import numpy as np
 
-from quadplan.control import Controller, Target, tilt_of, yaw_of
+from quadplan.control import Controller, Target, _fastctl, tilt_of, yaw_of
 from quadplan.metrics import episode_record
 from quadplan.optimal import optimal_length
 from quadplan.planners import Observation, ObstacleState, Planner, PlannerStuck, Setpoint, make_planner
@@ -212,10 +212,9 @@ class _PySegment:
         self._takeoff_tol, self._near_distance = cfg.takeoff_tolerance, cfg.near_distance
         self._stop_on_collision = cfg.stop_on_collision
         self._n_steps, self._tick_every, self._outer_every = n_steps, tick_every, outer_every
-        self._tele_every = max(1, round(1.0 / (cfg.telemetry_rate * phys.dt)))
+        self._tele_every = _telemetry_every(cfg, phys.dt)
         self._gust = np.zeros(3)
-        self._gust_decay = math.exp(-dt_outer / cfg.gust_tau)
-        self._gust_kick = cfg.gust_std * math.sqrt(1.0 - self._gust_decay ** 2)
+        self._gust_decay, self._gust_kick = _gust_constants(cfg, dt_outer)
         self.step, self.cruising, self._pre_done = 0, False, False
         self.x, self.y, self.z = phys.position()      # the quad's position, read once per step
         self._last_x, self._last_y = self.x, self.y
@@ -282,9 +281,11 @@ class _PySegment:
     def _tally(self) -> None:
         """Control effort, path length and the near obstacles' clearances after a step."""
         ph = self.phys
-        self.effort += sum(ph.thrusts()) * ph.dt
+        t0, t1, t2, t3 = ph.thrusts()
+        self.effort += (t0 + t1 + t2 + t3) * ph.dt
         self.x, self.y, self.z = ph.position()
-        self.path_length += math.hypot(self.x - self._last_x, self.y - self._last_y)
+        dx, dy = self.x - self._last_x, self.y - self._last_y
+        self.path_length += math.sqrt(dx * dx + dy * dy)   # not math.hypot: C's libm would differ in the last bit
         self._last_x, self._last_y = self.x, self.y
         for i in self._near:
             self._clearance(i)
@@ -338,10 +339,71 @@ class _PySegment:
         return out
 
 
+def _telemetry_every(cfg: EpisodeConfig, dt: float) -> int:
+    return max(1, round(1.0 / (cfg.telemetry_rate * dt)))
+
+
+def _gust_constants(cfg: EpisodeConfig, dt_outer: float) -> tuple[float, float]:
+    """Decay and kick of the gust's Ornstein-Uhlenbeck update at the outer rate (stationary std gust_std)."""
+    decay = math.exp(-dt_outer / cfg.gust_tau)
+    return decay, cfg.gust_std * math.sqrt(1.0 - decay ** 2)
+
+
+def _bind_compiled_segment():
+    """The compiled segment's type when it can run here: the extension was built with MuJoCo's headers,
+    and the library the mujoco package loaded has their version. Its functions are handed to the
+    extension by address, found with ctypes in that very file (loading it again returns the loaded copy)."""
+    if _fastctl is None or not hasattr(_fastctl, "Segment"):
+        return None
+    import ctypes
+    import glob
+
+    here = os.path.dirname(mujoco.__file__)
+    libs = sorted(glob.glob(os.path.join(here, "libmujoco.so*")) + glob.glob(os.path.join(here, "libmujoco*.dylib"))
+                  + glob.glob(os.path.join(here, "mujoco.dll")))
+    try:
+        lib = ctypes.CDLL(libs[0])
+        addresses = [ctypes.cast(getattr(lib, f), ctypes.c_void_p).value
+                     for f in ("mj_version", "mj_step", "mj_geomDistance")]
+    except (IndexError, OSError, AttributeError):
+        return None
+    return _fastctl.Segment if _fastctl.bind_mujoco(*addresses) else None
+
+
+_Segment = _bind_compiled_segment()
+
+if _Segment is not None:
+    class _CSegment(_Segment):
+        """The compiled segment (quadplan/_fastctl.c) with _PySegment's constructor and telemetry()."""
+
+        def __init__(self, phys: Physics, stepper, track: np.ndarray, rng: np.random.Generator, cfg: EpisodeConfig,
+                     scenario: Scenario, n_steps: int, tick_every: int, outer_every: int, dt_outer: float):
+            decay, kick = _gust_constants(cfg, dt_outer)
+            ints = (phys.qa, phys.va, phys.quat_adr, phys.act0, phys.quad_body, phys.quad_geom, n_steps, tick_every,
+                    outer_every, _telemetry_every(cfg, phys.dt), int(cfg.stop_on_collision))
+            floats = (phys.dt, *scenario.goal, scenario.goal_tolerance, scenario.altitude, cfg.takeoff_tolerance,
+                      cfg.near_distance, decay, kick, *scenario.arena)
+            super().__init__(phys.model, phys.data, stepper, rng, np.ascontiguousarray(track, dtype=float),
+                             sorted(phys.quad_geoms), phys.obstacle_geoms, [int(b) for b in phys.is_moving],
+                             tuple(int(v) for v in ints), tuple(float(v) for v in floats))
+            self.phys = phys
+
+        def telemetry(self) -> dict[str, np.ndarray]:
+            rows = np.frombuffer(self.telemetry_rows()).reshape(-1, self.tele_width)
+            cols = dict(zip(TELEMETRY, np.split(rows, [1, 4, 8, 11, 14, 18, 22], axis=1), strict=True))
+            out = {k: np.array(v) for k, v in cols.items()}
+            out["t"] = out["t"][:, 0]
+            out["movers"] = out["movers"].reshape(len(rows), self.phys.n_movers, 2)
+            return out
+else:
+    _CSegment = None
+
+
 # --------------------------------------------------------------------------- terminal checks
 
 def _success(x: float, y: float, goal, tolerance: float) -> bool:
-    return math.hypot(goal[0] - x, goal[1] - y) < tolerance
+    dx, dy = goal[0] - x, goal[1] - y
+    return math.sqrt(dx * dx + dy * dy) < tolerance
 
 
 def _timeout(step: int, n_steps: int) -> bool:
@@ -438,11 +500,16 @@ class EpisodeRun:
         if self.observer is not None:
             self.observer.on_start(world, self.planner)
         pure = self._compiled is False or (self._compiled is None and os.environ.get("QUADPLAN_PURE_PYTHON"))
+        if self._compiled and _CSegment is None:
+            raise RuntimeError("the compiled physics segment is not available (quadplan._fastctl not built with "
+                               "MuJoCo's headers, or another MuJoCo version at run time)")
         self._stepper = ctl.stepper(world.data, ph.qa, ph.va, ph.quat_adr, ph.gyro_adr, ph.ctrl0,
                                     compiled=False if pure else self._compiled)
         self._stepper.set_target(Target(z=s.altitude, yaw=s.start_heading, position=tuple(s.start)))
-        self._seg = _PySegment(ph, self._stepper, self._track, np.random.default_rng(self.seed), cfg, s, n_steps,
-                               tick_every, ctl.outer_every, ctl.dt_outer)
+        segment = (_CSegment if not pure and _CSegment is not None and isinstance(self._stepper, _fastctl.Stepper)
+                   else _PySegment)
+        self._seg = segment(ph, self._stepper, self._track, np.random.default_rng(self.seed), cfg, s, n_steps,
+                            tick_every, ctl.outer_every, ctl.dt_outer)
         self._event("takeoff", f"take-off from ({s.start[0]:.2f}, {s.start[1]:.2f}) to {s.altitude:.2f} m")
         self._wall0 = time.perf_counter()
         return self._observe()

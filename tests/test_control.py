@@ -115,3 +115,65 @@ def test_rates_are_configurable(scene):
     assert (ctl.outer_every, ctl.inner_every) == (10, 2)
     log = fly(scene, lambda t: Target(z=1.0, position=(1.0, 0.0)), 4.0, outer_rate=50.0, inner_rate=250.0)
     assert abs(log[-1, 1] - 1.0) < 0.05
+
+
+def fly_from_yaw(scene, yaw, target, duration):
+    """Like fly, from the hover keyframe turned to heading `yaw`; `target` a Target."""
+    m, d = scene
+    mujoco.mj_resetDataKeyframe(m, d, m.key("hover").id)
+    d.qpos[3:7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+    mujoco.mj_forward(m, d)
+    ctl = Controller(m)
+    gyro = m.sensor("body_gyro").adr[0]
+    rows = []
+    for _ in range(round(duration / m.opt.timestep)):
+        d.ctrl[:] = ctl.update(d.qpos[0:3], d.qvel[0:3], d.qpos[3:7], d.sensordata[gyro:gyro + 3], target)
+        mujoco.mj_step(m, d)
+        rows.append((d.time, *d.qpos[0:3], yaw_of(d.qpos[3:7])))
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("yaw", [math.radians(60.0), math.radians(-135.0), math.radians(180.0)])
+def test_a_translation_at_a_yaw_offset_flies_the_straight_line(scene, yaw):
+    # Independent expectations, whatever the heading: a position step is flown along the straight line
+    # from start to goal (the airframe is symmetric, the gains equal in x and y), it settles on the goal,
+    # the heading is held (yaw, the mixer's last priority, may give way a little), and the world-frame
+    # path is the one flown at heading 0. A sign error in a
+    # cross term of the attitude error (which vanishes at yaw 0) turns the thrust the wrong way and
+    # fails all four.
+    goal = np.array([1.5, -1.0])
+    log = fly_from_yaw(scene, yaw, Target(z=1.0, yaw=yaw, position=tuple(goal)), 5.0)
+    xy = log[:, 1:3]
+    along = goal / np.linalg.norm(goal)
+    off_line = np.abs(xy[:, 0] * along[1] - xy[:, 1] * along[0])
+    assert off_line.max() < 0.02
+    assert np.linalg.norm(xy[-1] - goal) < 0.02 and abs(log[-1, 3] - 1.0) < 0.02
+    yaw_error = np.abs([wrap_angle(a - yaw) for a in log[:, 4]])
+    assert yaw_error.max() < math.radians(6.0) and yaw_error[-1] < math.radians(0.5)   # yaw gives way first
+    reference = fly_from_yaw(scene, 0.0, Target(z=1.0, yaw=0.0, position=tuple(goal)), 5.0)
+    assert np.abs(xy - reference[:, 1:3]).max() < 0.01
+
+
+def test_the_attitude_error_is_the_rotation_from_the_body_to_the_setpoint(scene):
+    # Independent of the controller's quaternion algebra: scipy's rotation q^-1 * q_d (the short way).
+    # From rest and zero integrals, one inner update commands body rates 2 kq * e (vector part of the
+    # error) and torques J (kw w + ki w dt); the torques are read back through the allocation matrix.
+    from scipy.spatial.transform import Rotation
+
+    m, _ = scene
+    ctl = Controller(m)
+    g, (ix, iy, iz) = ctl.gains, ctl.inertia
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        body = Rotation.random(random_state=rng)
+        turn = Rotation.from_rotvec(rng.uniform(-0.15, 0.15, 3))
+        wxyz = lambda r: np.roll(r.as_quat(), 1)  # noqa: E731 - scipy is x-y-z-w
+        ctl.reset()
+        ctl._qd = tuple(wxyz(body * turn))
+        ctl._inner(tuple(wxyz(body)), (0.0, 0.0, 0.0))
+        _, tx, ty, tz = ctl.A @ np.array(ctl._cmd)
+        e = (body.inv() * (body * turn)).as_quat()
+        e = e[:3] * np.sign(e[3])
+        rates = np.array([2 * g.kq_rp * e[0], 2 * g.kq_rp * e[1], 2 * g.kq_yaw * e[2]])
+        gain = np.array([g.kw_rp + g.ki_w_rp * ctl.dt_inner] * 2 + [g.kw_yaw + g.ki_w_yaw * ctl.dt_inner])
+        np.testing.assert_allclose([tx, ty, tz], np.array([ix, iy, iz]) * gain * rates, rtol=1e-6, atol=1e-12)

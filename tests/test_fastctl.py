@@ -8,6 +8,7 @@ import pytest
 
 from quadplan.airframe import asset_path
 from quadplan.control import Controller, Gains, Target, _fastctl
+from quadplan.planners import Planner, Setpoint
 
 QUAT, GYRO = 6, 0    # sensordata addresses of body_quat and body_gyro in assets/scene.xml (checked below)
 
@@ -101,16 +102,90 @@ def test_bad_use_is_refused():
         st.set_target(object())
 
 
-@pytest.mark.parametrize("scenario, planner", [("paper-dynamic", "fcdapf"), ("slalom", "astar")])
-def test_episodes_are_the_same_with_either_controller(monkeypatch, scenario, planner):
-    from quadplan.metrics import WALL_CLOCK_KEYS
-    from quadplan.scenario import load_scenario
-    from quadplan.sim import run_episode
+def test_the_compiled_segment_was_built_and_bound():
+    from quadplan import sim
 
-    s = load_scenario(scenario)
-    fast = run_episode(s, planner, seed=3)
-    monkeypatch.setenv("QUADPLAN_PURE_PYTHON", "1")
-    slow = run_episode(s, planner, seed=3)
+    assert mujoco.mj_version() == _fastctl.MJ_VERSION_HEADER
+    assert sim._CSegment is not None, "quadplan._fastctl was built without MuJoCo's headers, or did not bind"
+
+
+def fly_both(scenario, planner, seed=3, **config):
+    """The same episode flown by the compiled segment and controller, and by the pure-Python ones
+    (each forced explicitly, whatever QUADPLAN_PURE_PYTHON says)."""
+    from quadplan.sim import EpisodeConfig, run_episode
+
+    cfg = EpisodeConfig(**config)
+    return (run_episode(scenario, planner, seed=seed, config=cfg, compiled=True),
+            run_episode(scenario, planner, seed=seed, config=cfg, compiled=False))
+
+
+def assert_same_episode(a, b):
+    from quadplan.metrics import WALL_CLOCK_KEYS
+
     strip = lambda r: {k: v for k, v in r.items() if k not in WALL_CLOCK_KEYS}  # noqa: E731
-    assert strip(fast.record) == strip(slow.record)
-    assert np.array_equal(fast.telemetry["thrust"], slow.telemetry["thrust"])
+    assert strip(a.record) == strip(b.record)                  # every float to the bit
+    assert a.telemetry.keys() == b.telemetry.keys()
+    for k in a.telemetry:
+        assert a.telemetry[k].shape == b.telemetry[k].shape and np.array_equal(a.telemetry[k], b.telemetry[k]), k
+    assert a.events == b.events
+
+
+@pytest.mark.parametrize("scenario, planner, seed", [
+    ("paper-dynamic", "fcdapf", 3), ("slalom", "astar", 3), ("paper-static", "straight", 0),   # collision
+    ("head-on", "vo", 2), ("u-trap", "apf", 1), ("swarm:4", "fcdapf", 0), ("crossing:2", "dstar-lite", 1),
+])
+def test_episodes_are_the_same_with_the_compiled_segment_and_in_pure_python(monkeypatch, scenario, planner, seed):
+    from quadplan.scenario import load_scenario
+
+    monkeypatch.delenv("QUADPLAN_PURE_PYTHON", raising=False)
+    a, b = fly_both(load_scenario(scenario), planner, seed)
+    assert_same_episode(a, b)
+    monkeypatch.setenv("QUADPLAN_PURE_PYTHON", "1")            # the explicit choice wins over the variable
+    c, _ = fly_both(load_scenario(scenario), planner, seed)
+    assert_same_episode(a, c)
+
+
+class Hold(Planner):
+    name = "test-hold"
+    description = "holds the start (tests)"
+
+    def reset(self, obs):
+        self.home = tuple(obs.xy)
+
+    def plan(self, obs):
+        return Setpoint(position=self.home)
+
+
+class Away(Planner):
+    name = "test-away"
+    description = "flies off the arena (tests)"
+
+    def plan(self, obs):
+        return Setpoint.heading(math.pi, 2.0)
+
+
+def test_the_segments_agree_on_every_status():
+    from quadplan.scenario import parse_scenario
+
+    def world(obstacles=(), goal=(9.0, 5.0), **top):
+        return parse_scenario({"name": "t", "arena": {"size": [10.0, 10.0]}, "start": {"position": [1.0, 5.0]},
+                               "goal": {"position": list(goal)}, "obstacles": list(obstacles), **top}, "test")
+
+    pillars = [{"name": f"p{i}", "shape": "cylinder", "position": [x, 5.0], "radius": 0.3}
+               for i, x in enumerate([3.5, 6.5])]
+    mover = {"name": "m", "shape": "box", "position": [5.0, 1.0], "size": [0.6, 0.4], "yaw": 0.3,
+             "motion": {"kind": "waypoints", "points": [[5.0, 9.0]], "speed": 0.8}}
+    cases = [
+        (world(), "straight", {}),                                                  # success
+        (world(pillars), "straight", {}),                                           # collision
+        (world(pillars, time_limit=25.0), "straight", {"stop_on_collision": False}),  # contact events
+        (world([mover], time_limit=4.0), "straight", {}),                            # timeout, a mover
+        (world(), Away(), {}),                                                      # diverged: left the arena
+        (world([mover]), Hold(), {"gust_std": 0.3}),                                # stuck, or hit by the mover
+    ]
+    statuses = set()
+    for scenario, planner, config in cases:
+        a, b = fly_both(scenario, planner, seed=5, **config)
+        assert_same_episode(a, b)
+        statuses.add(a.record["status"])
+    assert {"success", "collision", "timeout", "diverged"} <= statuses

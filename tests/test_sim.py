@@ -168,7 +168,8 @@ def test_flying_on_after_a_collision_counts_contact_events():
     rec = run_episode(world(pillars, time_limit=25.0), "straight", config=cfg).record
     assert rec["status"] == "collision"                      # the first event wins
     assert rec["first_collision"]["obstacle"] == "p0"
-    assert rec["collisions"] >= 1
+    # One event per pillar pushed past, not one per step in contact (thousands of steps).
+    assert rec["collisions"] == 2
 
 
 def test_same_seed_same_record_other_seed_other_flight():

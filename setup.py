@@ -1,0 +1,27 @@
+"""Build hook, nothing else: everything about the package is in pyproject.toml.
+
+The physics segment in quadplan/_fastctl.c reads MuJoCo's structs, whose headers ship inside the
+mujoco wheel (a build requirement in pyproject.toml): this adds that include directory. Without
+mujoco at build time the extension is compiled without its segment (the controller alone) and
+quadplan flies the Python segment.
+"""
+
+from pathlib import Path
+
+from setuptools import setup
+from setuptools.command.build_ext import build_ext
+
+
+class BuildExt(build_ext):
+    def build_extension(self, ext):
+        if ext.name == "quadplan._fastctl":
+            try:
+                import mujoco
+
+                ext.include_dirs.append(str(Path(mujoco.__file__).resolve().parent / "include"))
+            except ImportError:
+                ext.define_macros.append(("QUADPLAN_NO_MUJOCO_HEADERS", "1"))
+        super().build_extension(ext)
+
+
+setup(cmdclass={"build_ext": BuildExt})

@@ -446,6 +446,50 @@ static int first_centre(double v, double res, int n, int right) {
     return i;
 }
 
+/* An obstacle's footprint and its sweep, as OccupancyGrid.mark sees them. */
+typedef struct {
+    int box;
+    double res, px, py, vx, vy, horizon, radius, hx, hy, cs, sn, reach, inflation;
+    long n;        /* sweep samples after the first: t = np.linspace(0, horizon, n + 1)[1:] */
+    double step;
+} Footprint;
+
+static void sample_centre(const Footprint *f, long k, double *cx, double *cy) {
+    *cx = f->px;
+    *cy = f->py;
+    if (k > 0) {
+        double t = k == f->n ? f->horizon
+                 : (f->step == 0.0 ? (double)k / (double)f->n * f->horizon : (double)k * f->step);
+        *cx = f->px + t * f->vx;
+        *cy = f->py + t * f->vy;
+    }
+}
+
+/* The reference's formula: signed distance from (dx, dy) off the sample's centre, below inflation. */
+static int within(const Footprint *f, double dx, double dy) {
+    double d;
+    if (f->box) {   /* geometry.rect_distance */
+        double lx = fabs(f->cs * dx + f->sn * dy) - f->hx;
+        double ly = fabs(-f->sn * dx + f->cs * dy) - f->hy;
+        double outside = hypot(lx > 0.0 ? lx : 0.0, ly > 0.0 ? ly : 0.0);
+        double m = lx > ly ? lx : ly;
+        d = outside + (m < 0.0 ? m : 0.0);
+    } else {        /* geometry.disc_distance */
+        d = hypot(dx, dy) - f->radius;
+    }
+    return d < f->inflation;
+}
+
+/* Whether sample k blocks cell (i, j) in the reference: inside its window and within inflation. */
+static int sample_blocks(const Footprint *f, const Grid *g, long k, int i, int j) {
+    double cx, cy;
+    sample_centre(f, k, &cx, &cy);
+    if (i < first_centre(cx - f->reach, f->res, g->nx, 0) || i >= first_centre(cx + f->reach, f->res, g->nx, 1) ||
+        j < first_centre(cy - f->reach, f->res, g->ny, 0) || j >= first_centre(cy + f->reach, f->res, g->ny, 1))
+        return 0;
+    return within(f, ((double)i + 0.5) * f->res - cx, ((double)j + 0.5) * f->res - cy);
+}
+
 /* OccupancyGrid.mark: block every cell whose centre is closer than `inflation` to the footprint at
  * the observed position and at the sweep samples np.linspace(0, horizon, n + 1)[1:] along the
  * velocity. Cells already blocked are not evaluated again (the result is an or). Squared distances
@@ -454,52 +498,68 @@ static int first_centre(double v, double res, int n, int right) {
  * inflated radius it is blocked; only the cells in between are judged by the reference's formula. */
 static PyObject *fg_mark(PyObject *self, PyObject *args) {
     PyObject *arr;
-    int box;
-    double res, px, py, vx, vy, horizon, radius, hx, hy, cs, sn, reach, inflation;
+    Footprint f;
     Py_buffer view;
     Grid g;
-    if (!PyArg_ParseTuple(args, "Odp(dd)(dd)dddddddd", &arr, &res, &box, &px, &py, &vx, &vy, &horizon,
-                          &radius, &hx, &hy, &cs, &sn, &reach, &inflation))
+    if (!PyArg_ParseTuple(args, "Odp(dd)(dd)dddddddd", &arr, &f.res, &f.box, &f.px, &f.py, &f.vx, &f.vy,
+                          &f.horizon, &f.radius, &f.hx, &f.hy, &f.cs, &f.sn, &f.reach, &f.inflation))
         return NULL;
     if (take_grid(arr, &view, 1, &g) < 0) return NULL;
     unsigned char *b = (unsigned char *)view.buf;
-    long n = 0;
-    double step = 0.0, speed = hypot(vx, vy);
-    if (horizon > 0 && speed > 0) {
-        n = (long)ceil(speed * horizon / (0.5 * res));
-        step = horizon / (double)n;   /* np.linspace(0, horizon, n + 1): k * step, the last one exact */
+    double res = f.res, reach = f.reach, speed = hypot(f.vx, f.vy);
+    f.n = 0;
+    f.step = 0.0;
+    if (f.horizon > 0 && speed > 0) {
+        f.n = (long)ceil(speed * f.horizon / (0.5 * res));
+        f.step = f.horizon / (double)f.n;   /* np.linspace: k * step, the last one exact */
     }
     double reach2 = reach * reach * (1.0 + 1e-9);
-    /* A disc's cells certainly inside, where hypot(d) - radius < inflation whatever the rounding. */
-    double inner2 = box ? -1.0 : (radius + inflation) * (radius + inflation) * (1.0 - 1e-9);
-    for (long k = 0; k <= n; k++) {
-        double cx = px, cy = py;
-        if (k > 0) {
-            double t = k == n ? horizon : (step == 0.0 ? (double)k / (double)n * horizon : (double)k * step);
-            cx = px + t * vx;
-            cy = py + t * vy;
-        }
-        int i0 = first_centre(cx - reach, res, g.nx, 0), i1 = first_centre(cx + reach, res, g.nx, 1);
-        int j0 = first_centre(cy - reach, res, g.ny, 0), j1 = first_centre(cy + reach, res, g.ny, 1);
+    double inner2 = f.box ? -1.0 : (f.radius + f.inflation) * (f.radius + f.inflation) * (1.0 - 1e-9);
+    double v2 = f.vx * f.vx + f.vy * f.vy, scale = 1.0 + fabs(f.px) + fabs(f.py) + (fabs(f.vx) + fabs(f.vy)) * f.horizon;
+    if (!f.box && f.n >= 1 && f.n <= 4096 && f.step > 0.0 && v2 > 0.0 && reach > 1e-6 * scale) {
+        /* A swept disc: the squared distance to the samples is convex along the sweep, so the nearest
+         * sample to a cell is one of the two around its projection on the sweep line. Those two settle
+         * the cell; only a cell on the rim (within the margins) goes through every sample exactly. */
+        double sx[4097], sy[4097], inv = 1.0 / (v2 * f.step);
+        for (long m = 0; m <= f.n; m++) sample_centre(&f, m, &sx[m], &sy[m]);
+        double x1 = sx[f.n], y1 = sy[f.n];
+        int i0 = first_centre((f.px < x1 ? f.px : x1) - reach, res, g.nx, 0);
+        int i1 = first_centre((f.px > x1 ? f.px : x1) + reach, res, g.nx, 1);
+        int j0 = first_centre((f.py < y1 ? f.py : y1) - reach, res, g.ny, 0);
+        int j1 = first_centre((f.py > y1 ? f.py : y1) + reach, res, g.ny, 1);
         for (int i = i0; i < i1; i++) {
-            double dx = ((double)i + 0.5) * res - cx;
+            double x = ((double)i + 0.5) * res;
             unsigned char *row = b + (Py_ssize_t)i * g.ny;
             for (int j = j0; j < j1; j++) {
                 if (row[j]) continue;
-                double dy = ((double)j + 0.5) * res - cy, d2 = dx * dx + dy * dy;
-                if (d2 > reach2) continue;
-                if (d2 < inner2) { row[j] = 1; continue; }
-                double d;
-                if (box) {   /* geometry.rect_distance */
-                    double lx = fabs(cs * dx + sn * dy) - hx;
-                    double ly = fabs(-sn * dx + cs * dy) - hy;
-                    double outside = hypot(lx > 0.0 ? lx : 0.0, ly > 0.0 ? ly : 0.0);
-                    double m = lx > ly ? lx : ly;
-                    d = outside + (m < 0.0 ? m : 0.0);
-                } else {     /* geometry.disc_distance */
-                    d = hypot(dx, dy) - radius;
+                double y = ((double)j + 0.5) * res;
+                /* the sample just below the projection (a guess: either neighbour holds the nearest) */
+                double kf = floor(((x - f.px) * f.vx + (y - f.py) * f.vy) * inv);
+                long k = kf < 0.0 ? 0 : (kf > (double)(f.n - 1) ? f.n - 1 : (long)kf);
+                double ax = x - sx[k], ay = y - sy[k], bx = x - sx[k + 1], by = y - sy[k + 1];
+                double best = ax * ax + ay * ay, d2 = bx * bx + by * by;
+                if (d2 < best) best = d2;
+                if (best > reach2) continue;
+                if (best < inner2) { row[j] = 1; continue; }
+                for (long m = 0; m <= f.n; m++)
+                    if (sample_blocks(&f, &g, m, i, j)) { row[j] = 1; break; }
+            }
+        }
+    } else {
+        for (long k = 0; k <= f.n; k++) {
+            double cx, cy;
+            sample_centre(&f, k, &cx, &cy);
+            int i0 = first_centre(cx - reach, res, g.nx, 0), i1 = first_centre(cx + reach, res, g.nx, 1);
+            int j0 = first_centre(cy - reach, res, g.ny, 0), j1 = first_centre(cy + reach, res, g.ny, 1);
+            for (int i = i0; i < i1; i++) {
+                double dx = ((double)i + 0.5) * res - cx;
+                unsigned char *row = b + (Py_ssize_t)i * g.ny;
+                for (int j = j0; j < j1; j++) {
+                    if (row[j]) continue;
+                    double dy = ((double)j + 0.5) * res - cy, d2 = dx * dx + dy * dy;
+                    if (d2 > reach2) continue;
+                    if (d2 < inner2 || within(&f, dx, dy)) row[j] = 1;
                 }
-                if (d < inflation) row[j] = 1;
             }
         }
     }

@@ -82,6 +82,21 @@ def test_marking_is_the_same(case):
     np.testing.assert_array_equal(c.blocked, py.blocked)
 
 
+def test_marking_is_the_same_on_the_rim():
+    # Centres on the cell lattice and radii that are whole cells: many cell centres lie exactly (to
+    # rounding) on an inflated rim, where the compiled marking falls back to the reference's formula.
+    for res in (0.1, 0.25):
+        for px, py in [(2.05, 2.05), (2.0, 2.0), (2.05, 2.1)]:
+            for vx, vy in [(0.0, 0.0), (0.5, 0.0), (0.0, -0.4), (0.3, 0.4), (-0.6, 0.6)]:
+                for radius, inflation in [(0.2, 0.2), (0.3, 0.1), (0.25, 0.0)]:
+                    o = ObstacleState("c", "cylinder", np.array([px, py]), np.array([vx, vy]), radius=radius,
+                                      moving=True)
+                    py_grid, c_grid = OccupancyGrid((5.0, 5.0), res), OccupancyGrid((5.0, 5.0), res)
+                    py_grid.mark(o, inflation, 1.0, compiled=False)
+                    c_grid.mark(o, inflation, 1.0, compiled=True)
+                    np.testing.assert_array_equal(c_grid.blocked, py_grid.blocked)
+
+
 # -- searches and line of sight --------------------------------------------------------------------
 
 

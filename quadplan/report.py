@@ -4,15 +4,22 @@
 bench` calls it at the end of a sweep, and `python -m quadplan.report DIR` reruns it on any sweep
 directory (after a resume, or after changing this file).
 
-The statistics are chosen for small samples of binary and skewed outcomes:
-- success rates with Wilson score intervals (sane at 0 % and 100 %, unlike the normal interval);
-- medians with percentile-bootstrap intervals from a fixed seed (times to goal are skewed, and the
-  same episodes must give the same summary);
-- paired comparisons with a reference planner over the same (scenario, seed) pairs: the exact
-  McNemar test on success (a binomial test on the discordant pairs) and the Wilcoxon signed-rank test
-  on the time to goal where both succeed. Pairing removes the world-to-world variance that dominates
+The statistics are chosen for small samples of binary and skewed outcomes, and each comes from scipy:
+- success rates with Wilson score intervals (`binomtest(k, n).proportion_ci(method="wilson")`; sane at
+  0 % and 100 %, unlike the normal interval) where the episodes are independent;
+- medians with percentile-bootstrap intervals (`scipy.stats.bootstrap`) from a fixed seed (times to goal
+  are skewed, and the same episodes must give the same summary);
+- pooled rows respect what is independent: the gust trials (seeds) of one world are not independent
+  worlds, so rates and medians pooled over several worlds get a stratified bootstrap over worlds (strata:
+  the families; a world resampled with all its trials; `resampling_units`), as `rliable` does for
+  benchmark aggregates;
+- paired comparisons with a reference planner over the same (scenario, seed) pairs, tested over the
+  independent units (worlds): the exact sign test on the worlds that favour either side (`binomtest`;
+  the exact McNemar test when each world is one pair) and the Wilcoxon signed-rank test on the per-world
+  time differences where both succeed. Pairing removes the world-to-world variance that dominates
   unpaired comparisons.
-Every rate and median is printed with the number of episodes it is computed from.
+No interval and no test is computed from fewer than MIN_N (3) values; every rate and median is printed
+with the number it is computed from. The headline pools the generated families (`quadplan.families`).
 """
 
 from __future__ import annotations
@@ -547,14 +554,19 @@ def summary_markdown(records: list[dict], run: dict | None = None, reference: st
                  "independent units (see How to read this).")
     else:
         L.append("This sweep ran no generated family: the headline pools every scenario it ran.")
-    L += ["", "| planner | worlds | N | success [95 % CI] | time to goal, s: median [95 % CI] | ok | path/opt |",
-          "|---|---:|---:|---|---|---:|---|"]
+    pairs = paired(records, reference)
+    L += ["", "| planner | worlds | N | success [95 % CI] | time to goal, s: median [95 % CI] | ok | path/opt "
+          f"| vs {md(reference)}: units +/− (p) |",
+          "|---|---:|---:|---|---|---:|---|---|"]
     for p in planners:
         s = stats.get((head_key, p))
         if s is None:
             continue
+        c = pairs.get((head_key, p))
+        vs = "reference" if p == reference else (
+            f"{c['units_better']}/{c['units_worse']} ({_p(c['mcnemar_p'])})" if c else "–")
         L.append(f"| {md(p)} | {s['worlds']} | {s['n']} | {_success_cell(s)} | {_time_cell(s)} | "
-                 f"{s['time'][1]} | {_f(s['ratio'][0], '.3f')} |")
+                 f"{s['time'][1]} | {_f(s['ratio'][0], '.3f')} | {vs} |")
 
     L += ["", "## How to read this", "",
           "- A **world** is one scenario: a generated `FAMILY:SEED` (`crossing:0` … `crossing:4` are five "
@@ -592,8 +604,8 @@ def summary_markdown(records: list[dict], run: dict | None = None, reference: st
           "either side, and **p** is the exact two-sided sign test on them (`binomtest`; with one pair per "
           "unit this is the exact McNemar test). **Δt** is the median over units of each unit's median time "
           f"difference where both succeeded (planner minus {md(reference)}; negative = faster), over **Δt "
-          "units**; **Wilcoxon p** is the signed-rank test on those per-unit differences. p-values are not "
-          "corrected for the many comparisons.",
+          "units**; **Wilcoxon p** is the signed-rank test on those per-unit differences. The headline's last "
+          "column is the same sign test over its worlds. p-values are not corrected for the many comparisons.",
           ""]
 
     shown = ["success"] + [k for k in STATUSES[1:]
@@ -625,7 +637,6 @@ def summary_markdown(records: list[dict], run: dict | None = None, reference: st
             L.append(f"| {md(fam)} | {md(p)} | {s['time'][1]} | {_time_cell(s)} | {_f(s['ratio'][0], '.3f')} | "
                      f"{_f(cl, '.3f')} ({ncl}) | {_f(s['effort'][0], '.1f')} | {_f(s['tick_p95'][0], '.3f')} |")
 
-    pairs = paired(records, reference)
     L += ["", f"## Paired comparison with {reference}", ""]
     if not pairs:
         L.append(f"{md(reference)} is not in this sweep (or shares no scenario and seed with another planner): "
@@ -974,7 +985,13 @@ def mover_tracks(scenario) -> list[np.ndarray]:
                 a = np.linspace(0.0, 2 * math.pi, 181)
                 tracks.append(np.column_stack([c[0] + rad * np.cos(a), c[1] + rad * np.sin(a)]))
             else:
-                tracks.append(np.asarray(waypoint_path(m, o.position), dtype=float))
+                pts = np.asarray(waypoint_path(m, o.position), dtype=float)
+                # A closing leg that retraces an earlier one (a loop through one point) would lay two
+                # dash patterns over each other and look solid: leave it out.
+                while len(pts) > 2 and any(np.allclose(pts[-1], pts[i]) and np.allclose(pts[-2], pts[i + 1])
+                                           for i in range(len(pts) - 2)):
+                    pts = pts[:-1]
+                tracks.append(pts)
     return tracks
 
 

@@ -159,8 +159,12 @@ def test_headline_pools_the_generated_families_first():
     assert rows["astar"].startswith("| astar | 6 | 6 | 6/6 (100 %) [61, 100] %ʷ | ")
     # fcdapf: 5 of 6 worlds; times 12, 13, 14 (crossing) and 16, 17 (dense): the median is 14.00.
     assert rows["fcdapf"].startswith("| fcdapf | 6 | 6 | 5/6 (83 %) [")
-    assert "| 14.00 [" in rows["fcdapf"] and rows["fcdapf"].endswith("| 5 | 1.200 |")
+    assert "| 14.00 [" in rows["fcdapf"] and rows["fcdapf"].endswith("| 5 | 1.200 | reference |")
+    # vs fcdapf over the 6 generated worlds: astar better on 1 (crossing:3), worse on none: p = 1.
+    assert rows["astar"].endswith("| 1/0 (1.000) |")
+    # straight fails on all 6 generated worlds, fcdapf succeeds on 5: the sign test 0/5, p = 2/32.
     assert rows["straight"].startswith("| straight | 6 | 6 | 0/6 (0 %) [0, 39] %ʷ | – |")
+    assert rows["straight"].endswith("| 0/5 (0.062) |")
     # The arithmetic of the header: worlds × trials.
     assert md.splitlines()[2].startswith(
         "33 episodes = 3 planners × (1 fixed world × 5 trials + 6 generated worlds × 1 trial), in 3 families")
@@ -210,6 +214,31 @@ def test_labels_are_readable_and_escaped():
     assert report.plot_label("fcdapf[k_rd=3,rules=mamdani]") == "fcdapf\n[k_rd=3,rules=mamdani]"
     assert report.plot_label("fcdapf[k_rd=3,rules=mamdani,alpha=0.5]") == "fcdapf\n[k_rd=3,rules=mamdani,\n alpha=0.5]"
     assert report.plot_label("astar") == "astar" and report.plot_label("mine[speed=1.5]") == "mine[speed=1.5]"
+
+
+def test_design_line_when_planners_ran_different_worlds_and_no_generated_family():
+    recs = [record("fcdapf", "paper-static", s, "success", 10.0) for s in range(3)]
+    recs += [record("astar", "paper-static", 0, "success", 9.0)]
+    line = report.design_line(recs)
+    assert line.startswith("4 episodes of 2 planners on 1 world in 1 family; the planners did not all run")
+    md = report.summary_markdown(recs)
+    assert "This sweep ran no generated family: the headline pools every scenario it ran." in md
+    assert "| fcdapf | 1 | 3 | 3/3 (100 %) [44, 100] % |" in md  # Wilson 3/3 = [0.4385, 1]
+
+
+def test_mover_tracks_draw_one_period():
+    from types import SimpleNamespace as NS
+
+    from quadplan.scenario import Motion
+
+    loop1 = NS(position=(1.0, 1.0), motion=Motion(kind="waypoints", speed=1.0, points=((4.0, 5.0),), mode="loop"))
+    ping = NS(position=(0.0, 0.0), motion=Motion(kind="waypoints", speed=1.0, points=((2.0, 0.0), (2.0, 2.0)),
+                                                 mode="pingpong"))
+    circ = NS(position=(3.0, 0.0), motion=Motion(kind="circle", speed=1.0, center=(0.0, 0.0)))
+    a, b, c = report.mover_tracks(NS(moving_obstacles=[loop1, ping, circ]))
+    assert a.tolist() == [[1.0, 1.0], [4.0, 5.0]]  # there and back once, not twice over itself
+    assert b.tolist() == [[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]]
+    assert np.allclose(np.hypot(c[:, 0], c[:, 1]), 3.0) and np.allclose(c[0], c[-1])
 
 
 def test_report_regenerates_a_directory_standalone(tmp_path, monkeypatch, capsys):

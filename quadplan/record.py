@@ -105,12 +105,43 @@ def verify(path) -> subprocess.CompletedProcess:
                           timeout=120)
 
 
+VULKAN_PACKAGE = "mesa-vulkan-drivers"   # Debian/Ubuntu: Mesa's Vulkan drivers, lavapipe among them
+_ICD_DIRS = ("/usr/share/vulkan/icd.d", "/usr/local/share/vulkan/icd.d", "/etc/vulkan/icd.d")
+
+
+class ScreenshotError(RuntimeError):
+    """`screenshot()` could not render; the message is one line saying why and what to install."""
+
+
+def vulkan_drivers() -> list[str]:
+    """The Vulkan driver manifests (ICD files) the Vulkan loader would find, as far as we can tell:
+    those named by VK_DRIVER_FILES / VK_ICD_FILENAMES if set, else the *.json of the standard
+    directories (Linux). Empty: no Vulkan driver is installed."""
+    import glob
+    import os
+
+    named = os.environ.get("VK_DRIVER_FILES") or os.environ.get("VK_ICD_FILENAMES")
+    if named:
+        return [f for f in named.split(os.pathsep) if f and os.path.isfile(f)]
+    dirs = list(_ICD_DIRS) + [os.path.join(d, "vulkan", "icd.d")
+                              for d in os.environ.get("XDG_DATA_DIRS", "").split(os.pathsep) if d]
+    return sorted({f for d in dirs for f in glob.glob(os.path.join(d, "*.json"))})
+
+
+def _no_vulkan_error() -> ScreenshotError:
+    return ScreenshotError(f"screenshot: the headless rerun viewer needs a Vulkan driver and none is installed "
+                           f"(no ICD file in {', '.join(_ICD_DIRS)}); install one, e.g. `apt-get install "
+                           f"{VULKAN_PACKAGE}` on Debian/Ubuntu (its lavapipe renders in software)")
+
+
 def screenshot(rrd, png, at: float | None = None, size: tuple[int, int] = (1600, 900),
                settle: float = 2.0) -> Path:
     """Save a PNG of the viewer showing `rrd` at sim time `at` (s; None = the end), headless.
 
-    Starts `rerun --headless` on a free port (a Vulkan driver is needed: Mesa's lavapipe will do),
-    drives it with the experimental `rerun.experimental.ViewerClient` and stops it again.
+    Starts `rerun --headless` on a free port (a Vulkan driver is needed: Mesa's lavapipe, Debian
+    package mesa-vulkan-drivers, will do), drives it with the experimental
+    `rerun.experimental.ViewerClient` and stops it again. Raises `ScreenshotError` (one line) when the
+    viewer cannot render: without a Vulkan driver it names the missing driver and the package.
     """
     import os
     import socket
@@ -134,15 +165,24 @@ def screenshot(rrd, png, at: float | None = None, size: tuple[int, int] = (1600,
             except Exception:
                 client = None
                 if proc.poll() is not None or time.monotonic() > deadline:
-                    raise RuntimeError("the headless rerun viewer did not start") from None
+                    if not vulkan_drivers():
+                        raise _no_vulkan_error() from None
+                    raise ScreenshotError("screenshot: the headless rerun viewer did not start") from None
                 time.sleep(0.2)
-        client.open([str(Path(rrd).resolve())])
-        if at is None:
-            rec = client.get_state().recordings[0]
-            at = next(t.end for t in rec.timelines if t.name == "sim_time") / 1e9
-        client.set_time("sim_time", duration=float(at), play_state="paused")
-        time.sleep(settle)                      # let the views fetch their chunks and repaint
-        client.save_screenshot(str(Path(png).resolve()))
+        try:
+            client.open([str(Path(rrd).resolve())])
+            if at is None:
+                rec = client.get_state().recordings[0]
+                at = next(t.end for t in rec.timelines if t.name == "sim_time") / 1e9
+            client.set_time("sim_time", duration=float(at), play_state="paused")
+            time.sleep(settle)                      # let the views fetch their chunks and repaint
+            client.save_screenshot(str(Path(png).resolve()))
+        except (ConnectionError, OSError) as e:
+            # The viewer answers until its renderer starts; without a Vulkan driver it then exits.
+            if not vulkan_drivers():
+                raise _no_vulkan_error() from None
+            raise ScreenshotError(f"screenshot: the headless rerun viewer failed: "
+                                  f"{' '.join(str(e).split()) or type(e).__name__}") from None
     finally:
         proc.terminate()
         try:

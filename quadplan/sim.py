@@ -580,6 +580,8 @@ class EpisodeRun:
         self.done = True
         self._wall = time.perf_counter() - self._wall0 if self._wall0 is not None else 0.0
         self._obs = None
+        if self._seg.step > 0:     # far obstacles were last measured up to NEAR_EVERY steps ago
+            self._seg.final_clearances()
 
     def finish(self) -> Episode:
         """The final telemetry sample, the closing event and the record (SPEC §4)."""

@@ -295,3 +295,14 @@ def test_an_episode_ended_from_outside_keeps_its_first_event():
     rec = run.finish().record
     assert (rec["status"], rec["message"], rec["error"]) == ("stuck", "given up", None)
     assert rec["sim_time"] > 1.0
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_every_obstacle_is_measured_at_the_terminal_step(compiled):
+    # The pillar beyond the goal is never near (0.5 m), so it is measured only every NEAR_EVERY steps
+    # on the way; the episode ends 9 steps after the last such check, nearer to it by 1.8 cm.
+    beyond = {"name": "beyond", "shape": "cylinder", "position": [8.0, 5.0], "radius": 0.5}
+    rec = run_episode(world([beyond], goal=(6.05, 5.0)), "straight", config=CALM, compiled=compiled).record
+    assert rec["status"] == "success" and round(rec["sim_time"] / 0.002) % 25 == 9
+    # Its surface from the quad's rim at the end (geoms are placed at the start of the last step, 2 mm back).
+    assert rec["min_clearance_static"] == pytest.approx(8.0 - 0.5 - 0.27 - rec["final_position"][0], abs=0.003)

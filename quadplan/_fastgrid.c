@@ -10,6 +10,7 @@
  *   mark(...)              footprint marking with the sweep (OccupancyGrid.mark)
  *   line_of_sight(...)     the supercover walk (OccupancyGrid.line_of_sight)
  *   path_blocked(...)      GridPlanner._path_blocked
+ *   nearest_free(...)      OccupancyGrid.nearest_free
  *   astar(...), theta_star(...)
  *   DStarLite              the optimized D* Lite (dstar_lite.DStarLite)
  *
@@ -392,6 +393,29 @@ static PyObject *fg_line_of_sight(PyObject *self, PyObject *args) {
     int ok = los(&g, x, y, x1, y1, check_start);
     PyBuffer_Release(&view);
     return PyBool_FromLong(ok);
+}
+
+/* OccupancyGrid.nearest_free for a blocked cell: the free cell nearest in squared cell distance, the
+ * first in row-major order among equals (np.argmin over np.argwhere), or None. */
+static PyObject *fg_nearest_free(PyObject *self, PyObject *args) {
+    PyObject *arr;
+    long ci, cj;
+    Py_buffer view;
+    Grid g;
+    if (!PyArg_ParseTuple(args, "O(ll)", &arr, &ci, &cj)) return NULL;
+    if (take_grid(arr, &view, 0, &g) < 0) return NULL;
+    long best = -1, bi = 0, bj = 0;
+    for (long i = 0; i < g.nx; i++) {
+        long di2 = (i - ci) * (i - ci);
+        if (best >= 0 && di2 >= best) continue;   /* no cell of this row can be nearer */
+        for (long j = 0; j < g.ny; j++) {
+            long d2 = di2 + (j - cj) * (j - cj);
+            if ((best < 0 || d2 < best) && free_at(&g, (int)i, (int)j)) { best = d2; bi = i; bj = j; }
+        }
+    }
+    PyBuffer_Release(&view);
+    if (best < 0) Py_RETURN_NONE;
+    return Py_BuildValue("(ll)", bi, bj);
 }
 
 static int cell_item(PyObject *cells, Py_ssize_t k, int *i, int *j) {
@@ -881,6 +905,7 @@ static PyMethodDef module_methods[] = {
      "reach, inflation)"},
     {"line_of_sight", fg_line_of_sight, METH_VARARGS, "line_of_sight(blocked, a, b, check_start=True) -> bool"},
     {"path_blocked", fg_path_blocked, METH_VARARGS, "path_blocked(blocked, cells, first) -> bool"},
+    {"nearest_free", fg_nearest_free, METH_VARARGS, "nearest_free(blocked, cell) -> nearest free (i, j) or None"},
     {"astar", fg_astar, METH_VARARGS, "astar(blocked, start, goal) -> (cells or None, cost in cells)"},
     {"theta_star", fg_theta_star, METH_VARARGS, "theta_star(blocked, start, goal) -> (cells or None, cost in cells)"},
     {NULL, NULL, 0, NULL},

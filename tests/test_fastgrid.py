@@ -178,3 +178,15 @@ def test_episode_on_a_swarm_is_the_same(planner, monkeypatch):
                                     "min_clearance", "control_effort", "planner_ticks")}
 
     assert record(pure=False) == record(pure=True)
+
+
+@settings(max_examples=200, deadline=None)
+@given(grids())
+def test_nearest_free_is_the_same(case):
+    grid, start, _, _ = case
+    try:
+        grid_module._fastgrid = None
+        expected = grid.nearest_free(start)
+    finally:
+        grid_module._fastgrid = fast
+    assert grid.nearest_free(start) == expected

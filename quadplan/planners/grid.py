@@ -144,7 +144,11 @@ class OccupancyGrid:
         return cls.from_obstacles(obs.arena, obstacles, obs.quad_radius + margin, resolution, sweep_horizon)
 
     def copy(self) -> OccupancyGrid:
-        return OccupancyGrid(self.arena, self.resolution, self.blocked.copy())
+        new = OccupancyGrid.__new__(OccupancyGrid)   # every tick: skip the checks of __init__
+        new.arena, new.resolution, new.shape = self.arena, self.resolution, self.shape
+        new.blocked = self.blocked.copy()
+        new._free_rows = None
+        return new
 
     def _axes(self) -> tuple[np.ndarray, np.ndarray]:
         r = self.resolution
@@ -155,18 +159,18 @@ class OccupancyGrid:
         """Block every cell whose centre is closer than `inflation` to the obstacle's footprint, at its
         observed position and, with `sweep_horizon` > 0, at positions along its velocity up to then."""
         self._free_rows = None
-        fast = compiled_grid(compiled)
+        fast = _fastgrid if (compiled and _fastgrid is not None) else compiled_grid(compiled)
         if fast is not None:
-            box = obstacle.shape == "box"
-            if not box and obstacle.shape != "cylinder":
+            if obstacle.shape == "cylinder":
+                fast.mark(self.blocked, self.resolution, False, obstacle.position, obstacle.velocity, sweep_horizon,
+                          obstacle.radius, 0.0, 0.0, 1.0, 0.0, obstacle.radius + inflation, inflation)
+            elif obstacle.shape == "box":
+                # cos and sin by numpy, as geometry.rect_distance takes them
+                fast.mark(self.blocked, self.resolution, True, obstacle.position, obstacle.velocity, sweep_horizon,
+                          0.0, obstacle.half_size[0], obstacle.half_size[1], np.cos(obstacle.yaw),
+                          np.sin(obstacle.yaw), obstacle.bounding_radius + inflation, inflation)
+            else:
                 raise ValueError(f"unknown shape {obstacle.shape!r}")
-            hx, hy = (float(obstacle.half_size[0]), float(obstacle.half_size[1])) if box else (0.0, 0.0)
-            # cos and sin by numpy, as geometry.rect_distance takes them
-            cs, sn = (float(np.cos(obstacle.yaw)), float(np.sin(obstacle.yaw))) if box else (1.0, 0.0)
-            p, v = obstacle.position, obstacle.velocity
-            fast.mark(self.blocked, self.resolution, box, (float(p[0]), float(p[1])), (float(v[0]), float(v[1])),
-                      float(sweep_horizon), float(obstacle.radius), hx, hy, cs, sn,
-                      float(obstacle.bounding_radius + inflation), float(inflation))
             return
         centres = [np.asarray(obstacle.position, dtype=float)]
         speed = float(np.hypot(*obstacle.velocity))
@@ -278,6 +282,9 @@ class OccupancyGrid:
         """The free cell whose centre is nearest to `cell`'s (itself if free), None if all are blocked."""
         if self.is_free(cell):
             return cell
+        fast = compiled_grid()
+        if fast is not None:
+            return fast.nearest_free(self.blocked, cell)
         free = np.argwhere(~self.blocked)
         if len(free) == 0:
             return None

@@ -2,13 +2,19 @@
 
 A family draws a random world from a `numpy.random.Generator` seeded by `[crc32(family), seed]`, so the
 same family and seed give the same scenario on every run and machine with this numpy (never Python's
-salted `hash`). Every world is feasible by construction, for the nominal quad of radius QUAD_RADIUS:
+salted `hash`). Every world is feasible by construction, for every built-in planner at its defaults:
 - start and goal stay at least CLEARANCE = QUAD_RADIUS + 0.3 m from every obstacle surface during the
   whole episode (for a moving obstacle: from every point of its path, a bound for any horizon);
-- a static path from start to goal exists: a 4-connected search on a 0.1 m grid whose cells are free
-  when their centre is more than QUAD_RADIUS + half a cell from every static footprint, which makes
-  each grid path a truly collision-free polyline (the distance function is 1-Lipschitz).
-A draw that fails is thrown away and the next draw of the same Generator is tried.
+- a path from start to goal exists with FEASIBILITY_MARGIN = 0.15 m of clearance beyond the quad's
+  radius: on the grid planners' own occupancy grid (`planners.grid.OccupancyGrid.from_obstacles` at
+  their 0.1 m resolution, inflated by QUAD_RADIUS + FEASIBILITY_MARGIN, the default inflation of
+  astar, thetastar, dstar-lite and vo's global plan; no built-in planner inflates more by default),
+  start and goal cells are free and connected. The obstacles on that grid are the static ones and
+  the movers that halt for good (`once`), at their final point. A free cell centre is at least
+  QUAD_RADIUS + 0.15 m from every footprint, so each grid path is also a truly collision-free
+  polyline for the bare quad (the distance function is 1-Lipschitz), and `optimal_length` is finite.
+A draw that fails is thrown away and the next draw of the same Generator is tried (so a world changes
+only for seeds whose earlier draw failed a check; benchmarks/feasibility.py checks 10,000 seeds).
 
 Common to all families: a 10 x 10 m arena, 60 s, altitude 1 m, goal tolerance 0.3 m; the start and
 goal lie on opposite sides of the field centre (±0.5 m) along a random direction, 6.8-8.0 m apart
@@ -48,7 +54,6 @@ counts inclusive):
 
 from __future__ import annotations
 
-import functools
 import math
 import zlib
 from collections.abc import Callable
@@ -60,13 +65,15 @@ from scipy import ndimage
 
 from quadplan.airframe import QUAD_RADIUS
 from quadplan.geometry import bounding_radius, footprint_distance
-from quadplan.motion import min_center_distance
-from quadplan.scenario import Motion, Obstacle, Scenario
+from quadplan.model import Obstacle, Scenario
+from quadplan.motion import Motion, min_center_distance
+from quadplan.planners.base import ObstacleState
+from quadplan.planners.grid import DEFAULT_RESOLUTION, OccupancyGrid
 
 ARENA = (10.0, 10.0)
 TIME_LIMIT = 60.0
 CLEARANCE = QUAD_RADIUS + 0.3   # m: start/goal to any obstacle surface, whole episode
-GRID_CELL = 0.1                 # m: feasibility grid
+FEASIBILITY_MARGIN = 0.15       # m beyond QUAD_RADIUS: >= every built-in planner's default inflation margin
 TAKEOFF_TIME = 1.37             # s: when a 1 m/s cruise along the line would have begun (measured)
 CRUISE_SPEED = 1.0              # m/s: nominal ego speed along the start-goal line
 MAX_DRAWS = 500                 # draws before giving up (none of the families comes close)
@@ -89,7 +96,8 @@ class Family:
             unit = _UNITS.get(key, "")
             return f"{key} {text}{unit and ' ' + unit}"
 
-        return f"{self.summary} ({', '.join(fmt(k, v) for k, v in self.params.items())})"
+        return (f"{self.summary} ({', '.join(fmt(k, v) for k, v in self.params.items())}); "
+                f"a path clear by the quad's radius + {FEASIBILITY_MARGIN:g} m exists")
 
 
 _UNITS = {"radius": "m", "box_side": "m", "mover_radius": "m", "speed": "m/s", "cross_angle": "deg",
@@ -148,43 +156,39 @@ def _clear_of(o: Obstacle, points, margin: float = CLEARANCE) -> bool:
                 - reach >= margin)
 
 
-@functools.cache
-def _grid(arena) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Cell-centre coordinates along x and y, and all centres as an (nx, ny, 2) array."""
-    nx, ny = math.ceil(arena[0] / GRID_CELL), math.ceil(arena[1] / GRID_CELL)
-    xs, ys = (np.arange(nx) + 0.5) * GRID_CELL, (np.arange(ny) + 0.5) * GRID_CELL
-    centres = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1)
-    for a in (xs, ys, centres):
-        a.setflags(write=False)
-    return xs, ys, centres
-
-
-def static_path_exists(obstacles, start, goal, arena=ARENA, inflate: float = QUAD_RADIUS) -> bool:
-    """Grid check that start and goal are connected around the static footprints inflated by `inflate`.
-
-    Conservative: a cell is free when its centre is more than inflate + GRID_CELL / 2 from every
-    footprint, so the segment between two 4-neighbours is clear. Start and goal must themselves have a
-    clearance of at least inflate + GRID_CELL (true for every generated world)."""
-    xs, ys, centres = _grid(tuple(arena))
-    blocked = np.zeros((len(xs), len(ys)), dtype=bool)
-    need = inflate + GRID_CELL / 2
+def _persistent(obstacles) -> list[ObstacleState]:
+    """The obstacles that stay where they are for good: the static ones, and `once` movers at the point
+    where they halt."""
+    out = []
     for o in obstacles:
-        if o.moving:
+        if o.motion is None:
+            position = o.position
+        elif o.motion.kind == "waypoints" and o.motion.mode == "once":
+            position = o.motion.points[-1]
+        else:
             continue
-        reach = bounding_radius(o.shape, o.radius, o.half_size) + need
-        i0, i1 = np.searchsorted(xs, [o.position[0] - reach, o.position[0] + reach])
-        j0, j1 = np.searchsorted(ys, [o.position[1] - reach, o.position[1] + reach])
-        if i0 >= i1 or j0 >= j1:
-            continue
-        d = footprint_distance(centres[i0:i1, j0:j1], o.shape, o.position, o.radius, o.half_size, o.yaw)
-        blocked[i0:i1, j0:j1] |= d <= need
-    labels, _ = ndimage.label(~blocked)
+        out.append(ObstacleState(o.name, o.shape, np.asarray(position, dtype=float), np.zeros(2), o.radius,
+                                 o.half_size, o.yaw, o.height, False))
+    return out
 
-    def cell(p):
-        return (min(int(p[0] / GRID_CELL), len(xs) - 1), min(int(p[1] / GRID_CELL), len(ys) - 1))
 
-    a, b = labels[cell(start)], labels[cell(goal)]
-    return bool(a != 0 and a == b)
+def feasibility_grid(obstacles, arena=ARENA, margin: float = FEASIBILITY_MARGIN) -> OccupancyGrid:
+    """The grid planners' occupancy grid of the persistent obstacles, inflated by QUAD_RADIUS + margin."""
+    return OccupancyGrid.from_obstacles(tuple(arena), _persistent(obstacles), QUAD_RADIUS + margin,
+                                        DEFAULT_RESOLUTION)
+
+
+def path_exists(obstacles, start, goal, arena=ARENA, margin: float = FEASIBILITY_MARGIN) -> bool:
+    """Are start and goal free and connected on `feasibility_grid`?
+
+    Connected components with 4-connectivity: the grid planners move 8-connected, but a diagonal move
+    needs both orthogonal neighbours free, so the two reach exactly the same cells."""
+    grid = feasibility_grid(obstacles, arena, margin)
+    a, b = grid.cell_of(start), grid.cell_of(goal)
+    if not (grid.is_free(a) and grid.is_free(b)):
+        return False
+    labels, _ = ndimage.label(~grid.blocked)
+    return bool(labels[a] == labels[b])
 
 
 def _place(rng, draw: Callable[[], Obstacle], keep_clear, tries: int = 30) -> Obstacle | None:
@@ -420,7 +424,7 @@ def generate(family: str, seed: int) -> Scenario:
         obstacles = fam.build(rng, start, goal, fam.params)
         if obstacles is None:  # every builder keeps its obstacles clear of start and goal
             continue
-        if not static_path_exists(obstacles, start, goal):
+        if not path_exists(obstacles, start, goal):
             continue
         heading = math.atan2(goal[1] - start[1], goal[0] - start[0])
         return Scenario(

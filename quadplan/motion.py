@@ -19,12 +19,21 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from quadplan.scenario import Motion
+
+@dataclass(frozen=True)
+class Motion:
+    """How a moving obstacle's centre moves; see quadplan.motion for the exact rules."""
+
+    kind: str                                   # "waypoints" | "circle"
+    speed: float                                # m/s; circle: signed, + = counter-clockwise
+    points: tuple[tuple[float, float], ...] = ()  # waypoints, visited in order from the obstacle's position
+    mode: str = "once"                          # "once" | "loop" | "pingpong" (waypoints)
+    center: tuple[float, float] | None = None   # circle
+    start_time: float = 0.0                     # s: rests at its position until then
 
 
 @functools.lru_cache(maxsize=1024)

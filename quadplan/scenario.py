@@ -11,6 +11,28 @@ Validation rules beyond SPEC §1's list (each keeps the 2-D benchmark honest):
 - an obstacle must be taller than the flight altitude (the planners and metrics see only footprints);
 - obstacle names match `^[A-Za-z0-9_-]+$` (they become MJCF body names);
 - `start_time` >= 0; a waypoint path of zero total length counts as "no path".
+
+Limits (`LIMITS`, each an error naming the field): a world within them runs in bounded memory and
+time (the per-step mover track of the episode loop is 16 bytes x movers x steps: at 600 s and 500 Hz
+with 20 movers, 96 MB, filled in about 7 s; the `optimal_length` graph at 200 obstacles takes
+under 2 s, tests/test_limits.py).
+
+| what | limit |
+|---|---|
+| arena side (`arena.size`) | <= MAX_ARENA_SIZE = 100 m |
+| `time_limit` | <= MAX_TIME_LIMIT = 600 s |
+| obstacles / of them moving | <= MAX_OBSTACLES = 200 / MAX_MOVING_OBSTACLES = 20 |
+| waypoints per mover (`points`) | <= MAX_WAYPOINTS = 100 |
+| `name`, obstacle names | <= MAX_NAME_LENGTH = 64 characters; `description` <= 4000 |
+| coordinates (positions, points, centres) | within MAX_COORDINATE = 1000 m of the origin |
+| lengths (radius, box sides, goal tolerance) | <= MAX_ARENA_SIZE |
+| `altitude` / obstacle `height` | <= MAX_ALTITUDE = 20 m / <= MAX_HEIGHT = 50 m |
+| angles (`heading`, `yaw`) | within ±360° |
+| `speed` | <= MAX_SPEED = 50 m/s (|speed| for circles); `start_time` <= MAX_TIME_LIMIT |
+| the file | <= MAX_FILE_BYTES = 4 MB; TOML nested at most as deep as tomllib's recursion allows |
+| seeds (`FAMILY:SEED`, `FAMILY:A-B`) | 0 <= seed < MAX_SEED = 2**31; a range holds <= MAX_SEED_RANGE seeds |
+
+Integers too large for a double (beyond ±1.8e308) are rejected by name like any other bad number.
 """
 
 from __future__ import annotations
@@ -19,14 +41,17 @@ import difflib
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
-from quadplan.geometry import footprint_distance
-from quadplan.motion import motion_position, motion_velocity
+from quadplan import families
+from quadplan.model import DEFAULT_HEIGHT, Motion, Obstacle, Scenario
+
+__all__ = ["DEFAULT_HEIGHT", "LIMITS", "MAX_SEED", "Motion", "Obstacle", "Scenario", "ScenarioError",
+           "builtin_descriptions", "builtin_names", "expand_scenario_refs", "family_descriptions",
+           "load_scenario", "load_scenario_file", "parse_scenario", "scenario_to_toml"]
 
 SHAPES = ("cylinder", "box")
 MOTION_KINDS = ("waypoints", "circle")
@@ -37,91 +62,38 @@ OBSTACLE_NAME_PATTERN = re.compile(r"^[A-Za-z0-9_-]+$")
 DEFAULT_TIME_LIMIT = 60.0
 DEFAULT_ALTITUDE = 1.0
 DEFAULT_TOLERANCE = 0.3
-DEFAULT_HEIGHT = 3.0
+
+# Limits (see the module docstring).
+MAX_ARENA_SIZE = 100.0          # m per side
+MAX_TIME_LIMIT = 600.0          # s
+MAX_OBSTACLES = 200
+MAX_MOVING_OBSTACLES = 20
+MAX_WAYPOINTS = 100             # per moving obstacle
+MAX_NAME_LENGTH = 64            # characters: scenario and obstacle names
+MAX_DESCRIPTION_LENGTH = 4000   # characters
+MAX_COORDINATE = 1000.0         # m: |x|, |y| of every position, waypoint and circle centre
+MAX_ALTITUDE = 20.0             # m
+MAX_HEIGHT = 50.0               # m: obstacle height
+MAX_ANGLE = 360.0               # deg: |heading|, |yaw|
+MAX_SPEED = 50.0                # m/s
+MAX_FILE_BYTES = 4 * 2**20      # bytes of a scenario file
+MAX_SEED = 2**31                # seeds are 0 <= seed < MAX_SEED (fits a C int and numpy's int32)
+MAX_SEED_RANGE = 100_000        # seeds in one FAMILY:A-B
+LIMITS = {"arena.size": MAX_ARENA_SIZE, "time_limit": MAX_TIME_LIMIT, "obstacles": MAX_OBSTACLES,
+          "moving obstacles": MAX_MOVING_OBSTACLES, "motion.points": MAX_WAYPOINTS,
+          "name": MAX_NAME_LENGTH, "description": MAX_DESCRIPTION_LENGTH, "coordinate": MAX_COORDINATE,
+          "altitude": MAX_ALTITUDE, "height": MAX_HEIGHT, "angle": MAX_ANGLE, "speed": MAX_SPEED,
+          "file bytes": MAX_FILE_BYTES, "seed": MAX_SEED, "seed range": MAX_SEED_RANGE}
 
 
 class ScenarioError(ValueError):
-    """A scenario that cannot be used; `str(e)` is `"<where>: <field>: <problem>"`."""
+    """A scenario that cannot be used; `str(e)` is `"<where>: <field>: <problem>"` (a `where` longer
+    than 240 characters is shown shortened in the middle, so the line stays one readable line)."""
 
     def __init__(self, where: str, field: str, problem: str):
         self.where, self.field, self.problem = str(where), field, problem
-        super().__init__(f"{self.where}: {field}: {problem}")
-
-
-@dataclass(frozen=True)
-class Motion:
-    """How a moving obstacle's centre moves; see quadplan.motion for the exact rules."""
-
-    kind: str                                   # "waypoints" | "circle"
-    speed: float                                # m/s; circle: signed, + = counter-clockwise
-    points: tuple[tuple[float, float], ...] = ()  # waypoints, visited in order from the obstacle's position
-    mode: str = "once"                          # "once" | "loop" | "pingpong" (waypoints)
-    center: tuple[float, float] | None = None   # circle
-    start_time: float = 0.0                     # s: rests at its position until then
-
-
-@dataclass(frozen=True)
-class Obstacle:
-    """A cylinder or box standing on the floor; in the flight plane, its footprint."""
-
-    name: str
-    shape: str                                  # "cylinder" | "box"
-    position: tuple[float, float]               # footprint centre at t = 0, m
-    radius: float = 0.0                         # cylinder, m
-    size: tuple[float, float] = (0.0, 0.0)      # box: full side lengths along its own x and y, m
-    yaw: float = 0.0                            # box, rad
-    height: float = DEFAULT_HEIGHT              # m
-    motion: Motion | None = None
-
-    @property
-    def moving(self) -> bool:
-        return self.motion is not None
-
-    @property
-    def half_size(self) -> tuple[float, float]:
-        return (self.size[0] / 2.0, self.size[1] / 2.0)
-
-    def position_at(self, t) -> np.ndarray:
-        """Footprint centre at time(s) t: shape (2,) for a float, t.shape + (2,) for an array."""
-        if self.motion is None:
-            return np.broadcast_to(np.asarray(self.position, dtype=float), np.shape(t) + (2,)).copy()
-        return motion_position(self.motion, self.position, t)
-
-    def velocity_at(self, t) -> np.ndarray:
-        """Velocity of the footprint centre (m/s), same shapes as `position_at`."""
-        if self.motion is None:
-            return np.zeros(np.shape(t) + (2,))
-        return motion_velocity(self.motion, self.position, t)
-
-    def distance(self, points, t: float = 0.0) -> np.ndarray:
-        """Signed distance from points (..., 2) to the footprint at time t (negative inside)."""
-        return footprint_distance(points, self.shape, self.position_at(t), self.radius, self.half_size,
-                                  self.yaw)
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """One world: arena, start, goal and obstacles. Equality ignores `source` (where it came from)."""
-
-    name: str
-    description: str
-    time_limit: float                           # s of sim time
-    altitude: float                             # m
-    arena: tuple[float, float]                  # (size_x, size_y), m
-    start: tuple[float, float]
-    start_heading: float                        # rad
-    goal: tuple[float, float]
-    goal_tolerance: float                       # m
-    obstacles: tuple[Obstacle, ...]
-    source: str = field(default="", compare=False)  # "paper-static", "crossing:17" or a path
-
-    @property
-    def static_obstacles(self) -> tuple[Obstacle, ...]:
-        return tuple(o for o in self.obstacles if not o.moving)
-
-    @property
-    def moving_obstacles(self) -> tuple[Obstacle, ...]:
-        return tuple(o for o in self.obstacles if o.moving)
+        shown = self.where if len(self.where) <= 240 else f"{self.where[:160]}...{self.where[-60:]}"
+        super().__init__(f"{shown}: {field}: {problem}")
 
 
 # --------------------------------------------------------------------------------------------- parsing
@@ -171,24 +143,31 @@ class _Reader:
             return None
         return self.data[key]
 
-    def string(self, key: str, default: str | None = None) -> str:
+    def string(self, key: str, default: str | None = None, max_length: int = MAX_NAME_LENGTH) -> str:
         value = self.raw(key, default is None)
         if value is None:
             return default
         if not isinstance(value, str):
             self.fail(key, f"expected a string, got {_type_name(value)}")
+        if len(value) > max_length:
+            self.fail(key, f"too long: {len(value)} characters (at most {max_length})")
         return value
 
     def _to_float(self, value, key: str) -> float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             self.fail(key, f"expected a number, got {_type_name(value)}")
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # an integer beyond the range of a double
+            self.fail(key, f"number too large ({len(str(abs(value)))} digits)")
         if not math.isfinite(value):
             self.fail(key, f"must be finite, got {value}")
         return value
 
     def number(self, key: str, default: float | None = None, positive: bool = False,
-               nonnegative: bool = False, nonzero: bool = False) -> float:
+               nonnegative: bool = False, nonzero: bool = False, bound: float | None = None,
+               unit: str = "") -> float:
+        """A finite number; with `bound`, |value| <= bound (`unit` names the bound's unit)."""
         value = self.raw(key, default is None)
         if value is None:
             return default
@@ -199,25 +178,35 @@ class _Reader:
             self.fail(key, f"must be >= 0, got {value:g}")
         if nonzero and value == 0:
             self.fail(key, "must be non-zero")
+        if bound is not None and abs(value) > bound:
+            self.fail(key, f"{value:g} is beyond the limit of {'±' if value < 0 else ''}{bound:g}"
+                           f"{unit and ' ' + unit}")
         return value
 
-    def _pair(self, value, key: str, positive: bool = False) -> tuple[float, float]:
+    def _pair(self, value, key: str, positive: bool = False, bound: float = MAX_COORDINATE,
+              unit: str = "m") -> tuple[float, float]:
         if not isinstance(value, list) or len(value) != 2:
             got = f"{len(value)} items" if isinstance(value, list) else _type_name(value)
             self.fail(key, f"expected an array of 2 numbers, got {got}")
         pair = tuple(self._to_float(v, key) for v in value)
         if positive and not min(pair) > 0:
             self.fail(key, f"both values must be > 0, got [{pair[0]:g}, {pair[1]:g}]")
+        if max(abs(pair[0]), abs(pair[1])) > bound:
+            self.fail(key, f"[{pair[0]:g}, {pair[1]:g}] is beyond the limit of {bound:g} {unit}"
+                           + ("" if positive else " from the origin"))
         return pair
 
-    def pair(self, key: str, default=None, positive: bool = False) -> tuple[float, float] | None:
+    def pair(self, key: str, default=None, positive: bool = False,
+             bound: float = MAX_COORDINATE) -> tuple[float, float] | None:
         value = self.raw(key, default is None)
-        return default if value is None else self._pair(value, key, positive)
+        return default if value is None else self._pair(value, key, positive, bound)
 
-    def pairs(self, key: str) -> tuple[tuple[float, float], ...]:
+    def pairs(self, key: str, max_count: int = MAX_WAYPOINTS) -> tuple[tuple[float, float], ...]:
         value = self.raw(key, True)
         if not isinstance(value, list):
             self.fail(key, f"expected an array of [x, y] points, got {_type_name(value)}")
+        if len(value) > max_count:
+            self.fail(key, f"too many points: {len(value)} (at most {max_count})")
         return tuple(self._pair(v, f"{key}[{i}]") for i, v in enumerate(value))
 
     def choice(self, key: str, options: tuple[str, ...], default: str | None = None) -> str:
@@ -233,14 +222,14 @@ def _parse_motion(where: str, data, path: str, position) -> Motion:
     for key, owner in _KIND_ONLY.items():
         if r.has(key) and owner != kind:
             r.fail(key, f"only allowed for kind = {owner!r}")
-    start_time = r.number("start_time", 0.0, nonnegative=True)
+    start_time = r.number("start_time", 0.0, nonnegative=True, bound=MAX_TIME_LIMIT, unit="s")
     if kind == "circle":
-        speed = r.number("speed", nonzero=True)
+        speed = r.number("speed", nonzero=True, bound=MAX_SPEED, unit="m/s")
         center = r.pair("center")
         if math.hypot(position[0] - center[0], position[1] - center[1]) == 0.0:
             r.fail("center", "coincides with the obstacle's position: the circle has radius 0")
         return Motion(kind, speed, center=center, start_time=start_time)
-    speed = r.number("speed", positive=True)
+    speed = r.number("speed", positive=True, bound=MAX_SPEED, unit="m/s")
     points = r.pairs("points")
     if not points:
         r.fail("points", "must hold at least one point (a moving obstacle needs a path)")
@@ -261,17 +250,18 @@ def _parse_obstacle(where: str, data, index: int, altitude: float) -> Obstacle:
         if r.has(key) and owner != shape:
             r.fail(key, f"only allowed for shape = {owner!r}")
     position = r.pair("position")
-    height = r.number("height", DEFAULT_HEIGHT, positive=True)
+    height = r.number("height", DEFAULT_HEIGHT, positive=True, bound=MAX_HEIGHT, unit="m")
     if not height > altitude:
         r.fail("height", f"must exceed the flight altitude ({altitude:g} m), got {height:g}")
     motion = None
     if r.has("motion"):
         motion = _parse_motion(where, r.data["motion"], f"{path}.motion", position)
     if shape == "cylinder":
-        return Obstacle(name, shape, position, radius=r.number("radius", positive=True), height=height,
-                        motion=motion)
-    return Obstacle(name, shape, position, size=r.pair("size", positive=True),
-                    yaw=math.radians(r.number("yaw", 0.0)), height=height, motion=motion)
+        return Obstacle(name, shape, position, radius=r.number("radius", positive=True, bound=MAX_ARENA_SIZE,
+                                                               unit="m"), height=height, motion=motion)
+    return Obstacle(name, shape, position, size=r.pair("size", positive=True, bound=MAX_ARENA_SIZE),
+                    yaw=math.radians(r.number("yaw", 0.0, bound=MAX_ANGLE, unit="deg")), height=height,
+                    motion=motion)
 
 
 def _check_point(where: str, key: str, point, arena, obstacles) -> None:
@@ -291,22 +281,29 @@ def parse_scenario(data: dict, where: str, source: str | None = None) -> Scenari
     name = r.string("name")
     if not NAME_PATTERN.fullmatch(name):
         r.fail("name", f"{name!r} must match {NAME_PATTERN.pattern} (lowercase letters, digits, '-')")
-    description = r.string("description", "")
-    time_limit = r.number("time_limit", DEFAULT_TIME_LIMIT, positive=True)
-    altitude = r.number("altitude", DEFAULT_ALTITUDE, positive=True)
+    description = r.string("description", "", max_length=MAX_DESCRIPTION_LENGTH)
+    time_limit = r.number("time_limit", DEFAULT_TIME_LIMIT, positive=True, bound=MAX_TIME_LIMIT, unit="s")
+    altitude = r.number("altitude", DEFAULT_ALTITUDE, positive=True, bound=MAX_ALTITUDE, unit="m")
     tables = {key: _Reader(where, r.raw(key, True), key, allowed) for key, allowed in _TABLE_KEYS.items()}
-    arena = tables["arena"].pair("size", positive=True)
+    arena = tables["arena"].pair("size", positive=True, bound=MAX_ARENA_SIZE)
     start = tables["start"].pair("position")
-    heading = math.radians(tables["start"].number("heading", 0.0))
+    heading = math.radians(tables["start"].number("heading", 0.0, bound=MAX_ANGLE, unit="deg"))
     goal = tables["goal"].pair("position")
-    tolerance = tables["goal"].number("tolerance", DEFAULT_TOLERANCE, positive=True)
+    tolerance = tables["goal"].number("tolerance", DEFAULT_TOLERANCE, positive=True, bound=MAX_ARENA_SIZE,
+                                      unit="m")
 
     raw_obstacles = r.raw("obstacles", False)
     if raw_obstacles is None:
         raw_obstacles = []
     if not isinstance(raw_obstacles, list):
         r.fail("obstacles", f"expected an array of tables ([[obstacles]]), got {_type_name(raw_obstacles)}")
+    if len(raw_obstacles) > MAX_OBSTACLES:
+        r.fail("obstacles", f"too many obstacles: {len(raw_obstacles)} (at most {MAX_OBSTACLES})")
     obstacles = tuple(_parse_obstacle(where, o, i, altitude) for i, o in enumerate(raw_obstacles))
+    moving = [i for i, o in enumerate(obstacles) if o.moving]
+    if len(moving) > MAX_MOVING_OBSTACLES:
+        raise ScenarioError(where, f"obstacles[{moving[MAX_MOVING_OBSTACLES]}].motion",
+                            f"too many moving obstacles: {len(moving)} (at most {MAX_MOVING_OBSTACLES})")
     seen: dict[str, int] = {}
     for i, o in enumerate(obstacles):
         if o.name in seen:
@@ -323,11 +320,17 @@ def load_scenario_file(path: str | Path, source: str | None = None) -> Scenario:
     """Read and validate one .toml file; errors name the path as given."""
     where = str(path)
     try:
-        text = Path(path).read_bytes().decode("utf-8")
+        with open(path, "rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
+        if len(raw) > MAX_FILE_BYTES:
+            raise ScenarioError(where, "file", f"too large: more than {MAX_FILE_BYTES} bytes")
+        text = raw.decode("utf-8")
     except (OSError, UnicodeDecodeError) as e:
         raise ScenarioError(where, "file", f"cannot read: {getattr(e, 'strerror', None) or e}") from None
     try:
         data = tomllib.loads(text)
+    except RecursionError:
+        raise ScenarioError(where, "syntax", "arrays or tables nested too deeply") from None
     except tomllib.TOMLDecodeError as e:
         # tomllib says "(at line L, column C)", or "(at end of document)": give that a line too.
         end = f"(at end of document, line {text.count(chr(10)) + 1})"
@@ -367,27 +370,48 @@ def builtin_descriptions() -> dict[str, str]:
 
 def family_descriptions() -> dict[str, str]:
     """Family -> one line with its difficulty parameters."""
-    from quadplan.families import FAMILIES  # imported here: families builds on this module
-
-    return {name: fam.describe() for name, fam in FAMILIES.items()}
+    return {name: fam.describe() for name, fam in families.FAMILIES.items()}
 
 
 # ------------------------------------------------------------------------------------------ references
+#
+# Every reference of SPEC §2 is resolved here: `quadplan.families` and `quadplan.model` know nothing
+# of files, names or references, so the dependency runs one way (scenario -> families -> model -> motion).
 
 _SEED = re.compile(r"^\d+$")
 _SEED_RANGE = re.compile(r"^(\d+)-(\d+)$")
+_MAX_SEED_DIGITS = len(str(MAX_SEED))
 
 
 def _is_path(ref: str) -> bool:
-    return ref.endswith(".toml") or "/" in ref or "\\" in ref or Path(ref).is_file()
+    if ref.endswith(".toml") or "/" in ref or "\\" in ref:
+        return True
+    try:
+        return Path(ref).is_file()
+    except (OSError, ValueError):  # a name too long for the file system, or with a NUL byte
+        return False
 
 
 def _family(ref: str, family: str):
-    from quadplan.families import FAMILIES
-
-    if family not in FAMILIES:
-        raise ScenarioError(ref, "family", f"unknown family {family!r} (known: {', '.join(FAMILIES)})")
+    if family not in families.FAMILIES:
+        raise ScenarioError(ref, "family", f"unknown family {family!r} (known: {', '.join(families.FAMILIES)})")
     return family
+
+
+def _seed(ref: str, text: str) -> int:
+    """A seed of FAMILY:SEED or FAMILY:A-B: digits, 0 <= seed < MAX_SEED."""
+    digits = text.lstrip("0") or "0"
+    if len(digits) > _MAX_SEED_DIGITS or int(digits) >= MAX_SEED:
+        raise ScenarioError(ref, "seed", f"{text[:20]}{'...' if len(text) > 20 else ''} is out of range "
+                                         f"(seeds are 0 <= seed < {MAX_SEED})")
+    return int(text)
+
+
+def check_seed(ref: str, seed) -> int:
+    """An episode or family seed given as a number: an int with 0 <= seed < MAX_SEED, else ScenarioError."""
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed < MAX_SEED:
+        raise ScenarioError(ref, "seed", f"{seed!r} is not an integer with 0 <= seed < {MAX_SEED}")
+    return int(seed)
 
 
 def load_scenario(ref: str) -> Scenario:
@@ -399,28 +423,28 @@ def load_scenario(ref: str) -> Scenario:
         family, _, seed = ref.partition(":")
         _family(ref, family)
         if not _SEED.match(seed):
-            raise ScenarioError(ref, "seed", f"{seed!r} is not a non-negative integer")
-        from quadplan.families import generate
-
-        return generate(family, int(seed))
+            raise ScenarioError(ref, "seed", f"{seed[:20]!r} is not a non-negative integer")
+        return families.generate(family, _seed(ref, seed))
     if ref in builtin_names():
         return _load_builtin(ref)
-    raise ScenarioError(ref, "scenario", f"unknown scenario: not a built-in ({', '.join(builtin_names())}), "
-                                         "not FAMILY:SEED and not an existing .toml file")
+    raise ScenarioError(ref[:200], "scenario", f"unknown scenario: not a built-in ({', '.join(builtin_names())}), "
+                                               "not FAMILY:SEED and not an existing .toml file")
 
 
 def expand_scenario_refs(refs: list[str], seeds: list[int] | None) -> list[tuple[str, int | None]]:
     """Expand `bench`'s scenario list into single references, each with an optional episode seed.
 
     The rule (SPEC §2, §3):
-    - `FAMILY:A-B` -> `FAMILY:A`, ..., `FAMILY:B` (inclusive, A <= B);
+    - `FAMILY:A-B` -> `FAMILY:A`, ..., `FAMILY:B` (inclusive, A <= B, at most MAX_SEED_RANGE seeds);
     - `FAMILY:S` -> itself;
     - a bare `FAMILY` -> one generated scenario per entry of `seeds` (`FAMILY:s`); without seeds it is
       an error;
     - a built-in name or a .toml path -> itself (a file is read and validated here, so a bad file fails
       before the sweep starts).
-    The second element is always None: the caller runs its `--seeds` as the episode seeds.
-    Raises ScenarioError for an unknown name or family, a malformed seed or range, or a bad file.
+    Seeds are 0 <= seed < MAX_SEED. The second element is always None: the caller runs its `--seeds`
+    as the episode seeds.
+    Raises ScenarioError for an unknown name or family, a malformed or out-of-range seed or range, or a
+    bad file.
     """
     out: list[tuple[str, int | None]] = []
     for ref in refs:
@@ -431,28 +455,26 @@ def expand_scenario_refs(refs: list[str], seeds: list[int] | None) -> list[tuple
             family, _, spec = ref.partition(":")
             _family(ref, family)
             if _SEED.match(spec):
-                out.append((f"{family}:{int(spec)}", None))
+                out.append((f"{family}:{_seed(ref, spec)}", None))
                 continue
             m = _SEED_RANGE.match(spec)
             if not m:
-                raise ScenarioError(ref, "seed", f"{spec!r} is neither a seed N nor a range A-B")
-            a, b = int(m[1]), int(m[2])
+                raise ScenarioError(ref, "seed", f"{spec[:40]!r} is neither a seed N nor a range A-B")
+            a, b = _seed(ref, m[1]), _seed(ref, m[2])
             if a > b:
                 raise ScenarioError(ref, "seed", f"empty range {a}-{b} (need A <= B)")
+            if b - a + 1 > MAX_SEED_RANGE:
+                raise ScenarioError(ref, "seed", f"range {a}-{b} holds {b - a + 1} seeds "
+                                                 f"(at most {MAX_SEED_RANGE})")
             out.extend((f"{family}:{s}", None) for s in range(a, b + 1))
         elif ref in builtin_names():
             out.append((ref, None))
         else:
-            from quadplan.families import FAMILIES
-
-            if ref not in FAMILIES:
-                raise ScenarioError(ref, "scenario", "unknown: not a built-in, a family or a .toml file")
+            if ref not in families.FAMILIES:
+                raise ScenarioError(ref[:200], "scenario", "unknown: not a built-in, a family or a .toml file")
             if not seeds:
                 raise ScenarioError(ref, "seed", "a family needs seeds: FAMILY:SEED, FAMILY:A-B or --seeds")
-            for s in seeds:
-                if isinstance(s, bool) or not isinstance(s, int) or s < 0:
-                    raise ScenarioError(ref, "seed", f"{s!r} is not a non-negative integer")
-                out.append((f"{ref}:{s}", None))
+            out.extend((f"{ref}:{check_seed(ref, s)}", None) for s in seeds)
     return out
 
 

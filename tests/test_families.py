@@ -13,7 +13,16 @@ import numpy as np
 import pytest
 
 from quadplan.airframe import QUAD_RADIUS
-from quadplan.families import CLEARANCE, CRUISE_SPEED, FAMILIES, TAKEOFF_TIME, generate
+from quadplan.families import (
+    CLEARANCE,
+    CRUISE_SPEED,
+    FAMILIES,
+    FEASIBILITY_MARGIN,
+    TAKEOFF_TIME,
+    feasibility_grid,
+    generate,
+    path_exists,
+)
 from quadplan.geometry import footprint_distance
 from quadplan.optimal import optimal_length
 from quadplan.scenario import load_scenario, parse_scenario, scenario_to_toml
@@ -80,12 +89,71 @@ def test_generation_does_not_depend_on_pythons_hash_seed():
     assert texts == {"".join(scenario_to_toml(generate(f, 3)) for f in FAMILIES)}
 
 
+FEASIBLE_SEEDS = range(500)    # per family here; benchmarks/feasibility.py checks 10,000
+
+
+def test_the_feasibility_margin_covers_every_built_in_planners_default_inflation():
+    from quadplan.planners import REGISTRY, planner_names
+    from quadplan.planners.grid import DEFAULT_MARGIN
+
+    planner_names()  # loads the built-ins
+    margins = {f"{name}.{p.name}": p.default for name, cls in REGISTRY.items() for p in cls.params
+               if "margin" in p.name or "inflat" in p.name}
+    assert {"astar.margin", "thetastar.margin", "dstar-lite.margin", "vo.margin", "vo.static_margin"} <= set(margins)
+    assert DEFAULT_MARGIN <= FEASIBILITY_MARGIN
+    assert all(m <= FEASIBILITY_MARGIN for m in margins.values()), margins
+
+
+@pytest.mark.parametrize("family", list(FAMILIES))
+def test_every_world_has_a_path_on_the_grid_planners_own_grid(family):
+    """A* (the planners' own search) on the planners' own occupancy grid, inflated by the quad's radius
+    plus FEASIBILITY_MARGIN, with the statics and the movers that halt for good where they halt."""
+    from quadplan.planners.astar import astar
+    from quadplan.planners.grid import OccupancyGrid
+
+    for seed in FEASIBLE_SEEDS:
+        s = world(family, seed)
+        grid = feasibility_grid(s.obstacles, s.arena)
+        cells, cost = astar(grid, grid.cell_of(s.start), grid.cell_of(s.goal))
+        assert cells is not None, s.name
+        assert cost >= math.dist(s.start, s.goal) - 0.15
+        if seed < 20:   # the same grid as the planners' own from_obstacles of the static obstacles
+            statics = [o for o in s.obstacles if not o.moving]
+            if len(statics) == len(s.obstacles):
+                from quadplan.families import _persistent
+
+                own = OccupancyGrid.from_obstacles(s.arena, _persistent(statics), QUAD_RADIUS + FEASIBILITY_MARGIN)
+                assert np.array_equal(own.blocked, grid.blocked)
+
+
+def test_dense_2_is_feasible_for_the_grid_planners_now():
+    """The issue's example: dense:2 used to leave a path only for the bare radius."""
+    s = world("dense", 2)
+    assert path_exists(s.obstacles, s.start, s.goal)
+    assert not path_exists(s.obstacles, s.start, s.goal, margin=0.6)   # the check can fail
+
+
+def test_a_halting_mover_counts_as_an_obstacle_where_it_halts():
+    from quadplan.scenario import Motion, Obstacle
+
+    wall = [Obstacle(f"w{k}", "box", (5.0, y), size=(0.2, 4.5)) for k, y in enumerate((1.75, 8.25))]
+    start, goal = (2.0, 5.0), (8.0, 5.0)
+    assert path_exists(wall, start, goal)
+    plug = Obstacle("plug", "cylinder", (1.0, 1.0), radius=1.0,
+                    motion=Motion("waypoints", 1.0, points=((5.0, 5.0),), mode="once"))
+    assert not path_exists([*wall, plug], start, goal)
+    passing = Obstacle("plug", "cylinder", (1.0, 1.0), radius=1.0,
+                       motion=Motion("waypoints", 1.0, points=((5.0, 5.0),), mode="pingpong"))
+    assert path_exists([*wall, passing], start, goal)
+
+
 def test_families_are_documented_with_their_parameters():
     for name, fam in FAMILIES.items():
         assert fam.name == name and fam.params
         text = fam.describe()
         assert all(key in text for key in fam.params)
         assert fam.describe() in generate(name, 0).description
+        assert f"{FEASIBILITY_MARGIN:g} m" in text   # `quadplan scenarios` states the margin
 
 
 def _count_range(family):

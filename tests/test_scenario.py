@@ -370,7 +370,7 @@ def test_round_trip_keeps_awkward_text_and_angles_exactly():
     obstacles = tuple(
         Obstacle(f"b-{k}", "box", (5.0 + 0.1 * k, 5.0), size=(0.123, 0.456),
                  yaw=math.radians(round(float(rng.uniform(-360, 360)), 2)))
-        for k in range(200))
+        for k in range(198))   # with the two movers: MAX_OBSTACLES
     s = Scenario("odd", 'quote " back \\ newline \n tab \t ctl \x01 del \x7f é', 12.5, 1.5,
                  (10.0, 10.0), (1.0, 1.0), math.radians(-135.5), (9.0, 9.0), 0.25,
                  obstacles + (Obstacle("m", "cylinder", (2.0, 8.0), radius=0.3, height=4.0,
@@ -381,3 +381,22 @@ def test_round_trip_keeps_awkward_text_and_angles_exactly():
     back = parse_scenario(tomllib.loads(scenario_to_toml(s)), "saved.toml")
     assert back == s
     assert back.description == s.description and back.start_heading == s.start_heading
+
+
+def test_the_scenario_modules_depend_one_way():
+    """motion <- model <- families <- scenario: references are resolved in scenario.py only."""
+    import subprocess
+    import sys
+
+    code = ("import sys, importlib; importlib.import_module(sys.argv[1]); "
+            "print(' '.join(sorted(m for m in sys.modules if m.startswith('quadplan.'))))")
+    loaded = {m: set(subprocess.run([sys.executable, "-c", code, m], capture_output=True, text=True,
+                                    check=True).stdout.split())
+              for m in ("quadplan.motion", "quadplan.model", "quadplan.families")}
+    assert not {"quadplan.model", "quadplan.families", "quadplan.scenario"} & loaded["quadplan.motion"]
+    assert not {"quadplan.families", "quadplan.scenario"} & loaded["quadplan.model"]
+    assert "quadplan.scenario" not in loaded["quadplan.families"]
+    from quadplan import families, model, motion, scenario
+
+    assert scenario.Motion is motion.Motion and scenario.Obstacle is model.Obstacle
+    assert scenario.Scenario is model.Scenario and families.Scenario is model.Scenario

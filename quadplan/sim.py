@@ -159,24 +159,27 @@ class Physics:
 
 
 def observe(world: World, goal_tolerance: float, velocities: np.ndarray,
-            static_states: tuple[ObstacleState, ...]) -> Observation:
-    """The planner's view, read from MuJoCo: ego pose/velocity and every obstacle's state."""
+            static_states: tuple[ObstacleState, ...], mover_shapes: list[dict] | None = None) -> Observation:
+    """The planner's view, read from MuJoCo: ego pose/velocity and every obstacle's state.
+
+    `mover_shapes`: the movers' `_shape_of` (read once per episode: movers never turn or resize), else
+    read now."""
     d, s = world.data, world.scenario
     a, v = world.qpos_adr, world.qvel_adr
-    q = d.sensordata[world.quat_adr:world.quat_adr + 4]
-    moving = []
-    for k, h in enumerate(world.moving):
-        st = _obstacle_state(world, h, d.mocap_pos[h.mocap_id, :2].copy(), velocities[k].copy())
-        moving.append(st)
+    if mover_shapes is None:
+        mover_shapes = [_shape_of(world, h) for h in world.moving]
+    xy = d.mocap_pos[[h.mocap_id for h in world.moving], :2]      # fresh arrays: their rows are handed out
+    vel = np.array(velocities, dtype=float)
+    moving = tuple(ObstacleState(position=xy[k], velocity=vel[k], **shape) for k, shape in enumerate(mover_shapes))
     return Observation(
         time=float(d.time), position=d.qpos[a:a + 3].copy(), velocity=d.qvel[v:v + 3].copy(),
-        yaw=yaw_of(q), goal=np.asarray(s.goal, dtype=float), goal_tolerance=goal_tolerance,
-        arena=tuple(s.arena), altitude=s.altitude, quad_radius=world.quad_radius,
-        obstacles=static_states + tuple(moving))
+        yaw=yaw_of(d.sensordata[world.quat_adr:world.quat_adr + 4].tolist()), goal=np.array(s.goal, dtype=float),
+        goal_tolerance=goal_tolerance, arena=tuple(s.arena), altitude=s.altitude, quad_radius=world.quad_radius,
+        obstacles=static_states + moving)
 
 
-def _obstacle_state(world: World, h, position, velocity) -> ObstacleState:
-    """Shape and size from the compiled model's geom, pose as given."""
+def _shape_of(world: World, h) -> dict:
+    """An obstacle's ObstacleState fields but its pose: shape and size from the compiled model's geom."""
     m = world.model
     g = h.geom_id
     size = m.geom_size[g]
@@ -185,10 +188,14 @@ def _obstacle_state(world: World, h, position, velocity) -> ObstacleState:
     else:
         shape, radius, half = "box", 0.0, (float(size[0]), float(size[1]))
     xmat = world.data.geom_xmat[g]
-    yaw = math.atan2(xmat[3], xmat[0])
-    return ObstacleState(name=h.spec.name, shape=shape, position=np.asarray(position, dtype=float),
-                         velocity=np.asarray(velocity, dtype=float), radius=radius, half_size=half, yaw=yaw,
-                         height=2.0 * float(size[2] if shape == "box" else size[1]), moving=h.mocap_id >= 0)
+    return dict(name=h.spec.name, shape=shape, radius=radius, half_size=half, yaw=math.atan2(xmat[3], xmat[0]),
+                height=2.0 * float(size[2] if shape == "box" else size[1]), moving=h.mocap_id >= 0)
+
+
+def _obstacle_state(world: World, h, position, velocity) -> ObstacleState:
+    """Shape and size from the compiled model's geom, pose as given."""
+    return ObstacleState(position=np.asarray(position, dtype=float), velocity=np.asarray(velocity, dtype=float),
+                         **_shape_of(world, h))
 
 
 # --------------------------------------------------------------------------- the physics segment
@@ -497,6 +504,7 @@ class EpisodeRun:
         self._mover_vel = np.zeros((ph.n_movers, 2))
         self._static = tuple(_obstacle_state(world, h, np.array(h.spec.position, dtype=float), np.zeros(2))
                              for h in world.obstacles if h.mocap_id < 0)
+        self._mover_shapes = [_shape_of(world, h) for h in world.moving]
         if self.observer is not None:
             self.observer.on_start(world, self.planner)
         pure = self._compiled is False or (self._compiled is None and os.environ.get("QUADPLAN_PURE_PYTHON"))
@@ -606,7 +614,7 @@ class EpisodeRun:
 
     # ---------------------------------------------------------------- helpers
     def _observe(self) -> Observation:
-        return observe(self.world, self.scenario.goal_tolerance, self._mover_vel, self._static)
+        return observe(self.world, self.scenario.goal_tolerance, self._mover_vel, self._static, self._mover_shapes)
 
     def _event(self, kind: str, text: str, at: float | None = None) -> None:
         now = self._seg.step * self.phys.dt if at is None else at

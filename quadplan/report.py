@@ -128,32 +128,44 @@ def resampling_units(recs: list[dict]) -> list[list[list[dict]]]:
 
 def stratified_bootstrap_ci(strata: list[list], statistic, confidence: float = CONFIDENCE,
                             samples: int = BOOTSTRAP_SAMPLES, seed: int = BOOTSTRAP_SEED) -> tuple[float, float]:
-    """Percentile interval of `statistic(units)` from a bootstrap that resamples the units of every
-    stratum with replacement within that stratum (the stratified bootstrap `rliable` uses for benchmark
+    """Percentile interval of a statistic from a bootstrap that resamples the units of every stratum
+    with replacement within that stratum (the stratified bootstrap `rliable` uses for benchmark
     aggregates), drawn by `scipy.stats.bootstrap` on the units' indices, one sample per stratum. A
-    stratum of one unit is held fixed. `statistic` takes the list of units of one resample and may
-    return NaN (e.g. a median time of a resample without a success): such resamples are left out.
-    NaNs when no stratum has two units."""
+    stratum of one unit is held fixed.
+
+    `statistic(weights)` gets, for a batch of resamples, how often each unit (in the order of
+    `[u for s in strata for u in s]`) was drawn, shape (B, U), and returns shape (B,); it may return NaN
+    (e.g. a median time of a resample without a success): such resamples are left out. NaNs when no
+    stratum has two units."""
     from scipy.stats import bootstrap
 
-    fixed = [u for s in strata if len(s) == 1 for u in s]
-    varying = [s for s in strata if len(s) >= 2]
+    sizes = [len(s) for s in strata]
+    offsets = np.concatenate([[0], np.cumsum(sizes)])[:-1].astype(int)
+    n_units = int(sum(sizes))
+    varying = [j for j, n in enumerate(sizes) if n >= 2]
     if not varying:
         return (math.nan, math.nan)
+    base = np.zeros(n_units)
+    for j, n in enumerate(sizes):
+        if n == 1:
+            base[offsets[j]] = 1.0
 
-    def stat(*idx):
-        units = list(fixed)
-        for s, ix in zip(varying, idx, strict=True):
-            units.extend(s[int(i)] for i in ix)
-        return statistic(units)
+    def stat(*idx, axis=-1):
+        idx = [np.asarray(ix) for ix in idx]
+        batch = idx[0].shape[:-1]
+        w = np.broadcast_to(base, (*batch, n_units)).reshape(-1, n_units).copy()
+        rows = np.arange(w.shape[0])[:, None]
+        for j, ix in zip(varying, idx, strict=True):
+            np.add.at(w, (rows, offsets[j] + ix.reshape(-1, ix.shape[-1]).astype(int)), 1.0)
+        return np.asarray(statistic(w), dtype=float).reshape(batch)
 
     import warnings
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # a degenerate (constant) distribution is a fine answer here
-        res = bootstrap(tuple(np.arange(len(s)) for s in varying), stat, confidence_level=confidence,
+        res = bootstrap(tuple(np.arange(sizes[j]) for j in varying), stat, confidence_level=confidence,
                         n_resamples=samples, method="percentile", rng=np.random.default_rng(seed),
-                        vectorized=False)
+                        vectorized=True)
     dist = np.asarray(res.bootstrap_distribution, dtype=float)
     dist = dist[np.isfinite(dist)]
     if len(dist) == 0:
@@ -161,6 +173,27 @@ def stratified_bootstrap_ci(strata: list[list], statistic, confidence: float = C
     alpha = (1 - confidence) / 2
     lo, hi = np.quantile(dist, [alpha, 1 - alpha])
     return (float(lo), float(hi))
+
+
+def weighted_median(values, weights) -> np.ndarray:
+    """The median of each row's multiset in which values[i] occurs weights[:, i] times (integer
+    weights): what `np.median` of the repeated values gives, for every row at once; NaN for an empty row."""
+    v = np.asarray(values, dtype=float)
+    w = np.atleast_2d(np.asarray(weights, dtype=float))
+    if v.size == 0:
+        return np.full(w.shape[0], math.nan)
+    order = np.argsort(v, kind="stable")
+    v, w = v[order], w[:, order]
+    cum = np.cumsum(w, axis=1)
+    total = cum[:, -1]
+    out = np.full(w.shape[0], math.nan)
+    ok = total > 0
+    lo_pos, hi_pos = (total[ok] - 1) // 2, total[ok] // 2
+    c = cum[ok]
+    lo = (c <= lo_pos[:, None]).sum(axis=1)  # the first sorted value whose cumulative count passes the position
+    hi = (c <= hi_pos[:, None]).sum(axis=1)
+    out[ok] = (v[lo] + v[hi]) / 2
+    return out
 
 
 def wilcoxon_paired(a, b) -> tuple[int, float, float]:
@@ -297,14 +330,22 @@ def _ok_times(units) -> list[float]:
             if r["status"] == "success" and r.get("time_to_goal") is not None]
 
 
-def _success_rate(units) -> float:
-    n = sum(len(u) for u in units)
-    return sum(r["status"] == "success" for u in units for r in u) / n if n else math.nan
+def _success_rate_stat(units):
+    """statistic(weights) for `stratified_bootstrap_ci`: the success rate over the drawn units' episodes."""
+    k = np.array([sum(r["status"] == "success" for r in u) for u in units], dtype=float)
+    n = np.array([len(u) for u in units], dtype=float)
+    return lambda w: (w @ k) / (w @ n)
 
 
-def _median_time(units) -> float:
-    t = _ok_times(units)
-    return float(np.median(t)) if t else math.nan
+def _median_time_stat(units):
+    """statistic(weights): the median time to goal over the drawn units' successful episodes."""
+    times, owner = [], []
+    for i, u in enumerate(units):
+        for t in _ok_times([u]):
+            times.append(t)
+            owner.append(i)
+    owner = np.asarray(owner, dtype=int)
+    return lambda w: weighted_median(times, w[:, owner])
 
 
 def success_interval(recs: list[dict]) -> tuple[float, float, str]:
@@ -326,7 +367,7 @@ def success_interval(recs: list[dict]) -> tuple[float, float, str]:
         return (*wilson_interval(k, len(recs)), "wilson")
     if k in (0, len(recs)):
         return (*wilson_interval(0 if k == 0 else len(units), len(units)), "wilson-worlds")
-    return (*stratified_bootstrap_ci(strata, _success_rate), "bootstrap")
+    return (*stratified_bootstrap_ci(strata, _success_rate_stat(units)), "bootstrap")
 
 
 def time_interval(recs: list[dict]) -> tuple[float, float]:
@@ -340,7 +381,7 @@ def time_interval(recs: list[dict]) -> tuple[float, float]:
         return (math.nan, math.nan)
     if len(strata) == 1 and all(len(u) == 1 for u in units):
         return bootstrap_median_ci(times)
-    return stratified_bootstrap_ci(strata, _median_time)
+    return stratified_bootstrap_ci(strata, _median_time_stat(units))
 
 
 def cell_stats(recs: list[dict]) -> dict:

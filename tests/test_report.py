@@ -64,6 +64,15 @@ def test_bootstrap_median_ci_contains_the_median_and_is_seeded():
     assert all(math.isnan(v) for v in report.bootstrap_median_ci([]))
 
 
+def test_weighted_median_is_the_median_of_the_repeated_values():
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        v = rng.integers(0, 20, size=rng.integers(1, 8)).astype(float)
+        w = rng.integers(0, 3, size=(4, len(v)))
+        expected = [np.median(np.repeat(v, row)) if row.sum() else math.nan for row in w]
+        assert np.allclose(report.weighted_median(v, w), expected, equal_nan=True)
+
+
 def test_wilcoxon_paired_matches_scipy():
     a = np.array([10.1, 11.3, 9.8, 12.0, 10.6, 13.2, 9.9])
     b = np.array([10.0, 10.2, 10.4, 11.1, 10.0, 12.0, 10.0])

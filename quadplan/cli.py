@@ -272,6 +272,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--baseline", metavar="SPEC", help="the planner the paired comparisons in summary.md are "
                    "made against (default: fcdapf when it is in the sweep, else the first planner)")
     _plugin_option(b)
+    b.add_argument("--executor", choices=("local", "ray"), default="local", help="where episodes run: local "
+                   "worker processes (default), or Ray (pip install 'quadplan[ray]'): a local Ray instance "
+                   "on 127.0.0.1 with --workers CPUs, or the cluster at --ray-address")
+    b.add_argument("--ray-address", metavar="ADDR", help="join a running Ray cluster: auto or HOST:PORT "
+                   "(its head started with `ray start --head`)")
     b.add_argument("--episode-timeout", type=float, metavar="S", help="wall-clock limit per episode in "
                    "seconds; past it the worker is killed and the episode recorded as an error (default 300)")
     b.add_argument("--scenarios", metavar="S1,S2,..", help="comma-separated scenario references: built-in "

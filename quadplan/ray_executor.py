@@ -1,0 +1,238 @@
+"""The Ray executor: a sweep's episodes on Ray actors, on this machine or on a cluster.
+
+`quadplan bench --executor ray` starts a local Ray instance (node address 127.0.0.1, `--workers`
+CPUs, no dashboard, Ray's token authentication as Ray sets it up) and stops it at the end;
+`--ray-address auto` or `HOST:PORT` joins a running cluster instead (`ray start --head ...` on the
+head, `ray start --address HEAD:PORT` on every other node) and leaves it running.
+
+One actor per CPU, each a long-lived worker process that keeps its compiled worlds (as the local
+workers do), fed one job at a time and grouped by scenario (`ScenarioQueue`). The driver stays the
+only writer of the durable log: actors only return results. Plug-ins reach every node as source: each
+`--plugin` file, and a plug-in module that is a single file, is shipped to the actors, written to a
+temporary directory there and imported (a plug-in package must be installed on the nodes, as quadplan
+itself must be).
+
+Faults. An actor that dies mid-episode (its process killed, its node gone): the episode is retried
+once on a fresh actor, then recorded as an `error`. An episode past the wall-clock limit: its actor is
+killed and the episode recorded as an error. The head or the connection lost (a cluster call fails or
+does not answer within `HEALTH_TIMEOUT` s): `ExecutorLost`, and the driver stops with the command that
+resumes, locally or on Ray.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import time
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+
+from quadplan.executor import Executor, ExecutorLost, ScenarioQueue, error_record, run_job, timeout_message
+from quadplan.suite import BenchError, Job, one_line
+
+HEALTH_EVERY = 5.0      # s between checks that the cluster still answers while no episode finishes
+HEALTH_TIMEOUT = 20.0   # s a check may take before the cluster counts as lost
+STARTUP_TIMEOUT = 120.0  # s for the actors to start and import the plug-ins
+INSTALL = "pip install 'quadplan[ray]'"
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise BenchError(f"--executor ray: Ray is not installed; {INSTALL}") from None
+    return ray
+
+
+def plugin_sources(plugins: Iterable[str]) -> list[tuple[str, str, str]]:
+    """(reference, file name, source) of every plug-in that can be shipped as one file."""
+    import importlib
+
+    from quadplan.plugins import is_file
+
+    out = []
+    for ref in plugins:
+        if is_file(ref):
+            path = Path(ref).expanduser().resolve()
+            out.append((ref, path.name, path.read_text()))
+            continue
+        module = importlib.import_module(ref)
+        path = Path(getattr(module, "__file__", "") or "")
+        if path.is_file() and path.name != "__init__.py":
+            out.append((ref, f"{ref}.py", path.read_text()))
+        # A package: it must be installed on the nodes, as quadplan is.
+    return out
+
+
+class _Actor:
+    """Runs in a Ray worker process: plug-ins imported once, then one episode per call."""
+
+    def __init__(self, sources, observer_factory):
+        import tempfile
+
+        os.environ.setdefault("MUJOCO_GL", "disable")
+        from quadplan.plugins import load_plugins
+
+        self.observer_factory = observer_factory
+        self.error = None
+        folder = Path(tempfile.mkdtemp(prefix="quadplan-plugins-"))
+        refs = []
+        for k, (ref, name, text) in enumerate(sources):
+            if name == f"{ref}.py":              # a module: importable by its own name from `folder`
+                (folder / name).write_text(text)
+                refs.append(ref)
+            else:                                # a file: its own subfolder, so equal names do not clash
+                (folder / str(k)).mkdir()
+                (folder / str(k) / name).write_text(text)
+                refs.append(str(folder / str(k) / name))
+        sys.path.insert(0, str(folder))
+        try:
+            load_plugins(refs)
+        except BaseException as e:  # every job then reports it
+            self.error = f"importing planner plug-ins on {os.uname().nodename}: {one_line(e)}"
+
+    def ready(self) -> int:
+        return os.getpid()
+
+    def run(self, job: Job, config) -> dict:
+        if self.error is not None:
+            return {"record": error_record(job, self.error, config), "trajectory": None, "observer": None}
+        try:
+            return run_job(job, config, self.observer_factory)
+        except BaseException as e:  # SystemExit / KeyboardInterrupt from plug-in code outside the loop
+            return {"record": error_record(job, f"{one_line(e)} raised outside the episode loop", config),
+                    "trajectory": None, "observer": None}
+
+
+class RayExecutor(Executor):
+    name = "ray"
+
+    def __init__(self, workers: int | None, observer_factory=None, plugins: Iterable[str] = (),
+                 episode_timeout: float | None = None, address: str | None = None):
+        self.ray = ray = _import_ray()
+        self.address, self.local = address, address is None
+        self.episode_timeout = episode_timeout
+        self.observer_factory = observer_factory
+        self.sources = plugin_sources(plugins)
+        self.t_start = time.perf_counter()
+        try:
+            if self.local:
+                # The instance quadplan starts: node address 127.0.0.1 and no dashboard. Ray's gcs_server
+                # and raylet still listen on every interface (README, "Ray"); token auth stays as Ray
+                # configures it.
+                ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
+                         _node_ip_address="127.0.0.1", log_to_driver=False, configure_logging=False,
+                         object_store_memory=256 * 1024**2)
+            else:
+                ray.init(address=address, log_to_driver=False, configure_logging=False)
+        except Exception as e:
+            with contextlib.suppress(Exception):
+                ray.shutdown()
+            where = "--executor ray" if self.local else f"--ray-address: {address}"
+            raise BenchError(f"{where}: cannot start or join Ray: {one_line(e).splitlines()[0][:300]}") from None
+        cpus = int(ray.cluster_resources().get("CPU", 1))
+        self.n = max(1, min(workers or cpus, cpus))
+        self._remote = ray.remote(num_cpus=1, max_restarts=0, max_task_retries=0)(_Actor)
+        self.actors = [self._new_actor() for _ in range(self.n)]
+        try:
+            ray.get([a.ready.remote() for a in self.actors], timeout=STARTUP_TIMEOUT)
+        except Exception as e:
+            self.kill()
+            raise BenchError(f"--executor ray: the actors did not start: {one_line(e)[:300]}") from None
+        self.startup_s = time.perf_counter() - self.t_start
+
+    def _new_actor(self):
+        return self._remote.remote(self.sources, self.observer_factory)
+
+    def info(self) -> dict:
+        ray = self.ray
+        info = {"executor": self.name, "workers": self.n, "ray_address": self.address or "local",
+                "ray_startup_s": round(self.startup_s, 3)}
+        with contextlib.suppress(Exception):
+            info["ray_version"] = ray.__version__
+            info["ray_resources"] = {k: v for k, v in ray.cluster_resources().items() if not k.startswith("node:")}
+            info["ray_nodes"] = sum(1 for n in ray.nodes() if n.get("Alive"))
+        return info
+
+    def run(self, jobs: Iterable[Job], config) -> Iterator[tuple[Job, dict]]:
+        ray = self.ray
+        pending = ScenarioQueue(jobs)
+        retried: set = set()
+        flying: dict = {}            # ObjectRef -> (actor index, job, deadline)
+        last: list = [None] * len(self.actors)
+
+        def feed(i: int) -> None:
+            if pending:
+                job = pending.pop(last[i])
+                last[i] = job.scenario
+                deadline = time.monotonic() + self.episode_timeout if self.episode_timeout else float("inf")
+                flying[self.actors[i].run.remote(job, config)] = (i, job, deadline)
+
+        for i in range(len(self.actors)):
+            feed(i)
+        checked = time.monotonic()
+        while flying:
+            wait_for = min(HEALTH_EVERY, max(0.0, min(d for _, _, d in flying.values()) - time.monotonic()))
+            try:
+                done, _ = ray.wait(list(flying), num_returns=1, timeout=wait_for)
+            except Exception as e:
+                raise ExecutorLost(f"Ray: {one_line(e)[:300]}") from None
+            now = time.monotonic()
+            if not done and now - checked >= HEALTH_EVERY:
+                self._check_alive()
+                checked = now
+            for ref in done:
+                i, job, _ = flying.pop(ref)
+                try:
+                    result = ray.get(ref)
+                except ray.exceptions.RayActorError as e:   # the worker process or its node died
+                    self.actors[i] = self._new_actor()
+                    if job not in retried:
+                        retried.add(job)
+                        pending.push_front(job)
+                        feed(i)
+                        continue
+                    result = {"record": error_record(job, "Ray worker died during the episode, twice "
+                                                          f"({type(e).__name__})", config),
+                              "trajectory": None, "observer": None}
+                except Exception as e:
+                    raise ExecutorLost(f"Ray: {one_line(e)[:300]}") from None
+                feed(i)
+                yield job, result
+            for ref, (i, job, deadline) in list(flying.items()):
+                if now >= deadline:              # hung: kill its actor, record the episode, go on
+                    del flying[ref]
+                    with contextlib.suppress(Exception):
+                        ray.kill(self.actors[i], no_restart=True)
+                    self.actors[i] = self._new_actor()
+                    feed(i)
+                    yield job, {"record": error_record(job, timeout_message(self.episode_timeout), config),
+                                "trajectory": None, "observer": None}
+
+    def _check_alive(self) -> None:
+        """A cheap call to the cluster's control store, in a thread so that a dead head cannot hang us."""
+        import concurrent.futures
+
+        pool = concurrent.futures.ThreadPoolExecutor(1)
+        try:
+            alive = pool.submit(lambda: sum(1 for n in self.ray.nodes() if n.get("Alive"))).result(HEALTH_TIMEOUT)
+        except Exception as e:
+            raise ExecutorLost(f"Ray cluster at {self.address or 'local'} does not answer ({type(e).__name__})") \
+                from None
+        finally:
+            pool.shutdown(wait=False)
+        if not alive:
+            raise ExecutorLost(f"Ray cluster at {self.address or 'local'} has no live node")
+
+    def close(self) -> None:
+        self.kill()
+
+    def kill(self) -> None:
+        ray = self.ray
+        for a in getattr(self, "actors", []):
+            with contextlib.suppress(Exception):
+                ray.kill(a, no_restart=True)
+        self.actors = []
+        with contextlib.suppress(Exception):
+            ray.shutdown()      # a local instance stops with the driver's connection; a cluster stays

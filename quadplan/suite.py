@@ -1,0 +1,242 @@
+"""Sweep planning and validation: planners × scenarios × seeds expanded into jobs before anything runs.
+
+`plan_sweep` validates everything (plug-ins, planner specs, scenario references and files, seeds, the
+baseline) and expands the suite into `Job`s; bad input raises `BenchError` ("<where>: <what>") and
+nothing is written.
+
+Seeds. `--seeds` expands a family named without a seed (`crossing` → `crossing:0` … ) and a
+`FAMILY:A-B` range; each of those generated worlds runs once, with the family seed as its episode seed
+(so `seed` in a row is the world's seed). Every other scenario (a built-in, a .toml file, a single
+`FAMILY:S`) runs once per `--seeds` value, the seed driving the episode's gust disturbance.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+DEFAULT_SEEDS = "0-4"
+FULL_SEEDS = "0-29"
+PAPER_SCENARIOS = ("paper-static", "paper-dynamic")
+MAX_SEED = 2**31 - 1             # seeds are non-negative and fit every C int on the way
+DEFAULT_EPISODE_TIMEOUT = 300.0   # s of wall time: the slowest built-in on the largest default world
+#                                   takes ~10 s, a world at the scenario limits a few minutes
+
+
+def one_line(e: BaseException) -> str:
+    """An exception as one line: its type and message, whitespace folded, at most 500 characters."""
+    return " ".join(f"{type(e).__name__}: {e}".split())[:500]
+
+
+class BenchError(ValueError):
+    """Bad sweep input; `str(e)` is `"<where>: <what>"`."""
+
+
+@dataclass(frozen=True, order=True)
+class Job:
+    """One episode of a sweep; (scenario, planner, seed) is its key everywhere."""
+
+    scenario: str   # a scenario reference: built-in name, FAMILY:SEED or .toml path
+    planner: str
+    seed: int
+
+    @property
+    def key(self) -> tuple[str, str, int]:
+        return (self.scenario, self.planner, self.seed)
+
+
+@dataclass
+class Sweep:
+    """A validated sweep: what the user asked for and the jobs it expands to."""
+
+    planners: list[str]
+    scenarios: list[str]                  # the references as given
+    seeds: list[int]
+    jobs: list[Job]
+    families: dict[str, str]              # expanded reference -> family (or scenario name)
+    worlds: dict                          # expanded reference -> Scenario (validated in the parent)
+    config: object                        # EpisodeConfig
+    full: bool = False
+    baseline: str | None = None           # the planner label paired comparisons are made against
+    plugins: tuple[str, ...] = ()         # --plugin modules and files every worker imports
+    episode_timeout: float = 300.0        # s of wall time per episode before the worker is killed
+
+
+def parse_seeds(text: str) -> list[int]:
+    """`A-B` (inclusive), `N`, or a comma-separated mix (`0-4,10`) -> sorted unique seeds."""
+    seeds: set[int] = set()
+    for part in str(text).split(","):
+        part = part.strip()
+        m = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+        if not m:
+            raise BenchError(f"--seeds: {text!r}: expected A-B, N or a comma-separated list of them "
+                             "(non-negative integers)")
+        a = int(m[1])
+        b = int(m[2]) if m[2] is not None else a
+        if a > b:
+            raise BenchError(f"--seeds: {part!r}: empty range (need A <= B)")
+        if b > MAX_SEED:
+            raise BenchError(f"--seeds: {part!r}: seeds go up to {MAX_SEED}")
+        if b - a > 1_000_000:
+            raise BenchError(f"--seeds: {part!r}: more than a million seeds")
+        seeds.update(range(a, b + 1))
+    return sorted(seeds)
+
+
+def family_names() -> list[str]:
+    """The generated families, or none while quadplan.families is missing (the suite then skips them)."""
+    try:
+        from quadplan.families import FAMILIES
+    except ImportError:
+        return []
+    return list(FAMILIES)
+
+
+def default_scenarios(full: bool = False) -> list[str]:
+    """The default suite's scenarios: both paper experiments and every family (seeded by --seeds);
+    `full` adds every other built-in."""
+    from quadplan.scenario import builtin_names
+
+    builtins = list(PAPER_SCENARIOS)
+    if full:
+        builtins += [n for n in builtin_names() if n not in PAPER_SCENARIOS]
+    return builtins + family_names()
+
+
+def _split_list(text: str, option: str) -> list[str]:
+    items = [x.strip() for x in str(text).split(",")]
+    if not items or any(not x for x in items):
+        raise BenchError(f"{option}: {text!r}: expected a comma-separated list without empty items")
+    return list(dict.fromkeys(items))  # de-duplicated, order kept
+
+
+def plan_sweep(planners: str | list[str] | None = None, scenarios: str | list[str] | None = None,
+               seeds: str | list[int] | None = None, full: bool = False, config=None,
+               baseline: str | None = None, plugins=(), episode_timeout: float = DEFAULT_EPISODE_TIMEOUT) -> Sweep:
+    """Validate the options and expand them into jobs; nothing runs and nothing is written.
+
+    None means the default: every registered planner, `default_scenarios(full)`, seeds 0-4 (0-29 with
+    `full`). Planners are specs (`NAME` or `NAME[key=value,...]`), each validated against its declared
+    parameters and constructed once; jobs carry their normalised labels. `plugins` (modules or .py
+    files) are imported and checked first. `baseline` (a spec; default `fcdapf` when it is in the
+    sweep, else the first planner) is what the summary's paired comparisons are made against. Every
+    scenario is loaded (files read, families generated) so that a bad one fails here.
+    """
+    from quadplan.plugins import PluginError, check_plugins
+    from quadplan.scenario import ScenarioError, expand_scenario_refs, load_scenario
+    from quadplan.sim import EpisodeConfig
+
+    try:
+        check_plugins(plugins)
+    except PluginError as e:
+        raise BenchError(str(e)) from None
+    planner_list = planner_labels(planners)
+    baseline = choose_baseline(planner_list, baseline)
+    if not (isinstance(episode_timeout, int | float) and math.isfinite(episode_timeout) and episode_timeout > 0):
+        raise BenchError(f"--episode-timeout: {episode_timeout!r}: must be a positive number of seconds")
+
+    if seeds is None:
+        seed_list = parse_seeds(FULL_SEEDS if full else DEFAULT_SEEDS)
+    elif isinstance(seeds, str):
+        seed_list = parse_seeds(seeds)
+    else:
+        seed_list = sorted(set(seeds))
+        if any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seed_list):
+            raise BenchError(f"--seeds: {seeds!r}: seeds are non-negative integers")
+    if not seed_list:
+        raise BenchError("--seeds: no seed")
+
+    if scenarios is None:
+        refs = default_scenarios(full)
+    else:
+        refs = _split_list(scenarios, "--scenarios") if isinstance(scenarios, str) else list(scenarios)
+    families = set(family_names())
+
+    worlds: dict = {}
+    fams: dict[str, str] = {}
+    pairs: list[tuple[str, int]] = []        # (expanded reference, episode seed)
+    for ref in refs:
+        try:
+            expanded = [r for r, _ in expand_scenario_refs([ref], seed_list)]
+        except ScenarioError as e:
+            raise BenchError(str(e)) from None
+        generated = ref in families or (":" in ref and "-" in ref.partition(":")[2] and not _is_file(ref))
+        for r in expanded:
+            if r not in worlds:
+                try:
+                    worlds[r] = load_scenario(r)
+                except ScenarioError as e:
+                    raise BenchError(str(e)) from None
+                except Exception as e:  # a generator bug is still the input's problem to report
+                    raise BenchError(f"{r}: cannot build the scenario: {type(e).__name__}: {e}") from None
+                family = r.partition(":")[0] if ":" in r and not _is_file(r) else worlds[r].name
+                fams[r] = family
+            if generated:
+                pairs.append((r, int(r.rpartition(":")[2])))
+            else:
+                pairs.extend((r, s) for s in seed_list)
+
+    jobs = list(dict.fromkeys(Job(r, p, s) for r, s in pairs for p in planner_list))
+    return Sweep(planners=list(planner_list), scenarios=refs, seeds=seed_list, jobs=jobs, families=fams,
+                 worlds=worlds, config=config or EpisodeConfig(), full=full, baseline=baseline,
+                 plugins=tuple(plugins), episode_timeout=float(episode_timeout))
+
+
+def planner_labels(planners: str | list[str] | None, option: str = "--planners") -> list[str]:
+    """Planner specs -> their normalised labels (de-duplicated, order kept), each constructed once so
+    that a bad spec or combination fails here. None: every registered planner with its defaults."""
+    from quadplan.planners import SpecError, make_planner, planner_names
+
+    if planners is None:
+        specs = planner_names()
+    else:
+        specs = split_planner_specs(planners, option) if isinstance(planners, str) else list(planners)
+    labels = []
+    for spec in specs:
+        try:
+            labels.append(make_planner(spec).label)
+        except KeyError as e:
+            raise BenchError(f"{option}: {e.args[0]}") from None
+        except SpecError as e:
+            raise BenchError(f"{option}: {e}") from None
+        except Exception as e:  # the planner's own checks of a combination, or a plug-in's constructor
+            raise BenchError(f"{option}: {spec}: {one_line(e)}") from None
+    if not labels:
+        raise BenchError(f"{option}: no planner to run")
+    return list(dict.fromkeys(labels))
+
+
+def split_planner_specs(text: str, option: str = "--planners") -> list[str]:
+    """`a,b[k=1,m=2],c` -> ["a", "b[k=1,m=2]", "c"]: commas inside brackets belong to the spec."""
+    items, depth, cur = [], 0, ""
+    for ch in str(text):
+        depth += (ch == "[") - (ch == "]")
+        if depth < 0 or depth > 1:
+            raise BenchError(f"{option}: {text!r}: unbalanced brackets")
+        if ch == "," and depth == 0:
+            items.append(cur.strip())
+            cur = ""
+        else:
+            cur += ch
+    items.append(cur.strip())
+    if depth or any(not x for x in items):
+        raise BenchError(f"{option}: {text!r}: expected a comma-separated list of planner specs "
+                         "(NAME or NAME[key=value,...])")
+    return items
+
+
+def choose_baseline(labels: list[str], baseline: str | None) -> str:
+    """The paired comparisons' reference: the given spec (normalised; it must be in the sweep), else
+    fcdapf when it is in the sweep, else the first planner."""
+    if baseline is None:
+        return "fcdapf" if "fcdapf" in labels else labels[0]
+    (label,) = planner_labels([baseline], "--baseline")
+    if label not in labels:
+        raise BenchError(f"--baseline: {baseline}: not one of the sweep's planners ({', '.join(labels)})")
+    return label
+
+
+def _is_file(ref: str) -> bool:
+    return ref.endswith(".toml") or "/" in ref or "\\" in ref or Path(ref).is_file()

@@ -39,7 +39,36 @@ static const int MDJ[8] = {0, 0, 1, -1, 1, -1, 1, -1};
 typedef struct {
     const unsigned char *b;   /* nonzero = blocked */
     int nx, ny;
+    const int *ci, *cj;       /* row and column of each flat index (the searches: no division) */
 } Grid;
+
+/* Row and column tables for one shape, rebuilt when the shape changes. */
+typedef struct {
+    int *ci, *cj;
+    int nx, ny;
+} Coords;
+
+static int coords_for(Coords *c, int nx, int ny) {
+    if (c->ci != NULL && c->nx == nx && c->ny == ny) return 0;
+    free(c->ci);
+    free(c->cj);
+    c->ci = malloc(sizeof(int) * (size_t)nx * (size_t)ny);
+    c->cj = malloc(sizeof(int) * (size_t)nx * (size_t)ny);
+    if (c->ci == NULL || c->cj == NULL) {
+        free(c->ci);
+        free(c->cj);
+        c->ci = c->cj = NULL;
+        return -1;
+    }
+    for (int i = 0; i < nx; i++)
+        for (int j = 0; j < ny; j++) {
+            c->ci[i * ny + j] = i;
+            c->cj[i * ny + j] = j;
+        }
+    c->nx = nx;
+    c->ny = ny;
+    return 0;
+}
 
 /* -- grid access ------------------------------------------------------------------------------ */
 
@@ -59,6 +88,7 @@ static int take_grid(PyObject *o, Py_buffer *view, int writable, Grid *g) {
     g->b = (const unsigned char *)view->buf;
     g->nx = (int)view->shape[0];
     g->ny = (int)view->shape[1];
+    g->ci = g->cj = NULL;
     return 0;
 }
 
@@ -67,7 +97,7 @@ static inline int free_at(const Grid *g, int i, int j) { return !g->b[(Py_ssize_
 
 /* OccupancyGrid.neighbours: the legal moves out of u in MOVES order; none out of a blocked cell. */
 static int neighbours(const Grid *g, int u, int *v, double *c) {
-    int i = u / g->ny, j = u % g->ny, n = 0;
+    int i = g->ci[u], j = g->cj[u], n = 0;
     if (g->b[u]) return 0;
     for (int k = 0; k < 8; k++) {
         int a = i + MDI[k], b = j + MDJ[k];
@@ -82,7 +112,7 @@ static int neighbours(const Grid *g, int u, int *v, double *c) {
 
 /* Cost of the move out of u in direction k (inf where illegal). */
 static double move_cost(const Grid *g, int u, int k) {
-    int i = u / g->ny, j = u % g->ny, a = i + MDI[k], b = j + MDJ[k];
+    int i = g->ci[u], j = g->cj[u], a = i + MDI[k], b = j + MDJ[k];
     if (g->b[u] || !in_bounds(g, a, b) || !free_at(g, a, b)) return INFINITY;
     if (k >= 4 && !(free_at(g, a, j) && free_at(g, i, b))) return INFINITY;
     return k < 4 ? 1.0 : SQRT2;
@@ -91,13 +121,13 @@ static double move_cost(const Grid *g, int u, int k) {
 /* grid.octile and grid.euclid, in cells. sqrt of an exact integer equals Python's math.hypot on
  * integer differences (checked exhaustively below 1200 cells by tests/test_fastgrid.py). */
 static inline double octile(const Grid *g, int a, int b) {
-    int dx = abs(a / g->ny - b / g->ny), dy = abs(a % g->ny - b % g->ny);
+    int dx = abs(g->ci[a] - g->ci[b]), dy = abs(g->cj[a] - g->cj[b]);
     int hi = dx > dy ? dx : dy, lo = dx > dy ? dy : dx;
     return (double)hi + (SQRT2 - 1.0) * (double)lo;
 }
 
 static inline double euclid(const Grid *g, int a, int b) {
-    long dx = a / g->ny - b / g->ny, dy = a % g->ny - b % g->ny;
+    long dx = g->ci[a] - g->ci[b], dy = g->cj[a] - g->cj[b];
     return sqrt((double)(dx * dx + dy * dy));
 }
 
@@ -272,6 +302,7 @@ typedef struct {
 } Search;
 
 static Search ws;
+static Coords ws_coords;
 
 static void search_free(Search *s) {
     free(s->g);
@@ -326,10 +357,12 @@ static PyObject *grid_search(PyObject *args, int theta) {
         return no_path();
     }
     int size = g.nx * g.ny, start = si * g.ny + sj, goal = ti * g.ny + tj;
-    if (search_init(s, size) < 0) {
+    if (search_init(s, size) < 0 || coords_for(&ws_coords, g.nx, g.ny) < 0) {
         PyBuffer_Release(&view);
         return PyErr_NoMemory();
     }
+    g.ci = ws_coords.ci;
+    g.cj = ws_coords.cj;
     long tie = 0;
     int nv[8];
     double nc[8];
@@ -355,7 +388,7 @@ static PyObject *grid_search(PyObject *args, int theta) {
             int src = u;
             double gt;
             /* Theta*: path 2 (through the parent of u) when visible, else path 1 (the grid edge). */
-            if (theta && pu != u && los(&g, pu / g.ny, pu % g.ny, t / g.ny, t % g.ny, 1)) {
+            if (theta && pu != u && los(&g, g.ci[pu], g.cj[pu], g.ci[t], g.cj[t], 1)) {
                 src = pu;
                 gt = s->g[pu] + euclid(&g, pu, t);
             } else {
@@ -603,6 +636,7 @@ typedef struct {
     Heap U;                  /* keys (k1, k2, vertex) */
     int *mark;               /* scratch for update: affected-vertex stamps */
     int stamp;
+    Coords coords;           /* the grid's row and column tables */
 } DStar;
 
 static inline Key dkey(DStar *d, int s) {
@@ -706,6 +740,12 @@ static int DStar_init(DStar *d, PyObject *args, PyObject *kwds) {
     d->grid.b = d->cells;
     d->grid.nx = g.nx;
     d->grid.ny = g.ny;
+    if (coords_for(&d->coords, g.nx, g.ny) < 0) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    d->grid.ci = d->coords.ci;
+    d->grid.cj = d->coords.cj;
     if (parse_cell(d, start, &d->start) < 0 || parse_cell(d, goal, &d->goal) < 0) return -1;
     d->last = d->start;
     d->km = 0.0;
@@ -722,6 +762,8 @@ static void DStar_dealloc(DStar *d) {
     free(d->g);
     free(d->rhs);
     free(d->mark);
+    free(d->coords.ci);
+    free(d->coords.cj);
     heap_free(&d->U);
     Py_TYPE(d)->tp_free((PyObject *)d);
 }
@@ -765,7 +807,7 @@ static PyObject *DStar_update(DStar *d, PyObject *args) {
         if ((ng.b[u] != 0) == (d->cells[u] != 0)) continue;
         n_changed++;
         if (aff == NULL && !(aff = malloc(sizeof(int) * (size_t)d->size))) goto nomem;
-        int i = u / ny, j = u % ny;
+        int i = d->grid.ci[u], j = d->grid.cj[u];
         for (int a = i - 1; a <= i + 1; a++)
             for (int b = j - 1; b <= j + 1; b++)
                 if (0 <= a && a < nx && 0 <= b && b < ny && d->mark[a * ny + b] != d->stamp) {
@@ -778,7 +820,8 @@ static PyObject *DStar_update(DStar *d, PyObject *args) {
          * edges cost, and stays out of the queue: the reference's rules leave it as it is. */
         int kept = 0;
         for (int k = 0; k < n_aff; k++) {
-            int u = aff[k], i = u / ny, j = u % ny, live = d->g[u] != INFINITY || d->rhs[u] != INFINITY;
+            int u = aff[k], i = d->grid.ci[u], j = d->grid.cj[u];
+            int live = d->g[u] != INFINITY || d->rhs[u] != INFINITY;
             for (int m = 0; m < 8 && !live; m++) {
                 int a = i + MDI[m], b = j + MDJ[m];
                 live = in_bounds(&d->grid, a, b) && d->g[a * ny + b] != INFINITY;
@@ -789,7 +832,7 @@ static PyObject *DStar_update(DStar *d, PyObject *args) {
         if (!(before = malloc(sizeof(double) * 8 * (size_t)(n_aff + 1)))) goto nomem;
         for (int k = 0; k < n_aff; k++)
             for (int m = 0; m < 8; m++) before[8 * k + m] = move_cost(&d->grid, aff[k], m);
-        for (int u = 0; u < d->size; u++) d->cells[u] = ng.b[u] != 0;
+        memcpy(d->cells, ng.b, (size_t)d->size);
         /* The optimized rules: a cheaper edge can only lower rhs(u); a dearer one forces a full
          * recomputation only if rhs(u) was achieved through it. */
         for (int k = 0; k < n_aff; k++) {
@@ -799,7 +842,7 @@ static PyObject *DStar_update(DStar *d, PyObject *args) {
                 int recompute = 0;
                 for (int m = 0; m < 8; m++) {
                     double c_old = before[8 * k + m], c_new = move_cost(&d->grid, u, m);
-                    int a = u / ny + MDI[m], b = u % ny + MDJ[m];
+                    int a = d->grid.ci[u] + MDI[m], b = d->grid.cj[u] + MDJ[m];
                     double g_v = in_bounds(&d->grid, a, b) ? d->g[a * ny + b] : INFINITY;
                     if (c_new < c_old) {
                         if (c_new + g_v < rhs_u) rhs_u = c_new + g_v;
@@ -866,8 +909,14 @@ fail:
 static PyObject *DStar_get_cost(DStar *d, void *closure) {
     return PyFloat_FromDouble(d->cells == NULL ? INFINITY : cost_cells(d) * d->resolution);
 }
-static PyObject *DStar_get_start(DStar *d, void *closure) { return cell_tuple(&d->grid, d->start); }
-static PyObject *DStar_get_goal(DStar *d, void *closure) { return cell_tuple(&d->grid, d->goal); }
+static PyObject *DStar_get_start(DStar *d, void *closure) {
+    if (d->cells == NULL) Py_RETURN_NONE;
+    return cell_tuple(&d->grid, d->start);
+}
+static PyObject *DStar_get_goal(DStar *d, void *closure) {
+    if (d->cells == NULL) Py_RETURN_NONE;
+    return cell_tuple(&d->grid, d->goal);
+}
 static PyObject *DStar_get_queue_size(DStar *d, void *closure) { return PyLong_FromLong(d->U.n); }
 
 static PyMethodDef DStar_methods[] = {

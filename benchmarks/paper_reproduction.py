@@ -13,7 +13,13 @@ with the default gains of each mode (`cells.FCDAPF_GAINS`); nothing is tuned her
 reference, and `straight` (no avoidance) in experiment 1 checks that the intruder meets the real flight.
 
 Prints a per-episode table, a summary per configuration and the verdict per claim; writes
-episodes.json, report.md, fig10-reproduction.png and fig11-reproduction.png to --out.
+episodes.json, report.md, fig10-reproduction.png and fig11-reproduction.png to --out, and the committed
+page docs/paper-reproduction.md (with its two figures beside it) to --doc: that page is this script's
+output (`render_doc`), never edited by hand; tests/test_paper_doc.py re-flies one of its rows and
+re-renders it from its own tables to catch a page that no longer matches the code.
+
+    python benchmarks/paper_reproduction.py                 # seeds 0-4: rewrites docs/paper-reproduction.md
+    python benchmarks/paper_reproduction.py --seeds 0-9 --doc ''   # an experiment: --out only
 """
 
 from __future__ import annotations
@@ -429,6 +435,170 @@ def figure(results: list[dict], exp: int, path: Path) -> None:
     plt.close(fig)
 
 
+# ------------------------------------------------------------------------------------------ the page
+
+DOC = Path(__file__).resolve().parent.parent / "docs" / "paper-reproduction.md"
+
+_DOC_INTRO = """\
+# Reproducing the FCD / FCDAPF paper's experiments in MuJoCo
+
+<!-- Written by benchmarks/paper_reproduction.py: do not edit by hand, change the script and rerun it.
+     tests/test_paper_doc.py fails when this page and the code disagree. -->
+
+The paper is "Quadrotor Path Planning Based On Modified Fuzzy Cell Decomposition Algorithm". Its §4 has
+two experiments, each comparing FCD (fuzzy cell decomposition, §3.1–3.2) with FCDAPF (FCD plus the
+modified potential field, §3.3–3.4):
+
+| | paper | claims |
+|---|---|---|
+{exp1}
+{exp2}
+
+`benchmarks/paper_reproduction.py` flies both experiments and writes this page: every number on it
+comes from one run of
+
+```
+{command}      # {n} episodes
+```
+
+## Method
+
+- **Worlds.** Experiment 1 is the built-in scenario `paper-dynamic`, experiment 2 is `paper-static`
+  (`quadplan/scenarios/*.toml`). The paper gives only the centres. The rest is ours: pillar radius
+  0.5 m, an intruder of radius 0.3 m flying its straight track at 1.2 m/s from t = 1.46 s and halting at
+  (1, 7). That timing was chosen so that the intruder crosses the diagonal y = x at (4.43, 4.43) at
+  t = 6.22 s, which is when the ego, flying the diagonal at 1 m/s, gets there (measured in MuJoCo).
+- **Flight.** Every episode is the full closed loop. The quad rests on the floor at the start, takes
+  off to 1 m, then flies the planner's setpoints (20 Hz) through the cascaded controller and the four
+  rotor actuators, with MuJoCo physics at 500 Hz. Collisions are MuJoCo contacts. Clearances come from
+  `mj_geomDistance` (quad collision geometry to obstacle geometry). The episode ends at the first of
+  success (within 0.3 m of the goal), collision, timeout (60 s) and stuck.
+- **Seeds and gusts.** Seeds {seeds}. Each seed drives an Ornstein–Uhlenbeck gust force on the airframe
+  ({gust} N std per horizontal axis, τ = 1 s). Nothing else is random.
+- **Planners**, all with the paper's crisp rule base (Fig. 6, argmin of the eight neighbours), 0.1 m
+  cells and the default grid following:
+  - `fcd`: map A = R_G + Σ 1/R_O (Fig. 3), built once before take-off. The intruder stays, for FCD,
+    where it stood at t = 0.
+  - `fcdapf`: map F = k_a R_G + Σ k_rs/R_s + Σ k_rd/R_d (eqs. 7–10), rebuilt every tick from the
+    observed obstacles. Its gains are the defaults of each distance mode (`cells.FCDAPF_GAINS`, the
+    k_a/k_rs/k_rd column below).
+  - `fcd-online` (ablation): FCD's map rebuilt every tick. This is exactly FCDAPF with the paper's
+    unit gains k_a = k_rs = k_rd = 1: both compute the same sum in the same order.
+  - `astar` (reference, a global grid planner with a pure-pursuit follower) and, in experiment 1,
+    `straight` (no avoidance). `straight` checks that the intruder really meets the flown trajectory.
+- **Distance modes.** `centre` is the paper's R_O, the distance from a cell to the obstacle's centre.
+  `surface` (quadplan's default) is the distance to the footprint inflated by the quad's radius
+  ({radius:g} m). Both modes are run for all three fuzzy planners.
+- **Closest approach** is computed from the 50 Hz telemetry: the ego's centre against the intruder's
+  centre (`d`, centre to centre; contact at d = {contact:.2f} m). The **turn-away point** is where the
+  ego was nearest the goal before that closest approach, i.e. its furthest advance before it gave way.
+- **No tuning.** No gain or parameter was changed for this page. The FCDAPF defaults were set earlier,
+  by hand, with these experiments in view (see the docstring of `cells.FCDAPF_GAINS`). Where they
+  agree with the paper, that is a consistency check, not independent evidence.
+
+## Results
+
+Summary over seeds {seeds}. Times are in s, lengths and clearances in m. "ratio" is path length /
+`optimal_length` (the exact shortest path around the quad-inflated obstacles), averaged over the
+successful episodes. A negative clearance is the penetration depth at contact.
+"""
+
+_PAPER_ROWS = {
+    "exp1": "| 1 (Fig. 10) | start (1, 1), goal (9, 9), a static obstacle at (5, 7), a dynamic obstacle flying "
+            "(9, 1) → (1, 7) | FCD collides with it \"at the position of (5, 5)\"; FCDAPF \"will avoid the "
+            "moving obstacle … at the position of (4.5, 4.5)\" |",
+    "exp2": "| 2 (Fig. 11) | start (1, 1), goal (9, 10), pillars at (3, 3), (3, 6), (6, 2.5), (6, 7) | both reach "
+            "the goal; with FCDAPF \"the quadrotor rapidly moves to the goal position\" (faster than FCD) |",
+}
+
+_DOC_FIGURES = """\
+### Fig. 10: experiment 1
+
+![Fig. 10 reproduction](fig10-reproduction.png)
+
+Rows: centre distance (top), surface distance (bottom). Columns: (a) FCD, over its frozen map; (b)
+FCDAPF, over its map at the first planner tick (t ≈ 1.2 s, before the intruder starts at 1.46 s), so
+the intruder's repulsion sits at its start (9, 1). The first seed is drawn bold, with 2 s marks; the
+others are thin. The magenta dashed line is the intruder's track, with 2 s marks. A red x marks a
+collision, with the intruder's disc at the moment of contact. Triangle = turn-away point, circle =
+closest approach, with the intruder's disc at that moment (first seed). Pillars and discs are drawn to
+scale. The grey scale is the map value (log, 300 = clip).
+
+### Fig. 11: experiment 2
+
+![Fig. 11 reproduction](fig11-reproduction.png)
+
+Same layout. The dashed line is the other planner's first-seed track, the dotted line A*'s. In centre
+mode the FCD and FCDAPF panels are identical when the maps are the same.
+"""
+
+_DOC_NOTES = """\
+## What to keep in mind
+
+- **The collision place in experiment 1 is our design.** The intruder's timing was fitted so that
+  `straight` meets it at the crossing, and FCD flies that same diagonal. "FCD collides" is therefore a
+  real finding: FCD's frozen map does not see the intruder move. "Near (5, 5)" is not a test of
+  anything. The paper's (5, 5) also lies 0.8 m off the straight track (9, 1) → (1, 7), whose
+  x = 5 point is (5, 4). Either its intruder does not fly a straight line or the point is approximate.
+- **How FCDAPF avoids the intruder is not the paper's small swerve.** Compare its turn-away point and
+  closest approach in the tables: the moving repulsion pushes it back and to the west, ahead of the
+  intruder, along the intruder's own track; the intruder (1.2 m/s) is faster than the ego's 1 m/s
+  cruise, and the closest approach comes about when the intruder halts at (1, 7). Whether it would
+  also escape a mover that kept going was not tested.
+- **FCDAPF may overhang the arena edge** on that escape: the map treats cells outside the arena as
+  walls (value 300), with no inflation, and the arena has no physical wall in MuJoCo, so the quad's
+  centre can come within its radius of the boundary. In a walled room of the same size such a route
+  would touch the wall (not tested).
+- **FCD's flights in experiment 1 are the same in both modes** as long as the discrete argmin picks the
+  same diagonal cells until contact, whichever distance is used: compare the two FCD rows.
+- **Centre-mode clearance on paper-static is thin**: in centre mode 1/R at contact is only 1/0.77 =
+  1.3, a soft barrier (see the static clearance column).
+"""
+
+
+def _md_rows(columns, rows) -> str:
+    return md_table(columns, rows)
+
+
+def render_doc(seeds: list[int], gust_std: float, summary: list[tuple], episodes: list[tuple],
+               verdict: list[str]) -> str:
+    """The page docs/paper-reproduction.md from the run's tables and verdicts (strings or numbers as
+    the tables print them); everything else on it is this script's text."""
+    span = f"{seeds[0]}–{seeds[-1]}" if seeds == list(range(seeds[0], seeds[-1] + 1)) else ", ".join(map(str, seeds))
+    arg = f"{seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[-1] + 1)) else ",".join(map(str, seeds))
+    intruder = load_scenario(EXPERIMENTS[1]).moving_obstacles[0]
+    command = "python benchmarks/paper_reproduction.py --seeds " + arg
+    if gust_std != EpisodeConfig().gust_std:
+        command += f" --gust-std {gust_std:g}"
+    intro = _DOC_INTRO.format(command=command, n=len(episodes), seeds=span, gust=f"{gust_std:g}",
+                              radius=QUAD_RADIUS, contact=intruder.radius + QUAD_RADIUS, **_PAPER_ROWS)
+    return (f"{intro}\n{_md_rows(SUMMARY_COLUMNS, summary)}\n\n"
+            f"<details><summary>Per episode ({len(episodes)} rows)</summary>\n\n"
+            f"{_md_rows(EPISODE_COLUMNS, episodes)}\n\n</details>\n\n{_DOC_FIGURES}\n## Verdicts\n\n"
+            + "\n".join(f"- {v}" for v in verdict) + f"\n\n{_DOC_NOTES}")
+
+
+def parse_doc(text: str) -> dict:
+    """The inputs of `render_doc` read back from a page it wrote: seeds, gust_std, the two tables'
+    rows (as strings) and the verdicts."""
+    def rows(header: tuple) -> list[tuple]:
+        head = "| " + " | ".join(header) + " |"
+        lines = text.split("\n")
+        k = lines.index(head) + 2
+        out = []
+        while k < len(lines) and lines[k].startswith("| "):
+            out.append(tuple(lines[k][2:-2].split(" | ")))
+            k += 1
+        return out
+
+    command = text.split("python benchmarks/paper_reproduction.py --seeds ", 1)[1].split("  ", 1)[0].split()
+    seeds = parse_seeds(command[0])
+    gust = float(command[2]) if len(command) > 2 else EpisodeConfig().gust_std
+    body = text.split("\n## Verdicts\n\n", 1)[1].split("\n\n", 1)[0]
+    return {"seeds": seeds, "gust_std": gust, "summary": rows(SUMMARY_COLUMNS), "episodes": rows(EPISODE_COLUMNS),
+            "verdict": [line[2:] for line in body.split("\n")]}
+
+
 # --------------------------------------------------------------------------------------------- main
 
 def main(argv=None) -> None:
@@ -439,6 +609,7 @@ def main(argv=None) -> None:
     ap.add_argument("--gust-std", type=float, default=EpisodeConfig().gust_std,
                     help="gust force std per horizontal axis, N (0 = calm)")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
+    ap.add_argument("--doc", default=str(DOC), help="the page to (re)write, with its figures beside it; '' = none")
     args = ap.parse_args(argv)
     seeds = parse_seeds(args.seeds)
     jobs = [(exp, p, mode, s, args.gust_std) for exp, p, mode in configurations() for s in seeds]
@@ -466,6 +637,13 @@ def main(argv=None) -> None:
     keep = [{k: v for k, v in r.items() if k not in ("track", "track_t", "map0")} for r in results]
     (args.out / "episodes.json").write_text(json.dumps(keep, indent=1, default=float))
     print(f"\nwrote {args.out}/report.md, episodes.json, fig10-reproduction.png, fig11-reproduction.png")
+    if args.doc:
+        doc = Path(args.doc)
+        doc.parent.mkdir(parents=True, exist_ok=True)
+        for exp in EXPERIMENTS:
+            figure(results, exp, doc.parent / f"fig{9 + exp}-reproduction.png")
+        doc.write_text(render_doc(seeds, args.gust_std, sum_rows, ep_rows, verdict))
+        print(f"wrote {doc} and its figures")
 
 
 if __name__ == "__main__":

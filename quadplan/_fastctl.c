@@ -365,6 +365,12 @@ static PyTypeObject StepperType = {
  * from the headers the mujoco wheel ships, and bind_mujoco refuses a library whose mj_version() differs
  * from the headers' (quadplan then flies the Python segment). Built without those headers
  * (QUADPLAN_NO_MUJOCO_HEADERS), only the controller above is compiled.
+ *
+ * No MuJoCo callback is installed (mjcb_control is process-global, for every model): the segment calls
+ * mj_step itself between its own bookkeeping, holding the GIL throughout, and its state is its own, so
+ * segments of different episodes (threads, recorders, an RL environment) cannot see each other.
+ * An mju_error inside mj_step would not come back as a Python exception here (the bindings' handler
+ * throws through C frames); MuJoCo raises those only for invalid models or exhausted memory.
  * ================================================================================================== */
 #ifndef QUADPLAN_NO_MUJOCO_HEADERS
 #include <mujoco/mujoco.h>

@@ -166,11 +166,13 @@ def observe(world: World, goal_tolerance: float, velocities: np.ndarray,
     read now."""
     d, s = world.data, world.scenario
     a, v = world.qpos_adr, world.qvel_adr
-    if mover_shapes is None:
-        mover_shapes = [_shape_of(world, h) for h in world.moving]
-    xy = d.mocap_pos[[h.mocap_id for h in world.moving], :2]      # fresh arrays: their rows are handed out
-    vel = np.array(velocities, dtype=float)
-    moving = tuple(ObstacleState(position=xy[k], velocity=vel[k], **shape) for k, shape in enumerate(mover_shapes))
+    moving = ()
+    if world.moving:
+        if mover_shapes is None:
+            mover_shapes = [_shape_of(world, h) for h in world.moving]
+        xy = d.mocap_pos[[h.mocap_id for h in world.moving], :2]      # fresh arrays: their rows are handed out
+        vel = np.array(velocities, dtype=float)
+        moving = tuple(ObstacleState(position=xy[k], velocity=vel[k], **shape) for k, shape in enumerate(mover_shapes))
     return Observation(
         time=float(d.time), position=d.qpos[a:a + 3].copy(), velocity=d.qvel[v:v + 3].copy(),
         yaw=yaw_of(d.sensordata[world.quat_adr:world.quat_adr + 4].tolist()), goal=np.array(s.goal, dtype=float),

@@ -304,6 +304,40 @@ typedef struct {
 static Search ws;
 static Coords ws_coords;
 
+/* Theta*'s line of sight tests: a summed-area table of the blocked cells answers "no blocked cell in
+ * the segment's bounding box" at once, and then the walk, which never leaves that box, would find
+ * none either. Otherwise the walk decides. */
+static int *ws_sat;
+static size_t ws_sat_size;
+
+static int build_sat(const Grid *g) {
+    size_t w = (size_t)g->ny + 1, need = ((size_t)g->nx + 1) * w;
+    if (need > ws_sat_size) {
+        free(ws_sat);
+        ws_sat = malloc(sizeof(int) * need);
+        ws_sat_size = ws_sat == NULL ? 0 : need;
+        if (ws_sat == NULL) return -1;
+    }
+    for (size_t j = 0; j < w; j++) ws_sat[j] = 0;
+    for (int i = 0; i < g->nx; i++) {
+        int *row = ws_sat + (size_t)(i + 1) * w, *above = row - w, run = 0;
+        row[0] = 0;
+        for (int j = 0; j < g->ny; j++) {
+            run += g->b[(Py_ssize_t)i * g->ny + j] != 0;
+            row[j + 1] = above[j + 1] + run;
+        }
+    }
+    return 0;
+}
+
+static int los_boxed(const Grid *g, int x, int y, int x1, int y1) {
+    if (!in_bounds(g, x, y) || !in_bounds(g, x1, y1)) return 0;
+    size_t w = (size_t)g->ny + 1;
+    int i0 = x < x1 ? x : x1, i1 = x < x1 ? x1 : x, j0 = y < y1 ? y : y1, j1 = y < y1 ? y1 : y;
+    int n = ws_sat[(i1 + 1) * w + j1 + 1] - ws_sat[i0 * w + j1 + 1] - ws_sat[(i1 + 1) * w + j0] + ws_sat[i0 * w + j0];
+    return n == 0 || los(g, x, y, x1, y1, 1);
+}
+
 static void search_free(Search *s) {
     free(s->g);
     free(s->parent);
@@ -363,6 +397,10 @@ static PyObject *grid_search(PyObject *args, int theta) {
     }
     g.ci = ws_coords.ci;
     g.cj = ws_coords.cj;
+    if (theta && build_sat(&g) < 0) {
+        PyBuffer_Release(&view);
+        return PyErr_NoMemory();
+    }
     long tie = 0;
     int nv[8];
     double nc[8];
@@ -388,7 +426,7 @@ static PyObject *grid_search(PyObject *args, int theta) {
             int src = u;
             double gt;
             /* Theta*: path 2 (through the parent of u) when visible, else path 1 (the grid edge). */
-            if (theta && pu != u && los(&g, g.ci[pu], g.cj[pu], g.ci[t], g.cj[t], 1)) {
+            if (theta && pu != u && los_boxed(&g, g.ci[pu], g.cj[pu], g.ci[t], g.cj[t])) {
                 src = pu;
                 gt = s->g[pu] + euclid(&g, pu, t);
             } else {

@@ -10,6 +10,7 @@
  *   mark(...)              footprint marking with the sweep (OccupancyGrid.mark)
  *   line_of_sight(...)     the supercover walk (OccupancyGrid.line_of_sight)
  *   path_blocked(...)      GridPlanner._path_blocked
+ *   path_blocked_among(...) the same on the static layer plus footprints, without marking them
  *   nearest_free(...)      OccupancyGrid.nearest_free
  *   astar(...), theta_star(...)
  *   DStarLite              the optimized D* Lite (dstar_lite.DStarLite)
@@ -547,7 +548,14 @@ typedef struct {
     double res, px, py, vx, vy, horizon, radius, hx, hy, cs, sn, reach, inflation;
     long n;        /* sweep samples after the first: t = np.linspace(0, horizon, n + 1)[1:] */
     double step;
+    double reach2, inner2;   /* squared reach and a disc's certainly-inside radius, with margins */
+    int swept;               /* a swept disc: the two samples around a cell's projection settle it */
+    double inv;              /* 1 / (|v|^2 step): a cell's projection on the sweep, in samples */
+    int i0, i1, j0, j1;      /* the union of the samples' windows */
 } Footprint;
+
+#define FOOTPRINT_FORMAT "p(dd)(dd)dddddddd"
+#define MAX_SWEPT_SAMPLES 4096
 
 static void sample_centre(const Footprint *f, long k, double *cx, double *cy) {
     *cx = f->px;
@@ -585,6 +593,49 @@ static int sample_blocks(const Footprint *f, const Grid *g, long k, int i, int j
     return within(f, ((double)i + 0.5) * f->res - cx, ((double)j + 0.5) * f->res - cy);
 }
 
+static void footprint_setup(Footprint *f, const Grid *g) {
+    double res = f->res, reach = f->reach, speed = hypot(f->vx, f->vy);
+    f->n = 0;
+    f->step = 0.0;
+    if (f->horizon > 0 && speed > 0) {
+        f->n = (long)ceil(speed * f->horizon / (0.5 * res));
+        f->step = f->horizon / (double)f->n;   /* np.linspace: k * step, the last one exact */
+    }
+    f->reach2 = reach * reach * (1.0 + 1e-9);
+    f->inner2 = f->box ? -1.0 : (f->radius + f->inflation) * (f->radius + f->inflation) * (1.0 - 1e-9);
+    double v2 = f->vx * f->vx + f->vy * f->vy;
+    double scale = 1.0 + fabs(f->px) + fabs(f->py) + (fabs(f->vx) + fabs(f->vy)) * f->horizon;
+    /* (reach well above the rounding of the coordinates: an accepted cell is inside the window) */
+    f->swept = !f->box && f->n >= 1 && f->n <= MAX_SWEPT_SAMPLES && f->step > 0.0 && v2 > 0.0 && reach > 1e-6 * scale;
+    f->inv = f->swept ? 1.0 / (v2 * f->step) : 0.0;
+    /* sample coordinates are monotone in t: the windows of the two ends bound all the others */
+    double x1, y1;
+    sample_centre(f, f->n, &x1, &y1);
+    f->i0 = first_centre((f->px < x1 ? f->px : x1) - reach, res, g->nx, 0);
+    f->i1 = first_centre((f->px > x1 ? f->px : x1) + reach, res, g->nx, 1);
+    f->j0 = first_centre((f->py < y1 ? f->py : y1) - reach, res, g->ny, 0);
+    f->j1 = first_centre((f->py > y1 ? f->py : y1) + reach, res, g->ny, 1);
+}
+
+/* Whether the footprint blocks cell (i, j) in the reference: mark()'s decision for one cell. */
+static int footprint_blocks(const Footprint *f, const Grid *g, int i, int j) {
+    if (i < f->i0 || i >= f->i1 || j < f->j0 || j >= f->j1) return 0;
+    if (f->swept) {
+        double x = ((double)i + 0.5) * f->res, y = ((double)j + 0.5) * f->res, ax, ay, bx, by;
+        double kf = floor(((x - f->px) * f->vx + (y - f->py) * f->vy) * f->inv);
+        long k = kf < 0.0 ? 0 : (kf > (double)(f->n - 1) ? f->n - 1 : (long)kf);
+        sample_centre(f, k, &ax, &ay);
+        sample_centre(f, k + 1, &bx, &by);
+        double best = (x - ax) * (x - ax) + (y - ay) * (y - ay), d2 = (x - bx) * (x - bx) + (y - by) * (y - by);
+        if (d2 < best) best = d2;
+        if (best > f->reach2) return 0;
+        if (best < f->inner2) return 1;
+    }
+    for (long m = 0; m <= f->n; m++)
+        if (sample_blocks(f, g, m, i, j)) return 1;
+    return 0;
+}
+
 /* OccupancyGrid.mark: block every cell whose centre is closer than `inflation` to the footprint at
  * the observed position and at the sweep samples np.linspace(0, horizon, n + 1)[1:] along the
  * velocity. Cells already blocked are not evaluated again (the result is an or). Squared distances
@@ -596,32 +647,21 @@ static PyObject *fg_mark(PyObject *self, PyObject *args) {
     Footprint f;
     Py_buffer view;
     Grid g;
-    if (!PyArg_ParseTuple(args, "Odp(dd)(dd)dddddddd", &arr, &f.res, &f.box, &f.px, &f.py, &f.vx, &f.vy,
+    if (!PyArg_ParseTuple(args, "Od" FOOTPRINT_FORMAT, &arr, &f.res, &f.box, &f.px, &f.py, &f.vx, &f.vy,
                           &f.horizon, &f.radius, &f.hx, &f.hy, &f.cs, &f.sn, &f.reach, &f.inflation))
         return NULL;
     if (take_grid(arr, &view, 1, &g) < 0) return NULL;
+    footprint_setup(&f, &g);
     unsigned char *b = (unsigned char *)view.buf;
-    double res = f.res, reach = f.reach, speed = hypot(f.vx, f.vy);
-    f.n = 0;
-    f.step = 0.0;
-    if (f.horizon > 0 && speed > 0) {
-        f.n = (long)ceil(speed * f.horizon / (0.5 * res));
-        f.step = f.horizon / (double)f.n;   /* np.linspace: k * step, the last one exact */
-    }
-    double reach2 = reach * reach * (1.0 + 1e-9);
-    double inner2 = f.box ? -1.0 : (f.radius + f.inflation) * (f.radius + f.inflation) * (1.0 - 1e-9);
-    double v2 = f.vx * f.vx + f.vy * f.vy, scale = 1.0 + fabs(f.px) + fabs(f.py) + (fabs(f.vx) + fabs(f.vy)) * f.horizon;
-    if (!f.box && f.n >= 1 && f.n <= 4096 && f.step > 0.0 && v2 > 0.0 && reach > 1e-6 * scale) {
+    double res = f.res, reach = f.reach, reach2 = f.reach2, inner2 = f.inner2, inv = f.inv;
+    if (f.swept) {
         /* A swept disc: the squared distance to the samples is convex along the sweep, so the nearest
          * sample to a cell is one of the two around its projection on the sweep line. Those two settle
-         * the cell; only a cell on the rim (within the margins) goes through every sample exactly. */
-        double sx[4097], sy[4097], inv = 1.0 / (v2 * f.step);
+         * the cell; only a cell on the rim (within the margins) goes through every sample exactly.
+         * (footprint_blocks is the same decision for one cell.) */
+        double sx[MAX_SWEPT_SAMPLES + 1], sy[MAX_SWEPT_SAMPLES + 1];
         for (long m = 0; m <= f.n; m++) sample_centre(&f, m, &sx[m], &sy[m]);
-        double x1 = sx[f.n], y1 = sy[f.n];
-        int i0 = first_centre((f.px < x1 ? f.px : x1) - reach, res, g.nx, 0);
-        int i1 = first_centre((f.px > x1 ? f.px : x1) + reach, res, g.nx, 1);
-        int j0 = first_centre((f.py < y1 ? f.py : y1) - reach, res, g.ny, 0);
-        int j1 = first_centre((f.py > y1 ? f.py : y1) + reach, res, g.ny, 1);
+        int i0 = f.i0, i1 = f.i1, j0 = f.j0, j1 = f.j1;
         for (int i = i0; i < i1; i++) {
             double x = ((double)i + 0.5) * res;
             unsigned char *row = b + (Py_ssize_t)i * g.ny;
@@ -660,6 +700,88 @@ static PyObject *fg_mark(PyObject *self, PyObject *args) {
     }
     PyBuffer_Release(&view);
     Py_RETURN_NONE;
+}
+
+/* -- the path check without a grid --------------------------------------------------------------- */
+
+/* The static layer and the moving footprints, asked cell by cell: whether mark()ing the footprints on
+ * a copy of the static layer would block the cell. */
+typedef struct {
+    Grid g;
+    const Footprint *f;
+    Py_ssize_t nf;
+} Layers;
+
+static inline int occupied(const Layers *q, int i, int j) {
+    if (!free_at(&q->g, i, j)) return 1;
+    for (Py_ssize_t k = 0; k < q->nf; k++)
+        if (footprint_blocks(&q->f[k], &q->g, i, j)) return 1;
+    return 0;
+}
+
+/* los() on the layers: the same walk, each cell asked with occupied(). */
+static int los_layers(const Layers *q, int x, int y, int x1, int y1, int check_start) {
+    if (!in_bounds(&q->g, x, y) || !in_bounds(&q->g, x1, y1)) return 0;
+    if (check_start && occupied(q, x, y)) return 0;
+    long dx = labs((long)x1 - x), dy = labs((long)y1 - y);
+    int sx = x1 > x ? 1 : -1, sy = y1 > y ? 1 : -1;
+    long err = dx - dy;
+    while (x != x1 || y != y1) {
+        if (err > 0) {
+            x += sx;
+            err -= 2 * dy;
+        } else if (err < 0) {
+            y += sy;
+            err += 2 * dx;
+        } else {
+            if (occupied(q, x + sx, y) || occupied(q, x, y + sy)) return 0;
+            x += sx;
+            y += sy;
+            err += 2 * dx - 2 * dy;
+        }
+        if (occupied(q, x, y)) return 0;
+    }
+    return 1;
+}
+
+/* path_blocked() on the static layer plus the footprints (tuples of mark()'s arguments after the
+ * resolution), without marking them: on a tick that does not replan only the path's cells are asked. */
+static PyObject *fg_path_blocked_among(PyObject *self, PyObject *args) {
+    PyObject *arr, *cells, *movers, *result = NULL;
+    Py_ssize_t first;
+    double res;
+    Py_buffer view;
+    Layers q;
+    if (!PyArg_ParseTuple(args, "OdO!nO!", &arr, &res, &PyList_Type, &cells, &first, &PyList_Type, &movers))
+        return NULL;
+    if (take_grid(arr, &view, 0, &q.g) < 0) return NULL;
+    q.nf = PyList_GET_SIZE(movers);
+    Footprint *f = malloc(sizeof(Footprint) * (size_t)(q.nf + 1));
+    if (f == NULL) { PyBuffer_Release(&view); return PyErr_NoMemory(); }
+    for (Py_ssize_t k = 0; k < q.nf; k++) {
+        Footprint *m = &f[k];
+        m->res = res;
+        if (!PyArg_ParseTuple(PyList_GET_ITEM(movers, k), FOOTPRINT_FORMAT, &m->box, &m->px, &m->py, &m->vx, &m->vy,
+                              &m->horizon, &m->radius, &m->hx, &m->hy, &m->cs, &m->sn, &m->reach, &m->inflation))
+            goto done;
+        footprint_setup(m, &q.g);
+    }
+    q.f = f;
+    int blocked = 0, ai, aj, bi, bj;
+    Py_ssize_t n = PyList_GET_SIZE(cells);
+    if (first < 0) first = 0;
+    if (first < n - 1 && cell_item(cells, first, &ai, &aj) < 0) goto done;
+    for (Py_ssize_t k = first; k < n - 1; k++) {
+        if (cell_item(cells, k + 1, &bi, &bj) < 0) goto done;
+        if (!los_layers(&q, ai, aj, bi, bj, k > first)) { blocked = 1; break; }
+        ai = bi;
+        aj = bj;
+    }
+    result = PyBool_FromLong(blocked);
+done:
+    free(f);
+    PyBuffer_Release(&view);
+    return result;
 }
 
 /* -- D* Lite ---------------------------------------------------------------------------------------- */
@@ -993,6 +1115,8 @@ static PyMethodDef module_methods[] = {
     {"line_of_sight", fg_line_of_sight, METH_VARARGS, "line_of_sight(blocked, a, b, check_start=True) -> bool"},
     {"path_blocked", fg_path_blocked, METH_VARARGS, "path_blocked(blocked, cells, first) -> bool"},
     {"nearest_free", fg_nearest_free, METH_VARARGS, "nearest_free(blocked, cell) -> nearest free (i, j) or None"},
+    {"path_blocked_among", fg_path_blocked_among, METH_VARARGS,
+     "path_blocked_among(static_blocked, resolution, cells, first, footprints) -> bool"},
     {"astar", fg_astar, METH_VARARGS, "astar(blocked, start, goal) -> (cells or None, cost in cells)"},
     {"theta_star", fg_theta_star, METH_VARARGS, "theta_star(blocked, start, goal) -> (cells or None, cost in cells)"},
     {NULL, NULL, 0, NULL},

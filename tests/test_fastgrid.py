@@ -19,7 +19,13 @@ from quadplan.planners import grid as grid_module  # noqa: E402
 from quadplan.planners.astar import astar  # noqa: E402
 from quadplan.planners.base import ObstacleState  # noqa: E402
 from quadplan.planners.dstar_lite import CompiledDStarLite, DStarLite, make_dstar_lite  # noqa: E402
-from quadplan.planners.grid import COMPILED_MAX_CELLS, SQRT2, OccupancyGrid, compiled_grid  # noqa: E402
+from quadplan.planners.grid import (  # noqa: E402
+    COMPILED_MAX_CELLS,
+    SQRT2,
+    OccupancyGrid,
+    compiled_grid,
+    footprint_args,
+)
 from quadplan.planners.thetastar import theta_star  # noqa: E402
 
 fast = compiled_grid(True)
@@ -95,6 +101,30 @@ def test_marking_is_the_same_on_the_rim():
                     py_grid.mark(o, inflation, 1.0, compiled=False)
                     c_grid.mark(o, inflation, 1.0, compiled=True)
                     np.testing.assert_array_equal(c_grid.blocked, py_grid.blocked)
+
+
+@settings(max_examples=300, deadline=None)
+@given(moving_obstacles(), st.integers(0, 2**32 - 1))
+def test_path_check_without_the_grid_is_the_same(case, seed):
+    # Asking the path's cells of the static layer and the footprints = checking the marked grid.
+    arena, obstacles, res, inflation, horizon = case
+    rng = np.random.default_rng(seed)
+    static = OccupancyGrid(arena, res)
+    static.blocked |= rng.random(static.shape) < 0.05
+    marked = static.copy()
+    for o in obstacles:
+        marked.mark(o, inflation, horizon, compiled=False)
+    nx, ny = static.shape
+    cells = [(int(rng.integers(nx)), int(rng.integers(ny)))]
+    for _ in range(int(rng.integers(1, 15))):   # a walk of short and long segments
+        reach = int(rng.choice([1, 1, 3, 10]))
+        i, j = cells[-1]
+        cells.append((int(np.clip(i + rng.integers(-reach, reach + 1), 0, nx - 1)),
+                      int(np.clip(j + rng.integers(-reach, reach + 1), 0, ny - 1))))
+    footprints = [footprint_args(o, inflation, horizon) for o in obstacles]
+    for first in range(len(cells)):
+        assert (fast.path_blocked_among(static.blocked, res, cells, first, footprints)
+                == fast.path_blocked(marked.blocked, cells, first))
 
 
 # -- searches and line of sight --------------------------------------------------------------------

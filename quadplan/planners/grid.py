@@ -161,16 +161,7 @@ class OccupancyGrid:
         self._free_rows = None
         fast = _fastgrid if (compiled and _fastgrid is not None) else compiled_grid(compiled)
         if fast is not None:
-            if obstacle.shape == "cylinder":
-                fast.mark(self.blocked, self.resolution, False, obstacle.position, obstacle.velocity, sweep_horizon,
-                          obstacle.radius, 0.0, 0.0, 1.0, 0.0, obstacle.radius + inflation, inflation)
-            elif obstacle.shape == "box":
-                # cos and sin by numpy, as geometry.rect_distance takes them
-                fast.mark(self.blocked, self.resolution, True, obstacle.position, obstacle.velocity, sweep_horizon,
-                          0.0, obstacle.half_size[0], obstacle.half_size[1], np.cos(obstacle.yaw),
-                          np.sin(obstacle.yaw), obstacle.bounding_radius + inflation, inflation)
-            else:
-                raise ValueError(f"unknown shape {obstacle.shape!r}")
+            fast.mark(self.blocked, self.resolution, *footprint_args(obstacle, inflation, sweep_horizon))
             return
         centres = [np.asarray(obstacle.position, dtype=float)]
         speed = float(np.hypot(*obstacle.velocity))
@@ -297,6 +288,19 @@ class OccupancyGrid:
         return float(np.hypot(*np.diff(pts, axis=0).T).sum()) if len(pts) > 1 else 0.0
 
 
+def footprint_args(obstacle: ObstacleState, inflation: float, sweep_horizon: float) -> tuple:
+    """An obstacle as the compiled marking takes it (`_fastgrid.mark` after the grid and resolution)."""
+    if obstacle.shape == "cylinder":
+        return (False, obstacle.position, obstacle.velocity, sweep_horizon, obstacle.radius, 0.0, 0.0, 1.0, 0.0,
+                obstacle.radius + inflation, inflation)
+    if obstacle.shape == "box":
+        # cos and sin by numpy, as geometry.rect_distance takes them
+        return (True, obstacle.position, obstacle.velocity, sweep_horizon, 0.0, obstacle.half_size[0],
+                obstacle.half_size[1], np.cos(obstacle.yaw), np.sin(obstacle.yaw), obstacle.bounding_radius + inflation,
+                inflation)
+    raise ValueError(f"unknown shape {obstacle.shape!r}")
+
+
 def world_path(grid: OccupancyGrid, start_xy, cells, goal_xy) -> np.ndarray:
     """The path the follower flies: from the robot through the cell centres to the goal, (N, 2)."""
     return np.vstack([np.asarray(start_xy, dtype=float)[:2], grid.centres(cells),
@@ -374,11 +378,27 @@ class GridPlanner(Planner):
                 return True
         return False
 
+    def _path_blocked_now(self, obs: Observation) -> tuple[bool, OccupancyGrid | None]:
+        """`_path_blocked` on this tick's grid, and the grid if it was built. Compiled, the path's cells
+        are asked of the static layer and the footprints directly, without building the grid."""
+        fast = compiled_grid(shape=self._static.shape)
+        if fast is None:
+            grid = self.current_grid(obs)
+            return self._path_blocked(grid), grid
+        inflation = obs.quad_radius + self.margin
+        footprints = [footprint_args(o, inflation, self.sweep_horizon) for o in obs.moving_obstacles]
+        first = max(self.follower.segment - 1, 0)
+        return fast.path_blocked_among(self._static.blocked, self.resolution, self._cells, first, footprints), None
+
     def plan(self, obs: Observation) -> Setpoint:
-        grid = self.current_grid(obs)
         self._replanned = False
         due = obs.time - self._last_replan >= self.replan_period
-        if self._cells is None or due or self._path_blocked(grid):
+        grid, blocked = None, False
+        if self._cells is not None and not due:
+            blocked, grid = self._path_blocked_now(obs)
+        if self._cells is None or due or blocked:
+            if grid is None:
+                grid = self.current_grid(obs)
             self._replanned = True
             self._replans += 1
             self._last_replan = obs.time

@@ -684,13 +684,13 @@ static void *zalloc(size_t n) {
 }
 
 /* Segment(model, data, stepper, rng, track, quad_geoms, obstacle_geoms, is_moving, ints, floats)
- *   ints   = (qa, va, quat_adr, act0, quad_body, quad_geom, n_steps, tick_every, outer_every, tele_every,
- *             stop_on_collision)
+ *   ints   = (qa, va, quat_adr, act0, quad_body, quad_geom, n_movers, n_steps, tick_every, outer_every,
+ *             tele_every, stop_on_collision)      (the movers are the mocap bodies 0 .. n_movers - 1)
  *   floats = (dt, goal_x, goal_y, goal_tolerance, altitude, takeoff_tolerance, near_distance, gust_decay,
  *             gust_kick, arena_x, arena_y) */
 static int Segment_init(Segment *s, PyObject *args, PyObject *kwds) {
     PyObject *model, *data, *stepper, *rng, *track, *quad_geoms, *geoms, *moving;
-    long qa, va, quat_adr, act0, body, qgeom, n_steps, tick_every, outer_every, tele_every, stop;
+    long qa, va, quat_adr, act0, body, qgeom, n_movers, n_steps, tick_every, outer_every, tele_every, stop;
     double f[11];
     if (s->m != NULL) {
         PyErr_SetString(PyExc_RuntimeError, "Segment already initialised");
@@ -700,9 +700,9 @@ static int Segment_init(Segment *s, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_RuntimeError, "MuJoCo not bound (bind_mujoco)");
         return -1;
     }
-    if (!PyArg_ParseTuple(args, "OOO!OOOOO(lllllllllll)(ddddddddddd)", &model, &data, &StepperType, &stepper,
+    if (!PyArg_ParseTuple(args, "OOO!OOOOO(llllllllllll)(ddddddddddd)", &model, &data, &StepperType, &stepper,
                           &rng, &track, &quad_geoms, &geoms, &moving, &qa, &va, &quat_adr, &act0, &body, &qgeom,
-                          &n_steps, &tick_every, &outer_every, &tele_every, &stop, &f[0], &f[1], &f[2], &f[3],
+                          &n_movers, &n_steps, &tick_every, &outer_every, &tele_every, &stop, &f[0], &f[1], &f[2], &f[3],
                           &f[4], &f[5], &f[6], &f[7], &f[8], &f[9], &f[10]))
         return -1;
     PyObject *ma = PyObject_GetAttrString(model, "_address"), *da = PyObject_GetAttrString(data, "_address");
@@ -720,18 +720,19 @@ static int Segment_init(Segment *s, PyObject *args, PyObject *kwds) {
         return -1;
     }
     s->n_obstacles = (int)PySequence_Size(geoms);
-    s->n_movers = m->nmocap;
     if (s->n_obstacles < 0) return -1;
     if (qa < 0 || qa + 7 > m->nq || va < 0 || va + 3 > m->nv || quat_adr < 0 || quat_adr + 4 > m->nsensordata ||
         act0 < 0 || act0 + 4 > m->na || body < 0 || body >= m->nbody || qgeom < 0 || qgeom >= m->ngeom ||
-        n_steps < 0 || tick_every < 1 || outer_every < 1 || tele_every < 1) {
+        n_movers < 0 || n_movers > m->nmocap || n_steps < 0 || tick_every < 1 || outer_every < 1 ||
+        tele_every < 1) {
         PyErr_SetString(PyExc_ValueError, "an address or period is out of range");
         return -1;
     }
+    s->n_movers = (int)n_movers;
     if (PyObject_GetBuffer(track, &s->track, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
     s->have_track = 1;
     if (strcmp(s->track.format, "d") != 0 || s->track.len != (n_steps + 1) * s->n_movers * 2 * 8) {
-        PyErr_SetString(PyExc_ValueError, "track: expected (n_steps + 1, nmocap, 2) float64");
+        PyErr_SetString(PyExc_ValueError, "track: expected (n_steps + 1, n_movers, 2) float64");
         return -1;
     }
     int ngeom = m->ngeom, nob = s->n_obstacles;

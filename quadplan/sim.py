@@ -388,8 +388,8 @@ if _Segment is not None:
         def __init__(self, phys: Physics, stepper, track: np.ndarray, rng: np.random.Generator, cfg: EpisodeConfig,
                      scenario: Scenario, n_steps: int, tick_every: int, outer_every: int, dt_outer: float):
             decay, kick = _gust_constants(cfg, dt_outer)
-            ints = (phys.qa, phys.va, phys.quat_adr, phys.act0, phys.quad_body, phys.quad_geom, n_steps, tick_every,
-                    outer_every, _telemetry_every(cfg, phys.dt), int(cfg.stop_on_collision))
+            ints = (phys.qa, phys.va, phys.quat_adr, phys.act0, phys.quad_body, phys.quad_geom, phys.n_movers, n_steps,
+                    tick_every, outer_every, _telemetry_every(cfg, phys.dt), int(cfg.stop_on_collision))
             floats = (phys.dt, *scenario.goal, scenario.goal_tolerance, scenario.altitude, cfg.takeoff_tolerance,
                       cfg.near_distance, decay, kick, *scenario.arena)
             super().__init__(phys.model, phys.data, stepper, rng, np.ascontiguousarray(track, dtype=float),

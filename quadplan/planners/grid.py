@@ -40,7 +40,11 @@ The Python code here and in astar.py, thetastar.py and dstar_lite.py is the refe
 documentation. quadplan/_fastgrid.c, when it was built, repeats the footprint marking, the line of
 sight walk, the three searches and the path check operation for operation, with the same tie-breaking,
 so that occupancy, paths and costs are identical (tests/test_fastgrid.py); `compiled_grid()` picks it
-unless the environment variable QUADPLAN_PURE_PYTHON=1 forbids it.
+unless the environment variable QUADPLAN_PURE_PYTHON=1 forbids it. Two shortcuts keep the same
+results: on a tick that does not replan the path's cells are asked of the static layer and the moving
+footprints directly (`path_blocked_among`) and the grid is built only to replan; the open lists are an
+indexed binary heap on flat cell indices whose key for a vertex is the smallest it was pushed with,
+which is where Python's lazy-deletion heap pops it.
 """
 
 from __future__ import annotations

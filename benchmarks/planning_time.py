@@ -13,8 +13,11 @@ Targets: grid planner tick p95 <= 0.5 ms on swarm, every ratio >= 0.25. 3. `--re
 100 x 100 grid of a swarm world (static layer plus its movers' swept footprints), a fraction of the
 cells changes (footprints moved: disc blobs toggled at random places) and the robot steps 0-3 cells
 along its path; D* Lite's `update` + `path` is timed against `astar` from scratch on the same grid,
-the median of `--trials` over each fraction. Target: the ratio below 1 under ~5 % changed, never
-above 1.2. `--pure` sets QUADPLAN_PURE_PYTHON=1 (the Python reference) for the whole run.
+the median of `--trials` over each fraction; then the same comparison on the replans of closed-loop
+dstar-lite episodes on `--repair-families` (what it is fed in flight: the cells the movers' swept
+footprints entered or left since its last replan, and the robot's new cell), binned by the fraction
+changed. Target: the ratio below 1 under ~5 % changed, never above 1.2. `--pure` sets
+QUADPLAN_PURE_PYTHON=1 (the Python reference) for the whole run.
 
 World (paper, experiment 2): 10 x 10 m arena, start (1, 1), goal (9, 10), four cylinders of radius
 0.5 m at (3, 3), (3, 6), (6, 2.5), (6, 7). Observations are synthetic: each planner flies a kinematic
@@ -253,6 +256,44 @@ def repair_table(trials: int, seed: int = 0) -> None:
         print(f"{fraction * 100:>9.2f} {cells:>6} {a:>8.3f} {d:>10.3f} {d / a:>6.2f}", flush=True)
 
 
+def repair_in_flight(refs: list[str]) -> None:
+    from quadplan.planners import make_planner
+    from quadplan.planners.astar import astar
+    from quadplan.scenario import load_scenario
+    from quadplan.sim import run_episode
+
+    rows = []   # (fraction changed, D* Lite update + path s, A* s)
+    for ref in refs:
+        planner = make_planner("dstar-lite")
+        search = planner.search
+
+        def timed(grid, start, goal, planner=planner, search=search):
+            dstar = planner._dstar
+            if dstar is None or dstar.goal != goal:
+                return search(grid, start, goal)
+            t0 = time.perf_counter()
+            n = dstar.update(grid, start)
+            path = dstar.path()
+            t1 = time.perf_counter()
+            astar(grid, start, goal)
+            rows.append((n / grid.blocked.size, t1 - t0, time.perf_counter() - t1))
+            return path
+
+        planner.search = timed
+        run_episode(load_scenario(ref), planner, seed=0)
+    r = np.array(rows).reshape(-1, 3)
+    print(f"\nthe same on the {len(r)} replans of dstar-lite episodes on {', '.join(refs)} (median per bin; "
+          "sum ratio = total D* Lite time over total A* time)")
+    print(f"{'changed %':>11} {'replans':>7} {'A* ms':>8} {'D* Lite ms':>10} {'ratio':>6} {'sum ratio':>9}")
+    edges = (0.0, 0.005, 0.01, 0.02, 0.03, 0.05, 0.1, 1.0)
+    for lo, hi in zip(edges, edges[1:], strict=False):
+        m = (r[:, 0] >= lo) & (r[:, 0] < hi)
+        if m.any():
+            print(f"{lo * 100:>5.1f}-{hi * 100:<5.1f} {int(m.sum()):>7} {np.median(r[m, 2]) * 1e3:>8.3f} "
+                  f"{np.median(r[m, 1]) * 1e3:>10.3f} {np.median(r[m, 1] / r[m, 2]):>6.2f} "
+                  f"{r[m, 1].sum() / r[m, 2].sum():>9.2f}", flush=True)
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--planners", default="astar,thetastar,dstar-lite,apf,vo")
@@ -262,6 +303,8 @@ def main(argv=None) -> None:
     ap.add_argument("--families", default=DEFAULT_FAMILIES, help="scenarios for --closed-loop (NAME:A..B ranges)")
     ap.add_argument("--repair", action="store_true", help="D* Lite's repair against A* from scratch")
     ap.add_argument("--trials", type=int, default=20, help="trials per changed fraction for --repair")
+    ap.add_argument("--repair-families", default="swarm:0..4,crossing:0..2",
+                    help="closed-loop dstar-lite episodes whose replans --repair also times")
     ap.add_argument("--pure", action="store_true", help="QUADPLAN_PURE_PYTHON=1: the Python reference")
     args = ap.parse_args(argv)
     names = args.planners.split(",")
@@ -276,6 +319,7 @@ def main(argv=None) -> None:
         closed_loop_table(scenario_refs(args.families), names, args.repeat)
     if args.repair:
         repair_table(args.trials)
+        repair_in_flight(scenario_refs(args.repair_families))
 
 
 if __name__ == "__main__":

@@ -171,75 +171,80 @@ static inline int key_less(const Key *x, const Key *y) {
 }
 
 typedef struct {
-    int *heap;   /* heap[k]: a vertex */
-    int *pos;    /* pos[v]: its place in heap, -1 when not queued */
-    Key *key;    /* key[v]: its current key */
+    Key key;
+    int v;
+} Entry;
+
+/* The keys sit in the heap array itself: sifting compares neighbouring memory. */
+typedef struct {
+    Entry *e;    /* the heap: e[k] a vertex with its current key, e[0] the least */
+    int *pos;    /* pos[v]: v's place in e, -1 when not queued */
     int n;
 } Heap;
 
 static int heap_init(Heap *h, int size) {
-    h->heap = malloc(sizeof(int) * (size_t)size);
+    h->e = malloc(sizeof(Entry) * (size_t)size);
     h->pos = malloc(sizeof(int) * (size_t)size);
-    h->key = malloc(sizeof(Key) * (size_t)size);
     h->n = 0;
-    if (!h->heap || !h->pos || !h->key) return -1;
+    if (!h->e || !h->pos) return -1;
     for (int v = 0; v < size; v++) h->pos[v] = -1;
     return 0;
 }
 
 static void heap_free(Heap *h) {
-    free(h->heap);
+    free(h->e);
     free(h->pos);
-    free(h->key);
-    h->heap = h->pos = NULL;
-    h->key = NULL;
+    h->e = NULL;
+    h->pos = NULL;
 }
 
 static void sift_up(Heap *h, int k) {
-    int v = h->heap[k];
+    Entry x = h->e[k];
     while (k > 0) {
         int p = (k - 1) / 2;
-        if (!key_less(&h->key[v], &h->key[h->heap[p]])) break;
-        h->heap[k] = h->heap[p];
-        h->pos[h->heap[k]] = k;
+        if (!key_less(&x.key, &h->e[p].key)) break;
+        h->e[k] = h->e[p];
+        h->pos[h->e[k].v] = k;
         k = p;
     }
-    h->heap[k] = v;
-    h->pos[v] = k;
+    h->e[k] = x;
+    h->pos[x.v] = k;
 }
 
 static void sift_down(Heap *h, int k) {
-    int v = h->heap[k];
+    Entry x = h->e[k];
     for (;;) {
         int c = 2 * k + 1;
         if (c >= h->n) break;
-        if (c + 1 < h->n && key_less(&h->key[h->heap[c + 1]], &h->key[h->heap[c]])) c++;
-        if (!key_less(&h->key[h->heap[c]], &h->key[v])) break;
-        h->heap[k] = h->heap[c];
-        h->pos[h->heap[k]] = k;
+        if (c + 1 < h->n && key_less(&h->e[c + 1].key, &h->e[c].key)) c++;
+        if (!key_less(&h->e[c].key, &x.key)) break;
+        h->e[k] = h->e[c];
+        h->pos[h->e[k].v] = k;
         k = c;
     }
-    h->heap[k] = v;
-    h->pos[v] = k;
+    h->e[k] = x;
+    h->pos[x.v] = k;
 }
 
 /* Insert v with key, or give the queued v this key. */
 static void heap_set(Heap *h, int v, Key key) {
-    if (h->pos[v] < 0) {
-        h->key[v] = key;
-        h->heap[h->n] = v;
-        h->pos[v] = h->n++;
-        sift_up(h, h->pos[v]);
+    int k = h->pos[v];
+    if (k < 0) {
+        k = h->n++;
+        h->e[k].key = key;
+        h->e[k].v = v;
+        h->pos[v] = k;
+        sift_up(h, k);
     } else {
-        int up = key_less(&key, &h->key[v]);
-        h->key[v] = key;
-        if (up) sift_up(h, h->pos[v]); else sift_down(h, h->pos[v]);
+        int up = key_less(&key, &h->e[k].key);
+        h->e[k].key = key;
+        if (up) sift_up(h, k); else sift_down(h, k);
     }
 }
 
 /* Insert v, or lower its key to min(current, key): where Python's lazy heap would pop it first. */
 static void heap_push_min(Heap *h, int v, Key key) {
-    if (h->pos[v] < 0 || key_less(&key, &h->key[v])) heap_set(h, v, key);
+    if (h->pos[v] < 0 || key_less(&key, &h->e[h->pos[v]].key)) heap_set(h, v, key);
 }
 
 static void heap_remove(Heap *h, int v) {
@@ -247,15 +252,15 @@ static void heap_remove(Heap *h, int v) {
     if (k < 0) return;
     h->pos[v] = -1;
     if (--h->n == k) return;
-    int moved = h->heap[h->n];   /* the last vertex fills the hole, then finds its place */
-    h->heap[k] = moved;
+    int moved = h->e[h->n].v;   /* the last entry fills the hole, then finds its place */
+    h->e[k] = h->e[h->n];
     h->pos[moved] = k;
     sift_up(h, k);
     sift_down(h, h->pos[moved]);
 }
 
 static int heap_pop(Heap *h) {
-    int v = h->heap[0];
+    int v = h->e[0].v;
     heap_remove(h, v);
     return v;
 }
@@ -831,8 +836,8 @@ static void compute_shortest_path(DStar *d) {
     int nv[8];
     double nc[8];
     while (d->U.n > 0) {
-        int u = d->U.heap[0];
-        Key k_old = d->U.key[u], k_start = dkey(d, d->start);
+        int u = d->U.e[0].v;
+        Key k_old = d->U.e[0].key, k_start = dkey(d, d->start);
         if (!(key2_less(&k_old, &k_start) || d->rhs[d->start] > d->g[d->start])) break;
         Key k_new = dkey(d, u);
         if (key2_less(&k_old, &k_new)) {

@@ -275,18 +275,23 @@ static PyObject *cell_tuple(const Grid *g, int u) {
     return t;
 }
 
-/* The cells from start to goal following parent pointers, as a list of (i, j). */
+/* The cells from start to goal following parent pointers, as a list of (i, j). The cells are read
+ * out of the (shared) workspace before any Python object is made: making one may run a collection,
+ * and a finalizer could start another search. */
 static PyObject *trace(const Grid *g, const int *parent, int start, int goal) {
     Py_ssize_t n = 1;
     for (int u = goal; u != start; u = parent[u]) n++;
-    PyObject *path = PyList_New(n);
-    if (path == NULL) return NULL;
+    int *cells = malloc(sizeof(int) * (size_t)n);
+    if (cells == NULL) return PyErr_NoMemory();
     int u = goal;
-    for (Py_ssize_t k = n - 1; k >= 0; k--, u = parent[u]) {
-        PyObject *t = cell_tuple(g, u);
-        if (t == NULL) { Py_DECREF(path); return NULL; }
+    for (Py_ssize_t k = n - 1; k >= 0; k--, u = parent[u]) cells[k] = u;
+    PyObject *path = PyList_New(n);
+    for (Py_ssize_t k = 0; path != NULL && k < n; k++) {
+        PyObject *t = cell_tuple(g, cells[k]);
+        if (t == NULL) { Py_CLEAR(path); break; }
         PyList_SET_ITEM(path, k, t);
     }
+    free(cells);
     return path;
 }
 
@@ -418,8 +423,9 @@ static PyObject *grid_search(PyObject *args, int theta) {
     while (s->open.n > 0) {
         int u = heap_pop(&s->open);
         if (u == goal) {
+            double cost = s->g[goal];
             PyObject *path = trace(&g, s->parent, start, goal);
-            if (path != NULL) result = Py_BuildValue("(Nd)", path, s->g[goal]);
+            if (path != NULL) result = Py_BuildValue("(Nd)", path, cost);
             goto done;
         }
         s->closed[u] = 1;

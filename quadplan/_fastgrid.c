@@ -436,13 +436,16 @@ static PyObject *grid_search(PyObject *args, int theta) {
             touch(s, t);
             if (s->closed[t]) continue;
             int src = u;
-            double gt;
-            /* Theta*: path 2 (through the parent of u) when visible, else path 1 (the grid edge). */
-            if (theta && pu != u && los_boxed(&g, g.ci[pu], g.cj[pu], g.ci[t], g.cj[t])) {
-                src = pu;
-                gt = s->g[pu] + euclid(&g, pu, t);
-            } else {
-                gt = s->g[u] + nc[k];
+            double gt = s->g[u] + nc[k];
+            /* Theta*: path 2 (through the parent of u) when visible, else path 1 (the grid edge). When
+             * neither would lower g(t) the answer of the line of sight changes nothing: not asked. */
+            if (theta && pu != u) {
+                double g2 = s->g[pu] + euclid(&g, pu, t);
+                if (g2 >= s->g[t] && gt >= s->g[t]) continue;
+                if (los_boxed(&g, g.ci[pu], g.cj[pu], g.ci[t], g.cj[t])) {
+                    src = pu;
+                    gt = g2;
+                }
             }
             if (gt < s->g[t]) {
                 s->g[t] = gt;

@@ -193,7 +193,6 @@ class CompiledDStarLite:
     def __init__(self, grid: OccupancyGrid, start: Cell, goal: Cell):
         self._c = compiled_grid(True).DStarLite(grid.blocked, grid.resolution, tuple(start), tuple(goal))
         self.goal = self._c.goal
-        self.shape = grid.shape
 
     @property
     def start(self) -> Cell:

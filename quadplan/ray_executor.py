@@ -37,6 +37,22 @@ STARTUP_TIMEOUT = 120.0  # s for the actors to start and import the plug-ins
 INSTALL = "pip install 'quadplan[ray]'"
 
 
+def check_address(address: str) -> None:
+    """`auto`, or HOST:PORT where something answers: ray.init on a dead address retries for minutes."""
+    import socket
+
+    if address == "auto":
+        return
+    host, sep, port = address.rpartition(":")
+    host = host.removeprefix("ray://").strip("[]")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise BenchError(f"--ray-address: {address!r}: expected auto or HOST:PORT")
+    try:
+        socket.create_connection((host, int(port)), timeout=5).close()
+    except OSError as e:
+        raise BenchError(f"--ray-address: {address}: no Ray head answers there ({e.strerror or e})") from None
+
+
 def _import_ray():
     try:
         import ray
@@ -111,6 +127,8 @@ class RayExecutor(Executor):
     def __init__(self, workers: int | None, observer_factory=None, plugins: Iterable[str] = (),
                  episode_timeout: float | None = None, address: str | None = None):
         self.ray = ray = _import_ray()
+        if address is not None:
+            check_address(address)
         self.address, self.local = address, address is None
         self.episode_timeout = episode_timeout
         self.observer_factory = observer_factory

@@ -17,10 +17,11 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+from quadplan.scenario import MAX_SEED
+
 DEFAULT_SEEDS = "0-4"
 FULL_SEEDS = "0-29"
 PAPER_SCENARIOS = ("paper-static", "paper-dynamic")
-MAX_SEED = 2**31 - 1             # seeds are non-negative and fit every C int on the way
 DEFAULT_EPISODE_TIMEOUT = 300.0   # s of wall time: the slowest built-in on the largest default world
 #                                   takes ~10 s, a world at the scenario limits a few minutes
 
@@ -77,8 +78,8 @@ def parse_seeds(text: str) -> list[int]:
         b = int(m[2]) if m[2] is not None else a
         if a > b:
             raise BenchError(f"--seeds: {part!r}: empty range (need A <= B)")
-        if b > MAX_SEED:
-            raise BenchError(f"--seeds: {part!r}: seeds go up to {MAX_SEED}")
+        if b >= MAX_SEED:
+            raise BenchError(f"--seeds: {part!r}: seeds go up to {MAX_SEED - 1}")
         if b - a > 1_000_000:
             raise BenchError(f"--seeds: {part!r}: more than a million seeds")
         seeds.update(range(a, b + 1))

@@ -1,0 +1,202 @@
+"""The Ray executor on a real Ray cluster that the tests start themselves on loopback: a head node and a
+second worker node (`ray start`), torn down at the end. Identical records to the local executor, a
+plug-in planner on Ray, a worker process killed with SIGKILL mid-episode, resume after the driver is
+killed, a bad address, and Ray missing."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from quadplan import bench
+from quadplan.cli import main
+
+pytest.importorskip("ray")   # CI installs the test extra, which brings Ray: there this never skips
+
+TINY = """name = "tiny"
+time_limit = 8.0
+[arena]
+size = [4.0, 4.0]
+[start]
+position = [0.5, 0.5]
+[goal]
+position = [3.5, 0.5]
+"""
+
+# Straight at the goal, 20 ms of wall time per tick, and it writes its process id where the test can
+# find it (QUADPLAN_TEST_PIDS), so that the test can kill the worker in the middle of an episode.
+SLOW = '''
+import os, time
+from quadplan.planners import register
+from quadplan.planners.straight import Straight
+
+
+@register
+class Slow(Straight):
+    name = "test-slow"
+    description = "straight, 20 ms a tick"
+
+    def plan(self, obs):
+        folder = os.environ.get("QUADPLAN_TEST_PIDS")
+        if folder:
+            open(os.path.join(folder, str(os.getpid())), "w").close()
+        time.sleep(0.02)
+        return super().plan(obs)
+'''
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _ray(*args, env=None):
+    exe = Path(sys.executable).with_name("ray")
+    return subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=180, env=env)
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """`ray start --head` on 127.0.0.1 with one CPU, and a second node joining it with one CPU."""
+    pids = tmp_path_factory.mktemp("pids")
+    env = dict(os.environ, RAY_AUTH_MODE="token", QUADPLAN_TEST_PIDS=str(pids), MUJOCO_GL="disable")
+    port = _free_port()
+    head = _ray("start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port), "--num-cpus", "1",
+                "--include-dashboard", "false", "--disable-usage-stats", env=env)
+    assert head.returncode == 0, head.stderr[-2000:]
+    try:
+        node = _ray("start", "--address", f"127.0.0.1:{port}", "--node-ip-address", "127.0.0.1", "--num-cpus", "1",
+                    env=env)
+        assert node.returncode == 0, node.stderr[-2000:]
+        yield {"address": f"127.0.0.1:{port}", "env": env, "pids": pids}
+    finally:
+        _ray("stop", "--force", env=env)
+
+
+@pytest.fixture
+def world(tmp_path) -> str:
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    return str(path)
+
+
+def quadplan(*args, env, timeout=600):
+    return subprocess.run([sys.executable, "-m", "quadplan", *args], capture_output=True, text=True, env=env,
+                          timeout=timeout)
+
+
+def rows(out: Path) -> list[dict]:
+    return [json.loads(x) for x in (out / bench.EPISODES).read_text().splitlines()]
+
+
+def stable(rec: dict) -> dict:
+    return {k: v for k, v in rec.items() if k not in bench.WALL_CLOCK_FIELDS}
+
+
+def by_key(recs):
+    return {(r["scenario"], r["planner"], r["seed"]): stable(r) for r in recs}
+
+
+def test_records_on_a_two_node_cluster_equal_the_local_executors(cluster, world, tmp_path):
+    sweep = ["--planners", "straight,apf,fcdapf[k_rd=4]", "--scenarios", f"{world},paper-dynamic", "--seeds", "0-1",
+             "--quiet"]
+    on_ray = quadplan("bench", *sweep, "--executor", "ray", "--ray-address", cluster["address"],
+                      "--out", str(tmp_path / "ray"), env=cluster["env"])
+    assert on_ray.returncode == 0, on_ray.stderr[-2000:]
+    local = quadplan("bench", *sweep, "--workers", "2", "--out", str(tmp_path / "local"), env=cluster["env"])
+    assert local.returncode == 0, local.stderr[-2000:]
+    a, b = by_key(rows(tmp_path / "ray")), by_key(rows(tmp_path / "local"))
+    assert len(a) == 12 and a == b
+    run = json.loads((tmp_path / "ray" / "run.json").read_text())
+    assert run["executor"] == "ray" and run["ray_address"] == cluster["address"]
+    assert run["ray_nodes"] == 2 and run["ray_resources"]["CPU"] == 2.0 and run["ray_version"]
+
+
+def test_a_plugin_planner_reaches_the_ray_workers(cluster, world, tmp_path):
+    plugin = tmp_path / "slow_planner.py"
+    plugin.write_text(SLOW)
+    out = tmp_path / "res"
+    env = dict(cluster["env"], QUADPLAN_TEST_PIDS="")
+    p = quadplan("bench", "--plugin", str(plugin), "--planners", "test-slow,straight", "--scenarios", world,
+                 "--seeds", "0-1", "--executor", "ray", "--ray-address", cluster["address"], "--out", str(out),
+                 "--quiet", env=env)
+    assert p.returncode == 0, p.stderr[-2000:]
+    recs = rows(out)
+    assert sorted(r["planner"] for r in recs) == ["straight", "straight", "test-slow", "test-slow"]
+    assert all(r["status"] == "success" for r in recs)
+    slow = {r["seed"]: stable(r) for r in recs if r["planner"] == "test-slow"}
+    fast = {r["seed"]: stable(r) for r in recs if r["planner"] == "straight"}
+    for s in (0, 1):   # the same flight: the plug-in only sleeps
+        assert {k: v for k, v in slow[s].items() if k not in ("planner", "trajectory")} == \
+            {k: v for k, v in fast[s].items() if k not in ("planner", "trajectory")}
+
+
+def test_a_worker_killed_mid_episode_is_retried_and_the_driver_killed_is_resumed(cluster, world, tmp_path):
+    plugin = tmp_path / "slow_planner.py"
+    plugin.write_text(SLOW)
+    pids: Path = cluster["pids"]
+    for f in pids.iterdir():
+        f.unlink()
+    out = tmp_path / "res"
+    cmd = [sys.executable, "-m", "quadplan", "bench", "--plugin", str(plugin), "--planners", "test-slow",
+           "--scenarios", world, "--seeds", "0-5", "--executor", "ray", "--ray-address", cluster["address"],
+           "--out", str(out), "--quiet"]
+    driver = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                              env=cluster["env"], start_new_session=True)
+    try:
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline and not any(pids.iterdir()):
+            time.sleep(0.05)
+        victim = int(next(pids.iterdir()).name)
+        os.kill(victim, signal.SIGKILL)               # a Ray worker process, in the middle of an episode
+        log = out / bench.EPISODES
+        while time.monotonic() < deadline and not (log.exists() and log.read_text().count("\n") >= 3):
+            time.sleep(0.05)
+        assert log.read_text().count("\n") >= 3, "the sweep did not go on after the worker was killed"
+        os.killpg(driver.pid, signal.SIGKILL)         # now the driver itself
+    finally:
+        if driver.poll() is None:
+            os.killpg(driver.pid, signal.SIGKILL)
+        driver.wait()
+    kept = rows(out)
+    assert 3 <= len(kept) < 6 and all(r["status"] == "success" for r in kept)   # the killed one was retried
+    # Resumed locally, the sweep completes: every episode once.
+    resumed = quadplan("bench", *cmd[4:cmd.index("--executor")], "--out", str(out), "--quiet", "--resume",
+                       env=dict(cluster["env"], QUADPLAN_TEST_PIDS=""))
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    recs = rows(out)
+    assert sorted(r["seed"] for r in recs) == list(range(6)) and all(r["status"] == "success" for r in recs)
+
+
+def test_a_bad_ray_address_is_one_line_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "res"
+    for address, what in (("127.0.0.1:1", "no Ray head answers there"), ("nonsense", "expected auto or HOST:PORT")):
+        assert main(["bench", "--planners", "straight", "--scenarios", "empty", "--executor", "ray",
+                     "--ray-address", address, "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: --ray-address") and what in err and err.count("\n") == 1
+    assert main(["bench", "--planners", "straight", "--scenarios", "empty", "--ray-address", "auto",
+                 "--out", str(out)]) == 2
+    assert "only with --executor ray" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_without_ray_installed_the_executor_is_one_line_with_the_install_command(tmp_path):
+    blocker = tmp_path / "noray"
+    blocker.mkdir()
+    (blocker / "ray.py").write_text("raise ImportError('No module named ray')\n")
+    env = dict(os.environ, PYTHONPATH=str(blocker), MUJOCO_GL="disable")
+    p = quadplan("bench", "--planners", "straight", "--scenarios", "empty", "--executor", "ray",
+                 "--out", str(tmp_path / "res"), env=env, timeout=120)
+    assert p.returncode == 2 and p.stderr.strip() == ("error: --executor ray: Ray is not installed; "
+                                                       "pip install 'quadplan[ray]'")
+    assert not (tmp_path / "res").exists()

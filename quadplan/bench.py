@@ -173,6 +173,7 @@ def _run_info(sweep: Sweep, command: str | None, resume: bool, plugins: list[dic
         "command": command,
         "resume": resume,
         "planners": sweep.planners, "baseline": sweep.baseline, "plugins": plugins,
+        "conditions": list(sweep.conditions),
         "scenarios": sweep.scenarios, "seeds": sweep.seeds, "full": sweep.full,
         "episodes": len(sweep.jobs), **executor, "episode_timeout_s": sweep.episode_timeout,
         "episode_config": asdict(sweep.config),
@@ -258,7 +259,7 @@ def _resumable(sweep: Sweep, out: Path, prints: list[dict]) -> dict:
     config, wanted = finite(asdict(sweep.config)), {j.key for j in sweep.jobs}
     for key, rec in done.items():
         if key in wanted and rec.get("config") is not None and rec["config"] != config:
-            raise BenchError(f"--resume: {out}: {key[0]} / {key[1]} / seed {key[2]} was run with another "
+            raise BenchError(f"--resume: {out}: {key[0]} / {key[1]} / seed {key[2]} / {key[3]} was run with another "
                              f"episode configuration ({rec['config']}); start a new --out")
     read_episodes(out, repair=True)
     return done
@@ -311,7 +312,8 @@ def _drive(sweep: Sweep, out: Path, todo: list[Job], pool, result: SweepResult, 
 def _log_line(result: SweepResult, job: Job, line: dict) -> None:
     n = result.skipped + result.ran
     extra = f"  {line['error']}" if line.get("error") else ""
-    print(f"[{n}/{result.total}] {job.scenario} {job.planner} seed={job.seed}: {line['status']}"
+    cond = "" if job.condition == "oracle" else f" [{job.condition}]"
+    print(f"[{n}/{result.total}] {job.scenario} {job.planner} seed={job.seed}{cond}: {line['status']}"
           f" ({line['sim_time']:.1f} s sim, {line['wall_time']:.2f} s wall){extra}", file=sys.stderr, flush=True)
 
 
@@ -358,6 +360,8 @@ def resume_command(args) -> str:
     parts = ["quadplan", "bench"]
     for ref in getattr(args, "plugin", None) or ():
         parts += ["--plugin", ref]
+    for spec in getattr(args, "condition", None) or ():
+        parts += ["--condition", spec]
     for opt in ("planners", "baseline", "scenarios", "seeds", "workers", "episode_timeout", "ray_address"):
         value = getattr(args, opt, None)
         if value is not None:
@@ -382,7 +386,8 @@ def cli(args, observer_factory: ObserverFactory | None = None) -> int:
         raise BenchError(f"--workers: {args.workers}: need at least 1")
     timeout = DEFAULT_EPISODE_TIMEOUT if args.episode_timeout is None else args.episode_timeout
     sweep = plan_sweep(args.planners, args.scenarios, args.seeds, full=args.full, baseline=args.baseline,
-                       plugins=tuple(args.plugin or ()), episode_timeout=timeout)
+                       plugins=tuple(args.plugin or ()), episode_timeout=timeout,
+                       conditions=getattr(args, "condition", None))
     out = Path(args.out)
     check_out_dir(out, args.resume)
     command = resume_command(args)

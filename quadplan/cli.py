@@ -52,6 +52,23 @@ def _make_planner(spec: str, params: dict):
         raise UsageError(f"--planner: {spec}: {' '.join(str(e).split())}") from None
 
 
+def _condition(spec):
+    from quadplan.conditions import parse_condition
+    from quadplan.planners import SpecError
+
+    try:
+        return parse_condition(spec)
+    except SpecError as e:
+        raise UsageError(f"--condition: {e}") from None
+
+
+def cmd_conditions(args) -> int:
+    from quadplan.conditions import describe
+
+    print("\n".join(describe()))
+    return 0
+
+
 def _load_plugins(refs) -> None:
     from quadplan.plugins import PluginError, check_plugins
 
@@ -98,7 +115,9 @@ def cmd_run(args) -> int:
         from quadplan.record import Recorder
 
         recorder = Recorder(scenario, planner.label, args.seed)
-    episode = run_episode(scenario, planner, seed=args.seed, config=config, observer=recorder)
+    condition = _condition(args.condition)
+    extra = {} if condition.is_oracle else {"condition": condition}
+    episode = run_episode(scenario, planner, seed=args.seed, config=config, observer=recorder, **extra)
     if recorder is not None:
         recorder.finish(episode, args.rerun)
     rec = episode.record
@@ -243,11 +262,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="planner parameter, repeatable; shorthand for --planner 'NAME[KEY=VALUE,...]' "
                    "(e.g. --set cell=0.05 --set rules=mamdani)")
+    r.add_argument("--condition", metavar="SPEC", help="sensing and disturbances: a preset or key=value,... "
+                   "(see `quadplan conditions`; default oracle)")
     _plugin_option(r)
     r.set_defaults(func=cmd_run)
 
     s = sub.add_parser("scenarios", help="list built-in scenarios and generated families")
     s.set_defaults(func=cmd_scenarios)
+    c = sub.add_parser("conditions", help="list condition presets and keys (sensing, noise, wind, rotor)",
+                       description="Condition presets and keys, with units, defaults and ranges. A condition is "
+                       "given to run and bench as --condition PRESET or --condition 'key=value,...'.")
+    c.set_defaults(func=cmd_conditions)
     pl = sub.add_parser("planners", help="list planners, or one planner's parameters",
                         description="List the planners (built-in, installed plug-ins and --plugin ones), or "
                         "with NAME that planner's parameters: name, type, default, range and meaning.")
@@ -269,6 +294,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--planners", metavar="A,B,..", help="comma-separated planner specs, NAME or "
                    "NAME[key=value,...] (e.g. fcdapf,'fcdapf[rules=mamdani]',astar; default: all of "
                    "`quadplan planners`)")
+    b.add_argument("--condition", action="append", metavar="SPEC", help="a condition (preset or key=value,...; "
+                   "see `quadplan conditions`), repeatable: each one is a value of the sweep's condition axis "
+                   "(default oracle)")
     b.add_argument("--baseline", metavar="SPEC", help="the planner the paired comparisons in summary.md are "
                    "made against (default: fcdapf when it is in the sweep, else the first planner)")
     _plugin_option(b)

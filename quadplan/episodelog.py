@@ -37,13 +37,20 @@ def _slug(text: str) -> str:
 NAME_MAX = 120  # characters of a file name before its hash and suffix (file systems allow 255 bytes)
 
 
-def trajectory_name(key: tuple[str, str, int]) -> str:
-    """A file name unique to the key: readable, with a short hash when characters had to be replaced
-    or the name cut to NAME_MAX."""
-    scenario, planner, seed = key
+def trajectory_name(key: tuple) -> str:
+    """A file name unique to the key (scenario, planner, seed[, condition]): readable, with a short
+    hash when characters had to be replaced or the name cut to NAME_MAX. `oracle` episodes keep the
+    names they had before conditions existed."""
+    scenario, planner, seed = key[:3]
+    condition = key[3] if len(key) > 3 else "oracle"
     base = f"{_slug(scenario)}__{_slug(planner)}__{seed}"
-    if _slug(scenario) != scenario or _slug(planner) != planner or len(base) > NAME_MAX:
-        base = base[:NAME_MAX] + "__" + hashlib.sha1(json.dumps(list(key)).encode()).hexdigest()[:8]
+    hashed = list(key[:3])
+    if condition != "oracle":
+        base += f"__{_slug(condition)}"
+        hashed.append(condition)
+    if _slug(scenario) != scenario or _slug(planner) != planner or _slug(condition) != condition \
+            or len(base) > NAME_MAX:
+        base = base[:NAME_MAX] + "__" + hashlib.sha1(json.dumps(hashed).encode()).hexdigest()[:8]
     return base + ".npz"
 
 
@@ -108,7 +115,7 @@ def read_episodes(out: Path, repair: bool = False) -> dict[tuple[str, str, int],
             lineno = data[:pos].count(b"\n")
             raise BenchError(f"{path}: line {lineno}: not an episode record ({problem}); "
                              "the file was edited or is corrupt") from None
-        done[(rec["scenario"], rec["planner"], rec["seed"])] = rec
+        done[record_key(rec)] = rec
         good_end = pos
     if repair and good_end < len(data):
         with open(path, "r+b") as f:
@@ -125,6 +132,11 @@ _OPTIONAL_NUMBERS = ("time_to_goal", "optimal_length", "min_clearance", "min_cle
                      "min_clearance_dynamic", "planner_tick_mean_ms", "planner_tick_p95_ms", "wall_time",
                      "real_time_factor")
 _ADDED_LATER = ("planner_params", "condition", "conditions")   # absent from logs written before them
+
+
+def record_key(rec: dict) -> tuple[str, str, int, str]:
+    """An episode's identity; a line written before conditions existed is an `oracle` episode."""
+    return (rec["scenario"], rec["planner"], rec["seed"], rec.get("condition") or "oracle")
 
 
 def record_problem(rec) -> str | None:

@@ -83,7 +83,8 @@ def error_record(job: Job, message: str, config=None, scenario=None) -> dict:
             optimal = optimal_length(scenario, QUAD_RADIUS)
     return {
         "scenario": job.scenario, "planner": job.planner, "seed": job.seed, "status": "error",
-        "planner_params": _params_of(job.planner), "condition": "oracle", "conditions": {},
+        "planner_params": _params_of(job.planner), "condition": job.condition,
+        "conditions": _conditions_of(job.condition),
         "time_to_goal": None, "sim_time": 0.0, "path_length": 0.0, "optimal_length": optimal,
         "min_clearance": None, "min_clearance_static": None, "min_clearance_dynamic": None,
         "collisions": 0, "first_collision": None, "planner_tick_mean_ms": None, "planner_tick_p95_ms": None,
@@ -91,6 +92,14 @@ def error_record(job: Job, message: str, config=None, scenario=None) -> dict:
         "error": message, "message": None, "final_position": None, "goal_distance": None,
         "config": asdict(config) if config is not None else None,
     }
+
+
+def _conditions_of(label: str) -> dict:
+    with contextlib.suppress(Exception):
+        from quadplan.conditions import parse_condition
+
+        return parse_condition(label).as_dict()
+    return {}
 
 
 def _params_of(label: str) -> dict:
@@ -133,7 +142,9 @@ def run_job(job: Job, config=None, observer_factory: ObserverFactory | None = No
         if scenario is None:
             scenario = _SCENARIO_CACHE[job.scenario] = load_scenario(job.scenario)
         observer = observer_factory(job, scenario) if observer_factory is not None else None
-        episode = run_episode(scenario, job.planner, seed=job.seed, config=config, observer=observer)
+        # Only a non-oracle condition is passed on: the episode loop's default is oracle.
+        extra_args = {} if job.condition == "oracle" else {"condition": job.condition}
+        episode = run_episode(scenario, job.planner, seed=job.seed, config=config, observer=observer, **extra_args)
         extra = None
         done = getattr(observer, "episode_done", None)
         if done is not None:
@@ -141,6 +152,7 @@ def run_job(job: Job, config=None, observer_factory: ObserverFactory | None = No
         record = dict(episode.record)
         record["scenario"] = job.scenario  # the key, whatever the loader calls its source
         record["planner"] = job.planner
+        record["condition"] = job.condition
         return {"record": record, "trajectory": trajectory_of(episode.telemetry), "observer": extra}
     except Exception as e:
         return {"record": error_record(job, one_line(e), config, scenario), "trajectory": None,

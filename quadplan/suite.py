@@ -37,15 +37,16 @@ class BenchError(ValueError):
 
 @dataclass(frozen=True, order=True)
 class Job:
-    """One episode of a sweep; (scenario, planner, seed) is its key everywhere."""
+    """One episode of a sweep; (scenario, planner, seed, condition) is its key everywhere."""
 
     scenario: str   # a scenario reference: built-in name, FAMILY:SEED or .toml path
-    planner: str
+    planner: str    # a planner label (normalised spec)
     seed: int
+    condition: str = "oracle"   # a condition label (normalised spec, quadplan.conditions)
 
     @property
-    def key(self) -> tuple[str, str, int]:
-        return (self.scenario, self.planner, self.seed)
+    def key(self) -> tuple[str, str, int, str]:
+        return (self.scenario, self.planner, self.seed, self.condition)
 
 
 @dataclass
@@ -62,6 +63,7 @@ class Sweep:
     full: bool = False
     baseline: str | None = None           # the planner label paired comparisons are made against
     plugins: tuple[str, ...] = ()         # --plugin modules and files every worker imports
+    conditions: tuple[str, ...] = ("oracle",)   # condition labels, a sweep axis
     episode_timeout: float = 300.0        # s of wall time per episode before the worker is killed
 
 
@@ -115,14 +117,16 @@ def _split_list(text: str, option: str) -> list[str]:
 
 def plan_sweep(planners: str | list[str] | None = None, scenarios: str | list[str] | None = None,
                seeds: str | list[int] | None = None, full: bool = False, config=None,
-               baseline: str | None = None, plugins=(), episode_timeout: float = DEFAULT_EPISODE_TIMEOUT) -> Sweep:
+               baseline: str | None = None, plugins=(), episode_timeout: float = DEFAULT_EPISODE_TIMEOUT,
+               conditions: str | list[str] | None = None) -> Sweep:
     """Validate the options and expand them into jobs; nothing runs and nothing is written.
 
     None means the default: every registered planner, `default_scenarios(full)`, seeds 0-4 (0-29 with
     `full`). Planners are specs (`NAME` or `NAME[key=value,...]`), each validated against its declared
     parameters and constructed once; jobs carry their normalised labels. `plugins` (modules or .py
     files) are imported and checked first. `baseline` (a spec; default `fcdapf` when it is in the
-    sweep, else the first planner) is what the summary's paired comparisons are made against. Every
+    sweep, else the first planner) is what the summary's paired comparisons are made against.
+    `conditions` (specs, each a sweep axis value; default `oracle`) become their labels. Every
     scenario is loaded (files read, families generated) so that a bad one fails here.
     """
     from quadplan.plugins import PluginError, check_plugins
@@ -134,6 +138,7 @@ def plan_sweep(planners: str | list[str] | None = None, scenarios: str | list[st
     except PluginError as e:
         raise BenchError(str(e)) from None
     planner_list = planner_labels(planners)
+    condition_list = condition_labels(conditions)
     baseline = choose_baseline(planner_list, baseline)
     if not (isinstance(episode_timeout, int | float) and math.isfinite(episode_timeout) and episode_timeout > 0):
         raise BenchError(f"--episode-timeout: {episode_timeout!r}: must be a positive number of seconds")
@@ -179,10 +184,27 @@ def plan_sweep(planners: str | list[str] | None = None, scenarios: str | list[st
             else:
                 pairs.extend((r, s) for s in seed_list)
 
-    jobs = list(dict.fromkeys(Job(r, p, s) for r, s in pairs for p in planner_list))
+    jobs = list(dict.fromkeys(Job(r, p, s, c) for c in condition_list for r, s in pairs for p in planner_list))
     return Sweep(planners=list(planner_list), scenarios=refs, seeds=seed_list, jobs=jobs, families=fams,
                  worlds=worlds, config=config or EpisodeConfig(), full=full, baseline=baseline,
-                 plugins=tuple(plugins), episode_timeout=float(episode_timeout))
+                 plugins=tuple(plugins), episode_timeout=float(episode_timeout), conditions=tuple(condition_list))
+
+
+def condition_labels(conditions: str | list[str] | None, option: str = "--condition") -> list[str]:
+    """Condition specs -> their labels (de-duplicated, order kept); None: oracle alone."""
+    from quadplan.conditions import parse_condition
+    from quadplan.planners.params import SpecError
+
+    specs = ["oracle"] if conditions is None else [conditions] if isinstance(conditions, str) else list(conditions)
+    labels = []
+    for spec in specs:
+        try:
+            labels.append(parse_condition(spec).label)
+        except SpecError as e:
+            raise BenchError(f"{option}: {e}") from None
+    if not labels:
+        raise BenchError(f"{option}: no condition")
+    return list(dict.fromkeys(labels))
 
 
 def planner_labels(planners: str | list[str] | None, option: str = "--planners") -> list[str]:

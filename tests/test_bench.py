@@ -338,7 +338,8 @@ def test_seed_expansion_and_families():
     fams = bench.family_names()
     assert {"sparse", "dense", "crossing", "trap"} <= set(fams)
     sw = bench.plan_sweep("straight", "paper-static,crossing,dense:3,trap:1-2", "0-2")
-    jobs = {j.key for j in sw.jobs}
+    jobs = {j.key[:3] for j in sw.jobs}
+    assert {j.condition for j in sw.jobs} == {"oracle"}
     # a built-in and a single FAMILY:S run at every seed; a bare family and a range: one world per seed
     assert {("paper-static", "straight", s) for s in range(3)} <= jobs
     assert {("dense:3", "straight", s) for s in range(3)} <= jobs

@@ -145,14 +145,18 @@ def memory_over_a_long_run(episodes: int, seconds: float, seeds: str | None) -> 
     for job in {(j.scenario, j.planner): j for j in jobs}.values():       # warm-up round
         run_episode(short[job.scenario], job.planner, seed=job.seed, config=cfg)
     start, t0, n = rss_mb(), time.perf_counter(), 0
+    samples = [(0, start)]                  # (episodes, RSS MB) every 500 episodes: growth or a plateau
     for job in itertools.cycle(jobs):
         if n >= episodes or time.perf_counter() - t0 > seconds:
             break
         run_episode(short[job.scenario], job.planner, seed=job.seed + 1000 * (n // len(jobs)), config=cfg)
         n += 1
+        if n % 500 == 0:
+            samples.append((n, rss_mb()))
     end = rss_mb()
     return {"episodes": n, "seconds": time.perf_counter() - t0, "rss_start_mb": start, "rss_end_mb": end,
-            "growth_mb": end - start, "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+            "growth_mb": end - start, "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "samples": samples}
 
 
 def recording_ratio(scenario, planner: str, repeat: int) -> float:
@@ -182,13 +186,20 @@ def main(argv=None) -> int:
                                                        "default suite's)")
     p.add_argument("--rss-episodes", type=int, default=3000, help="episodes of section 7 (default 3000)")
     p.add_argument("--rss-seconds", type=float, default=180.0, help="time budget of section 7 (default 180 s)")
+    p.add_argument("--python-segment", action="store_true",
+                   help="fly the Python physics segment (with the compiled controller) in sections 1, 6 and 7: "
+                        "the loop before the compiled segment, for comparison")
     p.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     args = p.parse_args(argv)
+    if args.python_segment:
+        import quadplan.sim
+
+        quadplan.sim._CSegment = None
     scenario = load_scenario(args.scenario)
     planners = args.planners.split(",") if args.planners else [n for n in planner_names()
                                                                if not n.startswith("test-")]
     sections = {1} if args.quick else {int(x) for x in args.sections.split(",")}
-    out: dict = {"scenario": args.scenario}
+    out: dict = {"scenario": args.scenario, "python_segment": args.python_segment}
     checks = {}
     if 1 in sections:
         raw, rows = episode_table(scenario, planners, args.repeat)
@@ -251,12 +262,17 @@ def main(argv=None) -> int:
             print(f"     {cell:<36} {ratio:.3f}")
 
     if 7 in sections:
-        mem = memory_over_a_long_run(args.rss_episodes, args.rss_seconds, args.suite_seeds)
+        # In a fresh process, as a sweep's worker is: what this one ran before is not the worker's memory.
+        import multiprocessing
+
+        with multiprocessing.get_context("spawn").Pool(1) as pool:
+            mem = pool.apply(memory_over_a_long_run, (args.rss_episodes, args.rss_seconds, args.suite_seeds))
         out["memory"] = mem
         checks["rss_growth_mb"] = mem["growth_mb"]
         print(f"7. memory over {mem['episodes']} short episodes ({mem['seconds']:.0f} s): RSS "
               f"{mem['rss_start_mb']:.1f} -> {mem['rss_end_mb']:.1f} MB (growth {mem['growth_mb']:+.1f} MB), "
               f"peak {mem['peak_mb']:.1f} MB")
+        print("   RSS by episodes: " + ", ".join(f"{k}: {v:.1f}" for k, v in mem["samples"]))
 
     print("targets:")
     for key, value in checks.items():

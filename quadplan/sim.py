@@ -23,7 +23,10 @@ The module in the order of the block diagram:
     Physics          named accessors on the world's MuJoCo model and data (ids resolved once)
     _PySegment       the physics segment between two planner ticks (the take-off climb, then cruise):
                      movers, gusts, controller, mj_step and the tallies (effort, path length,
-                     clearance, contact events, telemetry); quadplan/_fastctl.c has its compiled twin
+                     clearance, contact events, telemetry): the readable reference
+    _CSegment        its compiled twin (quadplan/_fastctl.c): the same operations in the same order, the
+                     steps between two ticks without returning to Python; flown whenever it was built
+                     against this MuJoCo (QUADPLAN_PURE_PYTHON=1 or compiled=False fly the reference)
     terminal checks  one function per status: _success, _timeout, _collision (in the segment),
                      _diverged, _stuck
     EpisodeRun       the steppable episode: start, then next_tick / apply per planner tick, finish

@@ -385,8 +385,9 @@ static int (*p_mj_version)(void);
 static void (*p_mj_step)(const mjModel *, mjData *);
 static mjtNum (*p_mj_geomDistance)(const mjModel *, mjData *, int, int, mjtNum, mjtNum *);
 
-enum { R_NONE = 0, R_TICK, R_CRUISE, R_SUCCESS, R_TIMEOUT, R_COLLISION, R_DIVERGED, R_NREASON };
-static const char *REASON_NAMES[R_NREASON] = {"", "tick", "cruise", "success", "timeout", "collision", "diverged"};
+enum { R_NONE = 0, R_TICK, R_CRUISE, R_SUCCESS, R_TIMEOUT, R_COLLISION, R_DIVERGED, R_PAUSE, R_NREASON };
+static const char *REASON_NAMES[R_NREASON] = {"", "tick", "cruise", "success", "timeout", "collision", "diverged",
+                                              "pause"};
 static PyObject *REASONS[R_NREASON];
 
 typedef struct {
@@ -407,7 +408,7 @@ typedef struct {
     int *obstacle_geoms;             /* per obstacle */
     unsigned char *is_moving;        /* per obstacle */
     /* state */
-    long step;
+    long step, pause_step;           /* pause_step: advance() stops once at the start of that step, or -1 */
     int cruising, pre_done;
     double x, y, z, last_x, last_y, gust[3];
     /* tallies */
@@ -495,7 +496,7 @@ static int log_sample(Segment *s) {
     return 0;
 }
 
-/* _success, _timeout and the cruise / tick checks at the start of a step (movers placed first). */
+/* The pause, _success, _timeout and the cruise / tick checks at the start of a step (movers placed first). */
 static int pre_step(Segment *s) {
     long st = s->step;
     if (s->n_movers) {
@@ -504,6 +505,10 @@ static int pre_step(Segment *s) {
             s->d->mocap_pos[3 * i] = tr[2 * i];
             s->d->mocap_pos[3 * i + 1] = tr[2 * i + 1];
         }
+    }
+    if (st == s->pause_step) {
+        s->pause_step = -1;
+        return R_PAUSE;
     }
     double dx = s->gx - s->x, dy = s->gy - s->y;
     if (sqrt(dx * dx + dy * dy) < s->tol) return R_SUCCESS;
@@ -639,6 +644,13 @@ static PyObject *Segment_advance(Segment *s, PyObject *Py_UNUSED(ignored)) {
         if (why == R_NONE) why = physics_step(s);
         if (why != R_NONE) return reason(why);
     }
+}
+
+static PyObject *Segment_pause_at(Segment *s, PyObject *arg) {
+    long step = PyLong_AsLong(arg);
+    if (step == -1 && PyErr_Occurred()) return NULL;
+    s->pause_step = step;
+    Py_RETURN_NONE;
 }
 
 static PyObject *Segment_log(Segment *s, PyObject *Py_UNUSED(ignored)) {
@@ -782,6 +794,7 @@ static int Segment_init(Segment *s, PyObject *args, PyObject *kwds) {
     s->last_x = s->x; s->last_y = s->y;
     s->min_clear[0] = s->min_clear[1] = INFINITY;
     s->first_obstacle = -1;
+    s->pause_step = -1;
     s->tele_width = 22 + 2 * s->n_movers;
     Py_INCREF(model); Py_INCREF(data); Py_INCREF(stepper); Py_INCREF(rng);
     s->model_obj = model; s->data_obj = data; s->stepper_obj = stepper; s->rng = rng;
@@ -826,7 +839,9 @@ static PyObject *Segment_get_tele_width(Segment *s, void *c) { return PyLong_Fro
 
 static PyMethodDef Segment_methods[] = {
     {"advance", (PyCFunction)Segment_advance, METH_NOARGS,
-     "Run physics steps to the next stop; returns tick, cruise, success, timeout, collision or diverged."},
+     "Run physics steps to the next stop; returns tick, cruise, pause, success, timeout, collision or diverged."},
+    {"pause_at", (PyCFunction)Segment_pause_at, METH_O,
+     "advance() stops once with 'pause' at the start of this step (before its checks and physics); -1: never."},
     {"log", (PyCFunction)Segment_log, METH_NOARGS, "Append one telemetry sample."},
     {"final_clearances", (PyCFunction)Segment_final_clearances, METH_NOARGS,
      "Every obstacle's clearance now, into the minima."},

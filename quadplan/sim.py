@@ -39,16 +39,20 @@ import math
 import os
 import time
 from collections import deque
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import mujoco
 import numpy as np
 
+from quadplan.conditions import DEFAULTS as CONDITION_DEFAULTS
+from quadplan.conditions import Condition, parse_condition
 from quadplan.control import Controller, Target, _fastctl, tilt_of, yaw_of
 from quadplan.metrics import episode_record
 from quadplan.optimal import optimal_length
 from quadplan.planners import Observation, ObstacleState, Planner, PlannerStuck, Setpoint, make_planner
+from quadplan.planners.params import format_value
 from quadplan.scenario import Scenario
+from quadplan.sensing import Sensor
 from quadplan.world import World, build_world
 
 STATUSES = ("success", "collision", "timeout", "stuck", "diverged", "error")
@@ -212,6 +216,8 @@ class _PySegment:
         "tick"      a planner tick is due at `step` (before its physics): set the controller's target,
                     then advance again
         "cruise"    the take-off climb ended at `step`; advance again (a tick may be due at once)
+        "pause"     `step` is the one `pause_at` named (a change to the model is due before its physics,
+                    e.g. a rotor that weakens); advance again
         "success", "timeout", "collision", "diverged"   terminal (`detail` says why it diverged)
     The readable reference: the compiled segment (quadplan/_fastctl.c) repeats it operation for
     operation, and the tests compare whole episodes flown by either."""
@@ -228,6 +234,7 @@ class _PySegment:
         self._gust = np.zeros(3)
         self._gust_decay, self._gust_kick = _gust_constants(cfg, dt_outer)
         self.step, self.cruising, self._pre_done = 0, False, False
+        self._pause_step = -1
         self.x, self.y, self.z = phys.position()      # the quad's position, read once per step
         self._last_x, self._last_y = self.x, self.y
         # The tallies (metrics accumulation): inline, at 500 Hz a call per quantity costs more than it.
@@ -250,11 +257,18 @@ class _PySegment:
             if why:
                 return why
 
+    def pause_at(self, step: int) -> None:
+        """`advance()` stops once with "pause" at the start of `step` (before its checks and physics)."""
+        self._pause_step = step
+
     def _pre_step(self) -> str | None:
         """The start of a step: movers to their place, then the checks that end or pause the segment."""
         s = self.step
         if self.phys.n_movers:
             self.phys.set_movers(self._track[s])
+        if s == self._pause_step:
+            self._pause_step = -1
+            return "pause"
         if _success(self.x, self.y, self._goal, self._tol):
             return "success"
         if _timeout(s, self._n_steps):
@@ -476,13 +490,25 @@ class EpisodeRun:
     given, is what the observer's `on_start` is shown and where the record's `planner_params` come
     from. `compiled`: None takes the compiled physics segment when it was built (QUADPLAN_PURE_PYTHON=1
     forbids it), True requires it, False flies the pure-Python reference (controller included).
+
+    `condition` (a `quadplan.conditions.Condition`, a spec or a label; default `oracle`, SPEC §6): what
+    the planner senses (a `quadplan.sensing.Sensor` between the true observation and the planner; none
+    when the condition changes nothing observed), the steady wind (MuJoCo's fluid model, in the world),
+    the gust strength (`wind.gust` is `config.gust_std`: a condition that sets it wins, else the
+    config's value becomes the condition's, so `gust_std=0` episodes are labelled `wind.gust=0`) and
+    a weak rotor (its actuator gain scaled at the first physics step at or after `rotor.time`; the
+    controller is not told). `condition` and `conditions` in the record are the label and the keys.
+    The observer's `on_tick` is shown the planner's view, with the tick's true time; `truth` holds
+    the last true observation.
     """
 
     def __init__(self, scenario: Scenario, planner_label: str, seed: int = 0, config: EpisodeConfig | None = None,
                  observer=None, planner: Planner | None = None, *, planner_params: dict | None = None,
-                 compiled: bool | None = None):
+                 compiled: bool | None = None, condition: Condition | str | None = None):
         self.scenario, self.label, self.seed = scenario, planner_label, seed
-        self.config = config or EpisodeConfig()
+        self.condition, self.config = _resolve_gust(parse_condition(condition), config or EpisodeConfig())
+        self.truth: Observation | None = None
+        self._sensor: Sensor | None = None
         self.observer, self.planner = observer, planner
         self.planner_params = dict(planner_params if planner_params is not None
                                    else getattr(planner, "spec_params", {}))
@@ -491,13 +517,13 @@ class EpisodeRun:
         self.events: list[tuple[float, str, str]] = []
         self.tick_ms: list[float] = []
         self.time_to_goal, self.first_collision = None, None
-        self._obs, self._wall0, self._wall = None, None, 0.0
+        self._obs, self._wall0, self._wall, self._tick_time = None, None, 0.0, 0.0
         self._progress = deque()                 # (t, goal distance) at planner ticks during cruise
 
     def start(self) -> Observation:
         """Build the world (the quad resting at the start) and return the t = 0 observation."""
-        cfg, s = self.config, self.scenario
-        self.world = world = build_world(s)
+        cfg, s, cond = self.config, self.scenario, self.condition
+        self.world = world = build_world(s, wind=cond["wind.velocity"])
         self.phys = ph = Physics(world)
         ctl = Controller(world.model, body="quadrotor/quadrotor", actuators=world.actuators,
                          outer_rate=cfg.outer_rate, inner_rate=cfg.inner_rate)
@@ -523,9 +549,17 @@ class EpisodeRun:
                    else _PySegment)
         self._seg = segment(ph, self._stepper, self._track, np.random.default_rng(self.seed), cfg, s, n_steps,
                             tick_every, ctl.outer_every, ctl.dt_outer)
+        self._rotor_step = None
+        if cond["rotor.factor"] != 1.0:      # the first physics step at or after rotor.time
+            self._rotor_step = min(int(math.ceil(cond["rotor.time"] / ph.dt - 1e-9)), n_steps)
+            self._seg.pause_at(self._rotor_step)
+        if not cond.senses_everything:
+            handles = [h for h in world.obstacles if h.mocap_id < 0] + world.moving   # the observation's order
+            self._sensor = Sensor(cond, world, [h.geom_id for h in handles], cfg.planner_rate, self.seed)
         self._event("takeoff", f"take-off from ({s.start[0]:.2f}, {s.start[1]:.2f}) to {s.altitude:.2f} m")
         self._wall0 = time.perf_counter()
-        return self._observe()
+        self.truth = obs = self._observe()
+        return obs if self._sensor is None else self._sensor.reset_view(obs)
 
     def next_tick(self) -> Observation | None:
         """Fly the physics (the take-off climb, then cruise) up to the next planner tick and return its
@@ -537,6 +571,9 @@ class EpisodeRun:
         try:
             while (why := self._seg.advance()) != "tick":
                 self._note_first_collision()
+                if why == "pause":
+                    self._weaken_rotor()
+                    continue
                 if why == "cruise":
                     self._event("cruise", f"reached {self.scenario.altitude:.2f} m, planner {self.label} takes over")
                     continue
@@ -546,7 +583,9 @@ class EpisodeRun:
             step = self._seg.step
             if self.phys.n_movers and step:      # the velocity over the last physics step, as observed
                 self._mover_vel = (self._track[step] - self._track[step - 1]) / self.phys.dt
-            self._obs = self._observe()
+            self.truth = obs = self._observe()
+            self._obs = obs if self._sensor is None else self._sensor.tick_view(obs)
+            self._tick_time = step * self.phys.dt
         except Exception as e:  # noqa: BLE001 - e.g. an observer that failed: recorded, the sweep goes on
             self.end_with("error", error=_one_line(e))
             return None
@@ -571,7 +610,7 @@ class EpisodeRun:
                                      if setpoint.position is not None
                                      else Target(z=s.altitude, yaw=s.start_heading, velocity=setpoint.velocity))
             if self.observer is not None:
-                self.observer.on_tick(obs.time, obs, setpoint, debug)
+                self.observer.on_tick(self._tick_time, obs, setpoint, debug)
             x, y, _ = self.phys.position()
             why = _stuck(self._progress, self._seg.step * self.phys.dt, math.hypot(s.goal[0] - x, s.goal[1] - y),
                          self.config)
@@ -608,6 +647,7 @@ class EpisodeRun:
         seg, ph, s = self._seg, self.phys, self.scenario
         record = episode_record(
             scenario=s, planner=self.label, seed=self.seed, planner_params=self.planner_params,
+            condition=self.condition.label, conditions=_json_conditions(self.condition),
             status=self.status, message=self.message, error=self.error, time_to_goal=self.time_to_goal,
             sim_time=seg.step * ph.dt, wall_time=self._wall, path_length=seg.path_length,
             optimal_length=optimal_length(s, self.world.quad_radius),
@@ -620,6 +660,15 @@ class EpisodeRun:
     # ---------------------------------------------------------------- helpers
     def _observe(self) -> Observation:
         return observe(self.world, self.scenario.goal_tolerance, self._mover_vel, self._static, self._mover_shapes)
+
+    def _weaken_rotor(self) -> None:
+        """The weak rotor from this physics step on: its actuator's gain (and bias) scaled in the model."""
+        cond, m = self.condition, self.world.model
+        k = int(cond["rotor.index"])
+        a = self.world.actuators[k - 1]
+        m.actuator_gainprm[a] *= cond["rotor.factor"]
+        m.actuator_biasprm[a] *= cond["rotor.factor"]
+        self._event("rotor", f"rotor {k} at {cond['rotor.factor'] * 100:g} % of its thrust")
 
     def _event(self, kind: str, text: str, at: float | None = None) -> None:
         now = self._seg.step * self.phys.dt if at is None else at
@@ -651,8 +700,10 @@ class EpisodeRun:
 
 def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
                 config: EpisodeConfig | None = None, planner_params: dict | None = None,
-                observer=None, *, compiled: bool | None = None) -> Episode:
+                observer=None, *, compiled: bool | None = None, condition: Condition | str | None = None) -> Episode:
     """Fly one episode and return its record. Never raises for what happens inside the episode.
+
+    `condition`: a `quadplan.conditions.Condition`, spec or label (default `oracle`); see `EpisodeRun`.
 
     `observer`, if given, is shown the world and planner once (`on_start(world, planner)`), then
     planner ticks (`on_tick(t, obs, setpoint, debug)`) and events (`on_event(t, kind, text)`); it only
@@ -661,7 +712,7 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
     if isinstance(planner, str):
         planner = make_planner(planner, **(planner_params or {}))
     run = EpisodeRun(scenario, getattr(planner, "label", planner.name), seed, config, observer, planner,
-                     compiled=compiled)
+                     compiled=compiled, condition=condition)
     obs = run.start()
     try:
         planner.reset(obs)
@@ -680,6 +731,25 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
         else:
             run.apply(sp, debug, tick_ms=ms)
     return run.finish()
+
+
+def _json_conditions(cond: Condition) -> dict:
+    """The condition's keys as the record holds them: JSON has no inf, so an unlimited range is null (as
+    the durable log writes it, and as the report reads it back)."""
+    return {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in cond.as_dict().items()}
+
+
+def _resolve_gust(cond: Condition, cfg: EpisodeConfig) -> tuple[Condition, EpisodeConfig]:
+    """One gust strength for the condition and the config: a condition that sets `wind.gust` wins (the
+    config takes its value); else a config's non-default `gust_std` (`quadplan run --gust`) is written
+    into the condition (`oracle` with gust_std=0 is `wind.gust=0`)."""
+    default = CONDITION_DEFAULTS["wind.gust"]
+    if cond["wind.gust"] != default:
+        if cfg.gust_std != cond["wind.gust"]:
+            cfg = replace(cfg, gust_std=float(cond["wind.gust"]))
+    elif cfg.gust_std != default:
+        cond = parse_condition(f"{cond.label},wind.gust={format_value(float(cfg.gust_std))}")
+    return cond, cfg
 
 
 def _planner_error(e: BaseException) -> str:

@@ -93,20 +93,39 @@ class World:
             mocap_pos[h.mocap_id, 1] = y
 
 
-def build_world(scenario: Scenario) -> World:
-    """The scenario's world with a fresh MjData and a private copy of its compiled model."""
-    return World(scenario, copy.copy(_compiled(scenario)))
+def build_world(scenario: Scenario, wind=(0.0, 0.0)) -> World:
+    """The scenario's world with a fresh MjData and a private copy of its compiled model.
+
+    `wind` (m/s, horizontal): a steady wind through MuJoCo's fluid model (`compose_mjcf`)."""
+    return World(scenario, copy.copy(_compiled(scenario, _wind(wind))))
+
+
+def _wind(wind) -> tuple[float, float]:
+    wx, wy = (float(v) for v in wind)
+    return (wx, wy)
 
 
 @functools.lru_cache(maxsize=64)
-def _compiled(scenario: Scenario) -> mujoco.MjModel:
+def _compiled(scenario: Scenario, wind: tuple[float, float] = (0.0, 0.0)) -> mujoco.MjModel:
     # Composing and compiling costs ~25 ms, as much as a short episode; a sweep flies every scenario
     # with every planner, so each process compiles a scenario once and copies the model (~0.2 ms).
-    return mjcf.Physics.from_mjcf_model(compose_mjcf(scenario)).model.ptr
+    return mjcf.Physics.from_mjcf_model(compose_mjcf(scenario, wind)).model.ptr
 
 
-def compose_mjcf(scenario: Scenario) -> mjcf.RootElement:
-    """The scenario as an MJCF model (also useful to save with `mjcf.export_with_assets`)."""
+AIR_DENSITY = 1.2           # kg/m^3, sea level
+AIR_VISCOSITY = 1.8e-5      # Pa s
+
+
+def compose_mjcf(scenario: Scenario, wind=(0.0, 0.0)) -> mjcf.RootElement:
+    """The scenario as an MJCF model (also useful to save with `mjcf.export_with_assets`).
+
+    A non-zero `wind` [x, y] m/s turns on MuJoCo's fluid model: `<option wind="x y 0" density="1.2"
+    viscosity="1.8e-5"/>` and `fluidshape="ellipsoid"` on the airframe's collision geom (the one shape
+    that envelops hull, arms and rotors; its ellipsoid is 0.27 x 0.27 x 0.04 m), so that the body
+    takes the ellipsoid model's drag and lift from the relative wind instead of the inertia-box model.
+    Moving obstacles are mocap bodies (no degrees of freedom): the air moves nothing else. Without
+    wind nothing of this is written, so calm worlds are exactly what they were."""
+    wx, wy = _wind(wind)
     sx, sy = scenario.arena
     root = mjcf.RootElement(model=scenario.name)
     root.compiler.angle = "radian"
@@ -138,6 +157,12 @@ def compose_mjcf(scenario: Scenario) -> mjcf.RootElement:
     quad.find("body", QUAD).pos = (0.0, 0.0, 0.0)
     for key in quad.keyframe.all_children():
         key.remove()
+    if wx or wy:
+        root.option.wind = (wx, wy, 0.0)
+        for model in (root, quad):       # the airframe's own option says still air: they must agree
+            model.option.density = AIR_DENSITY
+            model.option.viscosity = AIR_VISCOSITY
+        quad.find("geom", "collision").fluidshape = "ellipsoid"
     frame = root.worldbody.attach(quad)
     frame.add("freejoint", name=FREEJOINT)
 

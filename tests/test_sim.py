@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from quadplan.conditions import parse_condition
 from quadplan.planners import Planner, PlannerStuck, Setpoint, register
 from quadplan.scenario import parse_scenario
 from quadplan.sim import STATUSES, EpisodeConfig, EpisodeRun, run_episode
@@ -256,9 +257,15 @@ def test_whatever_the_planner_raises_ends_its_episode_as_an_error(where, what, t
 def test_the_record_names_the_planner_variant_and_the_condition():
     planner = Hover()
     planner.label, planner.spec_params = "test-hover[speed=1.5]", {"speed": 1.5}
-    rec = run_episode(world(time_limit=2.0), planner, config=CALM).record
+    rec = run_episode(world(time_limit=2.0), planner).record
     assert rec["planner"] == "test-hover[speed=1.5]" and rec["planner_params"] == {"speed": 1.5}
-    assert rec["condition"] == "oracle" and rec["conditions"] == {}
+    assert rec["condition"] == "oracle"
+    assert rec["conditions"] == {**parse_condition("oracle").as_dict(), "sensing.range": None}   # JSON: no inf
+    # A config's gust strength is the condition's wind.gust (`quadplan run --gust` is its shorthand).
+    calm = run_episode(world(time_limit=2.0), planner, config=CALM).record
+    assert calm["condition"] == "wind.gust=0" and calm["conditions"]["wind.gust"] == 0.0
+    windy = run_episode(world(time_limit=2.0), planner, config=CALM, condition="wind.gust=0.2").record
+    assert windy["condition"] == "wind.gust=0.2" and windy["config"]["gust_std"] == 0.2
     plain = run_episode(world(time_limit=2.0), "test-hover", config=CALM).record
     assert plain["planner"] == "test-hover" and plain["planner_params"] == {}
 

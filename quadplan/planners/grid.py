@@ -342,6 +342,7 @@ class GridPlanner(Planner):
 
     def reset(self, obs: Observation | None) -> None:
         self._static: OccupancyGrid | None = None
+        self._static_seen: set[str] = set()    # names of the static obstacles marked on the static layer
         self._goal_cell: Cell | None = None
         self._cells: list[Cell] | None = None
         self._last_replan = -math.inf
@@ -360,7 +361,8 @@ class GridPlanner(Planner):
         if self._static is None:
             self._static = OccupancyGrid.from_obstacles(obs.arena, obs.static_obstacles, inflation,
                                                         self.resolution)
-            # The goal never moves: pick its search cell on the static map, once.
+            self._static_seen = {o.name for o in obs.static_obstacles}
+            # The goal never moves: pick its search cell on the static map (again only if the map grows).
             self._goal_cell = self._static.nearest_free(self._static.cell_of(obs.goal))
         grid = self._static.copy()
         compiled = compiled_grid() is not None   # looked up once per tick, not per obstacle
@@ -394,8 +396,23 @@ class GridPlanner(Planner):
         first = max(self.follower.segment - 1, 0)
         return fast.path_blocked_among(self._static.blocked, self.resolution, self._cells, first, footprints), None
 
+    def _remember_static(self, obs: Observation) -> None:
+        """Static obstacles seen for the first time join the static layer where they were first seen,
+        and stay (under limited sensing cells never seen are free, as D* Lite expects). With every
+        obstacle in view from the first tick (the oracle) the layer never changes after it is built."""
+        new = [o for o in obs.static_obstacles if o.name not in self._static_seen]
+        if not new:
+            return
+        inflation = obs.quad_radius + self.margin
+        for o in new:
+            self._static.mark(o, inflation, 0.0)
+            self._static_seen.add(o.name)
+        self._goal_cell = self._static.nearest_free(self._static.cell_of(obs.goal))
+
     def plan(self, obs: Observation) -> Setpoint:
         self._replanned = False
+        if self._static is not None:
+            self._remember_static(obs)
         due = obs.time - self._last_replan >= self.replan_period
         grid, blocked = None, False
         if self._cells is not None and not due:

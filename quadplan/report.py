@@ -13,19 +13,29 @@ The statistics are chosen for small samples of binary and skewed outcomes, and e
   worlds, so rates and medians pooled over several worlds get a stratified bootstrap over worlds (strata:
   the families; a world resampled with all its trials; `resampling_units`), as `rliable` does for
   benchmark aggregates;
-- paired comparisons with a reference planner over the same (scenario, seed) pairs, tested over the
-  independent units (worlds): the exact sign test on the worlds that favour either side (`binomtest`;
-  the exact McNemar test when each world is one pair) and the Wilcoxon signed-rank test on the per-world
-  time differences where both succeed. Pairing removes the world-to-world variance that dominates
-  unpaired comparisons.
+- paired comparisons with a reference planner over the same (scenario, seed, condition) episodes, tested
+  over the independent units (worlds): the exact sign test on the worlds that favour either side
+  (`binomtest`; the exact McNemar test when each world is one pair) and the Wilcoxon signed-rank test on
+  the per-world time differences where both succeed. Pairing removes the world-to-world variance that
+  dominates unpaired comparisons.
 No interval and no test is computed from fewer than MIN_N (3) values; every rate and median is printed
 with the number it is computed from. The headline pools the generated families (`quadplan.families`).
+
+Conditions (`quadplan.conditions`): an episode is (scenario, planner, seed, condition), a line without a
+condition is `oracle`. The labels come from the records, and their keys from each record's `conditions`
+dict (authoritative) over `parse_condition(label)`. Every table is computed within one condition (with
+several, summary.md has one section per condition); across the conditions that differ from each other
+in exactly one key, the degradation tables and `plots/degradation_<key>.png` put each planner's success
+rate and median time against that key's value (`degradation_groups`). A non-finite default (the
+unlimited `sensing.range` of `oracle`) is drawn at the right end, apart from the finite values.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
+import hashlib
 import io
 import json
 import math
@@ -50,7 +60,7 @@ BOOTSTRAP_SAMPLES = 4000
 BOOTSTRAP_SEED = 0
 
 SPEC_COLUMNS = [
-    "scenario", "planner", "seed", "family", "status", "time_to_goal", "sim_time", "path_length",
+    "scenario", "planner", "seed", "family", "condition", "status", "time_to_goal", "sim_time", "path_length",
     "optimal_length", "min_clearance", "min_clearance_static", "min_clearance_dynamic", "collisions",
     "first_collision_time", "first_collision_x", "first_collision_y", "first_collision_obstacle",
     "planner_tick_mean_ms", "planner_tick_p95_ms", "control_effort", "wall_time", "real_time_factor", "error",
@@ -58,7 +68,7 @@ SPEC_COLUMNS = [
 """The CSV/parquet columns for SPEC §4, in this order; extra record keys follow, flattened with `_`."""
 
 INT_COLUMNS = {"seed", "collisions", "planner_ticks"}
-STR_COLUMNS = {"scenario", "planner", "family", "status", "first_collision_obstacle", "error", "message",
+STR_COLUMNS = {"scenario", "planner", "family", "condition", "status", "first_collision_obstacle", "error", "message",
                "trajectory"}
 STATUSES = ("success", "collision", "timeout", "stuck", "diverged", "error")
 
@@ -112,7 +122,8 @@ def resampling_units(recs: list[dict]) -> list[list[list[dict]]]:
     tests pooled by world. Strata are the families; within a family the unit is the world (scenario),
     with all its trials together, since the gust trials of one world are not independent worlds. A
     family of a single world (a built-in or file scenario) has nothing but its trials to resample: there
-    each trial is a unit."""
+    each trial is a unit. The report calls this on one condition's episodes at a time; given several
+    conditions, a world's episodes under all of them stay one unit (they are not independent worlds)."""
     fams: dict[str, dict[str, list]] = {}
     for r in recs:
         fams.setdefault(r["family"], {}).setdefault(r["scenario"], []).append(r)
@@ -257,11 +268,14 @@ def natural_key(text: str):
 
 
 def load_records(out: str | Path) -> list[dict]:
-    """Every complete episode of a sweep directory, sorted by (scenario, planner, seed)."""
+    """Every complete episode of a sweep directory, sorted by (scenario, planner, seed, condition); a
+    line written before conditions existed gets `condition = "oracle"` (`episodelog.record_key`)."""
     from quadplan.episodelog import read_episodes
 
-    recs = list(read_episodes(Path(out)).values())
-    recs.sort(key=lambda r: (natural_key(r["scenario"]), r["planner"], int(r["seed"])))
+    recs = []
+    for key, r in read_episodes(Path(out)).items():
+        recs.append(r if r.get("condition") else dict(r, condition=key[3] if len(key) > 3 else ORACLE))
+    recs.sort(key=lambda r: (natural_key(r["scenario"]), r["planner"], int(r["seed"]), natural_key(condition_of(r))))
     return recs
 
 
@@ -270,6 +284,8 @@ def episodes_frame(records: list[dict]):
     import pandas as pd
 
     rows = [flatten(r) for r in records]
+    for row in rows:
+        row["condition"] = row.get("condition") or ORACLE
     extra = []
     for row in rows:
         for k in row:
@@ -290,6 +306,196 @@ def episodes_frame(records: list[dict]):
         else:
             data[col] = pd.Series([math.nan if v is None else v for v in values], dtype="float64")
     return pd.DataFrame(data, columns=columns)
+
+
+# ----------------------------------------------------------------------------------------- conditions
+
+ORACLE = "oracle"
+"""The condition of a line written before conditions existed (`quadplan.episodelog.record_key`)."""
+
+_UNKNOWN = ""
+"""The key under which a condition whose keys cannot be known (a label that does not parse here and
+no `conditions` dict in its records) stands alone: it is in no degradation curve."""
+
+
+def condition_of(rec: dict) -> str:
+    """An episode's condition label; `oracle` for a line without one."""
+    return rec.get("condition") or ORACLE
+
+
+@functools.lru_cache(maxsize=256)
+def _parsed_condition(label: str) -> tuple:
+    try:
+        from quadplan.conditions import parse_condition
+
+        return tuple(parse_condition(label).values)
+    except Exception:  # a label from a newer quadplan, or the module missing: the records must say
+        return ()
+
+
+def _defaults() -> dict:
+    try:
+        from quadplan.conditions import DEFAULTS
+
+        return dict(DEFAULTS)
+    except Exception:
+        return {}
+
+
+def _normal_value(key: str, value, defaults: dict):
+    """A condition value as the report compares it: lists as tuples; null (how JSON writes inf) as the
+    key's default when that default is not finite (`sensing.range`)."""
+    if isinstance(value, list):
+        return tuple(value)
+    d = defaults.get(key)
+    if value is None and isinstance(d, float) and not math.isfinite(d):
+        return d
+    return value
+
+
+def condition_values(rec: dict | str) -> dict:
+    """The resolved keys of a record's condition (or of a label): every key `parse_condition(label)`
+    reconstructs, overlaid with the record's `conditions` dict, which is authoritative (an empty dict
+    says nothing). A label that does not parse here still gets its record's keys over the defaults; with
+    neither it is `{"": label}`, a condition that stands alone."""
+    label = condition_of(rec) if isinstance(rec, dict) else str(rec or ORACLE)
+    defaults = _defaults()
+    values = dict(_parsed_condition(label))
+    stored = rec.get("conditions") if isinstance(rec, dict) else None
+    if isinstance(stored, dict) and stored:
+        if not values:
+            values = dict(defaults)
+        values.update({k: _normal_value(k, v, defaults) for k, v in stored.items()})
+    return values or {_UNKNOWN: label}
+
+
+def condition_changes(values: dict) -> dict:
+    """The keys of a resolved condition that differ from `oracle`'s (unknown keys always count)."""
+    defaults = _defaults()
+    return {k: v for k, v in values.items() if k not in defaults or v != defaults[k]}
+
+
+def format_condition_value(v) -> str:
+    """A condition value as the tables print it: `∞`, `3`, `0.05`, `true`, `[3, 0]`."""
+    if isinstance(v, float) and math.isinf(v):
+        return "∞" if v > 0 else "-∞"
+    if isinstance(v, tuple | list):
+        return "[" + ", ".join(format_condition_value(x) for x in v) + "]"
+    from quadplan.planners.params import format_value
+
+    return format_value(v)
+
+
+def changes_text(changes: dict) -> str:
+    """`noise.position=0.05, sensing.range=3`, or `none (oracle)`."""
+    return ", ".join(f"{k}={format_condition_value(v)}" for k, v in sorted(changes.items()) if k != _UNKNOWN) \
+        or ("keys unknown here" if _UNKNOWN in changes else "none (oracle)")
+
+
+def condition_table(records: list[dict], run: dict | None = None) -> dict[str, dict]:
+    """label -> resolved keys of every condition in the records (from its first record), ordered:
+    `oracle` first, then as the sweep listed them (run.json), then by the keys they change and their
+    label in natural order."""
+    table: dict[str, dict] = {}
+    for r in records:
+        label = condition_of(r)
+        if label not in table:
+            table[label] = condition_values(r)
+    listed = {c: i for i, c in enumerate((run or {}).get("conditions") or [])}
+    order = sorted(table, key=lambda c: (c != ORACLE, listed.get(c, len(listed)),
+                                         sorted(condition_changes(table[c])), natural_key(c)))
+    return {c: table[c] for c in order}
+
+
+def by_condition(records: list[dict], run: dict | None = None) -> dict[str, list[dict]]:
+    """The records split by condition label, in `condition_table` order: nothing is pooled across them."""
+    groups = {c: [] for c in condition_table(records, run)}
+    for r in records:
+        groups[condition_of(r)].append(r)
+    return groups
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", str(text)).strip("._") or "x"
+
+
+def _sort_value(v):
+    """Numbers by value (inf last), anything else after them by its text."""
+    if isinstance(v, int | float) and not isinstance(v, bool):
+        return (0, float(v), "")
+    return (1, 0.0, format_condition_value(v))
+
+
+def degradation_groups(table: dict[str, dict]) -> list[dict]:
+    """The degradation curves of a sweep: for each key, the conditions that differ from each other in
+    that key alone (every other key equal), when they give at least two values of it. E.g. oracle,
+    range-5, range-3 and range-2 differ only in `sensing.range` (oracle at its default, inf); `windy`
+    changes two keys from oracle, so it forms a curve only with another condition that has its gust and
+    another wind velocity (or its wind velocity and another gust).
+
+    Each group: `key`, `base` (the other keys' changes from oracle; {} for the family around oracle),
+    `points` [(value, label)] by value (numbers ascending, inf last), `name` (plots/degradation_<key>.png,
+    `.` as `_`; a group with a non-oracle base gets `__<base slug>`)."""
+    keys = sorted({k for v in table.values() for k in v if k != _UNKNOWN})
+    groups: dict[tuple, list] = {}
+    for key in keys:
+        for label, values in table.items():
+            if key not in values:
+                continue
+            rest = tuple(sorted((k, repr(v)) for k, v in values.items() if k != key))
+            groups.setdefault((key, rest), []).append((values[key], label))
+    out = []
+    for (key, _), points in groups.items():
+        if len({repr(v) for v, _ in points}) < 2:
+            continue
+        points.sort(key=lambda pl: (_sort_value(pl[0]), natural_key(pl[1])))
+        others = {k: v for k, v in table[points[0][1]].items() if k != key}
+        base = condition_changes(others)
+        name = "degradation_" + key.replace(".", "_")
+        if base:
+            name += "__" + _slug(",".join(f"{k}={format_condition_value(v)}" for k, v in sorted(base.items())))
+        out.append({"key": key, "base": base, "points": points, "name": name})
+    out.sort(key=lambda g: (g["key"], bool(g["base"]), g["name"]))
+    return out
+
+
+def degradation_cells(records: list[dict], group: dict) -> dict:
+    """The statistics of one degradation curve: {"cells": {(planner, label): cell_stats}, "pool": text,
+    "restricted": bool}. Each point pools a condition's episodes like the headline (the generated
+    families when the sweep ran any, else every scenario), and a planner's points are all over the same
+    (scenario, seed) pairs: those it ran under every condition of the curve (`restricted` when that
+    left some out)."""
+    labels = [label for _, label in group["points"]]
+    gen = generated_families()
+    recs = [r for r in records if condition_of(r) in labels]
+    gen_recs = [r for r in recs if r["family"] in gen]
+    pool = "the generated families" if gen_recs else "every scenario"
+    if gen_recs:
+        recs = gen_recs
+    defaults = _defaults()
+    base = next((c for v, c in group["points"] if group["key"] in defaults and v == defaults[group["key"]]), None)
+    cells, vs_base, restricted = {}, {}, False
+    for p in _ordered_planners(r["planner"] for r in recs):
+        mine = [r for r in recs if r["planner"] == p]
+        runs = {c: {(r["scenario"], r["seed"]) for r in mine if condition_of(r) == c} for c in labels}
+        runs = {c: s for c, s in runs.items() if s}
+        common = set.intersection(*runs.values())
+        restricted |= any(s != common for s in runs.values())
+        kept = [r for r in mine if (r["scenario"], r["seed"]) in common]
+        for c in runs:
+            cell = [r for r in kept if condition_of(r) == c]
+            if cell:
+                cells[(p, c)] = cell_stats(cell)
+        if base in runs and kept:
+            # The same planner under each condition against itself at the key's default, paired on
+            # (scenario, seed): `paired` with the conditions in the planner's place.
+            pseudo = [dict(r, planner=condition_of(r), condition=ORACLE) for r in kept]
+            pairs = paired(pseudo, base)
+            head = _head_key(pseudo)
+            for c in runs:
+                if c != base and (ORACLE, head, c) in pairs:
+                    vs_base[(p, c)] = pairs[(ORACLE, head, c)]
+    return {"cells": cells, "pool": pool, "restricted": restricted, "base": base, "vs_base": vs_base}
 
 
 # --------------------------------------------------------------------------------------- aggregation
@@ -405,29 +611,34 @@ def cell_stats(recs: list[dict]) -> dict:
     }
 
 
-def aggregate(records: list[dict]) -> dict[tuple[str, str], dict]:
-    """(family, planner) -> cell_stats, plus ("all", planner) when there is more than one family and
-    ("generated", planner) pooled over the generated families when the sweep ran any."""
-    fams = _families(records)
+def aggregate(records: list[dict]) -> dict[tuple[str, str, str], dict]:
+    """(condition, family, planner) -> cell_stats, plus (condition, "all", planner) when the condition
+    ran more than one family and (condition, "generated", planner) pooled over the generated families
+    when it ran any. Nothing is pooled across conditions."""
     gen = generated_families()
-    groups: dict[tuple[str, str], list] = {}
-    for r in records:
-        groups.setdefault((r["family"], r["planner"]), []).append(r)
-        if len(fams) > 1:
-            groups.setdefault(("all", r["planner"]), []).append(r)
-        if r["family"] in gen:
-            groups.setdefault(("generated", r["planner"]), []).append(r)
-    return {k: cell_stats(v) for k, v in groups.items()}
+    out = {}
+    for cond, recs in by_condition(records).items():
+        fams = _families(recs)
+        groups: dict[tuple[str, str, str], list] = {}
+        for r in recs:
+            groups.setdefault((cond, r["family"], r["planner"]), []).append(r)
+            if len(fams) > 1:
+                groups.setdefault((cond, "all", r["planner"]), []).append(r)
+            if r["family"] in gen:
+                groups.setdefault((cond, "generated", r["planner"]), []).append(r)
+        out.update({k: cell_stats(v) for k, v in groups.items()})
+    return out
 
 
 def _unit_key(r: dict, single_world_families: set[str]):
     """The unit an episode pair belongs to: its world, or its trial in a family of one world."""
-    return (r["family"], r["scenario"], r["seed"] if r["family"] in single_world_families else None)
+    return (condition_of(r), r["family"], r["scenario"], r["seed"] if r["family"] in single_world_families else None)
 
 
-def paired(records: list[dict], reference: str = REFERENCE_PLANNER) -> dict[tuple[str, str], dict]:
-    """(family, planner) -> paired comparison with `reference` over the (scenario, seed) pairs both ran;
-    ("all", planner) and ("generated", planner) pooled as in `aggregate`.
+def paired(records: list[dict], reference: str = REFERENCE_PLANNER) -> dict[tuple[str, str, str], dict]:
+    """(condition, family, planner) -> paired comparison with `reference` over the (scenario, seed,
+    condition) episodes both ran: a pair never crosses conditions. (condition, "all", planner) and
+    (condition, "generated", planner) are pooled as in `aggregate`.
 
     The counts (`both`, `only_planner`, ...) are over episode pairs. The tests are over the independent
     units (`resampling_units`: worlds, or the trials of a family of one world): per unit the difference
@@ -435,27 +646,31 @@ def paired(records: list[dict], reference: str = REFERENCE_PLANNER) -> dict[tupl
     side (`binomtest`), which is the exact McNemar test when every unit is one pair. Δt is the median over
     units of each unit's median time difference where both succeeded, `wilcoxon_p` the signed-rank test
     on those. Tests on fewer than MIN_N units are NaN."""
-    ref = {(r["scenario"], r["seed"]): r for r in records if r["planner"] == reference}
+    ref = {(r["scenario"], r["seed"], condition_of(r)): r for r in records if r["planner"] == reference}
     if not ref:
         return {}
-    fams = _families(records)
     gen = generated_families()
-    worlds_of: dict[str, set] = {}
-    for r in records:
-        worlds_of.setdefault(r["family"], set()).add(r["scenario"])
-    single = {f for f, w in worlds_of.items() if len(w) == 1}
-    groups: dict[tuple[str, str], list] = {}
-    for r in records:
-        if r["planner"] == reference or (r["scenario"], r["seed"]) not in ref:
-            continue
-        pair = (r, ref[(r["scenario"], r["seed"])])
-        groups.setdefault((r["family"], r["planner"]), []).append(pair)
-        if len(fams) > 1:
-            groups.setdefault(("all", r["planner"]), []).append(pair)
-        if r["family"] in gen:
-            groups.setdefault(("generated", r["planner"]), []).append(pair)
+    groups: dict[tuple[str, str, str], list] = {}
+    single_of: dict[str, set] = {}
+    for cond, recs in by_condition(records).items():
+        fams = _families(recs)
+        worlds_of: dict[str, set] = {}
+        for r in recs:
+            worlds_of.setdefault(r["family"], set()).add(r["scenario"])
+        single_of[cond] = {f for f, w in worlds_of.items() if len(w) == 1}
+        for r in recs:
+            key = (r["scenario"], r["seed"], cond)
+            if r["planner"] == reference or key not in ref:
+                continue
+            pair = (r, ref[key])
+            groups.setdefault((cond, r["family"], r["planner"]), []).append(pair)
+            if len(fams) > 1:
+                groups.setdefault((cond, "all", r["planner"]), []).append(pair)
+            if r["family"] in gen:
+                groups.setdefault((cond, "generated", r["planner"]), []).append(pair)
     out = {}
     for key, pairs in groups.items():
+        single = single_of[key[0]]
         a_ok = [a["status"] == "success" for a, _ in pairs]
         b_ok = [b["status"] == "success" for _, b in pairs]
         both = sum(x and y for x, y in zip(a_ok, b_ok, strict=True))
@@ -542,79 +757,134 @@ def _world_groups(recs: list[dict], gen: set[str]) -> str:
 
 
 def design_line(records: list[dict]) -> str:
-    """The sweep's arithmetic: planners × worlds × trials = episodes."""
+    """The sweep's arithmetic: planners × worlds × trials (× conditions) = episodes."""
     gen = generated_families()
     by_planner: dict[str, list] = {}
     for r in records:
         by_planner.setdefault(r["planner"], []).append(r)
     if not by_planner:
         return "0 episodes"
-    designs = {frozenset((r["scenario"], r["seed"]) for r in recs) for recs in by_planner.values()}
+    conds = list(condition_table(records))
+    designs = {frozenset((r["scenario"], r["seed"], condition_of(r)) for r in recs) for recs in by_planner.values()}
     worlds = len({r["scenario"] for r in records})
     fams = len({r["family"] for r in records})
+    full = False
     if len(designs) == 1:
-        groups = _world_groups(next(iter(by_planner.values())), gen)
+        design = next(iter(designs))
+        trials = {(s, seed) for s, seed, _ in design}
+        full = len(design) == len(trials) * len(conds)
+    if full:
+        first = [r for r in next(iter(by_planner.values())) if condition_of(r) == conds[0]]
+        groups = _world_groups(first, gen)
         groups = f"({groups})" if "+" in groups else groups
-        return (f"{len(records)} episodes = {_plural(len(by_planner), 'planner')} × {groups}, "
+        axis = f" × {_plural(len(conds), 'condition')}" if len(conds) > 1 else ""
+        return (f"{len(records)} episodes = {_plural(len(by_planner), 'planner')} × {groups}{axis}, "
                 f"in {_plural(fams, 'family')}")
-    return (f"{len(records)} episodes of {_plural(len(by_planner), 'planner')} on {_plural(worlds, 'world')} "
-            f"in {_plural(fams, 'family')}; the planners did not all run the same worlds and trials (see each "
-            "row's N and worlds)")
+    axis = f" under {_plural(len(conds), 'condition')}" if len(conds) > 1 else ""
+    return (f"{len(records)} episodes of {_plural(len(by_planner), 'planner')} on {_plural(worlds, 'world')}{axis} "
+            f"in {_plural(fams, 'family')}; the planners did not all run the same worlds and trials"
+            f"{' under every condition' if axis else ''} (see each row's N and worlds)")
 
 
-def summary_markdown(records: list[dict], run: dict | None = None, reference: str = REFERENCE_PLANNER) -> str:
-    """summary.md: the headline (pooled over the generated families), how to read it, outcomes,
-    performance, paired comparisons, errors."""
-    stats = aggregate(records)
-    planners = _ordered_planners(r["planner"] for r in records)
-    fams = _families(records)
-    gen = generated_families()
-    gen_fams = [f for f in fams if f in gen]
-    rows = list(fams)
-    if 2 <= len(gen_fams) < len(fams):
-        rows.append("generated")
-    if len(fams) > 1:
-        rows.append("all")
-    L = ["# Benchmark summary", ""]
-    if run:
-        git = run.get("git") or {}
-        commit = (git.get("commit") or "unknown")[:12] + (" (with local changes)" if git.get("dirty") else "")
-        L.append(f"{design_line(records)}; run {run.get('start', '?')}, "
-                 f"{_f(run.get('duration_s'), '.0f', ' s')} wall on {run.get('workers', '?')} workers; "
-                 f"quadplan {(run.get('versions') or {}).get('quadplan', '?')}, commit {commit}. "
-                 "Configuration and versions: run.json.")
-    else:
-        L.append(f"{design_line(records)}.")
+def _head_key(recs: list[dict]) -> str | None:
+    """The row the headline shows: the generated families pooled, else `all`, else the one family."""
+    fams = _families(recs)
+    if any(f in generated_families() for f in fams):
+        return "generated"
+    return "all" if len(fams) > 1 else (fams[0] if fams else None)
 
-    # The headline: pooled over the generated families.
-    head_key = "generated" if gen_fams else ("all" if len(fams) > 1 else (fams[0] if fams else None))
-    L += ["", "## Headline", ""]
+
+def _headline_lines(recs, cond, stats, pairs, reference, h) -> list[str]:
+    """The headline of one condition's episodes: pooled over the generated families."""
+    planners = _ordered_planners(r["planner"] for r in recs)
+    gen_fams = [f for f in _families(recs) if f in generated_families()]
+    head_key = _head_key(recs)
+    L = ["", f"{h} Headline", ""]
     if gen_fams:
         L.append(f"Pooled over the generated families ({', '.join(md(f) for f in gen_fams)}): each world "
                  "counts with all its trials, and the intervals (95 %) treat the worlds, not the episodes, as the "
                  "independent units (see How to read this).")
     else:
         L.append("This sweep ran no generated family: the headline pools every scenario it ran.")
-    pairs = paired(records, reference)
     L += ["", "| planner | worlds | N | success [95 % CI] | time to goal, s: median [95 % CI] | ok | path/opt "
           f"| vs {md(reference)}: units +/− (p) |",
           "|---|---:|---:|---|---|---:|---|---|"]
     for p in planners:
-        s = stats.get((head_key, p))
+        s = stats.get((cond, head_key, p))
         if s is None:
             continue
-        c = pairs.get((head_key, p))
+        c = pairs.get((cond, head_key, p))
         vs = "reference" if p == reference else (
             f"{c['units_better']}/{c['units_worse']} ({_p(c['mcnemar_p'])})" if c else "–")
         L.append(f"| {md(p)} | {s['worlds']} | {s['n']} | {_success_cell(s)} | {_time_cell(s)} | "
                  f"{s['time'][1]} | {_f(s['ratio'][0], '.3f')} | {vs} |")
+    return L
 
-    L += ["", "## How to read this", "",
-          "- A **world** is one scenario: a generated `FAMILY:SEED` (`crossing:0` … `crossing:4` are five "
-          "worlds of the family `crossing`) or a fixed (built-in or file) scenario, which is its own family. "
-          "A world's **trials** are its episodes with different seeds, which differ only in the gust "
-          "disturbance: they are not independent worlds.",
-          "- One row per planner × family; `generated` pools the generated families, `all` every family. "
+
+def _detail_lines(recs, cond, stats, pairs, reference, h) -> list[str]:
+    """Outcomes, performance and paired comparisons of one condition's episodes."""
+    planners = _ordered_planners(r["planner"] for r in recs)
+    fams = _families(recs)
+    gen_fams = [f for f in fams if f in generated_families()]
+    rows = list(fams)
+    if 2 <= len(gen_fams) < len(fams):
+        rows.append("generated")
+    if len(fams) > 1:
+        rows.append("all")
+    cells = [(fam, p, stats[(cond, fam, p)]) for fam in rows for p in planners if (cond, fam, p) in stats]
+    shown = ["success"] + [k for k in STATUSES[1:] if any(s["counts"][k] for fam, _, s in cells if fam in fams)]
+    hidden = [k for k in STATUSES[1:] if k not in shown]
+    L = [f"{h} Outcomes", ""]
+    if hidden:
+        L += [f"No episode ended in {', '.join(f'`{k}`' for k in hidden)}: those columns are left out.", ""]
+    L += ["| " + " | ".join(["family", "planner", "N", "worlds", "success [95 % CI]", *shown[1:]]) + " |",
+          "|---|---|---:|---:|---|" + "---|" * len(shown[1:])]
+    for fam, p, s in cells:
+        c, n = s["counts"], s["n"]
+        L.append(f"| {md(fam)} | {md(p)} | {n} | {s['worlds']} | {_success_cell(s)} |"
+                 + "".join(f" {_pct(c[k], n)} |" for k in shown[1:]))
+    L += ["", f"{h} Performance", "",
+          "| family | planner | ok | time to goal, s: median [95 % CI] | path/opt | clearance, m (n) "
+          "| effort, N·s | tick p95, ms |",
+          "|---|---|---:|---|---|---|---|---|"]
+    for fam, p, s in cells:
+        cl, ncl = s["clearance"]
+        L.append(f"| {md(fam)} | {md(p)} | {s['time'][1]} | {_time_cell(s)} | {_f(s['ratio'][0], '.3f')} | "
+                 f"{_f(cl, '.3f')} ({ncl}) | {_f(s['effort'][0], '.1f')} | {_f(s['tick_p95'][0], '.3f')} |")
+    L += ["", f"{h} Paired comparison with {reference}", ""]
+    mine = [(fam, p, pairs[(cond, fam, p)]) for fam in rows for p in planners if (cond, fam, p) in pairs]
+    if not mine:
+        if planners == [reference]:
+            L.append(f"Only {md(reference)} ran here: no paired comparison.")
+        else:
+            where = " under this condition" if cond != ORACLE or len(condition_table(recs)) > 1 else ""
+            L.append(f"{md(reference)} is not in this sweep{where} (or shares no scenario and seed with another "
+                     "planner): no paired comparison.")
+    else:
+        L += ["| family | planner | pairs | units | both ok | + only planner | − only " + md(reference)
+              + " | neither | units +/− | p | Δt units | Δt median, s | Wilcoxon p |",
+              "|---|---|---:|---:|---:|---:|---:|---:|---|---|---:|---|---|"]
+        for fam, p, c in mine:
+            L.append(f"| {md(fam)} | {md(p)} | {c['pairs']} | {c['units']} | {c['both']} | {c['only_planner']} | "
+                     f"{c['only_reference']} | {c['neither']} | {c['units_better']}/{c['units_worse']} | "
+                     f"{_p(c['mcnemar_p'])} | {c['time_n']} | {_f(c['time_median_diff'], '+.2f')} | "
+                     f"{_p(c['wilcoxon_p'])} |")
+    return L
+
+
+def _how_to_read(reference: str, multi: bool, curves: bool) -> list[str]:
+    L = ["## How to read this", "",
+         "- A **world** is one scenario: a generated `FAMILY:SEED` (`crossing:0` … `crossing:4` are five "
+         "worlds of the family `crossing`) or a fixed (built-in or file) scenario, which is its own family. "
+         "A world's **trials** are its episodes with different seeds, which differ only in the gust "
+         "disturbance: they are not independent worlds."]
+    if multi:
+        L.append("- A **condition** (`quadplan conditions`) is what the planner senses and what the air and the "
+                 "rotors do; `oracle` (every obstacle exact, everywhere, every tick) is the default, and a line "
+                 "written before conditions existed is an `oracle` episode. An episode is (scenario, planner, "
+                 "seed, condition): every table below is computed within one condition's section, and nothing "
+                 "is pooled or paired across conditions.")
+    L += ["- One row per planner × family; `generated` pools the generated families, `all` every family. "
           "**N** is the number of episodes in the row, **worlds** the number of worlds; every rate is `k/N`.",
           f"- No interval and no test is computed from fewer than {MIN_N} values: such a cell shows `–` "
           "(with its n).",
@@ -638,76 +908,146 @@ def summary_markdown(records: list[dict], run: dict | None = None, reference: st
           "distance to any obstacle surface, in m; negative means penetration (a collision).",
           "- **tick p95** is the median over episodes of each episode's 95th-percentile planner wall time "
           "per tick, in ms: it depends on the machine, unlike everything else here.",
-          f"- **Paired vs {md(reference)}**: the same (scenario, seed) run by both planners. `+` counts "
-          f"pairs where only the planner succeeded, `−` where only {md(reference)} did. The tests are over "
-          "independent **units**: the worlds (a family of one world: its trials). Per unit, the planner's "
-          f"success rate minus {md(reference)}'s over its pairs; **units +/−** counts the units in favour of "
-          "either side, and **p** is the exact two-sided sign test on them (`binomtest`; with one pair per "
-          "unit this is the exact McNemar test). **Δt** is the median over units of each unit's median time "
-          f"difference where both succeeded (planner minus {md(reference)}; negative = faster), over **Δt "
-          "units**; **Wilcoxon p** is the signed-rank test on those per-unit differences. The headline's last "
-          "column is the same sign test over its worlds. p-values are not corrected for the many comparisons.",
-          ""]
+          f"- **Paired vs {md(reference)}**: the same (scenario, seed{', condition' if multi else ''}) run by "
+          f"both planners. `+` counts pairs where only the planner succeeded, `−` where only {md(reference)} "
+          "did. The tests are over independent **units**: the worlds (a family of one world: its trials). Per "
+          f"unit, the planner's success rate minus {md(reference)}'s over its pairs; **units +/−** counts the "
+          "units in favour of either side, and **p** is the exact two-sided sign test on them (`binomtest`; "
+          "with one pair per unit this is the exact McNemar test). **Δt** is the median over units of each "
+          f"unit's median time difference where both succeeded (planner minus {md(reference)}; negative = "
+          "faster), over **Δt units**; **Wilcoxon p** is the signed-rank test on those per-unit differences. "
+          "The headline's last column is the same sign test over its worlds. p-values are not corrected for "
+          "the many comparisons."]
+    if curves:
+        L.append("- **Degradation**: the conditions that differ from each other in one key alone, against that "
+                 "key's value; `oracle` (or any condition leaving the key alone) stands at the key's default, "
+                 "which for `sensing.range` is ∞ (unlimited), drawn at the right end apart from the finite "
+                 "ranges. Each point is one planner under one condition, pooled like the headline, over the "
+                 "(scenario, seed) pairs the planner ran under every condition of the curve; its success "
+                 "interval is the one the tables use (Wilson, or the bootstrap over worlds ᵇ/ʷ), and the "
+                 "median time is over the successful episodes (ok).")
+    return L + [""]
 
-    shown = ["success"] + [k for k in STATUSES[1:]
-                           if any(stats[(f, p)]["counts"][k] for f in fams for p in planners if (f, p) in stats)]
-    hidden = [k for k in STATUSES[1:] if k not in shown]
-    L += ["## Outcomes", ""]
-    if hidden:
-        L += [f"No episode ended in {', '.join(f'`{k}`' for k in hidden)}: those columns are left out.", ""]
-    L += ["| " + " | ".join(["family", "planner", "N", "worlds", "success [95 % CI]", *shown[1:]]) + " |",
-          "|---|---|---:|---:|---|" + "---|" * len(shown[1:])]
-    for fam in rows:
-        for p in planners:
-            s = stats.get((fam, p))
-            if s is None:
-                continue
-            c, n = s["counts"], s["n"]
-            L.append(f"| {md(fam)} | {md(p)} | {n} | {s['worlds']} | {_success_cell(s)} |"
-                     + "".join(f" {_pct(c[k], n)} |" for k in shown[1:]))
-    L += ["", "## Performance", "",
-          "| family | planner | ok | time to goal, s: median [95 % CI] | path/opt | clearance, m (n) "
-          "| effort, N·s | tick p95, ms |",
-          "|---|---|---:|---|---|---|---|---|"]
-    for fam in rows:
-        for p in planners:
-            s = stats.get((fam, p))
-            if s is None:
-                continue
-            cl, ncl = s["clearance"]
-            L.append(f"| {md(fam)} | {md(p)} | {s['time'][1]} | {_time_cell(s)} | {_f(s['ratio'][0], '.3f')} | "
-                     f"{_f(cl, '.3f')} ({ncl}) | {_f(s['effort'][0], '.1f')} | {_f(s['tick_p95'][0], '.3f')} |")
 
-    L += ["", f"## Paired comparison with {reference}", ""]
-    if not pairs:
-        L.append(f"{md(reference)} is not in this sweep (or shares no scenario and seed with another planner): "
-                 "no paired comparison.")
+def _degradation_lines(records: list[dict], groups: list[dict], planners: list[str]) -> list[str]:
+    L = ["## Degradation", ""]
+    if not groups:
+        return []
+    L.append("One table per key along which these conditions differ from each other and in nothing else "
+             "(`plots/<name>.png`, the success rate and the median time against the key's value, one line "
+             "per planner).")
+    for g in groups:
+        data = degradation_cells(records, g)
+        base = f"the other keys as in `{changes_text(g['base'])}`" if g["base"] else "the other keys as in oracle"
+        L += ["", f"### `{g['key']}` ({base}): `plots/{g['name']}.png`", ""]
+        note = (" Some planners ran some (scenario, seed) pairs under only some of these conditions: each "
+                "planner's points are over the pairs it ran under all of them.") if data["restricted"] else ""
+        L.append(f"Pooled over {data['pool']}.{note} Cells: success k/N [95 % CI]; below, the median time to "
+                 "goal of the successful episodes (ok).")
+        cols = [f"{format_condition_value(v)} (`{md(c)}`)" for v, c in g["points"]]
+        L += ["", "| planner | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols)]
+        shown = [p for p in planners if any((p, c) in data["cells"] for _, c in g["points"])]
+        for p in shown:
+            cells = [data["cells"].get((p, c)) for _, c in g["points"]]
+            L.append(f"| {md(p)} | " + " | ".join(_success_cell(s) if s else "–" for s in cells) + " |")
+        L += ["", "| planner, time to goal s: median [95 % CI] (ok) | " + " | ".join(cols) + " |",
+              "|---|" + "---|" * len(cols)]
+        for p in shown:
+            cells = [data["cells"].get((p, c)) for _, c in g["points"]]
+            L.append(f"| {md(p)} | " + " | ".join(f"{_time_cell(s)} ({s['time'][1]})" if s else "–" for s in cells)
+                     + " |")
+        if data["vs_base"]:
+            base = data["base"]
+            L += ["", f"Paired with the same planner under `{md(base)}` (same scenario and seed): worlds in favour "
+                  f"of the condition / of `{md(base)}`, and the sign test's p over them.", "",
+                  f"| planner, vs `{md(base)}`: units +/− (p) | " + " | ".join(cols) + " |",
+                  "|---|" + "---|" * len(cols)]
+            for p in shown:
+                cells = []
+                for _, c in g["points"]:
+                    v = data["vs_base"].get((p, c))
+                    cells.append("reference" if c == base else
+                                 f"{v['units_better']}/{v['units_worse']} ({_p(v['mcnemar_p'])})" if v else "–")
+                L.append(f"| {md(p)} | " + " | ".join(cells) + " |")
+    return L + [""]
+
+
+def summary_markdown(records: list[dict], run: dict | None = None, reference: str = REFERENCE_PLANNER) -> str:
+    """summary.md: the headline (pooled over the generated families), how to read it, outcomes,
+    performance, paired comparisons, errors. With several conditions: the conditions, a headline row per
+    planner across them, the degradation tables, then one section per condition with its own headline,
+    outcomes, performance and paired comparisons."""
+    stats = aggregate(records)
+    pairs = paired(records, reference)
+    planners = _ordered_planners(r["planner"] for r in records)
+    table = condition_table(records, run)
+    groups_by_cond = by_condition(records, run)
+    multi = len(table) > 1
+    curves = degradation_groups(table) if multi else []
+    L = ["# Benchmark summary", ""]
+    if run:
+        git = run.get("git") or {}
+        commit = (git.get("commit") or "unknown")[:12] + (" (with local changes)" if git.get("dirty") else "")
+        L.append(f"{design_line(records)}; run {run.get('start', '?')}, "
+                 f"{_f(run.get('duration_s'), '.0f', ' s')} wall on {run.get('workers', '?')} workers; "
+                 f"quadplan {(run.get('versions') or {}).get('quadplan', '?')}, commit {commit}. "
+                 "Configuration and versions: run.json.")
     else:
-        L += ["| family | planner | pairs | units | both ok | + only planner | − only " + md(reference)
-              + " | neither | units +/− | p | Δt units | Δt median, s | Wilcoxon p |",
-              "|---|---|---:|---:|---:|---:|---:|---:|---|---|---:|---|---|"]
-        for fam in rows:
-            for p in planners:
-                c = pairs.get((fam, p))
-                if c is None:
-                    continue
-                L.append(f"| {md(fam)} | {md(p)} | {c['pairs']} | {c['units']} | {c['both']} | {c['only_planner']} | "
-                         f"{c['only_reference']} | {c['neither']} | {c['units_better']}/{c['units_worse']} | "
-                         f"{_p(c['mcnemar_p'])} | {c['time_n']} | {_f(c['time_median_diff'], '+.2f')} | "
-                         f"{_p(c['wilcoxon_p'])} |")
+        L.append(f"{design_line(records)}.")
+    if not multi:
+        cond = next(iter(table), ORACLE)
+        if cond != ORACLE:
+            changed = md(changes_text(condition_changes(table[cond])))
+            L += ["", f"Every episode ran under the condition `{md(cond)}` ({changed})."]
+        L += _headline_lines(records, cond, stats, pairs, reference, "##")
+        L += ["", *_how_to_read(reference, False, False)]
+        L += _detail_lines(records, cond, stats, pairs, reference, "##")
+    else:
+        L += ["", "## Conditions", "",
+              "| condition | keys changed from oracle | episodes | planners |", "|---|---|---:|---:|"]
+        for c, recs in groups_by_cond.items():
+            L.append(f"| `{md(c)}` | {md(changes_text(condition_changes(table[c])))} | {len(recs)} | "
+                     f"{len({r['planner'] for r in recs})} |")
+        L += ["", "## Headline across conditions", "",
+              "Success [95 % CI] per planner and condition, pooled as in each condition's headline (the generated "
+              "families when the condition ran any, else every scenario it ran); each condition's section below "
+              "has the rest.", "",
+              "| planner | " + " | ".join(f"`{md(c)}`" for c in table) + " |", "|---|" + "---|" * len(table)]
+        for p in planners:
+            cells = []
+            for c, recs in groups_by_cond.items():
+                s = stats.get((c, _head_key(recs), p))
+                cells.append(_success_cell(s) if s else "–")
+            L.append(f"| {md(p)} | " + " | ".join(cells) + " |")
+        L += ["", *_how_to_read(reference, True, bool(curves))]
+        L += _degradation_lines(records, curves, planners)
+        for c, recs in groups_by_cond.items():
+            L += [f"## Condition `{md(c)}`", "", f"{design_line(recs)}; keys changed from oracle: "
+                  f"{md(changes_text(condition_changes(table[c])))}."]
+            L += _headline_lines(recs, c, stats, pairs, reference, "###")
+            L += [""] + _detail_lines(recs, c, stats, pairs, reference, "###") + [""]
 
     errors = [r for r in records if r["status"] == "error"]
     if errors:
         L += ["", "## Errors", "", f"{len(errors)} episodes ended in `error` (first 20):", ""]
         for r in errors[:20]:
-            L.append(f"- {r['scenario']} / {r['planner']} / seed {r['seed']}: `{r.get('error')}`")
+            where = f" / {condition_of(r)}" if multi else ""
+            L.append(f"- {r['scenario']} / {r['planner']} / seed {r['seed']}{where}: `{r.get('error')}`")
+    per = " and condition" if multi else ""
     L += ["", "## Figures", "",
-          "- `plots/success_rate.png`: success rate per planner and family with the 95 % intervals above.",
-          "- `plots/time_to_goal.png`: time to goal of the successful episodes, per planner and family (box "
+          f"- `plots/success_rate.png`: success rate per planner and family{per} with the 95 % intervals above.",
+          f"- `plots/time_to_goal.png`: time to goal of the successful episodes, per planner and family{per} (box "
           "plots where a cell has at least 5, the points themselves otherwise).",
           "- `plots/trajectory_<scenario>.png`: every planner's track over the static FCD cell map "
           "(x = first contact, square = where a `stuck` track ended, diamond = a `timeout`; dashed = one "
-          "period of each moving obstacle's track).", ""]
+          "period of each moving obstacle's track)"
+          + ("; one figure per scenario and condition, `trajectory_<scenario>__<condition>.png` for a condition "
+             "other than oracle." if len(table) > 1 or next(iter(table), ORACLE) != ORACLE else ".")]
+    if curves:
+        L.append("- `plots/degradation_<key>.png`: per planner, the success rate (band: its 95 % interval) and the "
+                 "median time to goal (bars: 95 % interval) against the key's value, as in the Degradation tables; "
+                 "a non-finite default (∞ range) is a separate hollow marker at the right end.")
+    L.append("")
     return "\n".join(L)
 
 
@@ -744,23 +1084,36 @@ def plot_label(planner: str, width: int = 22) -> str:
 
 def _family_panels(plt, records, **subplots):
     """The shared layout of the per-family figures: one panel per family (and one for the generated
-    families pooled, when there are several), one row per planner."""
+    families pooled, when there are several), one row per planner; with several conditions, one row of
+    panels per condition (a family in the same column throughout). Returns the statistics, planners,
+    [(ax, (condition, family))] of the panels with data, the colours, the figure and every axis."""
     stats = aggregate(records)
     planners = _ordered_planners(r["planner"] for r in records)
+    conds = list(condition_table(records))
     fams = _families(records)
     gen_fams = [f for f in fams if f in generated_families()]
     if len(gen_fams) >= 2:
         fams = [*fams, "generated"]
-    ncols, nrows = _grid(len(fams))
+    if len(conds) > 1:
+        ncols, nrows = len(fams), len(conds)
+    else:
+        ncols, nrows = _grid(len(fams))
     lines = max((plot_label(p).count("\n") + 1 for p in planners), default=1)
     fig, axes = plt.subplots(nrows, ncols, figsize=(3.4 * ncols + 1.2 + 0.4 * (lines > 1),
                                                     (0.32 + 0.2 * (lines - 1)) * len(planners) * nrows + 1.4 * nrows),
                              squeeze=False, **subplots)
-    return stats, planners, fams, _colours(planners), fig, axes
+    cells = [(c, f) for c in conds for f in fams]
+    panels = [(ax, cf) for ax, cf in zip(axes.flat, cells, strict=False)
+              if any((cf[0], cf[1], p) in stats for p in planners)]
+    used = {id(ax) for ax, _ in panels}
+    for ax in axes.flat:
+        ax.set_visible(id(ax) in used)
+    return stats, planners, panels, _colours(planners), fig, axes, len(conds) > 1
 
 
-def _panel_title(fam: str) -> str:
-    return "generated families, pooled" if fam == "generated" else fam
+def _panel_title(fam: str, cond: str | None = None) -> str:
+    title = "generated families, pooled" if fam == "generated" else fam
+    return title if cond is None else f"{title}\n{cond}"
 
 
 def plot_success(records, path: Path) -> None:
@@ -768,11 +1121,11 @@ def plot_success(records, path: Path) -> None:
     where the cell has fewer than MIN_N units)."""
     import matplotlib.pyplot as plt
 
-    stats, planners, fams, colours, fig, axes = _family_panels(plt, records, sharex=True)
-    for ax, fam in zip(axes.flat, fams, strict=False):
+    stats, planners, panels, colours, fig, axes, multi = _family_panels(plt, records, sharex=True)
+    for ax, (cond, fam) in panels:
         ys, rates, errs, cols, labels = [], [], [[], []], [], []
         for i, p in enumerate(planners):
-            s = stats.get((fam, p))
+            s = stats.get((cond, fam, p))
             if s is None:
                 continue
             rate = s["success"] / s["n"]
@@ -792,12 +1145,14 @@ def plot_success(records, path: Path) -> None:
         ax.set_xlim(0, 125)
         ax.set_xticks([0, 25, 50, 75, 100])
         ax.grid(axis="x", alpha=0.3)
-        ax.set_title(_panel_title(fam), fontsize=10)
-    for ax in list(axes.flat)[len(fams):]:
-        ax.set_visible(False)
-    for ax in axes[-1]:
-        ax.set_xlabel("success rate [%]")
-    fig.suptitle("Success rate per planner and scenario family\n(bars: 95 % interval as in summary.md; k/N at "
+        ax.set_title(_panel_title(fam, cond if multi else None), fontsize=10)
+    for col in axes.T:  # the lowest panel of each column carries the shared axis's ticks and label
+        shown = [ax for ax in col if ax.get_visible()]
+        if shown:
+            shown[-1].tick_params(labelbottom=True)
+            shown[-1].set_xlabel("success rate [%]")
+    per = " and condition" if multi else ""
+    fig.suptitle(f"Success rate per planner and scenario family{per}\n(bars: 95 % interval as in summary.md; k/N at "
                  "right)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -813,11 +1168,11 @@ def plot_times(records, path: Path) -> None:
     BOX_MIN_N values, the values themselves as points otherwise."""
     import matplotlib.pyplot as plt
 
-    stats, planners, fams, colours, fig, axes = _family_panels(plt, records)
-    for ax, fam in zip(axes.flat, fams, strict=False):
+    stats, planners, panels, colours, fig, axes, multi = _family_panels(plt, records)
+    for ax, (cond, fam) in panels:
         data, pos, cols = [], [], []
         for i, p in enumerate(planners):
-            s = stats.get((fam, p))
+            s = stats.get((cond, fam, p))
             if s is None or not s["times"]:
                 if s is not None:
                     ax.text(0.02, i, "no success", va="center", fontsize=7, color="grey",
@@ -841,13 +1196,138 @@ def plot_times(records, path: Path) -> None:
         ax.set_yticks(range(len(planners)), [plot_label(p) for p in planners], fontsize=8)
         ax.set_ylim(len(planners) - 0.5, -0.5)
         ax.grid(axis="x", alpha=0.3)
-        ax.set_title(_panel_title(fam), fontsize=10)
+        ax.set_title(_panel_title(fam, cond if multi else None), fontsize=10)
         ax.set_xlabel("time to goal [s], take-off included")
-    for ax in list(axes.flat)[len(fams):]:
-        ax.set_visible(False)
     fig.suptitle(f"Time to goal of the successful episodes\n(box: quartiles, whiskers 1.5 IQR, where n ≥ "
                  f"{BOX_MIN_N}; the points otherwise)", fontsize=10)
     fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _key_unit(key: str) -> str:
+    """`m` for sensing.range, from the key's declared help (`m: ...`); '' when it declares none."""
+    try:
+        from quadplan.conditions import KEYS
+
+        help_text = next(p.help for p in KEYS if p.name == key)
+    except Exception:
+        return ""
+    head, sep, _ = help_text.partition(":")
+    return head.strip() if sep and len(head) <= 12 else ""
+
+
+def _degradation_x(points: list) -> tuple[dict, dict, set]:
+    """x position and tick text of each point's label, and the labels drawn apart: numbers on a linear
+    axis, a non-finite value (the unlimited range) at the right end, a span beyond the largest finite
+    one; anything else (true/false, wind vectors) at 0, 1, 2, ... in order."""
+    values = [v for v, _ in points]
+    numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
+    finite = [float(v) for v in values if numeric and math.isfinite(v)]
+    x_of, text_of, apart = {}, {}, set()
+    if numeric and finite:
+        lo, hi = min(finite), max(finite)
+        span = (hi - lo) or max(abs(hi), 1.0)
+        for v, label in points:
+            if math.isfinite(v):
+                x_of[label] = float(v)
+            else:
+                x_of[label] = hi + 0.4 * span if v > 0 else lo - 0.4 * span
+                apart.add(label)
+    else:
+        for i, (_, label) in enumerate(points):
+            x_of[label] = float(i)
+    for v, label in points:
+        text = format_condition_value(v)
+        text_of[label] = f"{text}\n{label}" if len(label) <= 16 else text
+    return x_of, text_of, apart
+
+
+def plot_degradation(records: list[dict], group: dict, path: Path, colours: dict) -> None:
+    """Success rate (band: its 95 % interval) and median time to goal (bars: 95 % interval) against a
+    condition key's value, one line per planner. A non-finite default (sensing.range = ∞, `oracle`) is a
+    hollow marker at the right end, joined by a dotted segment: it is not on the axis's scale."""
+    import matplotlib.pyplot as plt
+
+    data = degradation_cells(records, group)
+    points = group["points"]
+    x_of, text_of, apart = _degradation_x(points)
+    planners = [p for p in _ordered_planners(p for p, _ in data["cells"])]
+    xs_all = sorted(x_of.values())
+    width = (xs_all[-1] - xs_all[0]) or 1.0
+    fig, (ax_s, ax_t) = plt.subplots(1, 2, figsize=(11.5, 4.6))
+    for i, p in enumerate(planners):
+        dodge = 0.012 * width * (i - (len(planners) - 1) / 2)
+        pts = [(x_of[c], c, data["cells"][(p, c)]) for _, c in points if (p, c) in data["cells"]]
+        ns = sorted({s["n"] for _, _, s in pts})
+        n_text = f"N = {ns[0]}" if len(ns) == 1 else f"N = {ns[0]}–{ns[-1]}"
+        colour = colours.get(p, "black")
+        for ax, which in ((ax_s, "success"), (ax_t, "time")):
+            rows = []
+            for x, c, s in pts:
+                if which == "success":
+                    y = 100 * s["success"] / s["n"]
+                    lo, hi = (100 * v for v in s["success_ci"])
+                else:
+                    y, nt = s["time"]
+                    if not nt:
+                        continue
+                    lo, hi = s["time_ci"]
+                rows.append((x + dodge, c, y, lo, hi))
+            if not rows:
+                continue
+            main = [r for r in rows if r[1] not in apart]
+            side = [r for r in rows if r[1] in apart]
+            label = f"{plot_label(p, 30)} ({n_text} per point)" if which == "success" else None
+            if main:
+                mx, _, my, mlo, mhi = (np.array(v, dtype=object) for v in zip(*main, strict=True))
+                mx, my = mx.astype(float), my.astype(float)
+                mlo, mhi = mlo.astype(float), mhi.astype(float)
+                ax.plot(mx, my, "-o", color=colour, ms=5, lw=1.6, label=label, zorder=3)
+                label = None
+                if which == "success":
+                    ax.fill_between(mx, mlo, mhi, color=colour, alpha=0.13, lw=0, zorder=1)
+                else:
+                    ok = np.isfinite(mlo)
+                    ax.errorbar(mx[ok], my[ok], yerr=[my[ok] - mlo[ok], mhi[ok] - my[ok]], fmt="none",
+                                ecolor=colour, capsize=3, lw=1, zorder=2)
+            for x, _, y, lo, hi in side:
+                if main:
+                    near = min(main, key=lambda r: abs(r[0] - x))
+                    ax.plot([near[0], x], [near[2], y], ls=":", color=colour, lw=1.2, zorder=2)
+                ax.plot([x], [y], marker="o", mfc="white", mec=colour, mew=1.8, ms=7, ls="none", label=label,
+                        zorder=4)
+                label = None
+                if math.isfinite(lo):
+                    ax.errorbar([x], [y], yerr=[[max(0.0, y - lo)], [max(0.0, hi - y)]], fmt="none", ecolor=colour,
+                                capsize=3, lw=1, zorder=2)
+    unit = _key_unit(group["key"])
+    for ax in (ax_s, ax_t):
+        ax.set_xticks([x_of[c] for _, c in points], [text_of[c] for _, c in points], fontsize=8)
+        ax.set_xlabel(f"{group['key']}" + (f" [{unit}]" if unit else ""))
+        ax.grid(alpha=0.3)
+        if apart:
+            edge = min(x_of[c] for c in apart)
+            finite_x = [x for c, x in x_of.items() if c not in apart]
+            if finite_x:
+                ax.axvline((edge + max(finite_x)) / 2, color="grey", lw=0.8, ls=(0, (2, 3)), zorder=0)
+    ax_s.set_ylim(-3, 103)
+    ax_s.set_ylabel("success rate [%]")
+    ax_s.set_title("success rate (band / bars: 95 % interval)", fontsize=10)
+    ax_t.set_ylabel("time to goal [s], median of the successes")
+    ax_t.set_title("median time to goal (bars: 95 % bootstrap interval)", fontsize=10)
+    base = changes_text(group["base"]) if group["base"] else "oracle"
+    fig.suptitle(f"Degradation along {group['key']} (other keys as in {base}); pooled over {data['pool']}"
+                 + ("\nhollow marker, right of the dotted line: the unlimited default, off the axis's scale"
+                    if apart else ""), fontsize=10)
+    handles, labels = ax_s.get_legend_handles_labels()
+    ncol = 1 if len(planners) > 6 or any("\n" in lab for lab in labels) and len(planners) > 3 else min(3, len(planners))
+    fig.legend(handles, labels, loc="lower center", ncol=max(ncol, 1), fontsize=8, frameon=False,
+               bbox_to_anchor=(0.5, 0.0))
+    rows = math.ceil(len(planners) / max(ncol, 1))
+    lines_per = max((lab.count("\n") + 1 for lab in labels), default=1)
+    bottom = min(0.5, 0.03 + 0.045 * rows * lines_per)
+    fig.tight_layout(rect=(0, bottom, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -903,8 +1383,10 @@ def _footprint_patch(ax, o, position=None, inflate: float = 0.0, **kw):
     return patch
 
 
-def plot_trajectories(out: Path, ref: str, recs: list[dict], path: Path, colours: dict) -> None:
-    """Every planner's tracks in one scenario over its static cell map."""
+def plot_trajectories(out: Path, ref: str, recs: list[dict], path: Path, colours: dict,
+                      condition: str | None = None) -> None:
+    """Every planner's tracks in one scenario (under one condition: `generate` gives each condition its
+    own figure) over its static cell map; `condition` goes into the title."""
     import matplotlib.pyplot as plt
 
     scenario = load_world(out, ref)
@@ -1000,7 +1482,9 @@ def plot_trajectories(out: Path, ref: str, recs: list[dict], path: Path, colours
     seeds = sorted({int(r["seed"]) for r in recs})
     seed_text = f"seed {seeds[0]}" if len(seeds) == 1 else f"{len(seeds)} seeds"
     label = Path(ref).name if ref.endswith(".toml") else ref
-    ax.set_title(f"{label}: tracks of every planner ({seed_text})", fontsize=11)
+    conds = sorted({condition_of(r) for r in recs}, key=natural_key)
+    cond_text = f", condition {condition or ', '.join(conds)}" if condition or conds != [ORACLE] else ""
+    ax.set_title(f"{label}: tracks of every planner ({seed_text}{cond_text})", fontsize=11)
     ax.legend(loc="upper left", bbox_to_anchor=(1.22 if scenario is not None else 1.02, 1.0), fontsize=8,
               frameon=False)
     fig.savefig(path, dpi=100, bbox_inches="tight")
@@ -1109,20 +1593,32 @@ def generate(out: str | Path, plots: bool = True, baseline: str | None = None) -
         plot_success(records, pdir / "success_rate.png")
         plot_times(records, pdir / "time_to_goal.png")
         colours = _colours(_ordered_planners(r["planner"] for r in records))
-        by_scenario: dict[str, list] = {}
+        # One trajectory figure per (scenario, condition): tracks under different conditions are never
+        # overlaid. An oracle figure keeps the name it had before conditions existed.
+        by_scenario: dict[tuple[str, str], list] = {}
         for r in records:
-            by_scenario.setdefault(r["scenario"], []).append(r)
+            by_scenario.setdefault((r["scenario"], condition_of(r)), []).append(r)
         used: set[str] = set()
-        for ref, recs in by_scenario.items():
+        for (ref, cond), recs in by_scenario.items():
             label = Path(ref).stem if ref.endswith(".toml") else ref.replace(":", "-")
-            name = "trajectory_" + re.sub(r"[^A-Za-z0-9_.-]+", "_", label).strip("._") + ".png"
-            if name in used:  # two references that only differ in replaced characters
-                name = "trajectory_" + scenario_file_name(ref).removesuffix(".toml") + ".png"
+            suffix = "" if cond == ORACLE else "__" + _slug(cond)
+            name = "trajectory_" + _slug(label) + suffix + ".png"
+            if name in used:  # two references (or labels) that only differ in replaced characters
+                name = ("trajectory_" + scenario_file_name(ref).removesuffix(".toml") + suffix
+                        + ("__" + hashlib.sha1(cond.encode()).hexdigest()[:8] if suffix else "") + ".png")
             used.add(name)
             try:
-                plot_trajectories(out, ref, recs, pdir / name, colours)
+                plot_trajectories(out, ref, recs, pdir / name, colours, condition=cond)
             except Exception as e:  # one odd scenario must not cost the whole report
-                print(f"warning: {ref}: trajectory figure failed: {type(e).__name__}: {e}", file=sys.stderr)
+                print(f"warning: {ref} [{cond}]: trajectory figure failed: {type(e).__name__}: {e}", file=sys.stderr)
+        table = condition_table(records, run)
+        if len(table) > 1:
+            for group in degradation_groups(table):
+                try:
+                    plot_degradation(records, group, pdir / f"{group['name']}.png", colours)
+                except Exception as e:
+                    print(f"warning: {group['name']}: degradation figure failed: {type(e).__name__}: {e}",
+                          file=sys.stderr)
         written["plots"] = pdir
     return written
 

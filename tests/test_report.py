@@ -122,11 +122,11 @@ def synthetic() -> list[dict]:
 
 def test_paired_counts_and_tests():
     pairs = report.paired(synthetic())
-    c = pairs[("crossing", "astar")]
+    c = pairs[("oracle", "crossing", "astar")]
     assert (c["pairs"], c["both"], c["only_planner"], c["only_reference"], c["neither"]) == (10, 3, 1, 6, 0)
     assert c["mcnemar_p"] == pytest.approx(binomtest(1, 7, 0.5).pvalue)
     assert c["time_n"] == 3 and c["time_median_diff"] == pytest.approx(1.0)
-    assert ("paper-static", "astar") not in pairs  # fcdapf did not run it: no pair
+    assert ("oracle", "paper-static", "astar") not in pairs  # fcdapf did not run it: no pair
 
 
 def test_summary_markdown_states_n_and_intervals():
@@ -188,7 +188,7 @@ def test_fewer_than_three_values_get_no_interval_and_no_test():
     assert "| tiny | fcdapf | 2 | 1 | 1/2 (50 %) [–] |" in md
     assert "19.30 [–, n = 1]" in md and "19.30 [19.30" not in md
     assert "| tiny | astar | 2 | 2 | 1 | 1 | 0 | 0 | 1/0 | – | 1 | -1.30 | – |" in md
-    c = report.paired(recs)[("tiny", "astar")]
+    c = report.paired(recs)[("oracle", "tiny", "astar")]
     assert math.isnan(c["mcnemar_p"]) and math.isnan(c["wilcoxon_p"])
     s = report.cell_stats([r for r in recs if r["planner"] == "astar"])
     assert all(math.isnan(v) for v in (*s["success_ci"], *s["time_ci"]))
@@ -210,7 +210,7 @@ def test_trials_of_one_world_are_not_independent_worlds():
     assert [len(s) for s in mixed] == [4, 2, 5] and all(len(u) == 1 for s in mixed for u in s)
     # Paired by world: 10 worlds with 5 pairs each count as 10 units, not 50.
     other = [dict(r, planner="astar", status="success") for r in recs]
-    c = report.paired(recs + other)[("crossing", "astar")]
+    c = report.paired(recs + other)[("oracle", "crossing", "astar")]
     assert (c["pairs"], c["units"], c["units_better"], c["units_worse"]) == (50, 10, 6, 0)
     assert c["mcnemar_p"] == pytest.approx(2 / 64)  # the sign test: 6 of 6 worlds favour astar
 
@@ -269,3 +269,260 @@ def test_report_regenerates_a_directory_standalone(tmp_path, monkeypatch, capsys
             "trajectory_paper-static.png"} <= pngs
     assert report.main([str(tmp_path / "nothing")]) == 2
     assert capsys.readouterr().err.startswith("error: ")
+
+
+# ------------------------------------------------------------------------------------------ conditions
+
+RANGES = {"oracle": math.inf, "range-5": 5.0, "range-3": 3.0, "range-2": 2.0}
+# The smallest sensing range each planner needs on each world (and seed 1 of world 2 needs one more metre).
+NEEDS = {"fcdapf": [2.0, 3.0, 5.0], "astar": [3.0, 5.0, 6.0]}
+
+
+def conditioned(label: str, **kw) -> dict:
+    """`condition` and `conditions` as the executor writes them (inf as null, vectors as lists)."""
+    from quadplan.conditions import parse_condition
+    from quadplan.episodelog import finite
+
+    c = parse_condition(label)
+    return {"condition": c.label, "conditions": finite(c.as_dict()), **kw}
+
+
+def condition_sweep(extra: tuple[str, ...] = ("windy",)) -> list[dict]:
+    """2 planners × 3 crossing worlds × 2 seeds under oracle, range-5, range-3, range-2 (+ `extra`):
+    success iff the range reaches what the planner needs on that world (windy: fcdapf only)."""
+    recs = []
+    for label in (*RANGES, *extra):
+        for p, t0 in (("fcdapf", 12.0), ("astar", 10.0)):
+            for w in range(3):
+                for seed in range(2):
+                    if label in RANGES:
+                        need = NEEDS[p][w] + (1.0 if (w, seed) == (2, 1) else 0.0)
+                        ok = RANGES[label] >= need
+                    else:
+                        ok = p == "fcdapf"
+                    recs.append(record(p, f"crossing:{w}", seed, "success" if ok else "collision",
+                                       t0 + w + seed + (5.0 - min(RANGES.get(label, 5.0), 5.0)),
+                                       **conditioned(label)))
+    return recs
+
+
+def expected_success(planner: str, label: str) -> int:
+    """Computed apart from the report: successes of a planner under a range condition."""
+    return sum(RANGES[label] >= NEEDS[planner][w] + (1.0 if (w, s) == (2, 1) else 0.0)
+               for w in range(3) for s in range(2))
+
+
+def _section(md: str, heading: str) -> str:
+    start = md.index(heading + "\n")
+    level = heading.split(" ")[0]
+    rest = md[start + len(heading) + 1:]
+    ends = [i for i in (rest.find("\n" + level + " "), rest.find("\n## ")) if i >= 0]
+    return rest[:min(ends)] if ends else rest
+
+
+def test_pairs_never_cross_conditions():
+    recs = condition_sweep()
+    pairs = report.paired(recs, "fcdapf")
+    assert {k[0] for k in pairs} == {*RANGES, "windy"}
+    for label in RANGES:
+        c = pairs[(label, "crossing", "astar")]
+        # Independently: per (world, seed) of this condition, who succeeded.
+        mine = {(r["scenario"], r["seed"]): r["status"] == "success" for r in recs
+                if r["condition"] == label and r["planner"] == "astar"}
+        ref = {(r["scenario"], r["seed"]): r["status"] == "success" for r in recs
+               if r["condition"] == label and r["planner"] == "fcdapf"}
+        assert c["pairs"] == 6 and c["units"] == 3
+        assert c["both"] == sum(mine[k] and ref[k] for k in mine)
+        assert c["only_planner"] == sum(mine[k] and not ref[k] for k in mine)
+        assert c["only_reference"] == sum(ref[k] and not mine[k] for k in mine)
+    # Pairs across conditions would have been 6 × 5 conditions; within, 6 each. And every pair is
+    # within one condition: the time differences are those of the same condition's times (1 s apart
+    # per world by construction, the range offset cancels).
+    assert pairs[("oracle", "crossing", "astar")]["time_median_diff"] == pytest.approx(-2.0)
+    # A mis-keyed pairing would also pair old lines (no condition) with range-3 ones: an old line is oracle.
+    old = [{k: v for k, v in r.items() if k not in ("condition", "conditions")} for r in recs
+           if r["condition"] == "oracle"]
+    mixed = report.paired(old + [r for r in recs if r["condition"] == "range-3"], "fcdapf")
+    assert {k[0] for k in mixed} == {"oracle", "range-3"}
+    assert mixed[("oracle", "crossing", "astar")]["pairs"] == 6
+    assert mixed[("range-3", "crossing", "astar")]["pairs"] == 6
+
+
+def test_aggregate_and_summary_have_a_section_per_condition():
+    recs = condition_sweep()
+    stats = report.aggregate(recs)
+    for label in RANGES:
+        for p in NEEDS:
+            s = stats[(label, "crossing", p)]
+            assert (s["success"], s["n"]) == (expected_success(p, label), 6)
+    md = report.summary_markdown(recs, reference="fcdapf")
+    assert md.splitlines()[2].startswith(
+        "60 episodes = 2 planners × 3 generated worlds × 2 trials × 5 conditions, in 1 family")
+    heads = [line for line in md.splitlines() if line.startswith("## Condition ")]
+    assert heads == ["## Condition `oracle`", "## Condition `range-2`", "## Condition `range-3`",
+                     "## Condition `range-5`", "## Condition `windy`"]
+    # The sweep's own order (run.json) wins, oracle first.
+    listed = report.summary_markdown(recs, {"conditions": ["windy", "range-5", "range-3", "range-2", "oracle"]},
+                                     reference="fcdapf")
+    assert [line for line in listed.splitlines() if line.startswith("## Condition ")] == [
+        "## Condition `oracle`", "## Condition `windy`", "## Condition `range-5`", "## Condition `range-3`",
+        "## Condition `range-2`"]
+    for label in (*RANGES, "windy"):
+        sec = _section(md, f"## Condition `{label}`")
+        for sub in ("### Headline", "### Outcomes", "### Performance", "### Paired comparison with fcdapf"):
+            assert sub in sec, (label, sub)
+        # Each section counts its own 12 episodes: 6 per planner.
+        for p in NEEDS:
+            k = expected_success(p, label) if label in RANGES else (6 if p == "fcdapf" else 0)
+            assert f"| crossing | {p} | 6 | 3 | {k}/6 (" in sec, (label, p)
+    windy = _section(md, "## Condition `windy`")
+    assert "wind.gust=0.15, wind.velocity=[3, 0]" in windy
+    assert md.index("## Conditions") < md.index("## Headline across conditions") < md.index("## How to read") \
+        < md.index("## Degradation") < md.index("## Condition `oracle`")
+    across = _section(md, "## Headline across conditions")
+    assert "| planner | `oracle` | `range-2` | `range-3` | `range-5` | `windy` |" in across
+    # astar: 6/6 under oracle (unlimited range), 4/6 at 5 m (world 2 needs 6 and 7 m), 0/6 at 2 m.
+    assert f"| astar | 6/6 (100 %) [44, 100] %ʷ | 0/6 (0 %) [0, 56] %ʷ | {expected_success('astar', 'range-3')}/6" \
+        in across
+
+
+def degradation_table(md: str, key: str) -> dict[str, list[tuple[int, int]]]:
+    sec = _section(md, next(line for line in md.splitlines() if line.startswith(f"### `{key}`")))
+    rows = {}
+    table = sec[:sec.index("| planner, time to goal")]
+    for line in table.splitlines():
+        if line.startswith("| ") and not line.startswith("| planner"):
+            cells = [c.strip() for c in line.strip("|").split(" | ")]
+            rows[cells[0]] = [tuple(int(x) for x in c.split(" ")[0].split("/")) for c in cells[1:]]
+    header = next(line for line in table.splitlines() if line.startswith("| planner |"))
+    return rows, header
+
+
+def test_degradation_table_counts_successes_along_the_range():
+    recs = condition_sweep()
+    md = report.summary_markdown(recs, reference="fcdapf")
+    rows, header = degradation_table(md, "sensing.range")
+    # Columns by value, oracle's unlimited range last.
+    assert header == "| planner | 2 (`range-2`) | 3 (`range-3`) | 5 (`range-5`) | ∞ (`oracle`) |"
+    for p in NEEDS:
+        assert rows[p] == [(expected_success(p, label), 6) for label in ("range-2", "range-3", "range-5", "oracle")]
+    # The same planner paired with itself under oracle, by world: astar at 2 m loses all 3 worlds
+    # (sign test 2 · 1/8 = 0.25); at 5 m only world 2 (both its seeds need more than 5 m).
+    assert "| astar | 0/3 (0.250) | 0/2 (0.500) | 0/1 (1.000) | reference |" in md
+    # windy changes two keys from oracle: it is in no curve.
+    assert "`windy`" not in _section(md, "## Degradation")
+    assert [line for line in md.splitlines() if line.startswith("### `")] == [
+        "### `sensing.range` (the other keys as in oracle): `plots/degradation_sensing_range.png`"]
+
+
+def test_degradation_groups_are_the_conditions_differing_in_one_key():
+    table = report.condition_table(condition_sweep())
+    assert list(table) == ["oracle", "range-2", "range-3", "range-5", "windy"]
+    assert table["oracle"]["sensing.range"] == math.inf  # written as null: the unlimited default
+    groups = report.degradation_groups(table)
+    assert [(g["key"], g["name"], [c for _, c in g["points"]]) for g in groups] == [
+        ("sensing.range", "degradation_sensing_range", ["range-2", "range-3", "range-5", "oracle"])]
+    # Another wind condition with windy's gust: a wind.velocity curve of two, around windy, not oracle.
+    more = report.condition_table(condition_sweep(("windy", "windy,wind.velocity=[6,0]")))
+    got = {g["name"]: [c for _, c in g["points"]] for g in report.degradation_groups(more)}
+    assert got == {"degradation_sensing_range": ["range-2", "range-3", "range-5", "oracle"],
+                   "degradation_wind_velocity__wind.gust_0.15": ["windy", "wind.gust=0.15,wind.velocity=[6,0]"]}
+    # oracle and windy alone: no key alone separates them.
+    assert report.degradation_groups(report.condition_table(condition_sweep(())[:0] + [
+        record("a", "x", 0, "success", 1.0, **conditioned("oracle")),
+        record("a", "x", 0, "success", 1.0, **conditioned("windy"))])) == []
+
+
+def test_conditions_come_from_the_data():
+    # A label this quadplan does not know, with its keys in the record: it joins the range curve.
+    recs = [r for r in condition_sweep(()) if r["condition"] in ("oracle", "range-3")]
+    recs += [dict(r, condition="future-range-4", conditions=dict(r["conditions"], **{"sensing.range": 4.0}))
+             for r in recs if r["condition"] == "range-3"]
+    # ... and one with neither a parseable label nor keys stands alone.
+    recs += [dict(r, condition="mystery", conditions={}) for r in recs if r["condition"] == "oracle"]
+    table = report.condition_table(recs)
+    assert table["mystery"] == {"": "mystery"}
+    groups = report.degradation_groups(table)
+    assert [[c for _, c in g["points"]] for g in groups] == [["range-3", "future-range-4", "oracle"]]
+    md = report.summary_markdown(recs, reference="fcdapf")
+    assert "## Condition `future-range-4`" in md and "## Condition `mystery`" in md
+    assert "| `mystery` | keys unknown here | 12 | 2 |" in md
+    # A label not a preset gets its keys from parse_condition when the record has no dict.
+    v = report.condition_values({"condition": "noise.position=0.05,sensing.range=3"})
+    assert v["sensing.range"] == 3.0 and v["noise.position"] == 0.05 and v["sensing.occlusion"] is False
+
+
+def test_old_lines_are_oracle_and_a_single_condition_keeps_the_old_layout():
+    recs = [{k: v for k, v in r.items() if k not in ("condition", "conditions")} for r in synthetic()]
+    md = report.summary_markdown(recs)
+    assert "## Condition" not in md and "## Degradation" not in md
+    assert md.index("## Headline") < md.index("## How to read") < md.index("## Outcomes")
+    assert "| crossing | astar | 10 | 10 | 4/10 (40 %) [17, 69] % |" in md
+    df = report.episodes_frame(recs)
+    assert df["condition"].tolist() == ["oracle"] * len(recs) and list(df.columns[:5]) == [
+        "scenario", "planner", "seed", "family", "condition"]
+    # A sweep of one non-oracle condition says so, and has no curve.
+    only = [r for r in condition_sweep(()) if r["condition"] == "range-3"]
+    md = report.summary_markdown(only, reference="fcdapf")
+    assert "Every episode ran under the condition `range-3` (sensing.range=3)." in md
+    assert "## Condition" not in md and "degradation" not in md
+
+
+def _write(out, recs):
+    out.mkdir()
+    (out / EPISODES).write_text("".join(json.dumps(r) + "\n" for r in recs))
+
+
+def test_degradation_figure_only_with_two_values_of_a_key(tmp_path, monkeypatch):
+    monkeypatch.setattr(report, "static_cell_map", lambda scenario: None)
+    recs = condition_sweep()
+    for name, subset, expected in [
+            ("all", recs, {"degradation_sensing_range.png"}),
+            ("two", [r for r in recs if r["condition"] in ("oracle", "range-3")], {"degradation_sensing_range.png"}),
+            ("windy", [r for r in recs if r["condition"] in ("oracle", "windy")], set()),
+            ("one", [r for r in recs if r["condition"] == "range-3"], set())]:
+        out = tmp_path / name
+        _write(out, subset)
+        report.generate(out, baseline="fcdapf")
+        pngs = {p.name for p in (out / "plots").iterdir()}
+        assert {p for p in pngs if p.startswith("degradation_")} == expected, name
+        conds = {r["condition"] for r in subset}
+        # One trajectory figure per (scenario, condition); oracle's keeps its old name.
+        traj = {p for p in pngs if p.startswith("trajectory_crossing-0")}
+        assert traj == {"trajectory_crossing-0.png" if c == "oracle" else f"trajectory_crossing-0__{c}.png"
+                        for c in conds}, name
+    assert (tmp_path / "all" / "plots" / "degradation_sensing_range.png").stat().st_size > 20_000
+    md = (tmp_path / "all" / "summary.md").read_text()
+    assert "plots/degradation_<key>.png" in md and "## Condition `range-2`" in md
+    df = pd.read_csv(tmp_path / "all" / "episodes.csv")
+    assert len(df) == len(recs) and set(df["condition"]) == {*RANGES, "windy"}
+    assert df.loc[df.condition == "oracle", "conditions_sensing.range"].isna().all()  # inf in JSON is null
+    assert (df.loc[df.condition == "range-2", "conditions_sensing.range"] == 2.0).all()
+
+
+def test_bench_sweep_with_two_conditions_end_to_end(tmp_path, capsys):
+    """A real tiny sweep under oracle and range-3: the report's per-condition sections. (If the episode
+    loop does not take conditions yet, range-3 episodes are `error` rows: the sections are still there.)"""
+    from quadplan.cli import main
+
+    tiny = tmp_path / "tiny.toml"
+    tiny.write_text('name = "tiny"\ntime_limit = 8.0\n[arena]\nsize = [4.0, 4.0]\n[start]\nposition = [0.5, 0.5]\n'
+                    '[goal]\nposition = [3.5, 0.5]\n')
+    out = tmp_path / "res"
+    rc = main(["bench", "--planners", "straight", "--scenarios", str(tiny), "--seeds", "0-1",
+               "--condition", "oracle", "--condition", "range-3", "--workers", "1", "--out", str(out), "--quiet"])
+    assert rc == 0
+    md = (out / "summary.md").read_text()
+    assert md.splitlines()[2].startswith("4 episodes = 1 planner × 1 fixed world × 2 trials × 2 conditions")
+    assert "## Condition `oracle`" in md and "## Condition `range-3`" in md
+    for label in ("oracle", "range-3"):
+        sec = _section(md, f"## Condition `{label}`")
+        assert "| tiny | straight | 2 | 1 |" in sec and "### Outcomes" in sec
+    oracle = _section(md, "## Condition `oracle`")
+    assert "| tiny | straight | 2 | 1 | 2/2 (100 %) [–] |" in oracle
+    # One key, two values: the curve and its figure; one trajectory figure per condition.
+    assert "| planner | 3 (`range-3`) | ∞ (`oracle`) |" in md
+    pngs = {p.name for p in (out / "plots").iterdir()}
+    assert {"degradation_sensing_range.png", "trajectory_tiny.png", "trajectory_tiny__range-3.png"} <= pngs
+    df = pd.read_csv(out / "episodes.csv")
+    assert sorted(df["condition"]) == ["oracle", "oracle", "range-3", "range-3"]

@@ -161,7 +161,32 @@ class RayExecutor(Executor):
         self.startup_s = time.perf_counter() - self.t_start
 
     def _new_actor(self):
-        return self._remote.remote(self.sources, self.observer_factory)
+        # Creating an actor registers it with the cluster's control store (GCS), which blocks while the
+        # head is gone: bounded like every other call that needs the head.
+        return self._bounded(lambda: self._remote.remote(self.sources, self.observer_factory), "creating a worker")
+
+    def _bounded(self, fn, what: str):
+        """fn() in a daemon thread, at most HEALTH_TIMEOUT s: Ray retries a lost head for a minute and then
+        ends the whole process, so the driver must notice first (and a hung thread must not keep it)."""
+        import threading
+
+        box: dict = {}
+
+        def call():
+            try:
+                box["value"] = fn()
+            except BaseException as e:  # handed to the caller's thread
+                box["error"] = e
+
+        thread = threading.Thread(target=call, daemon=True, name="quadplan-ray-call")
+        thread.start()
+        thread.join(HEALTH_TIMEOUT)
+        where = self.address or "local"
+        if thread.is_alive():
+            raise ExecutorLost(f"the Ray cluster at {where} does not answer ({what})")
+        if "error" in box:
+            raise ExecutorLost(f"the Ray cluster at {where} failed ({what}: {one_line(box['error'])[:200]})")
+        return box["value"]
 
     def info(self) -> dict:
         ray = self.ray
@@ -205,6 +230,7 @@ class RayExecutor(Executor):
                 try:
                     result = ray.get(ref)
                 except ray.exceptions.RayActorError as e:   # the worker process or its node died
+                    self._check_alive()                     # a dead head also kills every actor
                     self.actors[i] = self._new_actor()
                     if job not in retried:
                         retried.add(job)
@@ -221,36 +247,30 @@ class RayExecutor(Executor):
             for ref, (i, job, deadline) in list(flying.items()):
                 if now >= deadline:              # hung: kill its actor, record the episode, go on
                     del flying[ref]
-                    with contextlib.suppress(Exception):
-                        ray.kill(self.actors[i], no_restart=True)
+                    self._bounded(lambda a=self.actors[i]: ray.kill(a, no_restart=True), "stopping a hung worker")
                     self.actors[i] = self._new_actor()
                     feed(i)
                     yield job, {"record": error_record(job, timeout_message(self.episode_timeout), config),
                                 "trajectory": None, "observer": None}
 
     def _check_alive(self) -> None:
-        """A cheap call to the cluster's control store, in a thread so that a dead head cannot hang us."""
-        import concurrent.futures
-
-        pool = concurrent.futures.ThreadPoolExecutor(1)
-        try:
-            alive = pool.submit(lambda: sum(1 for n in self.ray.nodes() if n.get("Alive"))).result(HEALTH_TIMEOUT)
-        except Exception as e:
-            raise ExecutorLost(f"Ray cluster at {self.address or 'local'} does not answer ({type(e).__name__})") \
-                from None
-        finally:
-            pool.shutdown(wait=False)
+        """A cheap call to the cluster's control store (GCS), bounded so that a dead head cannot hang us."""
+        alive = self._bounded(lambda: sum(1 for n in self.ray.nodes() if n.get("Alive")), "listing its nodes")
         if not alive:
-            raise ExecutorLost(f"Ray cluster at {self.address or 'local'} has no live node")
+            raise ExecutorLost(f"the Ray cluster at {self.address or 'local'} has no live node")
 
     def close(self) -> None:
         self.kill()
 
     def kill(self) -> None:
-        ray = self.ray
-        for a in getattr(self, "actors", []):
-            with contextlib.suppress(Exception):
-                ray.kill(a, no_restart=True)
+        ray, actors = self.ray, getattr(self, "actors", [])
         self.actors = []
-        with contextlib.suppress(Exception):
+
+        def stop():
+            for a in actors:
+                with contextlib.suppress(Exception):
+                    ray.kill(a, no_restart=True)
             ray.shutdown()      # a local instance stops with the driver's connection; a cluster stays
+
+        with contextlib.suppress(ExecutorLost):
+            self._bounded(stop, "shutting down")

@@ -200,3 +200,41 @@ def test_without_ray_installed_the_executor_is_one_line_with_the_install_command
     assert p.returncode == 2 and p.stderr.strip() == ("error: --executor ray: Ray is not installed; "
                                                        "pip install 'quadplan[ray]'")
     assert not (tmp_path / "res").exists()
+
+
+def test_losing_the_head_stops_the_sweep_with_the_resume_command(cluster, world, tmp_path):
+    """Last in this module: it kills the cluster's head (its GCS server). The driver notices within its
+    health timeout, keeps every finished episode, prints the command that resumes and exits 1; the
+    sweep then completes locally."""
+    plugin = tmp_path / "slow_planner.py"
+    plugin.write_text(SLOW)
+    out = tmp_path / "res"
+    args = ["--plugin", str(plugin), "--planners", "test-slow", "--scenarios", world, "--seeds", "0-7",
+            "--out", str(out), "--quiet"]
+    driver = subprocess.Popen([sys.executable, "-m", "quadplan", "bench", *args, "--executor", "ray",
+                               "--ray-address", cluster["address"]], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE, text=True, env=cluster["env"], start_new_session=True)
+    try:
+        log = out / bench.EPISODES
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline and not (log.exists() and log.read_text().count("\n") >= 1):
+            time.sleep(0.05)
+        gcs = subprocess.run(["pgrep", "-f", "gcs_server"], capture_output=True, text=True).stdout.split()
+        assert gcs, "no GCS server to kill"
+        for pid in gcs:
+            os.kill(int(pid), signal.SIGKILL)
+        _, err = driver.communicate(timeout=150)
+    finally:
+        if driver.poll() is None:
+            os.killpg(driver.pid, signal.SIGKILL)
+            driver.wait()
+    assert driver.returncode == 1
+    lines = [x for x in err.strip().splitlines() if not x.startswith(("[", "20"))]   # progress and Ray's logs
+    assert lines[-2].startswith("lost the executor: the Ray cluster at ") and "continue with:" in lines[-2]
+    resume = lines[-1].strip()
+    assert resume.startswith("quadplan bench ") and resume.endswith("--resume") and "--executor ray" in resume
+    kept = rows(out)
+    assert 1 <= len(kept) < 8
+    done = quadplan("bench", *args, "--resume", "--workers", "2", env=dict(cluster["env"], QUADPLAN_TEST_PIDS=""))
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert sorted(r["seed"] for r in rows(out)) == list(range(8))

@@ -1214,7 +1214,8 @@ def _key_unit(key: str) -> str:
     except Exception:
         return ""
     head, sep, _ = help_text.partition(":")
-    return head.strip() if sep and len(head) <= 12 else ""
+    head = head.rpartition("]")[2].strip()  # "[x, y] m/s" -> "m/s"
+    return head if sep and len(head) <= 12 else ""
 
 
 def _degradation_x(points: list) -> tuple[dict, dict, set]:
@@ -1252,6 +1253,8 @@ def plot_degradation(records: list[dict], group: dict, path: Path, colours: dict
     data = degradation_cells(records, group)
     points = group["points"]
     x_of, text_of, apart = _degradation_x(points)
+    values = [v for v, _ in points]
+    categorical = not all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
     planners = [p for p in _ordered_planners(p for p, _ in data["cells"])]
     xs_all = sorted(x_of.values())
     width = (xs_all[-1] - xs_all[0]) or 1.0
@@ -1283,7 +1286,9 @@ def plot_degradation(records: list[dict], group: dict, path: Path, colours: dict
                 mx, _, my, mlo, mhi = (np.array(v, dtype=object) for v in zip(*main, strict=True))
                 mx, my = mx.astype(float), my.astype(float)
                 mlo, mhi = mlo.astype(float), mhi.astype(float)
-                ax.plot(mx, my, "-o", color=colour, ms=5, lw=1.6, label=label, zorder=3)
+                # Categories (true/false, wind vectors) are joined faintly: there is nothing in between.
+                ax.plot(mx, my, "--o" if categorical else "-o", color=colour, ms=5, lw=0.9 if categorical else 1.6,
+                        label=label, zorder=3)
                 label = None
                 if which == "success":
                     ax.fill_between(mx, mlo, mhi, color=colour, alpha=0.13, lw=0, zorder=1)

@@ -14,14 +14,15 @@ One capture, in this order, at the tick it is taken (the world as it is then):
    - `sensing.fov` F deg: some part of the obstacle's bounding circle lies within F/2 of the direction
      of flight (the true horizontal velocity's direction; the yaw below 0.05 m/s, hovering). An
      obstacle whose bounding circle holds the quad is always in view.
-   - `sensing.occlusion`: a ray from the quad's centre reaches it. MuJoCo casts them (`mj_multiRay`,
+   - `sensing.occlusion`: a ray from the quad's centre reaches it. MuJoCo casts them (`mj_ray`,
      the quad's own body excluded, every geom group, static geoms included) toward a few points of
      the footprint at flight altitude (its centre; a cylinder's two points at 0.8 r across the line of
      sight; a box's four corners pulled 10 % toward its centre), and the obstacle is seen when some
      ray's first hit is its geom. Moving obstacles occlude too. The rays are cast in the kinematics
      MuJoCo computed at the start of the last physics step (2 ms old), so that sensing never touches
-     the physics' state. Rays go only to obstacles that passed range and fov: the first round aims at
-     every candidate's centre, a second round at the other points of those not yet seen.
+     the physics' state. Rays go only to obstacles that passed range and fov, one at a time, the centre
+     first and the other points only until one reaches it (a call of mj_ray costs under 1 us here,
+     mj_multiRay about 5 us however few its rays).
 2. Dropout: each visible obstacle is dropped with probability `noise.dropout`, independently per tick.
 3. Noise: independent Gaussian noise of std `noise.position` on each observed obstacle's x and y
    (static obstacles too: a sensor does not know what moves) and `noise.velocity` on its velocity,
@@ -91,7 +92,8 @@ class Sensor:
         self._model, self._data = world.model, world.data
         self._quad_body = int(world.quad_body)
         self._geoms = [int(g) for g in obstacle_geoms]
-        self._rays = _RayBuffers(4 * len(self._geoms) + 1)
+        self._origin, self._vec, self._hit = np.zeros(3), np.zeros(3), np.zeros(1, dtype=np.int32)
+        self._scale: np.ndarray | None = None
 
     # ---------------------------------------------------------------- the episode's calls
     def reset_view(self, truth: Observation) -> Observation:
@@ -113,22 +115,29 @@ class Sensor:
             keep = (self._rng_drop.random(n) >= self.dropout).tolist()
             visible = [v and k for v, k in zip(visible, keep, strict=True)]
         self.last_visible = visible
-        position, velocity = truth.position, truth.velocity
-        if self._noisy:
-            z = self._rng_noise.standard_normal(6 + 4 * n)
-            position = position + self.sd_ego_pos * z[0:3]
-            velocity = velocity + self.sd_ego_vel * z[3:6]
-            dp = (self.sd_pos * z[6:6 + 2 * n]).reshape(n, 2)
-            dv = (self.sd_vel * z[6 + 2 * n:]).reshape(n, 2)
-            seen = tuple(_with(o, o.position + dp[i], o.velocity + dv[i])
-                         for i, o in enumerate(obstacles) if visible[i])
-        else:
+        if not self._noisy:
             seen = tuple(o for o, v in zip(obstacles, visible, strict=True) if v)
-        self.last_capture = obs = Observation(
-            time=truth.time, position=position, velocity=velocity, yaw=truth.yaw, goal=truth.goal,
-            goal_tolerance=truth.goal_tolerance, arena=truth.arena, altitude=truth.altitude,
-            quad_radius=truth.quad_radius, obstacles=seen)
+            self.last_capture = obs = _observation(truth, truth.position, truth.velocity, seen)
+            return obs
+        # One draw of 6 + 4 n normals, scaled at once: ego position (3), ego velocity (3), then the
+        # obstacles' positions (2 n) and velocities (2 n).
+        z = self._rng_noise.standard_normal(6 + 4 * n)
+        z *= self._scales(n)
+        seen = ()
+        if n:
+            pos = np.array([o.position for o in obstacles], dtype=float)   # fresh: its rows are handed out
+            vel = np.array([o.velocity for o in obstacles], dtype=float)
+            pos += z[6:6 + 2 * n].reshape(n, 2)
+            vel += z[6 + 2 * n:].reshape(n, 2)
+            seen = tuple(_with(o, p, v) for o, p, v, k in zip(obstacles, pos, vel, visible, strict=True) if k)
+        self.last_capture = obs = _observation(truth, truth.position + z[0:3], truth.velocity + z[3:6], seen)
         return obs
+
+    def _scales(self, n: int) -> np.ndarray:
+        if self._scale is None or len(self._scale) != 6 + 4 * n:
+            self._scale = np.array([self.sd_ego_pos] * 3 + [self.sd_ego_vel] * 3 + [self.sd_pos] * (2 * n)
+                                   + [self.sd_vel] * (2 * n))
+        return self._scale
 
     def visible(self, truth: Observation) -> list[bool]:
         """Range, field of view and line of sight, on the true state (module docstring, step 1)."""
@@ -160,59 +169,26 @@ class Sensor:
         return out
 
     def _line_of_sight(self, truth: Observation, candidates: list[int]) -> set[int]:
-        """The candidates some ray from the quad's centre reaches first (MuJoCo's mj_multiRay)."""
-        d = self._data
-        origin = d.xpos[self._quad_body]          # the quad's centre in the last step's kinematics
-        ox, oy, oz = float(origin[0]), float(origin[1]), float(origin[2])
-        obstacles = truth.obstacles
+        """The candidates some ray from the quad's centre reaches first (MuJoCo's mj_ray, one ray at a
+        time: the centre first, the other points only while none has reached the obstacle)."""
+        m, d, body = self._model, self._data, self._quad_body
+        origin, vec, hit = self._origin, self._vec, self._hit
+        origin[:] = d.xpos[body]                  # the quad's centre in the last step's kinematics
+        ox, oy, oz = origin.tolist()
+        obstacles, geoms = truth.obstacles, self._geoms
         seen: set[int] = set()
-        self._cast([(i, [_centre(obstacles[i])]) for i in candidates], ox, oy, oz, seen, obstacles)
-        rest = [(i, _side_points(obstacles[i], ox, oy)) for i in candidates if i not in seen]
-        if rest:
-            self._cast(rest, ox, oy, oz, seen, obstacles)
+        for i in candidates:
+            o = obstacles[i]
+            h = RAY_HEIGHT * o.height
+            vec[2] = (oz if oz < h else h) - oz
+            cx, cy = float(o.position[0]), float(o.position[1])
+            for px, py in _points(o, cx, cy, ox, oy):
+                vec[0], vec[1] = px - ox, py - oy
+                mujoco.mj_ray(m, d, origin, vec, None, True, body, hit)
+                if hit[0] == geoms[i]:
+                    seen.add(i)
+                    break
         return seen
-
-    def _cast(self, targets, ox, oy, oz, seen: set[int], obstacles) -> None:
-        owners, vec = [], []
-        for i, points in targets:
-            h = obstacles[i].height
-            tz = oz if oz < RAY_HEIGHT * h else RAY_HEIGHT * h
-            for px, py in points:
-                owners.append(i)
-                vec += (px - ox, py - oy, tz - oz)
-        nray = len(owners)
-        rays = self._rays.ensure(nray)
-        rays.vec[:3 * nray] = vec
-        mujoco.mj_multiRay(self._model, self._data, rays.origin_of(ox, oy, oz), rays.vec[:3 * nray], None, True,
-                           self._quad_body, rays.geomid[:nray], rays.dist[:nray], None, nray, mujoco.mjMAXVAL)
-        hits = rays.geomid[:nray].tolist()
-        geoms = self._geoms
-        for k, i in enumerate(owners):
-            if hits[k] == geoms[i]:
-                seen.add(i)
-
-
-class _RayBuffers:
-    """Arrays mj_multiRay writes into, grown on demand."""
-
-    def __init__(self, n: int):
-        self.origin = np.zeros(3)
-        self._alloc(max(n, 1))
-
-    def _alloc(self, n: int) -> None:
-        self.n = n
-        self.vec = np.zeros(3 * n)
-        self.geomid = np.zeros(n, dtype=np.int32)
-        self.dist = np.zeros(n)
-
-    def ensure(self, n: int) -> _RayBuffers:
-        if n > self.n:
-            self._alloc(n)
-        return self
-
-    def origin_of(self, x: float, y: float, z: float) -> np.ndarray:
-        self.origin[0], self.origin[1], self.origin[2] = x, y, z
-        return self.origin
 
 
 def _surface_distance(o: ObstacleState, ox: float, oy: float, qx: float, qy: float) -> float:
@@ -227,21 +203,28 @@ def _surface_distance(o: ObstacleState, ox: float, oy: float, qx: float, qy: flo
     return math.sqrt(mx * mx + my * my) + min(max(lx, ly), 0.0)
 
 
-def _centre(o: ObstacleState) -> tuple[float, float]:
-    return float(o.position[0]), float(o.position[1])
-
-
-def _side_points(o: ObstacleState, qx: float, qy: float) -> list[tuple[float, float]]:
-    """The footprint's points other than its centre that rays aim at."""
-    cx, cy = _centre(o)
+def _points(o: ObstacleState, cx: float, cy: float, qx: float, qy: float):
+    """The footprint's points that rays aim at, the centre first (module docstring)."""
+    yield cx, cy
     if o.shape == "cylinder":
         dx, dy = cx - qx, cy - qy
-        norm = math.sqrt(dx * dx + dy * dy) or 1.0
-        px, py = -dy / norm * CYLINDER_SPREAD * o.radius, dx / norm * CYLINDER_SPREAD * o.radius
-        return [(cx + px, cy + py), (cx - px, cy - py)]
+        k = CYLINDER_SPREAD * o.radius / (math.sqrt(dx * dx + dy * dy) or 1.0)
+        yield cx - dy * k, cy + dx * k
+        yield cx + dy * k, cy - dx * k
+        return
     c, s = math.cos(o.yaw), math.sin(o.yaw)
     hx, hy = BOX_SPREAD * o.half_size[0], BOX_SPREAD * o.half_size[1]
-    return [(cx + c * a - s * b, cy + s * a + c * b) for a, b in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy))]
+    for a, b in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy)):
+        yield cx + c * a - s * b, cy + s * a + c * b
+
+
+def _observation(truth: Observation, position, velocity, obstacles) -> Observation:
+    """A copy of the true observation with another ego state and obstacles (frozen dataclass, no __init__)."""
+    new = object.__new__(Observation)
+    d = new.__dict__
+    d.update(truth.__dict__)
+    d["position"], d["velocity"], d["obstacles"] = position, velocity, obstacles
+    return new
 
 
 def _with(o: ObstacleState, position: np.ndarray, velocity: np.ndarray) -> ObstacleState:

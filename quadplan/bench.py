@@ -79,9 +79,13 @@ def _paragraphs(*texts: str) -> str:
 HELP_DESCRIPTION = _paragraphs(
     """Run every planner on every scenario and seed, headless, on worker processes, and write into --out:
     episodes.jsonl (one line per finished episode, written as it finishes), episodes.csv and
-    episodes.parquet (one row per episode), summary.md (success rates with Wilson intervals, medians with
-    bootstrap intervals, paired tests against fcdapf), plots/ and run.json (configuration, package
-    versions, git commit, machine, times).""",
+    episodes.parquet (one row per episode), summary.md (a headline, success rates and medians with
+    intervals that treat worlds as the independent units, paired tests against the --baseline, one
+    section per --condition and degradation curves across them), plots/ and run.json (configuration,
+    plug-ins, package versions, git commit, machine, times).""",
+    """Planners are specs (fcdapf, 'fcdapf[rules=mamdani,k_rd=3]'; `quadplan planners NAME` lists what can
+    be set); --plugin FILE.py adds your own. --executor ray runs the episodes on Ray (a local instance, or
+    the cluster at --ray-address).""",
     """With no options: the default suite, every planner on paper-static and paper-dynamic at seeds 0-4
     and on every generated family at seeds 0-4 (about a minute on two cores). --full: every built-in and
     every family at seeds 0-29, for papers.""")

@@ -93,7 +93,9 @@ class Sensor:
         self._quad_body = int(world.quad_body)
         self._geoms = [int(g) for g in obstacle_geoms]
         self._origin, self._vec, self._hit = np.zeros(3), np.zeros(3), np.zeros(1, dtype=np.int32)
-        self._scale: np.ndarray | None = None
+        self._static: tuple[np.ndarray, np.ndarray] | None = None
+        self._normals = _Rows(lambda shape: self._rng_noise.standard_normal(shape) * self._scales(shape[1]))
+        self._keep = _Rows(lambda shape: self._rng_drop.random(shape) >= self.dropout)
 
     # ---------------------------------------------------------------- the episode's calls
     def reset_view(self, truth: Observation) -> Observation:
@@ -112,32 +114,46 @@ class Sensor:
         n = len(obstacles)
         visible = self.visible(truth) if self._limits_view else [True] * n
         if self.dropout > 0.0 and n:
-            keep = (self._rng_drop.random(n) >= self.dropout).tolist()
+            keep = self._keep.row(n).tolist()
             visible = [v and k for v, k in zip(visible, keep, strict=True)]
         self.last_visible = visible
         if not self._noisy:
             seen = tuple(o for o, v in zip(obstacles, visible, strict=True) if v)
             self.last_capture = obs = _observation(truth, truth.position, truth.velocity, seen)
             return obs
-        # One draw of 6 + 4 n normals, scaled at once: ego position (3), ego velocity (3), then the
-        # obstacles' positions (2 n) and velocities (2 n).
-        z = self._rng_noise.standard_normal(6 + 4 * n)
-        z *= self._scales(n)
+        # A row of 6 + 4 n scaled normals: ego position (3), ego velocity (3), then the obstacles'
+        # positions (2 n) and velocities (2 n).
+        z = self._normals.row(6 + 4 * n)
         seen = ()
         if n:
-            pos = np.array([o.position for o in obstacles], dtype=float)   # fresh: its rows are handed out
-            vel = np.array([o.velocity for o in obstacles], dtype=float)
+            pos, vel = self._true_states(obstacles)        # fresh arrays: their rows are handed out
             pos += z[6:6 + 2 * n].reshape(n, 2)
             vel += z[6 + 2 * n:].reshape(n, 2)
             seen = tuple(_with(o, p, v) for o, p, v, k in zip(obstacles, pos, vel, visible, strict=True) if k)
         self.last_capture = obs = _observation(truth, truth.position + z[0:3], truth.velocity + z[3:6], seen)
         return obs
 
-    def _scales(self, n: int) -> np.ndarray:
-        if self._scale is None or len(self._scale) != 6 + 4 * n:
-            self._scale = np.array([self.sd_ego_pos] * 3 + [self.sd_ego_vel] * 3 + [self.sd_pos] * (2 * n)
-                                   + [self.sd_vel] * (2 * n))
-        return self._scale
+    def _scales(self, width: int) -> np.ndarray:
+        n = (width - 6) // 4
+        return np.array([self.sd_ego_pos] * 3 + [self.sd_ego_vel] * 3 + [self.sd_pos] * (2 * n)
+                        + [self.sd_vel] * (2 * n))
+
+    def _true_states(self, obstacles) -> tuple[np.ndarray, np.ndarray]:
+        """Fresh (n, 2) arrays of the obstacles' true positions and velocities; the static ones (first,
+        and never moving) are kept from the first capture."""
+        if self._static is None:
+            k = sum(1 for o in obstacles if not o.moving)
+            self._static = (np.array([o.position for o in obstacles[:k]], dtype=float).reshape(k, 2),
+                            np.array([o.velocity for o in obstacles[:k]], dtype=float).reshape(k, 2))
+        sp, sv = self._static
+        k = len(sp)
+        if k == len(obstacles):
+            return sp.copy(), sv.copy()
+        mp = np.array([o.position for o in obstacles[k:]], dtype=float)
+        mv = np.array([o.velocity for o in obstacles[k:]], dtype=float)
+        if not k:
+            return mp, mv
+        return np.concatenate((sp, mp)), np.concatenate((sv, mv))
 
     def visible(self, truth: Observation) -> list[bool]:
         """Range, field of view and line of sight, on the true state (module docstring, step 1)."""
@@ -201,6 +217,22 @@ def _surface_distance(o: ObstacleState, ox: float, oy: float, qx: float, qy: flo
     ly = abs(-s * dx + c * dy) - o.half_size[1]
     mx, my = max(lx, 0.0), max(ly, 0.0)
     return math.sqrt(mx * mx + my * my) + min(max(lx, ly), 0.0)
+
+
+class _Rows:
+    """Per-capture rows of random values drawn BLOCK rows at a time: the same values as one draw of a
+    row per capture (a Generator fills an array in order), for a tenth of the calls."""
+
+    BLOCK = 64
+
+    def __init__(self, draw):
+        self._draw, self._block, self._next = draw, None, 0
+
+    def row(self, width: int) -> np.ndarray:
+        if self._block is None or self._next == self.BLOCK or self._block.shape[1] != width:
+            self._block, self._next = self._draw((self.BLOCK, width)), 0
+        self._next += 1
+        return self._block[self._next - 1]
 
 
 def _points(o: ObstacleState, cx: float, cy: float, qx: float, qy: float):

@@ -21,6 +21,8 @@ Options (keywords of both environments; `PolicyPlanner` takes `k`, `action` and 
     reward     Reward()    the reward's weights (see Reward)
     config     None        a `quadplan.sim.EpisodeConfig` (planner rate, stuck window, gusts...)
     compiled   None        as `EpisodeRun`: the compiled physics segment when built
+    condition  None        a condition (`quadplan conditions`): limited or noisy sensing, wind, a weak
+                           rotor; the observation is what the planner would see under it (default oracle)
 
 Seeds: the episode seed (the gusts) is `env.seed`, the constructor's `seed`. `reset()` replays it:
 every episode of an environment is the same trial unless you set `env.seed = n` before `reset()`.
@@ -285,8 +287,11 @@ class PlanningEnv(dm_env.Environment):
 
     def __init__(self, scenario: str | Scenario, seed: int = 0, *, k: int = K_NEAREST, action: str = "velocity",
                  v_max: float = V_MAX, name: str = "policy", reward: Reward | None = None,
-                 config: EpisodeConfig | None = None, compiled: bool | None = None):
+                 config: EpisodeConfig | None = None, compiled: bool | None = None, condition=None):
+        from quadplan.conditions import parse_condition
+
         _check_action_options(k, action, v_max)
+        self.condition = parse_condition(condition)    # sensing, noise, wind, rotor (SPEC §6); bad: ValueError
         self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(str(scenario))
         self.seed = int(seed)
         self.k, self.action, self.v_max, self.name = k, action, float(v_max), str(name)
@@ -303,7 +308,7 @@ class PlanningEnv(dm_env.Environment):
         """A fresh episode with `self.seed`: the take-off climb, then the first tick's observation."""
         self._episode = None
         self._run = run = EpisodeRun(self.scenario, self.name, self.seed, self.config, planner_params={},
-                                     compiled=self.compiled)
+                                     compiled=self.compiled, condition=self.condition)
         run.start()
         obs = run.next_tick()
         if obs is None:                     # ended during the climb: the first step() reports it

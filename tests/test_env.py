@@ -415,3 +415,23 @@ def test_imports_without_gymnasium():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          env={**__import__("os").environ, "MUJOCO_GL": "disable"}).stdout
     assert "ImportError:" in out and "pip install 'quadplan[gym]'" in out
+
+
+def test_the_environment_flies_under_a_condition(tmp_path):
+    """A condition reaches the episode: under a 1 m sensing range the far pillar is masked out of the
+    observation (it is in it under oracle), and the record says which condition it was."""
+    from quadplan.env import PlanningEnv
+
+    world = tmp_path / "w.toml"
+    world.write_text('name = "w"\ntime_limit = 5.0\n[arena]\nsize = [10.0, 4.0]\n[start]\nposition = [1.0, 2.0]\n'
+                     '[goal]\nposition = [9.0, 2.0]\n[[obstacles]]\nshape = "cylinder"\nposition = [7.0, 3.5]\n'
+                     'radius = 0.3\n')
+    seen = {}
+    for cond in ("oracle", "range-2"):
+        env = PlanningEnv(str(world), condition=cond)
+        ts = env.reset()
+        seen[cond] = float(ts.observation["obstacle_mask"].sum())
+        while not ts.last():
+            ts = env.step(np.array([1.0, 0.0]))
+        assert env.record()["condition"] == cond
+    assert seen == {"oracle": 1.0, "range-2": 0.0}

@@ -12,6 +12,11 @@ R_O to the obstacle centre) and `surface` (quadplan's default, to the inflated f
 with the default gains of each mode (`cells.FCDAPF_GAINS`); nothing is tuned here. `astar` is the
 reference, and `straight` (no avoidance) in experiment 1 checks that the intruder meets the real flight.
 
+Under limited sensing (issue 15): experiments 1 and 2 again, flown by `fcd` and `fcdapf` (default,
+surface distance) under the conditions `range-2`, `range-3` and `range-5` (an obstacle whose surface is
+farther than R from the quad is not observed): does FCDAPF still give way to the intruder, and does
+FCD's one-off map, now built from what it sees at take-off, fail on the static world?
+
 Prints a per-episode table, a summary per configuration and the verdict per claim; writes
 episodes.json, report.md, fig10-reproduction.png and fig11-reproduction.png to --out, and the committed
 page docs/paper-reproduction.md (with its two figures beside it) to --doc: that page is this script's
@@ -52,6 +57,8 @@ FUZZY = ("fcd", "fcd-online", "fcdapf")
 PAPER_HIT = (5.0, 5.0)        # Fig. 10(a): FCD collides here
 PAPER_AVOID = (4.5, 4.5)      # Fig. 10(b): FCDAPF avoids here
 CROSSING = (31 / 7, 31 / 7)   # where the intruder's track crosses the diagonal y = x
+SENSING_RANGES = (2.0, 3.0, 5.0)    # m: the conditions range-2, range-3, range-5
+SENSING_PLANNERS = ("fcd", "fcdapf")
 COLOURS = {"fcd": "tab:green", "fcdapf": "tab:blue", "fcd-online": "tab:purple", "astar": "0.35",
            "straight": "0.6"}
 
@@ -67,11 +74,20 @@ def configurations() -> list[tuple[int, str, str | None]]:
     return rows
 
 
+def sensing_configurations() -> list[tuple[int, str, float]]:
+    """(experiment, planner, sensing range) in table order, flown with the planners' default distance."""
+    return [(exp, p, r) for exp in EXPERIMENTS for r in SENSING_RANGES for p in SENSING_PLANNERS]
+
+
+def sensing_jobs(seeds: list[int], gust_std: float) -> list[tuple]:
+    return [(exp, p, None, s, gust_std, f"range-{r:g}") for exp, p, r in sensing_configurations() for s in seeds]
+
+
 class _FirstMap:
     """Episode observer: keeps the planner's full weight map at its first tick."""
 
     def __init__(self):
-        self.planner, self.map = None, None
+        self.planner, self.map, self.seen_at_start = None, None, None
 
     def on_start(self, world, planner):
         self.planner = planner
@@ -79,6 +95,8 @@ class _FirstMap:
     def on_tick(self, t, obs, setpoint, debug):
         if self.map is None and hasattr(self.planner, "weight_map"):
             self.map = self.planner.weight_map()
+        if self.seen_at_start is None:      # the first cruise tick: what the planner observes then
+            self.seen_at_start = len(obs.obstacles)
 
     def on_event(self, t, kind, text):
         pass
@@ -108,15 +126,20 @@ def closest_approach(telemetry: dict, radius: float, goal) -> dict | None:
             "turn_distance": float(d[j])}
 
 
-def run_one(job: tuple[int, str, str | None, int, float]) -> dict:
-    """Fly one episode; returns the record plus what the table and figures need."""
-    exp, name, mode, seed, gust_std = job
+def run_one(job: tuple) -> dict:
+    """Fly one episode, (experiment, planner, distance mode or None, seed, gust std[, condition]);
+    returns the record plus what the tables and figures need."""
+    exp, name, mode, seed, gust_std, *rest = job
+    condition = rest[0] if rest else "oracle"
     scenario = load_scenario(EXPERIMENTS[exp])
     planner = make_planner(name, **({"distance": mode} if mode else {}))
     observer = _FirstMap()
-    ep = run_episode(scenario, planner, seed=seed, config=EpisodeConfig(gust_std=gust_std), observer=observer)
+    ep = run_episode(scenario, planner, seed=seed, config=EpisodeConfig(gust_std=gust_std), observer=observer,
+                     condition=condition)
     movers = scenario.moving_obstacles
     return {"experiment": exp, "planner": name, "distance": mode, "seed": seed, "gains": gains_of(planner),
+            "condition": condition, "range": ep.record["conditions"]["sensing.range"],
+            "seen_at_takeoff": observer.seen_at_start,
             "record": ep.record, "track": ep.telemetry["pos"][:, :2], "track_t": ep.telemetry["t"],
             "closest": closest_approach(ep.telemetry, movers[0].radius, scenario.goal) if movers else None,
             "map0": observer.map}
@@ -187,32 +210,52 @@ def groups(results: list[dict]) -> dict[tuple, list[dict]]:
 def summary_rows(results: list[dict]) -> list[tuple]:
     rows = []
     for (exp, name, mode), eps in groups(results).items():
-        recs = [r["record"] for r in eps]
-        status = ", ".join(f"{n}/{len(recs)} {s}" for s, n in Counter(r["status"] for r in recs).most_common())
-        times = [r["time_to_goal"] for r in recs if r["time_to_goal"] is not None]
-        t = f"{np.mean(times):.2f} [{min(times):.2f}, {max(times):.2f}]" if times else "—"
-        done = [r["path_length"] / r["optimal_length"] for r in recs if r["status"] == "success"]
-        cs = [r["min_clearance_static"] for r in recs if r["min_clearance_static"] is not None]
-        cd = [r["min_clearance_dynamic"] for r in recs if r["min_clearance_dynamic"] is not None]
-        hits = [r["first_collision"] for r in recs if r["first_collision"]]
-        close = [r["closest"] for r in eps if r["closest"] and not r["record"]["first_collision"]]
-        parts = []
-        if hits:
-            names = "/".join(sorted({h["obstacle"] for h in hits}))
-            p = np.mean([h["position"] for h in hits], axis=0)
-            parts.append(f"{len(hits)} hit {names} t={np.mean([h['time'] for h in hits]):.2f} "
-                         f"({p[0]:.2f}, {p[1]:.2f})")
-        if close:
-            turn = np.mean([c["turn_position"] for c in close], axis=0)
-            p = np.mean([c["position"] for c in close], axis=0)
-            parts.append(f"{len(close)} turn t={np.mean([c['turn_time'] for c in close]):.2f} {_xy(turn)}, "
-                         f"closest t={np.mean([c['time'] for c in close]):.2f} {_xy(p)} "
-                         f"d≥{min(c['centre_distance'] for c in close):.2f}")
-        rows.append((exp, mode or "—", name, _gains(eps[0]["gains"]), status, t,
-                     f"{np.mean(done):.3f}" if done else "—",
-                     _f(min(cs), ".3f") if cs else "—", _f(min(cd), ".3f") if cd else "—",
-                     "; ".join(parts) or "—"))
+        rows.append((exp, mode or "—", name, _gains(eps[0]["gains"]), *_summary_cells(eps)))
     return rows
+
+
+SENSING_COLUMNS = ("exp", "condition", "planner", "obstacles seen at take-off", "status", "t_goal s mean [min, max]",
+                   "ratio (successes)", "clear static min", "clear moving min", "collision / approach (mean)")
+
+
+def sensing_rows(results: list[dict]) -> list[tuple]:
+    """One row per (experiment, sensing range, planner) over the seeds."""
+    out: dict[tuple, list[dict]] = {}
+    for r in results:
+        out.setdefault((r["experiment"], r["condition"], r["planner"]), []).append(r)
+    rows = []
+    for (exp, cond, name), eps in out.items():
+        seen = sorted({r["seen_at_takeoff"] for r in eps if r["seen_at_takeoff"] is not None})
+        n = len(load_scenario(EXPERIMENTS[exp]).obstacles)
+        rows.append((exp, cond, name, f"{'/'.join(map(str, seen)) or '—'} of {n}", *_summary_cells(eps)))
+    return rows
+
+
+def _summary_cells(eps: list[dict]) -> tuple:
+    """status, time to goal, path ratio, clearances and collision / approach over a configuration's seeds."""
+    recs = [r["record"] for r in eps]
+    status = ", ".join(f"{n}/{len(recs)} {s}" for s, n in Counter(r["status"] for r in recs).most_common())
+    times = [r["time_to_goal"] for r in recs if r["time_to_goal"] is not None]
+    t = f"{np.mean(times):.2f} [{min(times):.2f}, {max(times):.2f}]" if times else "—"
+    done = [r["path_length"] / r["optimal_length"] for r in recs if r["status"] == "success"]
+    cs = [r["min_clearance_static"] for r in recs if r["min_clearance_static"] is not None]
+    cd = [r["min_clearance_dynamic"] for r in recs if r["min_clearance_dynamic"] is not None]
+    hits = [r["first_collision"] for r in recs if r["first_collision"]]
+    close = [r["closest"] for r in eps if r["closest"] and not r["record"]["first_collision"]]
+    parts = []
+    if hits:
+        names = "/".join(sorted({h["obstacle"] for h in hits}))
+        p = np.mean([h["position"] for h in hits], axis=0)
+        parts.append(f"{len(hits)} hit {names} t={np.mean([h['time'] for h in hits]):.2f} "
+                     f"({p[0]:.2f}, {p[1]:.2f})")
+    if close:
+        turn = np.mean([c["turn_position"] for c in close], axis=0)
+        p = np.mean([c["position"] for c in close], axis=0)
+        parts.append(f"{len(close)} turn t={np.mean([c['turn_time'] for c in close]):.2f} {_xy(turn)}, "
+                     f"closest t={np.mean([c['time'] for c in close]):.2f} {_xy(p)} "
+                     f"d≥{min(c['centre_distance'] for c in close):.2f}")
+    return (status, t, f"{np.mean(done):.3f}" if done else "—", _f(min(cs), ".3f") if cs else "—",
+            _f(min(cd), ".3f") if cd else "—", "; ".join(parts) or "—")
 
 
 def text_table(columns, rows) -> str:
@@ -315,6 +358,80 @@ def verdicts(results: list[dict]) -> list[str]:
     out.append("Caveat: the default FCDAPF gains (cells.FCDAPF_GAINS) were chosen by hand with these two "
                "experiments in view; where they agree with the paper that is a consistency check, not "
                "independent evidence. The gains are not tuned here.")
+    return out
+
+
+def _seen(eps: list[dict]) -> str:
+    return "/".join(map(str, sorted({r["seen_at_takeoff"] for r in eps if r["seen_at_takeoff"] is not None})))
+
+
+def sensing_verdicts(sensing: list[dict], results: list[dict]) -> list[str]:
+    """Per sensing range and experiment, what FCD and FCDAPF did against the oracle (the surface rows of
+    `results`), then the answer to issue 15's two questions."""
+    def pick(rs, exp, planner, cond=None):
+        return [r for r in rs if r["experiment"] == exp and r["planner"] == planner
+                and (cond is None or r["condition"] == cond)]
+
+    oracle = [r for r in results if r["distance"] == "surface"]
+    out, gave_way, static_fail = [], {}, {}
+    o_apf = pick(oracle, 1, "fcdapf")
+    o_turn = np.mean([r["closest"]["turn_distance"] for r in o_apf if r["closest"]]) if o_apf else math.nan
+    o_clear = min((r["record"]["min_clearance_dynamic"] for r in o_apf), default=math.nan)
+    o_fcd = pick(oracle, 1, "fcd")
+    o_hits = sum(r["record"]["first_collision"] is not None
+                 and r["record"]["first_collision"]["obstacle"] == "intruder" for r in o_fcd)
+    o_t = {p: np.mean([r["record"]["time_to_goal"] or math.nan for r in pick(oracle, 2, p)]) for p in SENSING_PLANNERS}
+    for rng in SENSING_RANGES:
+        cond = f"range-{rng:g}"
+        fcd, apf = pick(sensing, 1, "fcd", cond), pick(sensing, 1, "fcdapf", cond)
+        n = len(fcd)
+        hits = sum(r["record"]["first_collision"] is not None
+                   and r["record"]["first_collision"]["obstacle"] == "intruder" for r in fcd)
+        ok = [r for r in apf if r["record"]["status"] == "success" and r["record"]["min_clearance_dynamic"] > 0]
+        touched = sum(r["record"]["first_collision"] is not None for r in apf)
+        others = Counter(r["record"]["status"] for r in apf if r not in ok)
+        gave_way[rng] = (len(ok), touched, n)
+        turn = np.mean([r["closest"]["turn_distance"] for r in apf if r["closest"]])
+        clear = min(r["record"]["min_clearance_dynamic"] for r in apf)
+        rest = (" (" + ", ".join(f"{v} {k}" for k, v in others.items()) + ")") if others else ""
+        same = "as" if hits == o_hits else "unlike"
+        out.append(f"[{cond}] Exp. 1: FCD hits the intruder in {hits}/{n} seeds, {same} under the oracle "
+                   f"({o_hits}/{len(o_fcd)}; it sees {_seen(fcd)} of the 2 obstacles at take-off). "
+                   f"FCDAPF touches it in {touched}/{n} seeds and reaches the goal without touching it in "
+                   f"{len(ok)}/{n}{rest}: it "
+                   f"turns away at a mean centre distance of {turn:.2f} m from the intruder (oracle {o_turn:.2f} m) "
+                   f"and keeps at least {clear:.3f} m from it (oracle {o_clear:.3f} m).")
+        sfcd, sapf = pick(sensing, 2, "fcd", cond), pick(sensing, 2, "fcdapf", cond)
+        seen = sorted({r["seen_at_takeoff"] for r in sfcd if r["seen_at_takeoff"] is not None})
+        done = [r for r in sfcd if r["record"]["status"] == "success"]
+        who = "the others" if done else "all"
+        hit = sorted({r["record"]["first_collision"]["obstacle"] for r in sfcd if r["record"]["first_collision"]})
+        static_fail[rng] = (len(sfcd) - len(done), len(sfcd), seen)
+        t_fcd = np.mean([r["record"]["time_to_goal"] for r in done]) if done else math.nan
+        t_apf = [r["record"]["time_to_goal"] for r in sapf if r["record"]["time_to_goal"] is not None]
+        out.append(f"[{cond}] Exp. 2: FCD's one-off map holds the {_seen(sfcd)} of the 4 pillars it sees at "
+                   f"take-off; {len(done)}/{len(sfcd)} seeds reach the goal"
+                   + (f" (mean {t_fcd:.2f} s, oracle {o_t['fcd']:.2f} s)" if done else "")
+                   + (f", {who} hit {'/'.join(hit)}" if hit else "")
+                   + f". FCDAPF: {len(t_apf)}/{len(sapf)} reach it"
+                   + (f" in {np.mean(t_apf):.2f} s (oracle {o_t['fcdapf']:.2f} s)." if t_apf else "."))
+    missed = {r["record"]["status"] for r in sensing if r["experiment"] == 1 and r["planner"] == "fcdapf"
+              and r["record"]["status"] != "success"}
+    fails = [r for r, (k, n, _) in static_fail.items() if k == n]
+    holds = [r for r, (k, n, _) in static_fail.items() if k == 0]
+
+    def ms(rs):
+        return ", ".join(f"{r:g}" for r in rs) + " m" if rs else "no range"
+
+    touched_any = sum(t for _, t, _ in gave_way.values())
+    reached = "; ".join(f"{k}/{n} at {r:g} m" for r, (k, _, n) in gave_way.items())
+    out.append(("Answer: FCDAPF still gives way to the intruder: it touches it in no seed at any range"
+                if not touched_any else f"Answer: FCDAPF touches the intruder in {touched_any} episodes")
+               + f", and reaches the goal in {reached}"
+               + (f" (the others end {'/'.join(sorted(missed))} after giving way)" if missed else "")
+               + f". FCD's one-off map fails on the static world at {ms(fails)} (it starts blind to the pillars "
+               f"farther than R and flies into one of them) and holds at {ms(holds)}, where what it sees at take-off "
+               "is enough for its route.")
     return out
 
 
@@ -556,26 +673,52 @@ _DOC_NOTES = """\
 """
 
 
+_DOC_SENSING = """\
+Issue 15 asks what the two experiments become when the planner no longer sees every obstacle. Here
+both are flown again by `fcd` and `fcdapf` (their default, surface distance; the oracle figures to
+compare with are the `surface` rows above) under the conditions `range-2`, `range-3` and `range-5`:
+an obstacle whose footprint is farther than R from the quad's centre is not in the planner's
+observation (SPEC §6, `quadplan/sensing.py`). Same seeds and gusts. What a planner remembers is its
+own business:
+
+- `fcd` builds its one-off map at reset from the obstacles within R of the start and never updates
+  it. The climb is vertical, so the obstacles it observes at its first tick ("obstacles seen at
+  take-off") are those of its map.
+- `fcdapf` rebuilds its map every tick from what is within R now, and remembers nothing: an obstacle
+  that leaves the range leaves the map.
+"""
+
+
 def _md_rows(columns, rows) -> str:
     return md_table(columns, rows)
 
 
 def render_doc(seeds: list[int], gust_std: float, summary: list[tuple], episodes: list[tuple],
-               verdict: list[str]) -> str:
+               verdict: list[str], sensing: list[tuple] | None = None, sensing_verdict: list[str] | None = None) -> str:
     """The page docs/paper-reproduction.md from the run's tables and verdicts (strings or numbers as
-    the tables print them); everything else on it is this script's text."""
+    the tables print them); everything else on it is this script's text. `sensing`, `sensing_verdict`:
+    the section under limited sensing (absent when None)."""
     span = f"{seeds[0]}–{seeds[-1]}" if seeds == list(range(seeds[0], seeds[-1] + 1)) else ", ".join(map(str, seeds))
     arg = f"{seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[-1] + 1)) else ",".join(map(str, seeds))
     intruder = load_scenario(EXPERIMENTS[1]).moving_obstacles[0]
     command = "python benchmarks/paper_reproduction.py --seeds " + arg
     if gust_std != EpisodeConfig().gust_std:
         command += f" --gust-std {gust_std:g}"
-    intro = _DOC_INTRO.format(command=command, n=len(episodes), seeds=span, gust=f"{gust_std:g}",
+    n = len(episodes) + (len(sensing) * len(seeds) if sensing else 0)
+    intro = _DOC_INTRO.format(command=command, n=n, seeds=span, gust=f"{gust_std:g}",
                               radius=QUAD_RADIUS, contact=intruder.radius + QUAD_RADIUS, **_PAPER_ROWS)
     return (f"{intro}\n{_md_rows(SUMMARY_COLUMNS, summary)}\n\n"
             f"<details><summary>Per episode ({len(episodes)} rows)</summary>\n\n"
             f"{_md_rows(EPISODE_COLUMNS, episodes)}\n\n</details>\n\n{_DOC_FIGURES}\n## Verdicts\n\n"
-            + "\n".join(f"- {v}" for v in verdict) + f"\n\n{_DOC_NOTES}")
+            + "\n".join(f"- {v}" for v in verdict) + "\n\n" + _sensing_section(sensing, sensing_verdict)
+            + _DOC_NOTES)
+
+
+def _sensing_section(rows: list[tuple] | None, verdict: list[str] | None) -> str:
+    if rows is None:
+        return ""
+    return (f"## Under limited sensing\n\n{_DOC_SENSING}\n{_md_rows(SENSING_COLUMNS, rows)}\n\n"
+            "### Verdicts under limited sensing\n\n" + "\n".join(f"- {v}" for v in verdict or ()) + "\n\n")
 
 
 def parse_doc(text: str) -> dict:
@@ -594,9 +737,16 @@ def parse_doc(text: str) -> dict:
     command = text.split("python benchmarks/paper_reproduction.py --seeds ", 1)[1].split("  ", 1)[0].split()
     seeds = parse_seeds(command[0])
     gust = float(command[2]) if len(command) > 2 else EpisodeConfig().gust_std
-    body = text.split("\n## Verdicts\n\n", 1)[1].split("\n\n", 1)[0]
+    def bullets(heading: str) -> list[str] | None:
+        if heading not in text:
+            return None
+        body = text.split(heading, 1)[1].split("\n\n", 1)[0]
+        return [line[2:] for line in body.split("\n")]
+
+    sensing = "| " + " | ".join(SENSING_COLUMNS) + " |" in text
     return {"seeds": seeds, "gust_std": gust, "summary": rows(SUMMARY_COLUMNS), "episodes": rows(EPISODE_COLUMNS),
-            "verdict": [line[2:] for line in body.split("\n")]}
+            "verdict": bullets("\n## Verdicts\n\n"), "sensing": rows(SENSING_COLUMNS) if sensing else None,
+            "sensing_verdict": bullets("\n### Verdicts under limited sensing\n\n")}
 
 
 # --------------------------------------------------------------------------------------------- main
@@ -613,11 +763,14 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     seeds = parse_seeds(args.seeds)
     jobs = [(exp, p, mode, s, args.gust_std) for exp, p, mode in configurations() for s in seeds]
+    jobs += sensing_jobs(seeds, args.gust_std)
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as pool:
-            results = list(pool.map(run_one, jobs))
+            flown = list(pool.map(run_one, jobs))
     else:
-        results = [run_one(j) for j in jobs]
+        flown = [run_one(j) for j in jobs]
+    results = [r for r in flown if r["condition"] == "oracle"]
+    sensing = [r for r in flown if r["condition"] != "oracle"]
 
     args.out.mkdir(parents=True, exist_ok=True)
     head = (f"Paper reproduction: seeds {seeds}, gusts {args.gust_std:g} N std (tau 1 s), "
@@ -625,16 +778,21 @@ def main(argv=None) -> None:
             f"surface = to the footprint inflated by the quad radius. Gains k_a/k_rs/k_rd; "
             f"FCD and fcd-online have unit gains.")
     ep_rows, sum_rows, verdict = episode_rows(results), summary_rows(results), verdicts(results)
+    sense_rows, sense_verdict = sensing_rows(sensing), sensing_verdicts(sensing, results)
     print(head, "\n\nPer episode:\n" + text_table(EPISODE_COLUMNS, ep_rows))
     print("\nSummary over seeds:\n" + text_table(SUMMARY_COLUMNS, sum_rows))
     print("\nVerdicts:\n" + "\n".join(f"- {v}" for v in verdict))
+    print("\nUnder limited sensing:\n" + text_table(SENSING_COLUMNS, sense_rows))
+    print("\n" + "\n".join(f"- {v}" for v in sense_verdict))
 
     for exp in EXPERIMENTS:
         figure(results, exp, args.out / f"fig{9 + exp}-reproduction.png")
     (args.out / "report.md").write_text(
         f"{head}\n\n## Summary over seeds\n\n{md_table(SUMMARY_COLUMNS, sum_rows)}\n\n## Per episode\n\n"
-        f"{md_table(EPISODE_COLUMNS, ep_rows)}\n\n## Verdicts\n\n" + "\n".join(f"- {v}" for v in verdict) + "\n")
-    keep = [{k: v for k, v in r.items() if k not in ("track", "track_t", "map0")} for r in results]
+        f"{md_table(EPISODE_COLUMNS, ep_rows)}\n\n## Verdicts\n\n" + "\n".join(f"- {v}" for v in verdict) + "\n\n"
+        f"## Under limited sensing\n\n{md_table(SENSING_COLUMNS, sense_rows)}\n\n"
+        + "\n".join(f"- {v}" for v in sense_verdict) + "\n")
+    keep = [{k: v for k, v in r.items() if k not in ("track", "track_t", "map0")} for r in results + sensing]
     (args.out / "episodes.json").write_text(json.dumps(keep, indent=1, default=float))
     print(f"\nwrote {args.out}/report.md, episodes.json, fig10-reproduction.png, fig11-reproduction.png")
     if args.doc:
@@ -642,7 +800,7 @@ def main(argv=None) -> None:
         doc.parent.mkdir(parents=True, exist_ok=True)
         for exp in EXPERIMENTS:
             figure(results, exp, doc.parent / f"fig{9 + exp}-reproduction.png")
-        doc.write_text(render_doc(seeds, args.gust_std, sum_rows, ep_rows, verdict))
+        doc.write_text(render_doc(seeds, args.gust_std, sum_rows, ep_rows, verdict, sense_rows, sense_verdict))
         print(f"wrote {doc} and its figures")
 
 

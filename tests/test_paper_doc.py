@@ -36,6 +36,7 @@ def test_the_page_is_the_scripts_rendering_of_its_own_tables(script, page):
     assert len(parsed["episodes"]) == len(configurations) * len(parsed["seeds"])
     assert len(parsed["summary"]) == len(configurations)
     assert script.render_doc(**parsed) == page
+    assert len(parsed["sensing"]) == len(script.sensing_configurations()) and parsed["sensing_verdict"]
     for fig in ("fig10-reproduction.png", "fig11-reproduction.png"):
         assert (script.DOC.parent / fig).is_file()
 
@@ -49,4 +50,15 @@ def test_a_row_flown_again_is_the_row_on_the_page(script, page, exp, planner):
     result = script.run_one((exp, planner, None, seed, parsed["gust_std"]))
     row = tuple(map(str, script.episode_rows([result])[0]))
     on_page = [r for r in parsed["episodes"] if r[0] == str(exp) and r[2] == planner and r[4] == str(seed)]
+    assert on_page == [row], "docs/paper-reproduction.md is stale: rerun benchmarks/paper_reproduction.py"
+
+
+def test_a_row_under_limited_sensing_flown_again_is_the_row_on_the_page(script, page):
+    """FCD on paper-static under range-2, every seed (short episodes: each ends in a collision)."""
+    parsed = script.parse_doc(page)
+    jobs = [j for j in script.sensing_jobs(parsed["seeds"], parsed["gust_std"])
+            if j[0] == 2 and j[1] == "fcd" and j[5] == "range-2"]
+    assert len(jobs) == len(parsed["seeds"])
+    row = tuple(map(str, script.sensing_rows([script.run_one(j) for j in jobs])[0]))
+    on_page = [r for r in parsed["sensing"] if r[:3] == ("2", "range-2", "fcd")]
     assert on_page == [row], "docs/paper-reproduction.md is stale: rerun benchmarks/paper_reproduction.py"

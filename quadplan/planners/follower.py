@@ -10,15 +10,29 @@ metres further along the path (default 0.6 m) and commands the heading towards i
 Within `slow_distance` of the path's end (default 1.0 m, measured along the path) the speed ramps down
 linearly, to no less than `min_speed_fraction` of cruise (default 0.25) so the goal is still reached
 in finite time.
+
+`_project` and `point_at` are the reference; quadplan/_fastplan.c repeats them operation for operation
+(the same floats, tests/test_fastplan.py) and is used when it was built (`vo.compiled_vo`, off with
+QUADPLAN_PURE_PYTHON=1).
 """
 
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
 from quadplan.planners.base import Setpoint
+
+try:  # the compiled fast path, built from quadplan/_fastplan.c when a C compiler was at hand
+    from quadplan import _fastplan
+except ImportError:  # pragma: no cover - depends on the build
+    _fastplan = None
+
+
+def _compiled():
+    return None if _fastplan is None or os.environ.get("QUADPLAN_PURE_PYTHON") else _fastplan
 
 
 class PathFollower:
@@ -35,7 +49,7 @@ class PathFollower:
         if path is None:
             self.path = None
             return
-        path = np.asarray(path, dtype=float).reshape(-1, 2)
+        path = np.ascontiguousarray(np.asarray(path, dtype=float).reshape(-1, 2))
         if len(path) == 0:
             raise ValueError("a path needs at least one waypoint")
         if len(path) == 1:
@@ -79,19 +93,32 @@ class PathFollower:
 
     def distance_to_path(self, xy) -> float:
         """Distance from xy to the robot's current projection on the path."""
-        return float(np.hypot(*(np.asarray(xy, dtype=float)[:2] - self.point_at(self.progress))))
+        fast = _compiled()
+        if fast is None:
+            return float(np.hypot(*(np.asarray(xy, dtype=float)[:2] - self.point_at(self.progress))))
+        px, py = fast.follow_point(self.path, self._arc, self.progress)
+        return float(np.hypot(float(xy[0]) - px, float(xy[1]) - py))
 
     def setpoint(self, xy, speed: float) -> Setpoint:
         """Heading towards the carrot at cruise `speed`, slowing down near the end of the path."""
         if self.path is None:
             raise ValueError("no path to follow")
-        xy = np.asarray(xy, dtype=float)[:2]
-        self._project(xy)
-        self.carrot = self.point_at(self.progress + self.lookahead)
+        fast = _compiled()
+        if fast is None:
+            xy = np.asarray(xy, dtype=float)[:2]
+            self._project(xy)
+            self.carrot = self.point_at(self.progress + self.lookahead)
+            dx, dy = self.carrot - xy
+        else:   # the same floats (module docstring)
+            x, y = float(xy[0]), float(xy[1])
+            self.segment, self.progress = fast.follow_project(self.path, self._arc, self.segment, self.progress,
+                                                              self.lookahead, x, y)
+            cx, cy = fast.follow_point(self.path, self._arc, self.progress + self.lookahead)
+            self.carrot = np.array((cx, cy))
+            dx, dy = cx - x, cy - y
         remaining = self._arc[-1] - self.progress
         if self.slow_distance > 0:
             speed *= min(1.0, max(self.min_speed_fraction, remaining / self.slow_distance))
-        dx, dy = self.carrot - xy
         if math.hypot(dx, dy) < 1e-9:
             return Setpoint(velocity=(0.0, 0.0))
         return Setpoint.heading(math.atan2(dy, dx), speed)

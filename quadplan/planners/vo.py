@@ -31,6 +31,7 @@ Each tick:
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
@@ -43,18 +44,81 @@ from quadplan.planners.thetastar import theta_star
 
 _SAMPLE = 0.05     # m, largest relative travel between two time samples
 
+try:  # the compiled fast path, built from quadplan/_fastplan.c when a C compiler was at hand
+    from quadplan import _fastplan
+except ImportError:  # pragma: no cover - depends on the build
+    _fastplan = None
+
+
+def compiled_vo(compiled: bool | None = None):
+    """The compiled module `quadplan._fastplan`, or None for the pure-Python reference below.
+
+    compiled=None takes it when it was built unless the environment variable QUADPLAN_PURE_PYTHON is
+    set; True requires it, False refuses it. It repeats `horizon_clearance` and the choice of
+    `VelocityObstacle.plan` operation for operation, evaluating only the time samples around each
+    candidate's closest approach (the distance is convex along a straight flight: the minimum is the
+    same float; tests/test_fastplan.py compares both)."""
+    if compiled is None:
+        return None if _fastplan is None or os.environ.get("QUADPLAN_PURE_PYTHON") else _fastplan
+    if not compiled:
+        return None
+    if _fastplan is None:
+        raise RuntimeError("quadplan._fastplan was not built (no C compiler at install time?)")
+    return _fastplan
+
+
+def _samples(relative: float, horizon: float) -> tuple[int, float]:
+    """Time samples of `horizon_clearance`: their number and the relative travel between two."""
+    n = max(2, math.ceil(relative * horizon / _SAMPLE) + 1)
+    return n, relative * horizon / (n - 1)
+
 
 def horizon_clearance(xy, velocities: np.ndarray, obstacle, horizon: float, own_speed: float) -> np.ndarray:
     """Lower bound on min over t in [0, horizon] of the footprint distance from xy + v t to the
     obstacle moving at its observed velocity, for each candidate v in `velocities` (M, 2)."""
     v_obs = np.asarray(obstacle.velocity, dtype=float)
     relative = own_speed + math.hypot(*v_obs)
-    n = max(2, math.ceil(relative * horizon / _SAMPLE) + 1)
+    n, step = _samples(relative, horizon)
     t = np.linspace(0.0, horizon, n)
     points = np.asarray(xy, dtype=float) + velocities[:, None, :] * t[None, :, None]        # (M, T, 2)
     centres = np.asarray(obstacle.position, dtype=float) + v_obs * t[:, None]               # (T, 2)
-    step = relative * horizon / (n - 1)
     return obstacle.distance(points, position=centres).min(axis=1) - 0.5 * step
+
+
+_TRIG: dict[float, tuple[float, float]] = {}     # yaw -> numpy's (cos, sin), as geometry.rect_distance has them
+_BOUND: dict[tuple, float] = {}                  # (shape, radius, half_size) -> bounding radius
+
+
+def _bounding_radius(o) -> float:
+    key = (o.shape, o.radius, tuple(o.half_size))
+    r = _BOUND.get(key)
+    if r is None:
+        if len(_BOUND) > 4096:
+            _BOUND.clear()
+        r = _BOUND[key] = o.bounding_radius
+    return r
+
+
+def _term(o, horizon: float, own_speed: float, relative: float, sub1: float, sub2: float | None) -> tuple:
+    """One obstacle of `vo_select`: its footprint and motion, `horizon_clearance`'s samples and what is
+    subtracted from its result (sub1, then sub2 unless None), as the Python loop does."""
+    n, step = _samples(relative, horizon)
+    px, py = o.position
+    vx, vy = o.velocity
+    if o.shape == "cylinder":
+        box, radius, hx, hy, c, s = False, o.radius, 0.0, 0.0, 0.0, 0.0
+    elif o.shape == "box":
+        trig = _TRIG.get(o.yaw)
+        if trig is None:
+            if len(_TRIG) > 4096:
+                _TRIG.clear()
+            trig = _TRIG[o.yaw] = (float(np.cos(o.yaw)), float(np.sin(o.yaw)))
+        box, radius, (hx, hy), (c, s) = True, 0.0, o.half_size, trig
+    else:
+        raise ValueError(f"unknown shape {o.shape!r}")
+    return (box, float(px), float(py), float(vx), float(vy), float(radius), float(hx), float(hy), c, s,
+            float(horizon), n, 0.5 * step, float(sub1), 0.0 if sub2 is None else float(sub2),
+            1 if sub2 is None else 2)
 
 
 @register
@@ -97,6 +161,7 @@ class VelocityObstacle(Planner):
         # The fixed part of the candidate set: hover plus speeds x headings (unit: cruise speed).
         self._samples = np.vstack([[0.0, 0.0], (fractions[:, None, None] * np.stack(
             [np.cos(angles), np.sin(angles)], axis=-1)[None]).reshape(-1, 2)])
+        self._scaled: tuple[float, np.ndarray] | None = None     # (speed, speed x _samples)
         self.reset(None)
 
     def reset(self, obs: Observation | None) -> None:
@@ -122,33 +187,64 @@ class VelocityObstacle(Planner):
         if self.follower.path is None or self.follower.distance_to_path(xy) > self.replan_distance:
             self._plan_global(obs)
         preferred = np.asarray(self.follower.setpoint(xy, self.speed).velocity)
-        candidates = np.vstack([preferred, self.speed * self._samples])
+        if self._scaled is None or self._scaled[0] != self.speed:
+            self._scaled = (self.speed, self.speed * self._samples)
+        candidates = np.empty((len(self._samples) + 1, 2))     # np.vstack([preferred, speed x samples])
+        candidates[0] = preferred
+        candidates[1:] = self._scaled[1]
 
-        clearance = np.full(len(candidates), np.inf)
+        # The obstacles that can matter within the horizons, as (obstacle, horizon, relative speed, what
+        # is subtracted from its horizon clearance): moving ones first, then static ones.
+        x, y = float(xy[0]), float(xy[1])
         inflation = obs.quad_radius + self.margin
-        for o in obs.moving_obstacles:
-            reach = (self.speed + math.hypot(*o.velocity)) * self.horizon + o.bounding_radius + inflation
-            if math.hypot(*(np.asarray(o.position) - xy)) <= reach:
-                c = horizon_clearance(xy, candidates, o, self.horizon, self.speed) - inflation
-                clearance = np.minimum(clearance, c)
-        for o in obs.static_obstacles:
-            reach = self.speed * self.static_horizon + o.bounding_radius + obs.quad_radius + self.static_margin
-            if math.hypot(*(np.asarray(o.position) - xy)) <= reach:
-                c = horizon_clearance(xy, candidates, o, self.static_horizon, self.speed)
-                clearance = np.minimum(clearance, c - obs.quad_radius - self.static_margin)
+        terms = []
+        for o in obs.obstacles:
+            if not o.moving:
+                continue
+            vx, vy = o.velocity
+            speed = math.hypot(vx, vy)
+            reach = (self.speed + speed) * self.horizon + _bounding_radius(o) + inflation
+            px, py = o.position
+            if math.hypot(px - x, py - y) <= reach:
+                terms.append((o, self.horizon, self.speed + speed, inflation, None))
+        for o in obs.obstacles:
+            if o.moving:
+                continue
+            reach = self.speed * self.static_horizon + _bounding_radius(o) + obs.quad_radius + self.static_margin
+            px, py = o.position
+            if math.hypot(px - x, py - y) <= reach:
+                vx, vy = o.velocity
+                terms.append((o, self.static_horizon, self.speed + math.hypot(vx, vy), obs.quad_radius,
+                              self.static_margin))
 
-        admissible = clearance > 0
-        if admissible.any():
-            cost = np.hypot(*(candidates - preferred).T)
-            if self._previous is not None:
-                cost = cost + self.smoothing * np.hypot(*(candidates - self._previous).T)
-            miss = np.where(admissible, cost, np.inf)
-            k = int(np.argmin(miss))
+        fast = compiled_vo()
+        if fast is not None:
+            clearance = np.empty(len(candidates))
+            prev = None if self._previous is None else (float(self._previous[0]), float(self._previous[1]))
+            k, n_admissible = fast.vo_select(
+                (x, y), candidates, clearance,
+                [_term(o, h, self.speed, rel, a, b) for o, h, rel, a, b in terms],
+                (float(preferred[0]), float(preferred[1])), prev, self.smoothing)
         else:
-            k = int(np.argmax(clearance))   # least penetrating; hover is a candidate (brake)
+            clearance = np.full(len(candidates), np.inf)
+            for o, h, _, a, b in terms:
+                c = horizon_clearance(xy, candidates, o, h, self.speed) - a
+                if b is not None:
+                    c = c - b
+                clearance = np.minimum(clearance, c)
+            admissible = clearance > 0
+            n_admissible = int(admissible.sum())
+            if n_admissible:
+                cost = np.hypot(*(candidates - preferred).T)
+                if self._previous is not None:
+                    cost = cost + self.smoothing * np.hypot(*(candidates - self._previous).T)
+                miss = np.where(admissible, cost, np.inf)
+                k = int(np.argmin(miss))
+            else:
+                k = int(np.argmax(clearance))   # least penetrating; hover is a candidate (brake)
         chosen = candidates[k]
         self._previous = chosen.copy()
-        self._debug = {"velocity": chosen.copy(), "preferred": preferred, "admissible": int(admissible.sum()),
+        self._debug = {"velocity": chosen.copy(), "preferred": preferred, "admissible": n_admissible,
                        "clearance": float(clearance[k]), "path": self.follower.path.copy()}
         return Setpoint(velocity=(float(chosen[0]), float(chosen[1])))
 

@@ -1,0 +1,387 @@
+/*
+ * quadplan._fastplan: the inner loops of the local planners' ticks, compiled.
+ *
+ * quadplan/planners/vo.py and follower.py are the reference and the documentation; this file repeats
+ * their arithmetic operation for operation, in the same order, so that both give the same floats
+ * (tests/test_fastplan.py compares them on random cases). Built with -ffp-contract=off so that no
+ * multiply-add is fused.
+ *
+ *   vo_horizon_clearance(...)  vo.horizon_clearance for one obstacle and every candidate
+ *   vo_select(...)             the clearance of every candidate against a list of obstacles, and the choice
+ *                              (VelocityObstacle.plan after the candidates are made)
+ *   follow_project(...)        PathFollower._project
+ *   follow_point(...)          PathFollower.point_at
+ *
+ * The minimum over time samples. vo.horizon_clearance evaluates the footprint distance at every one of
+ * its n samples (n of order 100) for every candidate and takes the minimum. Here only the samples
+ * around the minimum are evaluated, and the result is the same float:
+ *
+ *   The relative position of candidate and obstacle is a straight line in t, and the signed distance to
+ *   a disc or a (rotated) rectangle is a convex function of the point, so f(t) is convex in t. The
+ *   computed distance D_i of sample i differs from f(t_i) by rounding only, eta, a few units in the last
+ *   place of the coordinates' magnitude. Start at the sample nearest the closest approach to the
+ *   obstacle's centre and walk right and then left, keeping the least D seen, until a sample exceeds it
+ *   by more than `margin` = 1e-9 (1 + magnitude of the coordinates), which is many orders above 4 eta.
+ *   Such a sample l (left of the least sample b) has f(t_l) > f(t_b); by convexity every sample k
+ *   beyond it has f(t_k) >= f(t_l), hence D_k > D_b: no sample outside the walk can be the minimum,
+ *   and every sample inside it was evaluated exactly as in Python. The minimum itself is the same float.
+ *   Non-finite inputs take the exhaustive loop (NaN propagating as numpy's min does).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* -- buffers ------------------------------------------------------------------------------------- */
+
+/* A C-contiguous float64 buffer with a multiple of `width` elements; *count = elements / width. */
+static int take_doubles(PyObject *o, Py_buffer *view, int writable, Py_ssize_t width, Py_ssize_t *count) {
+    if (PyObject_GetBuffer(o, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
+        return -1;
+    if (view->itemsize != 8 || view->format == NULL || strcmp(view->format, "d") != 0
+        || (view->len / 8) % width != 0) {
+        PyErr_SetString(PyExc_TypeError, "expected a C-contiguous float64 array of the right shape");
+        PyBuffer_Release(view);
+        return -1;
+    }
+    *count = view->len / 8 / width;
+    return 0;
+}
+
+/* -- vo: the footprint distance along a candidate's straight flight --------------------------------- */
+
+typedef struct {
+    int box;                          /* 0: disc (cylinder), 1: yawed rectangle (box) */
+    double px, py, vx, vy;            /* obstacle position and velocity */
+    double radius, hx, hy, c, s;      /* disc radius; box half sizes, cos and sin of its yaw (numpy's) */
+    double horizon;                   /* s */
+    Py_ssize_t n;                     /* time samples */
+    double half_step;                 /* 0.5 x relative travel between samples (subtracted at the end) */
+} Mover;
+
+/* Sample time i of np.linspace(0.0, horizon, n): i * (horizon / (n - 1)) + 0.0, the last exactly horizon. */
+static inline double sample_time(const Mover *o, double tstep, Py_ssize_t i) {
+    if (i == o->n - 1) return o->horizon;
+    if (tstep == 0.0) return ((double)i / (double)(o->n - 1)) * o->horizon;   /* linspace's underflow branch */
+    return (double)i * tstep + 0.0;
+}
+
+/* geometry.footprint_distance of the candidate's point at sample time t (disc_distance / rect_distance). */
+static inline double distance_at(const Mover *o, double x, double y, double cvx, double cvy, double t) {
+    double ptx = x + cvx * t, pty = y + cvy * t;          /* points = xy + v t */
+    double cx = o->px + o->vx * t, cy = o->py + o->vy * t; /* centres = position + v_obs t */
+    double dx = ptx - cx, dy = pty - cy;
+    if (!o->box) return hypot(dx, dy) - o->radius;
+    double lx = fabs(o->c * dx + o->s * dy) - o->hx;
+    double ly = fabs(-o->s * dx + o->c * dy) - o->hy;
+    /* np.maximum / np.minimum, NaN propagating as numpy's */
+    double outside = hypot(lx > 0.0 || isnan(lx) ? lx : 0.0, ly > 0.0 || isnan(ly) ? ly : 0.0);
+    double m = lx > ly || isnan(lx) ? lx : ly;
+    double inside = m < 0.0 || isnan(m) ? m : 0.0;
+    return outside + inside;
+}
+
+/* numpy's min over the samples, every sample evaluated (NaN propagates). */
+static double exhaustive_min(const Mover *o, double tstep, double x, double y, double cvx, double cvy) {
+    double best = distance_at(o, x, y, cvx, cvy, sample_time(o, tstep, 0));
+    for (Py_ssize_t i = 1; i < o->n && !isnan(best); i++) {
+        double d = distance_at(o, x, y, cvx, cvy, sample_time(o, tstep, i));
+        if (d < best || isnan(d)) best = d;
+    }
+    return best;
+}
+
+/* The same minimum from the samples around the closest approach (see the top of the file). */
+static double walked_min(const Mover *o, double tstep, double x, double y, double cvx, double cvy,
+                         double margin) {
+    Py_ssize_t n = o->n, start = 0;
+    if (cvx == 0.0 && cvy == 0.0 && o->vx == 0.0 && o->vy == 0.0)
+        return distance_at(o, x, y, cvx, cvy, 0.0);         /* every sample is the same point */
+    double wx = cvx - o->vx, wy = cvy - o->vy, rx = x - o->px, ry = y - o->py;
+    double ww = wx * wx + wy * wy;
+    if (ww > 0.0) {
+        double ts = -(rx * wx + ry * wy) / ww;
+        if (ts > 0.0) {
+            double f = ts >= o->horizon ? (double)(n - 1) : ts / o->horizon * (double)(n - 1) + 0.5;
+            start = f >= (double)(n - 1) ? n - 1 : (Py_ssize_t)f;
+        }
+    }
+    double best = distance_at(o, x, y, cvx, cvy, sample_time(o, tstep, start));
+    for (Py_ssize_t i = start + 1; i < n; i++) {
+        double d = distance_at(o, x, y, cvx, cvy, sample_time(o, tstep, i));
+        if (d < best) best = d;
+        else if (d > best + margin) break;
+    }
+    for (Py_ssize_t i = start - 1; i >= 0; i--) {
+        double d = distance_at(o, x, y, cvx, cvy, sample_time(o, tstep, i));
+        if (d < best) best = d;
+        else if (d > best + margin) break;
+    }
+    return best;
+}
+
+/* vo.horizon_clearance: out[m] = min over samples of the distance - half_step, for each candidate m. */
+static void horizon_clearance(const Mover *o, double x, double y, const double *cand, Py_ssize_t m_count,
+                              double *out, int exhaustive) {
+    double tstep = o->horizon / (double)(o->n - 1);
+    double vmax = 0.0;
+    for (Py_ssize_t m = 0; m < m_count; m++) {
+        double a = fabs(cand[2 * m]) + fabs(cand[2 * m + 1]);
+        if (!(a <= vmax)) vmax = a;                          /* NaN sticks */
+    }
+    double scale = fabs(x) + fabs(y) + fabs(o->px) + fabs(o->py)
+                   + (vmax + fabs(o->vx) + fabs(o->vy)) * o->horizon + o->radius + o->hx + o->hy
+                   + fabs(o->c) + fabs(o->s);
+    double margin = 1e-9 * (1.0 + scale);
+    if (!isfinite(scale) || !isfinite(tstep)) exhaustive = 1;
+    for (Py_ssize_t m = 0; m < m_count; m++) {
+        double cvx = cand[2 * m], cvy = cand[2 * m + 1];
+        double best = exhaustive ? exhaustive_min(o, tstep, x, y, cvx, cvy)
+                                 : walked_min(o, tstep, x, y, cvx, cvy, margin);
+        out[m] = best - o->half_step;
+    }
+}
+
+#define MOVER_FORMAT "pddddddddddnd"
+
+static PyObject *fp_vo_horizon_clearance(PyObject *self, PyObject *args) {
+    PyObject *cand_o, *out_o;
+    double x, y;
+    int exhaustive = 0;
+    Mover o;
+    if (!PyArg_ParseTuple(args, "(dd)OO" MOVER_FORMAT "|p", &x, &y, &cand_o, &out_o, &o.box, &o.px, &o.py, &o.vx,
+                          &o.vy, &o.radius, &o.hx, &o.hy, &o.c, &o.s, &o.horizon, &o.n, &o.half_step, &exhaustive))
+        return NULL;
+    if (o.n < 2) {
+        PyErr_SetString(PyExc_ValueError, "need n >= 2 samples");
+        return NULL;
+    }
+    Py_buffer cv, ov;
+    Py_ssize_t mc, mo;
+    if (take_doubles(cand_o, &cv, 0, 2, &mc) < 0) return NULL;
+    if (take_doubles(out_o, &ov, 1, 1, &mo) < 0) {
+        PyBuffer_Release(&cv);
+        return NULL;
+    }
+    if (mo != mc) {
+        PyBuffer_Release(&cv);
+        PyBuffer_Release(&ov);
+        PyErr_SetString(PyExc_ValueError, "out needs one element per candidate");
+        return NULL;
+    }
+    horizon_clearance(&o, x, y, (const double *)cv.buf, mc, (double *)ov.buf, exhaustive);
+    PyBuffer_Release(&cv);
+    PyBuffer_Release(&ov);
+    Py_RETURN_NONE;
+}
+
+/* VelocityObstacle.plan from the candidates on: clearance (written to `clearance`, M) over the terms, each
+ * (box, px, py, vx, vy, radius, hx, hy, cos, sin, horizon, n, half_step, sub1, sub2, nsub):
+ * clearance = np.minimum(clearance, horizon_clearance - sub1 [- sub2]); then the choice: among the
+ * admissible candidates (clearance > 0) the first of least |v - preferred| + smoothing |v - previous|,
+ * else the first of largest clearance. Returns (k, number admissible). */
+static PyObject *fp_vo_select(PyObject *self, PyObject *args) {
+    PyObject *cand_o, *clr_o, *terms, *prev_o;
+    double x, y, prx, pry, smoothing;
+    if (!PyArg_ParseTuple(args, "(dd)OOO!(dd)Od", &x, &y, &cand_o, &clr_o, &PyList_Type, &terms, &prx, &pry,
+                          &prev_o, &smoothing))
+        return NULL;
+    double qx = 0.0, qy = 0.0;
+    int has_prev = prev_o != Py_None;
+    if (has_prev && !PyArg_ParseTuple(prev_o, "dd", &qx, &qy)) return NULL;
+    Py_buffer cv, lv;
+    Py_ssize_t mc, ml;
+    if (take_doubles(cand_o, &cv, 0, 2, &mc) < 0) return NULL;
+    if (take_doubles(clr_o, &lv, 1, 1, &ml) < 0) {
+        PyBuffer_Release(&cv);
+        return NULL;
+    }
+    double *tmp = NULL;
+    PyObject *result = NULL;
+    if (ml != mc || mc == 0) {
+        PyErr_SetString(PyExc_ValueError, "clearance needs one element per candidate (and a candidate)");
+        goto done;
+    }
+    const double *cand = (const double *)cv.buf;
+    double *clr = (double *)lv.buf;
+    tmp = malloc(sizeof(double) * (size_t)mc);
+    if (tmp == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    for (Py_ssize_t m = 0; m < mc; m++) clr[m] = INFINITY;
+    Py_ssize_t nterms = PyList_GET_SIZE(terms);
+    for (Py_ssize_t k = 0; k < nterms; k++) {
+        Mover o;
+        double sub1, sub2;
+        int nsub;
+        if (!PyArg_ParseTuple(PyList_GET_ITEM(terms, k), MOVER_FORMAT "ddi", &o.box, &o.px, &o.py, &o.vx, &o.vy,
+                              &o.radius, &o.hx, &o.hy, &o.c, &o.s, &o.horizon, &o.n, &o.half_step, &sub1, &sub2,
+                              &nsub))
+            goto done;
+        if (o.n < 2) {
+            PyErr_SetString(PyExc_ValueError, "need n >= 2 samples");
+            goto done;
+        }
+        horizon_clearance(&o, x, y, cand, mc, tmp, 0);
+        for (Py_ssize_t m = 0; m < mc; m++) {
+            double c = tmp[m] - sub1;
+            if (nsub == 2) c = c - sub2;
+            if (c < clr[m] || isnan(c)) {                   /* np.minimum: NaN propagates */
+                if (!isnan(clr[m])) clr[m] = c;
+            }
+        }
+    }
+    Py_ssize_t best = -1, admissible = 0;
+    for (Py_ssize_t m = 0; m < mc; m++) admissible += clr[m] > 0.0;
+    if (admissible > 0) {
+        double least = 0.0;
+        for (Py_ssize_t m = 0; m < mc; m++) {
+            double cost = INFINITY;
+            if (clr[m] > 0.0) {
+                cost = hypot(cand[2 * m] - prx, cand[2 * m + 1] - pry);
+                if (has_prev) cost = cost + smoothing * hypot(cand[2 * m] - qx, cand[2 * m + 1] - qy);
+            }
+            if (best < 0 || cost < least || (isnan(cost) && !isnan(least))) {  /* np.argmin: first least */
+                best = m;
+                least = cost;
+            }
+            if (isnan(least)) break;
+        }
+    } else {
+        double most = 0.0;
+        for (Py_ssize_t m = 0; m < mc; m++) {                /* np.argmax: first largest */
+            if (best < 0 || clr[m] > most || (isnan(clr[m]) && !isnan(most))) {
+                best = m;
+                most = clr[m];
+            }
+            if (isnan(most)) break;
+        }
+    }
+    result = Py_BuildValue("nn", best, admissible);
+done:
+    free(tmp);
+    PyBuffer_Release(&cv);
+    PyBuffer_Release(&lv);
+    return result;
+}
+
+/* -- the path follower ----------------------------------------------------------------------------- */
+
+/* np.searchsorted(arc, v, side="right"): the first index whose value is > v. */
+static Py_ssize_t search_right(const double *arc, Py_ssize_t n, double v) {
+    Py_ssize_t lo = 0, hi = n;
+    while (lo < hi) {
+        Py_ssize_t mid = lo + (hi - lo) / 2;
+        if (v < arc[mid]) hi = mid;
+        else lo = mid + 1;
+    }
+    return lo;
+}
+
+/* PathFollower._project: (segment, progress) after projecting (x, y) at or ahead of them. */
+static PyObject *fp_follow_project(PyObject *self, PyObject *args) {
+    PyObject *path_o, *arc_o;
+    Py_ssize_t segment;
+    double progress, lookahead, x, y;
+    if (!PyArg_ParseTuple(args, "OOndddd", &path_o, &arc_o, &segment, &progress, &lookahead, &x, &y)) return NULL;
+    Py_buffer pv, av;
+    Py_ssize_t np_, na;
+    if (take_doubles(path_o, &pv, 0, 2, &np_) < 0) return NULL;
+    if (take_doubles(arc_o, &av, 0, 1, &na) < 0) {
+        PyBuffer_Release(&pv);
+        return NULL;
+    }
+    PyObject *result = NULL;
+    if (na != np_ || np_ < 2 || segment < 0 || segment > np_ - 2) {
+        PyErr_SetString(PyExc_ValueError, "need a path of >= 2 waypoints, its arc lengths and a segment on it");
+        goto done;
+    }
+    const double *p = (const double *)pv.buf, *arc = (const double *)av.buf;
+    Py_ssize_t end = search_right(arc, na, progress + 2.0 * lookahead);
+    if (end < segment + 1) end = segment + 1;
+    if (end > np_ - 1) end = np_ - 1;
+    Py_ssize_t k = -1;
+    double best = 0.0, tk = 0.0, l2k = 0.0;
+    for (Py_ssize_t i = segment; i < end; i++) {
+        double ax = p[2 * i], ay = p[2 * i + 1];
+        double dx = p[2 * i + 2] - ax, dy = p[2 * i + 3] - ay;
+        double L2 = dx * dx + dy * dy;
+        double t = ((x - ax) * dx + (y - ay) * dy) / (L2 > 0.0 ? L2 : 1.0);
+        t = t < 0.0 ? 0.0 : t;                                /* np.clip(., 0, 1) */
+        t = t > 1.0 ? 1.0 : t;
+        double fx = ax + t * dx - x, fy = ay + t * dy - y;
+        double e = fx * fx + fy * fy;
+        if (k < 0 || e < best || (isnan(e) && !isnan(best))) {  /* np.argmin: first least */
+            k = i;
+            best = e;
+            tk = t;
+            l2k = L2;
+        }
+    }
+    double s = arc[k] + tk * sqrt(l2k);
+    if (s >= progress) {
+        segment = k;
+        progress = s;
+    }
+    result = Py_BuildValue("nd", segment, progress);
+done:
+    PyBuffer_Release(&pv);
+    PyBuffer_Release(&av);
+    return result;
+}
+
+/* PathFollower.point_at: the point at arc length s (clipped to the path's ends). */
+static PyObject *fp_follow_point(PyObject *self, PyObject *args) {
+    PyObject *path_o, *arc_o;
+    double s;
+    if (!PyArg_ParseTuple(args, "OOd", &path_o, &arc_o, &s)) return NULL;
+    Py_buffer pv, av;
+    Py_ssize_t np_, na;
+    if (take_doubles(path_o, &pv, 0, 2, &np_) < 0) return NULL;
+    if (take_doubles(arc_o, &av, 0, 1, &na) < 0) {
+        PyBuffer_Release(&pv);
+        return NULL;
+    }
+    PyObject *result = NULL;
+    if (na != np_ || np_ < 2) {
+        PyErr_SetString(PyExc_ValueError, "need a path of >= 2 waypoints and its arc lengths");
+        goto done;
+    }
+    const double *p = (const double *)pv.buf, *arc = (const double *)av.buf;
+    if (0.0 > s) s = 0.0;                                    /* min(max(s, 0.0), arc[-1]) */
+    if (arc[na - 1] < s) s = arc[na - 1];
+    Py_ssize_t k = search_right(arc, na, s) - 1;
+    if (k > np_ - 2) k = np_ - 2;
+    if (k < 0) k += np_;                                     /* Python's index -1 (s below arc[0], never here) */
+    double L = arc[k + 1] - arc[k];
+    double t = L <= 0.0 ? 0.0 : (s - arc[k]) / L;
+    result = Py_BuildValue("dd", p[2 * k] + t * (p[2 * k + 2] - p[2 * k]),
+                           p[2 * k + 1] + t * (p[2 * k + 3] - p[2 * k + 1]));
+done:
+    PyBuffer_Release(&pv);
+    PyBuffer_Release(&av);
+    return result;
+}
+
+/* -- the module ------------------------------------------------------------------------------------- */
+
+static PyMethodDef module_methods[] = {
+    {"vo_horizon_clearance", fp_vo_horizon_clearance, METH_VARARGS,
+     "vo_horizon_clearance(xy, candidates, out, box, px, py, vx, vy, radius, hx, hy, cos, sin, horizon, n, "
+     "half_step, exhaustive=False): vo.horizon_clearance into out"},
+    {"vo_select", fp_vo_select, METH_VARARGS,
+     "vo_select(xy, candidates, clearance_out, terms, preferred, previous, smoothing) -> (k, admissible)"},
+    {"follow_project", fp_follow_project, METH_VARARGS,
+     "follow_project(path, arc, segment, progress, lookahead, x, y) -> (segment, progress)"},
+    {"follow_point", fp_follow_point, METH_VARARGS, "follow_point(path, arc, s) -> (x, y)"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef fastplan_module = {
+    PyModuleDef_HEAD_INIT, "_fastplan", "Compiled inner loops of the local planners (vo, the path follower).", -1,
+    module_methods,
+};
+
+PyMODINIT_FUNC PyInit__fastplan(void) { return PyModule_Create(&fastplan_module); }

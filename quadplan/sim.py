@@ -499,7 +499,9 @@ class EpisodeRun:
     a weak rotor (its actuator gain scaled at the first physics step at or after `rotor.time`; the
     controller is not told). `condition` and `conditions` in the record are the label and the keys.
     The observer's `on_tick` is shown the planner's view, with the tick's true time; `truth` holds
-    the last true observation.
+    the last true observation. Under a sensor, an observer with `on_truth(t, truth, visible)` is also
+    shown the tick's true observation and which of its obstacles passed visibility and dropout (what
+    was captured now, before the latency), e.g. to draw what the planner saw against the truth.
     """
 
     def __init__(self, scenario: Scenario, planner_label: str, seed: int = 0, config: EpisodeConfig | None = None,
@@ -611,6 +613,8 @@ class EpisodeRun:
                                      else Target(z=s.altitude, yaw=s.start_heading, velocity=setpoint.velocity))
             if self.observer is not None:
                 self.observer.on_tick(self._tick_time, obs, setpoint, debug)
+                if self._sensor is not None and hasattr(self.observer, "on_truth"):
+                    self.observer.on_truth(self._tick_time, self.truth, self._sensor.last_visible)
             x, y, _ = self.phys.position()
             why = _stuck(self._progress, self._seg.step * self.phys.dt, math.hypot(s.goal[0] - x, s.goal[1] - y),
                          self.config)

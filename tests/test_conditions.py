@@ -118,6 +118,34 @@ def test_a_pillar_behind_a_wall_is_observed_once_the_line_of_sight_opens():
     assert all(len(view.obstacles) == 2 for _, view in pairs)
 
 
+def test_an_observer_may_be_shown_the_truth_beside_the_view():
+    class Both:
+        def __init__(self):
+            self.views, self.truths = [], []
+
+        def on_start(self, world, planner):
+            pass
+
+        def on_tick(self, t, obs, setpoint, debug):
+            self.views.append((t, {o.name for o in obs.obstacles}))
+
+        def on_truth(self, t, truth, visible):
+            self.truths.append((t, {o.name for o, v in zip(truth.obstacles, visible, strict=True) if v},
+                                len(truth.obstacles)))
+
+        def on_event(self, t, kind, text):
+            pass
+
+    both = Both()
+    run_episode(load_scenario("paper-static"), "fcdapf", observer=both, condition="range-2")
+    assert len(both.views) == len(both.truths) > 50
+    for (t, seen), (t2, visible, n) in zip(both.views, both.truths, strict=True):
+        assert t == t2 and seen == visible and n == 4
+    quiet = Both()
+    run_episode(load_scenario("paper-static"), "fcdapf", observer=quiet)
+    assert quiet.views and not quiet.truths          # no sensor under the oracle
+
+
 def test_the_field_of_view_is_centred_on_the_direction_of_flight():
     # Flying east: a pillar straight behind (west) is out of a 120 deg view; one ahead is in it.
     scenario = world([pillar("behind", 0.4, 5.0, 0.2), pillar("ahead", 8.0, 5.0, 0.2)], start=(2.0, 5.0),

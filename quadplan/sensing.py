@@ -149,8 +149,7 @@ class Sensor:
         k = len(sp)
         if k == len(obstacles):
             return sp.copy(), sv.copy()
-        mp = np.array([o.position for o in obstacles[k:]], dtype=float)
-        mv = np.array([o.velocity for o in obstacles[k:]], dtype=float)
+        mp, mv = _stacked(obstacles, k, "position"), _stacked(obstacles, k, "velocity")
         if not k:
             return mp, mv
         return np.concatenate((sp, mp)), np.concatenate((sv, mv))
@@ -217,6 +216,17 @@ def _surface_distance(o: ObstacleState, ox: float, oy: float, qx: float, qy: flo
     ly = abs(-s * dx + c * dy) - o.half_size[1]
     mx, my = max(lx, 0.0), max(ly, 0.0)
     return math.sqrt(mx * mx + my * my) + min(max(lx, ly), 0.0)
+
+
+def _stacked(obstacles, k: int, field: str) -> np.ndarray:
+    """A fresh (n - k, 2) array of obstacles[k:]'s `field`. quadplan.sim.observe hands out the movers'
+    positions (and velocities) as the rows of one (n - k, 2) array, in order: when the first and the
+    last share such a base, that array is copied at once."""
+    first, last = getattr(obstacles[k], field), getattr(obstacles[-1], field)
+    base = first.base
+    if base is not None and base is last.base and base.shape == (len(obstacles) - k, 2) and base.dtype == np.float64:
+        return base.copy()
+    return np.array([getattr(o, field) for o in obstacles[k:]], dtype=float)
 
 
 class _Rows:

@@ -161,8 +161,10 @@ def test_the_field_of_view_is_centred_on_the_direction_of_flight():
 
 
 def test_noise_std_is_the_setting():
+    movers = [dict(pillar(f"m{k}", 1.0 + 2 * k, 9.0, 0.2), motion={"kind": "waypoints", "points": [[9.0 - k, 9.5]],
+                                                                  "speed": 0.1 + 0.05 * k}) for k in range(2)]
     scenario = world([pillar("a", 2.0, 2.0), pillar("b", 8.0, 2.0), pillar("c", 2.0, 8.0),
-                      {"name": "d", "shape": "box", "position": [8.0, 8.0], "size": [1.0, 0.5]}],
+                      {"name": "d", "shape": "box", "position": [8.0, 8.0], "size": [1.0, 0.5]}, *movers],
                      start=(5.0, 5.0), goal=(9.5, 5.0), time_limit=60.0)
     cond = "noise.position=0.05,noise.velocity=0.1,noise.ego_position=0.02,noise.ego_velocity=0.2"
     _, pairs = fly(scenario, Hold(), cond, config=PATIENT)
@@ -171,7 +173,7 @@ def test_noise_std_is_the_setting():
         ego_p.append(view.position - truth.position)
         ego_v.append(view.velocity - truth.velocity)
         by_name = {o.name: o for o in truth.obstacles}
-        assert len(view.obstacles) == 4
+        assert len(view.obstacles) == 6
         for o in view.obstacles:
             ob_p.append(o.position - by_name[o.name].position)
             ob_v.append(o.velocity - by_name[o.name].velocity)

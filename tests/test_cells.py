@@ -19,6 +19,7 @@ from quadplan.planners.cells import (
     CellGrid,
     CellMap,
     Gains,
+    PaddedPart,
 )
 
 R_QUAD = 0.27
@@ -214,3 +215,30 @@ def test_static_part_kept_for_a_moved_mover_gives_the_same_floats():
               CellMap.fcdapf(CellGrid((10.0, 10.0), 0.2), (9.0, 8.0), PAPER_STATIC, (moved,), lookahead=0.4)]
     for other in others:
         assert not other.same_static(later)
+
+
+@pytest.mark.parametrize("cell", [0.1, 0.3, 0.07])
+def test_patches_sliced_from_the_padded_part_are_the_same_floats(cell):
+    """CellMap.patch (what the planners call once the static part is kept) against CellMap.values, with and
+    without movers, at the arena's edges and corners (walls) and for every radius up to the padding."""
+    grid = CellGrid((10.0, 8.0), cell)
+    nx, ny = grid.shape
+    mover = cylinder(2.0, 7.0, 0.3, moving=True, velocity=(0.5, -1.0))
+    maps = [CellMap.fcdapf(grid, (9.0, 7.5), PAPER_STATIC + (box(5, 4, 1.0, 2.0, 0.3),), (mover,), lookahead=0.4),
+            CellMap.fcdapf(grid, (9.0, 7.5), PAPER_STATIC, ()),
+            CellMap.fcd(grid, (1.0, 1.0), PAPER_STATIC + (mover,), distance="centre")]
+    rng = np.random.default_rng(7)
+    centres = [(0, 0), (nx - 1, ny - 1), (0, ny - 1), (nx - 1, 0), (1, 2)] + [
+        tuple(map(int, c)) for c in rng.integers(0, (nx, ny), (40, 2))]
+    for cmap in maps:
+        part = cmap.static_array()
+        padded = PaddedPart(grid, part, 4, cmap.clip)
+        for centre in centres:
+            for radius in (1, 3, 4):
+                steps = np.arange(-radius, radius + 1)
+                cells = np.asarray(centre) + np.stack(np.meshgrid(steps, steps, indexing="ij"), -1)
+                want = cmap.values(cells, part)
+                assert want.tolist() == cmap.patch(centre, radius, padded)
+                assert np.array_equal(want, cmap.values(cells))
+    with pytest.raises(ValueError):
+        PaddedPart(grid, np.zeros((3, 3)), 2)

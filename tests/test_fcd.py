@@ -326,6 +326,10 @@ def test_flat_tick_cost_does_not_scan_the_grid():
             calls.append(np.asarray(cells).size // 2)
             return super().values(cells, static_part)
 
+        def patch(self, centre, radius, padded):
+            calls.append((2 * radius + 1) ** 2)
+            return super().patch(centre, radius, padded)
+
         def static_array(self):
             wholes.append(self.grid.shape)
             return super().static_array()
@@ -377,3 +381,28 @@ def test_fcdapf_weight_map_follows_the_static_obstacles_it_is_shown():
         planner.plan(observe(t, (1.0, 1.0), goal, obstacles))
         fresh = CellMap.fcdapf(CellGrid(ARENA, 0.1), goal, statics, obstacles[-1:], quad_radius=R_QUAD).array()
         assert np.array_equal(planner.weight_map(), fresh)
+
+
+@pytest.mark.parametrize("cls", [FCDAPF, FCDOnline])
+def test_online_map_kept_for_the_same_obstacles_gives_the_same_ticks(cls):
+    """A world without movers hands the planner one obstacles tuple every tick: the online planners keep
+    their map (and its padded static part) then. The ticks are those of a planner that remakes it."""
+    obstacles = (cylinder(3, 3, 0.5), cylinder(6, 6.5, 0.7), cylinder(4.5, 5.0, 0.3))
+    kept, remade = cls(), cls()
+    xy = np.array([1.0, 1.0])
+    for k in range(120):
+        obs = observe(0.05 * k, xy, (9.0, 9.0), obstacles)
+        remade._map_of = None                           # never the same tuple: a new map every tick
+        try:
+            a = kept.plan(obs)
+        except PlannerStuck as e:
+            with pytest.raises(PlannerStuck, match=str(e)[:20]):
+                remade.plan(obs)
+            break
+        b = remade.plan(obs)
+        assert a == b and kept.debug() == remade.debug()
+        if k > 2:
+            assert kept._map is not remade._map and kept._map_of is obstacles
+        v = np.asarray(a.velocity if a.velocity is not None else np.subtract(a.position, xy))
+        xy = xy + 0.05 * v / max(np.hypot(*v), 1e-9)
+    assert np.array_equal(kept.weight_map(), remade.weight_map())

@@ -44,6 +44,7 @@ at position + lookahead · velocity: a short constant-velocity prediction the pa
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -117,7 +118,7 @@ class CellGrid:
         if not self.cell > 0 or not (self.size[0] > 0 and self.size[1] > 0):
             raise ValueError(f"need cell > 0 and a positive arena, got cell={self.cell}, size={self.size}")
 
-    @property
+    @functools.cached_property
     def shape(self) -> tuple[int, int]:
         """(nx, ny): number of cells along x and y (a partial last cell counts as a cell)."""
         # The small tolerance keeps 10 m / 0.1 m at 100 cells despite 10 / 0.1 = 100.00000000000001.
@@ -236,6 +237,17 @@ class CellMap:
             value = self._plus_moving(part, self.grid.centres(cells))
         return np.where(inside, value, self.clip)
 
+    def patch(self, centre, radius: int, padded: PaddedPart) -> list[list[float]]:
+        """Values of the (2 radius + 1)² cells around `centre` (a cell of the grid), index [di + radius][dj +
+        radius]: the same floats as `values(offsets + centre, static_part)` for the `static_part` that
+        `padded` holds (slices of it instead of gathering cells; radius <= padded.pad)."""
+        i, j = centre[0] + padded.pad, centre[1] + padded.pad
+        sl = (slice(i - radius, i + radius + 1), slice(j - radius, j + radius + 1))
+        if not self.moving and self.clip == padded.clip:
+            return padded.clipped[sl].tolist()      # np.where(inside, np.minimum(part, clip), clip), made once
+        value = self._plus_moving(padded.part[sl], padded.centres[sl])
+        return np.where(padded.inside[sl], value, self.clip).tolist()
+
     def value(self, cell) -> float:
         """Value of one cell."""
         return float(self.values(np.asarray(cell, dtype=int)[None])[0])
@@ -264,3 +276,23 @@ class CellMap:
     def _all_centres(self) -> np.ndarray:
         nx, ny = self.grid.shape
         return self.grid.centres(np.stack(np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"), axis=-1))
+
+
+class PaddedPart:
+    """A map's goal-and-static part (`CellMap.static_array`) padded by `pad` cells on every side, with
+    the centres of the padded cells, which of them are inside the grid, and the part as a map without
+    moving obstacles gives it (clipped at `clip`, walls outside): what `CellMap.patch` slices. Made once
+    per static part; the floats are those `CellMap.values` computes cell by cell."""
+
+    def __init__(self, grid: CellGrid, static_part: np.ndarray, pad: int, clip: float = CLIP):
+        nx, ny = grid.shape
+        if static_part.shape != (nx, ny) or pad < 0:
+            raise ValueError("static_part must have the grid's shape, pad >= 0")
+        self.pad, self.clip = int(pad), float(clip)
+        self.part = np.zeros((nx + 2 * pad, ny + 2 * pad))
+        self.part[pad:pad + nx, pad:pad + ny] = static_part
+        self.inside = np.zeros(self.part.shape, dtype=bool)
+        self.inside[pad:pad + nx, pad:pad + ny] = True
+        cells = np.stack(np.meshgrid(np.arange(-pad, nx + pad), np.arange(-pad, ny + pad), indexing="ij"), axis=-1)
+        self.centres = grid.centres(cells)
+        self.clipped = np.where(self.inside, np.minimum(self.part, self.clip), self.clip)

@@ -55,7 +55,15 @@ import numpy as np
 
 from quadplan.planners import register
 from quadplan.planners.base import SPEED, Observation, Planner, PlannerStuck, Setpoint
-from quadplan.planners.cells import DISTANCE_MODES, FCDAPF_GAINS, NEIGHBOUR_OFFSETS, CellGrid, CellMap, Gains
+from quadplan.planners.cells import (
+    DISTANCE_MODES,
+    FCDAPF_GAINS,
+    NEIGHBOUR_OFFSETS,
+    CellGrid,
+    CellMap,
+    Gains,
+    PaddedPart,
+)
 from quadplan.planners.fuzzy import RULE_MODES, HeadingInference
 from quadplan.planners.params import Param
 
@@ -117,6 +125,8 @@ class FuzzyCellPlanner(Planner):
     # -- the map -----------------------------------------------------------------------------------
 
     def _make_map(self, grid: CellGrid, obs: Observation) -> CellMap:
+        """The map of this observation: a function of its obstacles, goal and quad radius only (an online
+        planner shown the same obstacles tuple, goal and radius as on its last tick keeps its map)."""
         raise NotImplementedError
 
     def weight_map(self) -> np.ndarray | None:
@@ -132,7 +142,10 @@ class FuzzyCellPlanner(Planner):
         # The goal-and-static terms over the whole grid (`CellMap.static_array`) while they stay the same;
         # an online map is checked against `_static_of`, since it changes only in its moving terms.
         self._static_part: np.ndarray | None = None
+        self._padded: PaddedPart | None = None               # _static_part padded for the patches
         self._static_of: CellMap | None = None
+        self._map_of: tuple | None = None                    # the obstacles tuple the online map was made from
+        self._goal_cell: tuple | None = None                 # (goal, its cell)
         self._target_cell: tuple[int, int] | None = None     # "next" mode: the neighbour being flown to
         self._anchor: np.ndarray | None = None               # centre of the disc the quad is in
         self._churned = 0.0                                   # m flown since it entered that disc
@@ -145,33 +158,41 @@ class FuzzyCellPlanner(Planner):
         self._grid = CellGrid(tuple(obs.arena), self.cell)
         self._map = self._make_map(self._grid, obs)
         if not self.online:       # a frozen map is evaluated around the quad every tick: keep its values
-            self._static_part = self._map.static_array()
+            self._set_static_part(self._map.static_array())
 
     def plan(self, obs: Observation) -> Setpoint:
         if self._grid is None:
             self.reset(obs)
         grid = self._grid
-        if self.online:
+        goal = (float(obs.goal[0]), float(obs.goal[1]))
+        if self.online and not (
+                # The same obstacles (a world without movers hands out one tuple), goal and radius as the
+                # map in hand, whose static part is kept: the new map would be this one.
+                obs.obstacles is self._map_of and self._static_part is not None
+                and self._map.goal == goal and self._map.quad_radius == obs.quad_radius):
             self._map = self._make_map(grid, obs)
+            self._map_of = obs.obstacles
             self._keep_static_part()
         cmap = self._map
         xy = np.asarray(obs.xy, dtype=float)
         here = grid.cell_of(xy)
-        goal_cell = grid.cell_of(obs.goal)
+        if self._goal_cell is None or self._goal_cell[0] != goal:
+            self._goal_cell = (goal, grid.cell_of(goal))
+        goal_cell = self._goal_cell[1]
 
         # Values of the cells a decision (and the roll-out) can reach, in one vectorised call.
-        radius = self.ahead + 1 if self.follow == "grid" else 1
-        patch = _Patch(cmap, here, radius, self._static_part)
+        patch = _Patch(cmap, here, self._radius, self._static_part, self._padded)
         u = patch.neighbours(here)
-        heading = self.inference(u)
-        self._debug = {"cell": here, "neighbours": u, "value": patch[here], "heading": heading,
-                       "follow": self.follow}
+        heading, direction = self.inference.decide(u)
+        value = patch[here]
+        self._debug = {"cell": here, "neighbours": u, "value": value, "heading": heading, "follow": self.follow}
 
         if max(abs(here[0] - goal_cell[0]), abs(here[1] - goal_cell[1])) <= 1:
-            return self._aim(tuple(map(float, obs.goal)), position=True)
+            return self._aim(goal, position=True)
 
-        if patch[here] <= min(u):
-            return self._at_local_minimum(obs, here, patch[here], min(u), frozen=not (
+        lowest = min(u)
+        if value <= lowest:
+            return self._at_local_minimum(obs, here, value, lowest, frozen=not (
                 self.online and obs.moving_obstacles))
         self._stall = None
         self._check_oscillation(xy)
@@ -182,17 +203,19 @@ class FuzzyCellPlanner(Planner):
             return Setpoint.heading(heading, self.speed)
         if self.follow == "next":
             if self._target_cell is None or math.dist(xy, grid.centre(self._target_cell)) <= self.capture:
-                self._target_cell = _step(here, self.inference.direction(u))
+                self._target_cell = _step(here, direction)
             return self._aim(grid.centre(self._target_cell), position=True)
         # "grid": roll the decision forward while the map keeps descending.
-        path = [_step(here, self.inference.direction(u))]
-        while len(path) < self.ahead and path[-1] != goal_cell:
-            nxt = _step(path[-1], self.inference.direction(patch.neighbours(path[-1])))
-            if not patch[nxt] < patch[path[-1]]:
+        cell = _step(here, direction)
+        path = [cell]
+        while len(path) < self.ahead and cell != goal_cell:
+            nxt = _step(cell, self.inference.direction(patch.neighbours(cell)))
+            if not patch[nxt] < patch[cell]:
                 break
             path.append(nxt)
+            cell = nxt
         self._debug["rollout"] = path
-        target = tuple(map(float, obs.goal)) if path[-1] == goal_cell else grid.centre(path[-1])
+        target = goal if cell == goal_cell else grid.centre(cell)
         return self._aim(target, position=False, xy=xy)
 
     def debug(self) -> dict:
@@ -200,20 +223,30 @@ class FuzzyCellPlanner(Planner):
 
     # -- helpers -----------------------------------------------------------------------------------
 
+    @property
+    def _radius(self) -> int:
+        """Patch radius: the cells a decision (and the roll-out) can reach."""
+        return self.ahead + 1 if self.follow == "grid" else 1
+
+    def _set_static_part(self, part: np.ndarray | None) -> None:
+        self._static_part = part
+        self._padded = None if part is None else PaddedPart(self._grid, part, self._radius, self._map.clip)
+
     def _keep_static_part(self) -> None:
         """Reuse the static part while the new map has the same (computed on the second tick that does,
         so that a map whose "static" obstacles move, fcd-online's, never pays for the whole grid)."""
         if self._static_of is None or not self._map.same_static(self._static_of):
-            self._static_of, self._static_part = self._map, None
+            self._static_of = self._map
+            self._set_static_part(None)
         elif self._static_part is None:
-            self._static_part = self._map.static_array()
+            self._set_static_part(self._map.static_array())
 
     def _aim(self, target, position: bool, xy=None) -> Setpoint:
         self._debug["target"] = target
         if position:
             return Setpoint(position=target)
-        d = np.asarray(target) - xy
-        return Setpoint.heading(math.atan2(d[1], d[0]), self.speed)
+        # np.asarray(target) - xy, element by element: the same floats
+        return Setpoint.heading(math.atan2(target[1] - float(xy[1]), target[0] - float(xy[0])), self.speed)
 
     def _check_oscillation(self, xy: np.ndarray) -> None:
         """Has the quad flown `churn` m without leaving `confine` of one point?"""
@@ -245,17 +278,25 @@ class FuzzyCellPlanner(Planner):
 
 
 class _Patch:
-    """Map values of the (2r+1)² cells around a centre cell, evaluated in one call."""
+    """Map values of the (2r+1)² cells around a centre cell, evaluated in one call (sliced from the padded
+    static part when the planner keeps one: `CellMap.patch`, the same floats)."""
 
-    def __init__(self, cmap: CellMap, centre: tuple[int, int], radius: int, static_part=None):
-        self.values = cmap.values(_patch_offsets(radius) + np.asarray(centre), static_part).tolist()  # floats
+    def __init__(self, cmap: CellMap, centre: tuple[int, int], radius: int, static_part=None,
+                 padded: PaddedPart | None = None):
+        if padded is not None and radius <= padded.pad:
+            self.values = cmap.patch(centre, radius, padded)
+        else:
+            self.values = cmap.values(_patch_offsets(radius) + np.asarray(centre), static_part).tolist()  # floats
         self.origin = (centre[0] - radius, centre[1] - radius)
 
     def __getitem__(self, cell) -> float:
         return self.values[cell[0] - self.origin[0]][cell[1] - self.origin[1]]
 
     def neighbours(self, cell) -> list[float]:
-        return [self[(cell[0] + di, cell[1] + dj)] for di, dj in NEIGHBOUR_OFFSETS]
+        """u1..u8 in NEIGHBOUR_OFFSETS order: (1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)."""
+        i, j = cell[0] - self.origin[0], cell[1] - self.origin[1]
+        a, b, c = self.values[i + 1], self.values[i], self.values[i - 1]
+        return [a[j], a[j + 1], b[j + 1], c[j + 1], c[j], c[j - 1], b[j - 1], a[j - 1]]
 
 
 @functools.cache

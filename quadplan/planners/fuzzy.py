@@ -199,6 +199,14 @@ class HeadingInference:
             return paper_rule(u)
         return round(self.infer(u) / (math.pi / 4)) % 8
 
+    def decide(self, u: list[float]) -> tuple[float, int]:
+        """(infer(u), direction(u)) from one inference."""
+        if self.rules == "paper":
+            k = paper_rule(u)
+            return HEADINGS[k], k
+        heading = self.infer(u)
+        return heading, round(heading / (math.pi / 4)) % 8
+
 
 # ------------------------------------------------------------------------------------------------
 # Reference on skfuzzy, independent of the fast path

@@ -136,10 +136,13 @@ class RayExecutor(Executor):
         self.t_start = time.perf_counter()
         try:
             if self.local:
-                # The instance quadplan starts: node address 127.0.0.1 and no dashboard. Ray's gcs_server
-                # and raylet still listen on every interface (README, "Ray"); token auth stays as Ray
-                # configures it.
-                ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
+                # The instance quadplan starts (address="local": a new one, even if a cluster runs here):
+                # node address 127.0.0.1 and no dashboard; Ray's gcs_server and raylet still listen on
+                # every interface (README, "On Ray"); token auth stays as Ray configures it. Its workers
+                # at the driver's priority: Ray's default nice 15 makes episodes several times slower
+                # on a machine with other load.
+                os.environ.setdefault("RAY_worker_niceness", "0")
+                ray.init(address="local", num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
                          _node_ip_address="127.0.0.1", log_to_driver=False, configure_logging=False,
                          object_store_memory=256 * 1024**2)
             else:

@@ -68,7 +68,8 @@ def _ray(*args, env=None):
 def cluster(tmp_path_factory):
     """`ray start --head` on 127.0.0.1 with one CPU, and a second node joining it with one CPU."""
     pids = tmp_path_factory.mktemp("pids")
-    env = dict(os.environ, RAY_AUTH_MODE="token", QUADPLAN_TEST_PIDS=str(pids), MUJOCO_GL="disable")
+    env = dict(os.environ, RAY_AUTH_MODE="token", RAY_worker_niceness="0", QUADPLAN_TEST_PIDS=str(pids),
+               MUJOCO_GL="disable")
     port = _free_port()
     head = _ray("start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port), "--num-cpus", "1",
                 "--include-dashboard", "false", "--disable-usage-stats", env=env)

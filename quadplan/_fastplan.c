@@ -121,10 +121,17 @@ static double walked_min(const Mover *o, double tstep, double x, double y, doubl
     return best;
 }
 
-/* vo.horizon_clearance: out[m] = min over samples of the distance - half_step, for each candidate m. */
-static void horizon_clearance(const Mover *o, double x, double y, const double *cand, Py_ssize_t m_count,
-                              double *out, int exhaustive) {
-    double tstep = o->horizon / (double)(o->n - 1);
+/* What horizon_clearance works out once per obstacle: the sample spacing in time, the walk's margin, and
+ * whether the exhaustive loop must be taken (non-finite inputs). */
+typedef struct {
+    Mover o;
+    double tstep, margin, bound;      /* bound: radius of a disc about the centre that holds the footprint */
+    double sub1, sub2;                /* vo_select: subtracted from horizon_clearance (sub2 if nsub == 2) */
+    int nsub, exhaustive;
+} Term;
+
+static void prepare(Term *k, double x, double y, const double *cand, Py_ssize_t m_count, int exhaustive) {
+    const Mover *o = &k->o;
     double vmax = 0.0;
     for (Py_ssize_t m = 0; m < m_count; m++) {
         double a = fabs(cand[2 * m]) + fabs(cand[2 * m + 1]);
@@ -132,26 +139,56 @@ static void horizon_clearance(const Mover *o, double x, double y, const double *
     }
     double scale = fabs(x) + fabs(y) + fabs(o->px) + fabs(o->py)
                    + (vmax + fabs(o->vx) + fabs(o->vy)) * o->horizon + o->radius + o->hx + o->hy
-                   + fabs(o->c) + fabs(o->s);
-    double margin = 1e-9 * (1.0 + scale);
-    if (!isfinite(scale) || !isfinite(tstep)) exhaustive = 1;
-    for (Py_ssize_t m = 0; m < m_count; m++) {
-        double cvx = cand[2 * m], cvy = cand[2 * m + 1];
-        double best = exhaustive ? exhaustive_min(o, tstep, x, y, cvx, cvy)
-                                 : walked_min(o, tstep, x, y, cvx, cvy, margin);
-        out[m] = best - o->half_step;
-    }
+                   + fabs(o->c) + fabs(o->s) + fabs(k->sub1) + fabs(k->sub2) + o->half_step;
+    k->tstep = o->horizon / (double)(o->n - 1);
+    k->margin = 1e-9 * (1.0 + scale);
+    k->bound = o->box ? hypot(o->hx, o->hy) : o->radius;
+    k->exhaustive = exhaustive || !isfinite(scale) || !isfinite(k->tstep);
 }
 
-#define MOVER_FORMAT "pddddddddddnd"
+/* horizon_clearance of one candidate: the min over samples of the distance - half_step. */
+static inline double clearance_of(const Term *k, double x, double y, double cvx, double cvy) {
+    double best = k->exhaustive ? exhaustive_min(&k->o, k->tstep, x, y, cvx, cvy)
+                                : walked_min(&k->o, k->tstep, x, y, cvx, cvy, k->margin);
+    return best - k->o.half_step;
+}
+
+/* A lower bound on clearance_of - sub1 [- sub2]: the closest approach of the footprint's bounding disc over
+ * t in [0, horizon] (every sample time lies in it), less `margin` for the rounding of both. NaN if the
+ * inputs are not finite (then the candidate is evaluated). */
+static inline double lower_bound(const Term *k, double x, double y, double cvx, double cvy) {
+    const Mover *o = &k->o;
+    double wx = cvx - o->vx, wy = cvy - o->vy, rx = x - o->px, ry = y - o->py;
+    double ww = wx * wx + wy * wy, t = 0.0;
+    if (ww > 0.0) {
+        t = -(rx * wx + ry * wy) / ww;
+        t = t < 0.0 ? 0.0 : (t > o->horizon ? o->horizon : t);
+    }
+    double ex = rx + wx * t, ey = ry + wy * t;
+    double lb = sqrt(ex * ex + ey * ey) - k->bound - o->half_step - k->sub1 - k->margin;
+    return k->nsub == 2 ? lb - k->sub2 : lb;
+}
+
+/* vo.horizon_clearance: out[m] for each candidate m. */
+static void horizon_clearance(const Mover *o, double x, double y, const double *cand, Py_ssize_t m_count,
+                              double *out, int exhaustive) {
+    Term k;
+    k.o = *o;
+    k.sub1 = k.sub2 = 0.0;
+    k.nsub = 1;
+    prepare(&k, x, y, cand, m_count, exhaustive);
+    for (Py_ssize_t m = 0; m < m_count; m++) out[m] = clearance_of(&k, x, y, cand[2 * m], cand[2 * m + 1]);
+}
+
+#define MOVER_FORMAT "ddddpddddddnd"
 
 static PyObject *fp_vo_horizon_clearance(PyObject *self, PyObject *args) {
     PyObject *cand_o, *out_o;
     double x, y;
     int exhaustive = 0;
     Mover o;
-    if (!PyArg_ParseTuple(args, "(dd)OO" MOVER_FORMAT "|p", &x, &y, &cand_o, &out_o, &o.box, &o.px, &o.py, &o.vx,
-                          &o.vy, &o.radius, &o.hx, &o.hy, &o.c, &o.s, &o.horizon, &o.n, &o.half_step, &exhaustive))
+    if (!PyArg_ParseTuple(args, "(dd)OO" MOVER_FORMAT "|p", &x, &y, &cand_o, &out_o, &o.px, &o.py, &o.vx, &o.vy,
+                          &o.box, &o.radius, &o.hx, &o.hy, &o.c, &o.s, &o.horizon, &o.n, &o.half_step, &exhaustive))
         return NULL;
     if (o.n < 2) {
         PyErr_SetString(PyExc_ValueError, "need n >= 2 samples");
@@ -177,7 +214,7 @@ static PyObject *fp_vo_horizon_clearance(PyObject *self, PyObject *args) {
 }
 
 /* VelocityObstacle.plan from the candidates on: clearance (written to `clearance`, M) over the terms, each
- * (box, px, py, vx, vy, radius, hx, hy, cos, sin, horizon, n, half_step, sub1, sub2, nsub):
+ * (px, py, vx, vy, box, radius, hx, hy, cos, sin, horizon, n, half_step, sub1, sub2, nsub):
  * clearance = np.minimum(clearance, horizon_clearance - sub1 [- sub2]); then the choice: among the
  * admissible candidates (clearance > 0) the first of least |v - preferred| + smoothing |v - previous|,
  * else the first of largest clearance. Returns (k, number admissible). */
@@ -197,7 +234,9 @@ static PyObject *fp_vo_select(PyObject *self, PyObject *args) {
         PyBuffer_Release(&cv);
         return NULL;
     }
-    double *tmp = NULL;
+    Term *tk = NULL;
+    double *lb = NULL;
+    Py_ssize_t *order = NULL;
     PyObject *result = NULL;
     if (ml != mc || mc == 0) {
         PyErr_SetString(PyExc_ValueError, "clearance needs one element per candidate (and a candidate)");
@@ -205,33 +244,54 @@ static PyObject *fp_vo_select(PyObject *self, PyObject *args) {
     }
     const double *cand = (const double *)cv.buf;
     double *clr = (double *)lv.buf;
-    tmp = malloc(sizeof(double) * (size_t)mc);
-    if (tmp == NULL) {
+    Py_ssize_t nterms = PyList_GET_SIZE(terms);
+    tk = malloc(sizeof(Term) * (size_t)(nterms + 1));
+    lb = malloc(sizeof(double) * (size_t)(nterms + 1));
+    order = malloc(sizeof(Py_ssize_t) * (size_t)(nterms + 1));
+    if (tk == NULL || lb == NULL || order == NULL) {
         PyErr_NoMemory();
         goto done;
     }
-    for (Py_ssize_t m = 0; m < mc; m++) clr[m] = INFINITY;
-    Py_ssize_t nterms = PyList_GET_SIZE(terms);
     for (Py_ssize_t k = 0; k < nterms; k++) {
-        Mover o;
-        double sub1, sub2;
-        int nsub;
-        if (!PyArg_ParseTuple(PyList_GET_ITEM(terms, k), MOVER_FORMAT "ddi", &o.box, &o.px, &o.py, &o.vx, &o.vy,
-                              &o.radius, &o.hx, &o.hy, &o.c, &o.s, &o.horizon, &o.n, &o.half_step, &sub1, &sub2,
-                              &nsub))
+        Mover *o = &tk[k].o;
+        if (!PyArg_ParseTuple(PyList_GET_ITEM(terms, k), MOVER_FORMAT "ddi", &o->px, &o->py, &o->vx, &o->vy,
+                              &o->box, &o->radius, &o->hx, &o->hy, &o->c, &o->s, &o->horizon, &o->n,
+                              &o->half_step, &tk[k].sub1, &tk[k].sub2, &tk[k].nsub))
             goto done;
-        if (o.n < 2) {
+        if (o->n < 2) {
             PyErr_SetString(PyExc_ValueError, "need n >= 2 samples");
             goto done;
         }
-        horizon_clearance(&o, x, y, cand, mc, tmp, 0);
-        for (Py_ssize_t m = 0; m < mc; m++) {
-            double c = tmp[m] - sub1;
-            if (nsub == 2) c = c - sub2;
-            if (c < clr[m] || isnan(c)) {                   /* np.minimum: NaN propagates */
-                if (!isnan(clr[m])) clr[m] = c;
+        prepare(&tk[k], x, y, cand, mc, 0);
+    }
+    /* clearance = np.minimum(clearance, horizon_clearance - sub1 [- sub2]) over the terms. The minimum does
+     * not depend on the order of the terms (NaN propagates whatever the order), so each candidate takes them
+     * by increasing lower bound and stops at the first whose bound exceeds the minimum so far: none of
+     * the rest can lower it. */
+    for (Py_ssize_t m = 0; m < mc; m++) {
+        double cvx = cand[2 * m], cvy = cand[2 * m + 1], c_min = INFINITY;
+        for (Py_ssize_t k = 0; k < nterms; k++) {
+            double b = lower_bound(&tk[k], x, y, cvx, cvy);
+            b = isnan(b) ? -INFINITY : b;
+            Py_ssize_t j = k;
+            while (j > 0 && lb[j - 1] > b) {                 /* insertion sort: a few terms */
+                lb[j] = lb[j - 1];
+                order[j] = order[j - 1];
+                j--;
+            }
+            lb[j] = b;
+            order[j] = k;
+        }
+        for (Py_ssize_t j = 0; j < nterms; j++) {
+            if (lb[j] > c_min) break;                       /* false while c_min is NaN */
+            const Term *t = &tk[order[j]];
+            double c = clearance_of(t, x, y, cvx, cvy) - t->sub1;
+            if (t->nsub == 2) c = c - t->sub2;
+            if (c < c_min || isnan(c)) {                    /* np.minimum: NaN propagates */
+                if (!isnan(c_min)) c_min = c;
             }
         }
+        clr[m] = c_min;
     }
     Py_ssize_t best = -1, admissible = 0;
     for (Py_ssize_t m = 0; m < mc; m++) admissible += clr[m] > 0.0;
@@ -261,7 +321,9 @@ static PyObject *fp_vo_select(PyObject *self, PyObject *args) {
     }
     result = Py_BuildValue("nn", best, admissible);
 done:
-    free(tmp);
+    free(tk);
+    free(lb);
+    free(order);
     PyBuffer_Release(&cv);
     PyBuffer_Release(&lv);
     return result;
@@ -369,7 +431,7 @@ done:
 
 static PyMethodDef module_methods[] = {
     {"vo_horizon_clearance", fp_vo_horizon_clearance, METH_VARARGS,
-     "vo_horizon_clearance(xy, candidates, out, box, px, py, vx, vy, radius, hx, hy, cos, sin, horizon, n, "
+     "vo_horizon_clearance(xy, candidates, out, px, py, vx, vy, box, radius, hx, hy, cos, sin, horizon, n, "
      "half_step, exhaustive=False): vo.horizon_clearance into out"},
     {"vo_select", fp_vo_select, METH_VARARGS,
      "vo_select(xy, candidates, clearance_out, terms, preferred, previous, smoothing) -> (k, admissible)"},

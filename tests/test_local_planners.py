@@ -101,6 +101,28 @@ def test_apf_progress_rule_alone_reports_the_trap():
         fly(APF(min_gradient=0.0), (1.5, 5.0), (8.0, 5.0), obstacles=U_TRAP, time_limit=60.0)
 
 
+def test_apf_skips_only_obstacles_out_of_range(monkeypatch):
+    """The bounding-disc test that skips far obstacles changes no force: the same floats as evaluating
+    every obstacle's footprint distance."""
+    import quadplan.planners.apf as apf_module
+
+    rng = np.random.default_rng(4)
+    for _ in range(300):
+        obstacles = tuple(
+            cylinder(f"c{k}", *rng.uniform(0, 10, 2), rng.uniform(0.1, 1.0)) if rng.random() < 0.5 else
+            box(f"b{k}", *rng.uniform(0, 10, 2), *rng.uniform(0.1, 3.0, 2), rng.uniform(-3, 3)) for k in range(8))
+        xy = rng.uniform(0, 10, 2)
+        obs = Observation(time=0.0, position=np.array([*xy, 1.0]), velocity=np.zeros(3), yaw=0.0,
+                          goal=np.array([9.0, 9.0]), goal_tolerance=0.2, arena=(10.0, 10.0), altitude=1.0,
+                          quad_radius=QUAD_RADIUS, obstacles=obstacles)
+        planner = APF(rho0=float(rng.uniform(0.2, 2.0)))
+        monkeypatch.setattr(apf_module, "_FAR", 1e-6)
+        pruned = planner.forces(obs)
+        monkeypatch.setattr(apf_module, "_FAR", math.inf)      # nothing skipped
+        every = planner.forces(obs)
+        assert all(np.array_equal(a, b) for a, b in zip(pruned, every, strict=True))
+
+
 def head_on():
     # A pillar flying straight at the quad along the start-goal line.
     return (cylinder("mover", 8.0, 5.0, 0.5, velocity=(-1.0, 0.0)),)

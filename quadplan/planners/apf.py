@@ -35,6 +35,19 @@ from quadplan.planners.params import Param
 
 _EPS = 1e-4        # m, finite-difference step for the obstacle normal
 _MIN_RHO = 0.01    # m, clearance floor in the repulsive term
+_FAR = 1e-6        # m: an obstacle whose bounding disc is this much beyond rho0 is out of range for sure
+
+_BOUND: dict[tuple, float] = {}   # (shape, radius, half_size) -> bounding radius
+
+
+def _bounding_radius(o) -> float:
+    key = (o.shape, o.radius, tuple(o.half_size))
+    r = _BOUND.get(key)
+    if r is None:
+        if len(_BOUND) > 4096:
+            _BOUND.clear()
+        r = _BOUND[key] = o.bounding_radius
+    return r
 
 
 @register
@@ -78,7 +91,12 @@ class APF(Planner):
         attract = self.zeta * to_goal if d <= self.d_star else self.zeta * self.d_star * to_goal / d
         repulse = np.zeros(2)
         probes = xy + np.array([[_EPS, 0.0], [-_EPS, 0.0], [0.0, _EPS], [0.0, -_EPS]])
+        x, y = float(xy[0]), float(xy[1])
         for obstacle in obs.obstacles:
+            # The footprint lies in its bounding disc: clearly beyond it, rho > rho0 (skipped below anyway).
+            px, py = obstacle.position
+            if math.hypot(px - x, py - y) - _bounding_radius(obstacle) - obs.quad_radius > self.rho0 + _FAR:
+                continue
             rho = float(obstacle.distance(xy)) - obs.quad_radius
             if rho > self.rho0:
                 continue

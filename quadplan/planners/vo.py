@@ -85,40 +85,46 @@ def horizon_clearance(xy, velocities: np.ndarray, obstacle, horizon: float, own_
     return obstacle.distance(points, position=centres).min(axis=1) - 0.5 * step
 
 
-_TRIG: dict[float, tuple[float, float]] = {}     # yaw -> numpy's (cos, sin), as geometry.rect_distance has them
-_BOUND: dict[tuple, float] = {}                  # (shape, radius, half_size) -> bounding radius
+_FOOTPRINTS: dict[tuple, tuple] = {}   # (shape, radius, half_size, yaw) -> _footprint
 
 
-def _bounding_radius(o) -> float:
-    key = (o.shape, o.radius, tuple(o.half_size))
-    r = _BOUND.get(key)
-    if r is None:
-        if len(_BOUND) > 4096:
-            _BOUND.clear()
-        r = _BOUND[key] = o.bounding_radius
-    return r
+def _footprint(o) -> tuple:
+    """(bounding radius, (box, radius, hx, hy, cos, sin)) of an obstacle's footprint, the cos and sin
+    numpy's, as geometry.rect_distance has them. Cached: obstacles never turn or resize."""
+    try:
+        key = (o.shape, o.radius, o.half_size, o.yaw)
+        entry = _FOOTPRINTS.get(key)
+    except TypeError:       # an unhashable half_size
+        key = (o.shape, o.radius, tuple(o.half_size), o.yaw)
+        entry = _FOOTPRINTS.get(key)
+    if entry is None:
+        if o.shape == "cylinder":
+            shape = (False, float(o.radius), 0.0, 0.0, 0.0, 0.0)
+        elif o.shape == "box":
+            hx, hy = o.half_size
+            shape = (True, 0.0, float(hx), float(hy), float(np.cos(o.yaw)), float(np.sin(o.yaw)))
+        else:
+            raise ValueError(f"unknown shape {o.shape!r}")
+        if len(_FOOTPRINTS) > 4096:
+            _FOOTPRINTS.clear()
+        entry = _FOOTPRINTS[key] = (o.bounding_radius, shape)
+    return entry
+
+
+def _floats(a) -> tuple[float, float]:
+    """An obstacle's (2,) position or velocity as Python floats (the same values)."""
+    if type(a) is np.ndarray:
+        x, y = a.tolist()
+        return float(x), float(y)
+    return float(a[0]), float(a[1])
 
 
 def _term(o, horizon: float, own_speed: float, relative: float, sub1: float, sub2: float | None) -> tuple:
     """One obstacle of `vo_select`: its footprint and motion, `horizon_clearance`'s samples and what is
     subtracted from its result (sub1, then sub2 unless None), as the Python loop does."""
     n, step = _samples(relative, horizon)
-    px, py = o.position
-    vx, vy = o.velocity
-    if o.shape == "cylinder":
-        box, radius, hx, hy, c, s = False, o.radius, 0.0, 0.0, 0.0, 0.0
-    elif o.shape == "box":
-        trig = _TRIG.get(o.yaw)
-        if trig is None:
-            if len(_TRIG) > 4096:
-                _TRIG.clear()
-            trig = _TRIG[o.yaw] = (float(np.cos(o.yaw)), float(np.sin(o.yaw)))
-        box, radius, (hx, hy), (c, s) = True, 0.0, o.half_size, trig
-    else:
-        raise ValueError(f"unknown shape {o.shape!r}")
-    return (box, float(px), float(py), float(vx), float(vy), float(radius), float(hx), float(hy), c, s,
-            float(horizon), n, 0.5 * step, float(sub1), 0.0 if sub2 is None else float(sub2),
-            1 if sub2 is None else 2)
+    return (*_floats(o.position), *_floats(o.velocity), *_footprint(o)[1], float(horizon), n, 0.5 * step,
+            float(sub1), 0.0 if sub2 is None else float(sub2), 1 if sub2 is None else 2)
 
 
 @register
@@ -169,6 +175,7 @@ class VelocityObstacle(Planner):
         self.follower.set_path(None)
         self._debug: dict = {}
         self._previous: np.ndarray | None = None
+        self._statics: dict[int, tuple] = {}       # id -> _static_entry of the static obstacles seen
 
     def _plan_global(self, obs: Observation) -> None:
         if self._static is None:
@@ -193,41 +200,43 @@ class VelocityObstacle(Planner):
         candidates[0] = preferred
         candidates[1:] = self._scaled[1]
 
-        # The obstacles that can matter within the horizons, as (obstacle, horizon, relative speed, what
-        # is subtracted from its horizon clearance): moving ones first, then static ones.
+        # The obstacles that can matter within the horizons: moving ones first, as (obstacle, (px, py, vx,
+        # vy), relative speed), then static ones (`_static_entry`).
         x, y = float(xy[0]), float(xy[1])
         inflation = obs.quad_radius + self.margin
-        terms = []
+        fast = compiled_vo()
+        terms, static_terms = [], []
         for o in obs.obstacles:
             if not o.moving:
                 continue
-            vx, vy = o.velocity
+            px, py = _floats(o.position)
+            vx, vy = _floats(o.velocity)
             speed = math.hypot(vx, vy)
-            reach = (self.speed + speed) * self.horizon + _bounding_radius(o) + inflation
-            px, py = o.position
+            reach = (self.speed + speed) * self.horizon + _footprint(o)[0] + inflation
             if math.hypot(px - x, py - y) <= reach:
-                terms.append((o, self.horizon, self.speed + speed, inflation, None))
+                terms.append((o, (px, py, vx, vy), self.speed + speed))
         for o in obs.obstacles:
             if o.moving:
                 continue
-            reach = self.speed * self.static_horizon + _bounding_radius(o) + obs.quad_radius + self.static_margin
-            px, py = o.position
-            if math.hypot(px - x, py - y) <= reach:
-                vx, vy = o.velocity
-                terms.append((o, self.static_horizon, self.speed + math.hypot(vx, vy), obs.quad_radius,
-                              self.static_margin))
+            entry = self._static_entry(o, obs.quad_radius)
+            if math.hypot(entry[2] - x, entry[3] - y) <= entry[4]:
+                static_terms.append(entry)
 
-        fast = compiled_vo()
         if fast is not None:
             clearance = np.empty(len(candidates))
             prev = None if self._previous is None else (float(self._previous[0]), float(self._previous[1]))
-            k, n_admissible = fast.vo_select(
-                (x, y), candidates, clearance,
-                [_term(o, h, self.speed, rel, a, b) for o, h, rel, a, b in terms],
-                (float(preferred[0]), float(preferred[1])), prev, self.smoothing)
+            args = []
+            for o, motion, relative in terms:      # _term, inline
+                n, step = _samples(relative, self.horizon)
+                args.append((*motion, *_footprint(o)[1], self.horizon, n, 0.5 * step, inflation, 0.0, 1))
+            args += [e[5] for e in static_terms]
+            k, n_admissible = fast.vo_select((x, y), candidates, clearance, args,
+                                             (float(preferred[0]), float(preferred[1])), prev, self.smoothing)
         else:
             clearance = np.full(len(candidates), np.inf)
-            for o, h, _, a, b in terms:
+            terms = [(o, self.horizon, inflation, None) for o, _, _ in terms] + [
+                (e[0], self.static_horizon, obs.quad_radius, self.static_margin) for e in static_terms]
+            for o, h, a, b in terms:
                 c = horizon_clearance(xy, candidates, o, h, self.speed) - a
                 if b is not None:
                     c = c - b
@@ -247,6 +256,22 @@ class VelocityObstacle(Planner):
         self._debug = {"velocity": chosen.copy(), "preferred": preferred, "admissible": n_admissible,
                        "clearance": float(clearance[k]), "path": self.follower.path.copy()}
         return Setpoint(velocity=(float(chosen[0]), float(chosen[1])))
+
+    def _static_entry(self, o, quad_radius: float) -> tuple:
+        """(o, quad_radius, x, y, reach, vo_select term) of a static obstacle: the simulation hands out the
+        same objects every tick, so this is worked out once per obstacle and episode."""
+        entry = self._statics.get(id(o))
+        if entry is None or entry[0] is not o or entry[1] != quad_radius:
+            if len(self._statics) > 1024:
+                self._statics.clear()
+            px, py = o.position
+            vx, vy = o.velocity
+            reach = self.speed * self.static_horizon + _footprint(o)[0] + quad_radius + self.static_margin
+            entry = self._statics[id(o)] = (
+                o, quad_radius, float(px), float(py), reach,
+                _term(o, self.static_horizon, self.speed, self.speed + math.hypot(vx, vy), quad_radius,
+                      self.static_margin))
+        return entry
 
     def debug(self) -> dict:
         return dict(self._debug)

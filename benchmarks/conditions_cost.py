@@ -5,20 +5,21 @@
 Two comparisons, each a ratio of wall times measured in the same run (the machines are shared and noisy:
 absolute numbers drift, ratios much less):
 
-1. `oracle` now against `oracle` before conditions existed in the episode (COMMIT, default the parent of
-   the commit that brought them: its tree is extracted with `git archive` into a temporary directory,
-   beside this checkout's compiled extensions, and flown by a worker process importing it). The same
-   episodes, the same trajectories (pinned records): the ratio is the cost of the condition plumbing on
-   the oracle path. Target <= 1.05.
+1. `oracle` now against `oracle` before conditions existed in the episode: a copy of this checkout's
+   package in a temporary directory with the files the plumbing changed (`CHANGED`: the episode loop,
+   the world, the grid planners' shell) as they were at COMMIT (default: the parent of the commit that
+   brought conditions in), flown by a worker process importing it. Everything else (planners being
+   worked on, the compiled extensions) is the same in both trees, and so are the episodes and their
+   trajectories (pinned records): the ratio is the cost of the plumbing on the oracle path. Target <= 1.05.
 2. `range-3`, `noisy` and `occluded` against `oracle` now, on the same episodes. A condition changes what
    a planner does (other paths, other outcomes, an earlier collision), so the figure compared is wall time
    per simulated second of the episode, summed over the episodes; the same figure is given for a planner
    that ignores obstacles (`straight`), whose flight the sensor does not change, so that there the ratio
    is the sensor's own cost. Targets: range and noisy <= 1.1, occluded <= 1.3.
 
-Each worker flies every episode once to warm up (worlds compiled, caches filled), then `--repeat` rounds;
-an episode's time is its fastest round. Workers alternate (before, now, before, now, ...) so that drift
-of the machine hits both alike.
+Each worker flies every episode once to warm up (worlds compiled, caches filled), then `--repeat` rounds,
+each round every episode under every condition back to back; an episode's time is its fastest round.
+Workers alternate (before, now, before, now, ...) so that drift of the machine hits both alike.
 """
 
 from __future__ import annotations
@@ -29,7 +30,6 @@ import os
 import shutil
 import subprocess
 import sys
-import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -58,19 +58,22 @@ def worker(episodes: list, conditions: list[str], repeat: int) -> dict:
 
     takes_condition = "condition" in inspect.signature(run_episode).parameters
     scenarios = {s: load_scenario(s) for s, _, _ in episodes}
+    conditions = [c for c in conditions if c == "oracle" or takes_condition]
     out = {}
-    for cond in conditions:
-        if cond != "oracle" and not takes_condition:
-            continue
-        extra = {} if cond == "oracle" else {"condition": cond}
+    # Rounds outermost, conditions innermost: the conditions of an episode are timed back to back, so
+    # that the machine's drift (shared cores) hits them alike; the first round warms up.
+    for k in range(repeat + 1):
         for s, p, seed in episodes:
-            best, sim = float("inf"), None
-            for _ in range(repeat + 1):                 # the first round warms up
+            for cond in conditions:
+                extra = {} if cond == "oracle" else {"condition": cond}
                 t0 = time.perf_counter()
                 rec = run_episode(scenarios[s], p, seed=seed, **extra).record
                 wall = time.perf_counter() - t0
-                best, sim = min(best, wall), rec["sim_time"]
-            out[f"{cond}|{s}|{p}|{seed}"] = {"wall": best, "sim": sim, "status": rec["status"]}
+                key = f"{cond}|{s}|{p}|{seed}"
+                if k == 0:
+                    out[key] = {"wall": float("inf"), "sim": rec["sim_time"], "status": rec["status"]}
+                else:
+                    out[key]["wall"] = min(out[key]["wall"], wall)
     return {"quadplan": quadplan.__file__, "results": out}
 
 
@@ -86,16 +89,18 @@ def before_commit() -> str:
     raise SystemExit("error: the commit that brought conditions into the episode is not in the last 200")
 
 
+CHANGED = ("quadplan/sim.py", "quadplan/world.py", "quadplan/planners/grid.py")
+"""The files that bringing conditions into the episode changed on the oracle path."""
+
+
 def extract(commit: str, into: Path) -> Path:
-    """The commit's tree in `into`, with this checkout's compiled extensions beside its sources."""
-    archive = subprocess.run(["git", "archive", "--format=tar", commit, "quadplan", "assets"], cwd=ROOT,
-                             capture_output=True, check=True).stdout
-    tar = into / "tree.tar"
-    tar.write_bytes(archive)
-    with tarfile.open(tar) as t:
-        t.extractall(into, filter="data")
-    for so in (ROOT / "quadplan").glob("_fast*.so"):
-        shutil.copy2(so, into / "quadplan" / so.name)
+    """This checkout's package (sources and compiled extensions, whatever else is being worked on) with
+    `CHANGED` as they were at `commit`: the two trees differ in exactly the condition plumbing."""
+    shutil.copytree(ROOT / "quadplan", into / "quadplan", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(ROOT / "assets", into / "assets")
+    for path in CHANGED:
+        old = subprocess.run(["git", "show", f"{commit}:{path}"], cwd=ROOT, capture_output=True, check=True).stdout
+        (into / path).write_bytes(old)
     return into
 
 

@@ -204,7 +204,7 @@ def test_without_ray_installed_the_executor_is_one_line_with_the_install_command
 
 
 def test_losing_the_head_stops_the_sweep_with_the_resume_command(cluster, world, tmp_path):
-    """Last in this module: it kills the cluster's head (its GCS server). The driver notices within its
+    """Last in this module: it stops the cluster under a running sweep. The driver notices within its
     health timeout, keeps every finished episode, prints the command that resumes and exits 1; the
     sweep then completes locally."""
     plugin = tmp_path / "slow_planner.py"
@@ -220,10 +220,9 @@ def test_losing_the_head_stops_the_sweep_with_the_resume_command(cluster, world,
         deadline = time.monotonic() + 180
         while time.monotonic() < deadline and not (log.exists() and log.read_text().count("\n") >= 1):
             time.sleep(0.05)
-        gcs = subprocess.run(["pgrep", "-f", "gcs_server"], capture_output=True, text=True).stdout.split()
-        assert gcs, "no GCS server to kill"
-        for pid in gcs:
-            os.kill(int(pid), signal.SIGKILL)
+        # The whole cluster goes (head, nodes, workers): what the driver sees when the head's machine or
+        # the network to it is lost. (Killing the GCS alone lets running actors finish their queue.)
+        assert _ray("stop", "--force", env=cluster["env"]).returncode == 0
         _, err = driver.communicate(timeout=150)
     finally:
         if driver.poll() is None:

@@ -194,8 +194,9 @@ def test_the_viewer_listens_on_loopback_only(tmp_path):
     cmd = viewer_command(rerun_executable(), str(rrd))
     assert cmd[1:3] == ["--bind", VIEWER_BIND] and VIEWER_BIND == "127.0.0.1"
     grpc, web = _free_port(), _free_port()
+    # Its own process group: the `rerun` entry point starts the viewer binary as a child process.
     proc = subprocess.Popen([*cmd[:-1], "--web-viewer", "--port", str(grpc), "--web-viewer-port", str(web),
-                             str(rrd)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                             str(rrd)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and not (_listening(grpc) and _listening(web)):
@@ -204,8 +205,12 @@ def test_the_viewer_listens_on_loopback_only(tmp_path):
         assert addresses, "the viewer did not start listening"
         assert set(addresses) == {"0100007F"}, addresses      # 127.0.0.1, little-endian hex
     finally:
-        proc.kill()
+        os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and (_listening(grpc) or _listening(web)):
+        time.sleep(0.1)
+    assert not (_listening(grpc) or _listening(web)), "the viewer outlived the test"
 
 
 def test_viewer_command_is_what_view_runs(monkeypatch, tmp_path, capsys):

@@ -1,7 +1,7 @@
 /*
  * quadplan._fastplan: the inner loops of the local planners' ticks, compiled.
  *
- * quadplan/planners/vo.py and follower.py are the reference and the documentation; this file repeats
+ * quadplan/planners/vo.py, follower.py, cells.py and apf.py are the reference and the documentation; this file repeats
  * their arithmetic operation for operation, in the same order, so that both give the same floats
  * (tests/test_fastplan.py compares them on random cases). Built with -ffp-contract=off so that no
  * multiply-add is fused.
@@ -11,6 +11,8 @@
  *                              (VelocityObstacle.plan after the candidates are made)
  *   follow_project(...)        PathFollower._project
  *   follow_point(...)          PathFollower.point_at
+ *   cell_patch(...)            CellMap.patch with moving obstacles (cells.py, the fuzzy cell planners)
+ *   apf_repulsion(...)         the repulsion of APF.forces (apf.py)
  *
  * The minimum over time samples. vo.horizon_clearance evaluates the footprint distance at every one of
  * its n samples (n of order 100) for every candidate and takes the minimum. Here only the samples
@@ -427,6 +429,158 @@ done:
     return result;
 }
 
+/* -- the fuzzy cell planners' patch ------------------------------------------------------------------ */
+
+typedef struct {
+    double px, py;                    /* position + lookahead x velocity */
+    int box;
+    double radius, hx, hy, c, s;
+} CellMover;
+
+/* CellMap.patch with moving obstacles: for the size x size cells from (i0, j0) of the padded arrays,
+ * value = part + sum over movers of gain / R (inf where R <= 0), np.minimum(value, clip), and the clip value
+ * outside the grid; R = distance to the mover's centre ("centre") or its footprint distance - quad_radius
+ * ("surface"), at the cell's centre. Returns the values as a list of lists (rows of constant i). */
+static PyObject *fp_cell_patch(PyObject *self, PyObject *args) {
+    PyObject *part_o, *centres_o, *inside_o, *movers;
+    Py_ssize_t i0, j0, size;
+    double gain, quad_radius, clip, lookahead;
+    int centre_mode;
+    if (!PyArg_ParseTuple(args, "OOOnnnO!dpddd", &part_o, &centres_o, &inside_o, &i0, &j0, &size, &PyList_Type,
+                          &movers, &gain, &centre_mode, &quad_radius, &clip, &lookahead))
+        return NULL;
+    Py_buffer pv, cv, iv;
+    Py_ssize_t np_, nc;
+    if (take_doubles(part_o, &pv, 0, 1, &np_) < 0) return NULL;
+    if (take_doubles(centres_o, &cv, 0, 2, &nc) < 0) {
+        PyBuffer_Release(&pv);
+        return NULL;
+    }
+    if (PyObject_GetBuffer(inside_o, &iv, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
+        PyBuffer_Release(&pv);
+        PyBuffer_Release(&cv);
+        return NULL;
+    }
+    CellMover *mv = NULL;
+    PyObject *result = NULL;
+    if (pv.ndim != 2 || nc != np_ || iv.len != np_ || iv.itemsize != 1 || iv.format == NULL
+        || strcmp(iv.format, "?") != 0) {
+        PyErr_SetString(PyExc_TypeError, "need 2-D part, (H, W, 2) centres and (H, W) bool inside");
+        goto done;
+    }
+    Py_ssize_t H = pv.shape[0], W = pv.shape[1];
+    if (size < 0 || i0 < 0 || j0 < 0 || i0 + size > H || j0 + size > W) {
+        PyErr_SetString(PyExc_ValueError, "patch outside the padded arrays");
+        goto done;
+    }
+    Py_ssize_t nm = PyList_GET_SIZE(movers);
+    mv = malloc(sizeof(CellMover) * (size_t)(nm + 1));
+    if (mv == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    for (Py_ssize_t k = 0; k < nm; k++) {
+        double px, py, vx, vy;
+        CellMover *m = &mv[k];
+        if (!PyArg_ParseTuple(PyList_GET_ITEM(movers, k), "ddddpddddd", &px, &py, &vx, &vy, &m->box, &m->radius,
+                              &m->hx, &m->hy, &m->c, &m->s))
+            goto done;
+        m->px = px + lookahead * vx;                          /* position + lookahead * velocity */
+        m->py = py + lookahead * vy;
+    }
+    const double *part = (const double *)pv.buf, *cen = (const double *)cv.buf;
+    const unsigned char *in = (const unsigned char *)iv.buf;
+    result = PyList_New(size);
+    if (result == NULL) goto done;
+    for (Py_ssize_t a = 0; a < size; a++) {
+        PyObject *row = PyList_New(size);
+        if (row == NULL) {
+            Py_CLEAR(result);
+            goto done;
+        }
+        PyList_SET_ITEM(result, a, row);
+        for (Py_ssize_t b = 0; b < size; b++) {
+            Py_ssize_t q = (i0 + a) * W + (j0 + b);
+            double v = part[q], x = cen[2 * q], y = cen[2 * q + 1];
+            for (Py_ssize_t k = 0; k < nm; k++) {
+                const CellMover *m = &mv[k];
+                double dx = x - m->px, dy = y - m->py, r;
+                if (centre_mode) r = hypot(dx, dy);
+                else {
+                    if (!m->box) r = hypot(dx, dy) - m->radius;
+                    else {
+                        double lx = fabs(m->c * dx + m->s * dy) - m->hx;
+                        double ly = fabs(-m->s * dx + m->c * dy) - m->hy;
+                        double outside = hypot(lx > 0.0 || isnan(lx) ? lx : 0.0, ly > 0.0 || isnan(ly) ? ly : 0.0);
+                        double mm = lx > ly || isnan(lx) ? lx : ly;
+                        r = outside + (mm < 0.0 || isnan(mm) ? mm : 0.0);
+                    }
+                    r = r - quad_radius;
+                }
+                v = v + (r > 0.0 ? gain / r : INFINITY);      /* np.divide(..., where=r > 0), else inf */
+            }
+            v = (v < clip || isnan(v)) ? v : clip;            /* np.minimum(value, clip) */
+            PyObject *f = PyFloat_FromDouble(in[q] ? v : clip);
+            if (f == NULL) {
+                Py_CLEAR(result);
+                goto done;
+            }
+            PyList_SET_ITEM(row, b, f);
+        }
+    }
+done:
+    free(mv);
+    PyBuffer_Release(&pv);
+    PyBuffer_Release(&cv);
+    PyBuffer_Release(&iv);
+    return result;
+}
+
+/* -- apf: the repulsion ------------------------------------------------------------------------------ */
+
+/* libm's pow, called: Python's `rho ** 2` is pow(rho, 2.0), which glibc may round differently from the
+ * rho * rho that the compiler would make of a direct call. */
+static double (*volatile libm_pow)(double, double) = pow;
+
+/* geometry.footprint_distance at one point (disc_distance / rect_distance). */
+static inline double footprint_at(const CellMover *m, double x, double y) {
+    double dx = x - m->px, dy = y - m->py;
+    if (!m->box) return hypot(dx, dy) - m->radius;
+    double lx = fabs(m->c * dx + m->s * dy) - m->hx;
+    double ly = fabs(-m->s * dx + m->c * dy) - m->hy;
+    double outside = hypot(lx > 0.0 || isnan(lx) ? lx : 0.0, ly > 0.0 || isnan(ly) ? ly : 0.0);
+    double mm = lx > ly || isnan(lx) ? lx : ly;
+    return outside + (mm < 0.0 || isnan(mm) ? mm : 0.0);
+}
+
+/* APF.forces' repulsion: sum over the obstacles (px, py, box, radius, hx, hy, cos, sin) within rho0 of
+ * eta (1/rho - 1/rho0) / rho**2 x the footprint's normal by central differences, as apf.py computes it. */
+static PyObject *fp_apf_repulsion(PyObject *self, PyObject *args) {
+    PyObject *obstacles;
+    double x, y, quad_radius, rho0, eta, eps, min_rho;
+    if (!PyArg_ParseTuple(args, "(dd)O!ddddd", &x, &y, &PyList_Type, &obstacles, &quad_radius, &rho0, &eta, &eps,
+                          &min_rho))
+        return NULL;
+    double rx = 0.0, ry = 0.0, twice = 2.0 * eps;
+    /* probes = xy + [[eps, 0], [-eps, 0], [0, eps], [0, -eps]] */
+    double qx[4] = {x + eps, x + -eps, x + 0.0, x + 0.0}, qy[4] = {y + 0.0, y + 0.0, y + eps, y + -eps};
+    for (Py_ssize_t k = 0; k < PyList_GET_SIZE(obstacles); k++) {
+        CellMover m;
+        if (!PyArg_ParseTuple(PyList_GET_ITEM(obstacles, k), "ddpddddd", &m.px, &m.py, &m.box, &m.radius, &m.hx,
+                              &m.hy, &m.c, &m.s))
+            return NULL;
+        double rho = footprint_at(&m, x, y) - quad_radius;
+        if (rho > rho0) continue;
+        double nx = (footprint_at(&m, qx[0], qy[0]) - footprint_at(&m, qx[1], qy[1])) / twice;
+        double ny = (footprint_at(&m, qx[2], qy[2]) - footprint_at(&m, qx[3], qy[3])) / twice;
+        rho = min_rho > rho ? min_rho : rho;                  /* max(rho, _MIN_RHO) */
+        double coef = eta * (1.0 / rho - 1.0 / rho0) / libm_pow(rho, 2.0);
+        rx = rx + coef * nx;
+        ry = ry + coef * ny;
+    }
+    return Py_BuildValue("dd", rx, ry);
+}
+
 /* -- the module ------------------------------------------------------------------------------------- */
 
 static PyMethodDef module_methods[] = {
@@ -438,11 +592,16 @@ static PyMethodDef module_methods[] = {
     {"follow_project", fp_follow_project, METH_VARARGS,
      "follow_project(path, arc, segment, progress, lookahead, x, y) -> (segment, progress)"},
     {"follow_point", fp_follow_point, METH_VARARGS, "follow_point(path, arc, s) -> (x, y)"},
+    {"apf_repulsion", fp_apf_repulsion, METH_VARARGS,
+     "apf_repulsion(xy, obstacles, quad_radius, rho0, eta, eps, min_rho) -> (x, y) (APF.forces' repulsion)"},
+    {"cell_patch", fp_cell_patch, METH_VARARGS,
+     "cell_patch(part, centres, inside, i0, j0, size, movers, gain, centre_mode, quad_radius, clip, lookahead) "
+     "-> size x size values (CellMap.patch with moving obstacles)"},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef fastplan_module = {
-    PyModuleDef_HEAD_INIT, "_fastplan", "Compiled inner loops of the local planners (vo, the path follower).", -1,
+    PyModuleDef_HEAD_INIT, "_fastplan", "Compiled inner loops of the local planners (vo, the path follower, the cell maps).", -1,
     module_methods,
 };
 

@@ -20,6 +20,7 @@ from quadplan.planners.cells import (
     CellMap,
     Gains,
     PaddedPart,
+    compiled_cells,
 )
 
 R_QUAD = 0.27
@@ -224,9 +225,15 @@ def test_patches_sliced_from_the_padded_part_are_the_same_floats(cell):
     grid = CellGrid((10.0, 8.0), cell)
     nx, ny = grid.shape
     mover = cylinder(2.0, 7.0, 0.3, moving=True, velocity=(0.5, -1.0))
+    crate = ObstacleState("m", "box", np.array([4.0, 3.0]), np.array([-0.7, 0.2]), half_size=(0.4, 0.9), yaw=0.6,
+                          moving=True)
     maps = [CellMap.fcdapf(grid, (9.0, 7.5), PAPER_STATIC + (box(5, 4, 1.0, 2.0, 0.3),), (mover,), lookahead=0.4),
             CellMap.fcdapf(grid, (9.0, 7.5), PAPER_STATIC, ()),
-            CellMap.fcd(grid, (1.0, 1.0), PAPER_STATIC + (mover,), distance="centre")]
+            CellMap.fcd(grid, (1.0, 1.0), PAPER_STATIC + (mover,), distance="centre"),
+            CellMap.fcdapf(grid, (2.0, 7.5), PAPER_STATIC[:2], (mover, crate), lookahead=0.0),
+            CellMap.fcdapf(grid, (2.0, 7.5), PAPER_STATIC[:2], (crate, mover), distance="centre", lookahead=1.3),
+            CellMap.fcdapf(grid, (2.0, 7.5), (), (crate,), Gains(2.0, 0.5, 0.7), clip=50.0)]
+    fast = compiled_cells()
     rng = np.random.default_rng(7)
     centres = [(0, 0), (nx - 1, ny - 1), (0, ny - 1), (nx - 1, 0), (1, 2)] + [
         tuple(map(int, c)) for c in rng.integers(0, (nx, ny), (40, 2))]
@@ -239,6 +246,29 @@ def test_patches_sliced_from_the_padded_part_are_the_same_floats(cell):
                 cells = np.asarray(centre) + np.stack(np.meshgrid(steps, steps, indexing="ij"), -1)
                 want = cmap.values(cells, part)
                 assert want.tolist() == cmap.patch(centre, radius, padded)
+                if fast is not None:            # quadplan/_fastplan.c adds the moving terms
+                    assert want.tolist() == cmap.patch(centre, radius, padded, compiled=True)
                 assert np.array_equal(want, cmap.values(cells))
     with pytest.raises(ValueError):
         PaddedPart(grid, np.zeros((3, 3)), 2)
+
+
+def test_compiled_patches_on_random_movers():
+    fast = pytest.importorskip("quadplan._fastplan")
+    assert compiled_cells(True) is fast
+    rng = np.random.default_rng(8)
+    grid = CellGrid((10.0, 10.0), 0.1)
+    for trial in range(60):
+        movers = tuple(
+            ObstacleState(f"m{k}", "box", rng.uniform(0, 10, 2), rng.uniform(-1, 1, 2),
+                          half_size=tuple(rng.uniform(0.05, 1.0, 2)), yaw=float(rng.uniform(-3, 3)), moving=True)
+            if rng.random() < 0.5 else cylinder(*rng.uniform(0, 10, 2), rng.uniform(0.05, 1.0), moving=True,
+                                                velocity=tuple(rng.uniform(-1, 1, 2)))
+            for k in range(int(rng.integers(1, 6))))
+        cmap = CellMap.fcdapf(grid, tuple(rng.uniform(0, 10, 2)), PAPER_STATIC, movers,
+                              distance=str(rng.choice(["surface", "centre"])), lookahead=float(rng.choice([0, 0.5])))
+        padded = PaddedPart(grid, cmap.static_array(), 4)
+        for _ in range(10):
+            centre = tuple(map(int, rng.integers(0, 100, 2)))
+            for radius in (1, 4):
+                assert cmap.patch(centre, radius, padded, compiled=True) == cmap.patch(centre, radius, padded), trial

@@ -88,15 +88,17 @@ def test_vo_choice_is_the_same(monkeypatch):
     for trial in range(60):
         kw = dict(speed=float(rng.uniform(0.5, 2.5)), smoothing=float(rng.choice([0.0, 0.5, 3.0])),
                   margin=float(rng.uniform(0.0, 0.4)), static_horizon=float(rng.choice([0.0, 0.5, 1.5])))
-        planners = {c: VelocityObstacle(**kw) for c in (True, False)}
+        planners = {}
         seed = int(rng.integers(1 << 30))
-        for c, planner in planners.items():
+        for c in (True, False):
             r = np.random.default_rng(seed)
             if not c:
                 monkeypatch.setenv("QUADPLAN_PURE_PYTHON", "1")
             else:
                 monkeypatch.delenv("QUADPLAN_PURE_PYTHON", raising=False)
             assert (compiled_vo() is not None) == c
+            planner = VelocityObstacle(**kw)         # takes the compiled path or not at reset
+            assert (planner._fast is not None) == c
             out = []
             xy = None
             for _tick in range(8):
@@ -141,13 +143,14 @@ def test_follower_is_the_same(monkeypatch):
         path = _random_path(rng)
         lookahead = float(rng.uniform(0.1, 1.5))
         a, b = PathFollower(lookahead=lookahead), PathFollower(lookahead=lookahead)
-        a.set_path(path)
+        monkeypatch.delenv("QUADPLAN_PURE_PYTHON", raising=False)
+        a.set_path(path)                                  # the compiled path is taken when the path is set
+        monkeypatch.setenv("QUADPLAN_PURE_PYTHON", "1")
         b.set_path(path)
+        assert a._fast is fast and b._fast is None
         xy = np.array(path[0], dtype=float) + rng.normal(0, 0.3, 2)
         for _tick in range(30):
-            monkeypatch.delenv("QUADPLAN_PURE_PYTHON", raising=False)
             sa, da = a.setpoint(xy, 1.3), a.distance_to_path(xy)
-            monkeypatch.setenv("QUADPLAN_PURE_PYTHON", "1")
             sb, db = b.setpoint(xy, 1.3), b.distance_to_path(xy)
             assert sa == sb and da == db, trial
             assert (a.segment, a.progress) == (b.segment, b.progress)
@@ -169,6 +172,38 @@ def test_vo_episodes_are_the_same(monkeypatch, scenario):
     fast_rec = run_episode(sc, "vo", seed=1).record
     monkeypatch.setattr(vo_module, "_fastplan", None)        # the planner's Python, the compiled physics
     monkeypatch.setattr(follower_module, "_fastplan", None)
-    assert compiled_vo() is None
+    assert compiled_vo() is None and VelocityObstacle()._fast is None
     slow_rec = run_episode(sc, "vo", seed=1).record
     assert {k: fast_rec[k] for k in keys} == {k: slow_rec[k] for k in keys}
+
+
+def test_apf_repulsion_is_the_same_float():
+    """Many obstacles in range (Python's `rho ** 2` is libm's pow, not rho * rho: the compiled code calls pow)."""
+    from quadplan.planners.apf import APF
+
+    rng = np.random.default_rng(9)
+    planner = APF(rho0=1.5)
+    assert planner._fast is fast
+    for trial in range(400):
+        obstacles = tuple(_obstacle(rng, moving=bool(rng.random() < 0.3)) for _ in range(12))
+        xy = rng.uniform(2, 8, 2)
+        obs = Observation(time=0.0, position=np.array([xy[0], xy[1], 1.0]), velocity=np.zeros(3), yaw=0.0,
+                          goal=np.array([9.5, 9.5]), goal_tolerance=0.2, arena=(10.0, 10.0), altitude=1.0,
+                          quad_radius=0.17, obstacles=obstacles)
+        planner._fast = fast
+        compiled = planner.forces(obs)
+        planner._fast = None
+        reference = planner.forces(obs)
+        assert all(np.array_equal(a, b) for a, b in zip(compiled, reference, strict=True)), trial
+    # One obstacle in range at a time, many times: pow and rho * rho differ in about 1 case in 1000.
+    xy = np.array([5.0, 5.0])
+    for trial in range(12000):
+        o = _obstacle(rng, moving=False)
+        o = ObstacleState("o", o.shape, xy + rng.uniform(-1.2, 1.2, 2), np.zeros(2), o.radius, o.half_size, o.yaw)
+        obs = Observation(time=0.0, position=np.array([5.0, 5.0, 1.0]), velocity=np.zeros(3), yaw=0.0,
+                          goal=np.array([9.5, 9.5]), goal_tolerance=0.2, arena=(10.0, 10.0), altitude=1.0,
+                          quad_radius=0.17, obstacles=(o,))
+        planner._fast = fast
+        compiled = planner.forces(obs)[1]
+        planner._fast = None
+        assert np.array_equal(compiled, planner.forces(obs)[1]), trial

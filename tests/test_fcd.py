@@ -326,9 +326,9 @@ def test_flat_tick_cost_does_not_scan_the_grid():
             calls.append(np.asarray(cells).size // 2)
             return super().values(cells, static_part)
 
-        def patch(self, centre, radius, padded):
+        def patch(self, centre, radius, padded, compiled=False):
             calls.append((2 * radius + 1) ** 2)
-            return super().patch(centre, radius, padded)
+            return super().patch(centre, radius, padded, compiled)
 
         def static_array(self):
             wholes.append(self.grid.shape)
@@ -406,3 +406,17 @@ def test_online_map_kept_for_the_same_obstacles_gives_the_same_ticks(cls):
         v = np.asarray(a.velocity if a.velocity is not None else np.subtract(a.position, xy))
         xy = xy + 0.05 * v / max(np.hypot(*v), 1e-9)
     assert np.array_equal(kept.weight_map(), remade.weight_map())
+
+
+def test_fcd_online_map_is_fcds_map_of_the_observation():
+    """fcd-online keeps its static obstacles apart from the movers (so that their part is kept between
+    ticks): the weights are exactly CellMap.fcd's over every observed obstacle."""
+    mover = cylinder(5.0, 5.0, 0.4, moving=True, velocity=(0.3, -0.8))
+    obstacles = (cylinder(3, 3, 0.5), cylinder(6, 6.5, 0.7), mover)
+    planner = FCDOnline()
+    obs = observe(0.0, (1.0, 1.0), (9.0, 9.0), obstacles)
+    planner.plan(obs)
+    reference = CellMap.fcd(planner._grid, obs.goal, obstacles, quad_radius=R_QUAD)
+    assert planner._map.moving == (mover,)
+    assert np.array_equal(planner._map.array(), reference.array())
+    assert np.array_equal(planner.weight_map(), reference.array())

@@ -31,23 +31,13 @@ import numpy as np
 
 from quadplan.planners import register
 from quadplan.planners.base import SPEED, Observation, Planner, PlannerStuck, Setpoint
+from quadplan.planners.cells import _floats, _footprint, compiled_cells
 from quadplan.planners.params import Param
 
 _EPS = 1e-4        # m, finite-difference step for the obstacle normal
 _MIN_RHO = 0.01    # m, clearance floor in the repulsive term
 _FAR = 1e-6        # m: an obstacle whose bounding disc is this much beyond rho0 is out of range for sure
 
-_BOUND: dict[tuple, float] = {}   # (shape, radius, half_size) -> bounding radius
-
-
-def _bounding_radius(o) -> float:
-    key = (o.shape, o.radius, tuple(o.half_size))
-    r = _BOUND.get(key)
-    if r is None:
-        if len(_BOUND) > 4096:
-            _BOUND.clear()
-        r = _BOUND[key] = o.bounding_radius
-    return r
 
 
 @register
@@ -82,6 +72,8 @@ class APF(Planner):
     def reset(self, obs: Observation | None) -> None:
         self._history: collections.deque[tuple[float, float]] = collections.deque()
         self._debug: dict = {}
+        # The repulsion compiled (quadplan/_fastplan.c: the same floats), unless QUADPLAN_PURE_PYTHON=1.
+        self._fast = compiled_cells()
 
     def forces(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
         """(-grad U_att, -grad U_rep) at the quad's position, in m/s."""
@@ -89,14 +81,22 @@ class APF(Planner):
         to_goal = np.asarray(obs.goal, dtype=float) - xy
         d = math.hypot(*to_goal)
         attract = self.zeta * to_goal if d <= self.d_star else self.zeta * self.d_star * to_goal / d
-        repulse = np.zeros(2)
-        probes = xy + np.array([[_EPS, 0.0], [-_EPS, 0.0], [0.0, _EPS], [0.0, -_EPS]])
         x, y = float(xy[0]), float(xy[1])
+        near = []
         for obstacle in obs.obstacles:
             # The footprint lies in its bounding disc: clearly beyond it, rho > rho0 (skipped below anyway).
-            px, py = obstacle.position
-            if math.hypot(px - x, py - y) - _bounding_radius(obstacle) - obs.quad_radius > self.rho0 + _FAR:
+            px, py = _floats(obstacle.position)
+            bound, shape = _footprint(obstacle)
+            if math.hypot(px - x, py - y) - bound - obs.quad_radius > self.rho0 + _FAR:
                 continue
+            near.append((obstacle, px, py, shape))
+        if self._fast is not None:
+            r = self._fast.apf_repulsion((x, y), [(px, py, *shape) for _, px, py, shape in near], obs.quad_radius,
+                                         self.rho0, self.eta, _EPS, _MIN_RHO)
+            return attract, np.array(r)
+        repulse = np.zeros(2)
+        probes = xy + np.array([[_EPS, 0.0], [-_EPS, 0.0], [0.0, _EPS], [0.0, -_EPS]])
+        for obstacle, *_ in near:
             rho = float(obstacle.distance(xy)) - obs.quad_radius
             if rho > self.rho0:
                 continue

@@ -46,12 +46,65 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from quadplan.airframe import QUAD_RADIUS
 from quadplan.planners.base import ObstacleState
+
+try:  # the compiled fast path, built from quadplan/_fastplan.c when a C compiler was at hand
+    from quadplan import _fastplan
+except ImportError:  # pragma: no cover - depends on the build
+    _fastplan = None
+
+
+def compiled_cells(compiled: bool | None = None):
+    """The compiled `quadplan._fastplan` for `CellMap.patch` with moving obstacles, or None for numpy.
+    compiled=None takes it when it was built unless QUADPLAN_PURE_PYTHON is set; True requires it."""
+    if compiled is None:
+        return None if _fastplan is None or os.environ.get("QUADPLAN_PURE_PYTHON") else _fastplan
+    if not compiled:
+        return None
+    if _fastplan is None:
+        raise RuntimeError("quadplan._fastplan was not built (no C compiler at install time?)")
+    return _fastplan
+
+
+_FOOTPRINTS: dict[tuple, tuple] = {}   # (shape, radius, half_size, yaw) -> _footprint
+
+
+def _footprint(o) -> tuple:
+    """(bounding radius, (box, radius, hx, hy, cos, sin)) of an obstacle's footprint, the cos and sin
+    numpy's, as geometry.rect_distance has them. Cached: obstacles never turn or resize."""
+    try:
+        key = (o.shape, o.radius, o.half_size, o.yaw)
+        entry = _FOOTPRINTS.get(key)
+    except TypeError:       # an unhashable half_size
+        key = (o.shape, o.radius, tuple(o.half_size), o.yaw)
+        entry = _FOOTPRINTS.get(key)
+    if entry is None:
+        if o.shape == "cylinder":
+            shape = (False, float(o.radius), 0.0, 0.0, 0.0, 0.0)
+        elif o.shape == "box":
+            hx, hy = o.half_size
+            shape = (True, 0.0, float(hx), float(hy), float(np.cos(o.yaw)), float(np.sin(o.yaw)))
+        else:
+            raise ValueError(f"unknown shape {o.shape!r}")
+        if len(_FOOTPRINTS) > 4096:
+            _FOOTPRINTS.clear()
+        entry = _FOOTPRINTS[key] = (o.bounding_radius, shape)
+    return entry
+
+
+def _floats(a) -> tuple[float, float]:
+    """An obstacle's (2,) position or velocity as Python floats (the same values)."""
+    if type(a) is np.ndarray:
+        x, y = a.tolist()
+        return float(x), float(y)
+    return float(a[0]), float(a[1])
+
 
 CLIP = 300.0
 """The paper's limit on a cell value (Fig. 3: `if (A(I,J) > 300), (A(I,J) = 300)`)."""
@@ -237,14 +290,23 @@ class CellMap:
             value = self._plus_moving(part, self.grid.centres(cells))
         return np.where(inside, value, self.clip)
 
-    def patch(self, centre, radius: int, padded: PaddedPart) -> list[list[float]]:
+    def patch(self, centre, radius: int, padded: PaddedPart, compiled=False) -> list[list[float]]:
         """Values of the (2 radius + 1)² cells around `centre` (a cell of the grid), index [di + radius][dj +
         radius]: the same floats as `values(offsets + centre, static_part)` for the `static_part` that
-        `padded` holds (slices of it instead of gathering cells; radius <= padded.pad)."""
+        `padded` holds (slices of it instead of gathering cells; radius <= padded.pad).
+
+        compiled: as `compiled_cells` (False: numpy); quadplan/_fastplan.c adds the moving terms with the
+        same operations in the same order."""
         i, j = centre[0] + padded.pad, centre[1] + padded.pad
         sl = (slice(i - radius, i + radius + 1), slice(j - radius, j + radius + 1))
         if not self.moving and self.clip == padded.clip:
             return padded.clipped[sl].tolist()      # np.where(inside, np.minimum(part, clip), clip), made once
+        fast = compiled_cells(compiled)
+        if fast is not None:
+            movers = [(*_floats(o.position), *_floats(o.velocity), *_footprint(o)[1]) for o in self.moving]
+            return fast.cell_patch(padded.part, padded.centres, padded.inside, i - radius, j - radius,
+                                   2 * radius + 1, movers, float(self.gains.k_rd), self.distance == "centre",
+                                   float(self.quad_radius), float(self.clip), float(self.lookahead))
         value = self._plus_moving(padded.part[sl], padded.centres[sl])
         return np.where(padded.inside[sl], value, self.clip).tolist()
 

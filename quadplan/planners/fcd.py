@@ -57,12 +57,14 @@ from quadplan.planners import register
 from quadplan.planners.base import SPEED, Observation, Planner, PlannerStuck, Setpoint
 from quadplan.planners.cells import (
     DISTANCE_MODES,
+    FCD_GAINS,
     FCDAPF_GAINS,
     NEIGHBOUR_OFFSETS,
     CellGrid,
     CellMap,
     Gains,
     PaddedPart,
+    compiled_cells,
 )
 from quadplan.planners.fuzzy import RULE_MODES, HeadingInference
 from quadplan.planners.params import Param
@@ -146,6 +148,7 @@ class FuzzyCellPlanner(Planner):
         self._static_of: CellMap | None = None
         self._map_of: tuple | None = None                    # the obstacles tuple the online map was made from
         self._goal_cell: tuple | None = None                 # (goal, its cell)
+        self._fast = compiled_cells() is not None           # patches with movers compiled (looked up per episode)
         self._target_cell: tuple[int, int] | None = None     # "next" mode: the neighbour being flown to
         self._anchor: np.ndarray | None = None               # centre of the disc the quad is in
         self._churned = 0.0                                   # m flown since it entered that disc
@@ -181,7 +184,7 @@ class FuzzyCellPlanner(Planner):
         goal_cell = self._goal_cell[1]
 
         # Values of the cells a decision (and the roll-out) can reach, in one vectorised call.
-        patch = _Patch(cmap, here, self._radius, self._static_part, self._padded)
+        patch = _Patch(cmap, here, self._radius, self._static_part, self._padded, self._fast)
         u = patch.neighbours(here)
         heading, direction = self.inference.decide(u)
         value = patch[here]
@@ -282,9 +285,9 @@ class _Patch:
     static part when the planner keeps one: `CellMap.patch`, the same floats)."""
 
     def __init__(self, cmap: CellMap, centre: tuple[int, int], radius: int, static_part=None,
-                 padded: PaddedPart | None = None):
+                 padded: PaddedPart | None = None, compiled: bool = False):
         if padded is not None and radius <= padded.pad:
-            self.values = cmap.patch(centre, radius, padded)
+            self.values = cmap.patch(centre, radius, padded, compiled)
         else:
             self.values = cmap.values(_patch_offsets(radius) + np.asarray(centre), static_part).tolist()  # floats
         self.origin = (centre[0] - radius, centre[1] - radius)
@@ -327,7 +330,15 @@ class FCDOnline(FuzzyCellPlanner):
     description = "ablation: FCD's weights re-created every tick from the observed obstacles"
 
     def _make_map(self, grid: CellGrid, obs: Observation) -> CellMap:
-        return CellMap.fcd(grid, obs.goal, obs.obstacles, distance=self.distance, quad_radius=obs.quad_radius)
+        # CellMap.fcd(grid, goal, obs.obstacles): every obstacle in the sum with gain 1. Written as the
+        # obstacles up to the first mover in the static sum and the rest in the moving one (gain k_rd = 1,
+        # lookahead 0: at its position): the same terms in the same order, so the same floats, and the
+        # static part is kept while the static obstacles stay the same objects.
+        obstacles = obs.obstacles
+        split = next((k for k, o in enumerate(obstacles) if o.moving), len(obstacles))
+        return CellMap(grid, (float(obs.goal[0]), float(obs.goal[1])), static=tuple(obstacles[:split]),
+                       moving=tuple(obstacles[split:]), gains=FCD_GAINS, distance=self.distance,
+                       quad_radius=obs.quad_radius)
 
 
 @register

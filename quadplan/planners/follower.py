@@ -12,8 +12,8 @@ linearly, to no less than `min_speed_fraction` of cruise (default 0.25) so the g
 in finite time.
 
 `_project` and `point_at` are the reference; quadplan/_fastplan.c repeats them operation for operation
-(the same floats, tests/test_fastplan.py) and is used when it was built (`vo.compiled_vo`, off with
-QUADPLAN_PURE_PYTHON=1).
+(the same floats, tests/test_fastplan.py) and is used when it was built, unless QUADPLAN_PURE_PYTHON=1
+when the path is set.
 """
 
 from __future__ import annotations
@@ -46,6 +46,7 @@ class PathFollower:
 
     def set_path(self, path) -> None:
         """A new path, (N, 2) waypoints with N >= 1 (None: no path); progress starts at its beginning."""
+        self._fast = _compiled()          # looked up once per path, not per tick
         if path is None:
             self.path = None
             return
@@ -93,7 +94,7 @@ class PathFollower:
 
     def distance_to_path(self, xy) -> float:
         """Distance from xy to the robot's current projection on the path."""
-        fast = _compiled()
+        fast = self._fast
         if fast is None:
             return float(np.hypot(*(np.asarray(xy, dtype=float)[:2] - self.point_at(self.progress))))
         px, py = fast.follow_point(self.path, self._arc, self.progress)
@@ -103,7 +104,7 @@ class PathFollower:
         """Heading towards the carrot at cruise `speed`, slowing down near the end of the path."""
         if self.path is None:
             raise ValueError("no path to follow")
-        fast = _compiled()
+        fast = self._fast
         if fast is None:
             xy = np.asarray(xy, dtype=float)[:2]
             self._project(xy)

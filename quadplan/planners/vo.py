@@ -37,6 +37,7 @@ import numpy as np
 
 from quadplan.planners import register
 from quadplan.planners.base import SPEED, Observation, Planner, PlannerStuck, Setpoint
+from quadplan.planners.cells import _floats, _footprint
 from quadplan.planners.follower import PathFollower
 from quadplan.planners.grid import DEFAULT_RESOLUTION, OccupancyGrid, world_path
 from quadplan.planners.params import Param
@@ -83,40 +84,6 @@ def horizon_clearance(xy, velocities: np.ndarray, obstacle, horizon: float, own_
     points = np.asarray(xy, dtype=float) + velocities[:, None, :] * t[None, :, None]        # (M, T, 2)
     centres = np.asarray(obstacle.position, dtype=float) + v_obs * t[:, None]               # (T, 2)
     return obstacle.distance(points, position=centres).min(axis=1) - 0.5 * step
-
-
-_FOOTPRINTS: dict[tuple, tuple] = {}   # (shape, radius, half_size, yaw) -> _footprint
-
-
-def _footprint(o) -> tuple:
-    """(bounding radius, (box, radius, hx, hy, cos, sin)) of an obstacle's footprint, the cos and sin
-    numpy's, as geometry.rect_distance has them. Cached: obstacles never turn or resize."""
-    try:
-        key = (o.shape, o.radius, o.half_size, o.yaw)
-        entry = _FOOTPRINTS.get(key)
-    except TypeError:       # an unhashable half_size
-        key = (o.shape, o.radius, tuple(o.half_size), o.yaw)
-        entry = _FOOTPRINTS.get(key)
-    if entry is None:
-        if o.shape == "cylinder":
-            shape = (False, float(o.radius), 0.0, 0.0, 0.0, 0.0)
-        elif o.shape == "box":
-            hx, hy = o.half_size
-            shape = (True, 0.0, float(hx), float(hy), float(np.cos(o.yaw)), float(np.sin(o.yaw)))
-        else:
-            raise ValueError(f"unknown shape {o.shape!r}")
-        if len(_FOOTPRINTS) > 4096:
-            _FOOTPRINTS.clear()
-        entry = _FOOTPRINTS[key] = (o.bounding_radius, shape)
-    return entry
-
-
-def _floats(a) -> tuple[float, float]:
-    """An obstacle's (2,) position or velocity as Python floats (the same values)."""
-    if type(a) is np.ndarray:
-        x, y = a.tolist()
-        return float(x), float(y)
-    return float(a[0]), float(a[1])
 
 
 def _term(o, horizon: float, own_speed: float, relative: float, sub1: float, sub2: float | None) -> tuple:
@@ -176,6 +143,7 @@ class VelocityObstacle(Planner):
         self._debug: dict = {}
         self._previous: np.ndarray | None = None
         self._statics: dict[int, tuple] = {}       # id -> _static_entry of the static obstacles seen
+        self._fast = compiled_vo()                 # looked up once per episode, not per tick
 
     def _plan_global(self, obs: Observation) -> None:
         if self._static is None:
@@ -204,7 +172,7 @@ class VelocityObstacle(Planner):
         # vy), relative speed), then static ones (`_static_entry`).
         x, y = float(xy[0]), float(xy[1])
         inflation = obs.quad_radius + self.margin
-        fast = compiled_vo()
+        fast = self._fast
         terms, static_terms = [], []
         for o in obs.obstacles:
             if not o.moving:

@@ -17,7 +17,7 @@ import math
 import re
 from dataclasses import dataclass
 
-from quadplan.planners.params import Param, SpecError, format_value
+from quadplan.planners.params import Param, SpecError, format_value, split_list
 
 KEYS: tuple[Param, ...] = (
     Param("sensing.range", float, math.inf, "m: obstacles whose surface is farther from the quad's centre are "
@@ -127,21 +127,6 @@ def _value(key: str, text):
     return p.parse(text)
 
 
-def _split(text: str) -> list[str]:
-    items, depth, cur = [], 0, ""
-    for ch in text:
-        depth += (ch == "[") - (ch == "]")
-        if ch == "," and depth == 0:
-            items.append(cur.strip())
-            cur = ""
-        else:
-            cur += ch
-    items.append(cur.strip())
-    if depth != 0 or any(not x for x in items):
-        raise SpecError("expected a preset or key=value,... (comma-separated, no empty item)")
-    return items
-
-
 def parse_condition(spec: str | Condition | None = None) -> Condition:
     """A condition from a spec; `SpecError` names what is wrong."""
     if isinstance(spec, Condition):
@@ -149,7 +134,10 @@ def parse_condition(spec: str | Condition | None = None) -> Condition:
     text = ORACLE_LABEL if spec is None else str(spec).strip()
     try:
         values = dict(DEFAULTS)
-        items = _split(text)
+        try:
+            items = split_list(text)
+        except SpecError as e:
+            raise SpecError(f"{e}; expected a preset, key=value,... or both") from None
         if "=" not in items[0]:
             if items[0] not in PRESETS:
                 raise SpecError(f"unknown preset {items[0]!r} (presets: {', '.join(PRESETS)})")

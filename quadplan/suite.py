@@ -19,8 +19,8 @@ from pathlib import Path
 
 from quadplan.scenario import MAX_SEED
 
-DEFAULT_SEEDS = "0-4"
-FULL_SEEDS = "0-29"
+DEFAULT_SEEDS = "0-19"    # N = 20 per (planner, family): a 20/20 success says "above 84 %", 5/5 only "above 57 %"
+FULL_SEEDS = "0-119"
 PAPER_SCENARIOS = ("paper-static", "paper-dynamic")
 DEFAULT_EPISODE_TIMEOUT = 300.0   # s of wall time: the slowest built-in on the largest default world
 #                                   takes ~10 s, a world at the scenario limits a few minutes
@@ -121,7 +121,7 @@ def plan_sweep(planners: str | list[str] | None = None, scenarios: str | list[st
                conditions: str | list[str] | None = None) -> Sweep:
     """Validate the options and expand them into jobs; nothing runs and nothing is written.
 
-    None means the default: every registered planner, `default_scenarios(full)`, seeds 0-4 (0-29 with
+    None means the default: every registered planner, `default_scenarios(full)`, seeds 0-19 (0-119 with
     `full`). Planners are specs (`NAME` or `NAME[key=value,...]`), each validated against its declared
     parameters and constructed once; jobs carry their normalised labels. `plugins` (modules or .py
     files) are imported and checked first. `baseline` (a spec; default `fcdapf` when it is in the
@@ -233,21 +233,13 @@ def planner_labels(planners: str | list[str] | None, option: str = "--planners")
 
 def split_planner_specs(text: str, option: str = "--planners") -> list[str]:
     """`a,b[k=1,m=2],c` -> ["a", "b[k=1,m=2]", "c"]: commas inside brackets belong to the spec."""
-    items, depth, cur = [], 0, ""
-    for ch in str(text):
-        depth += (ch == "[") - (ch == "]")
-        if depth < 0 or depth > 1:
-            raise BenchError(f"{option}: {text!r}: unbalanced brackets")
-        if ch == "," and depth == 0:
-            items.append(cur.strip())
-            cur = ""
-        else:
-            cur += ch
-    items.append(cur.strip())
-    if depth or any(not x for x in items):
-        raise BenchError(f"{option}: {text!r}: expected a comma-separated list of planner specs "
-                         "(NAME or NAME[key=value,...])")
-    return items
+    from quadplan.planners.params import SpecError, split_list
+
+    try:
+        return split_list(text)
+    except SpecError as e:
+        raise BenchError(f"{option}: {text!r}: {e}; expected planner specs (NAME or NAME[key=value,...]) "
+                         "separated by commas") from None
 
 
 def choose_baseline(labels: list[str], baseline: str | None) -> str:

@@ -15,20 +15,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from quadplan import bench
 from quadplan.cli import main
 from quadplan.planners import REGISTRY, SpecError, make_planner, parse_planner
 from quadplan.planners.params import Param, format_value
-
-TINY = """name = "tiny"
-time_limit = 8.0
-[arena]
-size = [4.0, 4.0]
-[start]
-position = [0.5, 0.5]
-[goal]
-position = [3.5, 0.5]
-"""
+from tests.helpers import one_line_error, rows, stable
 
 MINE = '''
 import math
@@ -73,32 +63,11 @@ _planner("bad-hang", lambda: time.sleep(3600))
 
 
 @pytest.fixture
-def world(tmp_path) -> str:
-    path = tmp_path / "tiny.toml"
-    path.write_text(TINY)
-    return str(path)
-
-
-@pytest.fixture
 def plugin(tmp_path):
     path = tmp_path / "my_planner.py"
     path.write_text(MINE)
     yield str(path)
     REGISTRY.pop("mine", None)
-
-
-def rows(out: Path) -> list[dict]:
-    return [json.loads(x) for x in (out / bench.EPISODES).read_text().splitlines()]
-
-
-def stable(rec: dict) -> dict:
-    return {k: v for k, v in rec.items() if k not in bench.WALL_CLOCK_FIELDS}
-
-
-def one_line_error(capsys) -> str:
-    err = capsys.readouterr().err
-    assert err.startswith("error: ") and err.count("\n") == 1 and "Traceback" not in err, err
-    return err
 
 
 # ------------------------------------------------------------------------------------------- plug-ins

@@ -18,40 +18,10 @@ import pytest
 
 from quadplan import bench
 from quadplan.cli import main
+from tests.helpers import SLOW_PLANNER as SLOW
+from tests.helpers import rows, stable
 
 pytest.importorskip("ray")   # CI installs the test extra, which brings Ray: there this never skips
-
-TINY = """name = "tiny"
-time_limit = 8.0
-[arena]
-size = [4.0, 4.0]
-[start]
-position = [0.5, 0.5]
-[goal]
-position = [3.5, 0.5]
-"""
-
-# Straight at the goal, 20 ms of wall time per tick, and it writes its process id where the test can
-# find it (QUADPLAN_TEST_PIDS), so that the test can kill the worker in the middle of an episode.
-SLOW = '''
-import os, time
-from quadplan.planners import register
-from quadplan.planners.straight import Straight
-
-
-@register
-class Slow(Straight):
-    name = "test-slow"
-    description = "straight, 20 ms a tick"
-
-    def plan(self, obs):
-        folder = os.environ.get("QUADPLAN_TEST_PIDS")
-        if folder:
-            open(os.path.join(folder, str(os.getpid())), "w").close()
-        time.sleep(0.02)
-        return super().plan(obs)
-'''
-
 
 def _free_port() -> int:
     with socket.socket() as s:
@@ -83,24 +53,9 @@ def cluster(tmp_path_factory):
         _ray("stop", "--force", env=env)
 
 
-@pytest.fixture
-def world(tmp_path) -> str:
-    path = tmp_path / "tiny.toml"
-    path.write_text(TINY)
-    return str(path)
-
-
 def quadplan(*args, env, timeout=600):
     return subprocess.run([sys.executable, "-m", "quadplan", *args], capture_output=True, text=True, env=env,
                           timeout=timeout)
-
-
-def rows(out: Path) -> list[dict]:
-    return [json.loads(x) for x in (out / bench.EPISODES).read_text().splitlines()]
-
-
-def stable(rec: dict) -> dict:
-    return {k: v for k, v in rec.items() if k not in bench.WALL_CLOCK_FIELDS}
 
 
 def by_key(recs):

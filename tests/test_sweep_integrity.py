@@ -16,46 +16,8 @@ import pytest
 
 from quadplan import bench
 from quadplan.cli import VIEWER_BIND, main, viewer_command
-
-TINY = """name = "tiny"
-time_limit = 8.0
-[arena]
-size = [4.0, 4.0]
-[start]
-position = [0.5, 0.5]
-[goal]
-position = [3.5, 0.5]
-"""
-
-
-@pytest.fixture
-def world(tmp_path) -> str:
-    path = tmp_path / "tiny.toml"
-    path.write_text(TINY)
-    return str(path)
-
-
-def one_line(capsys) -> str:
-    err = capsys.readouterr().err
-    assert err.startswith("error: ") and err.count("\n") == 1 and "Traceback" not in err, err
-    return err
-
-
-SLOW = '''
-import time
-from quadplan.planners import register
-from quadplan.planners.straight import Straight
-
-
-@register
-class Slow(Straight):
-    name = "test-slow"
-    description = "straight, but 20 ms a tick"
-
-    def plan(self, obs):
-        time.sleep(0.02)
-        return super().plan(obs)
-'''
+from tests.helpers import SLOW_PLANNER as SLOW
+from tests.helpers import TINY, one_line_error
 
 
 def test_a_second_sweep_on_a_busy_directory_is_refused_with_the_holders_pid(world, tmp_path, capsys):
@@ -72,7 +34,7 @@ def test_a_second_sweep_on_a_busy_directory_is_refused_with_the_holders_pid(worl
         while time.monotonic() < deadline and not (log.exists() and log.read_bytes().count(b"\n") >= 1):
             time.sleep(0.02)
         assert main(cmd[3:] + ["--resume"]) == 2
-        assert f"in use by another sweep (pid {first.pid})" in one_line(capsys)
+        assert f"in use by another sweep (pid {first.pid})" in one_line_error(capsys)
     finally:
         os.killpg(first.pid, signal.SIGKILL)     # a crash: the kernel drops the lock with the process
         first.wait()
@@ -98,15 +60,15 @@ def test_a_hand_edited_line_missing_fields_is_named_on_resume_and_in_the_report(
     log.write_text("".join(json.dumps(r) + "\n" for r in recs))
     capsys.readouterr()
     assert main(args + ["--resume"]) == 2
-    assert "line 2: not an episode record (missing sim_time)" in one_line(capsys)
+    assert "line 2: not an episode record (missing sim_time)" in one_line_error(capsys)
     from quadplan import report
 
     assert report.main([str(out), "--no-plots"]) == 2
-    assert "line 2" in one_line(capsys)
+    assert "line 2" in one_line_error(capsys)
     del recs[1]
     log.write_text("".join(json.dumps(r) + "\n" for r in recs))
     assert report.main([str(out), "--no-plots"]) == 2
-    assert "line 2: not an episode record (status 'great')" in one_line(capsys)
+    assert "line 2: not an episode record (status 'great')" in one_line_error(capsys)
 
 
 @pytest.mark.parametrize("extra, what", [
@@ -118,7 +80,7 @@ def test_a_hand_edited_line_missing_fields_is_named_on_resume_and_in_the_report(
 def test_out_of_range_sweep_options(extra, what, world, tmp_path, capsys):
     out = tmp_path / "res"
     assert main(["bench", "--planners", "straight", "--scenarios", world, "--out", str(out), *extra]) == 2
-    assert what in one_line(capsys)
+    assert what in one_line_error(capsys)
     assert not out.exists()
 
 
@@ -127,7 +89,7 @@ def test_an_out_that_cannot_be_created_is_one_line_and_nothing_is_written(world,
     blocker.write_text("x")
     for out in (blocker / "res", tmp_path / ("x" * 300)):
         assert main(["bench", "--planners", "straight", "--scenarios", world, "--out", str(out)]) == 2
-        assert "--out" in one_line(capsys)
+        assert "--out" in one_line_error(capsys)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file", "tiny.toml"]
 
 
@@ -147,7 +109,7 @@ def test_long_scenario_paths_make_bounded_file_names(tmp_path):
 
 def test_negative_seed_and_unwritable_recording_are_refused_before_flying(tmp_path, capsys):
     assert main(["run", "empty", "--planner", "straight", "--seed", "-1"]) == 2
-    assert "--seed" in one_line(capsys)
+    assert "--seed" in one_line_error(capsys)
     locked = tmp_path / "ro"
     locked.mkdir()
     locked.chmod(0o500)
@@ -160,7 +122,7 @@ def test_negative_seed_and_unwritable_recording_are_refused_before_flying(tmp_pa
             rrd = locked / "x.rrd"
         t0 = time.perf_counter()
         assert main(["run", "paper-static", "--planner", "fcdapf", "--rerun", str(rrd)]) == 2
-        assert "--rerun" in one_line(capsys) and time.perf_counter() - t0 < 5   # nothing flew
+        assert "--rerun" in one_line_error(capsys) and time.perf_counter() - t0 < 5   # nothing flew
     finally:
         locked.chmod(0o700)
 

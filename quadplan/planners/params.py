@@ -131,6 +131,27 @@ class PlannerSpec:
         return dict(self.params)
 
 
+def split_list(text: str) -> list[str]:
+    """`a,b[k=1,m=2],c` -> ["a", "b[k=1,m=2]", "c"]: commas inside brackets belong to their item.
+    SpecError for unbalanced or nested brackets and empty items."""
+    items, depth, cur = [], 0, ""
+    for ch in str(text):
+        depth += (ch == "[") - (ch == "]")
+        if not 0 <= depth <= 1:
+            raise SpecError("unbalanced brackets")
+        if ch == "," and depth == 0:
+            items.append(cur.strip())
+            cur = ""
+        else:
+            cur += ch
+    items.append(cur.strip())
+    if depth:
+        raise SpecError("unbalanced brackets")
+    if any(not x for x in items):
+        raise SpecError("an empty item")
+    return items
+
+
 def split_spec(text: str) -> tuple[str, dict[str, str]]:
     """`NAME[k=v,...]` -> (NAME, {k: v}) as text, without knowing the planner."""
     text = str(text).strip()

@@ -36,7 +36,9 @@ whole map (`CellMap.array`) is computed, vectorised, only on request (figures, r
 through the same element-wise arithmetic in the same order, so they agree bit for bit. The goal and
 static terms come first in every sum, so a planner whose static obstacles stay the same keeps them for
 the whole grid (`CellMap.static_array`, passed back as `static_part`) and then evaluates only the moving
-terms: the same floats.
+terms: the same floats. A planner that keeps the static part also keeps it padded by the patch radius
+(`PaddedPart`): a decision's patch is then a slice of it (`CellMap.patch`), and its moving terms are added
+by quadplan/_fastplan.c when that was built, operation for operation as `_plus_moving` (tests/test_cells.py).
 
 Moving obstacles enter at their observed position now, or, with `lookahead` > 0 s (off by default),
 at position + lookahead · velocity: a short constant-velocity prediction the paper does not make.

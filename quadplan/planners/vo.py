@@ -26,6 +26,12 @@ Each tick:
    which cannot change velocity instantly, flies into the middle. With none admissible, the
    least-penetrating candidate (largest worst clearance over both tests) is flown; hovering is among
    the candidates, so braking is chosen when it is the least bad.
+
+Speed. Steps 3 and 4 are compiled (quadplan/_fastplan.c, `compiled_vo`): for each candidate the
+obstacles are taken by increasing lower bound on their clearance and dropped once none can lower the
+minimum, and the minimum over time is found by walking the samples around the closest approach (the
+footprint distance is convex along a straight flight). Both give the floats of the Python below, which
+stays the reference (QUADPLAN_PURE_PYTHON=1; tests/test_fastplan.py).
 """
 
 from __future__ import annotations

@@ -29,6 +29,24 @@ Entity paths, on the timelines `sim_time` (duration, s) and `step` (physics step
     events                     take-off, cruise, collision, stuck, goal, ... (TextLog)
     episode                    the episode record (TextDocument, static)
 
+Under a condition that changes what the planner observes (an episode with a sensor, quadplan.sensing;
+the observer's `on_truth` is then shown each tick's truth), what the planner saw against the truth. None
+of these exist under `oracle`, whose recordings are as they were:
+
+    world/obstacles/NAME       its colour over time: the obstacle's own while it is in the planner's view
+                               (the observation its tick was given, so after the latency), dimmed otherwise
+                               (dimmed, too, before the first planner tick)
+    world/obstacles/NAME/seen  an outline (wireframe) while it is in the planner's view
+    world/sensor               follows the quad on the floor (Transform3D translation, 50 Hz)
+    world/sensor/range         the sensing disc, radius `sensing.range` (Cylinders3D, with its edge as a
+                               LineStrips3D ring), if the range is finite
+    world/sensor/fov           the field-of-view wedge of `sensing.fov` (LineStrips3D), turned at each tick
+                               to the direction of flight the sensor used (its Transform3D), if fov < 360
+    world/observed/obstacles   the observed centres of the obstacles in the planner's view, one point on
+                               top of each, where that view's positions differ from the truth (noise,
+                               latency)
+    world/observed/quad        where the planner's view puts the quad, where it differs (ego noise, latency)
+
 MuJoCo's w-x-y-z quaternions become rerun's x-y-z-w here and nowhere else.
 """
 
@@ -45,6 +63,8 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+
+from quadplan.sensing import HOVER_SPEED as _HOVER_SPEED
 
 APPLICATION_ID = "quadplan"
 NEIGHBOUR_ANGLES = [45.0 * k for k in range(8)]      # u1..u8: 0 deg = +x, counter-clockwise
@@ -73,15 +93,17 @@ def record_path(out_dir, scenario, planner: str, seed: int) -> Path:
     return Path(out_dir) / f"{_slug(scenario_label(scenario))}__{_slug(planner)}__seed{int(seed)}.rrd"
 
 
-def record_episode(scenario, planner, path, seed: int = 0, config=None, planner_params=None):
-    """Fly one episode with a `Recorder` and write its recording to `path`; returns the Episode."""
+def record_episode(scenario, planner, path, seed: int = 0, config=None, planner_params=None, condition=None):
+    """Fly one episode with a `Recorder` and write its recording to `path`; returns the Episode.
+    `condition`: as `run_episode`'s (default `oracle`)."""
     from quadplan.planners import make_planner
     from quadplan.sim import run_episode
 
     if isinstance(planner, str):
         planner = make_planner(planner, **(planner_params or {}))
     recorder = Recorder(scenario, planner.name, seed)
-    episode = run_episode(scenario, planner, seed=seed, config=config, observer=recorder)
+    extra = {} if condition is None else {"condition": condition}
+    episode = run_episode(scenario, planner, seed=seed, config=config, observer=recorder, **extra)
     recorder.finish(episode, path)
     return episode
 
@@ -155,7 +177,7 @@ def screenshot(rrd, png, at: float | None = None, size: tuple[int, int] = (1600,
     env = dict(os.environ, RUST_LOG="error")
     proc = subprocess.Popen([rerun_executable(), "--headless", "--hide-welcome-screen", "--window-size",
                              f"{size[0]}x{size[1]}", "--bind", "127.0.0.1", "--port", str(port)], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         client, deadline = None, time.monotonic() + 30.0
         while client is None:
@@ -184,12 +206,35 @@ def screenshot(rrd, png, at: float | None = None, size: tuple[int, int] = (1600,
             raise ScreenshotError(f"screenshot: the headless rerun viewer failed: "
                                   f"{' '.join(str(e).split()) or type(e).__name__}") from None
     finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        # The `rerun` entry point runs the viewer as a child of its own: stop the whole process group,
+        # or the viewer keeps running (and listening) after the entry point has gone.
+        _stop_group(proc)
     return Path(png)
+
+
+def _stop_group(proc: subprocess.Popen, timeout: float = 10.0) -> None:
+    """SIGTERM to the process group `proc` leads (started with start_new_session), SIGKILL to what is
+    left of it after `timeout`."""
+    import os
+    import signal
+    import time
+
+    def alive() -> bool:
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            return False
+        return True
+
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        if alive():
+            os.killpg(proc.pid, sig)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            proc.poll()                      # reap the leader, or the group never empties
+            if not alive():
+                return
+            time.sleep(0.05)
 
 
 class Recorder:
@@ -218,6 +263,10 @@ class Recorder:
         self._next_map = -math.inf
         self._map_key: bytes | None = None
         self._events: list[tuple[float, str, str]] = []
+        self._obs = None                           # this tick's planner view, until on_truth takes it
+        self._views: list[tuple] = []              # under a sensor: (t, seen ids, their observed xy, ego, heading)
+        self._differs = [False, False]             # some observed obstacle position, the ego position, was not true
+        self._index: dict[str, int] | None = None  # obstacle name -> its index in the true observation
 
     # -- the observer protocol ---------------------------------------------------------------------
 
@@ -228,6 +277,7 @@ class Recorder:
         self._planner = planner if callable(getattr(planner, "weight_map", None)) else None
 
     def on_tick(self, t, obs, setpoint, debug) -> None:
+        self._obs = obs
         self._ticks.append((t, obs.position, setpoint.position, setpoint.velocity, debug))
         # A planner's map is a function of the obstacles it observes, and only moving ones change:
         # while none has moved since the last snapshot, the map is not recomputed.
@@ -239,6 +289,34 @@ class Recorder:
                     wmap = np.asarray(wmap, dtype=np.float32)
                     if not self._maps or not np.array_equal(self._maps[-1][1], wmap):
                         self._maps.append((t, wmap.copy()))
+
+    def on_truth(self, t, truth, visible) -> None:
+        """Under a sensor only (never under `oracle`), right after the tick's `on_tick`: the true observation.
+        What the recording highlights is the planner's view of the tick (`on_tick`'s observation: the
+        capture of `latency` ticks ago), not `visible` (this tick's capture, before the latency); a call
+        with no `on_tick` before it (a reset capture, never delayed) shows `visible` itself."""
+        obs, self._obs = self._obs, None
+        truths = truth.obstacles
+        index = self._index
+        if index is None:
+            index = self._index = {o.name: i for i, o in enumerate(truths)}
+        if obs is None:
+            seen = tuple(o for o, v in zip(truths, visible, strict=True) if v)
+            ego = truth.position
+        else:
+            seen, ego = obs.obstacles, obs.position
+        ids = tuple(index[o.name] for o in seen)
+        # Compared until a difference shows. Without noise or latency the view holds the truth's own
+        # obstacle states and ego position: nothing to compare.
+        differs = self._differs
+        if not differs[0]:
+            differs[0] = any(o is not truths[i] and not np.array_equal(o.position, truths[i].position)
+                             for o, i in zip(seen, ids, strict=True))
+        if not differs[1]:
+            differs[1] = ego is not truth.position and not np.array_equal(ego, truth.position)
+        v = truth.velocity
+        heading = math.atan2(v[1], v[0]) if v[0] * v[0] + v[1] * v[1] >= _HOVER_SPEED ** 2 else truth.yaw
+        self._views.append((float(t), ids, [o.position for o in seen], ego, heading))
 
     def on_event(self, t, kind, text) -> None:
         self._events.append((float(t), kind, text))
@@ -259,7 +337,9 @@ class Recorder:
         path = Path(path)
         rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
         _save_with_layout(rec, path, self._layout_key())
-        rec.send_recording_name(f"{scenario_label(self.scenario)} / {self.planner_name} / seed {self.seed}")
+        name = f"{scenario_label(self.scenario)} / {self.planner_name} / seed {self.seed}"
+        condition = (episode.record.get("condition") or "oracle") if episode is not None else "oracle"
+        rec.send_recording_name(name if condition == "oracle" else f"{name} / {condition}")
         try:
             _Writer(rr, rec, self, episode).write()
         finally:
@@ -433,8 +513,12 @@ class _Writer:
         self.chunks.append(_style_chunks()[key])
 
     def write(self) -> None:
-        self.chunks += _scene_chunks(self.r._scene_key, self.scene_statics)
+        sensed = bool(self.r._views)
+        key = (self.r._scene_key, "sensed") if sensed else self.r._scene_key
+        self.chunks += _scene_chunks(key, functools.partial(self.scene_statics, sensed))
         self.scene()
+        if sensed:
+            self.sensing()
         self.quad()
         self.planner()
         self.signals()
@@ -443,8 +527,11 @@ class _Writer:
 
     # -- the 3-D scene -----------------------------------------------------------------------------
 
-    def scene_statics(self) -> list:
-        """The world and the airframe as static chunks: the same for every episode in one world."""
+    def scene_statics(self, sensed: bool = False) -> list:
+        """The world and the airframe as static chunks: the same for every episode in one world.
+
+        `sensed` (an episode with a sensor): the obstacles' colours are left out (they change over time,
+        `sensing()`; a static colour would hide them) and each gets its outline's static part."""
         rr, sc = self.rr, self.sc
         sx, sy = sc["arena"]
         corners = np.array([[0, 0, 0], [sx, 0, 0], [sx, sy, 0], [0, sy, 0], [0, 0, 0]], dtype=float)
@@ -464,13 +551,23 @@ class _Writer:
             colour = [_rgba(np.asarray(ob["rgba"][:3]) * 255, 230)]
             local = np.zeros(3) if ob["moving"] else ob["pos"]          # a moving one is placed by its transform
             q = [xyzw(ob["quat"])]
+            if sensed:
+                colour = None
             if ob["cylinder"]:
-                shape = rr.Cylinders3D(centers=[local], radii=[ob["size"][0]], lengths=[2 * ob["size"][1]],
-                                       quaternions=q, colors=colour, labels=[ob["name"]], fill_mode="solid")
+                shape = rr.Cylinders3D.from_fields(centers=[local], radii=[ob["size"][0]],
+                                                   lengths=[2 * ob["size"][1]], quaternions=q, colors=colour,
+                                                   labels=[ob["name"]], fill_mode="solid")
+                outline = rr.Cylinders3D.from_fields(centers=[local], quaternions=q, colors=[_SEEN_RGBA],
+                                                     line_radii=[0.012], fill_mode="majorwireframe")
             else:
-                shape = rr.Boxes3D(centers=[local], half_sizes=[ob["size"]], quaternions=q, colors=colour,
-                                   labels=[ob["name"]], fill_mode="solid")
-            chunks.append(_static_chunk(f"world/obstacles/{_slug(ob['name'])}", shape))
+                shape = rr.Boxes3D.from_fields(centers=[local], half_sizes=[ob["size"]], quaternions=q, colors=colour,
+                                               labels=[ob["name"]], fill_mode="solid")
+                outline = rr.Boxes3D.from_fields(centers=[local], quaternions=q, colors=[_SEEN_RGBA], radii=[0.012],
+                                                 fill_mode="majorwireframe")
+            path = f"world/obstacles/{_slug(ob['name'])}"
+            chunks.append(_static_chunk(path, shape))
+            if sensed:
+                chunks.append(_static_chunk(f"{path}/seen", outline))
         rotors = sc["rotors"]
         centres = [p for p, _ in rotors]
         colours = [[220, 60, 40, 200] if spin < 0 else [40, 90, 220, 200] for _, spin in rotors]
@@ -506,6 +603,76 @@ class _Writer:
             self.columns("world/collision", [fc["time"]], rr.Points3D.columns(
                 positions=[[fc["position"][0], fc["position"][1], z]], radii=[0.12], colors=[[255, 40, 40, 255]],
                 labels=[f"contact: {fc['obstacle']}"]))
+
+    def sensing(self) -> None:
+        """What the planner saw against the truth (an episode with a sensor; module docstring)."""
+        rr, sc, views, tele = self.rr, self.sc, self.r._views, self.ep.telemetry
+        conditions = self.ep.record.get("conditions") or {}
+        rng = conditions.get("sensing.range")
+        rng = math.inf if rng is None else float(rng)
+        fov = float(conditions.get("sensing.fov", 360.0))
+        index = self.r._index
+        t = np.array([v[0] for v in views])
+        # Each obstacle's state where it changes (rerun shows the latest), dimmed from t = 0 until the first tick.
+        seen = np.zeros((len(views), len(index)), dtype=bool)
+        for k, v in enumerate(views):
+            seen[k, list(v[1])] = True
+        if t[0] > 0.0:
+            t = np.concatenate([[0.0], t])
+            seen = np.concatenate([np.zeros((1, seen.shape[1]), dtype=bool), seen])
+        for ob in sc["obstacles"]:
+            state = seen[:, index[ob["name"]]]
+            change = np.flatnonzero(np.concatenate([[True], state[1:] != state[:-1]]))
+            on = state[change]
+            path = f"world/obstacles/{_slug(ob['name'])}"
+            own = np.asarray(ob["rgba"][:3]) * 255
+            colours = np.where(on[:, None], _rgba(own, 230), _rgba(0.3 * own + 0.7 * np.array(_DIM_RGB), 80))
+            kind = rr.Cylinders3D if ob["cylinder"] else rr.Boxes3D
+            self.columns(path, t[change], kind.columns(colors=colours.astype(np.uint8)))
+            n_on = int(on.sum())
+            lengths = on.astype(np.int32).tolist()
+            if ob["cylinder"]:
+                r, half = ob["size"][0], ob["size"][1]
+                outline = kind.columns(radii=[r + _OUTLINE_GAP] * n_on, lengths=[2 * half + _OUTLINE_GAP] * n_on)
+            else:
+                outline = kind.columns(half_sizes=[ob["size"] + _OUTLINE_GAP] * n_on)
+            self.columns(f"{path}/seen", t[change], outline.partition(lengths))
+        # The sensor's frame follows the quad on the floor; the disc and the wedge are drawn in it.
+        t0, p0, _ = sc["pose0"]
+        tq = np.concatenate([[t0], tele["t"]])
+        xy = np.concatenate([p0[None, :2], tele["pos"].reshape(-1, 3)[:, :2]])
+        self.columns("world/sensor", tq, rr.Transform3D.columns(translation=np.column_stack([xy, np.zeros(len(tq))])))
+        if math.isfinite(rng):
+            a = np.linspace(0.0, 2 * math.pi, 97)
+            ring = np.column_stack([rng * np.cos(a), rng * np.sin(a), np.full(len(a), 0.012)])
+            self.static("world/sensor/range", rr.Cylinders3D(centers=[[0.0, 0.0, 0.008]], radii=[rng], lengths=[0.004],
+                                                             colors=[_RANGE_FILL_RGBA], fill_mode="solid",
+                                                             labels=[f"range {rng:g} m"], show_labels=False),
+                        rr.LineStrips3D([ring], colors=[_RANGE_EDGE_RGBA], radii=[0.015]))
+        if fov < 360.0:
+            reach = rng if math.isfinite(rng) else math.hypot(*sc["arena"])
+            half = math.radians(fov) / 2
+            a = np.linspace(-half, half, max(8, round(fov / 5)))
+            arc = np.column_stack([reach * np.cos(a), reach * np.sin(a), np.full(len(a), 0.014)])
+            wedge = np.concatenate([[[0.0, 0.0, 0.014]], arc, [[0.0, 0.0, 0.014]]])
+            self.static("world/sensor/fov", rr.LineStrips3D([wedge], colors=[_FOV_RGBA], radii=[0.015],
+                                                            labels=[f"fov {fov:g} deg"], show_labels=False))
+            h = np.array([v[4] for v in views]) / 2
+            quat = np.column_stack([np.zeros((len(h), 2)), np.sin(h), np.cos(h)])
+            self.columns("world/sensor/fov", [v[0] for v in views], rr.Transform3D.columns(quaternion=quat))
+        # Where the view's positions are not the truth's: what the planner was given, beside the bodies.
+        if self.r._differs[0]:
+            top = {index[ob["name"]]: float(ob["pos"][2] + ob["size"][1 if ob["cylinder"] else 2]) + 0.05
+                   for ob in sc["obstacles"]}
+            counts = [len(v[1]) for v in views]
+            points = [(float(p[0]), float(p[1]), top[i]) for v in views for i, p in zip(v[1], v[2], strict=True)]
+            self.static("world/observed/obstacles", rr.Points3D.from_fields(colors=[_OBSERVED_RGBA], radii=[0.06]))
+            self.columns("world/observed/obstacles", [v[0] for v in views], rr.Points3D.columns(
+                positions=np.asarray(points, dtype=float).reshape(-1, 3)).partition(counts))
+        if self.r._differs[1]:
+            self.static("world/observed/quad", rr.Points3D.from_fields(colors=[_OBSERVED_QUAD_RGBA], radii=[0.05]))
+            self.columns("world/observed/quad", [v[0] for v in views],
+                         rr.Points3D.columns(positions=np.array([v[3] for v in views], dtype=float)))
 
     def quad(self) -> None:
         rr, sc, tele = self.rr, self.sc, self.ep.telemetry
@@ -653,6 +820,14 @@ class _Writer:
         self.static("episode", rr.TextDocument(body, media_type="text/markdown"))
 
 
+_SEEN_RGBA = (255, 255, 255, 255)       # an obstacle's outline while in the planner's view
+_DIM_RGB = (45, 55, 65)                 # unseen obstacles fade toward the floor's colour
+_OUTLINE_GAP = 0.03                     # m: the outline stands this far off the body
+_RANGE_FILL_RGBA = (110, 190, 255, 40)
+_RANGE_EDGE_RGBA = (110, 190, 255, 220)
+_FOV_RGBA = (150, 230, 255, 220)
+_OBSERVED_RGBA = (40, 240, 255, 255)    # an observed obstacle centre (noise, latency)
+_OBSERVED_QUAD_RGBA = (255, 90, 220, 255)
 _HEADING_RGBA = (255, 150, 40, 255)     # the paper planners' chosen heading
 _VELOCITY_RGBA = (255, 60, 200, 255)    # a velocity or force command (vo, apf)
 

@@ -341,3 +341,194 @@ def test_bench_records_failures_only(tmp_path):
     assert kept["empty"] is None and kept["slalom"].endswith("slalom__straight__seed0.rrd")
     subprocess.run([rerun_executable(), "rrd", "verify", str(out / "recordings" / files[0])], check=True,
                    capture_output=True)
+
+
+# -- recordings under a condition: what the planner saw against the truth -----------------------------
+
+SENSED = ("/world/sensor", "/world/observed")
+
+
+class Capture(Recorder):
+    """A recorder that also keeps what the episode shows its observer at each tick: the planner's view
+    (`on_tick`) and the truth with the sensor's `visible` (`on_truth`)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.views, self.truths = [], []
+
+    def on_tick(self, t, obs, setpoint, debug):
+        self.views.append((t, obs))
+        super().on_tick(t, obs, setpoint, debug)
+
+    def on_truth(self, t, truth, visible):
+        self.truths.append((t, truth, list(visible)))
+        super().on_truth(t, truth, visible)
+
+
+def fly_recorded(scenario, planner, condition, path, seed=0):
+    recorder = Capture(scenario, planner, seed)
+    episode = run_episode(scenario, planner, seed=seed, observer=recorder, condition=condition)
+    recorder.finish(episode, path)
+    return episode, recorder, read(path)
+
+
+def temporal_with(chunks, path: str, suffix: str) -> pa.Table:
+    """The temporal chunks at `path` that hold a column ending with `suffix` (a moving obstacle has its
+    transform in chunks of their own)."""
+    batches = [b for b in (c.to_record_batch() for c in chunks[path] if not c.is_static)
+               if any(n.endswith(suffix) for n in b.schema.names)]
+    return pa.Table.from_batches(batches).sort_by("sim_time")
+
+
+def static_values(chunks, path: str) -> dict:
+    """Component name -> its static value at `path`, over all the static chunks there."""
+    out = {}
+    for c in chunks[path]:
+        if c.is_static:
+            batch = c.to_record_batch()
+            out.update({n: batch.column(n)[0].as_py() for n in batch.schema.names if ":" in n})
+    return out
+
+
+def seen_per_tick(chunks, name: str, ticks) -> np.ndarray:
+    """The outline's presence (`/world/obstacles/NAME/seen`) at each tick time, as the viewer shows it
+    (the latest row at or before the time)."""
+    table = temporal(chunks, f"/world/obstacles/{name}/seen")
+    column = next(c for c in ("Cylinders3D:radii", "Boxes3D:half_sizes") if c in table.schema.names)
+    t = seconds(table.column("sim_time"))
+    present = np.array([len(r) == 1 for r in table.column(column).to_pylist()])
+    return present[np.searchsorted(t, np.asarray(ticks) + 1e-9, side="right") - 1]
+
+
+@pytest.fixture(scope="module")
+def range3(tmp_path_factory):
+    path = tmp_path_factory.mktemp("range3") / "range3.rrd"
+    scenario = load_scenario("paper-dynamic")
+    episode, recorder, chunks = fly_recorded(scenario, "fcdapf", "range-3", path)
+    return scenario, episode, recorder, chunks, path
+
+
+def test_range_recording_highlights_what_the_sensor_saw(range3):
+    """Under range-3 the outline and the colour of each obstacle follow the sensor's `visible` tick by
+    tick (no latency: the planner's view is this tick's capture); both states occur for each obstacle."""
+    scenario, episode, recorder, chunks, path = range3
+    assert verify(path).returncode == 0
+    names = [o.name for o in recorder.truths[0][1].obstacles]
+    assert sorted(names) == sorted(o.name for o in scenario.obstacles)
+    ticks = [t for t, _, _ in recorder.truths]
+    assert len(ticks) == episode.record["planner_ticks"] == len(recorder.views)
+    visible = np.array([v for _, _, v in recorder.truths])
+    for k, name in enumerate(names):
+        shown = seen_per_tick(chunks, name, ticks)
+        np.testing.assert_array_equal(shown, visible[:, k], err_msg=name)
+        assert shown.any() and not shown.all(), name            # seen at times, unseen at others
+        colours = temporal_with(chunks, f"/world/obstacles/{name}", ":colors")
+        column = next(c for c in colours.schema.names if c.endswith(":colors"))
+        t = seconds(colours.column("sim_time"))
+        alpha = np.array([r[0] & 0xFF for r in colours.column(column).to_pylist()])
+        full = alpha[np.searchsorted(t, np.asarray(ticks) + 1e-9, side="right") - 1] == 230
+        np.testing.assert_array_equal(full, visible[:, k], err_msg=name)
+        assert t[0] == 0.0 and alpha[0] < 230                   # dimmed before the first tick
+        # Under a sensor the obstacle's own colour is not static (it would hide the temporal one).
+        static = [c.to_record_batch() for c in chunks[f"/world/obstacles/{name}"] if c.is_static][0]
+        assert not [c for c in static.schema.names if c.endswith(":colors")]
+    # ... and what the planner got is exactly those obstacles.
+    for (_, obs), v in zip(recorder.views, visible, strict=True):
+        assert [o.name for o in obs.obstacles] == [n for n, s in zip(names, v, strict=True) if s]
+
+
+def test_range_recording_has_the_sensing_disc_following_the_quad(range3):
+    _, episode, _, chunks, _ = range3
+    disc = static_values(chunks, "/world/sensor/range")
+    assert disc["Cylinders3D:radii"] == [3.0]
+    ring = np.array(disc["LineStrips3D:strips"][0])
+    assert np.hypot(ring[:, 0], ring[:, 1]) == pytest.approx(3.0)
+    frame = temporal(chunks, "/world/sensor")
+    xyz = np.array([r[0] for r in frame.column("Transform3D:translation").to_pylist()])
+    assert xyz[1:, :2] == pytest.approx(episode.telemetry["pos"][:, :2], abs=1e-5) and not xyz[:, 2].any()
+    # No field of view, and the positions the planner got are the true ones: nothing more is drawn.
+    assert "/world/sensor/fov" not in chunks
+    assert not [p for p in chunks if p.startswith("/world/observed")]
+
+
+def test_oracle_recording_has_no_sensing_entities(recorded):
+    _, _, chunks = recorded
+    assert not [p for p in chunks if p.startswith(SENSED) or p.endswith("/seen")]
+    for name in ("crate", "drifter"):
+        static = [c.to_record_batch() for c in chunks[f"/world/obstacles/{name}"] if c.is_static][0]
+        assert [c for c in static.schema.names if c.endswith(":colors")]
+        assert not [c for c in chunks[f"/world/obstacles/{name}"]
+                    if not c.is_static and any(n.endswith(":colors") for n in c.to_record_batch().schema.names)]
+
+
+def test_oracle_recorder_is_never_shown_the_truth(small):
+    recorder = Capture(small, "straight", 0)
+    run_episode(small, "straight", observer=recorder, condition="oracle")
+    assert recorder.truths == [] and recorder._views == []
+
+
+def test_latency_recording_shows_the_delayed_view_beside_the_truth(tmp_path):
+    """With latency the highlight is the planner's view (the capture of L ticks ago, not this tick's
+    `visible`), and the observed mover and quad positions are drawn where the planner was told they are."""
+    scenario = load_scenario("paper-dynamic")
+    lag = 5                                                   # ticks at 20 Hz
+    episode, recorder, chunks = fly_recorded(scenario, "fcdapf", "sensing.range=3,noise.latency=0.25",
+                                             tmp_path / "lag.rrd")
+    names = [o.name for o in recorder.truths[0][1].obstacles]
+    ticks = np.array([t for t, _, _ in recorder.truths])
+    visible = np.array([v for _, _, v in recorder.truths])
+    earlier = np.maximum(np.arange(len(ticks)) - lag, 0)
+    for k, name in enumerate(names):
+        np.testing.assert_array_equal(seen_per_tick(chunks, name, ticks), visible[earlier, k], err_msg=name)
+    assert (visible[earlier] != visible).any()               # the delay shows somewhere
+    quad = temporal(chunks, "/world/observed/quad")
+    assert seconds(quad.column("sim_time")) == pytest.approx(ticks)
+    told = np.array([r[0] for r in quad.column("Points3D:positions").to_pylist()])
+    truth_then = np.array([recorder.truths[i][1].position for i in earlier])
+    assert told == pytest.approx(truth_then, abs=1e-5)
+    points = temporal(chunks, "/world/observed/obstacles")
+    rows = points.column("Points3D:positions").to_pylist()
+    assert [len(r) for r in rows] == [int(v.sum()) for v in visible[earlier]]
+    for i, row in zip(earlier, rows, strict=True):
+        expected = [recorder.truths[i][1].obstacles[k].position for k in np.flatnonzero(visible[i])]
+        assert np.array(row).reshape(-1, 3)[:, :2] == pytest.approx(np.array(expected).reshape(-1, 2), abs=1e-5)
+
+
+def test_fov_wedge_turns_with_the_direction_of_flight(small, tmp_path):
+    episode, recorder, chunks = fly_recorded(small, "straight", "sensing.fov=90", tmp_path / "fov.rrd")
+    strip = np.array(static_values(chunks, "/world/sensor/fov")["LineStrips3D:strips"][0])
+    angles = np.degrees(np.arctan2(strip[1:-1, 1], strip[1:-1, 0]))
+    assert angles.min() == pytest.approx(-45.0) and angles.max() == pytest.approx(45.0)
+    assert np.hypot(strip[1:-1, 0], strip[1:-1, 1]) == pytest.approx(math.hypot(*small.arena))  # unlimited range
+    assert "/world/sensor/range" not in chunks
+    turn = temporal(chunks, "/world/sensor/fov")
+    q = np.array([r[0] for r in turn.column("Transform3D:quaternion").to_pylist()])
+    heading = 2 * np.arctan2(q[:, 2], q[:, 3])
+    v = np.array([truth.velocity[:2] for _, truth, _ in recorder.truths])
+    moving = np.hypot(v[:, 0], v[:, 1]) > 0.1
+    assert moving.any()
+    assert heading[moving] == pytest.approx(np.arctan2(v[moving, 1], v[moving, 0]), abs=1e-6)
+
+
+@pytest.mark.parametrize("condition", ["range-3", "noisy"])
+def test_recording_under_a_condition_does_not_change_the_episode(condition, tmp_path):
+    scenario = load_scenario("paper-dynamic")
+    plain = run_episode(scenario, "fcdapf", seed=1, condition=condition)
+    recorder = Recorder(scenario, "fcdapf", 1)
+    recorded = run_episode(scenario, "fcdapf", seed=1, observer=recorder, condition=condition)
+    recorder.finish(recorded, tmp_path / "x.rrd")
+    assert _without_wall_clock(recorded.record) == _without_wall_clock(plain.record)
+    for k, v in plain.telemetry.items():
+        np.testing.assert_array_equal(recorded.telemetry[k], v)
+    chunks = read(tmp_path / "x.rrd")
+    if condition == "noisy":                                  # noisy positions: the observed ones are drawn
+        assert {"/world/observed/obstacles", "/world/observed/quad"} <= set(chunks)
+        assert "/world/sensor/range" not in chunks
+
+
+def test_cli_run_under_a_condition_records_the_sensor(tmp_path):
+    path = tmp_path / "x.rrd"
+    assert main(["run", "paper-dynamic", "--planner", "fcdapf", "--condition", "range-3", "--rerun", str(path)]) == 0
+    assert verify(path).returncode == 0
+    chunks = read(path)
+    assert {"/world/sensor", "/world/sensor/range", "/world/obstacles/intruder/seen"} <= set(chunks)

@@ -1573,9 +1573,30 @@ def choose_reference(records: list[dict], run: dict | None, baseline: str | None
     return REFERENCE_PLANNER if REFERENCE_PLANNER in labels or not labels else labels[0]
 
 
-def generate(out: str | Path, plots: bool = True, baseline: str | None = None) -> dict[str, Path]:
+TRAJECTORY_WORLDS = 3
+"""Generated worlds per family that get a trajectory figure by default (the lowest seeds): a figure
+costs about half a second, and the default suite has 120 generated worlds."""
+
+
+def _drawn_worlds(records: list[dict], all_trajectories: bool) -> set[str]:
+    """The scenarios that get a trajectory figure: every fixed one, and TRAJECTORY_WORLDS of each
+    generated family (all of them with `all_trajectories`)."""
+    gen = generated_families()
+    worlds = sorted({(r["family"], r["scenario"]) for r in records}, key=lambda fw: natural_key(fw[1]))
+    drawn, per_family = set(), {}
+    for fam, scen in worlds:
+        if fam not in gen or all_trajectories or per_family.get(fam, 0) < TRAJECTORY_WORLDS:
+            drawn.add(scen)
+            per_family[fam] = per_family.get(fam, 0) + 1
+    return drawn
+
+
+def generate(out: str | Path, plots: bool = True, baseline: str | None = None,
+             all_trajectories: bool = False) -> dict[str, Path]:
     """Regenerate every table, the summary and (unless `plots` is false) the figures of a sweep;
-    `baseline` (a planner spec) overrides the sweep's reference for the paired comparisons."""
+    `baseline` (a planner spec) overrides the sweep's reference for the paired comparisons. Trajectory
+    figures: every fixed scenario and the first TRAJECTORY_WORLDS worlds of each generated family, or
+    every world with `all_trajectories`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -1601,8 +1622,10 @@ def generate(out: str | Path, plots: bool = True, baseline: str | None = None) -
         # One trajectory figure per (scenario, condition): tracks under different conditions are never
         # overlaid. An oracle figure keeps the name it had before conditions existed.
         by_scenario: dict[tuple[str, str], list] = {}
+        drawn = _drawn_worlds(records, all_trajectories)
         for r in records:
-            by_scenario.setdefault((r["scenario"], condition_of(r)), []).append(r)
+            if r["scenario"] in drawn:
+                by_scenario.setdefault((r["scenario"], condition_of(r)), []).append(r)
         used: set[str] = set()
         for (ref, cond), recs in by_scenario.items():
             label = Path(ref).stem if ref.endswith(".toml") else ref.replace(":", "-")
@@ -1634,6 +1657,8 @@ def main(argv: list[str] | None = None) -> int:
                                  "`quadplan bench` directory from its episodes.jsonl.")
     ap.add_argument("out", metavar="DIR", help="the sweep directory (quadplan bench --out)")
     ap.add_argument("--no-plots", action="store_true", help="tables and summary only")
+    ap.add_argument("--all-trajectories", action="store_true", help=f"a trajectory figure for every generated "
+                    f"world too (default: the first {TRAJECTORY_WORLDS} of each family, every fixed scenario)")
     ap.add_argument("--baseline", metavar="SPEC", help="planner the paired comparisons are made against "
                     "(default: the sweep's --baseline, else fcdapf when it ran, else the first planner)")
     args = ap.parse_args(argv)
@@ -1644,7 +1669,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {out}: no {EPISODES} here (not a quadplan bench directory)", file=sys.stderr)
         return 2
     try:
-        written = generate(out, plots=not args.no_plots, baseline=args.baseline)
+        written = generate(out, plots=not args.no_plots, baseline=args.baseline,
+                           all_trajectories=args.all_trajectories)
     except (BenchError, ReportError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

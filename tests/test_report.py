@@ -526,3 +526,14 @@ def test_bench_sweep_with_two_conditions_end_to_end(tmp_path, capsys):
     assert {"degradation_sensing_range.png", "trajectory_tiny.png", "trajectory_tiny__range-3.png"} <= pngs
     df = pd.read_csv(out / "episodes.csv")
     assert sorted(df["condition"]) == ["oracle", "oracle", "range-3", "range-3"]
+
+
+def test_trajectory_figures_for_fixed_scenarios_and_the_first_worlds_of_each_family():
+    from quadplan.report import TRAJECTORY_WORLDS, _drawn_worlds
+
+    recs = [{"scenario": s, "family": s.partition(":")[0] if ":" in s else s}
+            for s in ["paper-static", "u-trap", *(f"crossing:{i}" for i in (10, 2, 1, 0, 7)), "swarm:3"]]
+    drawn = _drawn_worlds(recs, all_trajectories=False)
+    assert TRAJECTORY_WORLDS == 3
+    assert drawn == {"paper-static", "u-trap", "crossing:0", "crossing:1", "crossing:2", "swarm:3"}
+    assert _drawn_worlds(recs, all_trajectories=True) == {r["scenario"] for r in recs}

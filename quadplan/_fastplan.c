@@ -145,7 +145,7 @@ static void prepare(Term *k, double x, double y, const double *cand, Py_ssize_t 
     k->tstep = o->horizon / (double)(o->n - 1);
     k->margin = 1e-9 * (1.0 + scale);
     k->bound = o->box ? hypot(o->hx, o->hy) : o->radius;
-    k->exhaustive = exhaustive || !isfinite(scale) || !isfinite(k->tstep);
+    k->exhaustive = exhaustive || !isfinite(scale) || scale > 1e100 || !isfinite(k->tstep);
 }
 
 /* horizon_clearance of one candidate: the min over samples of the distance - half_step. */
@@ -273,8 +273,8 @@ static PyObject *fp_vo_select(PyObject *self, PyObject *args) {
     for (Py_ssize_t m = 0; m < mc; m++) {
         double cvx = cand[2 * m], cvy = cand[2 * m + 1], c_min = INFINITY;
         for (Py_ssize_t k = 0; k < nterms; k++) {
-            double b = lower_bound(&tk[k], x, y, cvx, cvy);
-            b = isnan(b) ? -INFINITY : b;
+            double b = tk[k].exhaustive ? -INFINITY : lower_bound(&tk[k], x, y, cvx, cvy);
+            b = isnan(b) ? -INFINITY : b;                   /* always evaluated */
             Py_ssize_t j = k;
             while (j > 0 && lb[j - 1] > b) {                 /* insertion sort: a few terms */
                 lb[j] = lb[j - 1];

@@ -207,3 +207,22 @@ def test_apf_repulsion_is_the_same_float():
         compiled = planner.forces(obs)[1]
         planner._fast = None
         assert np.array_equal(compiled, planner.forces(obs)[1]), trial
+
+
+def test_clearance_of_non_finite_and_far_inputs():
+    """NaN propagates as numpy's min does; coordinates far beyond any arena take the exhaustive loop."""
+    rng = np.random.default_rng(10)
+    for position in ((np.nan, 2.0), (1e120, 3.0), (4.0, -1e150)):
+        for shape in ("cylinder", "box"):
+            o = ObstacleState("o", shape, np.array(position), np.array([0.3, -0.2]), radius=0.4,
+                              half_size=(0.3, 0.5), yaw=0.4, moving=True)
+            cand = _candidates(rng, 1.0)
+            with np.errstate(invalid="ignore", over="ignore"):
+                want = horizon_clearance(np.array([1.0, 1.0]), cand, o, 2.0, 1.0)
+            term = _term(o, 2.0, 1.0, 1.0 + math.hypot(*o.velocity), 0.0, None)
+            got = np.empty(len(cand))
+            fast.vo_horizon_clearance((1.0, 1.0), cand, got, *term[:13])
+            assert np.array_equal(got, want, equal_nan=True)
+            clearance = np.empty(len(cand))
+            fast.vo_select((1.0, 1.0), cand, clearance, [term], (0.0, 0.0), None, 0.5)
+            assert np.array_equal(clearance, want, equal_nan=True)

@@ -561,7 +561,12 @@ class EpisodeRun:
         self._event("takeoff", f"take-off from ({s.start[0]:.2f}, {s.start[1]:.2f}) to {s.altitude:.2f} m")
         self._wall0 = time.perf_counter()
         self.truth = obs = self._observe()
-        return obs if self._sensor is None else self._sensor.reset_view(obs)
+        if self._sensor is None:
+            return obs
+        view = self._sensor.reset_view(obs)
+        if hasattr(self.observer, "on_truth"):   # what the planner saw at take-off (FCD's one-off map)
+            self.observer.on_truth(0.0, self.truth, self._sensor.last_visible)
+        return view
 
     def next_tick(self) -> Observation | None:
         """Fly the physics (the take-off climb, then cruise) up to the next planner tick and return its

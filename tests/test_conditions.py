@@ -138,8 +138,11 @@ def test_an_observer_may_be_shown_the_truth_beside_the_view():
 
     both = Both()
     run_episode(load_scenario("paper-static"), "fcdapf", observer=both, condition="range-2")
-    assert len(both.views) == len(both.truths) > 50
-    for (t, seen), (t2, visible, n) in zip(both.views, both.truths, strict=True):
+    # First the take-off view (what planner.reset got, at t = 0), then one per tick beside the tick's view.
+    take_off, *ticks = both.truths
+    assert take_off[0] == 0.0 and take_off[2] == 4
+    assert len(both.views) == len(ticks) > 50
+    for (t, seen), (t2, visible, n) in zip(both.views, ticks, strict=True):
         assert t == t2 and seen == visible and n == 4
     quiet = Both()
     run_episode(load_scenario("paper-static"), "fcdapf", observer=quiet)

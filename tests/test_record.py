@@ -409,14 +409,16 @@ def range3(tmp_path_factory):
 
 
 def test_range_recording_highlights_what_the_sensor_saw(range3):
-    """Under range-3 the outline and the colour of each obstacle follow the sensor's `visible` tick by
-    tick (no latency: the planner's view is this tick's capture); both states occur for each obstacle."""
+    """Under range-3 the outline and the colour of each obstacle follow the sensor's `visible` from the
+    take-off view (t = 0, what planner.reset got) and then tick by tick (no latency: the planner's view
+    is this tick's capture); both states occur for each obstacle."""
     scenario, episode, recorder, chunks, path = range3
     assert verify(path).returncode == 0
     names = [o.name for o in recorder.truths[0][1].obstacles]
     assert sorted(names) == sorted(o.name for o in scenario.obstacles)
     ticks = [t for t, _, _ in recorder.truths]
-    assert len(ticks) == episode.record["planner_ticks"] == len(recorder.views)
+    assert ticks[0] == 0.0 and ticks[1] > 0.0                  # the take-off view, then the ticks
+    assert len(ticks) - 1 == episode.record["planner_ticks"] == len(recorder.views)
     visible = np.array([v for _, _, v in recorder.truths])
     for k, name in enumerate(names):
         shown = seen_per_tick(chunks, name, ticks)
@@ -428,12 +430,12 @@ def test_range_recording_highlights_what_the_sensor_saw(range3):
         alpha = np.array([r[0] & 0xFF for r in colours.column(column).to_pylist()])
         full = alpha[np.searchsorted(t, np.asarray(ticks) + 1e-9, side="right") - 1] == 230
         np.testing.assert_array_equal(full, visible[:, k], err_msg=name)
-        assert t[0] == 0.0 and alpha[0] < 230                   # dimmed before the first tick
+        assert t[0] == 0.0 and (alpha[0] == 230) == visible[0, k]   # the take-off view from t = 0
         # Under a sensor the obstacle's own colour is not static (it would hide the temporal one).
         static = [c.to_record_batch() for c in chunks[f"/world/obstacles/{name}"] if c.is_static][0]
         assert not [c for c in static.schema.names if c.endswith(":colors")]
     # ... and what the planner got is exactly those obstacles.
-    for (_, obs), v in zip(recorder.views, visible, strict=True):
+    for (_, obs), v in zip(recorder.views, visible[1:], strict=True):
         assert [o.name for o in obs.obstacles] == [n for n, s in zip(names, v, strict=True) if s]
 
 
@@ -474,23 +476,27 @@ def test_latency_recording_shows_the_delayed_view_beside_the_truth(tmp_path):
     lag = 5                                                   # ticks at 20 Hz
     episode, recorder, chunks = fly_recorded(scenario, "fcdapf", "sensing.range=3,noise.latency=0.25",
                                              tmp_path / "lag.rrd")
-    names = [o.name for o in recorder.truths[0][1].obstacles]
-    ticks = np.array([t for t, _, _ in recorder.truths])
-    visible = np.array([v for _, _, v in recorder.truths])
+    truths = recorder.truths[1:]                              # the ticks (truths[0] is the take-off view)
+    assert recorder.truths[0][0] == 0.0
+    names = [o.name for o in truths[0][1].obstacles]
+    ticks = np.array([t for t, _, _ in truths])
+    visible = np.array([v for _, _, v in truths])
     earlier = np.maximum(np.arange(len(ticks)) - lag, 0)
     for k, name in enumerate(names):
         np.testing.assert_array_equal(seen_per_tick(chunks, name, ticks), visible[earlier, k], err_msg=name)
     assert (visible[earlier] != visible).any()               # the delay shows somewhere
     quad = temporal(chunks, "/world/observed/quad")
-    assert seconds(quad.column("sim_time")) == pytest.approx(ticks)
-    told = np.array([r[0] for r in quad.column("Points3D:positions").to_pylist()])
-    truth_then = np.array([recorder.truths[i][1].position for i in earlier])
+    at = seconds(quad.column("sim_time")) > 0.0               # the ticks' rows
+    assert seconds(quad.column("sim_time"))[at] == pytest.approx(ticks)
+    told = np.array([r[0] for r in quad.column("Points3D:positions").to_pylist()])[at]
+    truth_then = np.array([truths[i][1].position for i in earlier])
     assert told == pytest.approx(truth_then, abs=1e-5)
     points = temporal(chunks, "/world/observed/obstacles")
-    rows = points.column("Points3D:positions").to_pylist()
+    rows = [r for r, t in zip(points.column("Points3D:positions").to_pylist(), seconds(points.column("sim_time")),
+                              strict=True) if t > 0.0]
     assert [len(r) for r in rows] == [int(v.sum()) for v in visible[earlier]]
     for i, row in zip(earlier, rows, strict=True):
-        expected = [recorder.truths[i][1].obstacles[k].position for k in np.flatnonzero(visible[i])]
+        expected = [truths[i][1].obstacles[k].position for k in np.flatnonzero(visible[i])]
         assert np.array(row).reshape(-1, 3)[:, :2] == pytest.approx(np.array(expected).reshape(-1, 2), abs=1e-5)
 
 

@@ -86,9 +86,9 @@ HELP_DESCRIPTION = _paragraphs(
     """Planners are specs (fcdapf, 'fcdapf[rules=mamdani,k_rd=3]'; `quadplan planners NAME` lists what can
     be set); --plugin FILE.py adds your own. --executor ray runs the episodes on Ray (a local instance, or
     the cluster at --ray-address).""",
-    """With no options: the default suite, every planner on paper-static and paper-dynamic at seeds 0-4
-    and on every generated family at seeds 0-4 (about a minute on two cores). --full: every built-in and
-    every family at seeds 0-29, for papers.""")
+    """With no options: the default suite, every planner on paper-static and paper-dynamic at seeds 0-19
+    and on every generated family at seeds 0-19 (N = 20 per planner and family; about 50 s on two
+    cores). --full: every built-in and every family at seeds 0-119, for papers.""")
 
 HELP_EPILOG = _paragraphs(
     """Seeds: a family named without a seed (crossing) becomes crossing:A .. crossing:B, one world per

@@ -311,7 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "names, .toml paths, FAMILY (seeded by --seeds), FAMILY:SEED or FAMILY:A-B (default: "
                    "paper-static, paper-dynamic and every family; --full: every built-in and family)")
     b.add_argument("--seeds", metavar="A-B", help="seeds: a range A-B (inclusive), N, or a comma-separated "
-                   "mix such as 0-4,10 (default 0-4; 0-29 with --full)")
+                   "mix such as 0-4,10 (default 0-19; 0-119 with --full)")
     b.add_argument("--workers", type=int, metavar="N", help="worker processes (default: one per core, "
                    "os.cpu_count(); 1 runs in this process)")
     b.add_argument("--out", default="results", metavar="DIR", help="results directory (default ./results); "
@@ -324,7 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write rerun recordings into DIR/recordings/: of every episode that did not succeed "
                    "(failures) or of all of them (all); default none")
     b.add_argument("--full", action="store_true", help="the larger default suite for papers: every built-in "
-                   "scenario and every family at seeds 0-29")
+                   "scenario and every family at seeds 0-119")
     b.set_defaults(func=cmd_bench)
     return p
 

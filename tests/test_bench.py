@@ -354,12 +354,12 @@ def test_default_suite_is_both_paper_experiments_and_every_family_on_every_plann
     from quadplan.planners import planner_names
 
     sw = bench.plan_sweep()
-    assert sw.planners == planner_names() and sw.seeds == [0, 1, 2, 3, 4]
+    assert sw.planners == planner_names() and sw.seeds == list(range(20))     # N = 20 per planner × family
     scen = {j.scenario for j in sw.jobs}
     assert {"paper-static", "paper-dynamic"} <= scen
     for fam in bench.family_names():
-        assert {f"{fam}:{s}" for s in range(5)} <= scen
-    assert len(sw.jobs) == len(planner_names()) * (2 * 5 + 5 * len(bench.family_names()))
+        assert {f"{fam}:{s}" for s in range(20)} <= scen
+    assert len(sw.jobs) == len(planner_names()) * (2 * 20 + 20 * len(bench.family_names()))
     full = bench.plan_sweep(full=True)
     assert len(full.jobs) > 5 * len(sw.jobs) and "u-trap" in {j.scenario for j in full.jobs}
 

@@ -437,20 +437,24 @@ typedef struct {
     double radius, hx, hy, c, s;
 } CellMover;
 
-/* CellMap.patch with moving obstacles: for the size x size cells from (i0, j0) of the padded arrays,
+/* CellMap.patch with moving obstacles: for the size x cols cells from (i0, j0) of the padded arrays,
  * value = part + sum over movers of gain / R (inf where R <= 0), np.minimum(value, clip), and the clip value
  * outside the grid; R = distance to the mover's centre ("centre") or its footprint distance - quad_radius
- * ("surface"), at the cell's centre. Returns the values as a list of lists (rows of constant i). */
+ * ("surface"), at the cell's centre. Returns the values as a list of lists (rows of constant i), or
+ * writes them to `out` (size x cols float64) and returns None. With the goal term as `part`, the static
+ * obstacles as movers at lookahead 0, gain k_rs, clip inf and every cell inside, this is
+ * CellMap.static_array. */
 static PyObject *fp_cell_patch(PyObject *self, PyObject *args) {
-    PyObject *part_o, *centres_o, *inside_o, *movers;
-    Py_ssize_t i0, j0, size;
+    PyObject *part_o, *centres_o, *inside_o, *movers, *out_o = Py_None;
+    Py_ssize_t i0, j0, size, cols;
     double gain, quad_radius, clip, lookahead;
     int centre_mode;
-    if (!PyArg_ParseTuple(args, "OOOnnnO!dpddd", &part_o, &centres_o, &inside_o, &i0, &j0, &size, &PyList_Type,
-                          &movers, &gain, &centre_mode, &quad_radius, &clip, &lookahead))
+    if (!PyArg_ParseTuple(args, "OOOnnnnO!dpddd|O", &part_o, &centres_o, &inside_o, &i0, &j0, &size, &cols,
+                          &PyList_Type, &movers, &gain, &centre_mode, &quad_radius, &clip, &lookahead, &out_o))
         return NULL;
-    Py_buffer pv, cv, iv;
-    Py_ssize_t np_, nc;
+    Py_buffer pv, cv, iv, ov;
+    Py_ssize_t np_, nc, no = 0;
+    int has_out = out_o != Py_None;
     if (take_doubles(part_o, &pv, 0, 1, &np_) < 0) return NULL;
     if (take_doubles(centres_o, &cv, 0, 2, &nc) < 0) {
         PyBuffer_Release(&pv);
@@ -461,6 +465,12 @@ static PyObject *fp_cell_patch(PyObject *self, PyObject *args) {
         PyBuffer_Release(&cv);
         return NULL;
     }
+    if (has_out && take_doubles(out_o, &ov, 1, 1, &no) < 0) {
+        PyBuffer_Release(&pv);
+        PyBuffer_Release(&cv);
+        PyBuffer_Release(&iv);
+        return NULL;
+    }
     CellMover *mv = NULL;
     PyObject *result = NULL;
     if (pv.ndim != 2 || nc != np_ || iv.len != np_ || iv.itemsize != 1 || iv.format == NULL
@@ -469,8 +479,9 @@ static PyObject *fp_cell_patch(PyObject *self, PyObject *args) {
         goto done;
     }
     Py_ssize_t H = pv.shape[0], W = pv.shape[1];
-    if (size < 0 || i0 < 0 || j0 < 0 || i0 + size > H || j0 + size > W) {
-        PyErr_SetString(PyExc_ValueError, "patch outside the padded arrays");
+    if (size < 0 || cols < 0 || i0 < 0 || j0 < 0 || i0 + size > H || j0 + cols > W
+        || (has_out && no != size * cols)) {
+        PyErr_SetString(PyExc_ValueError, "patch outside the padded arrays (or out of the wrong size)");
         goto done;
     }
     Py_ssize_t nm = PyList_GET_SIZE(movers);
@@ -490,16 +501,20 @@ static PyObject *fp_cell_patch(PyObject *self, PyObject *args) {
     }
     const double *part = (const double *)pv.buf, *cen = (const double *)cv.buf;
     const unsigned char *in = (const unsigned char *)iv.buf;
-    result = PyList_New(size);
+    double *outp = has_out ? (double *)ov.buf : NULL;
+    result = has_out ? Py_NewRef(Py_None) : PyList_New(size);
     if (result == NULL) goto done;
     for (Py_ssize_t a = 0; a < size; a++) {
-        PyObject *row = PyList_New(size);
-        if (row == NULL) {
-            Py_CLEAR(result);
-            goto done;
+        PyObject *row = NULL;
+        if (!has_out) {
+            row = PyList_New(cols);
+            if (row == NULL) {
+                Py_CLEAR(result);
+                goto done;
+            }
+            PyList_SET_ITEM(result, a, row);
         }
-        PyList_SET_ITEM(result, a, row);
-        for (Py_ssize_t b = 0; b < size; b++) {
+        for (Py_ssize_t b = 0; b < cols; b++) {
             Py_ssize_t q = (i0 + a) * W + (j0 + b);
             double v = part[q], x = cen[2 * q], y = cen[2 * q + 1];
             for (Py_ssize_t k = 0; k < nm; k++) {
@@ -520,6 +535,10 @@ static PyObject *fp_cell_patch(PyObject *self, PyObject *args) {
                 v = v + (r > 0.0 ? gain / r : INFINITY);      /* np.divide(..., where=r > 0), else inf */
             }
             v = (v < clip || isnan(v)) ? v : clip;            /* np.minimum(value, clip) */
+            if (has_out) {
+                outp[a * cols + b] = in[q] ? v : clip;
+                continue;
+            }
             PyObject *f = PyFloat_FromDouble(in[q] ? v : clip);
             if (f == NULL) {
                 Py_CLEAR(result);
@@ -533,6 +552,7 @@ done:
     PyBuffer_Release(&pv);
     PyBuffer_Release(&cv);
     PyBuffer_Release(&iv);
+    if (has_out) PyBuffer_Release(&ov);
     return result;
 }
 
@@ -595,8 +615,8 @@ static PyMethodDef module_methods[] = {
     {"apf_repulsion", fp_apf_repulsion, METH_VARARGS,
      "apf_repulsion(xy, obstacles, quad_radius, rho0, eta, eps, min_rho) -> (x, y) (APF.forces' repulsion)"},
     {"cell_patch", fp_cell_patch, METH_VARARGS,
-     "cell_patch(part, centres, inside, i0, j0, size, movers, gain, centre_mode, quad_radius, clip, lookahead) "
-     "-> size x size values (CellMap.patch with moving obstacles)"},
+     "cell_patch(part, centres, inside, i0, j0, rows, cols, movers, gain, centre_mode, quad_radius, clip, "
+     "lookahead, out=None) -> rows x cols values (CellMap.patch with moving obstacles), or None into out"},
     {NULL, NULL, 0, NULL},
 };
 

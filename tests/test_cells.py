@@ -272,3 +272,20 @@ def test_compiled_patches_on_random_movers():
             centre = tuple(map(int, rng.integers(0, 100, 2)))
             for radius in (1, 4):
                 assert cmap.patch(centre, radius, padded, compiled=True) == cmap.patch(centre, radius, padded), trial
+
+
+@pytest.mark.parametrize("distance", ["surface", "centre"])
+def test_compiled_static_array_is_the_same_floats(distance):
+    pytest.importorskip("quadplan._fastplan")
+    rng = np.random.default_rng(11)
+    for size, cell in (((10.0, 10.0), 0.1), ((7.3, 12.0), 0.25), ((4.0, 3.0), 0.05)):
+        grid = CellGrid(size, cell)
+        statics = tuple(
+            box(*rng.uniform(0, 7, 2), *rng.uniform(0.1, 2.0, 2), float(rng.uniform(-3, 3))) if rng.random() < 0.5
+            else cylinder(*rng.uniform(0, 7, 2), rng.uniform(0.05, 0.8)) for _ in range(9))
+        for cmap in (CellMap.fcdapf(grid, (3.0, 2.0), statics, (), distance=distance),
+                     CellMap.fcd(grid, (1.0, 2.5), statics, distance=distance),
+                     CellMap.fcdapf(grid, (0.5, 0.5), statics[:1], (), Gains(2.5, 0.3, 1.0), distance=distance),
+                     CellMap.fcd(grid, (1.0, 2.5), (), distance=distance)):
+            assert np.array_equal(cmap.static_array(compiled=True), cmap.static_array(compiled=False))
+            assert np.array_equal(cmap.array(cmap.static_array(compiled=True)), cmap.array())

@@ -307,8 +307,9 @@ class CellMap:
         if fast is not None:
             movers = [(*_floats(o.position), *_floats(o.velocity), *_footprint(o)[1]) for o in self.moving]
             return fast.cell_patch(padded.part, padded.centres, padded.inside, i - radius, j - radius,
-                                   2 * radius + 1, movers, float(self.gains.k_rd), self.distance == "centre",
-                                   float(self.quad_radius), float(self.clip), float(self.lookahead))
+                                   2 * radius + 1, 2 * radius + 1, movers, float(self.gains.k_rd),
+                                   self.distance == "centre", float(self.quad_radius), float(self.clip),
+                                   float(self.lookahead))
         value = self._plus_moving(padded.part[sl], padded.centres[sl])
         return np.where(padded.inside[sl], value, self.clip).tolist()
 
@@ -326,9 +327,23 @@ class CellMap:
         points = self._all_centres()
         return self._plus_moving(self._goal_and_static(points) if static_part is None else static_part, points)
 
-    def static_array(self) -> np.ndarray:
-        """The goal and static-obstacle terms over the whole grid (unclipped): they come first in every sum."""
-        return self._goal_and_static(self._all_centres())
+    def static_array(self, compiled=None) -> np.ndarray:
+        """The goal and static-obstacle terms over the whole grid (unclipped): they come first in every sum.
+
+        compiled: as `compiled_cells` (None: when built); quadplan/_fastplan.c adds the static terms with the
+        same operations in the same order as `_goal_and_static`."""
+        points = self._all_centres()
+        fast = compiled_cells(compiled)
+        if fast is None or not self.static:
+            return self._goal_and_static(points)
+        d = points - np.asarray(self.goal, dtype=float)
+        value = self.gains.k_a * np.hypot(d[..., 0], d[..., 1])
+        nx, ny = self.grid.shape
+        statics = [(*_floats(o.position), 0.0, 0.0, *_footprint(o)[1]) for o in self.static]   # at their position
+        out = np.empty((nx, ny))
+        fast.cell_patch(value, points, np.ones((nx, ny), dtype=bool), 0, 0, nx, ny, statics, float(self.gains.k_rs),
+                        self.distance == "centre", float(self.quad_radius), math.inf, 0.0, out)
+        return out
 
     def same_static(self, other: CellMap) -> bool:
         """Whether `other` has this map's grid, goal, parameters and static obstacles (the same objects)."""

@@ -143,7 +143,9 @@ def format_summary(rec: dict) -> str:
     def num(v, unit="", fmt=".2f"):
         return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:{fmt}}{unit}"
 
-    lines = [f"{rec['scenario']}  planner={rec['planner']}  seed={rec['seed']}  ->  {rec['status'].upper()}"]
+    cond = rec.get("condition") or "oracle"
+    cond = "" if cond == "oracle" else f"  condition={cond}"
+    lines = [f"{rec['scenario']}  planner={rec['planner']}  seed={rec['seed']}{cond}  ->  {rec['status'].upper()}"]
     if rec["status"] == "success":
         lines.append(f"  time to goal   {num(rec['time_to_goal'], ' s')}")
     else:

@@ -62,3 +62,10 @@ def test_listings():
     assert "paper-static" in names and "paper-dynamic" in names
     p = run_cli("--help")
     assert p.returncode == 0 and "run" in p.stdout
+
+
+def test_run_summary_names_a_condition(capsys):
+    assert main(["run", "empty", "--planner", "straight", "--condition", "range-3"]) == 0
+    assert capsys.readouterr().out.splitlines()[0] == "empty  planner=straight  seed=0  condition=range-3  ->  SUCCESS"
+    assert main(["run", "empty", "--planner", "straight"]) == 0
+    assert "condition=" not in capsys.readouterr().out

@@ -202,6 +202,15 @@ def make_executor(kind: str, workers: int, observer_factory=None, plugins=(), ep
     raise BenchError(f"--executor: {kind!r}: expected local or ray")
 
 
+def sweep_plugins(sweep: Sweep, extra=()) -> list[str]:
+    """What every worker imports: the sweep's --plugin list, `extra`, and the modules (or files) of any
+    other non-built-in planner the sweep runs (one registered in the caller's own code)."""
+    from quadplan.plugins import plugins_for, same_plugin
+
+    plugins = list(dict.fromkeys((*sweep.plugins, *extra)))
+    return plugins + [p for p in plugins_for(sweep.planners) if not any(same_plugin(p, q) for q in plugins)]
+
+
 def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, resume: bool = False,
               progress: str = "bar", observer_factory: ObserverFactory | None = None,
               command: str | None = None, plugins: Iterable[str] = (), executor: str | Executor = "local",
@@ -216,7 +225,7 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, resume:
     episode) or "ray", or an `Executor` made by the caller (`make_executor`; it is closed at the end).
     Call `check_out_dir` first; this writes whatever it is given.
     """
-    from quadplan.plugins import fingerprint, plugins_for, same_plugin
+    from quadplan.plugins import fingerprint
 
     out = Path(out)
     workers = (os.cpu_count() or 1) if workers is None else workers
@@ -225,17 +234,20 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, resume:
     t0 = time.perf_counter()
     if not resume and (out / EPISODES).exists():
         raise BenchError(f"--out: {out}: already holds a sweep; resume it or choose another directory")
-    plugins = list(dict.fromkeys((*sweep.plugins, *plugins)))
-    plugins += [p for p in plugins_for(sweep.planners) if not any(same_plugin(p, q) for q in plugins)]
+    plugins = sweep_plugins(sweep, plugins)
     prints = fingerprint(plugins)
     with DirectoryLock(out):
         done = _resumable(sweep, out, prints) if resume else {}
         todo = [j for j in sweep.jobs if j.key not in done]
         result = SweepResult(out=out, total=len(sweep.jobs), skipped=len(sweep.jobs) - len(todo),
                              counts=Counter(done[j.key]["status"] for j in sweep.jobs if j.key in done))
-        pool = executor if isinstance(executor, Executor) else make_executor(
-            executor, max(1, min(workers, len(todo))), observer_factory, plugins, sweep.episode_timeout,
-            ray_address) if todo else None
+        if isinstance(executor, Executor):
+            pool = executor
+        elif todo:
+            pool = make_executor(executor, max(1, min(workers, len(todo))), observer_factory, plugins,
+                                 sweep.episode_timeout, ray_address)
+        else:
+            pool = None
         try:
             info = _run_info(sweep, command, resume, prints,
                              pool.info() if pool else {"executor": getattr(executor, "name", executor)})
@@ -399,7 +411,7 @@ def cli(args, observer_factory: ObserverFactory | None = None) -> int:
     executor = getattr(args, "executor", "local")
     if executor == "ray":   # connect (or start the local instance) first: a bad address writes nothing
         workers = args.workers or os.cpu_count() or 1
-        executor = make_executor("ray", workers, observer_factory, sweep.plugins, sweep.episode_timeout,
+        executor = make_executor("ray", workers, observer_factory, sweep_plugins(sweep), sweep.episode_timeout,
                                  args.ray_address)
     elif args.ray_address is not None:
         raise BenchError("--ray-address: only with --executor ray")

@@ -19,16 +19,7 @@ import pytest
 
 from quadplan import bench
 from quadplan.cli import main
-
-TINY = """name = "tiny"
-time_limit = 8.0
-[arena]
-size = [4.0, 4.0]
-[start]
-position = [0.5, 0.5]
-[goal]
-position = [3.5, 0.5]
-"""
+from tests.helpers import TINY
 
 # A pillar on the line (straight collides), a box, and a mover on a pingpong path (a dashed track).
 TINY_OBSTACLES = """name = "tinyobs"

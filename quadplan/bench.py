@@ -33,6 +33,7 @@ from quadplan.episodelog import (  # noqa: F401 - the sweep's public names, also
     finite,
     has_results,
     read_episodes,
+    read_run_json,
     record_problem,
     scenario_file_name,
     trajectory_name,
@@ -170,7 +171,8 @@ def _now() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%S%z")
 
 
-def _run_info(sweep: Sweep, command: str | None, resume: bool, plugins: list[dict], executor: dict) -> dict:
+def _run_info(sweep: Sweep, command: str | None, resume: bool, plugins: list[dict], executor: dict,
+              inputs: dict) -> dict:
     import platform
 
     return {
@@ -180,6 +182,7 @@ def _run_info(sweep: Sweep, command: str | None, resume: bool, plugins: list[dic
         "conditions": list(sweep.conditions),
         "scenarios": sweep.scenarios, "seeds": sweep.seeds, "full": sweep.full,
         "episodes": len(sweep.jobs), **executor, "episode_timeout_s": sweep.episode_timeout,
+        "backend": _backend(), "inputs": inputs,
         "episode_config": asdict(sweep.config),
         "versions": versions(), "git": git_commit(),
         "machine": {"platform": platform.platform(), "python": platform.python_version(),
@@ -187,6 +190,36 @@ def _run_info(sweep: Sweep, command: str | None, resume: bool, plugins: list[dic
         "start": _now(), "end": None, "duration_s": None, "finished": None, "interrupted": None,
         "previous_sessions": [],
     }
+
+
+def _backend() -> str:
+    from quadplan import kernels
+
+    return kernels.BACKEND
+
+
+def sweep_inputs(sweep: Sweep) -> dict[str, dict]:
+    """Each world's fingerprint, by reference: sha256 of its canonical TOML (what the workers fly), and
+    for a file the path and the sha256 of its bytes, for a family the family and its seed."""
+    import hashlib
+
+    from quadplan import safeio
+    from quadplan.scenario import MAX_FILE_BYTES, fingerprint, is_path
+
+    inputs = {}
+    for ref, world in sweep.worlds.items():
+        entry = {"sha256": fingerprint(world)}
+        if is_path(ref):
+            entry["file"] = os.path.abspath(ref)
+            with contextlib.suppress(OSError, ValueError):
+                entry["file_sha256"] = hashlib.sha256(safeio.read_bounded(ref, MAX_FILE_BYTES)).hexdigest()
+        elif ":" in ref:
+            family, _, seed = ref.partition(":")
+            entry.update(family=family, seed=int(seed))
+        else:
+            entry["builtin"] = ref
+        inputs[ref] = entry
+    return inputs
 
 
 def make_executor(kind: str, workers: int, observer_factory=None, plugins=(), episode_timeout=None,
@@ -249,11 +282,12 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, resume:
         else:
             pool = None
         try:
+            inputs = sweep_inputs(sweep)
             info = _run_info(sweep, command, resume, prints,
-                             pool.info() if pool else {"executor": getattr(executor, "name", executor)})
+                             pool.info() if pool else {"executor": getattr(executor, "name", executor)}, inputs)
             _start_run_json(out, info, resume)
             _write_scenarios(out, sweep)
-            _drive(sweep, out, todo, pool, result, progress)
+            _drive(sweep, out, todo, pool, result, progress, {ref: e["sha256"] for ref, e in inputs.items()})
             pool = None                          # closed by _drive
         finally:
             if pool is not None:
@@ -269,7 +303,9 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, resume:
 def _resumable(sweep: Sweep, out: Path, prints: list[dict]) -> dict:
     """The finished episodes of the sweep in `out`, after checking that they are the same experiment
     (plug-in code, episode configuration); a torn last line is cut off so that appending is safe."""
-    _check_same_plugins(out, prints)
+    info = read_run_json(out) or {}
+    _check_same_plugins(out, info, prints)
+    _check_same_inputs(out, info, sweep)
     done = read_episodes(out)
     # Resuming under another EpisodeConfig (changed defaults) would mix two experiments in one table.
     config, wanted = finite(asdict(sweep.config)), {j.key for j in sweep.jobs}
@@ -282,15 +318,16 @@ def _resumable(sweep: Sweep, out: Path, prints: list[dict]) -> dict:
 
 
 def _start_run_json(out: Path, info: dict, resume: bool) -> None:
-    old = out / RUN_JSON
-    if resume and old.exists():
-        with contextlib.suppress(ValueError, OSError):
-            prev = json.loads(old.read_text())
-            info["previous_sessions"] = prev.pop("previous_sessions", []) + [prev]
-    atomic_write(old, (json.dumps(info, indent=2) + "\n").encode())
+    prev = read_run_json(out) if resume else None
+    if prev is not None:
+        info["previous_sessions"] = prev.pop("previous_sessions", []) + [prev]
+        # Worlds of earlier sessions stay fingerprinted (a resume may name fewer scenarios).
+        info["inputs"] = {**prev.get("inputs", {}), **info["inputs"]}
+    atomic_write(out / RUN_JSON, (json.dumps(info, indent=2) + "\n").encode())
 
 
-def _drive(sweep: Sweep, out: Path, todo: list[Job], pool, result: SweepResult, progress: str) -> None:
+def _drive(sweep: Sweep, out: Path, todo: list[Job], pool, result: SweepResult, progress: str,
+           prints: dict[str, str]) -> None:
     """Feed the executor, write every finished episode durably, show progress; stop cleanly on Ctrl-C,
     SIGTERM or a lost executor."""
     bar = None
@@ -305,7 +342,8 @@ def _drive(sweep: Sweep, out: Path, todo: list[Job], pool, result: SweepResult, 
     try:
         with _sigterm_as_interrupt():
             for job, res in (pool.run(todo, sweep.config) if pool is not None else ()):
-                line = log.append(job, sweep.families.get(job.scenario, job.scenario), res)
+                line = log.append(job, sweep.families.get(job.scenario, job.scenario), res,
+                                  prints.get(job.scenario))
                 result.ran += 1
                 result.counts[line["status"]] += 1
                 if bar is not None:
@@ -333,12 +371,9 @@ def _log_line(result: SweepResult, job: Job, line: dict) -> None:
           f" ({line['sim_time']:.1f} s sim, {line['wall_time']:.2f} s wall){extra}", file=sys.stderr, flush=True)
 
 
-def _check_same_plugins(out: Path, prints: list[dict]) -> None:
+def _check_same_plugins(out: Path, info: dict, prints: list[dict]) -> None:
     """A resumed sweep must run the plug-in code the finished episodes ran (by sha256 of the source)."""
-    try:
-        before = {p["plugin"]: p.get("sha256") for p in json.loads((out / RUN_JSON).read_text()).get("plugins", [])}
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
-        return
+    before = {p["plugin"]: p.get("sha256") for p in info.get("plugins", [])}
     for p in prints:
         if p["plugin"] in before and before[p["plugin"]] != p["sha256"]:
             raise BenchError(f"--resume: {out}: plug-in {p['plugin']} changed since the sweep began "
@@ -346,24 +381,38 @@ def _check_same_plugins(out: Path, prints: list[dict]) -> None:
                              "start a new --out")
 
 
+def _check_same_inputs(out: Path, info: dict, sweep: Sweep) -> None:
+    """A resumed sweep must fly the worlds the finished episodes flew: a scenario file edited (or a
+    generator changed) since the sweep began is refused, naming it."""
+    from quadplan.scenario import fingerprint
+
+    before = info.get("inputs", {})
+    for ref, world in sweep.worlds.items():
+        if ref in before and before[ref]["sha256"] != fingerprint(world):
+            what = "scenario file" if "file" in before[ref] else "world"
+            raise BenchError(f"--resume: {out}: {what} {ref} changed since the sweep began (sha256 "
+                             f"{before[ref]['sha256'][:12]}... -> {fingerprint(world)[:12]}...); restore it, or "
+                             "start a new --out")
+
+
 def _write_scenarios(out: Path, sweep: Sweep) -> None:
     """The exact worlds of the sweep as TOML: the results stay plottable and re-runnable on their own."""
+    from quadplan import safeio
     from quadplan.scenario import scenario_to_toml
 
-    d = out / SCENARIOS
-    d.mkdir(exist_ok=True)
+    d = safeio.make_dir(out / SCENARIOS)
     index = {}
     for ref, scenario in sweep.worlds.items():
         name = scenario_file_name(ref)
         index[ref] = name
         path = d / name
-        if not path.exists():
-            with contextlib.suppress(Exception):  # a figure without obstacles is better than no sweep
-                atomic_write(path, scenario_to_toml(scenario).encode())
+        if not safeio.is_regular(path):
+            atomic_write(path, scenario_to_toml(scenario).encode())
     old = d / "index.json"
-    if old.exists():
-        with contextlib.suppress(ValueError, OSError):
-            index = {**json.loads(old.read_text()), **index}
+    with contextlib.suppress(ValueError, OSError):
+        earlier = json.loads(safeio.read_bounded(old, 64 * 2**20, "scenario index"))
+        if isinstance(earlier, dict):
+            index = {**{k: v for k, v in earlier.items() if isinstance(k, str) and isinstance(v, str)}, **index}
     atomic_write(old, (json.dumps(index, indent=1, sort_keys=True) + "\n").encode())
 
 
@@ -415,9 +464,17 @@ def cli(args, observer_factory: ObserverFactory | None = None) -> int:
                                  args.ray_address)
     elif args.ray_address is not None:
         raise BenchError("--ray-address: only with --executor ray")
-    result = run_sweep(sweep, out, workers=args.workers, resume=args.resume,
-                       progress="log" if args.quiet else "bar", command=typed, observer_factory=observer_factory,
-                       executor=executor)
+    try:
+        result = run_sweep(sweep, out, workers=args.workers, resume=args.resume,
+                           progress="log" if args.quiet else "bar", command=typed,
+                           observer_factory=observer_factory, executor=executor)
+    except OSError as e:   # the disk filled up, the directory went away or turned read-only
+        from quadplan.safeio import os_error_text
+
+        kept = f"the finished episodes are kept in {out / EPISODES}; continue with: {command}" \
+            if (out / EPISODES).exists() else "nothing was run"
+        raise BenchError(f"--out: {out}: {os_error_text(e)} ({getattr(e, 'filename', None) or 'writing'}); "
+                         f"{kept}") from None
     done = result.skipped + result.ran
     if result.interrupted or result.lost:
         why = f"lost the executor: {result.lost}" if result.lost else "interrupted"
@@ -426,7 +483,13 @@ def cli(args, observer_factory: ObserverFactory | None = None) -> int:
         return 130 if result.interrupted else 1
     from quadplan import report
 
-    report.generate(out, baseline=sweep.baseline)
+    try:
+        report.generate(out, baseline=sweep.baseline)
+    except OSError as e:
+        from quadplan.safeio import os_error_text
+
+        raise BenchError(f"--out: {out}: the episodes are in {out / EPISODES}, but the report could not be written: "
+                         f"{os_error_text(e)}; once fixed, write it with: python -m quadplan.report {out}") from None
     print(f"{result.total} episodes ({result.ran} run now, {result.skipped} from before) in "
           f"{result.duration:.0f} s: {_postfix(result.counts) or 'none'}")
     print(f"results in {out}/: summary.md, episodes.csv, episodes.parquet, plots/, run.json")

@@ -20,6 +20,23 @@ class UsageError(Exception):
     """Bad input: reported as one line, exit status 2."""
 
 
+def _ascii_int(text: str) -> int:
+    """An integer option: ASCII digits only (int() would also read '١٢' as 12), at most 30 of them."""
+    if not re.fullmatch(r"[+-]?[0-9]{1,30}", text.strip()):
+        raise argparse.ArgumentTypeError(f"invalid integer: {text[:40]!r}")
+    return int(text)
+
+
+def _finite_float(text: str) -> float:
+    """A number option: a plain decimal literal (no inf, nan, or digits of other scripts)."""
+    if not re.fullmatch(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]{1,3})?", text.strip()):
+        raise argparse.ArgumentTypeError(f"invalid number: {text[:40]!r}")
+    value = float(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"not a finite number: {text[:40]!r}")
+    return value
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line instead of argparse's usage dump
         raise UsageError(f"{self.prog}: {message}")
@@ -87,29 +104,54 @@ def _load(ref: str):
         raise UsageError(str(e)) from None
 
 
+PHYSICS_DT = 0.002  # s: the planner ticks on whole physics steps (sim.py)
+
+
+def _check_planner_rate(rate: float) -> None:
+    """A rate the loop can honour: 1 tick per k physics steps of 2 ms (500 Hz, 250, ..., 20, ..., 0.5)."""
+    if not (math.isfinite(rate) and 0.5 <= rate <= 1.0 / PHYSICS_DT):
+        raise UsageError(f"--planner-rate: {rate:g}: must be in [0.5, {1.0 / PHYSICS_DT:g}] Hz")
+    k = max(1, round(1.0 / (rate * PHYSICS_DT)))
+    if abs(1.0 / (k * PHYSICS_DT) - rate) > 1e-9 * rate:
+        near = sorted({1.0 / (j * PHYSICS_DT) for j in (k - 1, k, k + 1) if j >= 1})
+        raise UsageError(f"--planner-rate: {rate:g}: the planner ticks every whole number of 2 ms physics steps, "
+                         f"so it would fly at {1.0 / (k * PHYSICS_DT):g} Hz; give one of "
+                         f"{', '.join(f'{r:g}' for r in near)}")
+
+
+def _check_rerun_target(path: str) -> None:
+    """--rerun FILE.rrd: a regular file or none yet, in a directory that accepts a new file (proved by a
+    probe before the episode flies, so a bad target never costs the episode)."""
+    from quadplan import safeio
+
+    if not path.endswith(".rrd"):
+        raise UsageError(f"--rerun: {path}: expected a .rrd file name")
+    if os.path.lexists(path) and not safeio.is_regular(path) and not os.path.islink(path):
+        raise UsageError(f"--rerun: {path}: exists and is not a regular file")
+    try:
+        safeio.check_writable_dir(os.path.dirname(os.path.abspath(path)), "--rerun")
+    except safeio.UnsafeFile as e:
+        raise UsageError(str(e)) from None
+
+
 def cmd_run(args) -> int:
+    from quadplan.conditions import KEYS
+    from quadplan.scenario import MAX_SEED, fingerprint, is_path
     from quadplan.sim import EpisodeConfig, run_episode
 
     _load_plugins(args.plugin)
     scenario = _load(args.scenario)
-    if args.seed < 0:
-        raise UsageError(f"--seed: {args.seed}: seeds are non-negative integers")
+    if not 0 <= args.seed < MAX_SEED:
+        raise UsageError(f"--seed: {args.seed}: seeds are integers with 0 <= seed < {MAX_SEED}")
     params = _planner_params(args.set)
     planner = _make_planner(args.planner, params)
-    if args.rerun and not args.rerun.endswith(".rrd"):
-        raise UsageError(f"--rerun: {args.rerun}: expected a .rrd file name")
     if args.rerun:
-        folder = os.path.dirname(os.path.abspath(args.rerun))
-        if not os.path.isdir(folder):
-            raise UsageError(f"--rerun: {args.rerun}: directory does not exist")
-        if not os.access(folder, os.W_OK | os.X_OK) or (os.path.exists(args.rerun)
-                                                        and not os.access(args.rerun, os.W_OK)):
-            raise UsageError(f"--rerun: {args.rerun}: not writable")
-    if not (math.isfinite(args.planner_rate) and args.planner_rate > 0):
-        raise UsageError("--planner-rate: must be a positive number")
+        _check_rerun_target(args.rerun)
+    _check_planner_rate(args.planner_rate)
+    gust_key = next(k for k in KEYS if k.name == "wind.gust")
     gust = EpisodeConfig.gust_std if args.gust is None else args.gust
-    if not (math.isfinite(gust) and gust >= 0):
-        raise UsageError("--gust: must be a non-negative number")
+    if not (math.isfinite(gust) and gust_key.minimum <= gust <= gust_key.maximum):
+        raise UsageError(f"--gust: {gust:g}: must be in [{gust_key.minimum:g}, {gust_key.maximum:g}] N")
     condition = _condition(args.condition)
     if args.gust is not None and "wind.gust" in condition.changes and gust != condition["wind.gust"]:
         # The condition's gust would win silently: say so rather than fly another episode than asked for.
@@ -125,8 +167,18 @@ def cmd_run(args) -> int:
     extra = {} if condition.is_oracle else {"condition": condition}
     episode = run_episode(scenario, planner, seed=args.seed, config=config, observer=recorder, **extra)
     if recorder is not None:
-        recorder.finish(episode, args.rerun)
-    rec = episode.record
+        from quadplan import safeio
+
+        try:
+            with safeio.replacing(args.rerun) as tmp:   # a link at the target is replaced, never followed
+                recorder.finish(episode, tmp)
+        except (OSError, safeio.UnsafeFile) as e:
+            raise UsageError(f"--rerun: {args.rerun}: cannot write the recording: "
+                             f"{safeio.os_error_text(e) if isinstance(e, OSError) else e}") from None
+    rec = dict(episode.record)
+    if is_path(args.scenario):   # which file flew, and exactly what was in it
+        rec["scenario_file"] = os.path.abspath(args.scenario)
+    rec["scenario_sha256"] = fingerprint(scenario)
     if args.json:
         json.dump(rec, sys.stdout, allow_nan=False, default=_json_default)
         sys.stdout.write("\n")
@@ -261,11 +313,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", metavar="SCENARIO", help="built-in name, path to a .toml file, or FAMILY:SEED")
     r.add_argument("--planner", required=True, metavar="SPEC", help="planner name or NAME[key=value,...] "
                    "(see `quadplan planners` and `quadplan planners NAME`)")
-    r.add_argument("--seed", type=int, default=0, help="episode seed: drives the gust disturbance (default 0)")
+    r.add_argument("--seed", type=_ascii_int, default=0, help="episode seed: drives the gust disturbance (default 0)")
     r.add_argument("--rerun", metavar="FILE.rrd", help="also write a rerun recording of the episode")
     r.add_argument("--json", action="store_true", help="print exactly one JSON object (the episode record)")
-    r.add_argument("--planner-rate", type=float, default=20.0, metavar="HZ", help="planner rate (default 20)")
-    r.add_argument("--gust", type=float, metavar="N",
+    r.add_argument("--planner-rate", type=_finite_float, default=20.0, metavar="HZ", help="planner rate (default 20)")
+    r.add_argument("--gust", type=_finite_float, metavar="N",
                    help="std of the gust force per horizontal axis in newtons (default 0.05; 0 = calm)")
     r.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="planner parameter, repeatable; shorthand for --planner 'NAME[KEY=VALUE,...]' "
@@ -275,7 +327,11 @@ def build_parser() -> argparse.ArgumentParser:
     _plugin_option(r)
     r.set_defaults(func=cmd_run)
 
-    s = sub.add_parser("scenarios", help="list built-in scenarios and generated families")
+    s = sub.add_parser("scenarios", help="list built-in scenarios and generated families",
+                       description="List the built-in scenarios and the generated families, one per line with "
+                       "a short description. A scenario reference is resolved in this order: a path when it "
+                       "ends in .toml or contains a '/' (./NAME for any other file), else FAMILY:SEED, else a "
+                       "built-in name.")
     s.set_defaults(func=cmd_scenarios)
     c = sub.add_parser("conditions", help="list condition presets and keys (sensing, noise, wind, rotor)",
                        description="Condition presets and keys, with units, defaults and ranges. A condition is "
@@ -313,19 +369,21 @@ def build_parser() -> argparse.ArgumentParser:
                    "on 127.0.0.1 with --workers CPUs, or the cluster at --ray-address")
     b.add_argument("--ray-address", metavar="ADDR", help="join a running Ray cluster: auto or HOST:PORT "
                    "(its head started with `ray start --head`)")
-    b.add_argument("--episode-timeout", type=float, metavar="S", help="wall-clock limit per episode in "
+    b.add_argument("--episode-timeout", type=_finite_float, metavar="S", help="wall-clock limit per episode in "
                    "seconds; past it the worker is killed and the episode recorded as an error (default 300)")
     b.add_argument("--scenarios", metavar="S1,S2,..", help="comma-separated scenario references: built-in "
                    "names, .toml paths, FAMILY (seeded by --seeds), FAMILY:SEED or FAMILY:A-B (default: "
                    "paper-static, paper-dynamic and every family; --full: every built-in and family)")
     b.add_argument("--seeds", metavar="A-B", help="seeds: a range A-B (inclusive), N, or a comma-separated "
                    "mix such as 0-4,10 (default 0-19; 0-119 with --full)")
-    b.add_argument("--workers", type=int, metavar="N", help="worker processes (default: one per core, "
-                   "os.cpu_count(); 1 runs in this process)")
+    b.add_argument("--workers", type=_ascii_int, metavar="N", help="worker processes (default: one per core, "
+                   "os.cpu_count()); each episode runs in a spawned worker process, also with 1, so that a "
+                   "planner that crashes or hangs costs only its episode")
     b.add_argument("--out", default="results", metavar="DIR", help="results directory (default ./results); "
                    "one that already holds a sweep needs --resume")
     b.add_argument("--resume", action="store_true", help="continue the sweep in --out: skip every episode "
-                   "already in episodes.jsonl (by scenario, planner, seed) and run the rest")
+                   "already in episodes.jsonl (by scenario, planner, seed, condition) and run the rest; refused "
+                   "when a scenario file or plug-in changed since the sweep began")
     b.add_argument("--quiet", action="store_true", help="no progress bar: one plain line per finished "
                    "episode on stderr (for logs)")
     b.add_argument("--record", choices=("none", "failures", "all"), default="none",

@@ -15,19 +15,28 @@ One sweep at a time writes a directory: `DirectoryLock` holds an advisory lock o
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
 import os
 import re
 from pathlib import Path
 
+from quadplan import safeio
+from quadplan.schema import TRAJECTORY_DIR, record_problem
 from quadplan.suite import BenchError, Job
 
 EPISODES = "episodes.jsonl"
-TRAJECTORIES = "trajectories"
+TRAJECTORIES = TRAJECTORY_DIR
 SCENARIOS = "scenarios"
 RUN_JSON = "run.json"
 LOCK = ".lock"
+
+# Bounds on what is read from a results directory (README, "Limits"): nothing is read without one.
+MAX_LOG_BYTES = 4 * 2**30        # episodes.jsonl: a line is ~1.5 kB, so about 2.5 million episodes
+MAX_LINE_BYTES = 2**20           # one line of it
+MAX_RUN_JSON_BYTES = 64 * 2**20  # run.json (it grows by one session per resume)
+MAX_JSON_DEPTH = 32              # nesting of a line (the record itself is 3 deep)
 
 
 def _slug(text: str) -> str:
@@ -75,63 +84,136 @@ def finite(o):
 
 
 def atomic_write(path: Path, data: bytes) -> None:
-    """Write via a temp file in the same directory and `os.replace`: readers see old or new, never half."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    """Write via an exclusive temp file in the same directory and `os.replace` (safeio.write_atomic):
+    readers see old or new, never half, and a symlink in the file's place is replaced, not followed."""
+    safeio.write_atomic(path, data)
 
 
-def read_episodes(out: Path, repair: bool = False) -> dict[tuple[str, str, int], dict]:
-    """The complete lines of `episodes.jsonl` by key (a later duplicate wins, which never happens with
-    this writer). A torn last line is skipped, and with `repair` cut off so that appending is safe."""
-    path = Path(out) / EPISODES
-    if not path.exists():
-        return {}
-    data = path.read_bytes()
-    done: dict[tuple[str, str, int], dict] = {}
-    good_end = 0
-    pos = 0
-    while pos < len(data):
-        nl = data.find(b"\n", pos)
-        if nl < 0:  # no newline: a write that was cut short
+def _strict_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):   # 1e999 parses as inf
+        raise ValueError(f"non-finite number {text[:20]}")
+    return value
+
+
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not a number")
+
+
+def _depth(o, limit: int) -> int:
+    """Nesting depth of a parsed JSON value, stopping past `limit`."""
+    stack, deepest = [(o, 1)], 0
+    while stack:
+        v, d = stack.pop()
+        deepest = max(deepest, d)
+        if deepest > limit:
             break
-        line = data[pos:nl]
-        pos = nl + 1
-        if not line.strip():
-            good_end = pos
-            continue
-        try:
-            rec = json.loads(line)
-            problem = record_problem(rec)
-        except ValueError:
-            rec, problem = None, "not JSON"
-        if problem is not None:
-            if rec is None and pos >= len(data):  # the last line, newline and all, but garbled: torn
+        if isinstance(v, dict):
+            stack.extend((x, d + 1) for x in v.values())
+        elif isinstance(v, list):
+            stack.extend((x, d + 1) for x in v)
+    return deepest
+
+
+def parse_line(line: bytes):
+    """One line of episodes.jsonl as a record, or (None, problem). Strict JSON: no NaN or Infinity,
+    no number that overflows, bounded nesting."""
+    if len(line) > MAX_LINE_BYTES:
+        return None, f"longer than {MAX_LINE_BYTES} bytes"
+    try:
+        rec = json.loads(line, parse_float=_strict_float, parse_constant=_no_constant)
+    except RecursionError:
+        return None, "nested too deeply"
+    except ValueError as e:
+        return None, f"not JSON ({' '.join(str(e).split())[:80]})"
+    if _depth(rec, MAX_JSON_DEPTH) > MAX_JSON_DEPTH:
+        return None, "nested too deeply"
+    return rec, record_problem(rec)
+
+
+def read_episodes(out: Path, repair: bool = False) -> dict[tuple[str, str, int, str], dict]:
+    """The lines of `episodes.jsonl` by key, each checked against the record schema. A torn last line
+    (no newline, or garbled at the very end) is skipped, and with `repair` cut off so that appending is
+    safe; any other bad line, or a second line with a key already seen, raises BenchError naming it.
+    The file must be a regular file of at most MAX_LOG_BYTES."""
+    path = Path(out) / EPISODES
+    if not os.path.lexists(path):
+        return {}
+    done: dict[tuple[str, str, int, str], dict] = {}
+    first_line: dict[tuple, int] = {}
+    good_end = pos = lineno = 0
+    try:
+        f = safeio.open_for_reading(path, MAX_LOG_BYTES, "episode log")
+    except safeio.UnsafeFile as e:
+        raise BenchError(str(e)) from None
+    with f:
+        size = os.fstat(f.fileno()).st_size
+        while True:
+            line = f.readline(MAX_LINE_BYTES + 2)
+            if not line:
                 break
-            lineno = data[:pos].count(b"\n")
-            raise BenchError(f"{path}: line {lineno}: not an episode record ({problem}); "
-                             "the file was edited or is corrupt") from None
-        done[record_key(rec)] = rec
-        good_end = pos
-    if repair and good_end < len(data):
-        with open(path, "r+b") as f:
-            f.truncate(good_end)
-            f.flush()
-            os.fsync(f.fileno())
+            lineno += 1
+            pos += len(line)
+            if not line.endswith(b"\n"):
+                if len(line) > MAX_LINE_BYTES:
+                    raise BenchError(f"{path}: line {lineno}: longer than {MAX_LINE_BYTES} bytes; "
+                                     "the file was edited or is corrupt")
+                break  # no newline: a write that was cut short
+            if not line.strip():
+                good_end = pos
+                continue
+            rec, problem = parse_line(line[:-1])
+            if problem is not None:
+                if rec is None and pos >= size:  # the last line, newline and all, but garbled: torn
+                    break
+                raise BenchError(f"{path}: line {lineno}: not an episode record ({problem}); "
+                                 "the file was edited or is corrupt")
+            key = record_key(rec)
+            if key in done:
+                raise BenchError(f"{path}: line {lineno}: a second record of {key[0]} / {key[1]} / seed {key[2]} / "
+                                 f"{key[3]} (first on line {first_line[key]}); the file was edited or is corrupt")
+            done[key], first_line[key] = rec, lineno
+            good_end = pos
+    if repair and good_end < pos:
+        fd = safeio.open_regular(path, os.O_RDWR)
+        try:
+            os.ftruncate(fd, good_end)
+            os.fsync(fd)
+        finally:
+            os.close(fd)
     return done
 
 
-_NUMBER = (int, float)
-_SCHEMA = {"scenario": str, "planner": str, "seed": int, "family": str, "status": str, "sim_time": _NUMBER,
-           "path_length": _NUMBER, "collisions": int, "control_effort": _NUMBER}
-_OPTIONAL_NUMBERS = ("time_to_goal", "optimal_length", "min_clearance", "min_clearance_static",
-                     "min_clearance_dynamic", "planner_tick_mean_ms", "planner_tick_p95_ms", "wall_time",
-                     "real_time_factor")
-_ADDED_LATER = ("planner_params", "condition", "conditions")   # absent from logs written before them
+def read_run_json(out: Path) -> dict | None:
+    """run.json of a results directory (None when there is none), checked to be what the sweep wrote:
+    a JSON object whose `plugins`, `inputs` and `previous_sessions` have their types."""
+    path = Path(out) / RUN_JSON
+    if not os.path.lexists(path):
+        return None
+    try:
+        info = json.loads(safeio.read_bounded(path, MAX_RUN_JSON_BYTES, "run description"),
+                          parse_float=_strict_float, parse_constant=_no_constant)
+    except safeio.UnsafeFile as e:
+        raise BenchError(str(e)) from None
+    except (ValueError, RecursionError) as e:
+        raise BenchError(f"{path}: not JSON ({' '.join(str(e).split())[:80]}); the file was edited or is "
+                         "corrupt") from None
+    problem = None
+    if not isinstance(info, dict):
+        problem = f"a {type(info).__name__}, not an object"
+    elif not isinstance(info.get("plugins", []), list) or not all(
+            isinstance(p, dict) and isinstance(p.get("plugin"), str) and isinstance(p.get("sha256"), str | None)
+            for p in info.get("plugins", [])):
+        problem = "plugins is not a list of {plugin, sha256}"
+    elif not isinstance(info.get("inputs", {}), dict) or not all(
+            isinstance(k, str) and isinstance(v, dict) and isinstance(v.get("sha256"), str)
+            for k, v in info.get("inputs", {}).items()):
+        problem = "inputs is not a table of {sha256, ...} by scenario"
+    elif not isinstance(info.get("previous_sessions", []), list):
+        problem = "previous_sessions is not a list"
+    if problem is not None:
+        raise BenchError(f"{path}: not a run description ({problem}); the file was edited or is corrupt")
+    return info
 
 
 def record_key(rec: dict) -> tuple[str, str, int, str]:
@@ -139,58 +221,41 @@ def record_key(rec: dict) -> tuple[str, str, int, str]:
     return (rec["scenario"], rec["planner"], rec["seed"], rec.get("condition") or "oracle")
 
 
-def record_problem(rec) -> str | None:
-    """What makes a line of episodes.jsonl not an episode record (None when it is one): every SPEC §4
-    key present with its type, `status` one of the statuses."""
-    from quadplan.metrics import RECORD_KEYS
-    from quadplan.sim import STATUSES
-
-    if not isinstance(rec, dict):
-        return "not an object"
-    missing = [k for k in (*RECORD_KEYS, "family") if k not in rec and k not in _ADDED_LATER]
-    if missing:
-        return f"missing {', '.join(missing)}"
-    for key, kind in _SCHEMA.items():
-        if isinstance(rec[key], bool) or not isinstance(rec[key], kind):
-            return f"{key} is {type(rec[key]).__name__}"
-    for key in _OPTIONAL_NUMBERS:
-        if rec[key] is not None and (isinstance(rec[key], bool) or not isinstance(rec[key], _NUMBER)):
-            return f"{key} is {type(rec[key]).__name__}"
-    if rec["status"] not in STATUSES:
-        return f"status {rec['status']!r}"
-    if rec["first_collision"] is not None and not isinstance(rec["first_collision"], dict):
-        return "first_collision is not an object"
-    return None
-
-
 class EpisodeLog:
     """The only writer of a sweep directory's episodes: trajectory file first, then the JSON line."""
 
     def __init__(self, out: Path):
         self.out = Path(out)
-        (self.out / TRAJECTORIES).mkdir(parents=True, exist_ok=True)
-        self._f = open(self.out / EPISODES, "ab")  # noqa: SIM115 - open for the whole sweep
+        safeio.make_dir(self.out / TRAJECTORIES)
+        fd = safeio.open_regular(self.out / EPISODES, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
+        self._f = os.fdopen(fd, "ab")
 
-    def append(self, job: Job, family: str, result: dict) -> dict:
+    def append(self, job: Job, family: str, result: dict, world_sha256: str | None = None) -> dict:
         line = dict(result["record"])
         line["family"] = family
+        if world_sha256 is not None:   # which world flew (run.json's inputs say where it came from)
+            line["scenario_sha256"] = world_sha256
         line["trajectory"] = None
         traj = result.get("trajectory")
         if traj is not None and len(traj.get("t", [])):
             import numpy as np
 
             name = trajectory_name(job.key)
-            arrays = {k: np.asarray(v, dtype=np.float32) for k, v in traj.items()}
-            tmp = self.out / TRAJECTORIES / f".{name}.tmp.npz"
-            with open(tmp, "wb") as f:
-                np.savez_compressed(f, **arrays)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, self.out / TRAJECTORIES / name)
+            buf = io.BytesIO()
+            np.savez_compressed(buf, **{k: np.asarray(v, dtype=np.float32) for k, v in traj.items()})
+            safeio.write_atomic(self.out / TRAJECTORIES / name, buf.getvalue())
             line["trajectory"] = f"{TRAJECTORIES}/{name}"
         if result.get("observer") is not None:
             line["observer"] = result["observer"]
-        text = json.dumps(finite(line), allow_nan=False, separators=(",", ":")) + "\n"
+        line = finite(line)
+        problem = record_problem(line)
+        if problem is not None:  # never write a line that the log's own check would refuse on resume
+            from quadplan.executor import error_record
+
+            line = {**finite(error_record(job, f"the episode's record is invalid: {problem}")), "family": family,
+                    "trajectory": line["trajectory"], **({} if world_sha256 is None else
+                                                         {"scenario_sha256": world_sha256})}
+        text = json.dumps(line, allow_nan=False, separators=(",", ":")) + "\n"
         self._f.write(text.encode())
         self._f.flush()
         os.fsync(self._f.fileno())
@@ -202,26 +267,44 @@ class EpisodeLog:
 
 def has_results(out: Path) -> bool:
     out = Path(out)
-    return (out / EPISODES).exists() or (out / RUN_JSON).exists()
+    return os.path.lexists(out / EPISODES) or os.path.lexists(out / RUN_JSON)
+
+
+PATH_MAX = 4000  # bytes of an absolute --out path (Linux allows 4096, and the files inside add to it)
 
 
 def check_out_dir(out: Path, resume: bool) -> None:
-    """Refuse to write a new sweep over old results (and a --out that is not a directory)."""
+    """Refuse to write a new sweep over old results, and a --out that cannot hold one (not a directory,
+    a path the OS cannot take, a place where no file can be created); on resume, read the old log and
+    run.json first, so that a corrupt one is reported before anything runs."""
+    if not str(out).strip():
+        raise BenchError("--out: empty path; give a directory (default ./results)")
     out = Path(out)
+    absolute = str(out.absolute())
+    if "\0" in absolute:
+        raise BenchError("--out: the path contains a NUL byte")
     if any(len(part.encode()) > 255 for part in out.absolute().parts):
-        raise BenchError(f"--out: {out}: a path component is longer than 255 bytes")
+        raise BenchError(f"--out: {absolute[:80]}...: a path component is longer than 255 bytes")
+    if len(absolute.encode()) > PATH_MAX:
+        raise BenchError(f"--out: {absolute[:80]}...: the path is longer than {PATH_MAX} bytes")
     if out.exists() and not out.is_dir():
         raise BenchError(f"--out: {out}: exists and is not a directory")
-    # Where it would be created: the nearest existing ancestor must be a writable directory.
+    # Where it would be created: the nearest existing ancestor must accept a new entry (a probe file is
+    # made and removed: os.access says yes to root even on /proc).
     parent = out.absolute()
     while not parent.exists():
         parent = parent.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-        raise BenchError(f"--out: {out}: cannot be created or written ({parent} is not a writable directory)")
+    if not parent.is_dir():
+        raise BenchError(f"--out: {out}: cannot be created ({parent} is not a directory)")
+    try:
+        safeio.check_writable_dir(parent, "--out")
+    except safeio.UnsafeFile as e:
+        raise BenchError(str(e)) from None
     if has_results(out) and not resume:
         raise BenchError(f"--out: {out}: already holds a sweep ({EPISODES}); add --resume to continue it, "
                          "or choose another --out")
-    if resume and (out / EPISODES).exists():
+    if resume:
+        read_run_json(out)
         read_episodes(out)  # a corrupt file (not just a torn last line) is reported before anything runs
 
 
@@ -235,8 +318,11 @@ class DirectoryLock:
     def __enter__(self):
         import fcntl
 
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        self.path.parent.mkdir(parents=True, exist_ok=True)   # --out itself may be a link the user made
+        try:
+            self.fd = safeio.open_regular(self.path, os.O_RDWR | os.O_CREAT)
+        except safeio.UnsafeFile as e:
+            raise BenchError(f"--out: {e}") from None
         try:
             fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:

@@ -138,7 +138,8 @@ def run_job(job: Job, config=None, observer_factory: ObserverFactory | None = No
     config = config or EpisodeConfig()
     scenario = None
     try:
-        scenario = _SCENARIO_CACHE.get(job.scenario)
+        # The driver's validated copy when the job carries it (a sweep's jobs do): never the path again.
+        scenario = job.world if job.world is not None else _SCENARIO_CACHE.get(job.scenario)
         if scenario is None:
             scenario = _SCENARIO_CACHE[job.scenario] = load_scenario(job.scenario)
         observer = observer_factory(job, scenario) if observer_factory is not None else None

@@ -11,15 +11,7 @@ import math
 
 import numpy as np
 
-RECORD_KEYS = ("scenario", "planner", "seed", "planner_params", "condition", "conditions", "status", "time_to_goal",
-               "sim_time", "path_length", "optimal_length",
-               "min_clearance", "min_clearance_static", "min_clearance_dynamic", "collisions", "first_collision",
-               "planner_tick_mean_ms", "planner_tick_p95_ms", "control_effort", "wall_time", "real_time_factor",
-               "error")
-"""The keys SPEC §4 requires (the record has a few more)."""
-
-WALL_CLOCK_KEYS = ("wall_time", "real_time_factor", "planner_tick_mean_ms", "planner_tick_p95_ms")
-"""Keys that measure the machine, not the episode: the only ones that differ between identical runs."""
+from quadplan.schema import RECORD_KEYS, WALL_CLOCK_KEYS  # noqa: F401 - defined once, there
 
 
 def _finite_or_none(v: float) -> float | None:

@@ -20,7 +20,10 @@ import importlib.util
 import sys
 from pathlib import Path
 
+from quadplan import safeio
 from quadplan.planners import REGISTRY, Planner, planner_names
+
+MAX_PLUGIN_BYTES = 4 * 2**20   # bytes of a plug-in source file
 
 
 class PluginError(ValueError):
@@ -41,11 +44,21 @@ def _import(ref: str):
     if not is_file(ref):
         return importlib.import_module(ref)
     path = Path(ref).expanduser().resolve()
-    if not path.is_file():
+    if not path.exists():
         raise FileNotFoundError(f"no such file: {ref}")
+    if path.suffix != ".py":
+        raise PluginError(f"--plugin {ref}: not a .py file (give a Python source file or a module name)")
+    if not safeio.is_regular(path):
+        raise PluginError(f"--plugin {ref}: not a regular file")
+    if path.stat().st_size > MAX_PLUGIN_BYTES:
+        raise PluginError(f"--plugin {ref}: larger than {MAX_PLUGIN_BYTES} bytes")
     name = _module_name(path)
     if name in sys.modules:
         return sys.modules[name]
+    # Its folder goes on the import path (last, so that it shadows nothing): a plug-in file can import
+    # the modules beside it, in this process and in every worker, which import it the same way.
+    if str(path.parent) not in sys.path:
+        sys.path.append(str(path.parent))
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module          # before exec: dataclasses and pickling look the module up
@@ -72,6 +85,8 @@ def load_plugins(refs) -> list[str]:
             module = _import(ref)
         except SystemExit as e:
             raise PluginError(f"--plugin {ref}: exits on import (SystemExit: {e.code})") from None
+        except PluginError:
+            raise
         except Exception as e:
             if isinstance(e, ValueError) and "is taken by" in str(e):   # from register()
                 raise PluginError(f"--plugin {ref}: {e}") from None
@@ -142,6 +157,7 @@ def fingerprint(refs) -> list[dict]:
         else:
             module = importlib.import_module(ref)
             path = Path(getattr(module, "__file__", "") or "")
-        digest = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+        digest = hashlib.sha256(safeio.read_bounded(path, MAX_PLUGIN_BYTES, "plug-in")).hexdigest() \
+            if safeio.is_regular(path) else None
         out.append({"plugin": ref, "path": str(path) if path.is_file() else None, "sha256": digest})
     return out

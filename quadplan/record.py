@@ -1127,20 +1127,23 @@ class SweepRecordings:
         self.mode = mode
 
     def __call__(self, job, scenario) -> _SweepRecorder:
-        return _SweepRecorder(self, scenario, job.planner, job.seed, job.scenario)
+        return _SweepRecorder(self, scenario, job)
 
 
 class _SweepRecorder(Recorder):
-    def __init__(self, owner: SweepRecordings, scenario, planner_name: str, seed: int, key: str):
-        super().__init__(scenario, planner_name, seed)
-        self.owner, self.key = owner, key
+    def __init__(self, owner: SweepRecordings, scenario, job):
+        super().__init__(scenario, job.planner, job.seed)
+        self.owner, self.job = owner, job
 
     def episode_done(self, episode) -> str | None:
         if self.owner.mode == "failures" and episode.record["status"] == "success":
             return None
-        path = record_path(self.owner.out_dir, self.key, self.planner_name, self.seed)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".rrd.part")
-        self.finish(episode, tmp)
-        tmp.replace(path)       # a killed sweep never leaves a half-written .rrd under the final name
+        from quadplan import safeio
+        from quadplan.episodelog import trajectory_name
+
+        # Named by the episode's whole key (scenario reference, planner, seed, condition), as its
+        # trajectory is: two files called w.toml in two folders, or two conditions, never share a name.
+        path = safeio.make_dir(self.owner.out_dir) / (trajectory_name(self.job.key)[:-len(".npz")] + ".rrd")
+        with safeio.replacing(path) as tmp:   # never a half-written .rrd under the final name
+            self.finish(episode, tmp)
         return str(path)

@@ -38,6 +38,7 @@ Integers too large for a double (beyond ±1.8e308) are rejected by name like any
 from __future__ import annotations
 
 import difflib
+import hashlib
 import math
 import re
 import tomllib
@@ -46,7 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quadplan import families
+from quadplan import families, safeio
 from quadplan.model import DEFAULT_HEIGHT, Motion, Obstacle, Scenario
 
 __all__ = ["DEFAULT_HEIGHT", "LIMITS", "MAX_SEED", "Motion", "Obstacle", "Scenario", "ScenarioError",
@@ -319,14 +320,14 @@ def parse_scenario(data: dict, where: str, source: str | None = None) -> Scenari
 def load_scenario_file(path: str | Path, source: str | None = None) -> Scenario:
     """Read and validate one .toml file; errors name the path as given."""
     where = str(path)
+    try:  # a regular file of bounded size: a FIFO or a device in its place is refused, not read
+        raw = safeio.read_bounded(path, MAX_FILE_BYTES, "scenario file")
+    except safeio.UnsafeFile as e:
+        raise ScenarioError(where, "file", str(e).removeprefix(f"{where}: ")) from None
     try:
-        with open(path, "rb") as f:
-            raw = f.read(MAX_FILE_BYTES + 1)
-        if len(raw) > MAX_FILE_BYTES:
-            raise ScenarioError(where, "file", f"too large: more than {MAX_FILE_BYTES} bytes")
         text = raw.decode("utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        raise ScenarioError(where, "file", f"cannot read: {getattr(e, 'strerror', None) or e}") from None
+    except UnicodeDecodeError as e:
+        raise ScenarioError(where, "file", f"cannot read: not UTF-8 ({e.reason} at byte {e.start})") from None
     try:
         data = tomllib.loads(text)
     except RecursionError:
@@ -378,18 +379,16 @@ def family_descriptions() -> dict[str, str]:
 # Every reference of SPEC §2 is resolved here: `quadplan.families` and `quadplan.model` know nothing
 # of files, names or references, so the dependency runs one way (scenario -> families -> model -> motion).
 
-_SEED = re.compile(r"^\d+$")
-_SEED_RANGE = re.compile(r"^(\d+)-(\d+)$")
+_SEED = re.compile(r"^[0-9]+$")             # ASCII digits: \d would also take '١٢'
+_SEED_RANGE = re.compile(r"^([0-9]+)-([0-9]+)$")
 _MAX_SEED_DIGITS = len(str(MAX_SEED))
 
 
-def _is_path(ref: str) -> bool:
-    if ref.endswith(".toml") or "/" in ref or "\\" in ref:
-        return True
-    try:
-        return Path(ref).is_file()
-    except (OSError, ValueError):  # a name too long for the file system, or with a NUL byte
-        return False
+def is_path(ref: str) -> bool:
+    """Whether a reference names a file: it ends in `.toml` or contains a path separator (`./name` for a
+    file without either). Nothing else is looked up on disk, so a file in the working directory never
+    stands in for a built-in or a family (`paper-static`, `crossing:3`)."""
+    return ref.endswith(".toml") or "/" in ref or "\\" in ref
 
 
 def _family(ref: str, family: str):
@@ -415,9 +414,10 @@ def check_seed(ref: str, seed) -> int:
 
 
 def load_scenario(ref: str) -> Scenario:
-    """A scenario from a reference (SPEC §2): a path to a .toml file (anything ending in `.toml`,
-    containing a path separator, or naming an existing file), `FAMILY:SEED`, or a built-in name."""
-    if _is_path(ref):
+    """A scenario from a reference (SPEC §2), resolved in one order: a path to a .toml file when the
+    reference looks like one (`is_path`: it ends in `.toml` or contains a path separator), else
+    `FAMILY:SEED`, else a built-in name."""
+    if is_path(ref):
         return load_scenario_file(ref)
     if ":" in ref:
         family, _, seed = ref.partition(":")
@@ -448,7 +448,7 @@ def expand_scenario_refs(refs: list[str], seeds: list[int] | None) -> list[tuple
     """
     out: list[tuple[str, int | None]] = []
     for ref in refs:
-        if _is_path(ref):
+        if is_path(ref):
             load_scenario_file(ref)
             out.append((ref, None))
         elif ":" in ref:
@@ -516,6 +516,12 @@ def _degrees_exact(rad: float) -> float:
             if math.radians(c) == rad:
                 return c
     return d
+
+
+def fingerprint(s: Scenario) -> str:
+    """sha256 of the world's canonical TOML (`scenario_to_toml`): equal for equal worlds, whatever file
+    or generator they came from, and different for any change that matters to an episode."""
+    return hashlib.sha256(scenario_to_toml(s).encode()).hexdigest()
 
 
 def scenario_to_toml(s: Scenario) -> str:

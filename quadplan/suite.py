@@ -14,16 +14,20 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
-from pathlib import Path
+import sys
+from dataclasses import dataclass, field
 
-from quadplan.scenario import MAX_SEED
+from quadplan.scenario import MAX_SEED, is_path
 
 DEFAULT_SEEDS = "0-19"    # N = 20 per (planner, family): a 20/20 success says "above 84 %", 5/5 only "above 57 %"
 FULL_SEEDS = "0-119"
 PAPER_SCENARIOS = ("paper-static", "paper-dynamic")
 DEFAULT_EPISODE_TIMEOUT = 300.0   # s of wall time: the slowest built-in on the largest default world
 #                                   takes ~10 s, a world at the scenario limits a few minutes
+MAX_EPISODE_TIMEOUT = 86400.0     # s: a day; more is a typo, and the wait for it would never end
+MAX_SEEDS = 1_000_000             # seeds in one --seeds
+MAX_WORLDS = 200_000              # distinct worlds in one sweep (each is generated and checked first)
+MAX_EPISODES = 2_000_000          # episodes in one sweep (the log of 2 million is ~3 GB)
 
 
 def one_line(e: BaseException) -> str:
@@ -43,6 +47,9 @@ class Job:
     planner: str    # a planner label (normalised spec)
     seed: int
     condition: str = "oracle"   # a condition label (normalised spec, quadplan.conditions)
+    # The validated world itself, loaded once by the driver: workers fly this copy (the one saved in the
+    # results directory), never the path again, so a file edited mid-sweep changes nothing.
+    world: object = field(default=None, compare=False, repr=False)
 
     @property
     def key(self) -> tuple[str, str, int, str]:
@@ -72,9 +79,9 @@ def parse_seeds(text: str) -> list[int]:
     seeds: set[int] = set()
     for part in str(text).split(","):
         part = part.strip()
-        m = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+        m = re.fullmatch(r"([0-9]{1,30})(?:-([0-9]{1,30}))?", part)   # ASCII digits: int() also reads '١٢'
         if not m:
-            raise BenchError(f"--seeds: {text!r}: expected A-B, N or a comma-separated list of them "
+            raise BenchError(f"--seeds: {str(text)[:60]!r}: expected A-B, N or a comma-separated list of them "
                              "(non-negative integers)")
         a = int(m[1])
         b = int(m[2]) if m[2] is not None else a
@@ -82,8 +89,8 @@ def parse_seeds(text: str) -> list[int]:
             raise BenchError(f"--seeds: {part!r}: empty range (need A <= B)")
         if b >= MAX_SEED:
             raise BenchError(f"--seeds: {part!r}: seeds go up to {MAX_SEED - 1}")
-        if b - a > 1_000_000:
-            raise BenchError(f"--seeds: {part!r}: more than a million seeds")
+        if b - a >= MAX_SEEDS:
+            raise BenchError(f"--seeds: {part!r}: more than {MAX_SEEDS} seeds")
         seeds.update(range(a, b + 1))
     return sorted(seeds)
 
@@ -140,8 +147,10 @@ def plan_sweep(planners: str | list[str] | None = None, scenarios: str | list[st
     planner_list = planner_labels(planners)
     condition_list = condition_labels(conditions)
     baseline = choose_baseline(planner_list, baseline)
-    if not (isinstance(episode_timeout, int | float) and math.isfinite(episode_timeout) and episode_timeout > 0):
-        raise BenchError(f"--episode-timeout: {episode_timeout!r}: must be a positive number of seconds")
+    if not (isinstance(episode_timeout, int | float) and math.isfinite(episode_timeout)
+            and 0 < episode_timeout <= MAX_EPISODE_TIMEOUT):
+        raise BenchError(f"--episode-timeout: {episode_timeout!r}: must be a number of seconds in "
+                         f"(0, {MAX_EPISODE_TIMEOUT:g}]")
 
     if seeds is None:
         seed_list = parse_seeds(FULL_SEEDS if full else DEFAULT_SEEDS)
@@ -160,31 +169,50 @@ def plan_sweep(planners: str | list[str] | None = None, scenarios: str | list[st
         refs = _split_list(scenarios, "--scenarios") if isinstance(scenarios, str) else list(scenarios)
     families = set(family_names())
 
+    expanded: list[tuple[str, list[str], bool]] = []     # (reference, its worlds, generated?)
+    for ref in refs:
+        try:
+            rs = [r for r, _ in expand_scenario_refs([ref], seed_list)]
+        except ScenarioError as e:
+            raise BenchError(str(e)) from None
+        expanded.append((ref, rs, ref in families or (":" in ref and "-" in ref.partition(":")[2]
+                                                      and not is_path(ref))))
+    # Bounded before any world is built: a typo such as --seeds 0-1000000 on a family is refused at once.
+    n_worlds = len({r for _, rs, _ in expanded for r in rs})
+    n_episodes = sum(len(rs) * (1 if gen else len(seed_list)) for _, rs, gen in expanded) \
+        * len(planner_list) * len(condition_list)
+    if n_worlds > MAX_WORLDS:
+        raise BenchError(f"--scenarios: {n_worlds} worlds in one sweep (at most {MAX_WORLDS}); split it into "
+                         "several sweeps")
+    if n_episodes > MAX_EPISODES:
+        raise BenchError(f"--scenarios: {n_episodes} episodes in one sweep (at most {MAX_EPISODES}); split it "
+                         "into several sweeps")
+
     worlds: dict = {}
     fams: dict[str, str] = {}
     pairs: list[tuple[str, int]] = []        # (expanded reference, episode seed)
-    for ref in refs:
-        try:
-            expanded = [r for r, _ in expand_scenario_refs([ref], seed_list)]
-        except ScenarioError as e:
-            raise BenchError(str(e)) from None
-        generated = ref in families or (":" in ref and "-" in ref.partition(":")[2] and not _is_file(ref))
-        for r in expanded:
+    bar = _progress(n_worlds, "preparing worlds")
+    for _ref, rs, generated in expanded:
+        for r in rs:
             if r not in worlds:
                 try:
                     worlds[r] = load_scenario(r)
                 except ScenarioError as e:
                     raise BenchError(str(e)) from None
                 except Exception as e:  # a generator bug is still the input's problem to report
-                    raise BenchError(f"{r}: cannot build the scenario: {type(e).__name__}: {e}") from None
-                family = r.partition(":")[0] if ":" in r and not _is_file(r) else worlds[r].name
-                fams[r] = family
+                    raise BenchError(f"{r}: cannot build the scenario: {one_line(e)}") from None
+                fams[r] = r.partition(":")[0] if ":" in r and not is_path(r) else worlds[r].name
+                if bar is not None:
+                    bar.update(1)
             if generated:
                 pairs.append((r, int(r.rpartition(":")[2])))
             else:
                 pairs.extend((r, s) for s in seed_list)
+    if bar is not None:
+        bar.close()
 
-    jobs = list(dict.fromkeys(Job(r, p, s, c) for c in condition_list for r, s in pairs for p in planner_list))
+    jobs = list(dict.fromkeys(Job(r, p, s, c, worlds[r])
+                              for c in condition_list for r, s in pairs for p in planner_list))
     return Sweep(planners=list(planner_list), scenarios=refs, seeds=seed_list, jobs=jobs, families=fams,
                  worlds=worlds, config=config or EpisodeConfig(), full=full, baseline=baseline,
                  plugins=tuple(plugins), episode_timeout=float(episode_timeout), conditions=tuple(condition_list))
@@ -253,5 +281,10 @@ def choose_baseline(labels: list[str], baseline: str | None) -> str:
     return label
 
 
-def _is_file(ref: str) -> bool:
-    return ref.endswith(".toml") or "/" in ref or "\\" in ref or Path(ref).is_file()
+def _progress(total: int, what: str):
+    """A progress bar on stderr for a long preparation (thousands of worlds), else None."""
+    if total < 2000:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="world", file=sys.stderr, desc=what, mininterval=1.0)

@@ -68,7 +68,7 @@ def test_a_hand_edited_line_missing_fields_is_named_on_resume_and_in_the_report(
     del recs[1]
     log.write_text("".join(json.dumps(r) + "\n" for r in recs))
     assert report.main([str(out), "--no-plots"]) == 2
-    assert "line 2: not an episode record (status 'great')" in one_line_error(capsys)
+    assert "line 2: not an episode record (status 'great' is not one of success" in one_line_error(capsys)
 
 
 @pytest.mark.parametrize("extra, what", [

@@ -50,7 +50,11 @@ class Param:
                f"{')' if self.maximum is None else ']'}"
 
     def parse(self, text) -> object:
-        """A value from spec text (or from Python, already typed); `SpecError` says what is wrong."""
+        """A value from spec text (or from Python, already typed); `SpecError` says what is wrong.
+        `auto`, the word `describe` shows for a default of None, gives None (the planner chooses)."""
+        if self.default is None and isinstance(text, str) and text.strip().lower() == "auto" \
+                and "auto" not in (self.choices or ()):
+            return None
         if self.type is bool:
             value = _parse_bool(text)
             if value is None:
@@ -182,6 +186,8 @@ def resolve(name: str, declared: tuple[Param, ...], given: dict) -> PlannerSpec:
             known = ", ".join(sorted(by_name)) or "none"
             raise SpecError(f"{key} is not a parameter of {name} (parameters: {known})")
         value = p.parse(given[key])
+        if value is None:                              # `auto`: the default, so it is dropped
+            continue
         if p.default is None or value != p.default:   # parse() gave it the declared type
             out[key] = value
     return PlannerSpec(name, tuple(out.items()))

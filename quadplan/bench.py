@@ -48,6 +48,7 @@ from quadplan.executor import (  # noqa: F401
     trajectory_of,
 )
 from quadplan.metrics import WALL_CLOCK_KEYS
+from quadplan.safeio import UnsafeFile
 from quadplan.suite import (  # noqa: F401
     DEFAULT_EPISODE_TIMEOUT,
     DEFAULT_SEEDS,
@@ -447,6 +448,8 @@ def cli(args, observer_factory: ObserverFactory | None = None) -> int:
     """
     import shlex
 
+    if not str(args.out).strip():
+        raise BenchError("--out: empty path; give a directory (default ./results)")
     if args.workers is not None and args.workers < 1:
         raise BenchError(f"--workers: {args.workers}: need at least 1")
     timeout = DEFAULT_EPISODE_TIMEOUT if args.episode_timeout is None else args.episode_timeout
@@ -468,6 +471,8 @@ def cli(args, observer_factory: ObserverFactory | None = None) -> int:
         result = run_sweep(sweep, out, workers=args.workers, resume=args.resume,
                            progress="log" if args.quiet else "bar", command=typed,
                            observer_factory=observer_factory, executor=executor)
+    except UnsafeFile as e:   # a link or a special file planted in the results directory
+        raise BenchError(f"--out: {e}") from None
     except OSError as e:   # the disk filled up, the directory went away or turned read-only
         from quadplan.safeio import os_error_text
 

@@ -300,6 +300,11 @@ def check_out_dir(out: Path, resume: bool) -> None:
         safeio.check_writable_dir(parent, "--out")
     except safeio.UnsafeFile as e:
         raise BenchError(str(e)) from None
+    for name in (EPISODES, LOCK):   # written in place (appended, locked): a link or special file is refused
+        path = out / name
+        if os.path.lexists(path) and not safeio.is_regular(path):
+            what = "a symlink" if path.is_symlink() else safeio.describe_mode(os.lstat(path).st_mode)
+            raise BenchError(f"--out: {path}: is {what}; quadplan writes only regular files it made")
     if has_results(out) and not resume:
         raise BenchError(f"--out: {out}: already holds a sweep ({EPISODES}); add --resume to continue it, "
                          "or choose another --out")

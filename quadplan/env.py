@@ -42,7 +42,7 @@ Observation: a dict of float64 arrays (`encode`, shared with `PolicyPlanner`), w
     obstacle_size      (k, 2)  half extents of the footprint's world-axis bounding box: (r, r) for a
                                cylinder of radius r; a box's rotated rectangle's extents
     obstacle_distance  (k,)    signed distance from the ego centre to the footprint's surface (the quad's
-                               own radius not subtracted; it is about 0.16 m)
+                               own radius not subtracted: 0.27 m, `quadplan.airframe.QUAD_RADIUS`)
     obstacle_mask      (k,)    1 for an obstacle, 0 for a padding row (all its values 0)
 
 Rows are the k obstacles nearest by `obstacle_distance`, nearest first (ties by scenario order),

@@ -19,12 +19,12 @@ import io
 import json
 import math
 import os
-import re
 from pathlib import Path
 
 from quadplan import safeio
 from quadplan.schema import TRAJECTORY_DIR, record_problem
 from quadplan.suite import BenchError, Job
+from quadplan.text import fold, slug
 
 EPISODES = "episodes.jsonl"
 TRAJECTORIES = TRAJECTORY_DIR
@@ -39,32 +39,32 @@ MAX_RUN_JSON_BYTES = 64 * 2**20  # run.json (it grows by one session per resume)
 MAX_JSON_DEPTH = 32              # nesting of a line (the record itself is 3 deep)
 
 
-def _slug(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("._") or "x"
-
-
 NAME_MAX = 120  # characters of a file name before its hash and suffix (file systems allow 255 bytes)
 
 
-def trajectory_name(key: tuple) -> str:
-    """A file name unique to the key (scenario, planner, seed[, condition]): readable, with a short
-    hash when characters had to be replaced or the name cut to NAME_MAX. `oracle` episodes keep the
-    names they had before conditions existed."""
+def episode_stem(key: tuple) -> str:
+    """A file name (without suffix) unique to the key (scenario, planner, seed[, condition]): readable,
+    with a short hash when characters had to be replaced or the name cut to NAME_MAX. `oracle` episodes
+    keep the names they had before conditions existed. Trajectories and recordings are named by it."""
     scenario, planner, seed = key[:3]
     condition = key[3] if len(key) > 3 else "oracle"
-    base = f"{_slug(scenario)}__{_slug(planner)}__{seed}"
+    base = f"{slug(scenario)}__{slug(planner)}__{seed}"
     hashed = list(key[:3])
     if condition != "oracle":
-        base += f"__{_slug(condition)}"
+        base += f"__{slug(condition)}"
         hashed.append(condition)
-    if _slug(scenario) != scenario or _slug(planner) != planner or _slug(condition) != condition \
+    if slug(scenario) != scenario or slug(planner) != planner or slug(condition) != condition \
             or len(base) > NAME_MAX:
         base = base[:NAME_MAX] + "__" + hashlib.sha1(json.dumps(hashed).encode()).hexdigest()[:8]
-    return base + ".npz"
+    return base
+
+
+def trajectory_name(key: tuple) -> str:
+    return episode_stem(key) + ".npz"
 
 
 def scenario_file_name(ref: str) -> str:
-    name = _slug(ref)
+    name = slug(ref)
     if name != ref or len(name) > NAME_MAX:
         name = name[:NAME_MAX] + "__" + hashlib.sha1(ref.encode()).hexdigest()[:8]
     return name + ".toml"
@@ -125,7 +125,7 @@ def parse_line(line: bytes):
     except RecursionError:
         return None, "nested too deeply"
     except ValueError as e:
-        return None, f"not JSON ({' '.join(str(e).split())[:80]})"
+        return None, f"not JSON ({fold(e, 80)})"
     if _depth(rec, MAX_JSON_DEPTH) > MAX_JSON_DEPTH:
         return None, "nested too deeply"
     return rec, record_problem(rec)
@@ -196,7 +196,7 @@ def read_run_json(out: Path) -> dict | None:
     except safeio.UnsafeFile as e:
         raise BenchError(str(e)) from None
     except (ValueError, RecursionError) as e:
-        raise BenchError(f"{path}: not JSON ({' '.join(str(e).split())[:80]}); the file was edited or is "
+        raise BenchError(f"{path}: not JSON ({fold(e, 80)}); the file was edited or is "
                          "corrupt") from None
     problem = None
     if not isinstance(info, dict):

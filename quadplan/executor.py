@@ -73,7 +73,10 @@ class Executor(ABC):
 
 
 def error_record(job: Job, message: str, config=None, scenario=None) -> dict:
-    """A record with every SPEC §4 key for an episode that never got going (world build, worker death)."""
+    """A record with every field (quadplan.schema) for an episode that never got going (world build,
+    worker death): status `error`, the one-line `message`, zero sim time."""
+    from quadplan.schema import empty_record
+
     optimal = None
     if scenario is not None:
         with contextlib.suppress(Exception):
@@ -81,17 +84,15 @@ def error_record(job: Job, message: str, config=None, scenario=None) -> dict:
             from quadplan.optimal import optimal_length
 
             optimal = optimal_length(scenario, QUAD_RADIUS)
-    return {
-        "scenario": job.scenario, "planner": job.planner, "seed": job.seed, "status": "error",
-        "planner_params": _params_of(job.planner), "condition": job.condition,
-        "conditions": _conditions_of(job.condition),
-        "time_to_goal": None, "sim_time": 0.0, "path_length": 0.0, "optimal_length": optimal,
-        "min_clearance": None, "min_clearance_static": None, "min_clearance_dynamic": None,
-        "collisions": 0, "first_collision": None, "planner_tick_mean_ms": None, "planner_tick_p95_ms": None,
-        "planner_ticks": 0, "control_effort": 0.0, "wall_time": 0.0, "real_time_factor": None,
-        "error": message, "message": None, "final_position": None, "goal_distance": None,
-        "config": asdict(config) if config is not None else None,
-    }
+    return empty_record(scenario=job.scenario, planner=job.planner, seed=job.seed, status="error",
+                        planner_params=_params_of(job.planner), condition=job.condition,
+                        conditions=_conditions_of(job.condition), optimal_length=optimal, wall_time=0.0,
+                        error=message, config=asdict(config) if config is not None else None)
+
+
+def error_result(job: Job, message: str, config=None, scenario=None) -> dict:
+    """What a worker hands back for an episode that failed outside the episode loop."""
+    return {"record": error_record(job, message, config, scenario), "trajectory": None, "observer": None}
 
 
 def _conditions_of(label: str) -> dict:
@@ -156,8 +157,7 @@ def run_job(job: Job, config=None, observer_factory: ObserverFactory | None = No
         record["condition"] = job.condition
         return {"record": record, "trajectory": trajectory_of(episode.telemetry), "observer": extra}
     except Exception as e:
-        return {"record": error_record(job, one_line(e), config, scenario), "trajectory": None,
-                "observer": None}
+        return error_result(job, one_line(e), config, scenario)
 
 
 def _worker_main(conn, observer_factory, plugins) -> None:
@@ -189,10 +189,9 @@ def _worker_main(conn, observer_factory, plugins) -> None:
                 result = run_job(job, config, observer_factory)
             except BaseException as e:  # SystemExit or KeyboardInterrupt from a plug-in's code
                 plugin_error_now = f"{one_line(e)} raised outside the episode loop"
-                result = {"record": error_record(job, plugin_error_now, config), "trajectory": None,
-                          "observer": None}
+                result = error_result(job, plugin_error_now, config)
         else:
-            result = {"record": error_record(job, plugin_error, config), "trajectory": None, "observer": None}
+            result = error_result(job, plugin_error, config)
         try:
             conn.send(result)
         except (BrokenPipeError, OSError):
@@ -318,7 +317,7 @@ class LocalExecutor(Executor):
                     w.proc.join(5)
                     message = (timeout_message(self.episode_timeout) if hung
                                else f"worker process died ({_exit_text(w.proc)}) during the episode")
-                    result = {"record": error_record(job, message, config), "trajectory": None, "observer": None}
+                    result = error_result(job, message, config)
                     w.conn.close()
                     w = self.workers[i] = _Worker(self.ctx, self.observer_factory, self.plugins)
                 w.job = None

@@ -56,7 +56,6 @@ from __future__ import annotations
 import functools
 import json
 import math
-import re
 import subprocess
 import sys
 import uuid
@@ -66,6 +65,7 @@ import mujoco
 import numpy as np
 
 from quadplan.sensing import HOVER_SPEED as _HOVER_SPEED
+from quadplan.text import slug
 
 APPLICATION_ID = "quadplan"
 NEIGHBOUR_ANGLES = [45.0 * k for k in range(8)]      # u1..u8: 0 deg = +x, counter-clockwise
@@ -79,19 +79,19 @@ def _rr():
     return rr
 
 
-def _slug(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "-", text).strip("-") or "x"
-
-
 def scenario_label(scenario) -> str:
     """A short name for a scenario: its source ("paper-static", "crossing:17") or a file's stem."""
     src = scenario if isinstance(scenario, str) else (scenario.source or scenario.name)
     return Path(src).stem if src.endswith(".toml") else src
 
 
-def record_path(out_dir, scenario, planner: str, seed: int) -> Path:
-    """Where the recording of one episode goes: OUT_DIR/SCENARIO__PLANNER__seedN.rrd."""
-    return Path(out_dir) / f"{_slug(scenario_label(scenario))}__{_slug(planner)}__seed{int(seed)}.rrd"
+def record_path(out_dir, scenario, planner: str, seed: int, condition: str = "oracle") -> Path:
+    """Where the recording of one episode goes: OUT_DIR/<the episode's file stem>.rrd, named by its whole
+    key as its trajectory is (quadplan.episodelog.episode_stem); `scenario` a reference or a Scenario."""
+    from quadplan.episodelog import episode_stem
+
+    ref = scenario if isinstance(scenario, str) else (scenario.source or scenario.name)
+    return Path(out_dir) / f"{episode_stem((ref, planner, int(seed), condition))}.rrd"
 
 
 def record_episode(scenario, planner, path, seed: int = 0, config=None, planner_params=None, condition=None):
@@ -586,7 +586,7 @@ class _Writer:
                                                labels=[ob["name"]], fill_mode="solid")
                 outline = rr.Boxes3D.from_fields(centers=[local], quaternions=q, colors=[_SEEN_RGBA], radii=[0.012],
                                                  fill_mode="majorwireframe")
-            path = f"world/obstacles/{_slug(ob['name'])}"
+            path = f"world/obstacles/{slug(ob['name'])}"
             chunks.append(_static_chunk(path, shape))
             if sensed:
                 chunks.append(_static_chunk(f"{path}/seen", outline))
@@ -611,7 +611,7 @@ class _Writer:
         tele = self.ep.telemetry
         moving_k = 0
         for ob in sc["obstacles"]:
-            path = f"world/obstacles/{_slug(ob['name'])}"
+            path = f"world/obstacles/{slug(ob['name'])}"
             if ob["moving"]:
                 xy = tele["movers"][:, moving_k, :] if len(tele["t"]) else np.zeros((0, 2))
                 t = np.concatenate([[0.0], tele["t"]])
@@ -646,7 +646,7 @@ class _Writer:
             state = seen[:, index[ob["name"]]]
             change = np.flatnonzero(np.concatenate([[True], state[1:] != state[:-1]]))
             on = state[change]
-            path = f"world/obstacles/{_slug(ob['name'])}"
+            path = f"world/obstacles/{slug(ob['name'])}"
             own = np.asarray(ob["rgba"][:3]) * 255
             colours = np.where(on[:, None], _rgba(own, 230), _rgba(0.3 * own + 0.7 * np.array(_DIM_RGB), 80))
             kind = "Cylinders3D" if ob["cylinder"] else "Boxes3D"
@@ -1139,11 +1139,10 @@ class _SweepRecorder(Recorder):
         if self.owner.mode == "failures" and episode.record["status"] == "success":
             return None
         from quadplan import safeio
-        from quadplan.episodelog import trajectory_name
 
         # Named by the episode's whole key (scenario reference, planner, seed, condition), as its
         # trajectory is: two files called w.toml in two folders, or two conditions, never share a name.
-        path = safeio.make_dir(self.owner.out_dir) / (trajectory_name(self.job.key)[:-len(".npz")] + ".rrd")
+        path = record_path(safeio.make_dir(self.owner.out_dir), *self.job.key)
         with safeio.replacing(path) as tmp:   # never a half-written .rrd under the final name
             self.finish(episode, tmp)
         return str(path)

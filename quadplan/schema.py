@@ -77,6 +77,20 @@ LOG_FIELDS = (Field("family", str), Field("trajectory", str, nullable=True, requ
 TRAJECTORY_DIR = "trajectories"
 
 
+def empty_record(**values) -> dict:
+    """A record with every field: the given values, else null where a field may be null and zero (or
+    empty) where it may not. The executors' record of an episode that never got going."""
+    def empty(f: Field):
+        if f.nullable:
+            return None
+        return {int: 0, float: 0.0, dict: {}, list: [], str: ""}[f.kind]
+
+    unknown = set(values) - set(BY_NAME)
+    if unknown:
+        raise KeyError(f"not record fields: {', '.join(sorted(unknown))}")
+    return {f.name: values[f.name] if f.name in values else empty(f) for f in FIELDS}
+
+
 def _kind_ok(value, kind: type) -> bool:
     if isinstance(value, bool):
         return False

@@ -18,6 +18,7 @@ import sys
 from dataclasses import dataclass, field
 
 from quadplan.scenario import MAX_SEED, is_path
+from quadplan.text import one_line  # noqa: F401 - also quadplan.suite.one_line
 
 DEFAULT_SEEDS = "0-19"    # N = 20 per (planner, family): a 20/20 success says "above 84 %", 5/5 only "above 57 %"
 FULL_SEEDS = "0-119"
@@ -28,11 +29,6 @@ MAX_EPISODE_TIMEOUT = 86400.0     # s: a day; more is a typo, and the wait for i
 MAX_SEEDS = 1_000_000             # seeds in one --seeds
 MAX_WORLDS = 200_000              # distinct worlds in one sweep (each is generated and checked first)
 MAX_EPISODES = 2_000_000          # episodes in one sweep (the log of 2 million is ~3 GB)
-
-
-def one_line(e: BaseException) -> str:
-    """An exception as one line: its type and message, whitespace folded, at most 500 characters."""
-    return " ".join(f"{type(e).__name__}: {e}".split())[:500]
 
 
 class BenchError(ValueError):

@@ -398,11 +398,16 @@ def test_view_bad_file_is_one_line_and_exit_2(tmp_path, name, what):
     assert len(lines) == 1 and lines[0].startswith("error: view: ") and what in lines[0]
 
 
-def test_record_path_names_episode(tmp_path, small):
-    assert record_path(tmp_path, "crossing:17", "fcdapf", 4) == tmp_path / "crossing-17__fcdapf__seed4.rrd"
-    assert record_path(tmp_path, small, "straight", 0).name == "small__straight__seed0.rrd"
-    assert record_path("out", load_scenario("paper-static"), "dstar-lite", 2).name == \
-        "paper-static__dstar-lite__seed2.rrd"
+def test_record_path_names_episode_by_its_whole_key(tmp_path, small):
+    from quadplan.episodelog import trajectory_name
+
+    assert record_path(tmp_path, "paper-static", "fcdapf", 4) == tmp_path / "paper-static__fcdapf__4.rrd"
+    assert record_path(tmp_path, "crossing:17", "fcdapf", 4).name == \
+        trajectory_name(("crossing:17", "fcdapf", 4, "oracle")).replace(".npz", ".rrd")
+    assert record_path("out", load_scenario("paper-static"), "dstar-lite", 2).name == "paper-static__dstar-lite__2.rrd"
+    names = {record_path(tmp_path, ref, "straight", 0, cond).name for ref in ("a/w.toml", "b/w.toml")
+             for cond in ("oracle", "range-3")}
+    assert len(names) == 4
 
 
 def test_finish_without_start_is_an_error(tmp_path, small):
@@ -415,10 +420,10 @@ def test_bench_records_failures_only(tmp_path):
     assert main(["bench", "--planners", "straight", "--scenarios", "empty,slalom", "--seeds", "0",
                      "--workers", "1", "--out", str(out), "--record", "failures", "--quiet"]) == 0
     files = sorted(p.name for p in (out / "recordings").iterdir())
-    assert files == ["slalom__straight__seed0.rrd"]            # straight collides there, succeeds in empty
+    assert files == ["slalom__straight__0.rrd"]            # straight collides there, succeeds in empty
     lines = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
     kept = {line["scenario"]: line.get("observer") for line in lines}
-    assert kept["empty"] is None and kept["slalom"].endswith("slalom__straight__seed0.rrd")
+    assert kept["empty"] is None and kept["slalom"].endswith("slalom__straight__0.rrd")
     subprocess.run([rerun_executable(), "rrd", "verify", str(out / "recordings" / files[0])], check=True,
                    capture_output=True)
 

@@ -13,6 +13,8 @@ import os
 import re
 import sys
 
+from quadplan.viewer import VIEWER_BIND, viewer_command  # noqa: F401 - also as quadplan.cli.*
+
 os.environ.setdefault("MUJOCO_GL", "disable")
 
 
@@ -261,7 +263,7 @@ def cmd_view(args) -> int:
         raise UsageError(f"view: {path}: no such file")
     import subprocess
 
-    from quadplan.record import rerun_executable
+    from quadplan.viewer import rerun_executable
 
     try:
         exe = rerun_executable()
@@ -275,14 +277,6 @@ def cmd_view(args) -> int:
         print(f"error: view: the rerun viewer failed; try: {web}", file=sys.stderr)
         return 1
     return 0
-
-
-VIEWER_BIND = "127.0.0.1"
-
-
-def viewer_command(exe: str, path: str) -> list[str]:
-    """The rerun viewer on `path`, its server bound to the loopback interface only."""
-    return [exe, "--bind", VIEWER_BIND, path]
 
 
 def cmd_bench(args) -> int:

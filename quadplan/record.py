@@ -56,16 +56,24 @@ from __future__ import annotations
 import functools
 import json
 import math
-import subprocess
-import sys
 import uuid
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
 
 from quadplan.sensing import HOVER_SPEED as _HOVER_SPEED
 from quadplan.text import slug
+from quadplan.viewer import (  # noqa: F401 - the viewer process, also as quadplan.record.*
+    VULKAN_PACKAGE,
+    ScreenshotError,
+    rerun_executable,
+    screenshot,
+    verify,
+    vulkan_drivers,
+)
 
 APPLICATION_ID = "quadplan"
 NEIGHBOUR_ANGLES = [45.0 * k for k in range(8)]      # u1..u8: 0 deg = +x, counter-clockwise
@@ -109,133 +117,46 @@ def record_episode(scenario, planner, path, seed: int = 0, config=None, planner_
     return episode
 
 
-def rerun_executable() -> str:
-    """The `rerun` CLI installed with rerun-sdk (next to this interpreter, else on PATH)."""
-    import shutil
-
-    here = Path(sys.executable).parent / "rerun"
-    if here.exists():
-        return str(here)
-    found = shutil.which("rerun")
-    if found is None:
-        raise FileNotFoundError("the rerun executable (installed with rerun-sdk) was not found")
-    return found
+class Tick(NamedTuple):
+    t: float
+    position: np.ndarray            # the planner's view of the ego position
+    setpoint_position: object       # the setpoint's position, or None
+    setpoint_velocity: object       # the setpoint's velocity, or None
+    debug: dict                     # the planner's debug values of the tick
 
 
-def verify(path) -> subprocess.CompletedProcess:
-    """`rerun rrd verify PATH`: returncode 0 when the file is valid."""
-    return subprocess.run([rerun_executable(), "rrd", "verify", str(path)], capture_output=True, text=True,
-                          timeout=120)
+class View(NamedTuple):             # under a sensor: what the planner saw at a tick
+    t: float
+    seen: tuple                     # indices (in the true observation) of the obstacles in view
+    observed: list                  # their observed positions
+    ego: np.ndarray                 # the ego position the planner was given
+    heading: float                  # rad: the direction of flight (the fov's centre)
 
 
-VULKAN_PACKAGE = "mesa-vulkan-drivers"   # Debian/Ubuntu: Mesa's Vulkan drivers, lavapipe among them
-_ICD_DIRS = ("/usr/share/vulkan/icd.d", "/usr/local/share/vulkan/icd.d", "/etc/vulkan/icd.d")
+class Snapshot(NamedTuple):         # a planner's cell map at a time
+    t: float
+    values: np.ndarray
 
 
-class ScreenshotError(RuntimeError):
-    """`screenshot()` could not render; the message is one line saying why and what to install."""
+class Event(NamedTuple):
+    t: float
+    kind: str
+    text: str
 
 
-def vulkan_drivers() -> list[str]:
-    """The Vulkan driver manifests (ICD files) the Vulkan loader would find, as far as we can tell:
-    those named by VK_DRIVER_FILES / VK_ICD_FILENAMES if set, else the *.json of the standard
-    directories (Linux). Empty: no Vulkan driver is installed."""
-    import glob
-    import os
+@dataclass
+class Buffers:
+    """What a Recorder keeps of an episode, and all that the writer reads of it."""
 
-    named = os.environ.get("VK_DRIVER_FILES") or os.environ.get("VK_ICD_FILENAMES")
-    if named:
-        return [f for f in named.split(os.pathsep) if f and os.path.isfile(f)]
-    dirs = list(_ICD_DIRS) + [os.path.join(d, "vulkan", "icd.d")
-                              for d in os.environ.get("XDG_DATA_DIRS", "").split(os.pathsep) if d]
-    return sorted({f for d in dirs for f in glob.glob(os.path.join(d, "*.json"))})
-
-
-def _no_vulkan_error() -> ScreenshotError:
-    return ScreenshotError(f"screenshot: the headless rerun viewer needs a Vulkan driver and none is installed "
-                           f"(no ICD file in {', '.join(_ICD_DIRS)}); install one, e.g. `apt-get install "
-                           f"{VULKAN_PACKAGE}` on Debian/Ubuntu (its lavapipe renders in software)")
-
-
-def screenshot(rrd, png, at: float | None = None, size: tuple[int, int] = (1600, 900),
-               settle: float = 2.0) -> Path:
-    """Save a PNG of the viewer showing `rrd` at sim time `at` (s; None = the end), headless.
-
-    Starts `rerun --headless` on a free port (a Vulkan driver is needed: Mesa's lavapipe, Debian
-    package mesa-vulkan-drivers, will do), drives it with the experimental
-    `rerun.experimental.ViewerClient` and stops it again. Raises `ScreenshotError` (one line) when the
-    viewer cannot render: without a Vulkan driver it names the missing driver and the package.
-    """
-    import os
-    import socket
-    import time
-
-    from rerun.experimental import ViewerClient
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    env = dict(os.environ, RUST_LOG="error")
-    proc = subprocess.Popen([rerun_executable(), "--headless", "--hide-welcome-screen", "--window-size",
-                             f"{size[0]}x{size[1]}", "--bind", "127.0.0.1", "--port", str(port)], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    try:
-        client, deadline = None, time.monotonic() + 30.0
-        while client is None:
-            try:
-                client = ViewerClient.connect(f"rerun+http://127.0.0.1:{port}/proxy")
-                client.get_state()
-            except Exception:
-                client = None
-                if proc.poll() is not None or time.monotonic() > deadline:
-                    if not vulkan_drivers():
-                        raise _no_vulkan_error() from None
-                    raise ScreenshotError("screenshot: the headless rerun viewer did not start") from None
-                time.sleep(0.2)
-        try:
-            client.open([str(Path(rrd).resolve())])
-            if at is None:
-                rec = client.get_state().recordings[0]
-                at = next(t.end for t in rec.timelines if t.name == "sim_time") / 1e9
-            client.set_time("sim_time", duration=float(at), play_state="paused")
-            time.sleep(settle)                      # let the views fetch their chunks and repaint
-            client.save_screenshot(str(Path(png).resolve()))
-        except (ConnectionError, OSError) as e:
-            # The viewer answers until its renderer starts; without a Vulkan driver it then exits.
-            if not vulkan_drivers():
-                raise _no_vulkan_error() from None
-            raise ScreenshotError(f"screenshot: the headless rerun viewer failed: "
-                                  f"{' '.join(str(e).split()) or type(e).__name__}") from None
-    finally:
-        # The `rerun` entry point runs the viewer as a child of its own: stop the whole process group,
-        # or the viewer keeps running (and listening) after the entry point has gone.
-        _stop_group(proc)
-    return Path(png)
-
-
-def _stop_group(proc: subprocess.Popen, timeout: float = 10.0) -> None:
-    """SIGTERM to the process group `proc` leads (started with start_new_session), SIGKILL to what is
-    left of it after `timeout`."""
-    import os
-    import signal
-    import time
-
-    def alive() -> bool:
-        try:
-            os.killpg(proc.pid, 0)
-        except ProcessLookupError:
-            return False
-        return True
-
-    for sig in (signal.SIGTERM, signal.SIGKILL):
-        if alive():
-            os.killpg(proc.pid, sig)
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            proc.poll()                      # reap the leader, or the group never empties
-            if not alive():
-                return
-            time.sleep(0.05)
+    trail_period: float
+    scene: dict | None = None                  # copied from the compiled world at on_start
+    scene_key: object = None                   # the scene is a function of this (the scenario)
+    ticks: list[Tick] = field(default_factory=list)
+    maps: list[Snapshot] = field(default_factory=list)
+    events: list[Event] = field(default_factory=list)
+    views: list[View] = field(default_factory=list)
+    differs: list[bool] = field(default_factory=lambda: [False, False])   # some observed obstacle, the ego, not true
+    index: dict[str, int] | None = None        # obstacle name -> its index in the true observation
 
 
 class Recorder:
@@ -256,30 +177,23 @@ class Recorder:
         self.seed = int(seed)
         self.map_period = float(map_period)
         self.trail_period = float(trail_period)
-        self._scene: dict | None = None
-        self._scene_key = None
+        self.buffers = Buffers(trail_period=self.trail_period)
         self._planner = None
-        self._ticks: list[tuple] = []              # (t, position, setpoint pos, setpoint vel, debug)
-        self._maps: list[tuple[float, np.ndarray]] = []
         self._next_map = -math.inf
         self._map_key: bytes | None = None
-        self._events: list[tuple[float, str, str]] = []
         self._obs = None                           # this tick's planner view, until on_truth takes it
-        self._views: list[tuple] = []              # under a sensor: (t, seen ids, their observed xy, ego, heading)
-        self._differs = [False, False]             # some observed obstacle position, the ego position, was not true
-        self._index: dict[str, int] | None = None  # obstacle name -> its index in the true observation
 
     # -- the observer protocol ---------------------------------------------------------------------
 
     def on_start(self, world, planner) -> None:
         """Copy what the scene needs from the compiled world (nothing is kept of it)."""
-        self._scene = _scene_of(world)
-        self._scene_key = world.scenario           # the scene is a function of it (and of the one airframe)
+        self.buffers.scene = _scene_of(world)
+        self.buffers.scene_key = world.scenario    # the scene is a function of it (and of the one airframe)
         self._planner = planner if callable(getattr(planner, "weight_map", None)) else None
 
     def on_tick(self, t, obs, setpoint, debug) -> None:
         self._obs = obs
-        self._ticks.append((t, obs.position, setpoint.position, setpoint.velocity, debug))
+        self.buffers.ticks.append(Tick(t, obs.position, setpoint.position, setpoint.velocity, debug))
         # A planner's map is a function of the obstacles it observes, and only moving ones change:
         # while none has moved since the last snapshot, the map is not recomputed.
         if self._planner is not None and t >= self._next_map:
@@ -288,8 +202,9 @@ class Recorder:
                 wmap = self._planner.weight_map()
                 if wmap is not None:
                     wmap = np.asarray(wmap, dtype=np.float32)
-                    if not self._maps or not np.array_equal(self._maps[-1][1], wmap):
-                        self._maps.append((t, wmap.copy()))
+                    maps = self.buffers.maps
+                    if not maps or not np.array_equal(maps[-1].values, wmap):
+                        maps.append(Snapshot(t, wmap.copy()))
 
     def on_truth(self, t, truth, visible) -> None:
         """Under a sensor only (never under `oracle`), right after the tick's `on_tick`: the true observation.
@@ -298,9 +213,10 @@ class Recorder:
         with no `on_tick` before it (a reset capture, never delayed) shows `visible` itself."""
         obs, self._obs = self._obs, None
         truths = truth.obstacles
-        index = self._index
+        b = self.buffers
+        index = b.index
         if index is None:
-            index = self._index = {o.name: i for i, o in enumerate(truths)}
+            index = b.index = {o.name: i for i, o in enumerate(truths)}
         if obs is None:
             seen = tuple(o for o, v in zip(truths, visible, strict=True) if v)
             ego = truth.position
@@ -309,7 +225,7 @@ class Recorder:
         ids = tuple(index[o.name] for o in seen)
         # Compared until a difference shows. Without noise or latency the view holds the truth's own
         # obstacle states and ego position: nothing to compare.
-        differs = self._differs
+        differs = b.differs
         if not differs[0]:
             differs[0] = any(o is not truths[i] and not np.array_equal(o.position, truths[i].position)
                              for o, i in zip(seen, ids, strict=True))
@@ -317,10 +233,10 @@ class Recorder:
             differs[1] = ego is not truth.position and not np.array_equal(ego, truth.position)
         v = truth.velocity
         heading = math.atan2(v[1], v[0]) if v[0] * v[0] + v[1] * v[1] >= _HOVER_SPEED ** 2 else truth.yaw
-        self._views.append((float(t), ids, [o.position for o in seen], ego, heading))
+        b.views.append(View(float(t), ids, [o.position for o in seen], ego, heading))
 
     def on_event(self, t, kind, text) -> None:
-        self._events.append((float(t), kind, text))
+        self.buffers.events.append(Event(float(t), kind, text))
 
     def _movers_moved(self, obs) -> bool:
         key = b"".join(o.position.tobytes() for o in obs.moving_obstacles)
@@ -332,7 +248,7 @@ class Recorder:
 
     def finish(self, episode, path) -> Path:
         """Write the recording of `episode` (whose run this recorder observed) to `path` (.rrd)."""
-        if self._scene is None:
+        if self.buffers.scene is None:
             raise RuntimeError("Recorder.finish before on_start: pass the recorder as run_episode's observer")
         rr = _rr()
         path = Path(path)
@@ -342,7 +258,7 @@ class Recorder:
         condition = (episode.record.get("condition") or "oracle") if episode is not None else "oracle"
         rec.send_recording_name(name if condition == "oracle" else f"{name} / {condition}")
         try:
-            _Writer(rr, rec, self, episode).write()
+            _Writer(rr, rec, self.buffers, episode).write()
         finally:
             # `disconnect` flushes what was sent before it closes the file (writing its footer): a `flush`
             # of our own before it only waited for the same work, apart.
@@ -350,7 +266,8 @@ class Recorder:
         return path
 
     def _layout_key(self) -> tuple:
-        return (tuple(self._scene["arena"]), bool(self._maps), any("neighbours" in tk[4] for tk in self._ticks))
+        b = self.buffers
+        return (tuple(b.scene["arena"]), bool(b.maps), any("neighbours" in tk.debug for tk in b.ticks))
 
 
 def layout(arena, has_map: bool, has_fuzzy: bool):
@@ -491,9 +408,9 @@ def _lighter(c) -> tuple[int, int, int]:
 class _Writer:
     """Everything that `Recorder.finish` sends, entity by entity."""
 
-    def __init__(self, rr, rec, recorder: Recorder, episode):
-        self.rr, self.rec, self.r, self.ep = rr, rec, recorder, episode
-        self.sc = recorder._scene
+    def __init__(self, rr, rec, buffers: Buffers, episode):
+        self.rr, self.rec, self.r, self.ep = rr, rec, buffers, episode
+        self.sc = buffers.scene
         self.dt = self.sc["dt"]
         self.chunks: list = []
         self._indexes: dict[bytes, list] = {}
@@ -526,8 +443,8 @@ class _Writer:
         self.chunks.append(_style_chunks()[key])
 
     def write(self) -> None:
-        sensed = bool(self.r._views)
-        key = (self.r._scene_key, "sensed") if sensed else self.r._scene_key
+        sensed = bool(self.r.views)
+        key = (self.r.scene_key, "sensed") if sensed else self.r.scene_key
         self.chunks += _scene_chunks(key, functools.partial(self.scene_statics, sensed))
         self.scene()
         # The signals, most of the bytes, first: the stream's threads encode them while the rest is made.
@@ -628,17 +545,17 @@ class _Writer:
 
     def sensing(self) -> None:
         """What the planner saw against the truth (an episode with a sensor; module docstring)."""
-        rr, sc, views, tele = self.rr, self.sc, self.r._views, self.ep.telemetry
+        rr, sc, views, tele = self.rr, self.sc, self.r.views, self.ep.telemetry
         conditions = self.ep.record.get("conditions") or {}
         rng = conditions.get("sensing.range")
         rng = math.inf if rng is None else float(rng)
         fov = float(conditions.get("sensing.fov", 360.0))
-        index = self.r._index
-        t = np.array([v[0] for v in views])
+        index = self.r.index
+        t = np.array([v.t for v in views])
         # Each obstacle's state where it changes (rerun shows the latest), dimmed from t = 0 until the first tick.
         seen = np.zeros((len(views), len(index)), dtype=bool)
-        counts = [len(v[1]) for v in views]
-        seen[np.repeat(np.arange(len(views)), counts), [i for v in views for i in v[1]]] = True
+        counts = [len(v.seen) for v in views]
+        seen[np.repeat(np.arange(len(views)), counts), [i for v in views for i in v.seen]] = True
         if t[0] > 0.0:
             t = np.concatenate([[0.0], t])
             seen = np.concatenate([np.zeros((1, seen.shape[1]), dtype=bool), seen])
@@ -684,23 +601,24 @@ class _Writer:
             wedge = np.concatenate([[[0.0, 0.0, 0.014]], arc, [[0.0, 0.0, 0.014]]])
             self.static("world/sensor/fov", rr.LineStrips3D([wedge], colors=[_FOV_RGBA], radii=[0.015],
                                                             labels=[f"fov {fov:g} deg"], show_labels=False))
-            h = np.array([v[4] for v in views]) / 2
+            h = np.array([v.heading for v in views]) / 2
             quat = np.column_stack([np.zeros((len(h), 2)), np.sin(h), np.cos(h)])
-            self.columns("world/sensor/fov", [v[0] for v in views],
+            self.columns("world/sensor/fov", [v.t for v in views],
                          [_column("Transform3D:quaternion", _vectors(quat, 4))])
         # Where the view's positions are not the truth's: what the planner was given, beside the bodies.
-        if self.r._differs[0]:
+        if self.r.differs[0]:
             top = {index[ob["name"]]: float(ob["pos"][2] + ob["size"][1 if ob["cylinder"] else 2]) + 0.05
                    for ob in sc["obstacles"]}
-            points = [(float(p[0]), float(p[1]), top[i]) for v in views for i, p in zip(v[1], v[2], strict=True)]
+            points = [(float(p[0]), float(p[1]), top[i])
+                      for v in views for i, p in zip(v.seen, v.observed, strict=True)]
             self.static("world/observed/obstacles", rr.Points3D.from_fields(colors=[_OBSERVED_RGBA], radii=[0.06]))
             rows = np.concatenate([[0], np.cumsum(counts, dtype=np.int32)]).astype(np.int32)
-            self.columns("world/observed/obstacles", [v[0] for v in views], [_column(
+            self.columns("world/observed/obstacles", [v.t for v in views], [_column(
                 "Points3D:positions", _vectors(np.asarray(points, dtype=float).reshape(-1, 3), 3), rows)])
-        if self.r._differs[1]:
+        if self.r.differs[1]:
             self.static("world/observed/quad", rr.Points3D.from_fields(colors=[_OBSERVED_QUAD_RGBA], radii=[0.05]))
-            self.columns("world/observed/quad", [v[0] for v in views], [_column(
-                "Points3D:positions", _vectors(np.array([v[3] for v in views], dtype=float), 3))])
+            self.columns("world/observed/quad", [v.t for v in views], [_column(
+                "Points3D:positions", _vectors(np.array([v.ego for v in views], dtype=float), 3))])
 
     def quad(self) -> None:
         sc, tele = self.sc, self.ep.telemetry
@@ -726,12 +644,12 @@ class _Writer:
     def planner(self) -> None:
         """The planner's debug values, read key by key over all ticks (list comprehensions, not a loop that
         appends to ten lists)."""
-        rr, sc, ticks = self.rr, self.sc, self.r._ticks
+        rr, sc, ticks = self.rr, self.sc, self.r.ticks
         if not ticks:
             return
         C = rr.components
         z = sc["altitude"]
-        dbgs = [tk[4] for tk in ticks]
+        dbgs = [tk.debug for tk in ticks]
         # The arrow: the chosen heading, else a velocity or force command.
         hk = [k for k, d in enumerate(dbgs) if "heading" in d]
         heading = [float(dbgs[k]["heading"]) for k in hk]
@@ -749,7 +667,7 @@ class _Writer:
             if hk and vk:
                 order = np.argsort(rows, kind="stable")
                 rows, xy = [rows[i] for i in order], xy[order]
-            arrows = [_column("Arrows3D:origins", _vectors([ticks[k][1] for k in rows], 3)),
+            arrows = [_column("Arrows3D:origins", _vectors([ticks[k].position for k in rows], 3)),
                       _column("Arrows3D:vectors", _vectors(np.column_stack([xy, np.zeros(len(rows))]), 3))]
             # Colour and radius are the same for a whole episode (one planner): logged once, statically.
             if not vk or not hk:
@@ -773,7 +691,7 @@ class _Writer:
             self.style("planner/heading")
             self.columns("planner/heading", [ticks[k][0] for k in hk],
                          [_column("Scalars:scalars", _floats([math.degrees(h) for h in heading]))])
-        targets = [(tk[0], tk[4].get("target", tk[2])) for tk in ticks]
+        targets = [(tk.t, tk.debug.get("target", tk.setpoint_position)) for tk in ticks]
         targets = [(t, (float(p[0]), float(p[1]), z)) for t, p in targets if p is not None]
         if targets:
             self.style("world/target")
@@ -795,7 +713,7 @@ class _Writer:
         """Snapshots of the weight map as a GridMap: log-scaled over the episode's range, viridis."""
         import pyarrow as pa
 
-        rr, maps = self.rr, self.r._maps
+        rr, maps = self.rr, self.r.maps
         if not maps:
             return
         stack = np.stack([m for _, m in maps])                  # (frames, nx, ny)
@@ -832,7 +750,7 @@ class _Writer:
         series("signals/position/actual", t, tele["pos"])
         # Position setpoints where the planner gave one (a take-off target first), as points.
         z = sc["altitude"]
-        given = [(tk[0], tk[2]) for tk in self.r._ticks if tk[2] is not None]
+        given = [(tk.t, tk.setpoint_position) for tk in self.r.ticks if tk.setpoint_position is not None]
         sp_t = [0.0] + [t for t, _ in given]
         sp = [(sc["start"][0], sc["start"][1], z)] + [(float(p[0]), float(p[1]), z) for _, p in given]
         series("signals/position/setpoint", sp_t, sp)
@@ -844,7 +762,7 @@ class _Writer:
 
     def events(self) -> None:
         rr = self.rr
-        events = self.r._events or list(self.ep.events)
+        events = self.r.events or list(self.ep.events)
         if events:
             self.columns("events", [e[0] for e in events], [
                 _column("TextLog:text", rr.components.TextBatch([f"{kind}: {text}" for _, kind, text in events])),

@@ -279,7 +279,7 @@ def test_mixed_debug_values_each_have_their_rows(small, tmp_path):
     episode = run_episode(small, planner, seed=0, observer=recorder)
     recorder.finish(episode, tmp_path / "mixed.rrd")
     chunks = read(tmp_path / "mixed.rrd")
-    ticks = recorder._ticks
+    ticks = recorder.buffers.ticks
     z = small.altitude
     assert len(ticks) > 12
     t = np.array([tk[0] for tk in ticks])
@@ -551,7 +551,7 @@ def test_oracle_recording_has_no_sensing_entities(recorded):
 def test_oracle_recorder_is_never_shown_the_truth(small):
     recorder = Capture(small, "straight", 0)
     run_episode(small, "straight", observer=recorder, condition="oracle")
-    assert recorder.truths == [] and recorder._views == []
+    assert recorder.truths == [] and recorder.buffers.views == []
 
 
 def test_latency_recording_shows_the_delayed_view_beside_the_truth(tmp_path):

@@ -288,7 +288,7 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, resume:
                              pool.info() if pool else {"executor": getattr(executor, "name", executor)}, inputs)
             _start_run_json(out, info, resume)
             _write_scenarios(out, sweep)
-            _drive(sweep, out, todo, pool, result, progress, {ref: e["sha256"] for ref, e in inputs.items()})
+            _drive(sweep, out, todo, pool, result, progress)
             pool = None                          # closed by _drive
         finally:
             if pool is not None:
@@ -327,8 +327,7 @@ def _start_run_json(out: Path, info: dict, resume: bool) -> None:
     atomic_write(out / RUN_JSON, (json.dumps(info, indent=2) + "\n").encode())
 
 
-def _drive(sweep: Sweep, out: Path, todo: list[Job], pool, result: SweepResult, progress: str,
-           prints: dict[str, str]) -> None:
+def _drive(sweep: Sweep, out: Path, todo: list[Job], pool, result: SweepResult, progress: str) -> None:
     """Feed the executor, write every finished episode durably, show progress; stop cleanly on Ctrl-C,
     SIGTERM or a lost executor."""
     bar = None
@@ -343,8 +342,7 @@ def _drive(sweep: Sweep, out: Path, todo: list[Job], pool, result: SweepResult, 
     try:
         with _sigterm_as_interrupt():
             for job, res in (pool.run(todo, sweep.config) if pool is not None else ()):
-                line = log.append(job, sweep.families.get(job.scenario, job.scenario), res,
-                                  prints.get(job.scenario))
+                line = log.append(job, sweep.families.get(job.scenario, job.scenario), res)
                 result.ran += 1
                 result.counts[line["status"]] += 1
                 if bar is not None:

@@ -138,7 +138,7 @@ def _check_rerun_target(path: str) -> None:
 
 def cmd_run(args) -> int:
     from quadplan.conditions import KEYS
-    from quadplan.scenario import MAX_SEED, fingerprint, is_path
+    from quadplan.scenario import MAX_SEED, is_path
     from quadplan.sim import EpisodeConfig, run_episode
 
     _load_plugins(args.plugin)
@@ -178,9 +178,8 @@ def cmd_run(args) -> int:
             raise UsageError(f"--rerun: {args.rerun}: cannot write the recording: "
                              f"{safeio.os_error_text(e) if isinstance(e, OSError) else e}") from None
     rec = dict(episode.record)
-    if is_path(args.scenario):   # which file flew, and exactly what was in it
+    if is_path(args.scenario):   # which file flew (its content: scenario_sha256)
         rec["scenario_file"] = os.path.abspath(args.scenario)
-    rec["scenario_sha256"] = fingerprint(scenario)
     if args.json:
         json.dump(rec, sys.stdout, allow_nan=False, default=_json_default)
         sys.stdout.write("\n")

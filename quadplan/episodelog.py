@@ -230,11 +230,9 @@ class EpisodeLog:
         fd = safeio.open_regular(self.out / EPISODES, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
         self._f = os.fdopen(fd, "ab")
 
-    def append(self, job: Job, family: str, result: dict, world_sha256: str | None = None) -> dict:
+    def append(self, job: Job, family: str, result: dict) -> dict:
         line = dict(result["record"])
         line["family"] = family
-        if world_sha256 is not None:   # which world flew (run.json's inputs say where it came from)
-            line["scenario_sha256"] = world_sha256
         line["trajectory"] = None
         traj = result.get("trajectory")
         if traj is not None and len(traj.get("t", [])):
@@ -253,8 +251,7 @@ class EpisodeLog:
             from quadplan.executor import error_record
 
             line = {**finite(error_record(job, f"the episode's record is invalid: {problem}")), "family": family,
-                    "trajectory": line["trajectory"], **({} if world_sha256 is None else
-                                                         {"scenario_sha256": world_sha256})}
+                    "trajectory": line["trajectory"]}
         text = json.dumps(line, allow_nan=False, separators=(",", ":")) + "\n"
         self._f.write(text.encode())
         self._f.flush()

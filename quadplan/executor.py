@@ -77,14 +77,19 @@ def error_record(job: Job, message: str, config=None, scenario=None) -> dict:
     worker death): status `error`, the one-line `message`, zero sim time."""
     from quadplan.schema import empty_record
 
-    optimal = None
+    scenario = scenario if scenario is not None else job.world
+    optimal = sha = None
     if scenario is not None:
+        from quadplan.metrics import world_fingerprint
+
+        sha = world_fingerprint(scenario)
         with contextlib.suppress(Exception):
             from quadplan.airframe import QUAD_RADIUS
             from quadplan.optimal import optimal_length
 
             optimal = optimal_length(scenario, QUAD_RADIUS)
-    return empty_record(scenario=job.scenario, planner=job.planner, seed=job.seed, status="error",
+    return empty_record(scenario=job.scenario, scenario_sha256=sha, planner=job.planner, seed=job.seed,
+                        status="error",
                         planner_params=_params_of(job.planner), condition=job.condition,
                         conditions=_conditions_of(job.condition), optimal_length=optimal, wall_time=0.0,
                         error=message, config=asdict(config) if config is not None else None)

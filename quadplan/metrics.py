@@ -7,11 +7,20 @@ module turns the tallies into the record, in one place.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 
 from quadplan.schema import RECORD_KEYS, WALL_CLOCK_KEYS  # noqa: F401 - defined once, there
+
+
+@functools.lru_cache(maxsize=256)
+def world_fingerprint(scenario) -> str:
+    """Which world flew (quadplan.scenario.fingerprint), once per world and process."""
+    from quadplan.scenario import fingerprint
+
+    return fingerprint(scenario)
 
 
 def _finite_or_none(v: float) -> float | None:
@@ -32,7 +41,8 @@ def episode_record(*, scenario, planner: str, seed: int, planner_params: dict | 
     ticks = np.asarray(tick_ms) if tick_ms else np.zeros(1)
     final = [float(v) for v in final_position]
     return {
-        "scenario": scenario.source, "planner": planner, "seed": int(seed),
+        "scenario": scenario.source, "scenario_sha256": world_fingerprint(scenario), "planner": planner,
+        "seed": int(seed),
         "planner_params": dict(planner_params or {}), "condition": condition, "conditions": dict(conditions or {}),
         "status": status,
         "time_to_goal": time_to_goal, "sim_time": float(sim_time), "path_length": float(path_length),

@@ -37,6 +37,7 @@ class Field:
 
 FIELDS = (
     Field("scenario", str),
+    Field("scenario_sha256", str, nullable=True, required=False, since=True),   # which world flew
     Field("planner", str),
     Field("seed", int, low=0, high=MAX_SEED - 1),
     Field("planner_params", dict, since=True),

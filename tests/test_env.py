@@ -10,6 +10,7 @@ from __future__ import annotations
 import inspect
 import json
 import math
+import os
 import subprocess
 import sys
 import textwrap
@@ -395,6 +396,7 @@ def test_the_docstring_plugin_runs_from_the_command_line(tiny, tmp_path, capsys)
     plugin.write_text(code)
     assert main(["run", tiny, "--planner", "my-policy", "--plugin", str(plugin), "--seed", "4", "--json"]) == 0
     rec = json.loads(capsys.readouterr().out)
+    assert rec.pop("scenario_file") == os.path.abspath(tiny)     # `run` adds which file flew
     assert rec["planner"] == "my-policy" and rec["status"] == "success"
     env = PlanningEnv(tiny, seed=4, name="my-policy")
     fly(env, toward_goal(1.0))

@@ -278,6 +278,15 @@ def cmd_view(args) -> int:
     return 0
 
 
+def cmd_report(args) -> int:
+    from quadplan import report
+
+    argv = [args.out] + (["--no-plots"] if args.no_plots else []) \
+        + (["--all-trajectories"] if args.all_trajectories else []) + (["--baseline", args.baseline] if args.baseline
+                                                                        else [])
+    return report.main(argv)
+
+
 def cmd_bench(args) -> int:
     from quadplan.bench import BenchError, cli
 
@@ -385,6 +394,17 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--full", action="store_true", help="the larger default suite for papers: every built-in "
                    "scenario and every family at seeds 0-119")
     b.set_defaults(func=cmd_bench)
+
+    rp = sub.add_parser("report", help="rewrite a results directory's tables, summary and figures",
+                        description="Rewrite episodes.csv/.parquet, summary.md and plots/ of a `quadplan bench` "
+                        "directory from its episodes.jsonl (the same as python -m quadplan.report DIR).")
+    rp.add_argument("out", metavar="DIR", help="the results directory (quadplan bench --out)")
+    rp.add_argument("--baseline", metavar="SPEC", help="the planner the paired comparisons are made against "
+                    "(default: the sweep's --baseline, else fcdapf when it ran, else the first planner)")
+    rp.add_argument("--no-plots", action="store_true", help="tables and summary only")
+    rp.add_argument("--all-trajectories", action="store_true", help="a trajectory figure for every generated "
+                    "world too (default: the first 3 of each family and every fixed scenario)")
+    rp.set_defaults(func=cmd_report)
     return p
 
 

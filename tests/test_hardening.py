@@ -353,3 +353,14 @@ def test_a_plugin_file_imports_its_sibling_module_in_every_worker(world, tmp_pat
     assert main(["bench", "--plugin", str(plug / "sib.py"), "--planners", "test-sib", "--scenarios", world,
                  "--seeds", "0-1", "--workers", "2", "--out", str(out), "--quiet"]) == 0
     assert [r["status"] for r in rows(out)] == ["success", "success"]
+
+
+def test_the_report_command_rewrites_a_directory_and_refuses_a_missing_one(world, tmp_path, capsys):
+    out = tmp_path / "d"
+    assert main(_bench(world, out)) == 0
+    (out / "summary.md").unlink()
+    assert main(["report", str(out), "--no-plots"]) == 0
+    assert (out / "summary.md").is_file()
+    capsys.readouterr()
+    assert main(["report", str(tmp_path / "nothing")]) == 2
+    assert "no episodes.jsonl" in one_line_error(capsys)

@@ -24,8 +24,10 @@ Options (keywords of both environments; `PolicyPlanner` takes `k`, `action` and 
     condition  None        a condition (`quadplan conditions`): limited or noisy sensing, wind, a weak
                            rotor; the observation is what the planner would see under it (default oracle)
 
-Seeds: the episode seed (the gusts) is `env.seed`, the constructor's `seed`. `reset()` replays it:
-every episode of an environment is the same trial unless you set `env.seed = n` before `reset()`.
+Seeds: the episode seed (the gusts) is `env.seed`, the constructor's `seed` (default: N for a
+`FAMILY:N` world, the trial `quadplan bench` flies there, else 0). `reset()` replays it: every episode
+of an environment is the same trial unless you set `env.seed = n` before `reset()`. A bare family name
+(`PlanningEnv("crossing")`) flies the world FAMILY:seed at every reset, as bench does.
 `GymPlanningEnv.reset(seed=n)` sets `env.seed = n` (and seeds Gymnasium's `np_random`, which
 nothing here draws from); `reset()` with no seed keeps the last one.
 
@@ -62,7 +64,12 @@ Reward per step (`Reward`, weights as options), d = horizontal distance to the g
     progress * (d_before - d_after)     progress towards the goal over the tick (1 per m)
     - time_cost                         every step (0.01)
     + success                           on reaching the goal (10)
-    - collision                         on a collision, or when the episode diverged (10)
+    - collision, - diverged             on a collision, or when the episode diverged (10 each)
+    - stuck, - timeout                  when the no-progress rule or the time limit ends it (10 each)
+    - error                             when the loop recorded an internal failure (0)
+
+The components of the last step are `env.reward_terms` (and the Gymnasium info's `reward`): progress,
+time and terminal, so training curves can show them apart.
 
 Episode ends (the record's `status`, also `env.status` and the Gymnasium `info["status"]`):
 
@@ -78,6 +85,14 @@ dm_env convention); Gymnasium wants `reset()`. An episode that ends before its f
 time limit shorter than the climb) returns FIRST, then LAST at the first step. `record()` gives the
 ended episode's record until the next episode starts; the record's planner tick times are the
 policy's: the wall time between an observation's return and the next `step()`.
+
+Gymnasium: importing this module registers one id per built-in and per family
+(`quadplan/PaperStatic-v0`, `quadplan/Crossing-v0`, `gym_ids()`), so `gymnasium.make` and
+`gymnasium.make_vec(..., vectorization_mode="async")` work (`"quadplan.env:quadplan/Crossing-v0"`
+imports the module first); every sub-env is its own world.
+
+Policies as files: `MLPPolicy` is a network in numpy with a documented `.npz` format (its docstring);
+`PolicyPlanner.load(path)` flies one, no deep-learning library needed at run time.
 
 A trained policy in a sweep: a plug-in file that registers a `PolicyPlanner` subclass. The class takes
 no constructor parameters (`params = ()`) and builds its policy in `__init__`:
@@ -104,6 +119,8 @@ no constructor parameters (`params = ()`) and builds its policy in `__init__`:
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 import time
 from collections.abc import Callable
@@ -223,21 +240,40 @@ def _check_action_options(k: int, action: str, v_max: float) -> None:
 
 @dataclass(frozen=True)
 class Reward:
-    """The reward's weights: progress (per m closer to the goal), a time cost per step, a success bonus
-    and a collision (or divergence) penalty."""
+    """The reward's weights: progress (per m closer to the goal), a time cost per step, and one term
+    per way an episode ends: a bonus for `success`, a penalty for each of `collision`, `diverged`,
+    `stuck`, `timeout` and `error`.
+
+    With the defaults, waiting is never the best answer: a policy that hovers until the benchmark's
+    no-progress rule ends it (10 s: -0.01 x 200 ticks, then `stuck`) scores -12, below one that heads
+    for the goal and collides half-way (about +4 of progress - 10), and far below one that arrives
+    (+8 of progress + 10). `terms()` gives the components of a step (the Gymnasium info's `reward`)."""
 
     progress: float = 1.0
     time_cost: float = 0.01
     success: float = 10.0
     collision: float = 10.0
+    diverged: float = 10.0
+    stuck: float = 10.0
+    timeout: float = 10.0
+    error: float = 0.0      # the loop's internal failure, not the policy's doing
+
+    def terms(self, distance_before: float, distance_after: float, status: str | None) -> dict[str, float]:
+        """The step's reward by component: progress, time, and the terminal status's term."""
+        terminal = 0.0
+        if status == "success":
+            terminal = self.success
+        elif status in END_PENALTIES:
+            terminal = -getattr(self, status)
+        return {"progress": self.progress * (distance_before - distance_after), "time": -self.time_cost,
+                "terminal": terminal}
 
     def __call__(self, distance_before: float, distance_after: float, status: str | None) -> float:
-        r = self.progress * (distance_before - distance_after) - self.time_cost
-        if status == "success":
-            r += self.success
-        elif status in FAILURES:
-            r -= self.collision
-        return float(r)
+        t = self.terms(distance_before, distance_after, status)
+        return float(t["progress"] + t["time"] + t["terminal"])
+
+
+END_PENALTIES = ("collision", "diverged", "stuck", "timeout", "error")
 
 
 # --------------------------------------------------------------------------- a policy as a planner
@@ -270,12 +306,99 @@ class PolicyPlanner(Planner):
         self.v_max = self.v_max if v_max is None else v_max
         _check_action_options(self.k, self.action, self.v_max)
 
+    @classmethod
+    def load(cls, path, name: str | None = None) -> PolicyPlanner:
+        """A planner flying the policy file at `path` (`MLPPolicy`'s .npz format), with the options it was
+        trained with."""
+        policy = MLPPolicy.load(path)
+        return cls(policy, name, k=policy.k, action=policy.action, v_max=policy.v_max)
+
     def reset(self, obs: Observation) -> None:
         if callable(getattr(self.policy, "reset", None)):
             self.policy.reset()
 
     def plan(self, obs: Observation) -> Setpoint:
         return to_setpoint(self.policy(encode(obs, self.k)), self.action, self.v_max)
+
+
+# --------------------------------------------------------------------------- a policy as a file
+
+MLP_FORMAT = "quadplan-mlp-1"
+ACTIVATIONS = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 0.0)}
+
+
+class MLPPolicy:
+    """A multilayer perceptron over `encode`'s observation, in numpy: what a trained network becomes to
+    run in a sweep (no deep-learning library at run time).
+
+    The `.npz` format ("quadplan-mlp-1"): `format`; `activation` ("tanh" | "relu", between layers, none
+    after the last); `w0, b0, w1, b1, ...` (w_i of shape (inputs, outputs)); `obs_keys` (the observation
+    keys, flattened and concatenated in this order); `obs_centre`, `obs_scale` (the input is
+    (x - centre) / scale); `action_centre`, `action_scale` (the action is centre + scale * clip(y, -1,
+    1) of the last layer's y); `action` ("velocity" | "heading"), `k` and `v_max`, the env options the
+    policy was trained with."""
+
+    def __init__(self, weights, biases, *, activation: str = "tanh", obs_keys, obs_centre, obs_scale,
+                 action_centre, action_scale, action: str = "velocity", k: int = K_NEAREST, v_max: float = V_MAX):
+        if activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {', '.join(ACTIVATIONS)}, got {activation!r}")
+        self.weights = [np.asarray(w, dtype=np.float64) for w in weights]
+        self.biases = [np.asarray(b, dtype=np.float64) for b in biases]
+        if not self.weights or len(self.weights) != len(self.biases):
+            raise ValueError("an MLP needs as many bias vectors as weight matrices, and at least one layer")
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            if w.ndim != 2 or b.shape != (w.shape[1],) or (i and w.shape[0] != self.weights[i - 1].shape[1]):
+                raise ValueError(f"layer {i}: weights {w.shape} and biases {b.shape} do not chain")
+        self.activation = activation
+        self.obs_keys = tuple(str(x) for x in obs_keys)
+        self.obs_centre, self.obs_scale = (np.asarray(a, dtype=np.float64) for a in (obs_centre, obs_scale))
+        self.action_centre, self.action_scale = (np.asarray(a, dtype=np.float64) for a in (action_centre, action_scale))
+        if self.obs_centre.shape != (self.weights[0].shape[0],) or self.obs_scale.shape != self.obs_centre.shape:
+            raise ValueError(f"obs_centre/obs_scale must have the first layer's {self.weights[0].shape[0]} inputs")
+        if self.action_centre.shape != (2,) or self.action_scale.shape != (2,) or self.weights[-1].shape[1] != 2:
+            raise ValueError("the last layer, action_centre and action_scale must have 2 entries (an action)")
+        self.action, self.k, self.v_max = str(action), int(k), float(v_max)
+        _check_action_options(self.k, self.action, self.v_max)
+
+    def features(self, ob: dict) -> np.ndarray:
+        """The network's input: the observation's keys flattened, centred and scaled."""
+        x = np.concatenate([np.ravel(ob[key]) for key in self.obs_keys])
+        return (x - self.obs_centre) / self.obs_scale
+
+    def __call__(self, ob: dict) -> np.ndarray:
+        x = self.features(ob)
+        act = ACTIVATIONS[self.activation]
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = x @ w + b
+            if i < len(self.weights) - 1:
+                x = act(x)
+        return self.action_centre + self.action_scale * np.clip(x, -1.0, 1.0)
+
+    def save(self, path) -> None:
+        arrays = {f"w{i}": w for i, w in enumerate(self.weights)} | {f"b{i}": b for i, b in enumerate(self.biases)}
+        np.savez(path, format=np.array(MLP_FORMAT), activation=np.array(self.activation),
+                 obs_keys=np.array(self.obs_keys), obs_centre=self.obs_centre, obs_scale=self.obs_scale,
+                 action_centre=self.action_centre, action_scale=self.action_scale, action=np.array(self.action),
+                 k=np.array(self.k), v_max=np.array(self.v_max), **arrays)
+
+    @classmethod
+    def load(cls, path) -> MLPPolicy:
+        """Read a policy file (the format above); ValueError naming the file for anything else."""
+        from quadplan import safeio
+
+        try:
+            with np.load(io.BytesIO(safeio.read_bounded(path, 256 * 2**20, "policy file")),
+                         allow_pickle=False) as z:
+                if str(z["format"]) != MLP_FORMAT:
+                    raise ValueError(f"format {str(z['format'])!r}, expected {MLP_FORMAT!r}")
+                n = sum(1 for key in z.files if key.startswith("w") and key[1:].isdigit())
+                return cls([z[f"w{i}"] for i in range(n)], [z[f"b{i}"] for i in range(n)],
+                           activation=str(z["activation"]), obs_keys=[str(x) for x in z["obs_keys"]],
+                           obs_centre=z["obs_centre"], obs_scale=z["obs_scale"], action_centre=z["action_centre"],
+                           action_scale=z["action_scale"], action=str(z["action"]), k=int(z["k"]),
+                           v_max=float(z["v_max"]))
+        except (KeyError, OSError, ValueError) as e:
+            raise ValueError(f"{path}: not a quadplan policy file: {' '.join(str(e).split())}") from None
 
 
 # --------------------------------------------------------------------------- dm_env
@@ -285,15 +408,25 @@ class PlanningEnv(dm_env.Environment):
 
     `scenario`: a reference (a built-in name, a .toml path, `FAMILY:SEED`) or a loaded `Scenario`."""
 
-    def __init__(self, scenario: str | Scenario, seed: int = 0, *, k: int = K_NEAREST, action: str = "velocity",
-                 v_max: float = V_MAX, name: str = "policy", reward: Reward | None = None,
+    def __init__(self, scenario: str | Scenario, seed: int | None = None, *, k: int = K_NEAREST,
+                 action: str = "velocity", v_max: float = V_MAX, name: str = "policy", reward: Reward | None = None,
                  config: EpisodeConfig | None = None, compiled: bool | None = None, condition=None):
         from quadplan.conditions import parse_condition
+        from quadplan.families import FAMILIES
 
         _check_action_options(k, action, v_max)
         self.condition = parse_condition(condition)    # sensing, noise, wind, rotor (SPEC §6); bad: ValueError
-        self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(str(scenario))
+        # A bare family name: every episode flies the world FAMILY:seed, as `bench` does.
+        self.family = scenario if isinstance(scenario, str) and scenario in FAMILIES else None
+        if seed is None:    # FAMILY:N defaults to trial N, bench's episode seed for that world
+            seed = int(scenario.rpartition(":")[2]) if isinstance(scenario, str) and ":" in scenario \
+                and scenario.partition(":")[0] in FAMILIES and scenario.rpartition(":")[2].isdigit() else 0
         self.seed = int(seed)
+        if self.family is not None:
+            self.scenario = load_scenario(f"{self.family}:{self.seed}")
+        else:
+            self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(str(scenario))
+        self.reward_terms: dict[str, float] = {}     # the last step's reward by component
         self.k, self.action, self.v_max, self.name = k, action, float(v_max), str(name)
         self.reward_fn = reward if reward is not None else Reward()
         self.config, self.compiled = config, compiled
@@ -307,6 +440,9 @@ class PlanningEnv(dm_env.Environment):
     def reset(self) -> dm_env.TimeStep:
         """A fresh episode with `self.seed`: the take-off climb, then the first tick's observation."""
         self._episode = None
+        if self.family is not None and self.scenario.source != f"{self.family}:{self.seed}":
+            self.scenario = load_scenario(f"{self.family}:{self.seed}")
+        self.reward_terms = {}
         self._run = run = EpisodeRun(self.scenario, self.name, self.seed, self.config, planner_params={},
                                      compiled=self.compiled, condition=self.condition)
         run.start()
@@ -328,7 +464,8 @@ class PlanningEnv(dm_env.Environment):
         if obs is None:
             obs = self._final_observation()
         before = self._distance
-        reward = self.reward_fn(before, self._goal_distance(obs), run.status)
+        self.reward_terms = self.reward_fn.terms(before, self._goal_distance(obs), run.status)
+        reward = float(sum(self.reward_terms.values()))
         observation = self._emit(obs)
         if not run.done:
             return dm_env.transition(reward, observation)
@@ -403,15 +540,11 @@ def _make_gym_class():
         raise ImportError(_GYM_MISSING) from e
 
     class GymPlanningEnv(gymnasium.Env):
-        """`PlanningEnv` as a `gymnasium.Env`: the same episodes, observations, actions and rewards.
-
-        `reset(seed=n)` sets the episode seed (`env.seed`), `reset()` replays the last one.
-        `step` returns (obs, reward, terminated, truncated, info); `info["status"]` is the episode's
-        status once it has ended (None before), `info["time"]` the sim time. After the end, `reset()`."""
+        __doc__ = GYM_DOC
 
         metadata = {"render_modes": []}
 
-        def __init__(self, scenario: str | Scenario, seed: int = 0, **options):
+        def __init__(self, scenario: str | Scenario, seed: int | None = None, **options):
             self.env = PlanningEnv(scenario, seed, **options)
             self.observation_space = spaces.Dict({k: _box(s) for k, s in self.env.observation_spec().items()})
             self.action_space = _box(self.env.action_spec())
@@ -458,10 +591,91 @@ def _make_gym_class():
             self._needs_reset = True
 
         def _info(self, ts) -> dict:
-            return {"status": self.env.status, "time": float(ts.observation["time"][0])}
+            return {"status": self.env.status, "time": float(ts.observation["time"][0]),
+                    "reward": dict(self.env.reward_terms), "scenario": self.env.scenario.source}
 
     GymPlanningEnv.__module__ = __name__
     return GymPlanningEnv
+
+
+GYM_DOC = """`PlanningEnv` as a `gymnasium.Env`: the same episodes, observations, actions and rewards.
+
+    GymPlanningEnv(scenario, seed=None, **options)
+
+    scenario   a built-in name, a .toml path, FAMILY:SEED, or a bare FAMILY: then every `reset(seed=n)`
+               flies the world FAMILY:n with episode seed n, the very episode `quadplan bench
+               --scenarios FAMILY --seeds n` flies (so sub-env i of a vector env seeded s flies FAMILY:s+i)
+    seed       the episode seed (the gusts); default: N for FAMILY:N, else 0
+    options    k (8 obstacles), action ("velocity" | "heading"), v_max (2 m/s), name, reward (Reward),
+               config (EpisodeConfig), compiled, condition: see quadplan.env's module docstring
+
+    Observation space: a Dict of float64 Boxes, world frame (m, m/s, rad): position (3,), velocity (3,),
+    yaw (1,), time (1,), goal (2,), goal_relative (2,), and the k nearest obstacles' rows
+    obstacle_position (k, 2) (centre - ego), obstacle_velocity (k, 2), obstacle_size (k, 2) (half
+    extents), obstacle_distance (k,) (to the surface), obstacle_mask (k,) (1 real, 0 padding).
+    `normalisation(env)` gives a centre and a scale per key for a network's input.
+
+    Action space: "velocity": (vx, vy) in [-v_max, v_max]^2 m/s (norm capped at v_max); "heading":
+    (heading in [-pi, pi] rad, speed in [0, v_max] m/s). The controller holds the altitude.
+
+    Reward: progress (1 per m closer to the goal) - 0.01 per step, + 10 on success, - 10 on a collision,
+    a divergence, the no-progress rule (stuck) or the time limit (timeout); every weight is a field of
+    `Reward`. `info["reward"]` has the step's components (progress, time, terminal).
+
+    `reset(seed=n)` sets the episode seed (`env.seed`), `reset()` replays the last one. `step` returns
+    (obs, reward, terminated, truncated, info); `info["status"]` is the episode's status once it has
+    ended (None before), `info["time"]` the sim time, `info["scenario"]` the world. After the end,
+    `reset()`. Registered ids (`gym_ids()`): quadplan/PaperStatic-v0, quadplan/Crossing-v0, ... one per
+    built-in and one per family; `gymnasium.make("quadplan.env:quadplan/Crossing-v0")` imports this
+    module and makes one.
+    """
+
+
+def _camel(ref: str) -> str:
+    return "".join(part.capitalize() for part in ref.split("-"))
+
+
+def gym_ids() -> dict[str, str]:
+    """The Gymnasium ids this module registers, with their scenario: one per built-in
+    (`quadplan/PaperStatic-v0`) and one per family (`quadplan/Crossing-v0`, seeded by reset)."""
+    from quadplan.families import FAMILIES
+    from quadplan.scenario import builtin_names
+
+    return {f"quadplan/{_camel(ref)}-v0": ref for ref in (*builtin_names(), *FAMILIES)}
+
+
+def register_gym_envs() -> list[str]:
+    """Register `gym_ids()` with Gymnasium (done when this module is imported with Gymnasium installed)."""
+    import gymnasium
+
+    for env_id, ref in gym_ids().items():
+        if env_id not in gymnasium.registry:
+            gymnasium.register(env_id, entry_point="quadplan.env:GymPlanningEnv", kwargs={"scenario": ref})
+    return list(gym_ids())
+
+
+def normalisation(env) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """(centre, scale) per observation key, from the env's arena, time limit and v_max: (x - centre) /
+    scale is of order one for every key (positions by the arena's half size about its centre, distances
+    by its diagonal, velocities by v_max, time by the time limit, yaw by pi)."""
+    inner = getattr(env, "env", env)
+    sc = inner.scenario
+    half = np.array(sc.arena, dtype=np.float64) / 2.0
+    diag = float(np.hypot(*sc.arena))
+    v = float(inner.v_max)
+    k = inner.k
+
+    def rows(c, sc_, n):
+        return np.broadcast_to(np.asarray(c, dtype=np.float64), (k, n) if n else (k,)).copy(), \
+            np.broadcast_to(np.asarray(sc_, dtype=np.float64), (k, n) if n else (k,)).copy()
+
+    return {"position": (np.array([*half, sc.altitude]), np.array([*half, max(sc.altitude, 1.0)])),
+            "velocity": (np.zeros(3), np.full(3, v)), "yaw": (np.zeros(1), np.full(1, math.pi)),
+            "time": (np.zeros(1), np.full(1, sc.time_limit)), "goal": (half.copy(), half.copy()),
+            "goal_relative": (np.zeros(2), np.full(2, diag)),
+            "obstacle_position": rows(0.0, diag, 2), "obstacle_velocity": rows(0.0, v, 2),
+            "obstacle_size": rows(0.0, 1.0, 2), "obstacle_distance": rows(0.0, diag, 0),
+            "obstacle_mask": rows(0.0, 1.0, 0)}
 
 
 def __getattr__(name: str):
@@ -474,5 +688,8 @@ def __getattr__(name: str):
 
 
 # GymPlanningEnv is left out of __all__: `from quadplan.env import *` must work without gymnasium.
-__all__ = ["K_NEAREST", "V_MAX", "PlanningEnv", "PolicyPlanner", "Reward", "action_spec", "encode", "observation_spec",
-           "to_setpoint"]
+__all__ = ["K_NEAREST", "V_MAX", "MLPPolicy", "PlanningEnv", "PolicyPlanner", "Reward", "action_spec", "encode",
+           "gym_ids", "normalisation", "observation_spec", "to_setpoint"]
+
+with contextlib.suppress(ImportError):   # where Gymnasium is installed: gymnasium.make("quadplan/Crossing-v0")
+    register_gym_envs()

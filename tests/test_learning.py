@@ -1,0 +1,171 @@
+"""What learning in the environment needs (issue 25): a reward that doing nothing cannot game, its
+components, registered and vectorised Gymnasium environments whose worlds and trials are bench's,
+and policies as files that round-trip to the bit."""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+
+from quadplan.env import (
+    MLPPolicy,
+    PlanningEnv,
+    PolicyPlanner,
+    Reward,
+    encode,
+    gym_ids,
+    normalisation,
+    observation_spec,
+)
+from quadplan.metrics import WALL_CLOCK_KEYS
+from quadplan.scenario import load_scenario
+from quadplan.sim import run_episode
+from tests.test_env import fly, hover, toward_goal
+
+
+def _return(env) -> tuple[float, str, list[dict]]:
+    steps, terms = [env.reset()], []
+    while not steps[-1].last():
+        steps.append(env.step(POLICIES[env.policy_name](steps[-1].observation)))
+        terms.append(dict(env.reward_terms))
+    return sum(s.reward for s in steps[1:]), env.status, terms
+
+
+POLICIES = {"hover": hover, "goal": toward_goal(1.0)}
+
+
+def test_hovering_scores_below_heading_for_the_goal_on_every_seed_and_on_average():
+    returns = {name: [] for name in POLICIES}
+    statuses = {name: [] for name in POLICIES}
+    for seed in range(4):
+        for name in POLICIES:
+            env = PlanningEnv(f"sparse:{seed}")
+            env.policy_name = name
+            ret, status, terms = _return(env)
+            returns[name].append(ret)
+            statuses[name].append(status)
+            # The components add up to the reward, and the terminal term is the status's.
+            assert terms[-1]["terminal"] == {"success": 10.0}.get(status, -10.0 if status != "error" else 0.0)
+    assert set(statuses["hover"]) == {"stuck"}                 # the no-progress rule ends a hover
+    assert set(statuses["goal"]) <= {"success", "collision"}  # it flies into whatever is on the line
+    assert np.mean(returns["hover"]) < np.mean(returns["goal"])
+    assert max(returns["hover"]) < min(returns["goal"])
+
+
+def test_every_terminal_status_has_its_own_weight():
+    r = Reward(stuck=3.0, timeout=4.0, diverged=5.0, collision=6.0, error=7.0, success=8.0)
+    for status, term in (("stuck", -3.0), ("timeout", -4.0), ("diverged", -5.0), ("collision", -6.0),
+                         ("error", -7.0), ("success", 8.0), (None, 0.0)):
+        t = r.terms(2.0, 1.5, status)
+        assert t == {"progress": 0.5, "time": -0.01, "terminal": term}
+        assert r(2.0, 1.5, status) == pytest.approx(0.49 + term, abs=1e-12)
+
+
+def test_a_family_env_flies_benchs_world_and_trial():
+    env = PlanningEnv("crossing:5")
+    assert env.seed == 5
+    fam = PlanningEnv("crossing", seed=7)
+    assert fam.scenario == load_scenario("crossing:7")
+    fam.seed = 9
+    fam.reset()
+    assert fam.scenario == load_scenario("crossing:9")
+    # The env's episode with a policy is bench's episode of that policy as a planner, seed for seed.
+    steps = fly(env, toward_goal(1.0))
+    planner = PolicyPlanner(toward_goal(1.0))
+    rec = run_episode(load_scenario("crossing:5"), planner, seed=5).record
+    a, b = env.record(), dict(rec)
+    assert len(steps) > 10
+    assert {k: v for k, v in a.items() if k not in WALL_CLOCK_KEYS} == \
+        {k: v for k, v in b.items() if k not in WALL_CLOCK_KEYS}
+
+
+def test_registered_ids_make_envs_that_pass_gymnasiums_checker():
+    from gymnasium.utils.env_checker import check_env
+
+    ids = gym_ids()
+    assert ids["quadplan/PaperStatic-v0"] == "paper-static" and ids["quadplan/Crossing-v0"] == "crossing"
+    env = gymnasium.make("quadplan/Sparse-v0")
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=3)
+    assert info["scenario"] == "sparse:3" and env.observation_space.contains(obs)
+    env.close()
+    again = gymnasium.make("quadplan.env:quadplan/PaperDynamic-v0")
+    assert again.unwrapped.env.scenario.source == "paper-dynamic"
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_a_vector_env_gives_each_sub_env_the_world_it_was_asked_for(mode):
+    envs = gymnasium.make_vec("quadplan/Sparse-v0", num_envs=4, vectorization_mode=mode)
+    try:
+        obs, info = envs.reset(seed=10)
+        assert list(info["scenario"]) == [f"sparse:{s}" for s in range(10, 14)]
+        goals = [load_scenario(f"sparse:{s}").goal for s in range(10, 14)]
+        np.testing.assert_array_equal(obs["goal"], np.array(goals))
+        for _ in range(5):
+            obs, reward, terminated, truncated, info = envs.step(np.tile([0.5, 0.0], (4, 1)))
+        assert obs["position"].shape == (4, 3) and np.isfinite(reward).all()
+        assert not np.allclose(obs["position"][0], obs["position"][1])
+    finally:
+        envs.close()
+
+
+def _random_policy(rng, k=4, action="velocity") -> MLPPolicy:
+    keys = ("goal_relative", "velocity", "obstacle_position", "obstacle_mask")
+    n = 2 + 3 + 2 * k + k
+    sizes = [n, 16, 16, 2]
+    return MLPPolicy([rng.normal(size=(a, b)) for a, b in zip(sizes, sizes[1:], strict=False)],
+                     [rng.normal(size=b) for b in sizes[1:]], activation="tanh", obs_keys=keys,
+                     obs_centre=rng.normal(size=n), obs_scale=rng.uniform(0.5, 2.0, n),
+                     action_centre=np.zeros(2), action_scale=np.full(2, 1.5), action=action, k=k, v_max=1.5)
+
+
+def test_a_policy_file_round_trips_to_the_bit(tmp_path):
+    rng = np.random.default_rng(0)
+    policy = _random_policy(rng)
+    path = tmp_path / "policy.npz"
+    policy.save(path)
+    back = MLPPolicy.load(path)
+    for a, b in zip(policy.weights + policy.biases, back.weights + back.biases, strict=True):
+        assert a.dtype == b.dtype and np.array_equal(a, b)
+    assert (back.obs_keys, back.activation, back.action, back.k, back.v_max) == \
+        (policy.obs_keys, policy.activation, policy.action, policy.k, policy.v_max)
+    env = PlanningEnv("sparse:1", k=4, v_max=1.5)
+    ob = env.reset().observation
+    for _ in range(20):
+        act = policy(ob)
+        assert np.array_equal(act, back(ob)) and np.all(np.abs(act) <= 1.5)
+        ob = env.step(act).observation
+    planner = PolicyPlanner.load(path, name="loaded")
+    assert (planner.name, planner.k, planner.v_max) == ("loaded", 4, 1.5)
+    assert run_episode(load_scenario("sparse:1"), planner, seed=1).record["planner"] == "loaded"
+
+
+def test_a_policy_forward_pass_is_the_textbook_mlp():
+    rng = np.random.default_rng(1)
+    policy = _random_policy(rng)
+    ob = {key: rng.normal(size=spec.shape) for key, spec in observation_spec(4).items()}
+    x = (np.concatenate([np.ravel(ob[k]) for k in policy.obs_keys]) - policy.obs_centre) / policy.obs_scale
+    h = np.tanh(np.tanh(x @ policy.weights[0] + policy.biases[0]) @ policy.weights[1] + policy.biases[1])
+    y = h @ policy.weights[2] + policy.biases[2]
+    np.testing.assert_allclose(policy(ob), 1.5 * np.clip(y, -1, 1), rtol=1e-12)
+
+
+def test_a_file_that_is_not_a_policy_is_one_clear_error(tmp_path):
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, w0=np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="not a quadplan policy file"):
+        MLPPolicy.load(bad)
+    with pytest.raises(ValueError, match="not a quadplan policy file"):
+        MLPPolicy.load(tmp_path / "missing.npz")
+
+
+def test_normalisation_brings_every_observation_to_order_one():
+    env = PlanningEnv("crossing:2")
+    scale = normalisation(env)
+    steps = fly(env, toward_goal(1.0))
+    for s in steps:
+        for key, (centre, sc) in scale.items():
+            z = (s.observation[key] - centre) / sc
+            assert np.all(np.abs(z) <= 2.0), key
+    assert set(scale) == set(encode.__globals__["_shapes"](env.k))

@@ -10,7 +10,10 @@ Every case starts from the `hover` keyframe of assets/scene.xml (1 m altitude) a
   stays within 5 %;
 * yaw step 170 -> -170 deg: direction and amount turned (the short way is +20 deg), settling time;
 * plant 30 % heavier than the controller believes: worst altitude error after 3 s;
-* over-aggressive commands (position 100 m away, velocity 10 m/s): peak tilt against Gains().tilt_max.
+* over-aggressive commands (position 100 m away, velocity 10 m/s): peak tilt against Gains().tilt_max;
+* steady wind of 3 m/s (the `windy` condition's, through MuJoCo's ellipsoid fluid model as the worlds
+  have it): downwind offset of the position hold after 10 s and 55 s, then the drift over 20 s of a
+  zero-velocity setpoint (the wind hold).
 
 Prints a table, writes controller_response.json and controller_response.png to --out.
 """
@@ -39,11 +42,17 @@ T_REVERSE = 3.0   # s, when the heading reverses
 T_YAW = 1.0       # s, when the yaw setpoint steps
 T_HEADING = 5.0   # s, duration of the heading-mode run
 YAW_A, YAW_B = math.radians(170.0), math.radians(-170.0)
+WIND = 3.0        # m/s along +x, the `windy` condition's
+T_STILL = 55.0    # s of position hold in the wind before the zero-velocity setpoint (the integral settles)
 
 
-def fly(target_fn, duration, mass_scale=1.0, yaw0=0.0):
+def fly(target_fn, duration, mass_scale=1.0, yaw0=0.0, wind=0.0):
     """Fly from the hover keyframe; returns a dict of time series (index 0 = initial state)."""
-    m = mujoco.MjModel.from_xml_path(str(asset_path("scene.xml")))
+    spec = mujoco.MjSpec.from_file(str(asset_path("scene.xml")))
+    if wind:                             # as quadplan.world.compose_mjcf writes a windy world
+        spec.option.wind, spec.option.density, spec.option.viscosity = [wind, 0.0, 0.0], 1.2, 1.8e-5
+        spec.geom("collision").fluid_ellipsoid = 1
+    m = spec.compile()
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, m.key("hover").id)
     d.qpos[3:7] = (math.cos(yaw0 / 2), 0.0, 0.0, math.sin(yaw0 / 2))
@@ -178,6 +187,18 @@ def aggressive():
     return res, None
 
 
+def wind_hold():
+    log = fly(lambda t: Target(z=Z0, position=(0.0, 0.0)) if t < T_STILL else Target(z=Z0, velocity=(0.0, 0.0)),
+              T_STILL + 20.0, wind=WIND)
+    t, x, y = log["t"], log["x"], log["y"]
+    still = t >= T_STILL
+    moved = np.hypot(x[still] - x[still][0], y[still] - y[still][0])
+    res = {"offset_after_10s_m": float(x[np.searchsorted(t, 10.0)]),
+           "offset_after_55s_m": float(x[np.searchsorted(t, T_STILL)]),
+           "zero_velocity_drift_20s_m": float(moved.max())}
+    return res, None
+
+
 def print_table(results):
     rows = []
 
@@ -216,6 +237,10 @@ def print_table(results):
     for name, label in (("position_100m", "position 100 m"), ("velocity_10m_s", "velocity 10 m/s")):
         add("aggressive" if name == "position_100m" else "", f"{label}: peak tilt",
             r[name]["peak_tilt_deg"], f"deg (limit {r['tilt_max_deg']:.1f})")
+    r = results["wind_3m_s"]
+    add(f"wind {WIND:g} m/s", "position hold: offset after 10 s", r["offset_after_10s_m"], "m")
+    add("", f"position hold: offset after {T_STILL:g} s", r["offset_after_55s_m"], "m")
+    add("", "zero velocity: drift in 20 s", r["zero_velocity_drift_20s_m"], "m")
     widths = [max(len(row[i]) for row in rows) for i in range(4)]
     header = ("case", "metric", "value", "unit")
     widths = [max(w, len(h)) for w, h in zip(widths, header, strict=True)]
@@ -296,6 +321,7 @@ def main(argv=None):
     results["yaw_step_170_to_-170deg"], logs["yaw"] = yaw_step()
     results["plant_mass_+30pct"], _ = heavy_plant()
     results["aggressive_command"], _ = aggressive()
+    results["wind_3m_s"], _ = wind_hold()
 
     print_table(results)
     json_path = args.out / "controller_response.json"

@@ -16,7 +16,7 @@
 #include <math.h>
 
 #define GRAVITY 9.81
-#define NPARAM 45
+#define NPARAM 46
 
 typedef struct {
     PyObject_HEAD
@@ -27,9 +27,10 @@ typedef struct {
     double dt_outer, dt_inner, mass, ix, iy, iz, lo, hi;
     double ainv[16];
     double kp_xy, kp_z, kv_xy, ki_xy, kv_z, ki_z, v_max_xy, v_max_z, tan_tilt;
-    double kq_rp, kq_yaw, rr, ry, kw_rp, ki_rp, kw_yaw, ki_yaw, lim;
+    double kq_rp, kq_yaw, rr, ry, kw_rp, ki_rp, kw_yaw, ki_yaw, lim, iv_lim_xy;
     /* state */
     double iv[3], iw[3], qd[4], thrust, cmd[4], vel_sp[3];
+    int clipped;                     /* the tilt cone clipped the last outer demand */
     /* target */
     int has_target, position_mode;
     double t_z, t_yaw, t_a, t_b;
@@ -104,9 +105,16 @@ static void outer(Stepper *c, const double *pos, const double *vel, const double
     double vz = clamp(c->kp_z * (c->t_z - pos[2]), -c->v_max_z, c->v_max_z);
     double dt = c->dt_outer;
     double ex = vx - vel[0], ey = vy - vel[1], ez = vz - vel[2];
-    double lim = c->lim;
-    c->iv[0] = clamp(c->iv[0] + ex * dt, -lim, lim);
-    c->iv[1] = clamp(c->iv[1] + ey * dt, -lim, lim);
+    double lim = c->lim, lx, ly;
+    if (c->clipped) {                /* the wind hold's anti-windup (control.py) */
+        double ax0 = fabs(c->iv[0]), ay0 = fabs(c->iv[1]);
+        lx = (ax0 > lim) ? ax0 : lim;                    /* max(lim, abs(iv[0])) */
+        ly = (ay0 > lim) ? ay0 : lim;
+    } else {
+        lx = ly = c->iv_lim_xy;
+    }
+    c->iv[0] = clamp(c->iv[0] + ex * dt, -lx, lx);
+    c->iv[1] = clamp(c->iv[1] + ey * dt, -ly, ly);
     c->iv[2] = clamp(c->iv[2] + ez * dt, -lim, lim);
     double ax = c->kv_xy * ex + c->ki_xy * c->iv[0];
     double ay = c->kv_xy * ey + c->ki_xy * c->iv[1];
@@ -116,7 +124,8 @@ static void outer(Stepper *c, const double *pos, const double *vel, const double
     if (0.2 * GRAVITY > fz) fz = 0.2 * GRAVITY;       /* max(az + G, 0.2 G) */
     double a_xy_max = fz * c->tan_tilt;
     double n = sqrt(ax * ax + ay * ay);
-    if (n > a_xy_max) {
+    c->clipped = n > a_xy_max;
+    if (c->clipped) {
         ax = ax * a_xy_max / n;
         ay = ay * a_xy_max / n;
     }
@@ -304,7 +313,7 @@ static int Stepper_init(Stepper *c, PyObject *args, PyObject *kwds) {
     c->kp_xy = p[k++]; c->kp_z = p[k++]; c->kv_xy = p[k++]; c->ki_xy = p[k++]; c->kv_z = p[k++];
     c->ki_z = p[k++]; c->v_max_xy = p[k++]; c->v_max_z = p[k++]; c->tan_tilt = p[k++];
     c->kq_rp = p[k++]; c->kq_yaw = p[k++]; c->rr = p[k++]; c->ry = p[k++]; c->kw_rp = p[k++];
-    c->ki_rp = p[k++]; c->kw_yaw = p[k++]; c->ki_yaw = p[k++]; c->lim = p[k++];
+    c->ki_rp = p[k++]; c->kw_yaw = p[k++]; c->ki_yaw = p[k++]; c->lim = p[k++]; c->iv_lim_xy = p[k++];
     c->thrust = p[k++];
     if (c->outer_every < 1 || c->inner_every < 1) {
         PyErr_SetString(PyExc_ValueError, "loop periods must be >= 1 step");
@@ -314,6 +323,7 @@ static int Stepper_init(Stepper *c, PyObject *args, PyObject *kwds) {
     for (int i = 0; i < 3; i++) { c->iv[i] = 0.0; c->iw[i] = 0.0; c->vel_sp[i] = 0.0; }
     c->qd[0] = 1.0; c->qd[1] = c->qd[2] = c->qd[3] = 0.0;
     for (int i = 0; i < 4; i++) c->cmd[i] = 0.0;
+    c->clipped = 0;
     c->has_target = 0;
     return 0;
 }

@@ -56,7 +56,8 @@ class Gains:
     ki_w_rp: float = 8.0
     kw_yaw: float = 10.0
     ki_w_yaw: float = 2.0
-    i_limit: float = 2.0        # anti-windup bound on each integral (in the integrand's units x s)
+    i_limit: float = 2.0        # anti-windup bound on each integral (in the integrand's units x s); the
+    #                             horizontal velocity integrals have a wider one (Controller: wind hold)
 
 
 @dataclass(frozen=True)
@@ -150,6 +151,16 @@ class Controller:
         self.dt_inner = self.inner_every * dt
         g = self.gains
         self._tan_tilt = math.tan(g.tilt_max - g.tilt_margin)
+        # The wind hold. A steady push (a wind's drag) is held with zero error only by the horizontal
+        # velocity integrals, so their bound is the integral that alone demands the largest horizontal
+        # acceleration the tilt cone allows in level flight, g tan(tilt_max - tilt_margin) = 5.44 m/s^2
+        # (13.6 m s with the default gains): a steady wind the airframe can hold at all is held in every
+        # setpoint mode (windy's 3 m/s needs 1.56 m/s^2; measured, winds up to 5 m/s are held, and at
+        # 5.5 m/s this airframe no longer settles its climb), and a larger integral could only wind up.
+        # Anti-windup: while the cone clipped the last demand (a manoeuvre the airframe cannot follow)
+        # they may not grow past i_limit, the calm-air bound, so calm flight, whose integrals stay far
+        # inside i_limit, is unchanged to the bit.
+        self._iv_limit_xy = max(g.i_limit, GRAVITY * self._tan_tilt / g.ki_xy) if g.ki_xy > 0.0 else g.i_limit
         self._inner_gains = (2.0 * g.kq_rp, 2.0 * g.kq_yaw, g.rate_max_rp, g.rate_max_yaw, g.kw_rp, g.ki_w_rp,
                              g.kw_yaw, g.ki_w_yaw, g.i_limit)
         self.reset()
@@ -157,6 +168,7 @@ class Controller:
     def reset(self) -> None:
         self._tick = 0
         self._iv = [0.0, 0.0, 0.0]       # velocity-error integrals (x, y, z)
+        self._clipped = False            # the tilt cone clipped the last outer update's demand
         self._iw = [0.0, 0.0, 0.0]       # body-rate-error integrals
         self._qd = (1.0, 0.0, 0.0, 0.0)  # desired attitude
         self._thrust = self.mass * GRAVITY
@@ -185,8 +197,12 @@ class Controller:
         ex, ey, ez = vx - vel[0], vy - vel[1], vz - vel[2]
         iv = self._iv
         lim = g.i_limit
-        iv[0] = min(max(iv[0] + ex * dt, -lim), lim)
-        iv[1] = min(max(iv[1] + ey * dt, -lim), lim)
+        if self._clipped:              # the wind hold's anti-windup (see __init__)
+            lx, ly = max(lim, abs(iv[0])), max(lim, abs(iv[1]))
+        else:
+            lx = ly = self._iv_limit_xy
+        iv[0] = min(max(iv[0] + ex * dt, -lx), lx)
+        iv[1] = min(max(iv[1] + ey * dt, -ly), ly)
         iv[2] = min(max(iv[2] + ez * dt, -lim), lim)
         ax = g.kv_xy * ex + g.ki_xy * iv[0]
         ay = g.kv_xy * ey + g.ki_xy * iv[1]
@@ -196,7 +212,8 @@ class Controller:
         fz = max(az + GRAVITY, 0.2 * GRAVITY)
         a_xy_max = fz * self._tan_tilt
         n = math.sqrt(ax * ax + ay * ay)
-        if n > a_xy_max:
+        self._clipped = n > a_xy_max
+        if self._clipped:
             ax, ay = ax * a_xy_max / n, ay * a_xy_max / n
         self.last_acc = (ax, ay, fz - GRAVITY)
         self.last_vel_sp = (vx, vy, vz)
@@ -293,7 +310,7 @@ class Controller:
                   self._f_lo, self._f_hi, *(v for row in self._ainv for v in row),
                   self.gains.kp_xy, self.gains.kp_z, self.gains.kv_xy, self.gains.ki_xy, self.gains.kv_z,
                   self.gains.ki_z, self.gains.v_max_xy, self.gains.v_max_z, self._tan_tilt,
-                  *self._inner_gains, self.mass * GRAVITY)
+                  *self._inner_gains, self._iv_limit_xy, self.mass * GRAVITY)
         return _fastctl.Stepper(data.qpos, data.qvel, data.sensordata, data.ctrl,
                                 (qpos_adr, qvel_adr, quat_adr, gyro_adr, ctrl_adr), tuple(map(float, params)))
 

@@ -308,8 +308,47 @@ def test_wind_at_rest_tilts_the_hovering_quad_into_the_wind_and_costs_thrust():
     thrust_windy = windy.telemetry["thrust"][late].sum(axis=1).mean()
     assert thrust_windy > 1.02 * thrust_calm
     assert windy.record["control_effort"] > 1.02 * calm.record["control_effort"]
-    # Pushed downwind a little (the position loop has no integrator), still holding.
+    # Pushed downwind a little at first (the velocity integral takes ~9 s to build up), still holding.
     assert 0.0 < windy.telemetry["pos"][late][:, 0].mean() - 5.0 < 0.5
+
+
+class HoldThenStill(Planner):
+    """Holds the start until `still`, then a zero-velocity setpoint (or a zero-speed heading)."""
+
+    name = "test-hold-then-still"
+
+    def __init__(self, heading: bool, still: float):
+        self.heading, self.still = heading, still
+
+    def reset(self, obs):
+        self.home = tuple(obs.xy)
+
+    def plan(self, obs):
+        if obs.time < self.still:
+            return Setpoint(position=self.home)
+        return Setpoint.heading(0.7, 0.0) if self.heading else Setpoint(velocity=(0.0, 0.0))
+
+
+def _drift_when_still(condition: str, heading: bool, still=55.0, after=20.0) -> float:
+    """How far (m, horizontally) the quad moves in the `after` s following the zero setpoint, given once
+    the position hover has settled in the wind (the velocity integrals then hold its drag)."""
+    ep = run_episode(world(start=(5.0, 5.0), time_limit=still + after), HoldThenStill(heading, still),
+                     config=PATIENT, condition=condition)
+    assert ep.record["status"] == "timeout"
+    t, xy = ep.telemetry["t"], ep.telemetry["pos"][:, :2]
+    moved = xy[t >= still] - xy[t >= still][0]
+    return float(np.hypot(moved[:, 0], moved[:, 1]).max())
+
+
+@pytest.mark.parametrize("heading", [False, True], ids=["velocity", "heading"])
+def test_a_zero_velocity_setpoint_holds_position_in_the_windy_wind(heading):
+    # windy's steady 3 m/s alone (its gusts off): within 1 cm, the calm hover's drift bound
+    # (tests/test_control.py::test_hover_drifts_under_1cm). Before the wind hold it drifted 0.17 m/s
+    # downwind (3.4 m in these 20 s): the integral stopped at 0.8 of the 1.56 m/s^2 the drag needs.
+    assert _drift_when_still("windy,wind.gust=0", heading) < 0.01
+    # windy itself (with its 0.15 N gusts): the steady wind adds no drift to what the same gusts
+    # (same seed) give the same setpoint in calm air (about 0.3 m here; 3.9 m before the hold).
+    assert _drift_when_still("windy", heading) < 1.2 * _drift_when_still("wind.gust=0.15", heading)
 
 
 def test_calm_worlds_are_the_worlds_of_before():

@@ -22,14 +22,16 @@ def test_sensor_addresses():
     assert (m.sensor("body_quat").adr[0], m.sensor("body_gyro").adr[0]) == (QUAT, GYRO)
 
 
-def flight(compiled: bool, targets, steps: int, gains=None, mass_scale=1.0):
+def flight(compiled: bool, targets, steps: int, gains=None, mass_scale=1.0, wind=None):
     m = mujoco.MjModel.from_xml_path(str(asset_path("scene.xml")))
+    if wind is not None:                 # a steady wind through MuJoCo's fluid model (the inertia-box drag)
+        m.opt.wind[:2], m.opt.density = wind, 1.2
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, m.key("hover").id)
     ctl = Controller(m, gains=gains)
     m.body_mass[m.body("quadrotor").id] *= mass_scale
     st = ctl.stepper(d, 0, 0, m.sensor("body_quat").adr[0], m.sensor("body_gyro").adr[0], 0, compiled=compiled)
-    ctrls, sps = [], []
+    ctrls, sps, iv_max = [], [], 0.0
     for i in range(steps):
         if i in targets:
             st.set_target(targets[i])
@@ -37,8 +39,10 @@ def flight(compiled: bool, targets, steps: int, gains=None, mass_scale=1.0):
         ctrls.append(d.ctrl.copy())
         if i % 7 == 0:
             sps.append((st.attitude_setpoint, st.last_vel_sp))
+        if not compiled:                 # the largest horizontal velocity integral (the Python state)
+            iv_max = max(iv_max, abs(ctl._iv[0]), abs(ctl._iv[1]))
         mujoco.mj_step(m, d)
-    return np.array(ctrls), sps, d.qpos.copy()
+    return np.array(ctrls), sps, d.qpos.copy(), iv_max
 
 
 def random_targets(rng, steps):
@@ -64,6 +68,19 @@ def test_compiled_and_python_fly_the_same_to_the_bit(seed):
     assert np.array_equal(a[2], b[2])
     # The targets were aggressive enough to saturate the mixer (the priority path is exercised).
     assert (a[0] >= 6.0033 - 1e-9).any() or (a[0] <= 1e-9).any()
+
+
+def test_the_wind_hold_is_the_same_compiled():
+    """In a strong wind the horizontal integrals pass the calm bound i_limit (the wind hold), and the
+    aggressive targets clip the tilt cone with them beyond it (the anti-windup freeze): to the bit."""
+    rng = np.random.default_rng(7)
+    targets = random_targets(rng, 4000)
+    for i in range(0, 4000, 1000):           # holds long enough for the integrals to build up
+        targets[i] = Target(z=1.0, position=(0.0, 0.0))
+    a = flight(True, targets, 4000, wind=(5.0, -3.0))
+    b = flight(False, targets, 4000, wind=(5.0, -3.0))
+    assert np.array_equal(a[0], b[0]) and a[1] == b[1] and np.array_equal(a[2], b[2])
+    assert b[3] > Gains().i_limit
 
 
 def test_other_rates_gains_and_a_heavier_plant():

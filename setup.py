@@ -3,7 +3,9 @@
 The physics segment in quadplan/_fastctl.c reads MuJoCo's structs, whose headers ship inside the
 mujoco wheel (a build requirement in pyproject.toml): this adds that include directory. Without
 mujoco at build time the extension is compiled without its segment (the controller alone) and
-quadplan flies the Python segment.
+quadplan flies the Python segment. The extension also includes quadplan/_segment_layout.h (generated
+from quadplan/segment_layout.py): a dependency, so that a changed layout rebuilds it and an sdist
+carries it.
 """
 
 from pathlib import Path
@@ -13,6 +15,12 @@ from setuptools.command.build_ext import build_ext
 
 
 class BuildExt(build_ext):
+    def finalize_options(self):
+        super().finalize_options()
+        for ext in self.extensions:
+            if ext.name == "quadplan._fastctl":
+                ext.depends.append("quadplan/_segment_layout.h")
+
     def build_extension(self, ext):
         if ext.name == "quadplan._fastctl":
             try:

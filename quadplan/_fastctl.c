@@ -10,25 +10,26 @@
  * Why it exists: the inner loop runs at the physics rate (500 Hz). In Python it costs more than the
  * MuJoCo step itself; here a step is one call with no arguments: the stepper reads the state straight
  * from MjData's qpos / qvel / sensordata arrays and writes the thrusts into ctrl.
+ *
+ * What Python hands over (the controller's parameters, the segment's configuration) and what it reads
+ * back (telemetry samples) are the named structures of quadplan/segment_layout.py, declared for C in the
+ * header generated from it; the module exports the layout's digest, which Python checks at import.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
 
+#include "_segment_layout.h"     /* the structures Python hands over, generated from quadplan/segment_layout.py */
+
 #define GRAVITY 9.81
-#define NPARAM 46
 
 typedef struct {
     PyObject_HEAD
     Py_buffer qpos, qvel, sens, ctrl;
     int have_buffers;
-    Py_ssize_t qa, va, quat_adr, gyro_adr, ctrl0;
-    long outer_every, inner_every, tick;
-    double dt_outer, dt_inner, mass, ix, iy, iz, lo, hi;
-    double ainv[16];
-    double kp_xy, kp_z, kv_xy, ki_xy, kv_z, ki_z, v_max_xy, v_max_z, tan_tilt;
-    double kq_rp, kq_yaw, rr, ry, kw_rp, ki_rp, kw_yaw, ki_yaw, lim, iv_lim_xy;
+    qp_stepper_params p;             /* addresses, periods, vehicle, mixer, gains: quadplan/segment_layout.py */
     /* state */
+    long tick;
     double iv[3], iw[3], qd[4], thrust, cmd[4], vel_sp[3];
     int clipped;                     /* the tilt cone clipped the last outer demand */
     /* target */
@@ -91,38 +92,38 @@ static void attitude_from_thrust_and_yaw(const double *b3, double yaw, double *q
 static void outer(Stepper *c, const double *pos, const double *vel, const double *quat) {
     double vx, vy;
     if (c->position_mode) {
-        vx = c->kp_xy * (c->t_a - pos[0]);
-        vy = c->kp_xy * (c->t_b - pos[1]);
+        vx = c->p.kp_xy * (c->t_a - pos[0]);
+        vy = c->p.kp_xy * (c->t_b - pos[1]);
         double n = sqrt(vx * vx + vy * vy);
-        if (n > c->v_max_xy) {
-            vx = vx * c->v_max_xy / n;
-            vy = vy * c->v_max_xy / n;
+        if (n > c->p.v_max_xy) {
+            vx = vx * c->p.v_max_xy / n;
+            vy = vy * c->p.v_max_xy / n;
         }
     } else {
         vx = c->t_a;
         vy = c->t_b;
     }
-    double vz = clamp(c->kp_z * (c->t_z - pos[2]), -c->v_max_z, c->v_max_z);
-    double dt = c->dt_outer;
+    double vz = clamp(c->p.kp_z * (c->t_z - pos[2]), -c->p.v_max_z, c->p.v_max_z);
+    double dt = c->p.dt_outer;
     double ex = vx - vel[0], ey = vy - vel[1], ez = vz - vel[2];
-    double lim = c->lim, lx, ly;
+    double lim = c->p.i_limit, lx, ly;
     if (c->clipped) {                /* the wind hold's anti-windup (control.py) */
         double ax0 = fabs(c->iv[0]), ay0 = fabs(c->iv[1]);
         lx = (ax0 > lim) ? ax0 : lim;                    /* max(lim, abs(iv[0])) */
         ly = (ay0 > lim) ? ay0 : lim;
     } else {
-        lx = ly = c->iv_lim_xy;
+        lx = ly = c->p.i_limit_xy;
     }
     c->iv[0] = clamp(c->iv[0] + ex * dt, -lx, lx);
     c->iv[1] = clamp(c->iv[1] + ey * dt, -ly, ly);
     c->iv[2] = clamp(c->iv[2] + ez * dt, -lim, lim);
-    double ax = c->kv_xy * ex + c->ki_xy * c->iv[0];
-    double ay = c->kv_xy * ey + c->ki_xy * c->iv[1];
-    double az = c->kv_z * ez + c->ki_z * c->iv[2];
+    double ax = c->p.kv_xy * ex + c->p.ki_xy * c->iv[0];
+    double ay = c->p.kv_xy * ey + c->p.ki_xy * c->iv[1];
+    double az = c->p.kv_z * ez + c->p.ki_z * c->iv[2];
 
     double fz = az + GRAVITY;
     if (0.2 * GRAVITY > fz) fz = 0.2 * GRAVITY;       /* max(az + G, 0.2 G) */
-    double a_xy_max = fz * c->tan_tilt;
+    double a_xy_max = fz * c->p.tan_tilt;
     double n = sqrt(ax * ax + ay * ay);
     c->clipped = n > a_xy_max;
     if (c->clipped) {
@@ -136,13 +137,13 @@ static void outer(Stepper *c, const double *pos, const double *vel, const double
     double w = quat[0], x = quat[1], y = quat[2], z = quat[3];
     double bz0 = 2 * (x * z + w * y), bz1 = 2 * (y * z - w * x), bz2 = 1 - 2 * (x * x + y * y);
     double proj = fn * (b3[0] * bz0 + b3[1] * bz1 + b3[2] * bz2);
-    c->thrust = c->mass * ((0.0 > proj) ? 0.0 : proj);   /* max(proj, 0.0) */
+    c->thrust = c->p.mass * ((0.0 > proj) ? 0.0 : proj);   /* max(proj, 0.0) */
     attitude_from_thrust_and_yaw(b3, c->t_yaw, c->qd);
 }
 
 static void mix(Stepper *c, double thrust, double tx, double ty, double tz) {
-    const double *a = c->ainv;
-    double lo = c->lo, hi = c->hi;
+    const double *a = c->p.ainv;
+    double lo = c->p.f_lo, hi = c->p.f_hi;
     thrust = clamp(thrust, 4.0 * lo, 4.0 * hi);
     double b[4], d[4], e[4], f[4];
     for (int i = 0; i < 4; i++) b[i] = a[4 * i] * thrust;
@@ -167,30 +168,30 @@ static void inner(Stepper *c, const double *quat, const double *gyro) {
     double ey = w * dy + x * dz - y * dw - z * dx;
     double ez = w * dz - x * dy + y * dx - z * dw;
     if (ew < 0.0) { ex = -ex; ey = -ey; ez = -ez; }
-    double wx = clip(c->kq_rp * ex, c->rr);
-    double wy = clip(c->kq_rp * ey, c->rr);
-    double wz = clip(c->kq_yaw * ez, c->ry);
+    double wx = clip(c->p.kq2_rp * ex, c->p.rate_max_rp);
+    double wy = clip(c->p.kq2_rp * ey, c->p.rate_max_rp);
+    double wz = clip(c->p.kq2_yaw * ez, c->p.rate_max_yaw);
     double p = gyro[0], q = gyro[1], r = gyro[2];
-    double ix = c->ix, iy = c->iy, iz = c->iz, dt = c->dt_inner;
+    double ix = c->p.inertia[0], iy = c->p.inertia[1], iz = c->p.inertia[2], dt = c->p.dt_inner;
     double e0 = wx - p, e1 = wy - q, e2 = wz - r;
-    double i0 = c->iw[0] = clip(c->iw[0] + e0 * dt, c->lim);
-    double i1 = c->iw[1] = clip(c->iw[1] + e1 * dt, c->lim);
-    double i2 = c->iw[2] = clip(c->iw[2] + e2 * dt, c->lim);
-    double tx = ix * (c->kw_rp * e0 + c->ki_rp * i0) + (iz - iy) * q * r;
-    double ty = iy * (c->kw_rp * e1 + c->ki_rp * i1) + (ix - iz) * p * r;
-    double tz = iz * (c->kw_yaw * e2 + c->ki_yaw * i2) + (iy - ix) * p * q;
+    double i0 = c->iw[0] = clip(c->iw[0] + e0 * dt, c->p.i_limit);
+    double i1 = c->iw[1] = clip(c->iw[1] + e1 * dt, c->p.i_limit);
+    double i2 = c->iw[2] = clip(c->iw[2] + e2 * dt, c->p.i_limit);
+    double tx = ix * (c->p.kw_rp * e0 + c->p.ki_w_rp * i0) + (iz - iy) * q * r;
+    double ty = iy * (c->p.kw_rp * e1 + c->p.ki_w_rp * i1) + (ix - iz) * p * r;
+    double tz = iz * (c->p.kw_yaw * e2 + c->p.ki_w_yaw * i2) + (iy - ix) * p * q;
     mix(c, c->thrust, tx, ty, tz);
 }
 
 /* One physics step of the controller: read the state from MjData's arrays, write the thrusts into ctrl. */
 static void stepper_step(Stepper *c) {
-    const double *qpos = (const double *)c->qpos.buf + c->qa;
-    const double *qvel = (const double *)c->qvel.buf + c->va;
+    const double *qpos = (const double *)c->qpos.buf + c->p.qpos_adr;
+    const double *qvel = (const double *)c->qvel.buf + c->p.qvel_adr;
     const double *sens = (const double *)c->sens.buf;
-    double *ctrl = (double *)c->ctrl.buf + c->ctrl0;
-    const double *quat = sens + c->quat_adr, *gyro = sens + c->gyro_adr;
-    if (c->tick % c->outer_every == 0) outer(c, qpos, qvel, quat);
-    if (c->tick % c->inner_every == 0) inner(c, quat, gyro);
+    double *ctrl = (double *)c->ctrl.buf + c->p.ctrl_adr;
+    const double *quat = sens + c->p.quat_adr, *gyro = sens + c->p.gyro_adr;
+    if (c->tick % c->p.outer_every == 0) outer(c, qpos, qvel, quat);
+    if (c->tick % c->p.inner_every == 0) inner(c, quat, gyro);
     c->tick += 1;
     for (int i = 0; i < 4; i++) ctrl[i] = c->cmd[i];
 }
@@ -269,26 +270,22 @@ static int take_buffer(PyObject *o, Py_buffer *view, int writable, const char *w
     return 0;
 }
 
-/* Stepper(qpos, qvel, sensordata, ctrl, (qa, va, quat_adr, gyro_adr, ctrl0), params) */
+/* A structure of quadplan/segment_layout.py, handed over as its bytes, into `out` (of `size` bytes). */
+static int read_struct(PyObject *o, void *out, size_t size, const char *what) {
+    Py_buffer view;
+    if (PyObject_GetBuffer(o, &view, PyBUF_C_CONTIGUOUS) < 0) return -1;
+    int ok = view.len == (Py_ssize_t)size;
+    if (ok) memcpy(out, view.buf, size);
+    else PyErr_Format(PyExc_TypeError, "%s: expected %zu bytes (quadplan.segment_layout), got %zd", what, size, view.len);
+    PyBuffer_Release(&view);
+    return ok ? 0 : -1;
+}
+
+/* Stepper(qpos, qvel, sensordata, ctrl, params): params a segment_layout.StepperParams */
 static int Stepper_init(Stepper *c, PyObject *args, PyObject *kwds) {
     PyObject *qpos, *qvel, *sens, *ctrl, *params;
-    Py_ssize_t qa, va, quat_adr, gyro_adr, ctrl0;
-    if (!PyArg_ParseTuple(args, "OOOO(nnnnn)O", &qpos, &qvel, &sens, &ctrl, &qa, &va, &quat_adr, &gyro_adr,
-                          &ctrl0, &params))
-        return -1;
-    PyObject *seq = PySequence_Fast(params, "params must be a sequence");
-    if (seq == NULL) return -1;
-    if (PySequence_Fast_GET_SIZE(seq) != NPARAM) {
-        PyErr_Format(PyExc_ValueError, "expected %d parameters", NPARAM);
-        Py_DECREF(seq);
-        return -1;
-    }
-    double p[NPARAM];
-    for (int i = 0; i < NPARAM; i++) {
-        p[i] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(seq, i));
-    }
-    Py_DECREF(seq);
-    if (PyErr_Occurred()) return -1;
+    if (!PyArg_ParseTuple(args, "OOOOO", &qpos, &qvel, &sens, &ctrl, &params)) return -1;
+    if (read_struct(params, &c->p, sizeof c->p, "params") < 0) return -1;
     if (take_buffer(qpos, &c->qpos, 0, "qpos") < 0) return -1;
     if (take_buffer(qvel, &c->qvel, 0, "qvel") < 0) { PyBuffer_Release(&c->qpos); return -1; }
     if (take_buffer(sens, &c->sens, 0, "sensordata") < 0) {
@@ -298,24 +295,15 @@ static int Stepper_init(Stepper *c, PyObject *args, PyObject *kwds) {
         PyBuffer_Release(&c->qpos); PyBuffer_Release(&c->qvel); PyBuffer_Release(&c->sens); return -1;
     }
     c->have_buffers = 1;
-    if (qa < 0 || qa + 3 > c->qpos.len / 8 || va < 0 || va + 3 > c->qvel.len / 8 || quat_adr < 0 ||
-        quat_adr + 4 > c->sens.len / 8 || gyro_adr < 0 || gyro_adr + 3 > c->sens.len / 8 || ctrl0 < 0 ||
-        ctrl0 + 4 > c->ctrl.len / 8) {
+    const qp_stepper_params *p = &c->p;
+    if (p->qpos_adr < 0 || p->qpos_adr + 3 > c->qpos.len / 8 || p->qvel_adr < 0 || p->qvel_adr + 3 > c->qvel.len / 8 ||
+        p->quat_adr < 0 || p->quat_adr + 4 > c->sens.len / 8 || p->gyro_adr < 0 || p->gyro_adr + 3 > c->sens.len / 8 ||
+        p->ctrl_adr < 0 || p->ctrl_adr + 4 > c->ctrl.len / 8) {
         PyErr_SetString(PyExc_IndexError, "an address is outside its array");
         return -1;
     }
-    c->qa = qa; c->va = va; c->quat_adr = quat_adr; c->gyro_adr = gyro_adr; c->ctrl0 = ctrl0;
-    int k = 0;
-    c->outer_every = (long)p[k++]; c->inner_every = (long)p[k++];
-    c->dt_outer = p[k++]; c->dt_inner = p[k++]; c->mass = p[k++];
-    c->ix = p[k++]; c->iy = p[k++]; c->iz = p[k++]; c->lo = p[k++]; c->hi = p[k++];
-    for (int i = 0; i < 16; i++) c->ainv[i] = p[k++];
-    c->kp_xy = p[k++]; c->kp_z = p[k++]; c->kv_xy = p[k++]; c->ki_xy = p[k++]; c->kv_z = p[k++];
-    c->ki_z = p[k++]; c->v_max_xy = p[k++]; c->v_max_z = p[k++]; c->tan_tilt = p[k++];
-    c->kq_rp = p[k++]; c->kq_yaw = p[k++]; c->rr = p[k++]; c->ry = p[k++]; c->kw_rp = p[k++];
-    c->ki_rp = p[k++]; c->kw_yaw = p[k++]; c->ki_yaw = p[k++]; c->lim = p[k++]; c->iv_lim_xy = p[k++];
-    c->thrust = p[k++];
-    if (c->outer_every < 1 || c->inner_every < 1) {
+    c->thrust = p->hover_thrust;
+    if (c->p.outer_every < 1 || c->p.inner_every < 1) {
         PyErr_SetString(PyExc_ValueError, "loop periods must be >= 1 step");
         return -1;
     }
@@ -409,9 +397,9 @@ typedef struct {
     mjData *d;
     Stepper *ctl;
     /* constants */
-    int qa, va, quat_adr, act0, quad_body, quad_geom, n_movers, n_obstacles, stop_on_collision;
-    long n_steps, tick_every, outer_every, tele_every;
-    double dt, gx, gy, tol, alt, takeoff_tol, near_distance, gust_decay, gust_kick, arena_x, arena_y, quad_rbound;
+    qp_segment_config c;             /* addresses, periods, scenario, gusts: quadplan/segment_layout.py */
+    int n_obstacles;
+    double quad_rbound;
     double *obstacle_radius;         /* per obstacle: horizontal radius about its centre's vertical line */
     unsigned char *is_quad;          /* per geom */
     int *obstacle_of;                /* per geom: obstacle index or -1 */
@@ -431,9 +419,9 @@ typedef struct {
     PyObject *detail;
     double *normals;                 /* drawn, not yet used: rows [normals_pos, normals_n) */
     long normals_pos, normals_n;
-    double *tele;
+    char *tele;                      /* samples: a qp_telemetry_row, then the movers' (x, y) */
     long tele_rows, tele_cap;
-    int tele_width;
+    size_t tele_row_size;            /* bytes per sample */
 } Segment;
 
 /* Obstacle i's clearance into the minima, as _PySegment._clearance; but when a lower bound shows that
@@ -443,12 +431,12 @@ typedef struct {
  * any other geom gets its bounding sphere). Results are therefore the same as the reference's. */
 static double clearance(Segment *s, int i, double above) {
     int k = s->is_moving[i] ? 1 : 0, g = s->obstacle_geoms[i];
-    const double *q = s->d->geom_xpos + 3 * s->quad_geom, *o = s->d->geom_xpos + 3 * g;
+    const double *q = s->d->geom_xpos + 3 * s->c.quad_geom, *o = s->d->geom_xpos + 3 * g;
     double dx = q[0] - o[0], dy = q[1] - o[1];
     double bound = sqrt(dx * dx + dy * dy) - s->quad_rbound - s->obstacle_radius[i];
     if (above < s->min_clear[k]) above = s->min_clear[k];
     if (bound >= above + BOUND_MARGIN) return bound;
-    double c = p_mj_geomDistance(s->m, s->d, s->quad_geom, g, 10.0, NULL);
+    double c = p_mj_geomDistance(s->m, s->d, s->c.quad_geom, g, 10.0, NULL);
     if (c < s->min_clear[k]) s->min_clear[k] = c;
     return c;
 }
@@ -456,7 +444,7 @@ static double clearance(Segment *s, int i, double above) {
 static void update_near(Segment *s) {
     s->n_near = 0;
     for (int i = 0; i < s->n_obstacles; i++)
-        if (clearance(s, i, s->near_distance) < s->near_distance) s->near[s->n_near++] = i;
+        if (clearance(s, i, s->c.near_distance) < s->c.near_distance) s->near[s->n_near++] = i;
 }
 
 /* The next row of three standard normals, drawn from the episode's Generator in blocks: the same
@@ -488,30 +476,34 @@ static const double *next_normals(Segment *s) {
 static int log_sample(Segment *s) {
     if (s->tele_rows == s->tele_cap) {
         long cap = s->tele_cap ? 2 * s->tele_cap : 256;
-        double *t = PyMem_Realloc(s->tele, (size_t)cap * s->tele_width * sizeof(double));
+        char *t = PyMem_Realloc(s->tele, (size_t)cap * s->tele_row_size);
         if (t == NULL) { PyErr_NoMemory(); return -1; }
         s->tele = t;
         s->tele_cap = cap;
     }
     const mjData *d = s->d;
-    double *r = s->tele + (size_t)s->tele_rows++ * s->tele_width;
-    *r++ = d->time;
-    for (int i = 0; i < 3; i++) *r++ = d->qpos[s->qa + i];
-    for (int i = 0; i < 4; i++) *r++ = d->sensordata[s->quat_adr + i];
-    for (int i = 0; i < 3; i++) *r++ = d->qvel[s->va + i];
-    for (int i = 0; i < 3; i++) *r++ = s->ctl->vel_sp[i];
-    for (int i = 0; i < 4; i++) *r++ = s->ctl->qd[i];
-    for (int i = 0; i < 4; i++) *r++ = d->act[s->act0 + i];
-    for (int i = 0; i < s->n_movers; i++) { *r++ = d->mocap_pos[3 * i]; *r++ = d->mocap_pos[3 * i + 1]; }
+    qp_telemetry_row *r = (qp_telemetry_row *)(s->tele + (size_t)s->tele_rows++ * s->tele_row_size);
+    r->t = d->time;
+    for (int i = 0; i < 3; i++) r->pos[i] = d->qpos[s->c.qpos_adr + i];
+    for (int i = 0; i < 4; i++) r->quat[i] = d->sensordata[s->c.quat_adr + i];
+    for (int i = 0; i < 3; i++) r->vel[i] = d->qvel[s->c.qvel_adr + i];
+    for (int i = 0; i < 3; i++) r->vel_sp[i] = s->ctl->vel_sp[i];
+    for (int i = 0; i < 4; i++) r->att_sp[i] = s->ctl->qd[i];
+    for (int i = 0; i < 4; i++) r->thrust[i] = d->act[s->c.act_adr + i];
+    double *movers = (double *)(r + 1);
+    for (int i = 0; i < s->c.n_movers; i++) {
+        movers[2 * i] = d->mocap_pos[3 * i];
+        movers[2 * i + 1] = d->mocap_pos[3 * i + 1];
+    }
     return 0;
 }
 
 /* The pause, _success, _timeout and the cruise / tick checks at the start of a step (movers placed first). */
 static int pre_step(Segment *s) {
     long st = s->step;
-    if (s->n_movers) {
-        const double *tr = (const double *)s->track.buf + (size_t)st * s->n_movers * 2;
-        for (int i = 0; i < s->n_movers; i++) {
+    if (s->c.n_movers) {
+        const double *tr = (const double *)s->track.buf + (size_t)st * s->c.n_movers * 2;
+        for (int i = 0; i < s->c.n_movers; i++) {
             s->d->mocap_pos[3 * i] = tr[2 * i];
             s->d->mocap_pos[3 * i + 1] = tr[2 * i + 1];
         }
@@ -520,14 +512,14 @@ static int pre_step(Segment *s) {
         s->pause_step = -1;
         return R_PAUSE;
     }
-    double dx = s->gx - s->x, dy = s->gy - s->y;
-    if (sqrt(dx * dx + dy * dy) < s->tol) return R_SUCCESS;
-    if (st >= s->n_steps) return R_TIMEOUT;
-    if (!s->cruising && fabs(s->z - s->alt) < s->takeoff_tol) {
+    double dx = s->c.goal[0] - s->x, dy = s->c.goal[1] - s->y;
+    if (sqrt(dx * dx + dy * dy) < s->c.goal_tolerance) return R_SUCCESS;
+    if (st >= s->c.n_steps) return R_TIMEOUT;
+    if (!s->cruising && fabs(s->z - s->c.altitude) < s->c.takeoff_tolerance) {
         s->cruising = 1;
         return R_CRUISE;
     }
-    if (s->cruising && st % s->tick_every == 0) {
+    if (s->cruising && st % s->c.tick_every == 0) {
         s->pre_done = 1;
         return R_TICK;
     }
@@ -562,13 +554,13 @@ static int collision(Segment *s) {
         s->in_contact[i] = s->touching[i];
         s->n_in_contact += s->touching[i];
     }
-    return s->first_obstacle >= 0 && s->stop_on_collision;
+    return s->first_obstacle >= 0 && s->c.stop_on_collision;
 }
 
 /* _diverged: 1 with s->detail set, 0, or -1 on a Python error. */
 static int diverged(Segment *s) {
     const mjData *d = s->d;
-    const double *q = d->qpos + s->qa;
+    const double *q = d->qpos + s->c.qpos_adr;
     int finite = 1;
     for (int i = 0; i < 7; i++) finite = finite && isfinite(q[i]);
     for (int i = 0; i < s->m->nv; i++) finite = finite && isfinite(d->qvel[i]);
@@ -584,7 +576,7 @@ static int diverged(Segment *s) {
             detail = Py_BuildValue("(si)", "warning", warning);
         else if (acos(clamp(1.0 - 2.0 * (x * x + y * y), -1.0, 1.0)) > M_PI / 2)
             detail = Py_BuildValue("(s)", "flipped");
-        else if (!(-1.0 <= q[0] && q[0] <= s->arena_x + 1.0 && -1.0 <= q[1] && q[1] <= s->arena_y + 1.0))
+        else if (!(-1.0 <= q[0] && q[0] <= s->c.arena[0] + 1.0 && -1.0 <= q[1] && q[1] <= s->c.arena[1] + 1.0))
             detail = Py_BuildValue("(sdd)", "arena", q[0], q[1]);
         else
             return 0;
@@ -598,30 +590,30 @@ static int diverged(Segment *s) {
 static int physics_step(Segment *s) {
     mjData *d = s->d;
     long st = s->step;
-    if (st % s->outer_every == 0) {      /* the gust changes at the controller's outer rate */
+    if (st % s->c.outer_every == 0) {      /* the gust changes at the controller's outer rate */
         const double *n = next_normals(s);
         if (n == NULL) return -1;
-        for (int i = 0; i < 3; i++) s->gust[i] = s->gust_decay * s->gust[i] + s->gust_kick * n[i];
+        for (int i = 0; i < 3; i++) s->gust[i] = s->c.gust_decay * s->gust[i] + s->c.gust_kick * n[i];
         s->gust[2] = 0.0;
-        for (int i = 0; i < 3; i++) d->xfrc_applied[6 * s->quad_body + i] = s->gust[i];
+        for (int i = 0; i < 3; i++) d->xfrc_applied[6 * s->c.quad_body + i] = s->gust[i];
     }
     if (st % NEAR_EVERY == 0) update_near(s);
     stepper_step(s->ctl);
     p_mj_step(s->m, d);
     s->step = st = st + 1;
     /* _tally */
-    const double *a = d->act + s->act0;
-    s->effort += (a[0] + a[1] + a[2] + a[3]) * s->dt;
-    s->x = d->qpos[s->qa];
-    s->y = d->qpos[s->qa + 1];
-    s->z = d->qpos[s->qa + 2];
+    const double *a = d->act + s->c.act_adr;
+    s->effort += (a[0] + a[1] + a[2] + a[3]) * s->c.dt;
+    s->x = d->qpos[s->c.qpos_adr];
+    s->y = d->qpos[s->c.qpos_adr + 1];
+    s->z = d->qpos[s->c.qpos_adr + 2];
     double dx = s->x - s->last_x, dy = s->y - s->last_y;
     s->path_length += sqrt(dx * dx + dy * dy);
     s->last_x = s->x;
     s->last_y = s->y;
     for (int k = 0; k < s->n_near; k++) clearance(s, s->near[k], -INFINITY);
     if (collision(s)) return R_COLLISION;
-    if (st % s->tele_every == 0 && log_sample(s) < 0) return -1;
+    if (st % s->c.tele_every == 0 && log_sample(s) < 0) return -1;
     if (st % DIVERGENCE_EVERY == 0) {
         int why = diverged(s);
         if (why) return why < 0 ? -1 : R_DIVERGED;
@@ -674,7 +666,7 @@ static PyObject *Segment_final_clearances(Segment *s, PyObject *Py_UNUSED(ignore
 }
 
 static PyObject *Segment_telemetry_rows(Segment *s, PyObject *Py_UNUSED(ignored)) {
-    return PyBytes_FromStringAndSize((const char *)s->tele, (Py_ssize_t)(s->tele_rows * s->tele_width * 8));
+    return PyBytes_FromStringAndSize((const char *)s->tele, (Py_ssize_t)(s->tele_rows * s->tele_row_size));
 }
 
 static int int_list(PyObject *seq, int n, int lo, int hi, int *out, const char *what) {
@@ -705,15 +697,10 @@ static void *zalloc(size_t n) {
     return p;
 }
 
-/* Segment(model, data, stepper, rng, track, quad_geoms, obstacle_geoms, is_moving, ints, floats)
- *   ints   = (qa, va, quat_adr, act0, quad_body, quad_geom, n_movers, n_steps, tick_every, outer_every,
- *             tele_every, stop_on_collision)      (the movers are the mocap bodies 0 .. n_movers - 1)
- *   floats = (dt, goal_x, goal_y, goal_tolerance, altitude, takeoff_tolerance, near_distance, gust_decay,
- *             gust_kick, arena_x, arena_y) */
+/* Segment(model, data, stepper, rng, track, quad_geoms, obstacle_geoms, is_moving, config): config a
+ * segment_layout.SegmentConfig, track the movers' (x, y) at every step */
 static int Segment_init(Segment *s, PyObject *args, PyObject *kwds) {
-    PyObject *model, *data, *stepper, *rng, *track, *quad_geoms, *geoms, *moving;
-    long qa, va, quat_adr, act0, body, qgeom, n_movers, n_steps, tick_every, outer_every, tele_every, stop;
-    double f[11];
+    PyObject *model, *data, *stepper, *rng, *track, *quad_geoms, *geoms, *moving, *config;
     if (s->m != NULL) {
         PyErr_SetString(PyExc_RuntimeError, "Segment already initialised");
         return -1;
@@ -722,11 +709,11 @@ static int Segment_init(Segment *s, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_RuntimeError, "MuJoCo not bound (bind_mujoco)");
         return -1;
     }
-    if (!PyArg_ParseTuple(args, "OOO!OOOOO(llllllllllll)(ddddddddddd)", &model, &data, &StepperType, &stepper,
-                          &rng, &track, &quad_geoms, &geoms, &moving, &qa, &va, &quat_adr, &act0, &body, &qgeom,
-                          &n_movers, &n_steps, &tick_every, &outer_every, &tele_every, &stop, &f[0], &f[1], &f[2], &f[3],
-                          &f[4], &f[5], &f[6], &f[7], &f[8], &f[9], &f[10]))
+    if (!PyArg_ParseTuple(args, "OOO!OOOOOO", &model, &data, &StepperType, &stepper, &rng, &track, &quad_geoms,
+                          &geoms, &moving, &config))
         return -1;
+    if (read_struct(config, &s->c, sizeof s->c, "config") < 0) return -1;
+    const qp_segment_config *c = &s->c;
     PyObject *ma = PyObject_GetAttrString(model, "_address"), *da = PyObject_GetAttrString(data, "_address");
     const mjModel *m = ma ? PyLong_AsVoidPtr(ma) : NULL;
     mjData *d = da ? PyLong_AsVoidPtr(da) : NULL;
@@ -743,17 +730,17 @@ static int Segment_init(Segment *s, PyObject *args, PyObject *kwds) {
     }
     s->n_obstacles = (int)PySequence_Size(geoms);
     if (s->n_obstacles < 0) return -1;
-    if (qa < 0 || qa + 7 > m->nq || va < 0 || va + 3 > m->nv || quat_adr < 0 || quat_adr + 4 > m->nsensordata ||
-        act0 < 0 || act0 + 4 > m->na || body < 0 || body >= m->nbody || qgeom < 0 || qgeom >= m->ngeom ||
-        n_movers < 0 || n_movers > m->nmocap || n_steps < 0 || tick_every < 1 || outer_every < 1 ||
-        tele_every < 1) {
+    if (c->qpos_adr < 0 || c->qpos_adr + 7 > m->nq || c->qvel_adr < 0 || c->qvel_adr + 3 > m->nv ||
+        c->quat_adr < 0 || c->quat_adr + 4 > m->nsensordata || c->act_adr < 0 || c->act_adr + 4 > m->na ||
+        c->quad_body < 0 || c->quad_body >= m->nbody || c->quad_geom < 0 || c->quad_geom >= m->ngeom ||
+        c->n_movers < 0 || c->n_movers > m->nmocap || c->n_steps < 0 || c->tick_every < 1 || c->outer_every < 1 ||
+        c->tele_every < 1) {
         PyErr_SetString(PyExc_ValueError, "an address or period is out of range");
         return -1;
     }
-    s->n_movers = (int)n_movers;
     if (PyObject_GetBuffer(track, &s->track, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
     s->have_track = 1;
-    if (strcmp(s->track.format, "d") != 0 || s->track.len != (n_steps + 1) * s->n_movers * 2 * 8) {
+    if (strcmp(s->track.format, "d") != 0 || s->track.len != (c->n_steps + 1) * c->n_movers * 2 * 8) {
         PyErr_SetString(PyExc_ValueError, "track: expected (n_steps + 1, n_movers, 2) float64");
         return -1;
     }
@@ -794,18 +781,13 @@ static int Segment_init(Segment *s, PyObject *args, PyObject *kwds) {
     PyMem_Free(is_mov);
     if (!ok) return -1;
 
-    s->qa = (int)qa; s->va = (int)va; s->quat_adr = (int)quat_adr; s->act0 = (int)act0;
-    s->quad_body = (int)body; s->quad_geom = (int)qgeom; s->stop_on_collision = stop != 0;
-    s->n_steps = n_steps; s->tick_every = tick_every; s->outer_every = outer_every; s->tele_every = tele_every;
-    s->dt = f[0]; s->gx = f[1]; s->gy = f[2]; s->tol = f[3]; s->alt = f[4]; s->takeoff_tol = f[5];
-    s->near_distance = f[6]; s->gust_decay = f[7]; s->gust_kick = f[8]; s->arena_x = f[9]; s->arena_y = f[10];
-    s->quad_rbound = m->geom_rbound[qgeom] > 0 ? m->geom_rbound[qgeom] : INFINITY;
-    s->x = d->qpos[qa]; s->y = d->qpos[qa + 1]; s->z = d->qpos[qa + 2];
+    s->quad_rbound = m->geom_rbound[c->quad_geom] > 0 ? m->geom_rbound[c->quad_geom] : INFINITY;
+    s->x = d->qpos[c->qpos_adr]; s->y = d->qpos[c->qpos_adr + 1]; s->z = d->qpos[c->qpos_adr + 2];
     s->last_x = s->x; s->last_y = s->y;
     s->min_clear[0] = s->min_clear[1] = INFINITY;
     s->first_obstacle = -1;
     s->pause_step = -1;
-    s->tele_width = 22 + 2 * s->n_movers;
+    s->tele_row_size = sizeof(qp_telemetry_row) + 2 * (size_t)s->c.n_movers * sizeof(double);
     Py_INCREF(model); Py_INCREF(data); Py_INCREF(stepper); Py_INCREF(rng);
     s->model_obj = model; s->data_obj = data; s->stepper_obj = stepper; s->rng = rng;
     s->ctl = ctl;
@@ -845,7 +827,6 @@ static PyObject *Segment_get_collisions(Segment *s, void *c) { return PyLong_Fro
 static PyObject *Segment_get_cruising(Segment *s, void *c) { return PyBool_FromLong(s->cruising); }
 static PyObject *Segment_get_effort(Segment *s, void *c) { return PyFloat_FromDouble(s->effort); }
 static PyObject *Segment_get_path_length(Segment *s, void *c) { return PyFloat_FromDouble(s->path_length); }
-static PyObject *Segment_get_tele_width(Segment *s, void *c) { return PyLong_FromLong(s->tele_width); }
 
 static PyMethodDef Segment_methods[] = {
     {"advance", (PyCFunction)Segment_advance, METH_NOARGS,
@@ -855,7 +836,7 @@ static PyMethodDef Segment_methods[] = {
     {"log", (PyCFunction)Segment_log, METH_NOARGS, "Append one telemetry sample."},
     {"final_clearances", (PyCFunction)Segment_final_clearances, METH_NOARGS,
      "Every obstacle's clearance now, into the minima."},
-    {"telemetry_rows", (PyCFunction)Segment_telemetry_rows, METH_NOARGS, "The telemetry samples as float64 bytes."},
+    {"telemetry_rows", (PyCFunction)Segment_telemetry_rows, METH_NOARGS, "The telemetry samples as bytes (segment_layout.telemetry_dtype)."},
     {NULL, NULL, 0, NULL},
 };
 
@@ -868,7 +849,6 @@ static PyGetSetDef Segment_getset[] = {
     {"collisions", (getter)Segment_get_collisions, NULL, "contact events", NULL},
     {"first_hit", (getter)Segment_get_first_hit, NULL, "(obstacle, step, x, y) of the first contact, or None", NULL},
     {"detail", (getter)Segment_get_detail, NULL, "why it diverged: (kind, *values), or None", NULL},
-    {"tele_width", (getter)Segment_get_tele_width, NULL, "floats per telemetry sample", NULL},
     {NULL, NULL, NULL, NULL, NULL},
 };
 
@@ -938,7 +918,7 @@ PyMODINIT_FUNC PyInit__fastctl(void) {
         Py_DECREF(m);
         return NULL;
     }
-    if (add_segment(m) < 0) {
+    if (PyModule_AddStringConstant(m, "LAYOUT_DIGEST", QP_LAYOUT_DIGEST) < 0 || add_segment(m) < 0) {
         Py_DECREF(m);
         return NULL;
     }

@@ -11,23 +11,32 @@ collective thrust first, then roll/pitch, then yaw (yaw is the cheapest axis to 
 
 The inner loop runs at the physics rate, so it is written with plain floats: numpy's per-call
 overhead on 3-vectors costs more than the arithmetic. The episode loop runs it through `stepper()`,
-which uses the compiled twin in quadplan/_fastctl.c when it was built: the same operations in the same
-order, so the thrusts are identical to the bit (tests/test_fastctl.py), at a fraction of the cost.
-This module stays the reference and the documentation of the controller.
+which uses the compiled twin in quadplan/_fastctl.c when it was built (and the process's backend,
+quadplan.kernels.BACKEND, is not python): the same operations in the same order, so the thrusts are
+identical to the bit (tests/test_fastctl.py), at a fraction of the cost. Its parameters reach C as a
+named structure (quadplan/segment_layout.py). This module stays the reference and the documentation
+of the controller.
 """
 
 from __future__ import annotations
 
 import math
-import os
+import warnings
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
+from quadplan import kernels, segment_layout
+
 try:  # the compiled fast path, built from quadplan/_fastctl.c when a C compiler was at hand
     from quadplan import _fastctl
 except ImportError:  # pragma: no cover - depends on the installation
+    _fastctl = None
+if _fastctl is not None and getattr(_fastctl, "LAYOUT_DIGEST", None) != segment_layout.DIGEST:  # pragma: no cover
+    warnings.warn("quadplan._fastctl was built from another quadplan/segment_layout.py: rebuild it "
+                  "(pip install . or python setup.py build_ext --inplace); flying the Python reference",
+                  RuntimeWarning, stacklevel=1)
     _fastctl = None
 
 GRAVITY = 9.81
@@ -296,23 +305,29 @@ class Controller:
         every physics step (reads the state from qpos/qvel/sensordata, writes the thrusts into ctrl).
 
         The compiled stepper (quadplan/_fastctl.c) repeats this module's arithmetic to the bit and
-        costs a fraction of the Python one; `compiled=None` takes it when it was built (the
-        environment variable QUADPLAN_PURE_PYTHON=1 forbids it), True requires it, False refuses it.
+        costs a fraction of the Python one. `compiled=None` (the episode's choice) follows the
+        process's backend: the compiled stepper when it was built, unless quadplan.kernels.BACKEND is
+        python. True requires it and False refuses it: for the tests that fly both in one process.
         Starts from this controller's current state only when that is the reset state.
         """
         if compiled is None:
-            compiled = _fastctl is not None and not os.environ.get("QUADPLAN_PURE_PYTHON")
+            compiled = compiled_flight()
         if not compiled:
             return _PyStepper(self, data, qpos_adr, qvel_adr, quat_adr, gyro_adr, ctrl_adr)
         if _fastctl is None:
             raise RuntimeError("quadplan._fastctl was not built (no C compiler at install time?)")
-        params = (self.outer_every, self.inner_every, self.dt_outer, self.dt_inner, self.mass, *self.inertia,
-                  self._f_lo, self._f_hi, *(v for row in self._ainv for v in row),
-                  self.gains.kp_xy, self.gains.kp_z, self.gains.kv_xy, self.gains.ki_xy, self.gains.kv_z,
-                  self.gains.ki_z, self.gains.v_max_xy, self.gains.v_max_z, self._tan_tilt,
-                  *self._inner_gains, self._iv_limit_xy, self.mass * GRAVITY)
-        return _fastctl.Stepper(data.qpos, data.qvel, data.sensordata, data.ctrl,
-                                (qpos_adr, qvel_adr, quat_adr, gyro_adr, ctrl_adr), tuple(map(float, params)))
+        g = self.gains
+        kq2_rp, kq2_yaw, rate_max_rp, rate_max_yaw, kw_rp, ki_w_rp, kw_yaw, ki_w_yaw, i_limit = self._inner_gains
+        params = segment_layout.pack(
+            segment_layout.StepperParams, qpos_adr=qpos_adr, qvel_adr=qvel_adr, quat_adr=quat_adr,
+            gyro_adr=gyro_adr, ctrl_adr=ctrl_adr, outer_every=self.outer_every, inner_every=self.inner_every,
+            dt_outer=self.dt_outer, dt_inner=self.dt_inner, mass=self.mass, inertia=self.inertia, f_lo=self._f_lo,
+            f_hi=self._f_hi, ainv=[v for row in self._ainv for v in row], kp_xy=g.kp_xy, kp_z=g.kp_z,
+            kv_xy=g.kv_xy, ki_xy=g.ki_xy, kv_z=g.kv_z, ki_z=g.ki_z, v_max_xy=g.v_max_xy, v_max_z=g.v_max_z,
+            tan_tilt=self._tan_tilt, kq2_rp=kq2_rp, kq2_yaw=kq2_yaw, rate_max_rp=rate_max_rp,
+            rate_max_yaw=rate_max_yaw, kw_rp=kw_rp, ki_w_rp=ki_w_rp, kw_yaw=kw_yaw, ki_w_yaw=ki_w_yaw,
+            i_limit=i_limit, i_limit_xy=self._iv_limit_xy, hover_thrust=self.mass * GRAVITY)
+        return _fastctl.Stepper(data.qpos, data.qvel, data.sensordata, data.ctrl, params)
 
 
 class _PyStepper:
@@ -339,6 +354,13 @@ class _PyStepper:
     @property
     def last_vel_sp(self):
         return self._ctl.last_vel_sp
+
+
+def compiled_flight() -> bool:
+    """Whether this process flies the compiled stepper (and, where it is bound, the compiled segment):
+    quadplan.kernels.BACKEND, the one switch (QUADPLAN_BACKEND, QUADPLAN_PURE_PYTHON=1 = python),
+    is not python and quadplan._fastctl was built."""
+    return _fastctl is not None and kernels.BACKEND != "python"
 
 
 def _clip(v: float, limit: float) -> float:

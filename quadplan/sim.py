@@ -25,8 +25,10 @@ The module in the order of the block diagram:
                      movers, gusts, controller, mj_step and the tallies (effort, path length,
                      clearance, contact events, telemetry): the readable reference
     _CSegment        its compiled twin (quadplan/_fastctl.c): the same operations in the same order, the
-                     steps between two ticks without returning to Python; flown whenever it was built
-                     against this MuJoCo (QUADPLAN_PURE_PYTHON=1 or compiled=False fly the reference)
+                     steps between two ticks without returning to Python, its configuration and
+                     telemetry the named structures of quadplan/segment_layout.py; flown whenever it
+                     was built against this MuJoCo, unless the process's backend is python
+                     (quadplan.kernels.BACKEND: QUADPLAN_BACKEND=python or QUADPLAN_PURE_PYTHON=1)
     terminal checks  one function per status: _success, _timeout, _collision (in the segment),
                      _diverged, _stuck
     EpisodeRun       the steppable episode: start, then next_tick / apply per planner tick, finish
@@ -44,9 +46,10 @@ from dataclasses import asdict, dataclass, field, replace
 import mujoco
 import numpy as np
 
+from quadplan import segment_layout
 from quadplan.conditions import DEFAULTS as CONDITION_DEFAULTS
 from quadplan.conditions import Condition, parse_condition
-from quadplan.control import Controller, Target, _fastctl, tilt_of, yaw_of
+from quadplan.control import Controller, Target, _fastctl, compiled_flight, tilt_of, yaw_of
 from quadplan.metrics import episode_record
 from quadplan.optimal import optimal_length
 from quadplan.planners import Observation, ObstacleState, Planner, PlannerStuck, Setpoint, make_planner
@@ -60,7 +63,7 @@ DIVERGENCE_EVERY = 25   # physics steps between divergence checks: a diverging s
 NEAR_EVERY = 25         # physics steps between clearance checks of every obstacle (20 Hz): those nearer than
 #                         near_distance (0.5 m) are then checked every step; at up to 2 m/s the quad moves
 #                         0.1 m between checks, so every clearance minimum under 0.4 m is exact to the step
-TELEMETRY = ("t", "pos", "quat", "vel", "vel_sp", "att_sp", "thrust", "movers")
+TELEMETRY = segment_layout.TELEMETRY    # t, pos, quat, vel, vel_sp, att_sp, thrust, movers
 
 
 @dataclass(frozen=True)
@@ -405,22 +408,21 @@ if _Segment is not None:
         def __init__(self, phys: Physics, stepper, track: np.ndarray, rng: np.random.Generator, cfg: EpisodeConfig,
                      scenario: Scenario, n_steps: int, tick_every: int, outer_every: int, dt_outer: float):
             decay, kick = _gust_constants(cfg, dt_outer)
-            ints = (phys.qa, phys.va, phys.quat_adr, phys.act0, phys.quad_body, phys.quad_geom, phys.n_movers, n_steps,
-                    tick_every, outer_every, _telemetry_every(cfg, phys.dt), int(cfg.stop_on_collision))
-            floats = (phys.dt, *scenario.goal, scenario.goal_tolerance, scenario.altitude, cfg.takeoff_tolerance,
-                      cfg.near_distance, decay, kick, *scenario.arena)
+            config = segment_layout.pack(
+                segment_layout.SegmentConfig, qpos_adr=phys.qa, qvel_adr=phys.va, quat_adr=phys.quat_adr,
+                act_adr=phys.act0, quad_body=phys.quad_body, quad_geom=phys.quad_geom, n_movers=phys.n_movers,
+                n_steps=n_steps, tick_every=tick_every, outer_every=outer_every,
+                tele_every=_telemetry_every(cfg, phys.dt), stop_on_collision=int(cfg.stop_on_collision),
+                dt=phys.dt, goal=scenario.goal, goal_tolerance=scenario.goal_tolerance, altitude=scenario.altitude,
+                takeoff_tolerance=cfg.takeoff_tolerance, near_distance=cfg.near_distance, gust_decay=decay,
+                gust_kick=kick, arena=scenario.arena)
             super().__init__(phys.model, phys.data, stepper, rng, np.ascontiguousarray(track, dtype=float),
-                             sorted(phys.quad_geoms), phys.obstacle_geoms, [int(b) for b in phys.is_moving],
-                             tuple(int(v) for v in ints), tuple(float(v) for v in floats))
+                             sorted(phys.quad_geoms), phys.obstacle_geoms, [int(b) for b in phys.is_moving], config)
             self.phys = phys
 
         def telemetry(self) -> dict[str, np.ndarray]:
-            rows = np.frombuffer(self.telemetry_rows()).reshape(-1, self.tele_width)
-            cols = dict(zip(TELEMETRY, np.split(rows, [1, 4, 8, 11, 14, 18, 22], axis=1), strict=True))
-            out = {k: np.array(v) for k, v in cols.items()}
-            out["t"] = out["t"][:, 0]
-            out["movers"] = out["movers"].reshape(len(rows), self.phys.n_movers, 2)
-            return out
+            rows = np.frombuffer(self.telemetry_rows(), dtype=segment_layout.telemetry_dtype(self.phys.n_movers))
+            return {k: np.ascontiguousarray(rows[k]) for k in TELEMETRY}
 else:
     _CSegment = None
 
@@ -488,8 +490,9 @@ class EpisodeRun:
     `end_with(status, message, error)` ends it from outside (the planner raised, or declared itself
     stuck); `done` and `status` say where it stands. The first terminal event wins. `planner`, if
     given, is what the observer's `on_start` is shown and where the record's `planner_params` come
-    from. `compiled`: None takes the compiled physics segment when it was built (QUADPLAN_PURE_PYTHON=1
-    forbids it), True requires it, False flies the pure-Python reference (controller included).
+    from. `compiled`: None follows the process's backend (quadplan.kernels.BACKEND: the compiled physics
+    segment and controller when they were built, unless the backend is python); True requires them,
+    False flies the pure-Python reference (controller included): for tests that fly both in one process.
 
     `condition` (a `quadplan.conditions.Condition`, a spec or a label; default `oracle`, SPEC §6): what
     the planner senses (a `quadplan.sensing.Sensor` between the true observation and the planner; none
@@ -540,15 +543,15 @@ class EpisodeRun:
         self._mover_shapes = [_shape_of(world, h) for h in world.moving]
         if self.observer is not None:
             self.observer.on_start(world, self.planner)
-        pure = self._compiled is False or (self._compiled is None and os.environ.get("QUADPLAN_PURE_PYTHON"))
+        compiled = compiled_flight() if self._compiled is None else self._compiled
         if self._compiled and _CSegment is None:
             raise RuntimeError("the compiled physics segment is not available (quadplan._fastctl not built with "
                                "MuJoCo's headers, or another MuJoCo version at run time)")
-        self._stepper = ctl.stepper(world.data, ph.qa, ph.va, ph.quat_adr, ph.gyro_adr, ph.ctrl0,
-                                    compiled=False if pure else self._compiled)
+        self._stepper = ctl.stepper(world.data, ph.qa, ph.va, ph.quat_adr, ph.gyro_adr, ph.ctrl0, compiled=compiled)
         self._stepper.set_target(Target(z=s.altitude, yaw=s.start_heading, position=tuple(s.start)))
-        segment = (_CSegment if not pure and _CSegment is not None and isinstance(self._stepper, _fastctl.Stepper)
-                   else _PySegment)
+        # The compiled controller without the compiled segment (built without MuJoCo's headers, or
+        # another MuJoCo at run time) flies in the Python segment.
+        segment = _CSegment if compiled and _CSegment is not None else _PySegment
         self._seg = segment(ph, self._stepper, self._track, np.random.default_rng(self.seed), cfg, s, n_steps,
                             tick_every, ctl.outer_every, ctl.dt_outer)
         self._rotor_step = None

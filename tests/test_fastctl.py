@@ -128,7 +128,7 @@ def test_the_compiled_segment_was_built_and_bound():
 
 def fly_both(scenario, planner, seed=3, **config):
     """The same episode flown by the compiled segment and controller, and by the pure-Python ones
-    (each forced explicitly, whatever QUADPLAN_PURE_PYTHON says)."""
+    (each forced explicitly, whatever the process's backend)."""
     from quadplan.sim import EpisodeConfig, run_episode
 
     cfg = EpisodeConfig(**config)
@@ -152,12 +152,12 @@ def assert_same_episode(a, b):
     ("head-on", "vo", 2), ("u-trap", "apf", 1), ("swarm:4", "fcdapf", 0), ("crossing:2", "dstar-lite", 1),
 ])
 def test_episodes_are_the_same_with_the_compiled_segment_and_in_pure_python(monkeypatch, scenario, planner, seed):
+    from quadplan import kernels
     from quadplan.scenario import load_scenario
 
-    monkeypatch.delenv("QUADPLAN_PURE_PYTHON", raising=False)
     a, b = fly_both(load_scenario(scenario), planner, seed)
     assert_same_episode(a, b)
-    monkeypatch.setenv("QUADPLAN_PURE_PYTHON", "1")            # the explicit choice wins over the variable
+    monkeypatch.setattr(kernels, "BACKEND", "python")         # the explicit choice wins over the backend
     c, _ = fly_both(load_scenario(scenario), planner, seed)
     assert_same_episode(a, c)
 
@@ -206,3 +206,95 @@ def test_the_segments_agree_on_every_status():
         assert_same_episode(a, b)
         statuses.add(a.record["status"])
     assert {"success", "collision", "timeout", "diverged"} <= statuses
+
+
+# --------------------------------------------------------------------------- the layout and the switch
+
+def test_the_header_is_generated_from_the_layout():
+    from quadplan import segment_layout
+
+    assert segment_layout.HEADER.read_text() == segment_layout.header(), \
+        "quadplan/_segment_layout.h is stale: python -m quadplan.segment_layout"
+    assert _fastctl.LAYOUT_DIGEST == segment_layout.DIGEST          # the build is of this layout
+    assert "double ainv[16];" in segment_layout.header() and "int64_t n_movers;" in segment_layout.header()
+
+
+def test_structures_are_filled_by_name_and_checked_by_size():
+    from quadplan import segment_layout
+
+    with pytest.raises(TypeError, match=r"missing \['dt'\]"):
+        segment_layout.pack(segment_layout.SegmentConfig, **{n: 0 for n, _ in segment_layout.SegmentConfig._fields_
+                                                              if n != "dt"})
+    with pytest.raises(TypeError, match=r"unknown \['speed'\]"):
+        segment_layout.pack(segment_layout.TelemetryRow, speed=1.0,
+                            **{n: 0 for n, _ in segment_layout.TelemetryRow._fields_})
+    m = mujoco.MjModel.from_xml_path(str(asset_path("scene.xml")))
+    d = mujoco.MjData(m)
+    with pytest.raises(TypeError, match="params: expected"):       # a structure of another size
+        _fastctl.Stepper(d.qpos, d.qvel, d.sensordata, d.ctrl, bytes(segment_layout.SegmentConfig()))
+
+
+def test_the_telemetry_columns_are_read_by_name():
+    """The compiled segment's samples, read through the layout's dtype, are the state at their times."""
+    from quadplan.scenario import load_scenario
+    from quadplan.sim import EpisodeRun
+
+    run = EpisodeRun(load_scenario("paper-dynamic"), "straight", 0, compiled=True)
+    run.start()
+    tele = {}
+    while run.next_tick() is not None:
+        run.apply(Setpoint(velocity=(0.5, 0.2)))
+        d, ph = run.world.data, run.phys
+        tele[round(d.time / ph.dt)] = (ph.position(), ph.quat(), ph.velocity(), ph.thrusts(),
+                                       run._stepper.last_vel_sp, run._stepper.attitude_setpoint)
+    ep = run.finish()
+    t = ep.telemetry
+    assert t["movers"].shape == (len(t["t"]), run.phys.n_movers, 2) and run.phys.n_movers > 0
+    checked = 0
+    for i, step in enumerate(np.round(t["t"] / run.phys.dt).astype(int)):
+        if step in tele:           # a sample taken at a planner tick (telemetry at 50 Hz, ticks at 20 Hz)
+            pos, quat, vel, thrust, vel_sp, att_sp = tele[step]
+            assert t["pos"][i].tolist() == pos and t["quat"][i].tolist() == quat and t["vel"][i].tolist() == vel
+            assert t["thrust"][i].tolist() == thrust
+            # sampled after the physics step into `step`, the movers still where they were for it
+            assert t["movers"][i].tolist() == run._track[step - 1].tolist()
+            assert tuple(t["vel_sp"][i]) == vel_sp and tuple(t["att_sp"][i]) == att_sp
+            checked += 1
+    assert checked > 10
+
+
+def _segment_kinds(env: dict) -> str:
+    import subprocess
+    import sys
+
+    code = ("from quadplan.scenario import load_scenario\n"
+            "from quadplan.sim import EpisodeRun\n"
+            "run = EpisodeRun(load_scenario('paper-static'), 'straight', 0)\n"
+            "run.start()\n"
+            "print(type(run._seg).__name__, type(run._stepper).__name__)\n")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    return out.stdout.strip()
+
+
+def test_one_switch_chooses_the_flight_side(monkeypatch):
+    """compiled=None follows quadplan.kernels.BACKEND, the process's one switch; the environment
+    variables choose it once, at import."""
+    import os
+
+    from quadplan import kernels
+    from quadplan.scenario import load_scenario
+    from quadplan.sim import EpisodeRun
+
+    def kinds():
+        run = EpisodeRun(load_scenario("paper-static"), "straight", 0)
+        run.start()
+        return type(run._seg).__name__, type(run._stepper).__name__
+
+    monkeypatch.setattr(kernels, "BACKEND", "compiled")
+    assert kinds() == ("_CSegment", "Stepper")
+    monkeypatch.setattr(kernels, "BACKEND", "python")
+    assert kinds() == ("_PySegment", "_PyStepper")
+    env = {k: v for k, v in os.environ.items() if k not in ("QUADPLAN_BACKEND", "QUADPLAN_PURE_PYTHON")}
+    assert _segment_kinds({**env, "QUADPLAN_PURE_PYTHON": "1"}) == "_PySegment _PyStepper"
+    assert _segment_kinds({**env, "QUADPLAN_BACKEND": "python"}) == "_PySegment _PyStepper"
+    assert _segment_kinds({**env, "QUADPLAN_BACKEND": "compiled"}) == "_CSegment Stepper"

@@ -18,6 +18,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
+#include <stddef.h>
 
 #include "_segment_layout.h"     /* the structures Python hands over, generated from quadplan/segment_layout.py */
 
@@ -903,6 +904,29 @@ static PyMethodDef module_methods[] = {{NULL, NULL, 0, NULL}};
 static int add_segment(PyObject *m) { return 0; }
 #endif
 
+static int put(PyObject *d, const char *key, PyObject *v) {   /* d[key] = v, v's reference taken */
+    int r = v ? PyDict_SetItemString(d, key, v) : -1;
+    Py_XDECREF(v);
+    return r;
+}
+
+/* {structure: (sizeof, {field: offsetof})} as this compiler laid out segment_layout.py's structures. */
+static PyObject *compiled_layout(void) {
+    PyObject *out = PyDict_New(), *fields = NULL;
+    if (out == NULL) return NULL;
+#define STRUCT(name, type)                                                                        \
+    if ((fields = PyDict_New()) == NULL ||                                                        \
+        put(out, #name, Py_BuildValue("(nN)", (Py_ssize_t)sizeof(type), fields)) < 0) goto fail;
+#define FIELD(type, f) if (put(fields, #f, PyLong_FromSsize_t((Py_ssize_t)offsetof(type, f))) < 0) goto fail;
+    QP_LAYOUT(STRUCT, FIELD)
+#undef STRUCT
+#undef FIELD
+    return out;
+fail:
+    Py_DECREF(out);
+    return NULL;
+}
+
 static struct PyModuleDef fastctl_module = {
     PyModuleDef_HEAD_INIT, "_fastctl", "Compiled fast paths of quadplan.control and quadplan.sim.", -1,
     module_methods,
@@ -915,6 +939,12 @@ PyMODINIT_FUNC PyInit__fastctl(void) {
     Py_INCREF(&StepperType);
     if (PyModule_AddObject(m, "Stepper", (PyObject *)&StepperType) < 0) {
         Py_DECREF(&StepperType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    PyObject *layout = compiled_layout();
+    if (layout == NULL || PyModule_AddObject(m, "LAYOUT", layout) < 0) {
+        Py_XDECREF(layout);
         Py_DECREF(m);
         return NULL;
     }

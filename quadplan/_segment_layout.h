@@ -79,4 +79,72 @@ typedef struct {
     double thrust[4];  /* N, the rotors' thrusts (actuator activations) */
 } qp_telemetry_row;
 
+/* Every structure and its fields: the module reports their sizeof and offsetof (LAYOUT). */
+#define QP_LAYOUT(STRUCT, FIELD) \
+    STRUCT(StepperParams, qp_stepper_params) \
+    FIELD(qp_stepper_params, qpos_adr) \
+    FIELD(qp_stepper_params, qvel_adr) \
+    FIELD(qp_stepper_params, quat_adr) \
+    FIELD(qp_stepper_params, gyro_adr) \
+    FIELD(qp_stepper_params, ctrl_adr) \
+    FIELD(qp_stepper_params, outer_every) \
+    FIELD(qp_stepper_params, inner_every) \
+    FIELD(qp_stepper_params, dt_outer) \
+    FIELD(qp_stepper_params, dt_inner) \
+    FIELD(qp_stepper_params, mass) \
+    FIELD(qp_stepper_params, inertia) \
+    FIELD(qp_stepper_params, f_lo) \
+    FIELD(qp_stepper_params, f_hi) \
+    FIELD(qp_stepper_params, ainv) \
+    FIELD(qp_stepper_params, kp_xy) \
+    FIELD(qp_stepper_params, kp_z) \
+    FIELD(qp_stepper_params, kv_xy) \
+    FIELD(qp_stepper_params, ki_xy) \
+    FIELD(qp_stepper_params, kv_z) \
+    FIELD(qp_stepper_params, ki_z) \
+    FIELD(qp_stepper_params, v_max_xy) \
+    FIELD(qp_stepper_params, v_max_z) \
+    FIELD(qp_stepper_params, tan_tilt) \
+    FIELD(qp_stepper_params, kq2_rp) \
+    FIELD(qp_stepper_params, kq2_yaw) \
+    FIELD(qp_stepper_params, rate_max_rp) \
+    FIELD(qp_stepper_params, rate_max_yaw) \
+    FIELD(qp_stepper_params, kw_rp) \
+    FIELD(qp_stepper_params, ki_w_rp) \
+    FIELD(qp_stepper_params, kw_yaw) \
+    FIELD(qp_stepper_params, ki_w_yaw) \
+    FIELD(qp_stepper_params, i_limit) \
+    FIELD(qp_stepper_params, i_limit_xy) \
+    FIELD(qp_stepper_params, hover_thrust) \
+    STRUCT(SegmentConfig, qp_segment_config) \
+    FIELD(qp_segment_config, qpos_adr) \
+    FIELD(qp_segment_config, qvel_adr) \
+    FIELD(qp_segment_config, quat_adr) \
+    FIELD(qp_segment_config, act_adr) \
+    FIELD(qp_segment_config, quad_body) \
+    FIELD(qp_segment_config, quad_geom) \
+    FIELD(qp_segment_config, n_movers) \
+    FIELD(qp_segment_config, n_steps) \
+    FIELD(qp_segment_config, tick_every) \
+    FIELD(qp_segment_config, outer_every) \
+    FIELD(qp_segment_config, tele_every) \
+    FIELD(qp_segment_config, stop_on_collision) \
+    FIELD(qp_segment_config, dt) \
+    FIELD(qp_segment_config, goal) \
+    FIELD(qp_segment_config, goal_tolerance) \
+    FIELD(qp_segment_config, altitude) \
+    FIELD(qp_segment_config, takeoff_tolerance) \
+    FIELD(qp_segment_config, near_distance) \
+    FIELD(qp_segment_config, gust_decay) \
+    FIELD(qp_segment_config, gust_kick) \
+    FIELD(qp_segment_config, arena) \
+    STRUCT(TelemetryRow, qp_telemetry_row) \
+    FIELD(qp_telemetry_row, t) \
+    FIELD(qp_telemetry_row, pos) \
+    FIELD(qp_telemetry_row, quat) \
+    FIELD(qp_telemetry_row, vel) \
+    FIELD(qp_telemetry_row, vel_sp) \
+    FIELD(qp_telemetry_row, att_sp) \
+    FIELD(qp_telemetry_row, thrust)
+
 #endif

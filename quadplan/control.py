@@ -33,8 +33,9 @@ try:  # the compiled fast path, built from quadplan/_fastctl.c when a C compiler
     from quadplan import _fastctl
 except ImportError:  # pragma: no cover - depends on the installation
     _fastctl = None
-if _fastctl is not None and getattr(_fastctl, "LAYOUT_DIGEST", None) != segment_layout.DIGEST:  # pragma: no cover
-    warnings.warn("quadplan._fastctl was built from another quadplan/segment_layout.py: rebuild it "
+if _fastctl is not None and (getattr(_fastctl, "LAYOUT_DIGEST", None) != segment_layout.DIGEST
+                             or getattr(_fastctl, "LAYOUT", None) != segment_layout.layout()):  # pragma: no cover
+    warnings.warn("quadplan._fastctl was not built from this quadplan/segment_layout.py: rebuild it "
                   "(pip install . or python setup.py build_ext --inplace); flying the Python reference",
                   RuntimeWarning, stacklevel=1)
     _fastctl = None

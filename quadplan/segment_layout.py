@@ -13,9 +13,11 @@ struct of the same name in quadplan/_segment_layout.h, which is generated from t
 
     python -m quadplan.segment_layout        # rewrites quadplan/_segment_layout.h
 
-(tests/test_fastctl.py checks that the checked-in header is what this gives). The header carries a
-digest of the layout, which the compiled module exports: a build from another layout is refused at
-import (quadplan.control), and C checks each structure's size when it is handed one.
+(tests/test_fastctl.py checks that the checked-in header is what this gives). The compiled module
+exports the header's digest of the layout and, measured by the C compiler, each structure's size and
+field offsets: quadplan.control refuses at import a build whose layout is not `layout()` (a stale
+build, or a compiler that lays the fields out otherwise), and C checks each structure's size when it
+is handed one.
 """
 
 from __future__ import annotations
@@ -120,6 +122,12 @@ def pack(structure: type[ctypes.Structure], **values) -> ctypes.Structure:
     return structure(**{n: tuple(v) if isinstance(v, (list, tuple)) else v for n, v in values.items()})
 
 
+def layout() -> dict[str, tuple[int, dict[str, int]]]:
+    """Each structure's size and field offsets, as ctypes lays them out (compared with the compiled ones)."""
+    return {st.__name__: (ctypes.sizeof(st), {n: getattr(st, n).offset for n, _ in st._fields_})
+            for st in STRUCTURES}
+
+
 def telemetry_dtype(n_movers: int) -> np.dtype:
     """A telemetry sample as C writes it: TelemetryRow, then the movers' (x, y)."""
     row = np.dtype(TelemetryRow)
@@ -145,6 +153,18 @@ def _snake(name: str) -> str:
     return "".join(f"_{c.lower()}" if c.isupper() and i else c.lower() for i, c in enumerate(name))
 
 
+def _fields_macro() -> str:
+    """QP_LAYOUT(STRUCT, FIELD): every structure and field, for C to report sizeof and offsetof."""
+    lines = ["/* Every structure and its fields: the module reports their sizeof and offsetof (LAYOUT). */",
+             "#define QP_LAYOUT(STRUCT, FIELD) \\"]
+    for st in STRUCTURES:
+        c_name = f"qp_{_snake(st.__name__)}"
+        lines.append(f"    STRUCT({st.__name__}, {c_name}) \\")
+        lines += [f"    FIELD({c_name}, {n}) \\" for n, _ in st._fields_]
+    lines[-1] = lines[-1].removesuffix(" \\")
+    return "\n".join(lines)
+
+
 _BODY = "\n\n".join(_declaration(s) for s in STRUCTURES)
 DIGEST = hashlib.sha256(_BODY.encode()).hexdigest()[:16]   # of the declarations: names, types, order
 
@@ -153,7 +173,7 @@ def header() -> str:
     """The text of quadplan/_segment_layout.h."""
     return (f"/* Generated from quadplan/segment_layout.py by `python -m quadplan.segment_layout`: do not edit. */\n"
             f"#ifndef QUADPLAN_SEGMENT_LAYOUT_H\n#define QUADPLAN_SEGMENT_LAYOUT_H\n#include <stdint.h>\n\n"
-            f'#define QP_LAYOUT_DIGEST "{DIGEST}"\n\n{_BODY}\n\n#endif\n')
+            f'#define QP_LAYOUT_DIGEST "{DIGEST}"\n\n{_BODY}\n\n{_fields_macro()}\n\n#endif\n')
 
 
 if __name__ == "__main__":

@@ -216,6 +216,8 @@ def test_the_header_is_generated_from_the_layout():
     assert segment_layout.HEADER.read_text() == segment_layout.header(), \
         "quadplan/_segment_layout.h is stale: python -m quadplan.segment_layout"
     assert _fastctl.LAYOUT_DIGEST == segment_layout.DIGEST          # the build is of this layout
+    assert segment_layout.layout() == _fastctl.LAYOUT                # C's sizeof / offsetof, ctypes' too
+    assert segment_layout.layout()["SegmentConfig"][1]["goal"] == 13 * 8   # 12 int64, dt, then the goal
     assert "double ainv[16];" in segment_layout.header() and "int64_t n_movers;" in segment_layout.header()
 
 

@@ -120,68 +120,34 @@ no constructor parameters (`params = ()`) and builds its policy in `__init__`:
 from __future__ import annotations
 
 import contextlib
-import io
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import dm_env
 import numpy as np
 from dm_env import specs
 
-from quadplan.control import Gains
-from quadplan.planners import Observation, Planner, Setpoint
+from quadplan.planners import Observation
+from quadplan.planners.policy import (  # noqa: F401 - the encoding and the policy planner, also as quadplan.env.*
+    ACTIONS,
+    K_NEAREST,
+    MLP_FORMAT,
+    V_MAX,
+    MLPPolicy,
+    PolicyPlanner,
+    _check_action_options,
+    _shapes,
+    encode,
+    to_setpoint,
+)
 from quadplan.scenario import Scenario, load_scenario
 from quadplan.sim import Episode, EpisodeConfig, EpisodeRun
 
-K_NEAREST = 8
-V_MAX = Gains().v_max_xy    # m/s: the controller's own velocity limit (position mode)
-ACTIONS = ("velocity", "heading")
 TERMINATIONS = frozenset({"success", "collision", "diverged"})   # discount 0; every other end truncates
 FAILURES = frozenset({"collision", "diverged"})
 
-_VECTOR_KEYS = (("position", 3), ("velocity", 3), ("yaw", 1), ("time", 1), ("goal", 2), ("goal_relative", 2))
-_OBSTACLE_KEYS = (("obstacle_position", 2), ("obstacle_velocity", 2), ("obstacle_size", 2),
-                  ("obstacle_distance", 0), ("obstacle_mask", 0))
-
-
 # --------------------------------------------------------------------------- observation and action
-
-def _shapes(k: int) -> dict[str, tuple[int, ...]]:
-    out = {key: (n,) for key, n in _VECTOR_KEYS}
-    out.update({key: (k, n) if n else (k,) for key, n in _OBSTACLE_KEYS})
-    return out
-
-
-def _half_extents(o) -> tuple[float, float]:
-    if o.shape == "cylinder":
-        return o.radius, o.radius
-    c, s = abs(math.cos(o.yaw)), abs(math.sin(o.yaw))
-    hx, hy = o.half_size
-    return c * hx + s * hy, s * hx + c * hy
-
-
-def encode(obs: Observation, k: int = K_NEAREST) -> dict[str, np.ndarray]:
-    """The observation dict (see the module docstring) of one planner tick; fresh arrays every call."""
-    xy = np.asarray(obs.position[:2], dtype=np.float64)
-    goal = np.asarray(obs.goal, dtype=np.float64)
-    out = {"position": np.array(obs.position, dtype=np.float64), "velocity": np.array(obs.velocity, dtype=np.float64),
-           "yaw": np.array([obs.yaw], dtype=np.float64), "time": np.array([obs.time], dtype=np.float64),
-           "goal": goal.copy(), "goal_relative": goal - xy}
-    rows = {key: np.zeros(shape) for key, shape in _shapes(k).items() if key.startswith("obstacle_")}
-    if obs.obstacles and k:
-        dist = np.array([float(o.distance(xy)) for o in obs.obstacles])
-        for row, i in enumerate(np.argsort(dist, kind="stable")[:k]):   # stable: ties in scenario order
-            o = obs.obstacles[i]
-            rows["obstacle_position"][row] = np.asarray(o.position, dtype=np.float64) - xy
-            rows["obstacle_velocity"][row] = o.velocity
-            rows["obstacle_size"][row] = _half_extents(o)
-            rows["obstacle_distance"][row] = dist[i]
-            rows["obstacle_mask"][row] = 1.0
-    out.update(rows)
-    return out
-
 
 def observation_spec(k: int = K_NEAREST) -> dict[str, specs.Array]:
     """dm_env specs of `encode`'s dict."""
@@ -206,34 +172,6 @@ def action_spec(action: str = "velocity", v_max: float = V_MAX) -> specs.Bounded
     if action == "heading":
         return specs.BoundedArray((2,), np.float64, [-math.pi, 0.0], [math.pi, v_max], name="heading_speed")
     raise ValueError(f"action must be one of {', '.join(ACTIONS)}, got {action!r}")
-
-
-def to_setpoint(action, kind: str = "velocity", v_max: float = V_MAX) -> Setpoint:
-    """The controller's velocity setpoint for an action, clipped to its spec (see the module docstring)."""
-    a = np.asarray(action, dtype=np.float64)
-    if a.shape != (2,):
-        raise ValueError(f"an action has shape (2,), got {a.shape}")
-    if not np.isfinite(a).all():
-        raise ValueError(f"non-finite action {a.tolist()}")
-    if kind == "heading":
-        theta = min(max(float(a[0]), -math.pi), math.pi)
-        return Setpoint.heading(theta, min(max(float(a[1]), 0.0), v_max))
-    if kind != "velocity":
-        raise ValueError(f"action must be one of {', '.join(ACTIONS)}, got {kind!r}")
-    vx, vy = (min(max(float(v), -v_max), v_max) for v in a)
-    n = math.hypot(vx, vy)
-    if n > v_max:                       # the box allows sqrt(2) v_max along a diagonal: cap the speed
-        vx, vy = vx * v_max / n, vy * v_max / n
-    return Setpoint(velocity=(vx, vy))
-
-
-def _check_action_options(k: int, action: str, v_max: float) -> None:
-    if isinstance(k, bool) or not isinstance(k, int) or k < 0:
-        raise ValueError(f"k must be a non-negative integer, got {k!r}")
-    if action not in ACTIONS:
-        raise ValueError(f"action must be one of {', '.join(ACTIONS)}, got {action!r}")
-    if not (isinstance(v_max, int | float) and math.isfinite(v_max) and v_max > 0):
-        raise ValueError(f"v_max must be a positive number, got {v_max!r}")
 
 
 # --------------------------------------------------------------------------- reward
@@ -274,131 +212,6 @@ class Reward:
 
 
 END_PENALTIES = ("collision", "diverged", "stuck", "timeout", "error")
-
-
-# --------------------------------------------------------------------------- a policy as a planner
-
-class PolicyPlanner(Planner):
-    """A policy (callable: `encode`'s observation dict -> action) as a planner.
-
-    `name` (default: the class's, "policy") is the record's planner label; `k`, `action` and `v_max`
-    must be those the policy was trained with (class attributes, so a subclass can set them). A policy
-    with a `reset()` method has it called at the start of every episode. A policy that raises, or
-    returns a non-finite action, ends its episode with status `error` as any planner would."""
-
-    name = "policy"
-    description = "a policy (observation dict -> action) through quadplan.env's encoding"
-    params = ()
-    k: int = K_NEAREST
-    action: str = "velocity"
-    v_max: float = V_MAX
-
-    def __init__(self, policy: Callable[[dict[str, np.ndarray]], object], name: str | None = None, *,
-                 k: int | None = None, action: str | None = None, v_max: float | None = None):
-        super().__init__()
-        if not callable(policy):
-            raise TypeError(f"policy must be callable, got {type(policy).__name__}")
-        self.policy = policy
-        if name is not None:
-            self.name = name
-        self.k = self.k if k is None else k
-        self.action = self.action if action is None else action
-        self.v_max = self.v_max if v_max is None else v_max
-        _check_action_options(self.k, self.action, self.v_max)
-
-    @classmethod
-    def load(cls, path, name: str | None = None) -> PolicyPlanner:
-        """A planner flying the policy file at `path` (`MLPPolicy`'s .npz format), with the options it was
-        trained with."""
-        policy = MLPPolicy.load(path)
-        return cls(policy, name, k=policy.k, action=policy.action, v_max=policy.v_max)
-
-    def reset(self, obs: Observation) -> None:
-        if callable(getattr(self.policy, "reset", None)):
-            self.policy.reset()
-
-    def plan(self, obs: Observation) -> Setpoint:
-        return to_setpoint(self.policy(encode(obs, self.k)), self.action, self.v_max)
-
-
-# --------------------------------------------------------------------------- a policy as a file
-
-MLP_FORMAT = "quadplan-mlp-1"
-ACTIVATIONS = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 0.0)}
-
-
-class MLPPolicy:
-    """A multilayer perceptron over `encode`'s observation, in numpy: what a trained network becomes to
-    run in a sweep (no deep-learning library at run time).
-
-    The `.npz` format ("quadplan-mlp-1"): `format`; `activation` ("tanh" | "relu", between layers, none
-    after the last); `w0, b0, w1, b1, ...` (w_i of shape (inputs, outputs)); `obs_keys` (the observation
-    keys, flattened and concatenated in this order); `obs_centre`, `obs_scale` (the input is
-    (x - centre) / scale); `action_centre`, `action_scale` (the action is centre + scale * clip(y, -1,
-    1) of the last layer's y); `action` ("velocity" | "heading"), `k` and `v_max`, the env options the
-    policy was trained with."""
-
-    def __init__(self, weights, biases, *, activation: str = "tanh", obs_keys, obs_centre, obs_scale,
-                 action_centre, action_scale, action: str = "velocity", k: int = K_NEAREST, v_max: float = V_MAX):
-        if activation not in ACTIVATIONS:
-            raise ValueError(f"activation must be one of {', '.join(ACTIVATIONS)}, got {activation!r}")
-        self.weights = [np.asarray(w, dtype=np.float64) for w in weights]
-        self.biases = [np.asarray(b, dtype=np.float64) for b in biases]
-        if not self.weights or len(self.weights) != len(self.biases):
-            raise ValueError("an MLP needs as many bias vectors as weight matrices, and at least one layer")
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            if w.ndim != 2 or b.shape != (w.shape[1],) or (i and w.shape[0] != self.weights[i - 1].shape[1]):
-                raise ValueError(f"layer {i}: weights {w.shape} and biases {b.shape} do not chain")
-        self.activation = activation
-        self.obs_keys = tuple(str(x) for x in obs_keys)
-        self.obs_centre, self.obs_scale = (np.asarray(a, dtype=np.float64) for a in (obs_centre, obs_scale))
-        self.action_centre, self.action_scale = (np.asarray(a, dtype=np.float64) for a in (action_centre, action_scale))
-        if self.obs_centre.shape != (self.weights[0].shape[0],) or self.obs_scale.shape != self.obs_centre.shape:
-            raise ValueError(f"obs_centre/obs_scale must have the first layer's {self.weights[0].shape[0]} inputs")
-        if self.action_centre.shape != (2,) or self.action_scale.shape != (2,) or self.weights[-1].shape[1] != 2:
-            raise ValueError("the last layer, action_centre and action_scale must have 2 entries (an action)")
-        self.action, self.k, self.v_max = str(action), int(k), float(v_max)
-        _check_action_options(self.k, self.action, self.v_max)
-
-    def features(self, ob: dict) -> np.ndarray:
-        """The network's input: the observation's keys flattened, centred and scaled."""
-        x = np.concatenate([np.ravel(ob[key]) for key in self.obs_keys])
-        return (x - self.obs_centre) / self.obs_scale
-
-    def __call__(self, ob: dict) -> np.ndarray:
-        x = self.features(ob)
-        act = ACTIVATIONS[self.activation]
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = x @ w + b
-            if i < len(self.weights) - 1:
-                x = act(x)
-        return self.action_centre + self.action_scale * np.clip(x, -1.0, 1.0)
-
-    def save(self, path) -> None:
-        arrays = {f"w{i}": w for i, w in enumerate(self.weights)} | {f"b{i}": b for i, b in enumerate(self.biases)}
-        np.savez(path, format=np.array(MLP_FORMAT), activation=np.array(self.activation),
-                 obs_keys=np.array(self.obs_keys), obs_centre=self.obs_centre, obs_scale=self.obs_scale,
-                 action_centre=self.action_centre, action_scale=self.action_scale, action=np.array(self.action),
-                 k=np.array(self.k), v_max=np.array(self.v_max), **arrays)
-
-    @classmethod
-    def load(cls, path) -> MLPPolicy:
-        """Read a policy file (the format above); ValueError naming the file for anything else."""
-        from quadplan import safeio
-
-        try:
-            with np.load(io.BytesIO(safeio.read_bounded(path, 256 * 2**20, "policy file")),
-                         allow_pickle=False) as z:
-                if str(z["format"]) != MLP_FORMAT:
-                    raise ValueError(f"format {str(z['format'])!r}, expected {MLP_FORMAT!r}")
-                n = sum(1 for key in z.files if key.startswith("w") and key[1:].isdigit())
-                return cls([z[f"w{i}"] for i in range(n)], [z[f"b{i}"] for i in range(n)],
-                           activation=str(z["activation"]), obs_keys=[str(x) for x in z["obs_keys"]],
-                           obs_centre=z["obs_centre"], obs_scale=z["obs_scale"], action_centre=z["action_centre"],
-                           action_scale=z["action_scale"], action=str(z["action"]), k=int(z["k"]),
-                           v_max=float(z["v_max"]))
-        except (KeyError, OSError, ValueError) as e:
-            raise ValueError(f"{path}: not a quadplan policy file: {' '.join(str(e).split())}") from None
 
 
 # --------------------------------------------------------------------------- dm_env

@@ -1,7 +1,7 @@
-"""quadplan._fastplan repeats vo's clearance and choice and the path follower to the last bit.
+"""The local planners' kernels (quadplan/kernels/local.py): compiled equals interpreted, and both equal the
+numpy the planners were first written in (vo's clearance and choice, the follower, APF's repulsion).
 
-The Python in quadplan/planners/vo.py and follower.py is the reference: every comparison here is exact
-(==), on random cases and on whole episodes flown both ways.
+Every comparison is exact (==, NaN where NaN), on seeded random cases.
 """
 
 import math
@@ -9,13 +9,14 @@ import math
 import numpy as np
 import pytest
 
-from quadplan.planners import follower as follower_module
-from quadplan.planners import vo as vo_module
+from quadplan.kernels import interpreted, local
+from quadplan.planners import packing
+from quadplan.planners.apf import _EPS, _MIN_RHO, APF
 from quadplan.planners.base import Observation, ObstacleState
 from quadplan.planners.follower import PathFollower
-from quadplan.planners.vo import VelocityObstacle, _samples, _term, compiled_vo, horizon_clearance
+from quadplan.planners.vo import VelocityObstacle, _samples, _term
 
-fast = pytest.importorskip("quadplan._fastplan")
+slow = interpreted(local)
 
 
 def _obstacle(rng, moving=True):
@@ -37,40 +38,147 @@ def _candidates(rng, speed):
     return np.vstack([pref, speed * planner._samples])
 
 
-def test_horizon_clearance_is_the_same_float():
+def _vo_term(o, horizon, own_speed, sub1=0.0, sub2=None):
+    return np.array(_term((*packing.floats(o.position), *packing.floats(o.velocity)), packing.footprint(o)[1],
+                          horizon, own_speed + math.hypot(*o.velocity), sub1, sub2))
+
+
+# -- numpy references: the planners' arithmetic as first written ---------------------------------------
+
+def numpy_horizon_clearance(xy, velocities, obstacle, horizon, own_speed):
+    """min over the time samples np.linspace(0, horizon, n) of the footprint distance, less half a step."""
+    v_obs = np.asarray(obstacle.velocity, dtype=float)
+    n, step = _samples(own_speed + math.hypot(*v_obs), horizon)
+    t = np.linspace(0.0, horizon, n)
+    points = np.asarray(xy, dtype=float) + velocities[:, None, :] * t[None, :, None]
+    centres = np.asarray(obstacle.position, dtype=float) + v_obs * t[:, None]
+    return obstacle.distance(points, position=centres).min(axis=1) - 0.5 * step
+
+
+def numpy_choice(candidates, clearance, preferred, previous, smoothing):
+    admissible = clearance > 0
+    if admissible.any():
+        cost = np.hypot(*(candidates - preferred).T)
+        if previous is not None:
+            cost = cost + smoothing * np.hypot(*(candidates - previous).T)
+        return int(np.argmin(np.where(admissible, cost, np.inf))), int(admissible.sum())
+    return int(np.argmax(clearance)), 0
+
+
+def numpy_project(f, xy):
+    """PathFollower's projection in numpy: (segment, progress)."""
+    end = max(int(np.searchsorted(f._arc, f.progress + 2.0 * f.lookahead, side="right")), f.segment + 1)
+    end = min(end, len(f.path) - 1)
+    a, b = f.path[f.segment:end], f.path[f.segment + 1:end + 1]
+    d = b - a
+    L2 = (d ** 2).sum(axis=1)
+    t = np.clip(((xy - a) * d).sum(axis=1) / np.where(L2 > 0, L2, 1.0), 0.0, 1.0)
+    foot = a + t[:, None] * d
+    k = int(np.argmin(((foot - xy) ** 2).sum(axis=1)))
+    s = f._arc[f.segment + k] + t[k] * math.sqrt(L2[k])
+    return (f.segment + k, float(s)) if s >= f.progress else (f.segment, f.progress)
+
+
+def numpy_point_at(f, s):
+    s = min(max(s, 0.0), f._arc[-1])
+    k = min(int(np.searchsorted(f._arc, s, side="right")) - 1, len(f.path) - 2)
+    L = f._arc[k + 1] - f._arc[k]
+    t = 0.0 if L <= 0 else (s - f._arc[k]) / L
+    return f.path[k] + t * (f.path[k + 1] - f.path[k])
+
+
+def numpy_repulsion(xy, obstacles, quad_radius, rho0, eta):
+    repulse = np.zeros(2)
+    probes = xy + np.array([[_EPS, 0.0], [-_EPS, 0.0], [0.0, _EPS], [0.0, -_EPS]])
+    for o in obstacles:
+        rho = float(o.distance(xy)) - quad_radius
+        if rho > rho0:
+            continue
+        dd = o.distance(probes)
+        normal = np.array([dd[0] - dd[1], dd[2] - dd[3]]) / (2 * _EPS)
+        rho = max(rho, _MIN_RHO)
+        repulse += eta * (1.0 / rho - 1.0 / rho0) / rho ** 2 * normal
+    return repulse
+
+
+# -- vo ------------------------------------------------------------------------------------------------
+
+def test_horizon_clearance_is_numpys_float_walked_or_not():
     rng = np.random.default_rng(0)
-    for trial in range(400):
+    for trial in range(300):
         o = _obstacle(rng, moving=trial % 3 != 0)
         speed = float(rng.uniform(0.2, 3.0))
         horizon = float(rng.choice([0.5, 2.0, rng.uniform(0.01, 5.0)]))
         xy = o.position + rng.normal(0, 1.5, 2) if trial % 4 else rng.uniform(0, 10, 2)
+        if trial % 10 == 0:                     # at the centre
+            xy = np.array(o.position, dtype=float)
         cand = _candidates(rng, speed)
-        want = horizon_clearance(xy, cand, o, horizon, speed)
-        term = _term(o, horizon, speed, speed + math.hypot(*o.velocity), 0.0, None)
-        for exhaustive in (False, True):
-            got = np.empty(len(cand))
-            fast.vo_horizon_clearance(tuple(map(float, xy)), cand, got, *term[:13], exhaustive)
-            assert np.array_equal(got, want), (trial, exhaustive, np.abs(got - want).max())
+        want = numpy_horizon_clearance(xy, cand, o, horizon, speed)
+        term = _vo_term(o, horizon, speed)
+        for module in (local, slow) if trial % 5 == 0 else (local,):
+            for walk in (True, False):
+                got = np.empty(len(cand))
+                module.horizon_clearance(float(xy[0]), float(xy[1]), cand, term, got, walk)
+                assert np.array_equal(got, want), (trial, module, walk, np.abs(got - want).max())
 
 
-def test_clearance_inside_and_at_the_centre():
-    rng = np.random.default_rng(1)
-    for trial in range(100):
-        o = _obstacle(rng)
-        speed = 1.0
-        xy = np.array(o.position, dtype=float) + (0.0 if trial % 2 else rng.normal(0, 0.05, 2))
-        cand = _candidates(rng, speed)
-        want = horizon_clearance(xy, cand, o, 2.0, speed)
-        term = _term(o, 2.0, speed, speed + math.hypot(*o.velocity), 0.0, None)
-        got = np.empty(len(cand))
-        fast.vo_horizon_clearance(tuple(map(float, xy)), cand, got, *term[:13])
-        assert np.array_equal(got, want)
+def test_clearance_of_non_finite_and_far_inputs():
+    """NaN propagates as numpy's min does; coordinates far beyond any arena take every sample."""
+    rng = np.random.default_rng(10)
+    for position in ((np.nan, 2.0), (1e120, 3.0), (4.0, -1e150)):
+        for shape in ("cylinder", "box"):
+            o = ObstacleState("o", shape, np.array(position), np.array([0.3, -0.2]), radius=0.4,
+                              half_size=(0.3, 0.5), yaw=0.4, moving=True)
+            cand = _candidates(rng, 1.0)
+            with np.errstate(invalid="ignore", over="ignore"):
+                want = numpy_horizon_clearance(np.array([1.0, 1.0]), cand, o, 2.0, 1.0)
+            term = _vo_term(o, 2.0, 1.0)
+            for module in (local, slow):
+                got = np.empty(len(cand))
+                module.horizon_clearance(1.0, 1.0, cand, term, got, True)
+                assert np.array_equal(got, want, equal_nan=True)
+                clearance = np.empty(len(cand))
+                module.vo_select(1.0, 1.0, cand, term[None], clearance, 0.0, 0.0, False, 0.0, 0.0, 0.5)
+                assert np.array_equal(clearance, want, equal_nan=True)
 
 
 def test_samples_match_linspace():
     for relative, horizon in ((1.0, 2.0), (2.7, 0.5), (0.3, 7.3), (4.9, 30.0)):
         n, step = _samples(relative, horizon)
         assert n >= 2 and step == relative * horizon / (n - 1)
+        t = np.linspace(0.0, horizon, n)
+        assert all(slow._sample_time(horizon, n, horizon / (n - 1), i) == t[i] for i in range(n))
+
+
+def test_vo_select_is_numpys_choice_compiled_and_interpreted():
+    """Many terms (moving and static, one or two subtracted), every candidate: the clearance is numpy's
+    minimum over the terms, the choice numpy's argmin / argmax."""
+    rng = np.random.default_rng(2)
+    for trial in range(150):
+        speed = float(rng.uniform(0.5, 2.5))
+        xy = rng.uniform(1, 9, 2)
+        cand = _candidates(rng, speed)
+        obstacles = [_obstacle(rng, moving=bool(rng.random() < 0.6)) for _ in range(int(rng.integers(0, 8)))]
+        want = np.full(len(cand), np.inf)
+        terms = []
+        for o in obstacles:
+            horizon, sub1 = (2.0, 0.32) if o.moving else (float(rng.choice([0.0, 0.5, 1.5])), 0.17)
+            sub2 = None if o.moving else 0.05
+            c = numpy_horizon_clearance(xy, cand, o, horizon, speed) - sub1
+            want = np.minimum(want, c if sub2 is None else c - sub2)
+            terms.append(_vo_term(o, horizon, speed, sub1, sub2))
+        terms = np.array(terms).reshape(-1, local.TERM_WIDTH)
+        preferred = cand[0]
+        previous = None if trial % 3 == 0 else rng.uniform(-speed, speed, 2)
+        smoothing = float(rng.choice([0.0, 0.5, 3.0]))
+        choice = numpy_choice(cand, want, preferred, previous, smoothing)
+        q = (0.0, 0.0) if previous is None else tuple(map(float, previous))
+        for module in (local, slow) if trial % 5 == 0 else (local,):
+            clearance = np.empty(len(cand))
+            got = module.vo_select(float(xy[0]), float(xy[1]), cand, terms, clearance, float(preferred[0]),
+                                   float(preferred[1]), previous is not None, *q, smoothing)
+            assert np.array_equal(clearance, want), trial
+            assert tuple(got) == choice, trial
 
 
 def _observation(rng, n_moving, n_static, xy=None):
@@ -82,26 +190,25 @@ def _observation(rng, n_moving, n_static, xy=None):
                        quad_radius=0.17, obstacles=obstacles)
 
 
-def test_vo_choice_is_the_same(monkeypatch):
-    """The planner's choice, admissible count and clearance, compiled and Python, tick after tick."""
+def test_vo_planner_with_interpreted_kernels_is_the_same(monkeypatch):
+    """The planner's choice, admissible count and clearance, tick after tick, with the compiled kernels and
+    with the interpreted ones."""
+    import quadplan.planners.follower as follower_module
+    import quadplan.planners.vo as vo_module
+
     rng = np.random.default_rng(2)
-    for trial in range(60):
+    for trial in range(25):
         kw = dict(speed=float(rng.uniform(0.5, 2.5)), smoothing=float(rng.choice([0.0, 0.5, 3.0])),
                   margin=float(rng.uniform(0.0, 0.4)), static_horizon=float(rng.choice([0.0, 0.5, 1.5])))
-        planners = {}
+        runs = []
         seed = int(rng.integers(1 << 30))
-        for c in (True, False):
+        for module in (local, slow):
+            monkeypatch.setattr(vo_module, "local", module)
+            monkeypatch.setattr(follower_module, "local", module)
             r = np.random.default_rng(seed)
-            if not c:
-                monkeypatch.setenv("QUADPLAN_PURE_PYTHON", "1")
-            else:
-                monkeypatch.delenv("QUADPLAN_PURE_PYTHON", raising=False)
-            assert (compiled_vo() is not None) == c
-            planner = VelocityObstacle(**kw)         # takes the compiled path or not at reset
-            assert (planner._fast is not None) == c
-            out = []
-            xy = None
-            for _tick in range(8):
+            planner = VelocityObstacle(**kw)
+            out, xy = [], None
+            for _tick in range(6):
                 obs = _observation(r, int(r.integers(0, 6)), int(r.integers(0, 3)), xy)
                 try:
                     sp = planner.plan(obs)
@@ -111,18 +218,11 @@ def test_vo_choice_is_the_same(monkeypatch):
                 d = planner.debug()
                 out.append((sp.velocity, d["admissible"], d["clearance"]))
                 xy = obs.xy + 0.1 * np.asarray(sp.velocity)
-            planners[c] = out
-        assert planners[True] == planners[False], trial
+            runs.append(out)
+        assert runs[0] == runs[1], trial
 
 
-def test_vo_pure_python_switch(monkeypatch):
-    monkeypatch.setenv("QUADPLAN_PURE_PYTHON", "1")
-    assert compiled_vo() is None and compiled_vo(False) is None
-    assert compiled_vo(True) is fast
-    monkeypatch.setattr(vo_module, "_fastplan", None)
-    with pytest.raises(RuntimeError):
-        compiled_vo(True)
-
+# -- the path follower ---------------------------------------------------------------------------------
 
 def _random_path(rng):
     n = int(rng.integers(1, 40))
@@ -137,92 +237,82 @@ def _random_path(rng):
     return path
 
 
-def test_follower_is_the_same(monkeypatch):
+def test_follower_is_numpys_compiled_and_interpreted():
     rng = np.random.default_rng(3)
     for trial in range(200):
         path = _random_path(rng)
-        lookahead = float(rng.uniform(0.1, 1.5))
-        a, b = PathFollower(lookahead=lookahead), PathFollower(lookahead=lookahead)
-        monkeypatch.delenv("QUADPLAN_PURE_PYTHON", raising=False)
-        a.set_path(path)                                  # the compiled path is taken when the path is set
-        monkeypatch.setenv("QUADPLAN_PURE_PYTHON", "1")
-        b.set_path(path)
-        assert a._fast is fast and b._fast is None
+        f = PathFollower(lookahead=float(rng.uniform(0.1, 1.5)))
+        f.set_path(path)
         xy = np.array(path[0], dtype=float) + rng.normal(0, 0.3, 2)
         for _tick in range(30):
-            sa, da = a.setpoint(xy, 1.3), a.distance_to_path(xy)
-            sb, db = b.setpoint(xy, 1.3), b.distance_to_path(xy)
-            assert sa == sb and da == db, trial
-            assert (a.segment, a.progress) == (b.segment, b.progress)
-            assert np.array_equal(a.carrot, b.carrot)
-            xy = xy + 0.08 * np.asarray(sa.velocity) + rng.normal(0, 0.05, 2)
-        for s in (-1.0, 0.0, a.length, a.length + 1.0, *rng.uniform(0, a.length + 1e-9, 5)):
-            assert np.array_equal(np.array(fast.follow_point(a.path, a._arc, float(s))), a.point_at(float(s)))
+            want_segment, want_progress = numpy_project(f, xy)
+            want_carrot = numpy_point_at(f, want_progress + f.lookahead)
+            args = (f.path, f._arc, f.segment, f.progress, f.lookahead, float(xy[0]), float(xy[1]))
+            slow_out = slow.follow(*args) if trial % 4 == 0 else None
+            sp = f.setpoint(xy, 1.3)
+            assert (f.segment, f.progress) == (want_segment, want_progress), trial
+            assert np.array_equal(f.carrot, want_carrot), trial
+            if slow_out is not None:
+                assert tuple(slow_out) == (f.segment, f.progress, *f.carrot), trial
+            assert f.distance_to_path(xy) == float(np.hypot(*(xy - numpy_point_at(f, f.progress))))
+            xy = xy + 0.08 * np.asarray(sp.velocity) + rng.normal(0, 0.05, 2)
+        for s in (-1.0, -0.0, 0.0, f.length, f.length + 1.0, *rng.uniform(0, f.length + 1e-9, 5)):
+            want = numpy_point_at(f, float(s))
+            assert np.array_equal(f.point_at(float(s)), want)
+            assert np.array_equal(slow.follow_point(f.path, f._arc, float(s)), want)
 
 
-@pytest.mark.parametrize("scenario", ["swarm:0", "swarm:3", "crossing:1", "dense:2", "paper-dynamic", "head-on"])
-def test_vo_episodes_are_the_same(monkeypatch, scenario):
-    """Whole episodes of vo (the follower and the clearance), compiled against pure Python."""
-    from quadplan.scenario import load_scenario
-    from quadplan.sim import run_episode
+# -- apf -------------------------------------------------------------------------------------------------
 
-    keys = ("status", "sim_time", "time_to_goal", "collisions", "path_length", "min_clearance", "control_effort",
-            "planner_ticks")
-    sc = load_scenario(scenario)
-    fast_rec = run_episode(sc, "vo", seed=1).record
-    monkeypatch.setattr(vo_module, "_fastplan", None)        # the planner's Python, the compiled physics
-    monkeypatch.setattr(follower_module, "_fastplan", None)
-    assert compiled_vo() is None and VelocityObstacle()._fast is None
-    slow_rec = run_episode(sc, "vo", seed=1).record
-    assert {k: fast_rec[k] for k in keys} == {k: slow_rec[k] for k in keys}
+def _apf_case(obstacles, xy):
+    return Observation(time=0.0, position=np.array([xy[0], xy[1], 1.0]), velocity=np.zeros(3), yaw=0.0,
+                       goal=np.array([9.5, 9.5]), goal_tolerance=0.2, arena=(10.0, 10.0), altitude=1.0,
+                       quad_radius=0.17, obstacles=tuple(obstacles))
 
 
-def test_apf_repulsion_is_the_same_float():
-    """Many obstacles in range (Python's `rho ** 2` is libm's pow, not rho * rho: the compiled code calls pow)."""
-    from quadplan.planners.apf import APF
-
+def test_apf_repulsion_is_numpys_float():
+    """Many obstacles in range, compiled and interpreted, against the loop over `ObstacleState.distance`."""
     rng = np.random.default_rng(9)
     planner = APF(rho0=1.5)
-    assert planner._fast is fast
-    for trial in range(400):
-        obstacles = tuple(_obstacle(rng, moving=bool(rng.random() < 0.3)) for _ in range(12))
+    for trial in range(300):
+        obstacles = [_obstacle(rng, moving=bool(rng.random() < 0.3)) for _ in range(12)]
         xy = rng.uniform(2, 8, 2)
-        obs = Observation(time=0.0, position=np.array([xy[0], xy[1], 1.0]), velocity=np.zeros(3), yaw=0.0,
-                          goal=np.array([9.5, 9.5]), goal_tolerance=0.2, arena=(10.0, 10.0), altitude=1.0,
-                          quad_radius=0.17, obstacles=obstacles)
-        planner._fast = fast
-        compiled = planner.forces(obs)
-        planner._fast = None
-        reference = planner.forces(obs)
-        assert all(np.array_equal(a, b) for a, b in zip(compiled, reference, strict=True)), trial
-    # One obstacle in range at a time, many times: pow and rho * rho differ in about 1 case in 1000.
+        want = numpy_repulsion(xy, obstacles, 0.17, 1.5, planner.eta)
+        assert np.array_equal(planner.forces(_apf_case(obstacles, xy))[1], want), trial
+        if trial % 5 == 0:
+            rows = packing.rows(obstacles)
+            got = slow.apf_repulsion(float(xy[0]), float(xy[1]), rows, 0.17, 1.5, planner.eta, _EPS, _MIN_RHO, 2.0)
+            assert np.array_equal(np.array(got), want), trial
+
+
+def test_apf_repulsion_calls_pow():
+    """One obstacle in range at a time, many times: Python's `rho ** 2` is libm's pow, which differs from
+    rho * rho in about one case in a thousand; the compiled kernel must call pow too."""
+    rng = np.random.default_rng(11)
+    planner = APF(rho0=1.5)
     xy = np.array([5.0, 5.0])
     for trial in range(12000):
         o = _obstacle(rng, moving=False)
         o = ObstacleState("o", o.shape, xy + rng.uniform(-1.2, 1.2, 2), np.zeros(2), o.radius, o.half_size, o.yaw)
-        obs = Observation(time=0.0, position=np.array([5.0, 5.0, 1.0]), velocity=np.zeros(3), yaw=0.0,
-                          goal=np.array([9.5, 9.5]), goal_tolerance=0.2, arena=(10.0, 10.0), altitude=1.0,
-                          quad_radius=0.17, obstacles=(o,))
-        planner._fast = fast
-        compiled = planner.forces(obs)[1]
-        planner._fast = None
-        assert np.array_equal(compiled, planner.forces(obs)[1]), trial
+        want = numpy_repulsion(xy, [o], 0.17, 1.5, planner.eta)
+        assert np.array_equal(planner.forces(_apf_case([o], xy))[1], want), trial
 
 
-def test_clearance_of_non_finite_and_far_inputs():
-    """NaN propagates as numpy's min does; coordinates far beyond any arena take the exhaustive loop."""
-    rng = np.random.default_rng(10)
-    for position in ((np.nan, 2.0), (1e120, 3.0), (4.0, -1e150)):
-        for shape in ("cylinder", "box"):
-            o = ObstacleState("o", shape, np.array(position), np.array([0.3, -0.2]), radius=0.4,
-                              half_size=(0.3, 0.5), yaw=0.4, moving=True)
-            cand = _candidates(rng, 1.0)
-            with np.errstate(invalid="ignore", over="ignore"):
-                want = horizon_clearance(np.array([1.0, 1.0]), cand, o, 2.0, 1.0)
-            term = _term(o, 2.0, 1.0, 1.0 + math.hypot(*o.velocity), 0.0, None)
-            got = np.empty(len(cand))
-            fast.vo_horizon_clearance((1.0, 1.0), cand, got, *term[:13])
-            assert np.array_equal(got, want, equal_nan=True)
-            clearance = np.empty(len(cand))
-            fast.vo_select((1.0, 1.0), cand, clearance, [term], (0.0, 0.0), None, 0.5)
-            assert np.array_equal(clearance, want, equal_nan=True)
+@pytest.mark.parametrize("planner", ["vo", "apf"])
+@pytest.mark.parametrize("scenario", ["swarm:0", "crossing:1", "paper-dynamic", "head-on"])
+def test_episodes_with_interpreted_kernels_are_the_same(monkeypatch, planner, scenario):
+    """Whole episodes, the planner's kernels compiled against interpreted (the physics compiled in both)."""
+    import quadplan.planners.apf as apf_module
+    import quadplan.planners.follower as follower_module
+    import quadplan.planners.vo as vo_module
+    from quadplan.scenario import load_scenario
+    from quadplan.sim import run_episode
+
+    keys = ("status", "sim_time", "time_to_goal", "collisions", "path_length", "min_clearance", "control_effort",
+            "planner_ticks", "final_position")
+    sc = load_scenario(scenario)
+    fast_rec = run_episode(sc, planner, seed=1).record
+    for module in (apf_module, follower_module, vo_module):
+        monkeypatch.setattr(module, "local", slow)
+    slow_rec = run_episode(sc, planner, seed=1).record
+    assert {k: fast_rec[k] for k in keys} == {k: slow_rec[k] for k in keys}

@@ -14,7 +14,8 @@ cruise speed (its direction is the heading).
   U_rep = eta (1/rho - 1/rho0)^2 / 2 for rho <= rho0, 0 beyond, with rho the clearance between the
   quad's collision cylinder and the obstacle's surface (signed footprint distance - quad radius,
   floored at 1 cm so a penetration still pushes out) and rho0 the influence distance. grad rho is
-  the footprint's outward normal, taken by central differences of `ObstacleState.distance`.
+  the footprint's outward normal, taken by central differences of the footprint distance (the sum is a
+  kernel, quadplan.kernels.local.apf_repulsion).
 
 APF is the textbook example of a planner caught in local minima (a U-shaped trap facing the goal).
 That is reported, not patched: `plan` raises `PlannerStuck` when the net progress towards the goal
@@ -29,15 +30,14 @@ import math
 
 import numpy as np
 
-from quadplan.planners import register
+from quadplan.kernels import local
+from quadplan.planners import packing, register
 from quadplan.planners.base import SPEED, Observation, Planner, PlannerStuck, Setpoint
-from quadplan.planners.cells import _floats, _footprint, compiled_cells
 from quadplan.planners.params import Param
 
 _EPS = 1e-4        # m, finite-difference step for the obstacle normal
 _MIN_RHO = 0.01    # m, clearance floor in the repulsive term
 _FAR = 1e-6        # m: an obstacle whose bounding disc is this much beyond rho0 is out of range for sure
-
 
 
 @register
@@ -72,8 +72,6 @@ class APF(Planner):
     def reset(self, obs: Observation | None) -> None:
         self._history: collections.deque[tuple[float, float]] = collections.deque()
         self._debug: dict = {}
-        # The repulsion compiled (quadplan/_fastplan.c: the same floats), unless QUADPLAN_PURE_PYTHON=1.
-        self._fast = compiled_cells()
 
     def forces(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
         """(-grad U_att, -grad U_rep) at the quad's position, in m/s."""
@@ -84,27 +82,15 @@ class APF(Planner):
         x, y = float(xy[0]), float(xy[1])
         near = []
         for obstacle in obs.obstacles:
-            # The footprint lies in its bounding disc: clearly beyond it, rho > rho0 (skipped below anyway).
-            px, py = _floats(obstacle.position)
-            bound, shape = _footprint(obstacle)
-            if math.hypot(px - x, py - y) - bound - obs.quad_radius > self.rho0 + _FAR:
-                continue
-            near.append((obstacle, px, py, shape))
-        if self._fast is not None:
-            r = self._fast.apf_repulsion((x, y), [(px, py, *shape) for _, px, py, shape in near], obs.quad_radius,
-                                         self.rho0, self.eta, _EPS, _MIN_RHO)
-            return attract, np.array(r)
-        repulse = np.zeros(2)
-        probes = xy + np.array([[_EPS, 0.0], [-_EPS, 0.0], [0.0, _EPS], [0.0, -_EPS]])
-        for obstacle, *_ in near:
-            rho = float(obstacle.distance(xy)) - obs.quad_radius
-            if rho > self.rho0:
-                continue
-            dd = obstacle.distance(probes)
-            normal = np.array([dd[0] - dd[1], dd[2] - dd[3]]) / (2 * _EPS)
-            rho = max(rho, _MIN_RHO)
-            repulse += self.eta * (1.0 / rho - 1.0 / self.rho0) / rho ** 2 * normal
-        return attract, repulse
+            # The footprint lies in its bounding disc: clearly beyond it, rho > rho0 (skipped by the kernel
+            # anyway, so this only saves packing it).
+            px, py = packing.floats(obstacle.position)
+            bound, shape = packing.footprint(obstacle)
+            if not math.hypot(px - x, py - y) - bound - obs.quad_radius > self.rho0 + _FAR:
+                near.append((px, py, 0.0, 0.0, *shape))
+        rows = np.array(near, dtype=float).reshape(-1, 10)
+        r = local.apf_repulsion(x, y, rows, float(obs.quad_radius), self.rho0, self.eta, _EPS, _MIN_RHO, 2.0)
+        return attract, np.array(r, dtype=float)
 
     def plan(self, obs: Observation) -> Setpoint:
         attract, repulse = self.forces(obs)

@@ -11,28 +11,17 @@ Within `slow_distance` of the path's end (default 1.0 m, measured along the path
 linearly, to no less than `min_speed_fraction` of cruise (default 0.25) so the goal is still reached
 in finite time.
 
-`_project` and `point_at` are the reference; quadplan/_fastplan.c repeats them operation for operation
-(the same floats, tests/test_fastplan.py) and is used when it was built, unless QUADPLAN_PURE_PYTHON=1
-when the path is set.
+The projection and the look-ahead point are kernels (quadplan.kernels.local: `follow`, `follow_point`).
 """
 
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 
+from quadplan.kernels import local
 from quadplan.planners.base import Setpoint
-
-try:  # the compiled fast path, built from quadplan/_fastplan.c when a C compiler was at hand
-    from quadplan import _fastplan
-except ImportError:  # pragma: no cover - depends on the build
-    _fastplan = None
-
-
-def _compiled():
-    return None if _fastplan is None or os.environ.get("QUADPLAN_PURE_PYTHON") else _fastplan
 
 
 class PathFollower:
@@ -46,7 +35,6 @@ class PathFollower:
 
     def set_path(self, path) -> None:
         """A new path, (N, 2) waypoints with N >= 1 (None: no path); progress starts at its beginning."""
-        self._fast = _compiled()          # looked up once per path, not per tick
         if path is None:
             self.path = None
             return
@@ -66,57 +54,27 @@ class PathFollower:
     def length(self) -> float:
         return 0.0 if self.path is None else float(self._arc[-1])
 
-    def _project(self, xy) -> None:
-        """Advance `segment`/`progress` to the closest point on the path at or ahead of the last one."""
-        # Look only a short way ahead, so a path that later passes near the robot again (a detour
-        # round an obstacle) is not short-cut through the obstacle.
-        end = max(int(np.searchsorted(self._arc, self.progress + 2.0 * self.lookahead, side="right")),
-                  self.segment + 1)
-        end = min(end, len(self.path) - 1)
-        a, b = self.path[self.segment:end], self.path[self.segment + 1:end + 1]
-        d = b - a
-        L2 = (d ** 2).sum(axis=1)
-        t = np.clip(((xy - a) * d).sum(axis=1) / np.where(L2 > 0, L2, 1.0), 0.0, 1.0)
-        foot = a + t[:, None] * d
-        k = int(np.argmin(((foot - xy) ** 2).sum(axis=1)))
-        s = self._arc[self.segment + k] + t[k] * math.sqrt(L2[k])
-        if s >= self.progress:
-            self.segment += k
-            self.progress = float(s)
-
     def point_at(self, s: float) -> np.ndarray:
         """The point at arc length s along the path (clipped to its ends)."""
-        s = min(max(s, 0.0), self._arc[-1])
-        k = min(int(np.searchsorted(self._arc, s, side="right")) - 1, len(self.path) - 2)
-        L = self._arc[k + 1] - self._arc[k]
-        t = 0.0 if L <= 0 else (s - self._arc[k]) / L
-        return self.path[k] + t * (self.path[k + 1] - self.path[k])
+        return np.array(local.follow_point(self.path, self._arc, float(s)))
 
     def distance_to_path(self, xy) -> float:
         """Distance from xy to the robot's current projection on the path."""
-        fast = self._fast
-        if fast is None:
-            return float(np.hypot(*(np.asarray(xy, dtype=float)[:2] - self.point_at(self.progress))))
-        px, py = fast.follow_point(self.path, self._arc, self.progress)
+        px, py = local.follow_point(self.path, self._arc, self.progress)
         return float(np.hypot(float(xy[0]) - px, float(xy[1]) - py))
 
     def setpoint(self, xy, speed: float) -> Setpoint:
         """Heading towards the carrot at cruise `speed`, slowing down near the end of the path."""
         if self.path is None:
             raise ValueError("no path to follow")
-        fast = self._fast
-        if fast is None:
-            xy = np.asarray(xy, dtype=float)[:2]
-            self._project(xy)
-            self.carrot = self.point_at(self.progress + self.lookahead)
-            dx, dy = self.carrot - xy
-        else:   # the same floats (module docstring)
-            x, y = float(xy[0]), float(xy[1])
-            self.segment, self.progress = fast.follow_project(self.path, self._arc, self.segment, self.progress,
-                                                              self.lookahead, x, y)
-            cx, cy = fast.follow_point(self.path, self._arc, self.progress + self.lookahead)
-            self.carrot = np.array((cx, cy))
-            dx, dy = cx - x, cy - y
+        x, y = float(xy[0]), float(xy[1])
+        # The projection: the closest point at or ahead of the last one, looking only 2 x lookahead ahead
+        # so that a path that later passes near the robot again (a detour round an obstacle) is not
+        # short-cut through the obstacle; then the carrot lookahead further along.
+        self.segment, self.progress, cx, cy = local.follow(self.path, self._arc, self.segment, self.progress,
+                                                           self.lookahead, x, y)
+        self.carrot = np.array((cx, cy))
+        dx, dy = cx - x, cy - y
         remaining = self._arc[-1] - self.progress
         if self.slow_distance > 0:
             speed *= min(1.0, max(self.min_speed_fraction, remaining / self.slow_distance))

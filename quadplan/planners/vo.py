@@ -29,23 +29,30 @@ Each tick:
    least-penetrating candidate (largest worst clearance over both tests) is flown; hovering is among
    the candidates, so braking is chosen when it is the least bad.
 
-Speed. Steps 3 and 4 are compiled (quadplan/_fastplan.c, `compiled_vo`): for each candidate the
-obstacles are taken by increasing lower bound on their clearance and dropped once none can lower the
-minimum, and the minimum over time is found by walking the samples around the closest approach (the
-footprint distance is convex along a straight flight). Both give the floats of the Python below, which
-stays the reference (QUADPLAN_PURE_PYTHON=1; tests/test_fastplan.py).
+Steps 3 and 4 are one kernel (quadplan.kernels.local.vo_select): for each candidate the obstacles are
+taken by increasing lower bound on their clearance and dropped once none can lower the minimum, and the
+minimum over time is found by walking the samples around the closest approach. Both give the float of
+every sample and every obstacle evaluated:
+
+  The relative position of candidate and obstacle is a straight line in t, and the signed distance to a
+  disc or a (rotated) rectangle is a convex function of the point, so f(t) is convex in t. The computed
+  distance D_i of sample i differs from f(t_i) by rounding only, a few units in the last place of the
+  coordinates' magnitude. The walk starts at the sample nearest the closest approach to the obstacle's
+  centre and goes right and then left, keeping the least D seen, until a sample exceeds it by more than
+  1e-9 (1 + magnitude of the coordinates), many orders above the rounding. Such a sample l (left of the
+  least sample b) has f(t_l) > f(t_b); by convexity every sample k beyond it has f(t_k) >= f(t_l), hence
+  D_k > D_b: no sample outside the walk can be the minimum. Non-finite inputs take every sample.
 """
 
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 
-from quadplan.planners import register
+from quadplan.kernels import local
+from quadplan.planners import packing, register
 from quadplan.planners.base import SPEED, Observation, Planner, PlannerStuck, Setpoint
-from quadplan.planners.cells import _floats, _footprint
 from quadplan.planners.follower import PathFollower
 from quadplan.planners.grid import DEFAULT_RESOLUTION, OccupancyGrid, world_path
 from quadplan.planners.params import Param
@@ -53,53 +60,19 @@ from quadplan.planners.thetastar import theta_star
 
 _SAMPLE = 0.05     # m, largest relative travel between two time samples
 
-try:  # the compiled fast path, built from quadplan/_fastplan.c when a C compiler was at hand
-    from quadplan import _fastplan
-except ImportError:  # pragma: no cover - depends on the build
-    _fastplan = None
-
-
-def compiled_vo(compiled: bool | None = None):
-    """The compiled module `quadplan._fastplan`, or None for the pure-Python reference below.
-
-    compiled=None takes it when it was built unless the environment variable QUADPLAN_PURE_PYTHON is
-    set; True requires it, False refuses it. It repeats `horizon_clearance` and the choice of
-    `VelocityObstacle.plan` operation for operation, evaluating only the time samples around each
-    candidate's closest approach (the distance is convex along a straight flight: the minimum is the
-    same float; tests/test_fastplan.py compares both)."""
-    if compiled is None:
-        return None if _fastplan is None or os.environ.get("QUADPLAN_PURE_PYTHON") else _fastplan
-    if not compiled:
-        return None
-    if _fastplan is None:
-        raise RuntimeError("quadplan._fastplan was not built (no C compiler at install time?)")
-    return _fastplan
-
-
 def _samples(relative: float, horizon: float) -> tuple[int, float]:
     """Time samples of `horizon_clearance`: their number and the relative travel between two."""
     n = max(2, math.ceil(relative * horizon / _SAMPLE) + 1)
     return n, relative * horizon / (n - 1)
 
 
-def horizon_clearance(xy, velocities: np.ndarray, obstacle, horizon: float, own_speed: float) -> np.ndarray:
-    """Lower bound on min over t in [0, horizon] of the footprint distance from xy + v t to the
-    obstacle moving at its observed velocity, for each candidate v in `velocities` (M, 2)."""
-    v_obs = np.asarray(obstacle.velocity, dtype=float)
-    relative = own_speed + math.hypot(*v_obs)
+def _term(motion: tuple, footprint: tuple, horizon: float, relative: float, sub1: float, sub2: float | None) -> tuple:
+    """One obstacle as `local.vo_select` takes it (a row of local.TERM_WIDTH): its motion (px, py, vx, vy) and
+    footprint, the horizon's time samples at `relative` speed, and what is subtracted from its clearance
+    (sub1, then sub2 unless None)."""
     n, step = _samples(relative, horizon)
-    t = np.linspace(0.0, horizon, n)
-    points = np.asarray(xy, dtype=float) + velocities[:, None, :] * t[None, :, None]        # (M, T, 2)
-    centres = np.asarray(obstacle.position, dtype=float) + v_obs * t[:, None]               # (T, 2)
-    return obstacle.distance(points, position=centres).min(axis=1) - 0.5 * step
-
-
-def _term(o, horizon: float, own_speed: float, relative: float, sub1: float, sub2: float | None) -> tuple:
-    """One obstacle of `vo_select`: its footprint and motion, `horizon_clearance`'s samples and what is
-    subtracted from its result (sub1, then sub2 unless None), as the Python loop does."""
-    n, step = _samples(relative, horizon)
-    return (*_floats(o.position), *_floats(o.velocity), *_footprint(o)[1], float(horizon), n, 0.5 * step,
-            float(sub1), 0.0 if sub2 is None else float(sub2), 1 if sub2 is None else 2)
+    return (*motion, *footprint, horizon, float(n), 0.5 * step, sub1, 0.0 if sub2 is None else sub2,
+            1.0 if sub2 is None else 2.0)
 
 
 @register
@@ -152,7 +125,6 @@ class VelocityObstacle(Planner):
         self._debug: dict = {}
         self._previous: np.ndarray | None = None
         self._statics: dict[int, tuple] = {}       # id -> _static_entry of the static obstacles seen
-        self._fast = compiled_vo()                 # looked up once per episode, not per tick
 
     def _plan_global(self, obs: Observation) -> None:
         if self._static is None:
@@ -188,57 +160,33 @@ class VelocityObstacle(Planner):
         candidates[0] = preferred
         candidates[1:] = self._scaled[1]
 
-        # The obstacles that can matter within the horizons: moving ones first, as (obstacle, (px, py, vx,
-        # vy), relative speed), then static ones (`_static_entry`).
+        # The obstacles that can matter within the horizons, as `_term`s: moving ones first, then static ones
+        # (`_static_entry`).
         x, y = float(xy[0]), float(xy[1])
         inflation = obs.quad_radius + self.margin
-        fast = self._fast
-        terms, static_terms = [], []
+        terms = []
         for o in obs.obstacles:
             if not o.moving:
                 continue
-            px, py = _floats(o.position)
-            vx, vy = _floats(o.velocity)
+            px, py = packing.floats(o.position)
+            vx, vy = packing.floats(o.velocity)
             speed = math.hypot(vx, vy)
-            reach = (self.speed + speed) * self.horizon + _footprint(o)[0] + inflation
+            bound, footprint = packing.footprint(o)
+            reach = (self.speed + speed) * self.horizon + bound + inflation
             if math.hypot(px - x, py - y) <= reach:
-                terms.append((o, (px, py, vx, vy), self.speed + speed))
+                terms.append(_term((px, py, vx, vy), footprint, self.horizon, self.speed + speed, inflation, None))
         for o in obs.obstacles:
             if o.moving:
                 continue
             entry = self._static_entry(o, obs.quad_radius)
             if math.hypot(entry[2] - x, entry[3] - y) <= entry[4]:
-                static_terms.append(entry)
-
-        if fast is not None:
-            clearance = np.empty(len(candidates))
-            prev = None if self._previous is None else (float(self._previous[0]), float(self._previous[1]))
-            args = []
-            for o, motion, relative in terms:      # _term, inline
-                n, step = _samples(relative, self.horizon)
-                args.append((*motion, *_footprint(o)[1], self.horizon, n, 0.5 * step, inflation, 0.0, 1))
-            args += [e[5] for e in static_terms]
-            k, n_admissible = fast.vo_select((x, y), candidates, clearance, args,
-                                             (float(preferred[0]), float(preferred[1])), prev, self.smoothing)
-        else:
-            clearance = np.full(len(candidates), np.inf)
-            terms = [(o, self.horizon, inflation, None) for o, _, _ in terms] + [
-                (e[0], self.static_horizon, obs.quad_radius, self.static_margin) for e in static_terms]
-            for o, h, a, b in terms:
-                c = horizon_clearance(xy, candidates, o, h, self.speed) - a
-                if b is not None:
-                    c = c - b
-                clearance = np.minimum(clearance, c)
-            admissible = clearance > 0
-            n_admissible = int(admissible.sum())
-            if n_admissible:
-                cost = np.hypot(*(candidates - preferred).T)
-                if self._previous is not None:
-                    cost = cost + self.smoothing * np.hypot(*(candidates - self._previous).T)
-                miss = np.where(admissible, cost, np.inf)
-                k = int(np.argmin(miss))
-            else:
-                k = int(np.argmax(clearance))   # least penetrating; hover is a candidate (brake)
+                terms.append(entry[5])
+        clearance = np.empty(len(candidates))
+        previous = self._previous
+        qx, qy = (0.0, 0.0) if previous is None else (float(previous[0]), float(previous[1]))
+        k, n_admissible = local.vo_select(x, y, candidates, np.array(terms, dtype=float).reshape(-1, local.TERM_WIDTH),
+                                          clearance, float(preferred[0]), float(preferred[1]), previous is not None,
+                                          qx, qy, self.smoothing)
         chosen = candidates[k]
         self._previous = chosen.copy()
         self._debug = {"velocity": chosen.copy(), "preferred": preferred, "admissible": n_admissible,
@@ -252,13 +200,14 @@ class VelocityObstacle(Planner):
         if entry is None or entry[0] is not o or entry[1] != quad_radius:
             if len(self._statics) > 1024:
                 self._statics.clear()
-            px, py = o.position
-            vx, vy = o.velocity
-            reach = self.speed * self.static_horizon + _footprint(o)[0] + quad_radius + self.static_margin
+            px, py = packing.floats(o.position)
+            vx, vy = packing.floats(o.velocity)
+            bound, footprint = packing.footprint(o)
+            reach = self.speed * self.static_horizon + bound + quad_radius + self.static_margin
             entry = self._statics[id(o)] = (
-                o, quad_radius, float(px), float(py), reach,
-                _term(o, self.static_horizon, self.speed, self.speed + math.hypot(vx, vy), quad_radius,
-                      self.static_margin))
+                o, quad_radius, px, py, reach,
+                _term((px, py, vx, vy), footprint, self.static_horizon, self.speed + math.hypot(vx, vy),
+                      float(quad_radius), self.static_margin))
         return entry
 
     def debug(self) -> dict:

@@ -50,8 +50,9 @@ import mujoco
 import numpy as np
 
 from quadplan.conditions import Condition
+from quadplan.kernels import sense
+from quadplan.planners import packing
 from quadplan.planners.base import Observation, ObstacleState
-from quadplan.planners.cells import compiled_cells
 
 SENSOR_STREAMS = {"noise": 0, "dropout": 1}
 """Index of each stream among `SeedSequence(seed).spawn(len(SENSOR_STREAMS))`."""
@@ -70,14 +71,10 @@ class Sensor:
     """The planner's view of one episode's world under a condition (see the module docstring).
 
     `world` is the episode's `quadplan.world.World`; `obstacle_geoms` the geom id of each obstacle in
-    the order of the true observation's `obstacles` (static first, then the movers). `compiled`: as
-    `quadplan.planners.cells.compiled_cells` (None: quadplan._fastplan makes the noisy copies when it was
-    built, unless QUADPLAN_PURE_PYTHON is set; False: the numpy below, the reference)."""
+    the order of the true observation's `obstacles` (static first, then the movers)."""
 
-    def __init__(self, condition: Condition, world, obstacle_geoms: list[int], planner_rate: float, seed: int,
-                 compiled: bool | None = None):
+    def __init__(self, condition: Condition, world, obstacle_geoms: list[int], planner_rate: float, seed: int):
         c = condition
-        self._fast = compiled_cells(compiled)       # quadplan._fastplan's sense_noisy, or None: this module's numpy
         self.condition = c
         self.range = float(c["sensing.range"])
         self.half_fov = math.radians(float(c["sensing.fov"])) / 2.0
@@ -130,40 +127,28 @@ class Sensor:
         # A row of 6 + 4 n scaled normals: ego position (3), ego velocity (3), then the obstacles'
         # positions (2 n) and velocities (2 n).
         z = self._normals.row(6 + 4 * n)
-        if self._fast is not None:      # the same sums and copies in C (tests/test_fastsense.py)
-            if self._static is None:
-                self._keep_static(obstacles)
-            sp, sv = self._static
-            self.last_capture = obs = self._fast.sense_noisy(truth, visible, z, len(sp), sp, sv, np.empty((2, 3)),
-                                                             np.empty((2 * n, 2)))
-            return obs
-        seen = ()
-        if n:
-            pos, vel = self._true_states(obstacles)        # fresh arrays: their rows are handed out
-            pos += z[6:6 + 2 * n].reshape(n, 2)
-            vel += z[6 + 2 * n:].reshape(n, 2)
-            seen = tuple(_with(o, p, v) for o, p, v, k in zip(obstacles, pos, vel, visible, strict=True) if k)
-        self.last_capture = obs = _observation(truth, truth.position + z[0:3], truth.velocity + z[3:6], seen)
+        self.last_capture = obs = self._noisy_view(truth, visible, z)
         return obs
+
+    def _noisy_view(self, truth: Observation, visible: list[bool], z: np.ndarray) -> Observation:
+        """The truth plus the noise z (kernels.sense.noisy_states), as fresh arrays whose rows are handed out in
+        copies of the observation and of its visible obstacles."""
+        obstacles = truth.obstacles
+        n = len(obstacles)
+        if self._static is None:
+            self._keep_static(obstacles)
+        sp, sv = self._static
+        positions, velocities = packing.states(obstacles[len(sp):])
+        ego, pos, vel = np.empty((2, 3)), np.empty((n, 2)), np.empty((n, 2))
+        sense.noisy_states(z, np.asarray(truth.position, dtype=float), np.asarray(truth.velocity, dtype=float), sp, sv,
+                           positions, velocities, ego, pos, vel)
+        seen = tuple([_with(o, p, v) for o, p, v, k in zip(obstacles, pos, vel, visible, strict=True) if k])
+        return _observation(truth, ego[0], ego[1], seen)
 
     def _scales(self, width: int) -> np.ndarray:
         n = (width - 6) // 4
         return np.array([self.sd_ego_pos] * 3 + [self.sd_ego_vel] * 3 + [self.sd_pos] * (2 * n)
                         + [self.sd_vel] * (2 * n))
-
-    def _true_states(self, obstacles) -> tuple[np.ndarray, np.ndarray]:
-        """Fresh (n, 2) arrays of the obstacles' true positions and velocities; the static ones (first,
-        and never moving) are kept from the first capture."""
-        if self._static is None:
-            self._keep_static(obstacles)
-        sp, sv = self._static
-        k = len(sp)
-        if k == len(obstacles):
-            return sp.copy(), sv.copy()
-        mp, mv = _stacked(obstacles, k, "position"), _stacked(obstacles, k, "velocity")
-        if not k:
-            return mp, mv
-        return np.concatenate((sp, mp)), np.concatenate((sv, mv))
 
     def _keep_static(self, obstacles) -> None:
         k = sum(1 for o in obstacles if not o.moving)
@@ -232,18 +217,6 @@ def _surface_distance(o: ObstacleState, ox: float, oy: float, qx: float, qy: flo
     ly = abs(-s * dx + c * dy) - o.half_size[1]
     mx, my = max(lx, 0.0), max(ly, 0.0)
     return math.sqrt(mx * mx + my * my) + min(max(lx, ly), 0.0)
-
-
-def _stacked(obstacles, k: int, field: str) -> np.ndarray:
-    """A fresh (n - k, 2) array of obstacles[k:]'s `field`. quadplan.sim.observe hands out the movers'
-    positions (and velocities) as the rows of one (n - k, 2) array, in order: when the first and the
-    last share such a base, that array is copied at once."""
-    first, last = getattr(obstacles[k], field), getattr(obstacles[-1], field)
-    base = getattr(first, "base", None)         # (None for a list)
-    if (base is not None and base is getattr(last, "base", None) and base.shape == (len(obstacles) - k, 2)
-            and base.dtype == np.float64):
-        return base.copy()
-    return np.array([getattr(o, field) for o in obstacles[k:]], dtype=float)
 
 
 class _Rows:

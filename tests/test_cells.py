@@ -10,6 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from quadplan.kernels import cells as cell_kernels
+from quadplan.kernels import interpreted
+from quadplan.planners import packing
 from quadplan.planners.base import ObstacleState
 from quadplan.planners.cells import (
     CLIP,
@@ -20,7 +23,6 @@ from quadplan.planners.cells import (
     CellMap,
     Gains,
     PaddedPart,
-    compiled_cells,
 )
 
 R_QUAD = 0.27
@@ -249,7 +251,6 @@ def test_patches_sliced_from_the_padded_part_are_the_same_floats(cell):
             CellMap.fcdapf(grid, (2.0, 7.5), PAPER_STATIC[:2], (mover, crate), lookahead=0.0),
             CellMap.fcdapf(grid, (2.0, 7.5), PAPER_STATIC[:2], (crate, mover), distance="centre", lookahead=1.3),
             CellMap.fcdapf(grid, (2.0, 7.5), (), (crate,), Gains(2.0, 0.5, 0.7), clip=50.0)]
-    fast = compiled_cells()
     rng = np.random.default_rng(7)
     centres = [(0, 0), (nx - 1, ny - 1), (0, ny - 1), (nx - 1, 0), (1, 2)] + [
         tuple(map(int, c)) for c in rng.integers(0, (nx, ny), (40, 2))]
@@ -258,10 +259,8 @@ def test_patches_sliced_from_the_padded_part_are_the_same_floats(cell):
         padded = PaddedPart(grid, part, 4, cmap.clip)
         goal_only = PaddedPart(grid, cmap.goal_array(), 4, cmap.clip, static=False)   # statics added per patch
         whole = cmap.array()
-        for part_ in (padded, goal_only):       # the whole map sliced from either, numpy and compiled
-            assert np.array_equal(cmap.whole(part_, compiled=False), whole)
-            if fast is not None:
-                assert np.array_equal(cmap.whole(part_, compiled=True), whole)
+        for part_ in (padded, goal_only):       # the whole map sliced from either
+            assert np.array_equal(cmap.whole(part_), whole)
         for centre in centres:
             for radius in (1, 3, 4):
                 steps = np.arange(-radius, radius + 1)
@@ -269,75 +268,80 @@ def test_patches_sliced_from_the_padded_part_are_the_same_floats(cell):
                 want = cmap.values(cells, part)
                 assert want.tolist() == cmap.patch(centre, radius, padded)
                 assert want.tolist() == cmap.patch(centre, radius, goal_only)
-                if fast is not None:            # quadplan/_fastplan.c adds the moving (and static) terms
-                    assert want.tolist() == cmap.patch(centre, radius, padded, compiled=True)
-                    assert want.tolist() == cmap.patch(centre, radius, goal_only, compiled=True)
-                    for part_ in (padded, goal_only):
-                        lazy = cmap.lazy_patch(centre, radius, part_, compiled=True)
-                        if lazy is not None:
-                            assert _read_lazy(lazy, 2 * radius + 1) == want.tolist()
                 assert np.array_equal(want, cmap.values(cells))
     with pytest.raises(ValueError):
         PaddedPart(grid, np.zeros((3, 3)), 2)
 
 
-def _read_lazy(lazy, size):
-    """A CellValues' cells as a list of rows, the inner ones read through neighbours() too, in a random order."""
-    rng = np.random.default_rng(size)
-    rows = [[None] * size for _ in range(size)]
-    for k in rng.permutation(size * size):
-        a, b = divmod(int(k), size)
-        rows[a][b] = lazy.value(a, b)
-    for a in range(1, size - 1):
-        for b in range(1, size - 1):
-            u = lazy.neighbours(a, b)
-            assert u == [rows[a + di][b + dj] for di, dj in NEIGHBOUR_OFFSETS]
-    return rows
+def _obstacle(rng, k, moving):
+    if rng.random() < 0.5:
+        return ObstacleState(f"o{k}", "box", rng.uniform(0, 10, 2), rng.uniform(-1, 1, 2) * moving,
+                             half_size=tuple(rng.uniform(0.05, 1.0, 2)), yaw=float(rng.uniform(-3, 3)), moving=moving)
+    return cylinder(*rng.uniform(0, 10, 2), rng.uniform(0.05, 1.0), moving=moving,
+                    velocity=tuple(rng.uniform(-1, 1, 2) * moving), name=f"o{k}")
 
 
-def test_patches_computed_on_request_are_the_same_floats():
-    """CellMap.lazy_patch (compiled, each cell when first read) against CellMap.patch in numpy: random movers and
-    static obstacles (added per patch to the goal term, as under noise), both distance modes, lookahead."""
-    pytest.importorskip("quadplan._fastplan")
+def _patch_cells(centre, radius):
+    steps = np.arange(-radius, radius + 1)
+    return np.asarray(centre) + np.stack(np.meshgrid(steps, steps, indexing="ij"), -1)
+
+
+def test_patches_on_random_obstacles_are_numpys_floats():
+    """CellMap.patch (the window kernel) against CellMap.values in numpy: random movers and static obstacles
+    (kept in the part, or added per patch to the goal term, as under noise), both distance modes, lookahead."""
     rng = np.random.default_rng(9)
     grid = CellGrid((10.0, 10.0), 0.1)
-
-    def obstacle(k, moving):
-        if rng.random() < 0.5:
-            return ObstacleState(f"o{k}", "box", rng.uniform(0, 10, 2), rng.uniform(-1, 1, 2) * moving,
-                                 half_size=tuple(rng.uniform(0.05, 1.0, 2)), yaw=float(rng.uniform(-3, 3)),
-                                 moving=moving)
-        return cylinder(*rng.uniform(0, 10, 2), rng.uniform(0.05, 1.0), moving=moving,
-                        velocity=tuple(rng.uniform(-1, 1, 2) * moving), name=f"o{k}")
-
     for trial in range(60):
-        statics = tuple(obstacle(k, False) for k in range(int(rng.integers(0, 5))))
-        movers = tuple(obstacle(k, True) for k in range(int(rng.integers(0, 4))))
+        statics = tuple(_obstacle(rng, k, False) for k in range(int(rng.integers(0, 5))))
+        movers = tuple(_obstacle(rng, k, True) for k in range(int(rng.integers(0, 5))))
         cmap = CellMap.fcdapf(grid, tuple(rng.uniform(0, 10, 2)), statics, movers,
                               distance=str(rng.choice(["surface", "centre"])), lookahead=float(rng.choice([0, 0.5])),
                               clip=float(rng.choice([CLIP, 40.0])))
-        for padded in (PaddedPart(grid, cmap.static_array(), 4), PaddedPart(grid, cmap.goal_array(), 4, static=False)):
+        for padded in (PaddedPart(grid, cmap.static_array(), 4, cmap.clip),
+                       PaddedPart(grid, cmap.goal_array(), 4, static=False)):
             for _ in range(5):
                 centre = tuple(map(int, rng.integers(0, 100, 2)))
                 for radius in (1, 3, 4):
-                    want = cmap.patch(centre, radius, padded)
-                    lazy = cmap.lazy_patch(centre, radius, padded, compiled=True)
-                    if lazy is None:      # nothing to add: the slice
-                        assert not movers and (padded.static or not statics) and cmap.clip == padded.clip
-                        continue
-                    assert _read_lazy(lazy, 2 * radius + 1) == want, trial
-    lazy = cmap.lazy_patch((0, 0), 1, padded, compiled=True)
-    for bad in ((3, 0), (-1, 1), (0, 3)):
-        with pytest.raises(IndexError):
-            lazy.value(*bad)
-    with pytest.raises(IndexError):
-        lazy.neighbours(0, 1)           # its neighbours leave the patch
+                    want = cmap.values(_patch_cells(centre, radius)).tolist()
+                    assert cmap.patch(centre, radius, padded) == want, trial
 
 
-def test_patches_computed_on_request_read_obstacles_as_numpy_does():
+def test_the_window_kernel_compiled_is_the_interpreted():
+    """quadplan.kernels.cells.window, compiled and interpreted, on random parts, centres, obstacle rows (NaN
+    and inf among them), gains and modes."""
+    slow = interpreted(cell_kernels)
+    rng = np.random.default_rng(12)
+    for trial in range(80):
+        h, w = int(rng.integers(3, 12)), int(rng.integers(3, 12))
+        part = rng.uniform(0, 20, (h, w))
+        centres = rng.uniform(-1, 11, (h, w, 2))
+        inside = rng.random((h, w)) < 0.8
+        statics = [_obstacle(rng, k, False) for k in range(int(rng.integers(0, 4)))]
+        statics = (*packing.states(statics), packing.shapes(statics).copy())
+        movers = [_obstacle(rng, k, True) for k in range(int(rng.integers(0, 4)))]
+        movers = (*packing.states(movers), packing.shapes(movers).copy())
+        if trial % 10 == 0 and len(movers[0]):
+            movers[0][0, 0] = np.nan
+        if trial % 10 == 5:
+            part[0, 0] = np.inf
+        rows, cols = int(rng.integers(1, h + 1)), int(rng.integers(1, w + 1))
+        i0, j0 = int(rng.integers(0, h - rows + 1)), int(rng.integers(0, w - cols + 1))
+        args = (part, centres, inside, i0, j0)
+        rest = (statics, float(rng.uniform(0, 2)), movers, float(rng.uniform(0, 5)), float(rng.choice([0.0, 0.7])),
+                bool(rng.random() < 0.5), 0.17, float(rng.choice([CLIP, 30.0])))
+        fast_out, slow_out = np.empty((rows, cols)), np.empty((rows, cols))
+        cell_kernels.window(*args, fast_out, *rest)
+        slow.window(*args, slow_out, *rest)
+        assert np.array_equal(fast_out, slow_out, equal_nan=True), trial
+        fast_part, slow_part = np.empty((h, w)), np.empty((h, w))
+        cell_kernels.static_terms(part, centres, statics, rest[1], rest[5], 0.17, fast_part)
+        slow.static_terms(part, centres, statics, rest[1], rest[5], 0.17, slow_part)
+        assert np.array_equal(fast_part, slow_part, equal_nan=True), trial
+
+
+def test_patches_read_obstacles_as_numpy_does():
     """Positions given as lists or float32 arrays, and a half size given as a list (not hashable: the footprint
-    cache is bypassed), read as CellMap.patch reads them."""
-    pytest.importorskip("quadplan._fastplan")
+    cache is bypassed), read as CellMap.values reads them."""
     grid = CellGrid((10.0, 10.0), 0.1)
     statics = (ObstacleState("s", "box", [4.0, 5.5], [0.0, 0.0], half_size=[0.3, 0.7], yaw=0.4),
                ObstacleState("t", "cylinder", np.array([6.1, 4.9], dtype=np.float32), np.zeros(2), radius=0.4))
@@ -346,33 +350,11 @@ def test_patches_computed_on_request_read_obstacles_as_numpy_does():
     cmap = CellMap.fcdapf(grid, (9.0, 9.0), statics, movers, lookahead=0.5)
     padded = PaddedPart(grid, cmap.goal_array(), 4, static=False)
     for centre in ((50, 50), (45, 48), (0, 99)):
-        assert _read_lazy(cmap.lazy_patch(centre, 4, padded, compiled=True), 9) == cmap.patch(centre, 4, padded)
-
-
-def test_compiled_patches_on_random_movers():
-    fast = pytest.importorskip("quadplan._fastplan")
-    assert compiled_cells(True) is fast
-    rng = np.random.default_rng(8)
-    grid = CellGrid((10.0, 10.0), 0.1)
-    for trial in range(60):
-        movers = tuple(
-            ObstacleState(f"m{k}", "box", rng.uniform(0, 10, 2), rng.uniform(-1, 1, 2),
-                          half_size=tuple(rng.uniform(0.05, 1.0, 2)), yaw=float(rng.uniform(-3, 3)), moving=True)
-            if rng.random() < 0.5 else cylinder(*rng.uniform(0, 10, 2), rng.uniform(0.05, 1.0), moving=True,
-                                                velocity=tuple(rng.uniform(-1, 1, 2)))
-            for k in range(int(rng.integers(1, 6))))
-        cmap = CellMap.fcdapf(grid, tuple(rng.uniform(0, 10, 2)), PAPER_STATIC, movers,
-                              distance=str(rng.choice(["surface", "centre"])), lookahead=float(rng.choice([0, 0.5])))
-        padded = PaddedPart(grid, cmap.static_array(), 4)
-        for _ in range(10):
-            centre = tuple(map(int, rng.integers(0, 100, 2)))
-            for radius in (1, 4):
-                assert cmap.patch(centre, radius, padded, compiled=True) == cmap.patch(centre, radius, padded), trial
+        assert cmap.patch(centre, 4, padded) == cmap.values(_patch_cells(centre, 4)).tolist()
 
 
 @pytest.mark.parametrize("distance", ["surface", "centre"])
-def test_compiled_static_array_is_the_same_floats(distance):
-    pytest.importorskip("quadplan._fastplan")
+def test_static_array_is_numpys_floats(distance):
     rng = np.random.default_rng(11)
     for size, cell in (((10.0, 10.0), 0.1), ((7.3, 12.0), 0.25), ((4.0, 3.0), 0.05)):
         grid = CellGrid(size, cell)
@@ -383,5 +365,5 @@ def test_compiled_static_array_is_the_same_floats(distance):
                      CellMap.fcd(grid, (1.0, 2.5), statics, distance=distance),
                      CellMap.fcdapf(grid, (0.5, 0.5), statics[:1], (), Gains(2.5, 0.3, 1.0), distance=distance),
                      CellMap.fcd(grid, (1.0, 2.5), (), distance=distance)):
-            assert np.array_equal(cmap.static_array(compiled=True), cmap.static_array(compiled=False))
-            assert np.array_equal(cmap.array(cmap.static_array(compiled=True)), cmap.array())
+            assert np.array_equal(cmap.static_array(), cmap._goal_and_static(cmap._all_centres()))
+            assert np.array_equal(cmap.array(cmap.static_array()), cmap.array())

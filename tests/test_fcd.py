@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from quadplan.planners import REGISTRY, make_planner
-from quadplan.planners import fcd as fcd_module
 from quadplan.planners.base import Observation, ObstacleState, PlannerStuck
 from quadplan.planners.cells import FCDAPF_GAINS, NEIGHBOUR_OFFSETS, CellGrid, CellMap, Gains
 from quadplan.planners.fcd import FCD, FCDAPF, FCDOnline
@@ -327,9 +326,9 @@ def test_flat_tick_cost_does_not_scan_the_grid():
             calls.append(np.asarray(cells).size // 2)
             return super().values(cells, static_part)
 
-        def patch(self, centre, radius, padded, compiled=False):
+        def patch(self, centre, radius, padded):
             calls.append((2 * radius + 1) ** 2)
-            return super().patch(centre, radius, padded, compiled)
+            return super().patch(centre, radius, padded)
 
         def static_array(self):
             wholes.append(self.grid.shape)
@@ -440,15 +439,10 @@ def test_online_map_kept_for_the_same_obstacles_gives_the_same_ticks(cls):
 
 
 @pytest.mark.parametrize("cls", [FCDAPF, FCDOnline])
-@pytest.mark.parametrize("compiled", [False, True])
-def test_static_obstacles_that_seem_to_move_give_the_ticks_of_a_map_made_afresh(cls, compiled, monkeypatch):
+def test_static_obstacles_that_seem_to_move_give_the_ticks_of_a_map_made_afresh(cls):
     """Under position noise the static obstacles are new, slightly moved, every tick: the planner adds their
     terms in each patch, to its goal term padded once. Its ticks are those of the full map of each
     observation, evaluated cell by cell (`CellMap.neighbour_values`, `value`)."""
-    if compiled:
-        pytest.importorskip("quadplan._fastplan")
-    else:
-        monkeypatch.setattr(fcd_module, "compiled_cells", lambda compiled=None: None)
     rng = np.random.default_rng(4)
     planner = cls()
     mover = cylinder(6.0, 2.0, 0.3, moving=True, velocity=(-0.4, 0.6))

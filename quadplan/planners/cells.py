@@ -37,11 +37,10 @@ through the same element-wise arithmetic in the same order, so they agree bit fo
 static terms come first in every sum, so a planner whose static obstacles stay the same keeps them for
 the whole grid (`CellMap.static_array`, passed back as `static_part`) and then evaluates only the moving
 terms: the same floats. A planner that keeps the static part also keeps it padded by the patch radius
-(`PaddedPart`): a decision's patch is then a slice of it (`CellMap.patch`), and its moving terms are added
-by quadplan/_fastplan.c when that was built, operation for operation as `_plus_moving` (tests/test_cells.py),
-to each cell when the decision first reads it (`CellMap.lazy_patch`). While the static obstacles change
-(under position noise they seem to move every tick) the padded part is the goal term alone and the static
-terms are added the same way.
+(`PaddedPart`): a decision's patch is then a slice of it (`CellMap.patch`), with its moving terms added
+by a kernel (quadplan.kernels.cells.window) operation for operation as `_plus_moving` (tests/test_cells.py).
+While the static obstacles change (under position noise they seem to move every tick) the padded part is
+the goal term alone and the static terms are added the same way.
 
 Moving obstacles enter at their observed position now, or, with `lookahead` > 0 s (off by default),
 at position + lookahead · velocity: a short constant-velocity prediction the paper does not make.
@@ -51,75 +50,14 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from quadplan.airframe import QUAD_RADIUS
+from quadplan.kernels import cells as kernels
+from quadplan.planners import packing
 from quadplan.planners.base import ObstacleState
-
-try:  # the compiled fast path, built from quadplan/_fastplan.c when a C compiler was at hand
-    from quadplan import _fastplan
-except ImportError:  # pragma: no cover - depends on the build
-    _fastplan = None
-
-
-def compiled_cells(compiled: bool | None = None):
-    """The compiled `quadplan._fastplan` for `CellMap.patch` with moving obstacles, or None for numpy.
-    compiled=None takes it when it was built unless QUADPLAN_PURE_PYTHON is set; True requires it."""
-    if compiled is None:
-        return None if _fastplan is None or os.environ.get("QUADPLAN_PURE_PYTHON") else _fastplan
-    if not compiled:
-        return None
-    if _fastplan is None:
-        raise RuntimeError("quadplan._fastplan was not built (no C compiler at install time?)")
-    return _fastplan
-
-
-_FOOTPRINTS: dict[tuple, tuple] = {}   # (shape, radius, half_size, yaw) -> _footprint
-
-
-def _footprint(o) -> tuple:
-    """(bounding radius, (box, radius, hx, hy, cos, sin)) of an obstacle's footprint, the cos and sin
-    numpy's, as geometry.rect_distance has them. Cached: obstacles never turn or resize."""
-    try:
-        key = (o.shape, o.radius, o.half_size, o.yaw)
-        entry = _FOOTPRINTS.get(key)
-    except TypeError:       # an unhashable half_size
-        key = (o.shape, o.radius, tuple(o.half_size), o.yaw)
-        entry = _FOOTPRINTS.get(key)
-    if entry is None:
-        if o.shape == "cylinder":
-            shape = (False, float(o.radius), 0.0, 0.0, 0.0, 0.0)
-        elif o.shape == "box":
-            hx, hy = o.half_size
-            shape = (True, 0.0, float(hx), float(hy), float(np.cos(o.yaw)), float(np.sin(o.yaw)))
-        else:
-            raise ValueError(f"unknown shape {o.shape!r}")
-        if len(_FOOTPRINTS) > 4096:
-            _FOOTPRINTS.clear()
-        entry = _FOOTPRINTS[key] = (o.bounding_radius, shape)
-    return entry
-
-
-def _floats(a) -> tuple[float, float]:
-    """An obstacle's (2,) position or velocity as Python floats (the same values)."""
-    if type(a) is np.ndarray:
-        x, y = a.tolist()
-        return float(x), float(y)
-    return float(a[0]), float(a[1])
-
-
-def _moving(obstacles) -> list[tuple]:
-    """Obstacles as `_fastplan.cell_patch` takes its movers: position, velocity, footprint."""
-    return [(*_floats(o.position), *_floats(o.velocity), *_footprint(o)[1]) for o in obstacles]
-
-
-def _at_rest(obstacles) -> list[tuple]:
-    """Static obstacles as `cell_patch` movers at their position (velocity 0, lookahead 0)."""
-    return [(*_floats(o.position), 0.0, 0.0, *_footprint(o)[1]) for o in obstacles]
-
 
 CLIP = 300.0
 """The paper's limit on a cell value (Fig. 3: `if (A(I,J) > 300), (A(I,J) = 300)`)."""
@@ -310,61 +248,31 @@ class CellMap:
             value = self._plus_moving(part, self.grid.centres(cells))
         return np.where(inside, value, self.clip)
 
-    def patch(self, centre, radius: int, padded: PaddedPart, compiled=False) -> list[list[float]]:
+    def patch(self, centre, radius: int, padded: PaddedPart) -> list[list[float]]:
         """Values of the (2 radius + 1)² cells around `centre` (a cell of the grid), index [di + radius][dj +
         radius]: the same floats as `values(offsets + centre)`, sliced from `padded` (radius <= padded.pad):
         this map's static part (or that of a map with `same_static`: only the moving terms are added), or
-        its goal term only (`padded.static` False: the static terms are added too, while they change).
-
-        compiled: as `compiled_cells` (False: numpy); quadplan/_fastplan.c adds the terms with the same
-        operations in the same order."""
+        its goal term only (`padded.static` False: the static terms are added too, while they change)."""
         i, j = centre[0] + padded.pad - radius, centre[1] + padded.pad - radius
-        return self._window(padded, i, j, 2 * radius + 1, 2 * radius + 1, compiled, as_list=True)
+        return self._window(padded, i, j, 2 * radius + 1, 2 * radius + 1).tolist()
 
-    def whole(self, padded: PaddedPart, compiled=None) -> np.ndarray:
+    def whole(self, padded: PaddedPart) -> np.ndarray:
         """The whole map, as `array`, sliced from `padded` as `patch` slices a decision's cells (the kept
-        terms are not evaluated again): the same floats. compiled: as `compiled_cells` (None: when built)."""
+        terms are not evaluated again): the same floats."""
         nx, ny = self.grid.shape
-        return self._window(padded, padded.pad, padded.pad, nx, ny, compiled, as_list=False)
+        return self._window(padded, padded.pad, padded.pad, nx, ny)
 
-    def _window(self, padded: PaddedPart, i0: int, j0: int, rows: int, cols: int, compiled, as_list: bool):
+    def _window(self, padded: PaddedPart, i0: int, j0: int, rows: int, cols: int) -> np.ndarray:
         """The values of padded cells [i0, i0 + rows) x [j0, j0 + cols): `padded` sliced, the terms it does not
-        hold added (the moving ones, and the static ones to a goal-only part), walls outside the grid. As a
-        list of rows or an array."""
-        sl = (slice(i0, i0 + rows), slice(j0, j0 + cols))
+        hold added (the moving ones, and the static ones to a goal-only part), walls outside the grid."""
         statics = () if padded.static else self.static
         if not self.moving and not statics and self.clip == padded.clip:
-            part = padded.clipped[sl]           # np.where(inside, np.minimum(part, clip), clip), made once
-            return part.tolist() if as_list else part.copy()
-        fast = compiled_cells(compiled)
-        if fast is not None:
-            out = None if as_list else np.empty((rows, cols))
-            values = fast.cell_patch(padded.part, padded.centres, padded.inside, i0, j0, rows, cols,
-                                     _moving(self.moving), float(self.gains.k_rd), self.distance == "centre",
-                                     float(self.quad_radius), float(self.clip), float(self.lookahead), out,
-                                     _at_rest(statics), float(self.gains.k_rs))
-            return values if as_list else out
-        points = padded.centres[sl]
-        value = padded.part[sl] if padded.static else self._plus_static(padded.part[sl], points)
-        value = np.where(padded.inside[sl], self._plus_moving(value, points), self.clip)
-        return value.tolist() if as_list else value
-
-    def lazy_patch(self, centre, radius: int, padded: PaddedPart, compiled=None):
-        """`patch`'s values, each computed by quadplan._fastplan when first asked for (a decision reads about 18
-        of the 49 cells of a radius-3 patch): a `CellValues` with value(a, b) and neighbours(a, b) at patch index
-        [a][b]; None where no term is to be added (`patch` slices it then) or, compiled None, where that was not
-        built (compiled: as `compiled_cells`)."""
-        statics = () if padded.static else self.static
-        if not self.moving and not statics and self.clip == padded.clip:
-            return None
-        fast = compiled_cells(compiled)
-        if fast is None:
-            return None
-        i, j = centre[0] + padded.pad - radius, centre[1] + padded.pad - radius
-        return fast.cell_values(padded.part, padded.centres, padded.inside, i, j, 2 * radius + 1, self.moving,
-                                float(self.gains.k_rd), self.distance == "centre", float(self.quad_radius),
-                                float(self.clip), float(self.lookahead), statics, float(self.gains.k_rs), _FOOTPRINTS,
-                                _footprint)
+            return padded.clipped[i0:i0 + rows, j0:j0 + cols].copy()   # no term to add: made once
+        out = np.empty((rows, cols))
+        kernels.window(padded.part, padded.centres, padded.inside, i0, j0, out, _packed(statics),
+                       float(self.gains.k_rs), _packed(self.moving), float(self.gains.k_rd), float(self.lookahead),
+                       self.distance == "centre", float(self.quad_radius), float(self.clip))
+        return out
 
     def value(self, cell) -> float:
         """Value of one cell."""
@@ -380,21 +288,16 @@ class CellMap:
         points = self._all_centres()
         return self._plus_moving(self._goal_and_static(points) if static_part is None else static_part, points)
 
-    def static_array(self, compiled=None) -> np.ndarray:
+    def static_array(self) -> np.ndarray:
         """The goal and static-obstacle terms over the whole grid (unclipped): they come first in every sum.
-
-        compiled: as `compiled_cells` (None: when built); quadplan/_fastplan.c adds the static terms with the
-        same operations in the same order as `_goal_and_static`."""
+        The static terms are added by a kernel, in the order of `_goal_and_static`."""
         points = self._all_centres()
-        fast = compiled_cells(compiled)
-        if fast is None or not self.static:
-            return self._goal_and_static(points)
-        d = points - np.asarray(self.goal, dtype=float)
-        value = self.gains.k_a * np.hypot(d[..., 0], d[..., 1])
-        nx, ny = self.grid.shape
-        out = np.empty((nx, ny))
-        fast.cell_patch(value, points, np.ones((nx, ny), dtype=bool), 0, 0, nx, ny, _at_rest(self.static),
-                        float(self.gains.k_rs), self.distance == "centre", float(self.quad_radius), math.inf, 0.0, out)
+        value = self._goal_term(points)
+        if not self.static:
+            return value
+        out = np.empty(value.shape)
+        kernels.static_terms(value, points, _packed(self.static), float(self.gains.k_rs), self.distance == "centre",
+                             float(self.quad_radius), out)
         return out
 
     def goal_array(self) -> np.ndarray:
@@ -422,6 +325,11 @@ class CellMap:
     def _all_centres(self) -> np.ndarray:
         nx, ny = self.grid.shape
         return self.grid.centres(np.stack(np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"), axis=-1))
+
+
+def _packed(obstacles) -> tuple:
+    """(positions, velocities, shapes) of the obstacles, as the kernels take them."""
+    return (*packing.states(obstacles), packing.shapes(obstacles))
 
 
 class PaddedPart:

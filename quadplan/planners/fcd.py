@@ -64,7 +64,6 @@ from quadplan.planners.cells import (
     CellMap,
     Gains,
     PaddedPart,
-    compiled_cells,
 )
 from quadplan.planners.fuzzy import RULE_MODES, HeadingInference
 from quadplan.planners.params import Param
@@ -146,7 +145,7 @@ class FuzzyCellPlanner(Planner):
         if self._map is None:
             return None
         if self._padded is not None:        # what the patches slice: the kept terms are not evaluated again
-            return self._map.whole(self._padded, None if self._fast else False)
+            return self._map.whole(self._padded)
         return self._map.array(self._static_part)
 
     # -- life cycle --------------------------------------------------------------------------------
@@ -162,7 +161,6 @@ class FuzzyCellPlanner(Planner):
         self._static_of: CellMap | None = None
         self._map_of: tuple | None = None                    # the obstacles tuple the online map was made from
         self._goal_cell: tuple | None = None                 # (goal, its cell)
-        self._fast = compiled_cells() is not None           # patches with movers compiled (looked up per episode)
         self._target_cell: tuple[int, int] | None = None     # "next" mode: the neighbour being flown to
         self._anchor: np.ndarray | None = None               # centre of the disc the quad is in
         self._churned = 0.0                                   # m flown since it entered that disc
@@ -198,7 +196,7 @@ class FuzzyCellPlanner(Planner):
         goal_cell = self._goal_cell[1]
 
         # Values of the cells a decision (and the roll-out) can reach, in one vectorised call.
-        patch = _Patch(cmap, here, self._radius, self._static_part, self._padded, self._fast)
+        patch = _Patch(cmap, here, self._radius, self._static_part, self._padded)
         u = patch.neighbours(here)
         heading, direction = self.inference.decide(u)
         value = patch[here]
@@ -305,30 +303,23 @@ class FuzzyCellPlanner(Planner):
 
 class _Patch:
     """Map values of the (2r+1)² cells around a centre cell, evaluated in one call (sliced from the padded
-    static part when the planner keeps one: `CellMap.patch`, the same floats), or compiled, each cell when
-    first read, where terms are to be added to the padded part (`CellMap.lazy_patch`)."""
+    static part when the planner keeps one, the terms it does not hold added: `CellMap.patch`, the same
+    floats)."""
 
     def __init__(self, cmap: CellMap, centre: tuple[int, int], radius: int, static_part=None,
-                 padded: PaddedPart | None = None, compiled: bool = False):
-        self.lazy = None
+                 padded: PaddedPart | None = None):
         if padded is not None and radius <= padded.pad:
-            self.lazy = cmap.lazy_patch(centre, radius, padded, True) if compiled else None
-            if self.lazy is None:
-                self.values = cmap.patch(centre, radius, padded, compiled)
+            self.values = cmap.patch(centre, radius, padded)
         else:
             self.values = cmap.values(_patch_offsets(radius) + np.asarray(centre), static_part).tolist()  # floats
         self.origin = (centre[0] - radius, centre[1] - radius)
 
     def __getitem__(self, cell) -> float:
-        if self.lazy is not None:
-            return self.lazy.value(cell[0] - self.origin[0], cell[1] - self.origin[1])
         return self.values[cell[0] - self.origin[0]][cell[1] - self.origin[1]]
 
     def neighbours(self, cell) -> list[float]:
         """u1..u8 in NEIGHBOUR_OFFSETS order: (1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)."""
         i, j = cell[0] - self.origin[0], cell[1] - self.origin[1]
-        if self.lazy is not None:
-            return self.lazy.neighbours(i, j)
         a, b, c = self.values[i + 1], self.values[i], self.values[i - 1]
         return [a[j], a[j + 1], b[j + 1], c[j + 1], c[j], c[j - 1], b[j - 1], a[j - 1]]
 

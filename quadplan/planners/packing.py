@@ -1,8 +1,10 @@
-"""Obstacles as the kernels take them (quadplan.kernels.local): rows of floats, made in one place.
+"""Obstacles as the kernels take them (quadplan.kernels): rows of floats, made in one place.
 
 A row is (px, py, vx, vy, box, radius, hx, hy, cos, sin): position, velocity, and the footprint with box
 1.0 for a yawed rectangle (half sizes hx, hy) and 0.0 for a disc, the cos and sin of the yaw numpy's, as
-quadplan.geometry.rect_distance has them.
+quadplan.geometry.rect_distance has them. Where obstacles are packed every tick, `states` and `shapes`
+give the parts apart: the positions and velocities as the simulation made them where it can, and the
+footprints, which never change, from a cache.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 _FOOTPRINTS: dict[tuple, tuple] = {}   # (shape, radius, half_size, yaw) -> footprint
+_SHAPES: dict[tuple, np.ndarray] = {}  # the keys of some obstacles -> their footprints (n, 6)
 
 
 def footprint(o) -> tuple:
@@ -48,9 +51,46 @@ def row(o) -> tuple:
     return (*floats(o.position), *floats(o.velocity), *footprint(o)[1])
 
 
-def rows(obstacles, width: int = 10) -> np.ndarray:
-    """(n, width) float64: the obstacles' rows (columns beyond the tenth zero)."""
-    out = np.zeros((len(obstacles), width))
-    for i, o in enumerate(obstacles):
-        out[i, :10] = row(o)
+def rows(obstacles) -> np.ndarray:
+    """(n, 10) float64: the obstacles' rows."""
+    return np.array([row(o) for o in obstacles], dtype=float).reshape(-1, 10)
+
+
+def states(obstacles) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 2) float64 arrays of the obstacles' positions and velocities. quadplan.sim.observe (the movers) and
+    the sensor (every obstacle, when all are in view) hand out these as the rows, in order, of one fresh (n, 2)
+    array each: when every obstacle's rows come from such a pair, the pair itself, else a copy row by row."""
+    n = len(obstacles)
+    if n == 0:
+        return _NO_STATES
+    pb, vb = getattr(obstacles[0].position, "base", None), getattr(obstacles[0].velocity, "base", None)
+    if (type(pb) is np.ndarray and type(vb) is np.ndarray and pb.shape == vb.shape == (n, 2)
+            and pb.dtype.char == vb.dtype.char == "d" and pb.flags.c_contiguous and vb.flags.c_contiguous):
+        for o in obstacles:
+            if getattr(o.position, "base", None) is not pb or getattr(o.velocity, "base", None) is not vb:
+                break
+        else:
+            return pb, vb
+    return (np.concatenate([np.asarray(o.position, dtype=float)[:2] for o in obstacles]).reshape(n, 2),
+            np.concatenate([np.asarray(o.velocity, dtype=float)[:2] for o in obstacles]).reshape(n, 2))
+
+
+_NO_STATES = (np.zeros((0, 2)), np.zeros((0, 2)))
+_NO_SHAPES = np.zeros((0, 6))
+
+
+def shapes(obstacles) -> np.ndarray:
+    """(n, 6) float64: the last six columns of the obstacles' rows, their footprints (shared: not to be
+    written)."""
+    try:
+        key = tuple([(o.shape, o.radius, o.half_size, o.yaw) for o in obstacles])
+        out = _SHAPES.get(key) if key else _NO_SHAPES
+    except TypeError:       # an unhashable half_size
+        key, out = None, None
+    if out is None:
+        out = np.array([footprint(o)[1] for o in obstacles], dtype=float).reshape(-1, 6)
+        if key is not None:
+            if len(_SHAPES) > 4096:
+                _SHAPES.clear()
+            _SHAPES[key] = out
     return out

@@ -280,7 +280,8 @@ def test_apf_repulsion_is_numpys_float():
         want = numpy_repulsion(xy, obstacles, 0.17, 1.5, planner.eta)
         assert np.array_equal(planner.forces(_apf_case(obstacles, xy))[1], want), trial
         if trial % 5 == 0:
-            rows = packing.rows(obstacles)
+            rows = np.array([(*packing.floats(o.position), *packing.floats(o.velocity), *packing.footprint(o)[1])
+                             for o in obstacles])
             got = slow.apf_repulsion(float(xy[0]), float(xy[1]), rows, 0.17, 1.5, planner.eta, _EPS, _MIN_RHO, 2.0)
             assert np.array_equal(np.array(got), want), trial
 

@@ -1,10 +1,11 @@
-"""Obstacles as the kernels take them (quadplan.kernels): rows of floats, made in one place.
+"""Obstacles as the kernels take them (quadplan.kernels): floats, made in one place.
 
-A row is (px, py, vx, vy, box, radius, hx, hy, cos, sin): position, velocity, and the footprint with box
-1.0 for a yawed rectangle (half sizes hx, hy) and 0.0 for a disc, the cos and sin of the yaw numpy's, as
-quadplan.geometry.rect_distance has them. Where obstacles are packed every tick, `states` and `shapes`
-give the parts apart: the positions and velocities as the simulation made them where it can, and the
-footprints, which never change, from a cache.
+An obstacle's footprint is (box, radius, hx, hy, cos, sin): box 1.0 for a yawed rectangle (half sizes hx,
+hy) and 0.0 for a disc, the cos and sin of the yaw numpy's, as quadplan.geometry.rect_distance has them. VO
+and APF build rows of position, velocity and footprint (kernels.local's columns) from `floats` and
+`footprint`; the cell map, which packs every obstacle in view every tick, takes `states` and `shapes`
+apart: the positions and velocities as the simulation made them where it can, and the footprints, which
+never change, from a cache.
 """
 
 from __future__ import annotations
@@ -44,16 +45,6 @@ def floats(a) -> tuple[float, float]:
         x, y = a.tolist()
         return float(x), float(y)
     return float(a[0]), float(a[1])
-
-
-def row(o) -> tuple:
-    """The obstacle's row: position, velocity, footprint."""
-    return (*floats(o.position), *floats(o.velocity), *footprint(o)[1])
-
-
-def rows(obstacles) -> np.ndarray:
-    """(n, 10) float64: the obstacles' rows."""
-    return np.array([row(o) for o in obstacles], dtype=float).reshape(-1, 10)
 
 
 def states(obstacles) -> tuple[np.ndarray, np.ndarray]:

@@ -140,8 +140,8 @@ class Sensor:
         sp, sv = self._static
         positions, velocities = packing.states(obstacles[len(sp):])
         ego, pos, vel = np.empty((2, 3)), np.empty((n, 2)), np.empty((n, 2))
-        sense.noisy_states(z, np.asarray(truth.position, dtype=float), np.asarray(truth.velocity, dtype=float), sp, sv,
-                           positions, velocities, ego, pos, vel)
+        sense.noisy_states(z, _float64(truth.position), _float64(truth.velocity), sp, sv, positions, velocities, ego,
+                           pos, vel)
         seen = tuple([_with(o, p, v) for o, p, v, k in zip(obstacles, pos, vel, visible, strict=True) if k])
         return _observation(truth, ego[0], ego[1], seen)
 
@@ -249,6 +249,11 @@ def _points(o: ObstacleState, cx: float, cy: float, qx: float, qy: float):
     hx, hy = BOX_SPREAD * o.half_size[0], BOX_SPREAD * o.half_size[1]
     for a, b in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy)):
         yield cx + c * a - s * b, cy + s * a + c * b
+
+
+def _float64(a) -> np.ndarray:
+    """A float64 array of a (itself when it is one)."""
+    return a if type(a) is np.ndarray and a.dtype.char == "d" else np.asarray(a, dtype=float)
 
 
 def _observation(truth: Observation, position, velocity, obstacles) -> Observation:

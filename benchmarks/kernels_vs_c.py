@@ -1,13 +1,13 @@
 """The local planners' and the sensor's kernels (numba) against the hand-written C they replace, side by side.
 
-    python benchmarks/kernels_vs_c.py --before /path/to/tree/with/_fastplan [--repeat 3] [--rounds 3]
-                                      [--quick] [--json out.json]
+    python benchmarks/kernels_vs_c.py --before /path/to/tree/with/_fastplan [--repeat 5] [--quick]
+                                      [--json out.json]
 
 `--before` is a checkout whose planners use quadplan/_fastplan.c (built in place); this checkout's use the
-kernels. Worker processes, one per tree and alternating (before, now, before, now, ...) so that drift of the
-shared machine hits both alike, fly the same episodes (fcdapf, fcd-online, apf, vo on the paper worlds and a
-few families, under `oracle` and `noisy`), each once to warm up and then `--repeat` times; an episode's
-figures are its best over every round: wall time, the planner's mean tick (the record's
+kernels. One worker process per tree flies the same episodes (fcdapf, fcd-online, apf, vo on the paper
+worlds and a few families, under `oracle` and `noisy`), the two back to back episode by episode so that
+drift of the shared machine hits both alike, each once to warm up and then `--repeat` times; an episode's
+figures are its best over the repeats: wall time, the planner's mean tick (the record's
 planner_tick_mean_ms) and, under `noisy`, the sensor's mean capture (Sensor.capture timed in the worker).
 Reported as ratios now / before per planner x world, and their geometric means per planner.
 
@@ -34,8 +34,9 @@ WORLDS = ("paper-static", "paper-dynamic", "head-on", "swarm:1", "crossing:1", "
 CONDITIONS = ("oracle", "noisy")
 
 
-def worker(episodes: list, repeat: int) -> dict:
-    """Fly each (world, planner, seed, condition): best wall time, tick mean and capture mean over the rounds."""
+def worker() -> None:
+    """Serve episodes: read (world, planner, seed, condition) as JSON lines on stdin, fly each, write its wall
+    time, tick mean and capture mean as a JSON line."""
     os.environ.setdefault("MUJOCO_GL", "disable")
     import quadplan.sensing as sensing
     from quadplan.scenario import load_scenario
@@ -52,22 +53,15 @@ def worker(episodes: list, repeat: int) -> dict:
         return out
 
     sensing.Sensor.capture = timed
-    scenarios = {w: load_scenario(w) for w, *_ in episodes}
-    best: dict[str, dict] = {}
-    for r in range(repeat + 1):
-        for world, planner, seed, condition in episodes:
-            spent[:] = [0.0, 0]
-            rec = run_episode(scenarios[world], planner, seed=seed, condition=condition).record
-            if r == 0:                                      # warm-up: worlds built, kernels loaded
-                continue
-            now = {"wall": rec["wall_time"], "tick_ms": rec["planner_tick_mean_ms"],
-                   "capture_us": spent[0] / spent[1] * 1e6 if spent[1] else None}
-            key = f"{world}/{planner}/{seed}/{condition}"
-            old = best.setdefault(key, now)
-            for k, v in now.items():
-                if v is not None and v < old[k]:
-                    old[k] = v
-    return best
+    scenarios: dict = {}
+    for line in sys.stdin:
+        world, planner, seed, condition = json.loads(line)
+        if world not in scenarios:
+            scenarios[world] = load_scenario(world)
+        spent[:] = [0.0, 0]
+        rec = run_episode(scenarios[world], planner, seed=seed, condition=condition).record
+        print(json.dumps({"wall": rec["wall_time"], "tick_ms": rec["planner_tick_mean_ms"],
+                          "capture_us": spent[0] / spent[1] * 1e6 if spent[1] else None}), flush=True)
 
 
 def start_up() -> float:
@@ -91,10 +85,16 @@ def _run(tree: Path, code: str, env: dict | None = None) -> object:
     return json.loads(out.strip().splitlines()[-1]), time.perf_counter() - start
 
 
-def _spawn_worker(tree: Path, episodes: list, repeat: int) -> dict:
-    code = (f"import sys, json; sys.path.insert(0, {str(ROOT / 'benchmarks')!r}); import kernels_vs_c as k; "
-            f"print(json.dumps(k.worker({episodes!r}, {repeat})))")
-    return _run(tree, code)[0]
+def _spawn_worker(tree: Path) -> subprocess.Popen:
+    code = f"import sys; sys.path.insert(0, {str(ROOT / 'benchmarks')!r}); import kernels_vs_c as k; k.worker()"
+    return subprocess.Popen([sys.executable, "-c", code], cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)},
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+
+
+def _fly(worker: subprocess.Popen, episode) -> dict:
+    worker.stdin.write(json.dumps(episode) + "\n")
+    worker.stdin.flush()
+    return json.loads(worker.stdout.readline())
 
 
 def _gmean(xs):
@@ -105,22 +105,32 @@ def _gmean(xs):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--before", required=True, type=Path)
-    ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--quick", action="store_true", help="two worlds, one seed")
     ap.add_argument("--json")
     args = ap.parse_args(argv)
     worlds = WORLDS[:2] + WORLDS[3:4] if args.quick else WORLDS
     episodes = [(w, p, 1, c) for w in worlds for p in PLANNERS for c in CONDITIONS]
     trees = {"before": args.before.resolve(), "now": ROOT}
+    workers = {name: _spawn_worker(tree) for name, tree in trees.items()}
     best: dict[str, dict] = {"before": {}, "now": {}}
-    for _ in range(args.rounds):
-        for name, tree in trees.items():
-            for key, v in _spawn_worker(tree, episodes, args.repeat).items():
-                old = best[name].setdefault(key, v)
-                for k, x in v.items():
-                    if x is not None and x < old[k]:
-                        old[k] = x
+    try:
+        for r in range(args.repeat + 1):
+            for episode in episodes:
+                key = "/".join(map(str, episode))
+                # The two trees fly the episode back to back, alternating which goes first.
+                for name in (("before", "now") if r % 2 else ("now", "before")):
+                    v = _fly(workers[name], episode)
+                    if r == 0:                      # warm-up: worlds built, kernels loaded
+                        continue
+                    old = best[name].setdefault(key, v)
+                    for k, x in v.items():
+                        if x is not None and x < old[k]:
+                            old[k] = x
+    finally:
+        for w in workers.values():
+            w.stdin.close()
+            w.wait()
 
     rows, summary = [], {}
     print(f"{'episode':45s} {'wall':>7s} {'tick':>7s} {'capture':>8s}   (now / before)")

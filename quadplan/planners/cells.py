@@ -329,7 +329,12 @@ class CellMap:
 
 def _packed(obstacles) -> tuple:
     """(positions, velocities, shapes) of the obstacles, as the kernels take them."""
+    if not obstacles:
+        return _NONE
     return (*packing.states(obstacles), packing.shapes(obstacles))
+
+
+_NONE = (np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 6)))
 
 
 class PaddedPart:

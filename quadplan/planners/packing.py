@@ -56,7 +56,7 @@ def states(obstacles) -> tuple[np.ndarray, np.ndarray]:
         return _NO_STATES
     pb, vb = getattr(obstacles[0].position, "base", None), getattr(obstacles[0].velocity, "base", None)
     if (type(pb) is np.ndarray and type(vb) is np.ndarray and pb.shape == vb.shape == (n, 2)
-            and pb.dtype.char == vb.dtype.char == "d" and pb.flags.c_contiguous and vb.flags.c_contiguous):
+            and pb.dtype.char == vb.dtype.char == "d"):
         for o in obstacles:
             if getattr(o.position, "base", None) is not pb or getattr(o.velocity, "base", None) is not vb:
                 break

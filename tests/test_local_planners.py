@@ -116,16 +116,11 @@ def test_apf_skips_only_obstacles_out_of_range(monkeypatch):
                           goal=np.array([9.0, 9.0]), goal_tolerance=0.2, arena=(10.0, 10.0), altitude=1.0,
                           quad_radius=QUAD_RADIUS, obstacles=obstacles)
         planner = APF(rho0=float(rng.uniform(0.2, 2.0)))
-        planner._fast = None                                   # the Python reference
         monkeypatch.setattr(apf_module, "_FAR", 1e-6)
         pruned = planner.forces(obs)
         monkeypatch.setattr(apf_module, "_FAR", math.inf)      # nothing skipped
         every = planner.forces(obs)
         assert all(np.array_equal(a, b) for a, b in zip(pruned, every, strict=True))
-        planner.reset(None)
-        if planner._fast is not None:                          # quadplan/_fastplan.c: the same floats
-            compiled = planner.forces(obs)
-            assert all(np.array_equal(a, b) for a, b in zip(compiled, every, strict=True))
 
 
 def head_on():

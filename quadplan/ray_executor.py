@@ -1,9 +1,18 @@
 """The Ray executor: a sweep's episodes on Ray actors, on this machine or on a cluster.
 
-`quadplan bench --executor ray` starts a local Ray instance (node address 127.0.0.1, `--workers`
-CPUs, no dashboard, Ray's token authentication as Ray sets it up) and stops it at the end;
-`--ray-address auto` or `HOST:PORT` joins a running cluster instead (`ray start --head ...` on the
+`quadplan bench --executor ray` starts a local Ray instance with `--workers` CPUs and stops it at the
+end; `--ray-address auto` or `HOST:PORT` joins a running cluster instead (`ray start --head ...` on the
 head, `ray start --address HEAD:PORT` on every other node) and leaves it running.
+
+The local instance is as closed as Ray lets it be (`start_local`): every server of it (gcs_server,
+raylet, the runtime-env agent, each worker's and the driver's gRPC server) listens on 127.0.0.1 only,
+Ray's token authentication is on, there is no dashboard server and no metrics endpoint, its files and
+sockets are in a private directory, and a watchdog (`quadplan.ray_watchdog`) kills whatever of it is
+left within seconds when the driver dies, even by SIGKILL.
+
+On every executor the actors run the driver's kernel backend (`quadplan.kernels.BACKEND`, sent as
+QUADPLAN_BACKEND in the job's runtime environment), so a `QUADPLAN_BACKEND=python` sweep is python on
+every node.
 
 One actor per CPU, each a long-lived worker process that keeps its compiled worlds (as the local
 workers do), fed one job at a time and grouped by scenario (`ScenarioQueue`). The driver stays the
@@ -23,11 +32,13 @@ from __future__ import annotations
 
 import contextlib
 import os
+import subprocess
 import sys
 import time
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
+from quadplan import kernels
 from quadplan.executor import Executor, ExecutorLost, ScenarioQueue, error_record, run_job, timeout_message
 from quadplan.suite import BenchError, Job, one_line
 
@@ -59,6 +70,82 @@ def _import_ray():
     except ImportError:
         raise BenchError(f"--executor ray: Ray is not installed; {INSTALL}") from None
     return ray
+
+
+@contextlib.contextmanager
+def _environ(**values: str):
+    """os.environ with `values` set, and afterwards as it was: what the instance's processes inherit
+    while it starts, and only that."""
+    old = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _watchdog(folder: str) -> subprocess.Popen:
+    """`quadplan.ray_watchdog` in a session of its own (a signal to the driver's group spares it), its
+    stdin a pipe that only this process holds (subprocess makes it non-inheritable)."""
+    root = str(Path(__file__).resolve().parent.parent)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, (root, os.environ.get("PYTHONPATH")))))
+    return subprocess.Popen([sys.executable, "-m", "quadplan.ray_watchdog", folder, str(os.getpid())],
+                            stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env,
+                            start_new_session=True)
+
+
+def start_local(workers: int | None, runtime_env: dict):
+    """Start a local Ray instance, closed as far as Ray allows; return (ray, watchdog).
+
+    - Loopback: Ray's servers listen on 127.0.0.1 only when the node address is 127.0.0.1 (its gRPC
+      servers choose 127.0.0.1 over 0.0.0.0 then), but ray.init replaces a loopback node address by the
+      machine's external one unless `ray_constants.ENABLE_RAY_CLUSTER` is off (Ray's loopback-only mode,
+      RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0, read when Ray is imported): off while ray.init runs.
+    - Token authentication: RAY_AUTH_MODE=token, which Ray reads once, when it is imported (its
+      default from 2.59; the token is ~/.ray/auth_token, mode 0600, made by Ray if missing).
+    - No dashboard (include_dashboard=False also leaves the agent's HTTP and metrics ports closed).
+    - A private directory (mode 0700) for the session's files and Unix sockets instead of /tmp/ray,
+      which Ray makes writable by everyone; the watchdog knows the instance's processes by their logs
+      there.
+    Both promises are checked afterwards: a Ray that ignores them is stopped and refused.
+    """
+    import tempfile
+    import unittest.mock
+
+    folder = tempfile.mkdtemp(prefix="quadplan-ray-")
+    try:
+        watchdog = _watchdog(folder)
+    except OSError as e:
+        os.rmdir(folder)
+        raise BenchError(f"--executor ray: cannot start the watchdog: {one_line(e)}") from None
+    # Ray's default nice 15 for its workers makes episodes several times slower on a loaded machine.
+    nice = "RAY_worker_niceness"   # Ray's spelling
+    with _environ(**{"RAY_AUTH_MODE": "token", nice: os.environ.get(nice, "0")}):
+        try:
+            ray = _import_ray()
+            from ray._private import ray_constants
+            from ray._private.authentication.authentication_utils import is_token_auth_enabled
+
+            with unittest.mock.patch.object(ray_constants, "ENABLE_RAY_CLUSTER", False):
+                # address="local": a new instance, even if a cluster runs on this machine.
+                ray.init(address="local", num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
+                         _node_ip_address="127.0.0.1", _temp_dir=folder, runtime_env=runtime_env,
+                         log_to_driver=False, configure_logging=False, object_store_memory=256 * 1024**2)
+            node = ray.util.get_node_ip_address()
+            if node != "127.0.0.1" or not is_token_auth_enabled():
+                raise RuntimeError(f"Ray {ray.__version__} started with node address {node} and token "
+                                   f"authentication {'on' if is_token_auth_enabled() else 'off'}; "
+                                   "quadplan needs 127.0.0.1 and on")
+        except BaseException:
+            with contextlib.suppress(Exception):
+                sys.modules["ray"].shutdown()
+            watchdog.stdin.close()
+            raise
+    return ray, watchdog
 
 
 def plugin_sources(plugins: Iterable[str]) -> list[tuple[str, str, str]]:
@@ -126,32 +213,30 @@ class RayExecutor(Executor):
 
     def __init__(self, workers: int | None, observer_factory=None, plugins: Iterable[str] = (),
                  episode_timeout: float | None = None, address: str | None = None):
-        self.ray = ray = _import_ray()
         if address is not None:
+            _import_ray()
             check_address(address)
         self.address, self.local = address, address is None
         self.episode_timeout = episode_timeout
         self.observer_factory = observer_factory
         self.sources = plugin_sources(plugins)
         self.t_start = time.perf_counter()
+        self.watchdog = None
+        runtime_env = {"env_vars": {"QUADPLAN_BACKEND": kernels.BACKEND}}
         try:
             if self.local:
-                # The instance quadplan starts (address="local": a new one, even if a cluster runs here):
-                # node address 127.0.0.1 and no dashboard; Ray's gcs_server and raylet still listen on
-                # every interface (README, "On Ray"); token auth stays as Ray configures it. Its workers
-                # at the driver's priority: Ray's default nice 15 makes episodes several times slower
-                # on a machine with other load.
-                os.environ.setdefault("RAY_worker_niceness", "0")
-                ray.init(address="local", num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
-                         _node_ip_address="127.0.0.1", log_to_driver=False, configure_logging=False,
-                         object_store_memory=256 * 1024**2)
+                self.ray, self.watchdog = start_local(workers, runtime_env)
             else:
-                ray.init(address=address, log_to_driver=False, configure_logging=False)
+                self.ray = _import_ray()
+                self.ray.init(address=address, runtime_env=runtime_env, log_to_driver=False, configure_logging=False)
+        except BenchError:
+            raise
         except Exception as e:
             with contextlib.suppress(Exception):
-                ray.shutdown()
+                sys.modules["ray"].shutdown()
             where = "--executor ray" if self.local else f"--ray-address: {address}"
             raise BenchError(f"{where}: cannot start or join Ray: {one_line(e).splitlines()[0][:300]}") from None
+        ray = self.ray
         cpus = int(ray.cluster_resources().get("CPU", 1))
         self.n = max(1, min(workers or cpus, cpus))
         self._remote = ray.remote(num_cpus=1, max_restarts=0, max_task_retries=0)(_Actor)
@@ -277,3 +362,8 @@ class RayExecutor(Executor):
 
         with contextlib.suppress(ExecutorLost):
             self._bounded(stop, "shutting down")
+        if self.watchdog is not None:       # the watchdog removes whatever shutdown left, then exits
+            self.watchdog.stdin.close()
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.watchdog.wait(HEALTH_TIMEOUT)
+            self.watchdog = None

@@ -1,10 +1,13 @@
 """The Ray executor on a real Ray cluster that the tests start themselves on loopback: a head node and a
 second worker node (`ray start`), torn down at the end. Identical records to the local executor, a
-plug-in planner on Ray, a worker process killed with SIGKILL mid-episode, resume after the driver is
-killed, a bad address, and Ray missing."""
+plug-in planner on Ray, the driver's kernel backend on the workers, a worker process killed with
+SIGKILL mid-episode, resume after the driver is killed, a bad address, and Ray missing. And the local
+instance quadplan starts itself: what listens (loopback only), its token, and nothing of it left
+seconds after its driver is SIGKILLed."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -22,6 +25,13 @@ from tests.helpers import SLOW_PLANNER as SLOW
 from tests.helpers import rows, stable
 
 pytest.importorskip("ray")   # CI installs the test extra, which brings Ray: there this never skips
+
+LOOPBACK = {"127.0.0.1", "::ffff:127.0.0.1", "::1"}
+# Every process of the local instance that may listen, and each only on loopback: the driver's and every
+# worker's gRPC server, gcs_server, the raylet (node manager and object manager) and the runtime-env
+# agent (HTTP). The dashboard head, the dashboard agent, the monitor and the log monitor listen nowhere.
+MAY_LISTEN = {"driver", "gcs_server", "raylet", "ray::RuntimeEnvAgent", "ray::_Actor", "ray::IDLE"}
+MUST_LISTEN = {"driver", "gcs_server", "raylet", "ray::RuntimeEnvAgent", "ray::_Actor"}
 
 def _free_port() -> int:
     with socket.socket() as s:
@@ -94,6 +104,40 @@ def test_a_plugin_planner_reaches_the_ray_workers(cluster, world, tmp_path):
     for s in (0, 1):   # the same flight: the plug-in only sleeps
         assert {k: v for k, v in slow[s].items() if k not in ("planner", "trajectory")} == \
             {k: v for k, v in fast[s].items() if k not in ("planner", "trajectory")}
+
+
+def test_the_drivers_kernel_backend_reaches_the_workers(cluster, world, tmp_path):
+    """A driver whose backend is not the one the cluster's nodes would choose sends its own, and the
+    planner on the workers sees it."""
+    theirs = "python" if cluster["env"].get("QUADPLAN_BACKEND") == "python" or \
+        cluster["env"].get("QUADPLAN_PURE_PYTHON") else "compiled"
+    ours = {"python": "compiled", "compiled": "python"}[theirs]
+    seen = tmp_path / "seen"
+    seen.mkdir()
+    plugin = tmp_path / "backend_planner.py"
+    plugin.write_text(f"""
+import os
+from quadplan import kernels
+from quadplan.planners import register
+from quadplan.planners.straight import Straight
+
+
+@register
+class Seen(Straight):
+    name = "test-backend"
+
+    def reset(self, *args, **kwargs):
+        with open(os.path.join({str(seen)!r}, str(os.getpid())), "w") as f:
+            f.write(kernels.BACKEND)
+        return super().reset(*args, **kwargs)
+""")
+    env = dict(cluster["env"], QUADPLAN_BACKEND=ours, QUADPLAN_TEST_PIDS="")
+    p = quadplan("bench", "--plugin", str(plugin), "--planners", "test-backend", "--scenarios", world, "--seeds",
+                 "0-1", "--executor", "ray", "--ray-address", cluster["address"], "--out", str(tmp_path / "res"),
+                 "--quiet", env=env)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert all(r["status"] == "success" for r in rows(tmp_path / "res"))
+    assert {f.read_text() for f in seen.iterdir()} == {ours}
 
 
 def test_a_worker_killed_mid_episode_is_retried_and_the_driver_killed_is_resumed(cluster, world, tmp_path):
@@ -193,3 +237,111 @@ def test_losing_the_head_stops_the_sweep_with_the_resume_command(cluster, world,
     done = quadplan("bench", *args, "--resume", "--workers", "2", env=dict(cluster["env"], QUADPLAN_TEST_PIDS=""))
     assert done.returncode == 0, done.stderr[-2000:]
     assert sorted(r["seed"] for r in rows(out)) == list(range(8))
+
+
+@pytest.fixture(scope="module")
+def local_instance(tmp_path_factory):
+    """A sweep on the local Ray instance quadplan starts, in a driver subprocess, caught mid-sweep: the
+    driver and every process under it (Ray's, the watchdog) once episodes come back."""
+    import psutil
+
+    tmp = tmp_path_factory.mktemp("local")
+    plugin = tmp / "slow_planner.py"
+    plugin.write_text(SLOW)
+    out = tmp / "res"
+    env = dict(os.environ, MUJOCO_GL="disable", QUADPLAN_TEST_PIDS="")
+    driver = subprocess.Popen([sys.executable, "-m", "quadplan", "bench", "--plugin", str(plugin), "--planners",
+                               "test-slow", "--scenarios", "empty", "--seeds", "0-199", "--executor", "ray",
+                               "--workers", "2", "--out", str(out), "--quiet"], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+    try:
+        log = out / bench.EPISODES
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline and driver.poll() is None and not (log.exists() and log.read_text()):
+            time.sleep(0.1)
+        assert driver.poll() is None and log.read_text(), driver.stderr.read()[-2000:] if driver.poll() else ""
+        me = psutil.Process(driver.pid)
+        yield {"driver": driver, "procs": [me, *me.children(recursive=True)]}
+    finally:
+        if driver.poll() is None:
+            os.killpg(driver.pid, signal.SIGKILL)
+        driver.wait()
+
+
+def _kind(p, driver_pid: int) -> str:
+    return "driver" if p.pid == driver_pid else p.name().split(".")[0]   # ray::_Actor.run -> ray::_Actor
+
+
+def test_the_local_instance_listens_on_loopback_only_and_wants_its_token(local_instance):
+    import urllib.error
+    import urllib.request
+
+    import psutil
+
+    driver = local_instance["driver"]
+    bound: dict = {}
+    for p in local_instance["procs"]:
+        for c in p.net_connections("inet"):
+            if c.status == psutil.CONN_LISTEN or c.type == socket.SOCK_DGRAM:
+                bound.setdefault(_kind(p, driver.pid), []).append(c.laddr)
+    assert {a.ip for addrs in bound.values() for a in addrs} <= LOOPBACK, bound
+    assert MUST_LISTEN <= bound.keys() <= MAY_LISTEN, bound
+    assert len(bound["gcs_server"]) == 1 and len(bound["raylet"]) == 2 and len(bound["ray::RuntimeEnvAgent"]) == 1
+    assert not any(c.type == socket.SOCK_DGRAM for p in local_instance["procs"] for c in p.net_connections("inet"))
+
+    # Ray's token: the control store (GCS) refuses a client without it or with another; the
+    # runtime-env agent's HTTP server answers 401 without it and 403 to another. The right one passes both.
+    token = (Path.home() / ".ray" / "auth_token").read_text().strip()
+    gcs = f"127.0.0.1:{bound['gcs_server'][0].port}"
+    probe = ("from ray._raylet import GcsClient\n"
+             "try:\n"
+             f"    GcsClient(address={gcs!r}).internal_kv_get(b'x', None, timeout=20)\n"
+             "    print('answered')\n"
+             "except Exception as e:\n"
+             "    print(type(e).__name__)\n")
+    clean = {k: v for k, v in os.environ.items() if not k.startswith("RAY_AUTH")}
+    for extra, expected in (({"RAY_AUTH_MODE": "disabled"}, "AuthenticationError"),
+                            ({"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": "0" * 64}, "AuthenticationError"),
+                            ({"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": token}, "answered")):
+        p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60,
+                           env={**clean, **extra})
+        assert p.stdout.strip() == expected, (extra.get("RAY_AUTH_MODE"), p.stdout, p.stderr[-1000:])
+    url = f"http://127.0.0.1:{bound['ray::RuntimeEnvAgent'][0].port}/get_or_create_runtime_env"
+    for headers, refusal in (({}, 401), ({"Authorization": "Bearer " + "0" * 64}, 403),
+                             ({"Authorization": f"Bearer {token}"}, None)):
+        try:
+            code = urllib.request.urlopen(urllib.request.Request(url, data=b"", headers=headers), timeout=20).status
+        except urllib.error.HTTPError as e:
+            code = e.code
+        assert code == refusal if refusal else code not in (401, 403), (headers.keys(), code)
+
+
+def test_nothing_of_the_local_instance_outlives_its_driver_killed(local_instance):
+    """SIGKILL to the driver alone (not its group): Ray's fate-sharing takes gcs_server and the raylet,
+    the watchdog the agents and workers (which would wait a minute), then itself, within seconds."""
+    import psutil
+
+    driver, procs = local_instance["driver"], local_instance["procs"]
+    names = {p.pid: p.name() for p in procs}
+    assert {"gcs_server", "raylet", "ray::DashboardAgent", "ray::RuntimeEnvAgent"} <= set(names.values())
+    folders = {os.path.dirname(os.path.dirname(os.path.dirname(f.path))) for p in procs if names[p.pid] == "raylet"
+               for f in p.open_files() if f.path.endswith("raylet.out")}
+    killed = time.monotonic()
+    os.kill(driver.pid, signal.SIGKILL)
+    driver.wait()
+
+    def alive():
+        left = []
+        for p in procs[1:]:
+            with contextlib.suppress(psutil.Error):
+                if p.is_running() and p.status() != psutil.STATUS_ZOMBIE:
+                    left.append(names[p.pid])
+        return left
+
+    while alive() and time.monotonic() - killed < 15:
+        time.sleep(0.1)
+    assert not alive(), f"left {time.monotonic() - killed:.0f} s after the driver's SIGKILL: {alive()}"
+    # The instance's private directory went with it.
+    assert len(folders) == 1 and Path(next(iter(folders))).name.startswith("quadplan-ray-")
+    assert not Path(next(iter(folders))).exists()
+

@@ -165,9 +165,13 @@ def stratified_bootstrap_ci(strata: list[list], statistic, confidence: float = C
         idx = [np.asarray(ix) for ix in idx]
         batch = idx[0].shape[:-1]
         w = np.broadcast_to(base, (*batch, n_units)).reshape(-1, n_units).copy()
-        rows = np.arange(w.shape[0])[:, None]
+        b = w.shape[0]
         for j, ix in zip(varying, idx, strict=True):
-            np.add.at(w, (rows, offsets[j] + ix.reshape(-1, ix.shape[-1]).astype(int)), 1.0)
+            # How often each unit of stratum j was drawn in each resample: one bincount over
+            # (resample, unit) pairs, the same integer counts np.add.at gives, far faster.
+            flat = ix.reshape(b, -1).astype(int) + sizes[j] * np.arange(b)[:, None]
+            w[:, offsets[j]:offsets[j] + sizes[j]] += np.bincount(flat.ravel(), minlength=b * sizes[j]).reshape(
+                b, sizes[j])
         return np.asarray(statistic(w), dtype=float).reshape(batch)
 
     import warnings
@@ -561,8 +565,9 @@ def success_interval(recs: list[dict]) -> tuple[float, float, str]:
       world and its trials): the Wilson score interval on k/N.
     - `bootstrap`: the stratified bootstrap over worlds (`resampling_units`).
     - `wilson-worlds`: the bootstrap of a rate of 0 or 1 is a single point, however few worlds agree:
-      then every unit agrees, and the Wilson interval on the units (k = 0 or U of U) says how far that
-      goes.
+      then every world agrees, and the Wilson interval on the worlds (k = 0 or W of W) says how far that
+      goes; NaNs with fewer than MIN_N worlds. Worlds, not units: the trials of a fixed world are units
+      of the bootstrap, but they are not independent worlds.
     """
     strata = resampling_units(recs)
     units = [u for s in strata for u in s]
@@ -572,7 +577,10 @@ def success_interval(recs: list[dict]) -> tuple[float, float, str]:
     if len(strata) == 1 and all(len(u) == 1 for u in units):
         return (*wilson_interval(k, len(recs)), "wilson")
     if k in (0, len(recs)):
-        return (*wilson_interval(0 if k == 0 else len(units), len(units)), "wilson-worlds")
+        worlds = len({r["scenario"] for r in recs})
+        if worlds < MIN_N:
+            return (math.nan, math.nan, "")
+        return (*wilson_interval(0 if k == 0 else worlds, worlds), "wilson-worlds")
     return (*stratified_bootstrap_ci(strata, _success_rate_stat(units)), "bootstrap")
 
 
@@ -713,6 +721,19 @@ def _p(p: float) -> str:
 def md(text) -> str:
     """A value made safe for a markdown table cell: `|` escaped, line breaks flattened."""
     return str(text).replace("\\", "\\\\").replace("|", "\\|").replace("\n", " ")
+
+
+ERRORS_SHOWN = 20
+ERROR_CHARS = 300
+"""summary.md lists the first ERRORS_SHOWN errors, each message on one line of at most ERROR_CHARS
+characters (then an ellipsis): a log line may carry a message of any length."""
+
+
+def error_text(message) -> str:
+    """An error message for summary.md: one line, no backticks (it sits in a code span), at most
+    ERROR_CHARS characters, the cut marked with an ellipsis."""
+    text = " ".join(str(message).split()).replace("`", "'")
+    return text if len(text) <= ERROR_CHARS else text[:ERROR_CHARS - 1] + "…"
 
 
 _CI_MARK = {"wilson": "", "bootstrap": "ᵇ", "wilson-worlds": "ʷ", "": ""}
@@ -972,12 +993,13 @@ def _degradation_lines(records: list[dict], groups: list[dict], planners: list[s
     return L + [""]
 
 
-def summary_markdown(records: list[dict], run: dict | None = None, reference: str = REFERENCE_PLANNER) -> str:
+def summary_markdown(records: list[dict], run: dict | None = None, reference: str = REFERENCE_PLANNER,
+                     stats: dict | None = None) -> str:
     """summary.md: the headline (pooled over the generated families), how to read it, outcomes,
     performance, paired comparisons, errors. With several conditions: the conditions, a headline row per
     planner across them, the degradation tables, then one section per condition with its own headline,
-    outcomes, performance and paired comparisons."""
-    stats = aggregate(records)
+    outcomes, performance and paired comparisons. `stats`: `aggregate(records)`, if already made."""
+    stats = aggregate(records) if stats is None else stats
     pairs = paired(records, reference)
     planners = _ordered_planners(r["planner"] for r in records)
     table = condition_table(records, run)
@@ -1029,10 +1051,11 @@ def summary_markdown(records: list[dict], run: dict | None = None, reference: st
 
     errors = [r for r in records if r["status"] == "error"]
     if errors:
-        L += ["", "## Errors", "", f"{len(errors)} episodes ended in `error` (first 20):", ""]
-        for r in errors[:20]:
+        L += ["", "## Errors", "", f"{len(errors)} episodes ended in `error` (the first {ERRORS_SHOWN}, each message "
+              f"cut at {ERROR_CHARS} characters; the whole message is in episodes.jsonl):", ""]
+        for r in errors[:ERRORS_SHOWN]:
             where = f" / {condition_of(r)}" if multi else ""
-            L.append(f"- {r['scenario']} / {r['planner']} / seed {r['seed']}{where}: `{r.get('error')}`")
+            L.append(f"- {r['scenario']} / {r['planner']} / seed {r['seed']}{where}: `{error_text(r.get('error'))}`")
     per = " and condition" if multi else ""
     L += ["", "## Figures", "",
           f"- `plots/success_rate.png`: success rate per planner and family{per} with the 95 % intervals above.",
@@ -1082,12 +1105,13 @@ def plot_label(planner: str, width: int = 22) -> str:
     return "\n".join(lines)
 
 
-def _family_panels(plt, records, **subplots):
+def _family_panels(plt, records, stats=None, **subplots):
     """The shared layout of the per-family figures: one panel per family (and one for the generated
     families pooled, when there are several), one row per planner; with several conditions, one row of
     panels per condition (a family in the same column throughout). Returns the statistics, planners,
-    [(ax, (condition, family))] of the panels with data, the colours, the figure and every axis."""
-    stats = aggregate(records)
+    [(ax, (condition, family))] of the panels with data, the colours, the figure and every axis.
+    `stats`: `aggregate(records)`, if already made."""
+    stats = aggregate(records) if stats is None else stats
     planners = _ordered_planners(r["planner"] for r in records)
     conds = list(condition_table(records))
     fams = _families(records)
@@ -1116,12 +1140,12 @@ def _panel_title(fam: str, cond: str | None = None) -> str:
     return title if cond is None else f"{title}\n{cond}"
 
 
-def plot_success(records, path: Path) -> None:
+def plot_success(records, path: Path, stats: dict | None = None) -> None:
     """Small multiples, one panel per family: success rate per planner with its 95 % interval (none
     where the cell has fewer than MIN_N units)."""
     import matplotlib.pyplot as plt
 
-    stats, planners, panels, colours, fig, axes, multi = _family_panels(plt, records, sharex=True)
+    stats, planners, panels, colours, fig, axes, multi = _family_panels(plt, records, stats, sharex=True)
     for ax, (cond, fam) in panels:
         ys, rates, errs, cols, labels = [], [], [[], []], [], []
         for i, p in enumerate(planners):
@@ -1163,12 +1187,12 @@ BOX_MIN_N = 5
 """A time-to-goal cell gets a box plot from this many values on; below, its points are drawn."""
 
 
-def plot_times(records, path: Path) -> None:
+def plot_times(records, path: Path, stats: dict | None = None) -> None:
     """Time to goal over successful episodes, one panel per family: a box plot where a cell has at least
     BOX_MIN_N values, the values themselves as points otherwise."""
     import matplotlib.pyplot as plt
 
-    stats, planners, panels, colours, fig, axes, multi = _family_panels(plt, records)
+    stats, planners, panels, colours, fig, axes, multi = _family_panels(plt, records, stats)
     for ax, (cond, fam) in panels:
         data, pos, cols = [], [], []
         for i, p in enumerate(planners):
@@ -1591,12 +1615,53 @@ def _drawn_worlds(records: list[dict], all_trajectories: bool) -> set[str]:
     return drawn
 
 
+def _draw_one(fn, args):
+    """One figure, in whatever process: the exception it raised, or None."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    try:
+        fn(*args)
+    except Exception as e:
+        return e
+    return None
+
+
+FIGURES_PER_WORKER = 4
+"""A worker process costs about a second of start-up (numpy, matplotlib): one per this many figures."""
+
+
+def _draw(figures: list[tuple], workers: int | None = None) -> None:
+    """Draw every figure, (function, arguments, warning or None), on `workers` processes (default: one
+    per CPU and FIGURES_PER_WORKER figures; 1 = here): each figure is independent and matplotlib draws
+    on one core, and the figures are most of the report's time. Spawned workers, not forked: the caller
+    (`bench`) may have threads. The figures are the same bytes either way. A figure with a warning that
+    fails is reported on stderr; one without re-raises here."""
+    if workers is None:
+        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        workers = min(cpus, len(figures) // FIGURES_PER_WORKER)
+    if workers < 2:
+        errors = [_draw_one(fn, args) for fn, args, _ in figures]
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            errors = [f.result() for f in [pool.submit(_draw_one, fn, args) for fn, args, _ in figures]]
+    for (_, _, what), e in zip(figures, errors, strict=True):
+        if e is None:
+            continue
+        if what is None:
+            raise e
+        print(f"warning: {what} failed: {type(e).__name__}: {e}", file=sys.stderr)
+
+
 def generate(out: str | Path, plots: bool = True, baseline: str | None = None,
-             all_trajectories: bool = False) -> dict[str, Path]:
+             all_trajectories: bool = False, workers: int | None = None) -> dict[str, Path]:
     """Regenerate every table, the summary and (unless `plots` is false) the figures of a sweep;
     `baseline` (a planner spec) overrides the sweep's reference for the paired comparisons. Trajectory
     figures: every fixed scenario and the first TRAJECTORY_WORLDS worlds of each generated family, or
-    every world with `all_trajectories`."""
+    every world with `all_trajectories`. `workers`: processes drawing the figures (`_draw`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -1611,13 +1676,15 @@ def generate(out: str | Path, plots: bool = True, baseline: str | None = None,
     write_tables(out, records)
     written["csv"], written["parquet"] = out / "episodes.csv", out / "episodes.parquet"
     reference = choose_reference(records, run, baseline)
-    atomic_write(out / "summary.md", summary_markdown(records, run, reference).encode())
+    stats = aggregate(records)     # once: the bootstrap intervals are most of the statistics' cost
+    atomic_write(out / "summary.md", summary_markdown(records, run, reference, stats).encode())
     written["summary"] = out / "summary.md"
     if plots and records:
         pdir = out / "plots"
         pdir.mkdir(exist_ok=True)
-        plot_success(records, pdir / "success_rate.png")
-        plot_times(records, pdir / "time_to_goal.png")
+        # (function, arguments, what to warn about if it fails, or None: let it raise)
+        figures: list[tuple] = [(plot_success, (records, pdir / "success_rate.png", stats), None),
+                                (plot_times, (records, pdir / "time_to_goal.png", stats), None)]
         colours = _colours(_ordered_planners(r["planner"] for r in records))
         # One trajectory figure per (scenario, condition): tracks under different conditions are never
         # overlaid. An oracle figure keeps the name it had before conditions existed.
@@ -1635,18 +1702,15 @@ def generate(out: str | Path, plots: bool = True, baseline: str | None = None,
                 name = ("trajectory_" + scenario_file_name(ref).removesuffix(".toml") + suffix
                         + ("__" + hashlib.sha1(cond.encode()).hexdigest()[:8] if suffix else "") + ".png")
             used.add(name)
-            try:
-                plot_trajectories(out, ref, recs, pdir / name, colours, condition=cond)
-            except Exception as e:  # one odd scenario must not cost the whole report
-                print(f"warning: {ref} [{cond}]: trajectory figure failed: {type(e).__name__}: {e}", file=sys.stderr)
+            # One odd scenario must not cost the whole report.
+            figures.append((plot_trajectories, (out, ref, recs, pdir / name, colours, cond),
+                            f"{ref} [{cond}]: trajectory figure"))
         table = condition_table(records, run)
         if len(table) > 1:
             for group in degradation_groups(table):
-                try:
-                    plot_degradation(records, group, pdir / f"{group['name']}.png", colours)
-                except Exception as e:
-                    print(f"warning: {group['name']}: degradation figure failed: {type(e).__name__}: {e}",
-                          file=sys.stderr)
+                figures.append((plot_degradation, (records, group, pdir / f"{group['name']}.png", colours),
+                                f"{group['name']}: degradation figure"))
+        _draw(figures, workers)
         written["plots"] = pdir
     return written
 

@@ -537,3 +537,92 @@ def test_trajectory_figures_for_fixed_scenarios_and_the_first_worlds_of_each_fam
     assert TRAJECTORY_WORLDS == 3
     assert drawn == {"paper-static", "u-trap", "crossing:0", "crossing:1", "crossing:2", "swarm:3"}
     assert _drawn_worlds(recs, all_trajectories=True) == {r["scenario"] for r in recs}
+
+
+# ------------------------------------------------------------------------------ speed and honesty
+
+def test_all_or_none_succeeded_gets_wilson_over_the_worlds_not_the_units():
+    # 10 generated worlds × 1 trial + 1 fixed world × 10 trials, every episode a success: 20 units of
+    # the bootstrap but 11 worlds, and the text says worlds. Wilson's lower bound for n of n is
+    # n / (n + z²) (Wilson 1927, z = 1.959964): 11 → 0.7412 (20 would give 0.8392).
+    recs = [record("astar", f"crossing:{w}", 0, "success", 10.0) for w in range(10)]
+    recs += [record("astar", "paper-static", s, "success", 12.0) for s in range(10)]
+    assert sum(len(s) for s in report.resampling_units(recs)) == 20
+    lo, hi, how = report.success_interval(recs)
+    z2 = 1.959964 ** 2
+    assert how == "wilson-worlds" and lo == pytest.approx(11 / (11 + z2), abs=1e-5) and hi == pytest.approx(1.0)
+    none = [dict(r, status="collision", time_to_goal=None) for r in recs]
+    lo, hi, how = report.success_interval(none)
+    assert how == "wilson-worlds" and lo == pytest.approx(0.0) and hi == pytest.approx(z2 / (11 + z2), abs=1e-5)
+    # Two worlds are fewer than MIN_N, whatever their trials: no interval.
+    two = [record("astar", w, s, "success", 10.0) for w in ("paper-static", "paper-dynamic") for s in range(5)]
+    assert all(math.isnan(x) for x in report.success_interval(two)[:2])
+    md = report.summary_markdown(recs)
+    assert "| all | astar | 20 | 11 | 20/20 (100 %) [74, 100] %ʷ |" in md   # the pooled row: N 20, 11 worlds
+
+
+def test_a_huge_error_message_is_one_bounded_line_in_the_summary():
+    huge = "RuntimeError: " + "boom `x`\n" * 1_200_000          # about 10 MB, with backticks and newlines
+    recs = synthetic() + [record("astar", "crossing:0", 9, "error", error=huge)]
+    md = report.summary_markdown(recs)
+    line = next(x for x in md.splitlines() if x.startswith("- crossing:0 / astar / seed 9"))
+    shown = line.split(": ", 1)[1]
+    assert shown.startswith("`RuntimeError: boom 'x' boom") and shown.endswith("…`")
+    assert len(shown) == report.ERROR_CHARS + 2 and len(md) < 100_000
+    assert f"cut at {report.ERROR_CHARS} characters" in md
+    short = report.summary_markdown(synthetic() + [record("astar", "crossing:0", 9, "error", error="E: `a`\nb")])
+    assert "- crossing:0 / astar / seed 9: `E: 'a' b`" in short
+
+
+def test_stratified_bootstrap_weights_are_the_draw_counts():
+    # The weights the statistic sees are how often each unit was drawn, per resample and stratum:
+    # checked against counting the drawn indices one by one (and a stratum of one unit held at 1).
+    strata = [[0, 1, 2], [3], [4, 5, 6, 7, 8]]
+    seen = []
+
+    def statistic(w):
+        seen.append(w.copy())
+        return w[:, 0] + 10 * w[:, 4]
+
+    report.stratified_bootstrap_ci(strata, statistic, samples=50)
+    from scipy.stats import bootstrap
+
+    draws = []
+
+    def record_draws(*idx, axis=-1):
+        draws.append([np.asarray(i) for i in idx])
+        return np.zeros(np.asarray(idx[0]).shape[:-1])
+
+    bootstrap((np.arange(3), np.arange(5)), record_draws, n_resamples=50, method="percentile",
+              rng=np.random.default_rng(report.BOOTSTRAP_SEED), vectorized=True)
+    assert len(seen) == len(draws)
+    for w, (a, b) in zip(seen, draws, strict=True):
+        a, b = a.reshape(-1, 3), b.reshape(-1, 5)
+        expected = np.zeros((len(a), 9))
+        for row in range(len(a)):
+            for i in a[row]:
+                expected[row, i] += 1
+            for i in b[row]:
+                expected[row, 4 + i] += 1
+        expected[:, 3] = 1
+        assert np.array_equal(w, expected)
+
+
+def test_the_report_is_the_same_drawn_here_or_on_workers(tmp_path):
+    """generate() makes the statistics once and hands them to the summary and the figures, and draws the
+    figures on worker processes: the summary is the one summary_markdown makes on its own, and every
+    figure the same bytes as drawn in this process."""
+    recs = generated_sweep()
+    here, there = tmp_path / "here", tmp_path / "there"
+    _write(here, recs)
+    _write(there, recs)
+    report.generate(here, workers=1)
+    report.generate(there, workers=2)
+    summary = (here / "summary.md").read_text()
+    assert summary == (there / "summary.md").read_text()
+    assert summary == report.summary_markdown(recs, None, report.choose_reference(recs, None))
+    figures = sorted(p.name for p in (here / "plots").iterdir())
+    assert {"success_rate.png", "time_to_goal.png"} <= set(figures) and len(figures) >= 4
+    assert figures == sorted(p.name for p in (there / "plots").iterdir())
+    for name in figures:
+        assert (here / "plots" / name).read_bytes() == (there / "plots" / name).read_bytes(), name

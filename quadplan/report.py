@@ -1628,25 +1628,29 @@ def _draw_one(fn, args):
 
 
 FIGURES_PER_WORKER = 4
-"""A worker process costs about a second of start-up (numpy, matplotlib): one per this many figures."""
+"""A spawned worker costs a few seconds of start-up (numpy, matplotlib, scipy): one per this many figures."""
 
 
 def _draw(figures: list[tuple], workers: int | None = None) -> None:
     """Draw every figure, (function, arguments, warning or None), on `workers` processes (default: one
     per CPU and FIGURES_PER_WORKER figures; 1 = here): each figure is independent and matplotlib draws
-    on one core, and the figures are most of the report's time. Spawned workers, not forked: the caller
-    (`bench`) may have threads. The figures are the same bytes either way. A figure with a warning that
-    fails is reported on stderr; one without re-raises here."""
+    on one core, and the figures are most of the report's time. The workers are forked (they start with
+    everything imported) when this process has no other thread, else spawned (forking a process with
+    threads, as `bench` may have, can deadlock the child). The figures are the same bytes either way. A
+    figure with a warning that fails is reported on stderr; one without re-raises here."""
+    import multiprocessing
+    import threading
+
     if workers is None:
         cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
         workers = min(cpus, len(figures) // FIGURES_PER_WORKER)
     if workers < 2:
         errors = [_draw_one(fn, args) for fn, args, _ in figures]
     else:
-        import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        fork = threading.active_count() == 1 and "fork" in multiprocessing.get_all_start_methods()
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork" if fork else "spawn")) as pool:
             errors = [f.result() for f in [pool.submit(_draw_one, fn, args) for fn, args, _ in figures]]
     for (_, _, what), e in zip(figures, errors, strict=True):
         if e is None:

@@ -610,19 +610,30 @@ def test_stratified_bootstrap_weights_are_the_draw_counts():
 
 def test_the_report_is_the_same_drawn_here_or_on_workers(tmp_path):
     """generate() makes the statistics once and hands them to the summary and the figures, and draws the
-    figures on worker processes: the summary is the one summary_markdown makes on its own, and every
-    figure the same bytes as drawn in this process."""
+    figures on worker processes (forked, or spawned while this process has another thread): the summary
+    is the one summary_markdown makes on its own, and every figure the same bytes as drawn here."""
+    import threading
+
     recs = generated_sweep()
-    here, there = tmp_path / "here", tmp_path / "there"
-    _write(here, recs)
-    _write(there, recs)
-    report.generate(here, workers=1)
-    report.generate(there, workers=2)
-    summary = (here / "summary.md").read_text()
-    assert summary == (there / "summary.md").read_text()
+    dirs = {how: tmp_path / how for how in ("here", "forked", "spawned")}
+    for d in dirs.values():
+        _write(d, recs)
+    report.generate(dirs["here"], workers=1)
+    report.generate(dirs["forked"], workers=2)
+    other = threading.Event()
+    thread = threading.Thread(target=other.wait)
+    thread.start()
+    try:
+        report.generate(dirs["spawned"], workers=2)
+    finally:
+        other.set()
+        thread.join()
+    summary = (dirs["here"] / "summary.md").read_text()
     assert summary == report.summary_markdown(recs, None, report.choose_reference(recs, None))
-    figures = sorted(p.name for p in (here / "plots").iterdir())
+    figures = sorted(p.name for p in (dirs["here"] / "plots").iterdir())
     assert {"success_rate.png", "time_to_goal.png"} <= set(figures) and len(figures) >= 4
-    assert figures == sorted(p.name for p in (there / "plots").iterdir())
-    for name in figures:
-        assert (here / "plots" / name).read_bytes() == (there / "plots" / name).read_bytes(), name
+    for d in (dirs["forked"], dirs["spawned"]):
+        assert (d / "summary.md").read_text() == summary
+        assert sorted(p.name for p in (d / "plots").iterdir()) == figures
+        for name in figures:
+            assert (d / "plots" / name).read_bytes() == (dirs["here"] / "plots" / name).read_bytes(), (d, name)

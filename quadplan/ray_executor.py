@@ -108,9 +108,9 @@ def start_local(workers: int | None, runtime_env: dict):
     - Token authentication: RAY_AUTH_MODE=token, which Ray reads once, when it is imported (its
       default from 2.59; the token is ~/.ray/auth_token, mode 0600, made by Ray if missing).
     - No dashboard (include_dashboard=False also leaves the agent's HTTP and metrics ports closed).
-    - A private directory (mode 0700) for the session's files and Unix sockets instead of /tmp/ray,
-      which Ray makes writable by everyone; the watchdog knows the instance's processes by their logs
-      there.
+    - A private directory (mode 0700) around Ray's temporary directory, which Ray makes writable by
+      everyone (as it does /tmp/ray): the session's files and Unix sockets out of other users' reach;
+      the watchdog knows the instance's processes by their logs there.
     Both promises are checked afterwards: a Ray that ignores them is stopped and refused.
     """
     import tempfile
@@ -133,7 +133,7 @@ def start_local(workers: int | None, runtime_env: dict):
             with unittest.mock.patch.object(ray_constants, "ENABLE_RAY_CLUSTER", False):
                 # address="local": a new instance, even if a cluster runs on this machine.
                 ray.init(address="local", num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
-                         _node_ip_address="127.0.0.1", _temp_dir=folder, runtime_env=runtime_env,
+                         _node_ip_address="127.0.0.1", _temp_dir=os.path.join(folder, "ray"), runtime_env=runtime_env,
                          log_to_driver=False, configure_logging=False, object_store_memory=256 * 1024**2)
             node = ray.util.get_node_ip_address()
             if node != "127.0.0.1" or not is_token_auth_enabled():

@@ -324,8 +324,10 @@ def test_nothing_of_the_local_instance_outlives_its_driver_killed(local_instance
     driver, procs = local_instance["driver"], local_instance["procs"]
     names = {p.pid: p.name() for p in procs}
     assert {"gcs_server", "raylet", "ray::DashboardAgent", "ray::RuntimeEnvAgent"} <= set(names.values())
-    folders = {os.path.dirname(os.path.dirname(os.path.dirname(f.path))) for p in procs if names[p.pid] == "raylet"
+    folders = {Path(f.path).parents[3] for p in procs if names[p.pid] == "raylet"   # DIR/ray/session_*/logs/
                for f in p.open_files() if f.path.endswith("raylet.out")}
+    assert len(folders) == 1 and next(iter(folders)).name.startswith("quadplan-ray-")
+    assert next(iter(folders)).stat().st_mode & 0o777 == 0o700      # Ray's own directory inside is 0777
     killed = time.monotonic()
     os.kill(driver.pid, signal.SIGKILL)
     driver.wait()
@@ -341,7 +343,5 @@ def test_nothing_of_the_local_instance_outlives_its_driver_killed(local_instance
     while alive() and time.monotonic() - killed < 15:
         time.sleep(0.1)
     assert not alive(), f"left {time.monotonic() - killed:.0f} s after the driver's SIGKILL: {alive()}"
-    # The instance's private directory went with it.
-    assert len(folders) == 1 and Path(next(iter(folders))).name.startswith("quadplan-ray-")
-    assert not Path(next(iter(folders))).exists()
+    assert not next(iter(folders)).exists()        # the instance's private directory went with it
 

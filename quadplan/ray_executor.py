@@ -10,9 +10,9 @@ Ray's token authentication is on, there is no dashboard server and no metrics en
 sockets are in a private directory, and a watchdog (`quadplan.ray_watchdog`) kills whatever of it is
 left within seconds when the driver dies, even by SIGKILL.
 
-On every executor the actors run the driver's kernel backend (`quadplan.kernels.BACKEND`, sent as
-QUADPLAN_BACKEND in the job's runtime environment), so a `QUADPLAN_BACKEND=python` sweep is python on
-every node.
+The actors run the driver's kernel backend (`quadplan.kernels.BACKEND`, as QUADPLAN_BACKEND: in the
+environment the local instance inherits, in the job's runtime environment on a cluster), so a
+`QUADPLAN_BACKEND=python` sweep is python on every node.
 
 One actor per CPU, each a long-lived worker process that keeps its compiled worlds (as the local
 workers do), fed one job at a time and grouped by scenario (`ScenarioQueue`). The driver stays the
@@ -98,8 +98,9 @@ def _watchdog(folder: str) -> subprocess.Popen:
                             start_new_session=True)
 
 
-def start_local(workers: int | None, runtime_env: dict):
-    """Start a local Ray instance, closed as far as Ray allows; return (ray, watchdog).
+def start_local(workers: int | None, env: dict[str, str]):
+    """Start a local Ray instance, closed as far as Ray allows, its processes with `env` in their
+    environment (a runtime_env would cost every actor seconds of start-up); return (ray, watchdog).
 
     - Loopback: Ray's servers listen on 127.0.0.1 only when the node address is 127.0.0.1 (its gRPC
       servers choose 127.0.0.1 over 0.0.0.0 then), but ray.init replaces a loopback node address by the
@@ -124,7 +125,7 @@ def start_local(workers: int | None, runtime_env: dict):
         raise BenchError(f"--executor ray: cannot start the watchdog: {one_line(e)}") from None
     # Ray's default nice 15 for its workers makes episodes several times slower on a loaded machine.
     nice = "RAY_worker_niceness"   # Ray's spelling
-    with _environ(**{"RAY_AUTH_MODE": "token", nice: os.environ.get(nice, "0")}):
+    with _environ(**env, **{"RAY_AUTH_MODE": "token", nice: os.environ.get(nice, "0")}):
         try:
             ray = _import_ray()
             from ray._private import ray_constants
@@ -133,7 +134,7 @@ def start_local(workers: int | None, runtime_env: dict):
             with unittest.mock.patch.object(ray_constants, "ENABLE_RAY_CLUSTER", False):
                 # address="local": a new instance, even if a cluster runs on this machine.
                 ray.init(address="local", num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
-                         _node_ip_address="127.0.0.1", _temp_dir=os.path.join(folder, "ray"), runtime_env=runtime_env,
+                         _node_ip_address="127.0.0.1", _temp_dir=os.path.join(folder, "ray"),
                          log_to_driver=False, configure_logging=False, object_store_memory=256 * 1024**2)
             node = ray.util.get_node_ip_address()
             if node != "127.0.0.1" or not is_token_auth_enabled():
@@ -222,13 +223,14 @@ class RayExecutor(Executor):
         self.sources = plugin_sources(plugins)
         self.t_start = time.perf_counter()
         self.watchdog = None
-        runtime_env = {"env_vars": {"QUADPLAN_BACKEND": kernels.BACKEND}}
+        backend = {"QUADPLAN_BACKEND": kernels.BACKEND}
         try:
             if self.local:
-                self.ray, self.watchdog = start_local(workers, runtime_env)
+                self.ray, self.watchdog = start_local(workers, backend)
             else:
                 self.ray = _import_ray()
-                self.ray.init(address=address, runtime_env=runtime_env, log_to_driver=False, configure_logging=False)
+                self.ray.init(address=address, runtime_env={"env_vars": backend}, log_to_driver=False,
+                              configure_logging=False)
         except BenchError:
             raise
         except Exception as e:

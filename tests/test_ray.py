@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from quadplan import bench
+from quadplan import bench, kernels
 from quadplan.cli import main
 from tests.helpers import SLOW_PLANNER as SLOW
 from tests.helpers import rows, stable
@@ -288,6 +288,9 @@ def test_the_local_instance_listens_on_loopback_only_and_wants_its_token(local_i
     assert MUST_LISTEN <= bound.keys() <= MAY_LISTEN, bound
     assert len(bound["gcs_server"]) == 1 and len(bound["raylet"]) == 2 and len(bound["ray::RuntimeEnvAgent"]) == 1
     assert not any(c.type == socket.SOCK_DGRAM for p in local_instance["procs"] for c in p.net_connections("inet"))
+    # The actors run the driver's kernel backend (this process resolves it from the same environment).
+    actors = [p for p in local_instance["procs"] if _kind(p, driver.pid) == "ray::_Actor"]
+    assert len(actors) == 2 and {p.environ().get("QUADPLAN_BACKEND") for p in actors} == {kernels.BACKEND}
 
     # Ray's token: the control store (GCS) refuses a client without it or with another; the
     # runtime-env agent's HTTP server answers 401 without it and 403 to another. The right one passes both.

@@ -8,7 +8,8 @@ raylet, its agents, its workers); nothing else does. Ray kills gcs_server and th
 driver (PR_SET_PDEATHSIG), but its dashboard and runtime-env agents then wait a minute for the dead
 GCS before they exit, and a worker a few seconds.
 
-Only the standard library and psutil (a dependency of Ray): this starts in a fraction of a second.
+Only the standard library and psutil (installed, or the copy Ray ships): this starts in a fraction of a
+second.
 """
 
 from __future__ import annotations
@@ -22,9 +23,22 @@ import time
 GIVE_UP = 30.0   # s of killing after which whatever survives is left alone
 
 
+def _psutil():
+    """psutil as installed, or else the copy Ray ships in ray/thirdparty_files (the one Ray imports)."""
+    try:
+        import psutil
+    except ImportError:
+        import importlib.util
+
+        for folder in importlib.util.find_spec("ray").submodule_search_locations:
+            sys.path.insert(0, os.path.join(folder, "thirdparty_files"))   # as Ray does
+        import psutil
+    return psutil
+
+
 def holders(folder: str, spare: int) -> list:
     """The processes other than `spare` and this one that hold a file open under `folder`."""
-    import psutil
+    psutil = _psutil()
 
     inside = os.path.join(os.path.realpath(folder), "")
     found = []
@@ -41,7 +55,7 @@ def holders(folder: str, spare: int) -> list:
 
 def stop(folder: str, spare: int) -> None:
     """SIGKILL the instance's processes until none is left, then remove its directory."""
-    import psutil
+    psutil = _psutil()
 
     deadline = time.monotonic() + GIVE_UP
     while time.monotonic() < deadline:

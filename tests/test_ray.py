@@ -348,3 +348,16 @@ def test_nothing_of_the_local_instance_outlives_its_driver_killed(local_instance
     assert not alive(), f"left {time.monotonic() - killed:.0f} s after the driver's SIGKILL: {alive()}"
     assert not next(iter(folders)).exists()        # the instance's private directory went with it
 
+
+
+def test_the_watchdog_finds_psutil_where_ray_keeps_it(tmp_path):
+    """Ray ships psutil in ray/thirdparty_files and need not install it: the watchdog then uses that copy."""
+    blocker = tmp_path / "nopsutil" / "psutil"
+    blocker.mkdir(parents=True)
+    (blocker / "__init__.py").write_text("raise ImportError('No module named psutil')\n")
+    root = Path(__file__).resolve().parents[1]
+    p = subprocess.run([sys.executable, "-c", "from quadplan.ray_watchdog import _psutil; print(_psutil().__file__)"],
+                       capture_output=True, text=True, timeout=60,
+                       env=dict(os.environ, PYTHONPATH=os.pathsep.join((str(blocker.parent), str(root)))))
+    assert p.returncode == 0, p.stderr[-1000:]
+    assert Path(p.stdout.strip()).parts[-4:] == ("ray", "thirdparty_files", "psutil", "__init__.py")

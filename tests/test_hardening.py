@@ -364,3 +364,17 @@ def test_the_report_command_rewrites_a_directory_and_refuses_a_missing_one(world
     capsys.readouterr()
     assert main(["report", str(tmp_path / "nothing")]) == 2
     assert "no episodes.jsonl" in one_line_error(capsys)
+
+
+def test_a_report_that_cannot_be_written_is_one_line(world, tmp_path, capsys, monkeypatch):
+    out = tmp_path / "d"
+    assert main(_bench(world, out)) == 0
+    capsys.readouterr()
+
+    def read_only(path, data):
+        raise OSError(errno.EROFS, "Read-only file system", str(path))
+
+    monkeypatch.setattr(bench, "atomic_write", read_only)
+    monkeypatch.setattr("quadplan.episodelog.atomic_write", read_only)
+    assert main(["report", str(out), "--no-plots"]) == 2
+    assert "cannot write the report: Read-only file system" in one_line_error(capsys)

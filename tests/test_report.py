@@ -257,7 +257,6 @@ def test_report_regenerates_a_directory_standalone(tmp_path, monkeypatch, capsys
     # one torn line at the end, as a killed sweep leaves it
     text = "".join(json.dumps(r) + "\n" for r in recs) + json.dumps(recs[0])[:30]
     (out / EPISODES).write_text(text)
-    monkeypatch.setattr(report, "static_cell_map", lambda scenario: None)  # degrade: no cells module
     assert report.main([str(out)]) == 0
     df = pd.read_csv(out / "episodes.csv")
     assert len(df) == len(recs) and list(df.columns[:4]) == ["scenario", "planner", "seed", "family"]
@@ -474,7 +473,6 @@ def _write(out, recs):
 
 
 def test_degradation_figure_only_with_two_values_of_a_key(tmp_path, monkeypatch):
-    monkeypatch.setattr(report, "static_cell_map", lambda scenario: None)
     recs = condition_sweep()
     for name, subset, expected in [
             ("all", recs, {"degradation_sensing_range.png"}),

@@ -17,7 +17,7 @@ the median of `--trials` over each fraction; then the same comparison on the rep
 dstar-lite episodes on `--repair-families` (what it is fed in flight: the cells the movers' swept
 footprints entered or left since its last replan, and the robot's new cell), binned by the fraction
 changed. Target: the ratio below 1 under ~5 % changed, never above 1.2. `--pure` sets
-QUADPLAN_PURE_PYTHON=1 (the Python reference) for the whole run.
+QUADPLAN_BACKEND=python (the kernels interpreted: the reference) for the whole run.
 
 World (paper, experiment 2): 10 x 10 m arena, start (1, 1), goal (9, 10), four cylinders of radius
 0.5 m at (3, 3), (3, 6), (6, 2.5), (6, 7). Observations are synthetic: each planner flies a kinematic
@@ -42,8 +42,8 @@ from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "disable")
-if "--pure" in sys.argv:   # before quadplan is imported: the pure-Python reference throughout
-    os.environ["QUADPLAN_PURE_PYTHON"] = "1"
+if "--pure" in sys.argv:   # before quadplan is imported: the interpreted kernels throughout
+    os.environ["QUADPLAN_BACKEND"] = "python"
 
 import numpy as np
 
@@ -225,19 +225,19 @@ def toggled(grid, fraction: float, rng):
 
 
 def repair_table(trials: int, seed: int = 0) -> None:
+    from quadplan.kernels import BACKEND
     from quadplan.planners.astar import astar
-    from quadplan.planners.dstar_lite import make_dstar_lite
-    from quadplan.planners.grid import compiled_grid
+    from quadplan.planners.dstar_lite import DStarLite
 
     base, start, goal = swarm_grid()
     rng = np.random.default_rng(seed)
-    kind = "compiled" if compiled_grid(shape=base.shape) is not None else "pure Python"
-    print(f"\nD* Lite repair vs A* from scratch ({kind}; 100 x 100 swarm:0 grid; median of {trials} trials)")
+    print(f"\nD* Lite repair vs A* from scratch ({BACKEND} kernels; 100 x 100 swarm:0 grid; median of {trials} "
+          "trials)")
     print(f"{'changed %':>9} {'cells':>6} {'A* ms':>8} {'D* Lite ms':>10} {'ratio':>6}")
     for fraction in REPAIR_FRACTIONS:
         a_times, d_times, cells = [], [], 0
         for _ in range(trials):
-            dstar = make_dstar_lite(base, start, goal)
+            dstar = DStarLite(base, start, goal)
             path = dstar.path() or [start]
             new_start = path[min(int(rng.integers(0, 4)), len(path) - 1)]
             grid, cells = toggled(base, fraction, rng)
@@ -305,7 +305,7 @@ def main(argv=None) -> None:
     ap.add_argument("--trials", type=int, default=20, help="trials per changed fraction for --repair")
     ap.add_argument("--repair-families", default="swarm:0..4,crossing:0..2",
                     help="closed-loop dstar-lite episodes whose replans --repair also times")
-    ap.add_argument("--pure", action="store_true", help="QUADPLAN_PURE_PYTHON=1: the Python reference")
+    ap.add_argument("--pure", action="store_true", help="QUADPLAN_BACKEND=python: the kernels interpreted")
     args = ap.parse_args(argv)
     names = args.planners.split(",")
     unknown = set(names) - set(PLANNERS)

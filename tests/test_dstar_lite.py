@@ -1,7 +1,7 @@
 """D* Lite stays equal to a fresh A* while cells are blocked and freed and the robot moves.
 
-Both the Python reference and the compiled twin are checked, against A* and against an oracle written
-here with its own move set (not `OccupancyGrid.neighbours`), so a move dropped from the grid fails.
+Checked against A* and against an oracle written here with its own move set (not the kernels' moves),
+so a move dropped from the grid fails.
 """
 
 from __future__ import annotations
@@ -15,11 +15,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from quadplan.planners.astar import astar
-from quadplan.planners.dstar_lite import CompiledDStarLite, DStarLite
-from quadplan.planners.grid import OccupancyGrid, compiled_grid
-
-IMPLEMENTATIONS = [DStarLite, pytest.param(CompiledDStarLite, marks=pytest.mark.skipif(
-    compiled_grid() is None, reason="quadplan._fastgrid not built"))]
+from quadplan.planners.dstar_lite import DStarLite
+from quadplan.planners.grid import OccupancyGrid
 
 # -- an independent oracle -------------------------------------------------------------------------
 
@@ -61,7 +58,7 @@ def oracle_cost(blocked: np.ndarray, start, goal) -> float:
 
 
 def check_against_astar(dstar, grid: OccupancyGrid) -> list | None:
-    _, expected = astar(grid, dstar.start, dstar.goal, compiled=False)
+    _, expected = astar(grid, dstar.start, dstar.goal)
     independent = oracle_cost(grid.blocked, dstar.start, dstar.goal) * grid.resolution
     path = dstar.path()
     if math.isinf(independent):
@@ -106,12 +103,11 @@ def scenarios(draw):
     return OccupancyGrid((nx * res, ny * res), res, blocked), start, goal, changes
 
 
-@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
 @settings(max_examples=250, deadline=None)
 @given(case=scenarios())
-def test_dstar_lite_matches_fresh_astar(implementation, case):
+def test_dstar_lite_matches_fresh_astar(case):
     grid, start, goal, changes = case
-    dstar = implementation(grid, start, goal)
+    dstar = DStarLite(grid, start, goal)
     path = check_against_astar(dstar, grid)
     for toggle, walk in changes:
         # The robot walks along its current path, stopping short of the goal.
@@ -124,14 +120,13 @@ def test_dstar_lite_matches_fresh_astar(implementation, case):
         path = check_against_astar(dstar, grid)
 
 
-@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
-def test_freed_cells_reopen_the_short_way(implementation):
+def test_freed_cells_reopen_the_short_way():
     # A wall with one gap; closing the gap forces a detour, opening it again restores the short path.
     blocked = np.zeros((20, 20), dtype=bool)
     blocked[10, :] = True
     blocked[10, 10] = False
     grid = OccupancyGrid((20.0, 20.0), 1.0, blocked)
-    dstar = implementation(grid, (2, 10), (18, 10))
+    dstar = DStarLite(grid, (2, 10), (18, 10))
     assert dstar.cost == pytest.approx(16.0)
     closed = grid.copy()
     closed.blocked[10, 10] = True
@@ -142,14 +137,10 @@ def test_freed_cells_reopen_the_short_way(implementation):
     assert (10, 10) in dstar.path()
 
 
-
 def test_ties_run_along_the_plateau_as_astar_does():
     """In open space every cell between the start and the goal ties on k1 (about 40 x 20 = 800 here);
     broken towards the larger g, the search expands about the path (k2 = min(g, rhs) expanded 440)."""
     grid = OccupancyGrid((50.0, 50.0), 1.0, np.zeros((50, 50), dtype=bool))
     dstar = DStarLite(grid, (5, 5), (45, 25))
     path = check_against_astar(dstar, grid)
-    assert sum(1 for v in dstar.g.values() if v < math.inf) <= len(path)
-    if compiled_grid() is not None:             # the twin repeats it step for step
-        twin = CompiledDStarLite(grid, (5, 5), (45, 25))
-        assert twin.path() == path and twin.queue_size == dstar.queue_size
+    assert np.isfinite(dstar.g).sum() <= len(path)

@@ -1,6 +1,7 @@
 """Occupancy grid, line of sight, A* and Theta* against independent references.
 
-The searches run both as the Python reference and as the compiled twin (quadplan/_fastgrid.c).
+The searches are the kernels of quadplan/kernels/grid.py under this process's backend (compiled, or
+interpreted with QUADPLAN_BACKEND=python); tests/test_kernels_grid.py checks that both agree.
 """
 
 from __future__ import annotations
@@ -17,12 +18,8 @@ from scipy.sparse.csgraph import dijkstra
 from quadplan.geometry import footprint_distance
 from quadplan.planners.astar import astar
 from quadplan.planners.base import Observation, ObstacleState
-from quadplan.planners.grid import OccupancyGrid, compiled_grid
+from quadplan.planners.grid import OccupancyGrid
 from quadplan.planners.thetastar import theta_star
-
-# compiled=False: the Python reference; True: quadplan._fastgrid (skipped when not built).
-COMPILED = [False, pytest.param(True, marks=pytest.mark.skipif(compiled_grid() is None,
-                                                               reason="quadplan._fastgrid not built"))]
 
 # -- independent references ------------------------------------------------------------------------
 
@@ -85,13 +82,12 @@ def legal_path(grid: OccupancyGrid, cells) -> bool:
 # -- A* and Theta* ---------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("compiled", COMPILED)
 @settings(max_examples=300, deadline=None)
 @given(case=random_grids())
-def test_astar_is_optimal(compiled, case):
+def test_astar_is_optimal(case):
     grid, start, goal = case
     expected = reference_costs(grid.blocked, goal, grid.resolution)[start]
-    cells, cost = astar(grid, start, goal, compiled=compiled)
+    cells, cost = astar(grid, start, goal)
     if math.isinf(expected):
         assert cells is None and math.isinf(cost)
         return
@@ -102,13 +98,12 @@ def test_astar_is_optimal(compiled, case):
     assert grid.path_cost(cells) == pytest.approx(cost, abs=1e-9)
 
 
-@pytest.mark.parametrize("compiled", COMPILED)
 @settings(max_examples=300, deadline=None)
 @given(case=random_grids())
-def test_theta_star_never_longer_than_astar_and_segments_visible(compiled, case):
+def test_theta_star_never_longer_than_astar_and_segments_visible(case):
     grid, start, goal = case
-    a_cells, a_cost = astar(grid, start, goal, compiled=compiled)
-    t_cells, t_cost = theta_star(grid, start, goal, compiled=compiled)
+    a_cells, a_cost = astar(grid, start, goal)
+    t_cells, t_cost = theta_star(grid, start, goal)
     assert (a_cells is None) == (t_cells is None)
     if t_cells is None:
         return
@@ -120,32 +115,29 @@ def test_theta_star_never_longer_than_astar_and_segments_visible(compiled, case)
         assert touched_cells_free(grid.blocked, u, v)
 
 
-@pytest.mark.parametrize("compiled", COMPILED)
-def test_theta_star_is_straight_on_an_empty_grid(compiled):
+def test_theta_star_is_straight_on_an_empty_grid():
     grid = OccupancyGrid((5.0, 3.0), 0.1)
-    cells, cost = theta_star(grid, (0, 0), (49, 29), compiled=compiled)
+    cells, cost = theta_star(grid, (0, 0), (49, 29))
     assert cells == [(0, 0), (49, 29)]
     assert cost == pytest.approx(math.hypot(4.9, 2.9))
-    assert astar(grid, (0, 0), (49, 29), compiled=compiled)[1] > cost + 0.1
+    assert astar(grid, (0, 0), (49, 29))[1] > cost + 0.1
 
 
-@pytest.mark.parametrize("compiled", COMPILED)
-def test_blocked_endpoints_are_unreachable(compiled):
+def test_blocked_endpoints_are_unreachable():
     blocked = np.zeros((5, 5), dtype=bool)
     blocked[2, 2] = True
     grid = OccupancyGrid((5.0, 5.0), 1.0, blocked)
     for search in (astar, theta_star):
-        assert search(grid, (2, 2), (0, 0), compiled=compiled)[0] is None
-        assert search(grid, (0, 0), (2, 2), compiled=compiled)[0] is None
+        assert search(grid, (2, 2), (0, 0))[0] is None
+        assert search(grid, (0, 0), (2, 2))[0] is None
 
 
-@pytest.mark.parametrize("compiled", COMPILED)
-def test_no_corner_cutting(compiled):
+def test_no_corner_cutting():
     # Two blocked cells touching at a corner: the diagonal between the other two is closed.
     blocked = np.zeros((2, 2), dtype=bool)
     blocked[1, 0] = blocked[0, 1] = True
     grid = OccupancyGrid((2.0, 2.0), 1.0, blocked)
-    assert astar(grid, (0, 0), (1, 1), compiled=compiled)[0] is None
+    assert astar(grid, (0, 0), (1, 1))[0] is None
     assert not grid.line_of_sight((0, 0), (1, 1))
 
 
@@ -193,7 +185,7 @@ def obstacle_sets(draw):
 @given(obstacle_sets())
 def test_cell_blocked_iff_centre_within_inflation(case):
     arena, obstacles, res, inflation = case
-    grid = OccupancyGrid.from_obstacles(arena, obstacles, inflation, res)   # no sweep; compiled if built
+    grid = OccupancyGrid.from_obstacles(arena, obstacles, inflation, res)   # no sweep
     nx, ny = grid.shape
     assert nx == math.ceil(arena[0] / res - 1e-9) and ny == math.ceil(arena[1] / res - 1e-9)
     centres = np.stack(np.meshgrid((np.arange(nx) + 0.5) * res, (np.arange(ny) + 0.5) * res,

@@ -8,54 +8,28 @@ cutting, a binary-heap open list with lazy deletion (a node may sit in the heap 
 entries are skipped when popped), ties on f broken towards the larger g, then towards the earlier
 push. The grid, replan rate and follower are those of `quadplan.planners.grid`.
 
-This function is the reference; `quadplan._fastgrid.astar` (C, an indexed heap on flat cell indices)
-repeats it with the same tie-breaking and is used when it was built (see `grid.compiled_grid`).
+The search is the kernel `quadplan.kernels.grid.grid_search` (an indexed heap on flat cell indices
+that pops each vertex where the lazy-deletion heap would).
 """
 
 from __future__ import annotations
 
-import heapq
-import itertools
-
+from quadplan.kernels import grid as kernels
 from quadplan.planners import register
-from quadplan.planners.grid import Cell, GridPlanner, OccupancyGrid, compiled_grid, octile
+from quadplan.planners.grid import Cell, GridPlanner, OccupancyGrid
 
 
-def astar(grid: OccupancyGrid, start: Cell, goal: Cell,
-          compiled: bool | None = None) -> tuple[list[Cell] | None, float]:
+def search_result(grid: OccupancyGrid, cells, cost: float) -> tuple[list[Cell] | None, float]:
+    """A search kernel's (cells (n, 2), cost in cells) as (list of cells or None, cost in metres)."""
+    if len(cells) == 0:
+        return None, cost
+    return list(map(tuple, cells.tolist())), cost * grid.resolution
+
+
+def astar(grid: OccupancyGrid, start: Cell, goal: Cell) -> tuple[list[Cell] | None, float]:
     """Shortest 8-connected path from start to goal on `grid`: (cells, cost in metres), or
-    (None, inf) when the goal is unreachable or either end is blocked. `compiled` as in
-    `grid.compiled_grid` (None: the compiled twin when it was built)."""
-    fast = compiled_grid(compiled, grid.shape)
-    if fast is not None:
-        cells, cost = fast.astar(grid.blocked, start, goal)
-        return cells, cost * grid.resolution
-    if not (grid.is_free(start) and grid.is_free(goal)):
-        return None, float("inf")
-    g = {start: 0.0}            # in cells; metres only in the result
-    parent = {start: start}
-    closed = set()
-    tie = itertools.count()  # keeps heap entries comparable without comparing cells
-    open_heap = [(octile(start, goal), 0.0, next(tie), start)]
-    while open_heap:
-        _, neg_g, _, s = heapq.heappop(open_heap)
-        if s in closed:
-            continue            # a stale duplicate of a node already expanded with a smaller g
-        if s == goal:
-            path = [s]
-            while path[-1] != start:
-                path.append(parent[path[-1]])
-            return path[::-1], g[goal] * grid.resolution
-        closed.add(s)
-        for t, cost in grid.neighbours(s):
-            if t in closed:
-                continue
-            gt = g[s] + cost
-            if gt < g.get(t, float("inf")):
-                g[t] = gt
-                parent[t] = s
-                heapq.heappush(open_heap, (gt + octile(t, goal), -gt, next(tie), t))
-    return None, float("inf")
+    (None, inf) when the goal is unreachable or either end is blocked."""
+    return search_result(grid, *kernels.grid_search(grid.blocked, start[0], start[1], goal[0], goal[1], False))
 
 
 @register

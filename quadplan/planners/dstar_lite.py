@@ -27,26 +27,26 @@ which is ordered first; the same two arguments for the start keep the stopping r
 against fresh A* and an independent Dijkstra on random grids, changes and moves (tests/test_dstar_lite.py).
 
 Graph: the 8-connected grid of `quadplan.planners.grid` (no corner cutting), octile costs and
-heuristic, a binary heap with lazy deletion for the priority queue U (`_queued` holds each vertex's
-current key; heap entries with another key are stale). The start may be any free cell (the robot
+heuristic, an indexed binary heap on flat cell indices ordered by (k1, k2, cell) for the priority
+queue U (a vertex sits in it once, with its current key). The start may be any free cell (the robot
 need not follow the planned path exactly), so ComputeShortestPath runs after every start move.
 
-The class `DStarLite` is the reference; `quadplan._fastgrid.DStarLite` (C, an indexed binary heap on
-flat cell indices ordered by (k1, k2, cell) exactly as the lazy heap pops) repeats it step for step,
-and `make_dstar_lite` picks it when it was built (see `grid.compiled_grid`). Either is fed the new
-occupancy and finds the cells that changed by comparing it with its own copy: exactly those cells and
-their neighbours are repaired.
+`DStarLite` holds the state in numpy arrays (g, rhs and the queue over flat cell indices, its own
+copy of the occupancy); the kernels in `quadplan.kernels.grid` do the work. It is fed the new
+occupancy and finds the cells that changed by comparing it with its copy: exactly those cells and
+their neighbours are repaired, less the neighbours that are unreached and surrounded by unreached
+cells (their rhs stays inf whatever their edges cost; `near` counts the finite g around each cell).
 """
 
 from __future__ import annotations
 
-import heapq
 import math
 
 import numpy as np
 
+from quadplan.kernels import grid as kernels
 from quadplan.planners import register
-from quadplan.planners.grid import Cell, GridPlanner, OccupancyGrid, compiled_grid, octile
+from quadplan.planners.grid import Cell, GridPlanner, OccupancyGrid, octile
 
 INF = math.inf
 
@@ -56,191 +56,64 @@ class DStarLite:
     changes or the robot moves; `path()` and `cost` give the current shortest path."""
 
     def __init__(self, grid: OccupancyGrid, start: Cell, goal: Cell):
-        self.grid = grid.copy()
-        self.goal = goal
-        self.start = start
-        self._last = start
-        self.km = 0.0
-        self.g: dict[Cell, float] = {}
-        self.rhs: dict[Cell, float] = {goal: 0.0}
-        self._heap: list = []
-        self._queued: dict[Cell, tuple[float, float]] = {}
-        self._push(goal, self.key(goal))
-        self.compute_shortest_path()
+        self.resolution = grid.resolution
+        self.cells = grid.blocked.copy()
+        nx, ny = self.shape = grid.shape
+        self.goal, self.start, self.km = self._cell(goal), self._cell(start), 0.0
+        size = nx * ny
+        self.g, self.rhs = np.full(size, INF), np.full(size, INF)
+        self.near = np.zeros(size, dtype=np.int64)
+        self.mark, self._stamp = np.zeros(size, dtype=np.int64), 0
+        self.keys, self.verts, self.pos = kernels.new_heap(size)
+        g = self.goal[0] * ny + self.goal[1]
+        self.rhs[g] = 0.0
+        self._n = kernels.update_vertex(self.keys, self.verts, self.pos, 0, self.g, self.rhs, g, self._flat(self.start),
+                                        ny, self.km)
+        self._n = kernels.compute_shortest_path(self.cells, self.g, self.rhs, self.near, self.keys, self.verts,
+                                                self.pos, self._n, self._flat(self.start), g, self.km)
 
-    # -- priority queue with lazy deletion ---------------------------------------------------------
+    def _cell(self, cell) -> Cell:
+        i, j = int(cell[0]), int(cell[1])
+        if not (0 <= i < self.shape[0] and 0 <= j < self.shape[1]):
+            raise ValueError(f"cell {cell} outside the grid {self.shape}")
+        return i, j
 
-    def _push(self, u: Cell, key: tuple[float, float]) -> None:
-        self._queued[u] = key
-        heapq.heappush(self._heap, (key, u))
-
-    def _top(self) -> tuple[tuple[float, float], Cell | None]:
-        while self._heap:
-            key, u = self._heap[0]
-            if self._queued.get(u) == key:
-                return key, u
-            heapq.heappop(self._heap)
-        return (INF, INF), None
-
-    # -- the algorithm -----------------------------------------------------------------------------
-
-    def h(self, a: Cell, b: Cell) -> float:
-        return octile(a, b)           # cells
-
-    def key(self, s: Cell) -> tuple[float, float]:
-        g, rhs = self.g.get(s, INF), self.rhs.get(s, INF)
-        m = min(g, rhs)
-        # Ties on k1: the underconsistent vertices first, then the others towards the larger g (module
-        # docstring, "Ties").
-        return m + self.h(self.start, s) + self.km, (-INF if g < rhs else -m)
-
-    def _best_rhs(self, u: Cell) -> float:
-        """min over successors s' of c(u, s') + g(s')."""
-        g = self.g
-        return min((c + g.get(s, INF) for s, c in self.grid.neighbours(u)), default=INF)
-
-    def _update_vertex(self, u: Cell) -> None:
-        if self.g.get(u, INF) != self.rhs.get(u, INF):
-            self._push(u, self.key(u))          # insert, or update (the old heap entry goes stale)
-        else:
-            self._queued.pop(u, None)           # remove if queued
-
-    def compute_shortest_path(self) -> None:
-        g, rhs = self.g, self.rhs
-        while True:
-            k_old, u = self._top()
-            if u is None:
-                break
-            if not (k_old < self.key(self.start) or rhs.get(self.start, INF) > g.get(self.start, INF)):
-                break
-            k_new = self.key(u)
-            if k_old < k_new:
-                self._push(u, k_new)
-            elif g.get(u, INF) > rhs.get(u, INF):
-                g[u] = rhs[u]
-                del self._queued[u]
-                # Predecessors = successors (symmetric moves). A neighbour whose rhs stays keeps its queue
-                # state and key (a key left from an earlier update is a lower bound: it is renewed when it
-                # comes to the top), so only the changed ones are updated.
-                for s, c in self.grid.neighbours(u):
-                    if s != self.goal and c + g[u] < rhs.get(s, INF):
-                        rhs[s] = c + g[u]
-                        self._update_vertex(s)
-            else:
-                g_old = g.get(u, INF)
-                g[u] = INF
-                for s, c in self.grid.neighbours(u):
-                    if s != self.goal and rhs.get(s, INF) == c + g_old:
-                        rhs[s] = self._best_rhs(s)
-                        self._update_vertex(s)
-                # rhs(u) does not depend on g(u) (no self loops): only its queue state changes.
-                self._update_vertex(u)
-
-    def _out_costs(self, u: Cell) -> dict[Cell, float]:
-        """Costs of all 8 edges out of u (inf where illegal) on the current grid."""
-        out = {(u[0] + di, u[1] + dj): INF for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj}
-        out.update(self.grid.neighbours(u))
-        return out
+    def _flat(self, cell: Cell) -> int:
+        return cell[0] * self.shape[1] + cell[1]
 
     def update(self, grid: OccupancyGrid, start: Cell) -> int:
         """Move the start to `start`, take over the occupancy of `grid`, replan incrementally.
 
         Returns the number of cells whose occupancy changed."""
-        if grid.shape != self.grid.shape:
+        if grid.shape != self.shape:
             raise ValueError("grid shape changed")
-        changed = np.argwhere(grid.blocked != self.grid.blocked)
-        self.km += self.h(self._last, start)
-        self._last = self.start = start
-        if len(changed):
-            # Every vertex with an out-edge whose cost may change: the changed cells and their 8
-            # neighbours (the 4-neighbours hold the diagonal edges that cut a changed cell's corner).
-            nx, ny = self.grid.shape
-            affected = {(int(i) + di, int(j) + dj) for i, j in changed
-                        for di in (-1, 0, 1) for dj in (-1, 0, 1)}
-            affected = [u for u in affected if 0 <= u[0] < nx and 0 <= u[1] < ny]
-            before = {u: self._out_costs(u) for u in affected}
-            self.grid = grid.copy()
-            g, rhs = self.g, self.rhs
-            for u in affected:
-                if u == self.goal:
-                    continue
-                after = self._out_costs(u)
-                rhs_u = rhs.get(u, INF)
-                recompute = False
-                for v, c_old in before[u].items():
-                    c_new = after[v]
-                    if c_new < c_old:
-                        rhs_u = min(rhs_u, c_new + g.get(v, INF))
-                    elif c_new > c_old and rhs.get(u, INF) == c_old + g.get(v, INF):
-                        recompute = True    # rhs(u) was achieved through an edge that got dearer
-                if recompute:
-                    rhs_u = self._best_rhs(u)
-                if rhs_u != rhs.get(u, INF):    # else u keeps its queue state and key, as in an expansion
-                    rhs[u] = rhs_u
-                    self._update_vertex(u)
-        self.compute_shortest_path()
-        return len(changed)
+        start = self._cell(start)
+        self.km += octile(self.start, start)
+        self.start = start
+        self._stamp += 1
+        self._n, changed = kernels.dstar_update(self.cells, grid.blocked, self.g, self.rhs, self.near, self.keys,
+                                                self.verts, self.pos, self._n, self.mark, self._stamp,
+                                                self._flat(start), self._flat(self.goal), self.km)
+        return int(changed)
 
     @property
     def queue_size(self) -> int:
         """Vertices in the priority queue U."""
-        return len(self._queued)
+        return int(self._n)
 
     @property
     def cost(self) -> float:
         """Cost of the shortest path from the start, in metres (inf if unreachable)."""
         if self.start == self.goal:
-            return 0.0 if self.grid.is_free(self.goal) else INF
-        return self.rhs.get(self.start, INF) * self.grid.resolution
+            return INF if self.cells[self.goal] else 0.0
+        return float(self.rhs[self._flat(self.start)]) * self.resolution
 
     def path(self) -> list[Cell] | None:
         """Greedy descent on c + g from the start to the goal, or None if unreachable."""
         if self.cost == INF:
             return None
-        path = [self.start]
-        limit = self.grid.shape[0] * self.grid.shape[1]
-        while path[-1] != self.goal:
-            options = [(c + self.g.get(s, INF), s) for s, c in self.grid.neighbours(path[-1])]
-            best, nxt = min(options, default=(INF, None))
-            if best == INF or len(path) > limit:
-                return None
-            path.append(nxt)
-        return path
-
-
-class CompiledDStarLite:
-    """`DStarLite`'s interface over its compiled twin `quadplan._fastgrid.DStarLite`."""
-
-    def __init__(self, grid: OccupancyGrid, start: Cell, goal: Cell):
-        self._c = compiled_grid(True).DStarLite(grid.blocked, grid.resolution, tuple(start), tuple(goal))
-        self.goal = self._c.goal
-
-    @property
-    def start(self) -> Cell:
-        return self._c.start
-
-    @property
-    def cost(self) -> float:
-        return self._c.cost
-
-    @property
-    def queue_size(self) -> int:
-        return self._c.queue_size
-
-    def update(self, grid: OccupancyGrid, start: Cell) -> int:
-        return self._c.update(grid.blocked, tuple(start))
-
-    def path(self) -> list[Cell] | None:
-        return self._c.path()
-
-
-def make_dstar_lite(grid: OccupancyGrid, start: Cell, goal: Cell,
-                    compiled: bool | None = None) -> DStarLite | CompiledDStarLite:
-    """D* Lite on `grid`: the compiled twin when it was built (`compiled` as in `grid.compiled_grid`),
-    else the Python reference."""
-    if compiled_grid(compiled, grid.shape) is not None:
-        return CompiledDStarLite(grid, start, goal)
-    return DStarLite(grid, start, goal)
+        cells = kernels.dstar_path(self.cells, self.g, self._flat(self.start), self._flat(self.goal))
+        return list(map(tuple, cells.tolist())) if len(cells) else None
 
 
 @register
@@ -250,11 +123,11 @@ class DStarLitePlanner(GridPlanner):
 
     def reset(self, obs) -> None:
         super().reset(obs)
-        self._dstar: DStarLite | CompiledDStarLite | None = None
+        self._dstar: DStarLite | None = None
 
     def search(self, grid: OccupancyGrid, start: Cell, goal: Cell) -> list[Cell] | None:
         if self._dstar is None or self._dstar.goal != goal:
-            self._dstar = make_dstar_lite(grid, start, goal)
+            self._dstar = DStarLite(grid, start, goal)
         else:
             self._dstar.update(grid, start)
         return self._dstar.path()

@@ -34,35 +34,28 @@ path into heading setpoints with the shared `PathFollower` (look-ahead 0.6 m).
 With no path to the goal it brakes (zero velocity) and keeps trying at every tick; after
 `stuck_timeout` seconds (default 10 s) without a path it raises `PlannerStuck`.
 
-The compiled fast path
-----------------------
-The Python code here and in astar.py, thetastar.py and dstar_lite.py is the reference and the
-documentation. quadplan/_fastgrid.c, when it was built, repeats the footprint marking, the line of
-sight walk, the three searches and the path check operation for operation, with the same tie-breaking,
-so that occupancy, paths and costs are identical (tests/test_fastgrid.py); `compiled_grid()` picks it
-unless the environment variable QUADPLAN_PURE_PYTHON=1 forbids it. Two shortcuts keep the same
-results: on a tick that does not replan the path's cells are asked of the static layer and the moving
-footprints directly (`path_blocked_among`) and the grid is built only to replan; the open lists are an
-indexed binary heap on flat cell indices whose key for a vertex is the smallest it was pushed with,
-which is where Python's lazy-deletion heap pops it.
+The kernels
+-----------
+The arithmetic (marking, line of sight, nearest free cell, path checks and the three searches) is
+written once, over numpy arrays, in quadplan/kernels/grid.py: compiled by numba, or interpreted under
+the python backend, with the same results (tests/test_kernels_grid.py). Two shortcuts keep the
+same results: on a tick that does not replan the path's cells are asked of the static layer and the
+moving footprints directly (`path_blocked_among`) and the grid is built only to replan; the open
+lists are an indexed binary heap on flat cell indices whose key for a vertex is the smallest it was
+pushed with, which is where a lazy-deletion heap pops it.
 """
 
 from __future__ import annotations
 
 import math
-import os
 from abc import abstractmethod
 
 import numpy as np
 
+from quadplan.kernels import grid as kernels
 from quadplan.planners.base import SPEED, Observation, ObstacleState, Planner, PlannerStuck, Setpoint
 from quadplan.planners.follower import PathFollower
 from quadplan.planners.params import Param
-
-try:  # the compiled fast path, built from quadplan/_fastgrid.c when a C compiler was at hand
-    from quadplan import _fastgrid
-except ImportError:  # pragma: no cover - depends on the installation
-    _fastgrid = None
 
 Cell = tuple[int, int]
 
@@ -70,44 +63,23 @@ Cell = tuple[int, int]
 # costs and octile distances (in cells) is a multiple of 2^-30 below 2^22, so floating-point sums are
 # exact and path costs that are equal are bit-for-bit equal: D* Lite's queue order relies on such
 # ties (its keys tie along every shortest path when the heuristic is exact).
-SQRT2 = round(math.sqrt(2.0) * 2**30) / 2**30
+SQRT2 = kernels.SQRT2
 # (di, dj, cost in cells): 4 orthogonal moves first, then the 4 diagonals.
-MOVES = ((1, 0, 1.0), (-1, 0, 1.0), (0, 1, 1.0), (0, -1, 1.0),
-         (1, 1, SQRT2), (1, -1, SQRT2), (-1, 1, SQRT2), (-1, -1, SQRT2))
+MOVES = tuple(zip(kernels.MDI.tolist(), kernels.MDJ.tolist(), kernels.COST.tolist(), strict=True))
 
 DEFAULT_RESOLUTION = 0.1
 DEFAULT_MARGIN = 0.15
 
 
-# The compiled euclid (sqrt of an exact integer) equals math.hypot on integer differences up to here
-# (checked exhaustively by tests/test_fastgrid.py); larger grids use the Python searches.
-COMPILED_MAX_CELLS = 1200
-
-
-def compiled_grid(compiled: bool | None = None, shape: tuple[int, int] | None = None):
-    """The compiled module `quadplan._fastgrid`, or None for the pure-Python reference.
-
-    compiled=None takes it when it was built (and `shape` is within COMPILED_MAX_CELLS) unless the
-    environment variable QUADPLAN_PURE_PYTHON is set; True requires it, False refuses it."""
-    if compiled is None:
-        return None if (_fastgrid is None or os.environ.get("QUADPLAN_PURE_PYTHON")
-                        or (shape is not None and max(shape) > COMPILED_MAX_CELLS)) else _fastgrid
-    if not compiled:
-        return None
-    if _fastgrid is None:
-        raise RuntimeError("quadplan._fastgrid was not built (no C compiler at install time?)")
-    return _fastgrid
-
 
 def octile(a: Cell, b: Cell) -> float:
     """Octile distance in cells: the exact 8-connected cost between two cells on an empty grid."""
-    dx, dy = abs(a[0] - b[0]), abs(a[1] - b[1])
-    return max(dx, dy) + (SQRT2 - 1.0) * min(dx, dy)
+    return kernels.octile(a[0], a[1], b[0], b[1])
 
 
 def euclid(a: Cell, b: Cell) -> float:
     """Straight-line distance in cells."""
-    return math.hypot(a[0] - b[0], a[1] - b[1])
+    return kernels.euclid(a[0], a[1], b[0], b[1])
 
 
 class OccupancyGrid:
@@ -128,7 +100,6 @@ class OccupancyGrid:
         elif blocked.shape != self.shape:
             raise ValueError(f"blocked has shape {blocked.shape}, the grid is {self.shape}")
         self.blocked = np.array(blocked, dtype=bool)
-        self._free_rows: list[list[bool]] | None = None
 
     # -- construction ------------------------------------------------------------------------------
 
@@ -136,8 +107,7 @@ class OccupancyGrid:
     def from_obstacles(cls, arena, obstacles, inflation: float, resolution: float = DEFAULT_RESOLUTION,
                        sweep_horizon: float = 0.0) -> OccupancyGrid:
         grid = cls(arena, resolution)
-        for obstacle in obstacles:
-            grid.mark(obstacle, inflation, sweep_horizon if obstacle.moving else 0.0)
+        grid.mark_all(footprints(obstacles, inflation, sweep_horizon))
         return grid
 
     @classmethod
@@ -151,47 +121,23 @@ class OccupancyGrid:
         new = OccupancyGrid.__new__(OccupancyGrid)   # every tick: skip the checks of __init__
         new.arena, new.resolution, new.shape = self.arena, self.resolution, self.shape
         new.blocked = self.blocked.copy()
-        new._free_rows = None
         return new
 
     def _axes(self) -> tuple[np.ndarray, np.ndarray]:
         r = self.resolution
         return (np.arange(self.shape[0]) + 0.5) * r, (np.arange(self.shape[1]) + 0.5) * r
 
-    def mark(self, obstacle: ObstacleState, inflation: float, sweep_horizon: float = 0.0,
-             compiled: bool | None = None) -> None:
+    def mark(self, obstacle: ObstacleState, inflation: float, sweep_horizon: float = 0.0) -> None:
         """Block every cell whose centre is closer than `inflation` to the obstacle's footprint, at its
-        observed position and, with `sweep_horizon` > 0, at positions along its velocity up to then."""
-        self._free_rows = None
-        fast = _fastgrid if (compiled and _fastgrid is not None) else compiled_grid(compiled)
-        if fast is not None:
-            fast.mark(self.blocked, self.resolution, *footprint_args(obstacle, inflation, sweep_horizon))
-            return
-        centres = [np.asarray(obstacle.position, dtype=float)]
-        speed = float(np.hypot(*obstacle.velocity))
-        if sweep_horizon > 0 and speed > 0:
-            n = math.ceil(speed * sweep_horizon / (0.5 * self.resolution))
-            for t in np.linspace(0.0, sweep_horizon, n + 1)[1:]:
-                centres.append(centres[0] + t * np.asarray(obstacle.velocity, dtype=float))
-        # Only cells within the bounding disc plus inflation can be blocked: look at that window only.
-        reach = obstacle.bounding_radius + inflation
-        cx, cy = self._axes()
-        for c in centres:
-            i0, i1 = np.searchsorted(cx, c[0] - reach), np.searchsorted(cx, c[0] + reach, side="right")
-            j0, j1 = np.searchsorted(cy, c[1] - reach), np.searchsorted(cy, c[1] + reach, side="right")
-            if i0 >= i1 or j0 >= j1:
-                continue
-            points = np.stack(np.meshgrid(cx[i0:i1], cy[j0:j1], indexing="ij"), axis=-1)
-            self.blocked[i0:i1, j0:j1] |= obstacle.distance(points, position=c) < inflation
+        observed position and, with `sweep_horizon` > 0, at positions along its velocity up to then
+        (np.linspace(0, sweep_horizon, n + 1)[1:], n the number of half cells swept)."""
+        self.mark_all(np.array([footprint_args(obstacle, inflation, sweep_horizon)], dtype=float))
+
+    def mark_all(self, rows: np.ndarray) -> None:
+        """`mark` for footprint rows (`footprints`)."""
+        kernels.mark(self.blocked, self.resolution, rows)
 
     # -- queries -----------------------------------------------------------------------------------
-
-    @property
-    def free_rows(self) -> list[list[bool]]:
-        """free_rows[i][j]: the grid as nested lists (much faster than numpy for scalar look-ups)."""
-        if self._free_rows is None:
-            self._free_rows = (~self.blocked).tolist()
-        return self._free_rows
 
     def in_bounds(self, cell: Cell) -> bool:
         return 0 <= cell[0] < self.shape[0] and 0 <= cell[1] < self.shape[1]
@@ -212,22 +158,6 @@ class OccupancyGrid:
         """Centres of a sequence of cells, (N, 2)."""
         return (np.asarray(cells, dtype=float).reshape(-1, 2) + 0.5) * self.resolution
 
-    def neighbours(self, cell: Cell) -> list[tuple[Cell, float]]:
-        """Legal 8-connected moves out of `cell` with their costs in cells (no corner cutting);
-        none out of a blocked cell. Moves are symmetric, so these are also the predecessors."""
-        i, j = cell
-        nx, ny = self.shape
-        free = self.free_rows
-        out = []
-        if not free[i][j]:
-            return out
-        for di, dj, cost in MOVES:
-            a, b = i + di, j + dj
-            if 0 <= a < nx and 0 <= b < ny and free[a][b] and (
-                    di == 0 or dj == 0 or (free[a][j] and free[i][b])):
-                out.append(((a, b), cost))
-        return out
-
     def move_cost(self, u: Cell, v: Cell) -> float:
         """Cost of the move u -> v between adjacent cells (inf if illegal), in cells."""
         di, dj = v[0] - u[0], v[1] - u[1]
@@ -246,45 +176,15 @@ class OccupancyGrid:
         (2k + 1) / (2 dx) of its length and the next horizontal one after (2m + 1) / (2 dy); `err`
         compares the two. On a tie the segment passes through a corner: both cells beside the corner
         must be free before stepping diagonally."""
-        free = self.free_rows
-        x, y = a
-        x1, y1 = b
-        if not (self.in_bounds(a) and self.in_bounds(b)):
-            return False
-        if check_start and not free[x][y]:
-            return False
-        dx, dy = abs(x1 - x), abs(y1 - y)
-        sx, sy = (1 if x1 > x else -1), (1 if y1 > y else -1)
-        err = dx - dy
-        while (x, y) != (x1, y1):
-            if err > 0:
-                x += sx
-                err -= 2 * dy
-            elif err < 0:
-                y += sy
-                err += 2 * dx
-            else:
-                if not (free[x + sx][y] and free[x][y + sy]):
-                    return False
-                x += sx
-                y += sy
-                err += 2 * dx - 2 * dy
-            if not free[x][y]:
-                return False
-        return True
+        return kernels.line_of_sight(self.blocked, a[0], a[1], b[0], b[1], check_start)
 
     def nearest_free(self, cell: Cell) -> Cell | None:
-        """The free cell whose centre is nearest to `cell`'s (itself if free), None if all are blocked."""
+        """The free cell whose centre is nearest to `cell`'s (itself if free), None if all are blocked;
+        among equals the first in row-major order."""
         if self.is_free(cell):
             return cell
-        fast = compiled_grid()
-        if fast is not None:
-            return fast.nearest_free(self.blocked, cell)
-        free = np.argwhere(~self.blocked)
-        if len(free) == 0:
-            return None
-        k = int(np.argmin(((free - np.asarray(cell)) ** 2).sum(axis=1)))
-        return int(free[k, 0]), int(free[k, 1])
+        i, j = kernels.nearest_free(self.blocked, cell[0], cell[1])
+        return None if i < 0 else (int(i), int(j))
 
     def path_cost(self, cells) -> float:
         """Length in metres of the polyline through the centres of `cells`."""
@@ -293,16 +193,22 @@ class OccupancyGrid:
 
 
 def footprint_args(obstacle: ObstacleState, inflation: float, sweep_horizon: float) -> tuple:
-    """An obstacle as the compiled marking takes it (`_fastgrid.mark` after the grid and resolution)."""
+    """An obstacle as the marking kernels take it: a row of `kernels.grid.FOOTPRINT` floats."""
+    (px, py), (vx, vy) = obstacle.position[:2], obstacle.velocity[:2]
     if obstacle.shape == "cylinder":
-        return (False, obstacle.position, obstacle.velocity, sweep_horizon, obstacle.radius, 0.0, 0.0, 1.0, 0.0,
+        return (0.0, px, py, vx, vy, sweep_horizon, obstacle.radius, 0.0, 0.0, 1.0, 0.0,
                 obstacle.radius + inflation, inflation)
     if obstacle.shape == "box":
         # cos and sin by numpy, as geometry.rect_distance takes them
-        return (True, obstacle.position, obstacle.velocity, sweep_horizon, 0.0, obstacle.half_size[0],
-                obstacle.half_size[1], np.cos(obstacle.yaw), np.sin(obstacle.yaw), obstacle.bounding_radius + inflation,
-                inflation)
+        return (1.0, px, py, vx, vy, sweep_horizon, 0.0, obstacle.half_size[0], obstacle.half_size[1],
+                np.cos(obstacle.yaw), np.sin(obstacle.yaw), obstacle.bounding_radius + inflation, inflation)
     raise ValueError(f"unknown shape {obstacle.shape!r}")
+
+
+def footprints(obstacles, inflation: float, sweep_horizon: float) -> np.ndarray:
+    """The obstacles' footprint rows, (n, FOOTPRINT); only the moving ones are swept."""
+    rows = [footprint_args(o, inflation, sweep_horizon if o.moving else 0.0) for o in obstacles]
+    return np.array(rows, dtype=float).reshape(len(rows), kernels.FOOTPRINT)
 
 
 def world_path(grid: OccupancyGrid, start_xy, cells, goal_xy) -> np.ndarray:
@@ -345,6 +251,7 @@ class GridPlanner(Planner):
         self._static_seen: set[str] = set()    # names of the static obstacles marked on the static layer
         self._goal_cell: Cell | None = None
         self._cells: list[Cell] | None = None
+        self._cell_array: np.ndarray | None = None     # the same, (n, 2), for the path check
         self._last_replan = -math.inf
         self._no_path_since: float | None = None
         self._replanned = False
@@ -365,36 +272,16 @@ class GridPlanner(Planner):
             # The goal never moves: pick its search cell on the static map (again only if the map grows).
             self._goal_cell = self._static.nearest_free(self._static.cell_of(obs.goal))
         grid = self._static.copy()
-        compiled = compiled_grid() is not None   # looked up once per tick, not per obstacle
-        for obstacle in obs.moving_obstacles:
-            grid.mark(obstacle, inflation, self.sweep_horizon, compiled=compiled)
+        grid.mark_all(footprints(obs.moving_obstacles, inflation, self.sweep_horizon))
         return grid
 
-    def _path_blocked(self, grid: OccupancyGrid) -> bool:
-        """Whether the part of the current path ahead of the robot lost line of sight."""
-        cells = self._cells
+    def _path_blocked_now(self, obs: Observation) -> bool:
+        """Whether the part of the current path ahead of the robot lost line of sight on this tick's
+        grid, asked of the static layer and the moving footprints without building the grid."""
         # World path = [robot, c0, ..., cn, goal]: follower segment k runs from cell k-1 to cell k.
         first = max(self.follower.segment - 1, 0)
-        fast = compiled_grid(shape=grid.shape)
-        if fast is not None:
-            return fast.path_blocked(grid.blocked, cells, first)
-        for k in range(first, len(cells) - 1):
-            # The robot may sit in a blocked cell (the margin): judge only what lies ahead of it.
-            if not grid.line_of_sight(cells[k], cells[k + 1], check_start=(k > first)):
-                return True
-        return False
-
-    def _path_blocked_now(self, obs: Observation) -> tuple[bool, OccupancyGrid | None]:
-        """`_path_blocked` on this tick's grid, and the grid if it was built. Compiled, the path's cells
-        are asked of the static layer and the footprints directly, without building the grid."""
-        fast = compiled_grid(shape=self._static.shape)
-        if fast is None:
-            grid = self.current_grid(obs)
-            return self._path_blocked(grid), grid
-        inflation = obs.quad_radius + self.margin
-        footprints = [footprint_args(o, inflation, self.sweep_horizon) for o in obs.moving_obstacles]
-        first = max(self.follower.segment - 1, 0)
-        return fast.path_blocked_among(self._static.blocked, self.resolution, self._cells, first, footprints), None
+        rows = footprints(obs.moving_obstacles, obs.quad_radius + self.margin, self.sweep_horizon)
+        return kernels.path_blocked_among(self._static.blocked, self.resolution, self._cell_array, first, rows)
 
     def _remember_static(self, obs: Observation) -> None:
         """Static obstacles seen for the first time join the static layer where they were first seen,
@@ -414,12 +301,8 @@ class GridPlanner(Planner):
         if self._static is not None:
             self._remember_static(obs)
         due = obs.time - self._last_replan >= self.replan_period
-        grid, blocked = None, False
-        if self._cells is not None and not due:
-            blocked, grid = self._path_blocked_now(obs)
-        if self._cells is None or due or blocked:
-            if grid is None:
-                grid = self.current_grid(obs)
+        if self._cells is None or due or self._path_blocked_now(obs):
+            grid = self.current_grid(obs)
             self._replanned = True
             self._replans += 1
             self._last_replan = obs.time
@@ -428,6 +311,7 @@ class GridPlanner(Planner):
             if start is not None and self._goal_cell is not None:
                 cells = self.search(grid, start, self._goal_cell)
             self._cells = cells
+            self._cell_array = None if cells is None else np.array(cells, dtype=np.int64).reshape(-1, 2)
             self.follower.set_path(None if cells is None else world_path(grid, obs.xy, cells, obs.goal))
         if self._cells is None:
             if self._no_path_since is None:

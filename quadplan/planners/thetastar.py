@@ -10,60 +10,23 @@ is the Euclidean distance. Since every legal 8-connected move has line of sight,
 worse than the A* edge (triangle inequality) and Theta*'s path is never longer than A*'s. The grid,
 replan rate and follower are those of `quadplan.planners.grid`.
 
-This function is the reference; `quadplan._fastgrid.theta_star` (C) repeats it with the same
-tie-breaking and is used when it was built (see `grid.compiled_grid`).
+The search is the kernel `quadplan.kernels.grid.grid_search` with `theta` (open-list entries
+(f, push counter)); a summed-area table of the blocked cells answers the line of sight at once where
+the segment's bounding box holds no blocked cell.
 """
 
 from __future__ import annotations
 
-import heapq
-import itertools
-import math
-
+from quadplan.kernels import grid as kernels
 from quadplan.planners import register
-from quadplan.planners.grid import Cell, GridPlanner, OccupancyGrid, compiled_grid, euclid
+from quadplan.planners.astar import search_result
+from quadplan.planners.grid import Cell, GridPlanner, OccupancyGrid
 
 
-def theta_star(grid: OccupancyGrid, start: Cell, goal: Cell,
-               compiled: bool | None = None) -> tuple[list[Cell] | None, float]:
+def theta_star(grid: OccupancyGrid, start: Cell, goal: Cell) -> tuple[list[Cell] | None, float]:
     """Any-angle path from start to goal: (vertex cells joined by line of sight, length in metres),
-    or (None, inf) when the goal is unreachable or either end is blocked. `compiled` as in
-    `grid.compiled_grid` (None: the compiled twin when it was built)."""
-    fast = compiled_grid(compiled, grid.shape)
-    if fast is not None:
-        cells, cost = fast.theta_star(grid.blocked, start, goal)
-        return cells, cost * grid.resolution
-    if not (grid.is_free(start) and grid.is_free(goal)):
-        return None, math.inf
-    g = {start: 0.0}            # in cells; metres only in the result
-    parent = {start: start}
-    closed = set()
-    tie = itertools.count()
-    open_heap = [(euclid(start, goal), next(tie), start)]
-    while open_heap:
-        _, _, s = heapq.heappop(open_heap)
-        if s in closed:
-            continue
-        if s == goal:
-            path = [s]
-            while path[-1] != start:
-                path.append(parent[path[-1]])
-            return path[::-1], g[goal] * grid.resolution
-        closed.add(s)
-        ps = parent[s]
-        for t, cost in grid.neighbours(s):
-            if t in closed:
-                continue
-            # Path 2 (through the parent of s) when visible, else path 1 (plain A* edge).
-            if ps != s and grid.line_of_sight(ps, t):
-                src, gt = ps, g[ps] + euclid(ps, t)
-            else:
-                src, gt = s, g[s] + cost
-            if gt < g.get(t, math.inf):
-                g[t] = gt
-                parent[t] = src
-                heapq.heappush(open_heap, (gt + euclid(t, goal), next(tie), t))
-    return None, math.inf
+    or (None, inf) when the goal is unreachable or either end is blocked."""
+    return search_result(grid, *kernels.grid_search(grid.blocked, start[0], start[1], goal[0], goal[1], True))
 
 
 @register

@@ -53,13 +53,18 @@ COMPILED: bool = BACKEND == "compiled"
 _interpreting = False
 
 
-def kernel(fn):
-    """Mark `fn` as a kernel: compiled with numba under the compiled backend, else left as it is."""
+def kernel(fn=None, *, inline: bool = False):
+    """Mark `fn` as a kernel: compiled with numba under the compiled backend, else left as it is.
+
+    `@kernel(inline=True)`: a small helper that numba inlines into its callers (numba links each
+    kernel it calls as a separate function, which costs a call per use in an inner loop)."""
+    if fn is None:
+        return lambda f: kernel(f, inline=inline)
     if _interpreting or not COMPILED:
         return fn
     import numba
 
-    return numba.njit(cache=True, fastmath=False, nogil=True)(fn)
+    return numba.njit(cache=True, fastmath=False, nogil=True, inline="always" if inline else "never")(fn)
 
 
 def interpreted(module: ModuleType) -> ModuleType:

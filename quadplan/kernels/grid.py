@@ -49,21 +49,21 @@ MAX_SWEPT_SAMPLES = 4096
 # -- distances ---------------------------------------------------------------------------------------
 
 
-@kernel
+@kernel(inline=True)
 def octile(ai, aj, bi, bj):
     """The exact 8-connected cost between two cells on an empty grid, in cells."""
     dx, dy = abs(ai - bi), abs(aj - bj)
     return max(dx, dy) + (SQRT2 - 1.0) * min(dx, dy)
 
 
-@kernel
+@kernel(inline=True)
 def euclid(ai, aj, bi, bj):
     """Straight-line distance in cells: the square root of an exact integer, correctly rounded."""
     dx, dy = ai - bi, aj - bj
     return math.sqrt(float(dx * dx + dy * dy))
 
 
-@kernel
+@kernel(inline=True)
 def can_move(blocked, i, j, m):
     """Whether move m out of the free cell (i, j) is legal: into a free cell, cutting no corner."""
     nx, ny = blocked.shape
@@ -74,7 +74,7 @@ def can_move(blocked, i, j, m):
 # -- the indexed heap --------------------------------------------------------------------------------
 
 
-@kernel
+@kernel(inline=True)
 def key_less(a1, b1, c1, a2, b2, c2):
     if a1 != a2:
         return a1 < a2
@@ -83,21 +83,21 @@ def key_less(a1, b1, c1, a2, b2, c2):
     return c1 < c2
 
 
-@kernel
+@kernel(inline=True)
 def _move(keys, verts, pos, dst, src):
     keys[dst, 0], keys[dst, 1], keys[dst, 2] = keys[src, 0], keys[src, 1], keys[src, 2]
     verts[dst] = verts[src]
     pos[verts[dst]] = dst
 
 
-@kernel
+@kernel(inline=True)
 def _place(keys, verts, pos, k, a, b, c, v):
     keys[k, 0], keys[k, 1], keys[k, 2] = a, b, c
     verts[k] = v
     pos[v] = k
 
 
-@kernel
+@kernel(inline=True)
 def sift_up(keys, verts, pos, k):
     a, b, c, v = keys[k, 0], keys[k, 1], keys[k, 2], verts[k]
     while k > 0:
@@ -109,7 +109,7 @@ def sift_up(keys, verts, pos, k):
     _place(keys, verts, pos, k, a, b, c, v)
 
 
-@kernel
+@kernel(inline=True)
 def sift_down(keys, verts, pos, n, k):
     a, b, c, v = keys[k, 0], keys[k, 1], keys[k, 2], verts[k]
     while True:
@@ -176,10 +176,6 @@ def new_heap(size):
 # -- line of sight and the path checks ---------------------------------------------------------------
 
 
-NO_FOOTPRINTS = np.empty((0, FOOTPRINT))
-NO_SETUP = np.empty((0, SETUP))
-
-
 @kernel
 def occupied(blocked, fps, setup, res, i, j):
     """Whether cell (i, j) is blocked, or would be once the footprints `fps` were marked."""
@@ -192,40 +188,57 @@ def occupied(blocked, fps, setup, res, i, j):
     return False
 
 
-@kernel
-def line_of_sight_among(blocked, fps, setup, res, x, y, x1, y1, check_start):
-    """The supercover walk (planners.grid.OccupancyGrid.line_of_sight) through the cells `occupied`
-    answers for: each cell the segment touches free, at a corner both cells beside it."""
-    nx, ny = blocked.shape
-    if not (0 <= x < nx and 0 <= y < ny and 0 <= x1 < nx and 0 <= y1 < ny):
-        return False
-    if check_start and occupied(blocked, fps, setup, res, x, y):
-        return False
+@kernel(inline=True)
+def walk_start(x, y, x1, y1):
+    """The supercover walk from (x, y) to (x1, y1) (planners.grid.OccupancyGrid.line_of_sight): the
+    segment crosses the next vertical cell boundary after (2k + 1) / (2 dx) of its length and the
+    next horizontal one after (2m + 1) / (2 dy); `err` compares the two. (dx, dy, sx, sy, err)"""
     dx, dy = abs(x1 - x), abs(y1 - y)
-    sx = 1 if x1 > x else -1
-    sy = 1 if y1 > y else -1
-    err = dx - dy
-    while x != x1 or y != y1:
-        if err > 0:
-            x += sx
-            err -= 2 * dy
-        elif err < 0:
-            y += sy
-            err += 2 * dx
-        else:
-            if occupied(blocked, fps, setup, res, x + sx, y) or occupied(blocked, fps, setup, res, x, y + sy):
-                return False
-            x += sx
-            y += sy
-            err += 2 * dx - 2 * dy
-        if occupied(blocked, fps, setup, res, x, y):
-            return False
-    return True
+    return dx, dy, 1 if x1 > x else -1, 1 if y1 > y else -1, dx - dy
+
+
+@kernel(inline=True)
+def walk_step(x, y, err, dx, dy, sx, sy):
+    """The walk's next cell and err, and whether it steps diagonally through a corner (on a tie)."""
+    if err > 0:
+        return x + sx, y, err - 2 * dy, False
+    if err < 0:
+        return x, y + sy, err + 2 * dx, False
+    return x + sx, y + sy, err + 2 * dx - 2 * dy, True
 
 
 @kernel
 def line_of_sight(blocked, x, y, x1, y1, check_start):
-    return line_of_sight_among(blocked, NO_FOOTPRINTS, NO_SETUP, 1.0, x, y, x1, y1, check_start)
+    """Whether every cell the segment between the centres of (x, y) and (x1, y1) touches is free; at
+    a corner both cells beside it must be."""
+    nx, ny = blocked.shape
+    if not (0 <= x < nx and 0 <= y < ny and 0 <= x1 < nx and 0 <= y1 < ny) or (check_start and blocked[x, y]):
+        return False
+    dx, dy, sx, sy, err = walk_start(x, y, x1, y1)
+    while x != x1 or y != y1:
+        a, b, err, corner = walk_step(x, y, err, dx, dy, sx, sy)
+        if (corner and (blocked[a, y] or blocked[x, b])) or blocked[a, b]:
+            return False
+        x, y = a, b
+    return True
+
+
+@kernel
+def line_of_sight_among(blocked, fps, setup, res, x, y, x1, y1, check_start):
+    """line_of_sight through the cells `occupied` answers for (the footprints marked); a walk of its
+    own, as the plain one is Theta*'s inner loop."""
+    nx, ny = blocked.shape
+    if not (0 <= x < nx and 0 <= y < ny and 0 <= x1 < nx and 0 <= y1 < ny) or (
+            check_start and occupied(blocked, fps, setup, res, x, y)):
+        return False
+    dx, dy, sx, sy, err = walk_start(x, y, x1, y1)
+    while x != x1 or y != y1:
+        a, b, err, corner = walk_step(x, y, err, dx, dy, sx, sy)
+        if (corner and (occupied(blocked, fps, setup, res, a, y) or occupied(blocked, fps, setup, res, x, b))
+                or occupied(blocked, fps, setup, res, a, b)):
+            return False
+        x, y = a, b
+    return True
 
 
 @kernel
@@ -264,7 +277,7 @@ def nearest_free(blocked, ci, cj):
 # -- footprint marking ---------------------------------------------------------------------------------
 
 
-@kernel
+@kernel(inline=True)
 def first_centre(v, res, n, right):
     """np.searchsorted(centres, v, side="right" if right else "left") on the cell centres
     (i + 0.5) res, i < n: found from a guess, then by the same comparisons on the exact centres."""
@@ -277,7 +290,7 @@ def first_centre(v, res, n, right):
     return i
 
 
-@kernel
+@kernel(inline=True)
 def sample_centre(f, n, step, k):
     """The centre of sweep sample k (0: the observed position; n: at the horizon)."""
     if k == 0:
@@ -291,7 +304,7 @@ def sample_centre(f, n, step, k):
     return f[PX] + t * f[VX], f[PY] + t * f[VY]
 
 
-@kernel
+@kernel(inline=True)
 def within(f, dx, dy):
     """The reference's formula: the signed distance from (dx, dy) off a sample's centre to the
     footprint (geometry.rect_distance, geometry.disc_distance) is below the inflation."""
@@ -335,7 +348,7 @@ def footprint_setup(f, res, nx, ny, out):
     out[J1] = first_centre((py if py > y1 else y1) + reach, res, ny, True)
 
 
-@kernel
+@kernel(inline=True)
 def sample_blocks(f, n, step, res, nx, ny, k, i, j):
     """Whether sample k blocks cell (i, j) in the reference: inside its window and within inflation."""
     cx, cy = sample_centre(f, n, step, k)
@@ -346,7 +359,7 @@ def sample_blocks(f, n, step, res, nx, ny, k, i, j):
     return within(f, (i + 0.5) * res - cx, (j + 0.5) * res - cy)
 
 
-@kernel
+@kernel(inline=True)
 def swept_settles(f, s, res, i, j):
     """A swept disc: the squared distance to the samples is convex along the sweep, so the nearest
     sample to cell (i, j) is one of the two around its projection on the sweep line. 1: blocked, 0:
@@ -367,7 +380,7 @@ def swept_settles(f, s, res, i, j):
     return -1
 
 
-@kernel
+@kernel(inline=True)
 def footprint_blocks(f, s, res, nx, ny, i, j):
     """Whether marking footprint `f` (setup `s`) on an (nx, ny) grid blocks cell (i, j): mark()'s
     decision for one cell."""
@@ -541,7 +554,7 @@ def _move_masks() -> np.ndarray:
 MOVE_MASK = _move_masks()
 
 
-@kernel
+@kernel(inline=True)
 def legal_moves(cells, i, j):
     """The legal moves out of (i, j) as MOVES bits, outside the grid counting as blocked."""
     nx, ny = cells.shape
@@ -554,7 +567,7 @@ def legal_moves(cells, i, j):
     return MOVE_MASK[p]
 
 
-@kernel
+@kernel(inline=True)
 def dkey(g, rhs, s, start, ny, km):
     """DStarLite.key: (k1, the underconsistent first and then towards the larger g, the vertex)."""
     m = min(g[s], rhs[s])
@@ -562,7 +575,7 @@ def dkey(g, rhs, s, start, ny, km):
     return m + octile(start // ny, start % ny, s // ny, s % ny) + km, k2, float(s)
 
 
-@kernel
+@kernel(inline=True)
 def best_rhs(cells, g, u):
     """min over the successors s' of u of c(u, s') + g(s')."""
     nx, ny = cells.shape
@@ -576,7 +589,7 @@ def best_rhs(cells, g, u):
     return best
 
 
-@kernel
+@kernel(inline=True)
 def set_g(g, near, u, v, ny):
     """g(u) = v, keeping `near` (g going finite or infinite counts in the 3 x 3 neighbourhood)."""
     was, now = g[u] != INF, v != INF
@@ -590,7 +603,7 @@ def set_g(g, near, u, v, ny):
             near[a * ny + b] += 1 if now else -1
 
 
-@kernel
+@kernel(inline=True)
 def update_vertex(keys, verts, pos, n, g, rhs, u, start, ny, km):
     if g[u] != rhs[u]:
         k1, k2, k3 = dkey(g, rhs, u, start, ny, km)
@@ -639,33 +652,75 @@ def compute_shortest_path(cells, g, rhs, near, keys, verts, pos, n, start, goal,
 
 
 @kernel
-def dstar_update(cells, new, g, rhs, near, keys, verts, pos, n, mark, stamp, start, goal, km):
-    """DStarLite.update after the start moved (km already raised): take over the occupancy `new`,
-    repair the vertices whose out-edges changed, replan. Returns (queue size, cells changed)."""
+def changed_cells(cells, new):
+    """The flat indices of the cells where `new` differs from `cells`, in order; 8 equal cells at a
+    time are skipped as one 64-bit word (bools are 0 or 1)."""
+    old_flat, new_flat = cells.reshape(-1), new.reshape(-1)
+    size = old_flat.shape[0]
+    words = size // 8
+    old_words, new_words = old_flat[:8 * words].view(np.uint64), new_flat[:8 * words].view(np.uint64)
+    out = np.empty(size, dtype=np.int64)
+    n = 0
+    for w in range(words + 1):
+        if w < words and old_words[w] == new_words[w]:
+            continue
+        for u in range(8 * w, min(8 * w + 8, size)):
+            if old_flat[u] != new_flat[u]:
+                out[n] = u
+                n += 1
+    return out[:n]
+
+
+@kernel
+def copy_cells(src, dst):
+    """dst[:, :] = src, as a loop over the flat cells (numba's slice assignment is ten times slower)."""
+    src_flat, dst_flat = src.reshape(-1), dst.reshape(-1)
+    for u in range(src_flat.shape[0]):
+        dst_flat[u] = src_flat[u]
+
+
+@kernel
+def dstar_init(cells, start, goal):
+    """A D* Lite state on `cells` (the caller's copy) after its first ComputeShortestPath: g, rhs,
+    near, mark, the queue (keys, verts, pos) and its size."""
+    size = cells.shape[0] * cells.shape[1]
+    g, rhs = np.full(size, INF), np.full(size, INF)
+    near, mark = np.zeros(size, dtype=np.int64), np.zeros(size, dtype=np.int64)
+    keys, verts, pos = new_heap(size)
+    rhs[goal] = 0.0
+    n = update_vertex(keys, verts, pos, 0, g, rhs, goal, start, cells.shape[1], 0.0)
+    n = compute_shortest_path(cells, g, rhs, near, keys, verts, pos, n, start, goal, 0.0)
+    return g, rhs, near, mark, keys, verts, pos, n
+
+
+@kernel
+def dstar_update(cells, new, g, rhs, near, keys, verts, pos, n, mark, stamp, last, start, goal, km):
+    """DStarLite.update: the start moved from `last` (km grows by the heuristic between them), take
+    over the occupancy `new`, repair the vertices whose out-edges changed, replan. Returns (queue
+    size, cells changed, km)."""
     nx, ny = cells.shape
+    km += octile(last // ny, last % ny, start // ny, start % ny)
+    changed = changed_cells(cells, new)
     # Every vertex with an out-edge whose cost may change: the changed cells and their 8 neighbours
     # (the 4-neighbours hold the diagonal edges that cut a changed cell's corner), less the vertices
     # with g = rhs = inf whose neighbours all have g = inf: such a vertex keeps rhs = inf whatever its
     # edges cost and stays out of the queue (the reference's rules leave it as it is).
-    aff = np.empty(nx * ny, dtype=np.int64)
-    n_aff, n_changed = 0, 0
-    for i in range(nx):
-        for j in range(ny):
-            if new[i, j] == cells[i, j]:
-                continue
-            n_changed += 1
-            for a in range(max(i - 1, 0), min(i + 2, nx)):
-                for b in range(max(j - 1, 0), min(j + 2, ny)):
-                    v = a * ny + b
-                    if mark[v] != stamp and (near[v] != 0 or rhs[v] != INF):
-                        mark[v] = stamp
-                        aff[n_aff] = v
-                        n_aff += 1
-    if n_changed:
+    aff = np.empty(9 * len(changed), dtype=np.int64)
+    n_aff = 0
+    for u in changed:
+        i, j = u // ny, u % ny
+        for a in range(max(i - 1, 0), min(i + 2, nx)):
+            for b in range(max(j - 1, 0), min(j + 2, ny)):
+                v = a * ny + b
+                if mark[v] != stamp and (near[v] != 0 or rhs[v] != INF):
+                    mark[v] = stamp
+                    aff[n_aff] = v
+                    n_aff += 1
+    if len(changed):
         before = np.empty(n_aff, dtype=np.int64)
         for k in range(n_aff):
             before[k] = legal_moves(cells, aff[k] // ny, aff[k] % ny)
-        cells[:, :] = new
+        copy_cells(new, cells)
         # The optimized rules: a cheaper edge can only lower rhs(u); a dearer one forces a full
         # recomputation only if rhs(u) was achieved through it. An edge costs its move's length or
         # inf, so the edges that changed are the moves u gained (cheaper) or lost (dearer).
@@ -675,9 +730,9 @@ def dstar_update(cells, new, g, rhs, near, keys, verts, pos, n, mark, stamp, sta
                 continue
             rhs_u, recompute = rhs[u], False
             now = legal_moves(cells, u // ny, u % ny)
-            changed = now ^ before[k]
+            flips = now ^ before[k]
             for m in range(8):
-                if not changed >> m & 1:
+                if not flips >> m & 1:
                     continue
                 c, g_v = COST[m], g[u + MDI[m] * ny + MDJ[m]]
                 if now >> m & 1:
@@ -689,7 +744,7 @@ def dstar_update(cells, new, g, rhs, near, keys, verts, pos, n, mark, stamp, sta
             if rhs_u != rhs[u]:           # else u keeps its queue state and key, as in an expansion
                 rhs[u] = rhs_u
                 n = update_vertex(keys, verts, pos, n, g, rhs, u, start, ny, km)
-    return compute_shortest_path(cells, g, rhs, near, keys, verts, pos, n, start, goal, km), n_changed
+    return compute_shortest_path(cells, g, rhs, near, keys, verts, pos, n, start, goal, km), len(changed), km
 
 
 @kernel
@@ -698,7 +753,7 @@ def dstar_path(cells, g, start, goal):
     empty when it finds no way (an unreachable start is the caller's to check)."""
     nx, ny = cells.shape
     size = nx * ny
-    path = np.empty((size + 1, 2), dtype=np.int64)
+    path = np.empty((64, 2), dtype=np.int64)
     u, n = start, 1
     path[0, 0], path[0, 1] = start // ny, start % ny
     while u != goal:
@@ -714,6 +769,8 @@ def dstar_path(cells, g, start, goal):
                     best, nxt = v, s
         if best == INF or n > size:
             return path[:0]
+        if n == path.shape[0]:
+            path = np.concatenate((path, np.empty_like(path)))
         u = nxt
         path[n, 0], path[n, 1] = u // ny, u % ny
         n += 1

@@ -14,6 +14,8 @@ that pops each vertex where the lazy-deletion heap would).
 
 from __future__ import annotations
 
+import numpy as np
+
 from quadplan.kernels import grid as kernels
 from quadplan.planners import register
 from quadplan.planners.grid import Cell, GridPlanner, OccupancyGrid
@@ -23,7 +25,12 @@ def search_result(grid: OccupancyGrid, cells, cost: float) -> tuple[list[Cell] |
     """A search kernel's (cells (n, 2), cost in cells) as (list of cells or None, cost in metres)."""
     if len(cells) == 0:
         return None, cost
-    return list(map(tuple, cells.tolist())), cost * grid.resolution
+    return cell_list(cells), cost * grid.resolution
+
+
+def cell_list(cells: np.ndarray) -> list[Cell]:
+    """(n, 2) cells as a list of (i, j)."""
+    return list(map(tuple, cells.tolist()))
 
 
 def astar(grid: OccupancyGrid, start: Cell, goal: Cell) -> tuple[list[Cell] | None, float]:
@@ -37,5 +44,5 @@ class AStar(GridPlanner):
     name = "astar"
     description = "A* on an 8-connected inflated occupancy grid, replanned every 0.5 s or when blocked"
 
-    def search(self, grid: OccupancyGrid, start: Cell, goal: Cell) -> list[Cell] | None:
-        return astar(grid, start, goal)[0]
+    def search(self, grid: OccupancyGrid, start: Cell, goal: Cell) -> np.ndarray:
+        return kernels.grid_search(grid.blocked, start[0], start[1], goal[0], goal[1], False)[0]

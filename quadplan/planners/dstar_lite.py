@@ -46,7 +46,8 @@ import numpy as np
 
 from quadplan.kernels import grid as kernels
 from quadplan.planners import register
-from quadplan.planners.grid import Cell, GridPlanner, OccupancyGrid, octile
+from quadplan.planners.astar import cell_list
+from quadplan.planners.grid import Cell, GridPlanner, OccupancyGrid
 
 INF = math.inf
 
@@ -58,19 +59,10 @@ class DStarLite:
     def __init__(self, grid: OccupancyGrid, start: Cell, goal: Cell):
         self.resolution = grid.resolution
         self.cells = grid.blocked.copy()
-        nx, ny = self.shape = grid.shape
-        self.goal, self.start, self.km = self._cell(goal), self._cell(start), 0.0
-        size = nx * ny
-        self.g, self.rhs = np.full(size, INF), np.full(size, INF)
-        self.near = np.zeros(size, dtype=np.int64)
-        self.mark, self._stamp = np.zeros(size, dtype=np.int64), 0
-        self.keys, self.verts, self.pos = kernels.new_heap(size)
-        g = self.goal[0] * ny + self.goal[1]
-        self.rhs[g] = 0.0
-        self._n = kernels.update_vertex(self.keys, self.verts, self.pos, 0, self.g, self.rhs, g, self._flat(self.start),
-                                        ny, self.km)
-        self._n = kernels.compute_shortest_path(self.cells, self.g, self.rhs, self.near, self.keys, self.verts,
-                                                self.pos, self._n, self._flat(self.start), g, self.km)
+        self.shape = grid.shape
+        self.goal, self.start, self.km, self._stamp = self._cell(goal), self._cell(start), 0.0, 0
+        (self.g, self.rhs, self.near, self.mark, self.keys, self.verts, self.pos,
+         self._n) = kernels.dstar_init(self.cells, self._flat(self.start), self._flat(self.goal))
 
     def _cell(self, cell) -> Cell:
         i, j = int(cell[0]), int(cell[1])
@@ -87,13 +79,11 @@ class DStarLite:
         Returns the number of cells whose occupancy changed."""
         if grid.shape != self.shape:
             raise ValueError("grid shape changed")
-        start = self._cell(start)
-        self.km += octile(self.start, start)
-        self.start = start
+        last, self.start = self.start, self._cell(start)
         self._stamp += 1
-        self._n, changed = kernels.dstar_update(self.cells, grid.blocked, self.g, self.rhs, self.near, self.keys,
-                                                self.verts, self.pos, self._n, self.mark, self._stamp,
-                                                self._flat(start), self._flat(self.goal), self.km)
+        self._n, changed, self.km = kernels.dstar_update(
+            self.cells, grid.blocked, self.g, self.rhs, self.near, self.keys, self.verts, self.pos, self._n, self.mark,
+            self._stamp, self._flat(last), self._flat(self.start), self._flat(self.goal), self.km)
         return int(changed)
 
     @property
@@ -110,10 +100,14 @@ class DStarLite:
 
     def path(self) -> list[Cell] | None:
         """Greedy descent on c + g from the start to the goal, or None if unreachable."""
+        cells = self.path_cells()
+        return cell_list(cells) if len(cells) else None
+
+    def path_cells(self) -> np.ndarray:
+        """`path` as (n, 2) cells; none if unreachable."""
         if self.cost == INF:
-            return None
-        cells = kernels.dstar_path(self.cells, self.g, self._flat(self.start), self._flat(self.goal))
-        return list(map(tuple, cells.tolist())) if len(cells) else None
+            return np.empty((0, 2), dtype=np.int64)
+        return kernels.dstar_path(self.cells, self.g, self._flat(self.start), self._flat(self.goal))
 
 
 @register
@@ -125,12 +119,12 @@ class DStarLitePlanner(GridPlanner):
         super().reset(obs)
         self._dstar: DStarLite | None = None
 
-    def search(self, grid: OccupancyGrid, start: Cell, goal: Cell) -> list[Cell] | None:
+    def search(self, grid: OccupancyGrid, start: Cell, goal: Cell) -> np.ndarray:
         if self._dstar is None or self._dstar.goal != goal:
             self._dstar = DStarLite(grid, start, goal)
         else:
             self._dstar.update(grid, start)
-        return self._dstar.path()
+        return self._dstar.path_cells()
 
     def debug(self) -> dict:
         out = super().debug()

@@ -194,7 +194,7 @@ class OccupancyGrid:
 
 def footprint_args(obstacle: ObstacleState, inflation: float, sweep_horizon: float) -> tuple:
     """An obstacle as the marking kernels take it: a row of `kernels.grid.FOOTPRINT` floats."""
-    (px, py), (vx, vy) = obstacle.position[:2], obstacle.velocity[:2]
+    (px, py), (vx, vy) = obstacle.position.tolist(), obstacle.velocity.tolist()
     if obstacle.shape == "cylinder":
         return (0.0, px, py, vx, vy, sweep_horizon, obstacle.radius, 0.0, 0.0, 1.0, 0.0,
                 obstacle.radius + inflation, inflation)
@@ -207,8 +207,10 @@ def footprint_args(obstacle: ObstacleState, inflation: float, sweep_horizon: flo
 
 def footprints(obstacles, inflation: float, sweep_horizon: float) -> np.ndarray:
     """The obstacles' footprint rows, (n, FOOTPRINT); only the moving ones are swept."""
-    rows = [footprint_args(o, inflation, sweep_horizon if o.moving else 0.0) for o in obstacles]
-    return np.array(rows, dtype=float).reshape(len(rows), kernels.FOOTPRINT)
+    flat = []     # one flat list of floats: the quickest for numpy to take (every tick)
+    for o in obstacles:
+        flat += footprint_args(o, inflation, sweep_horizon if o.moving else 0.0)
+    return np.array(flat, dtype=float).reshape(-1, kernels.FOOTPRINT)
 
 
 def world_path(grid: OccupancyGrid, start_xy, cells, goal_xy) -> np.ndarray:
@@ -220,7 +222,7 @@ def world_path(grid: OccupancyGrid, start_xy, cells, goal_xy) -> np.ndarray:
 class GridPlanner(Planner):
     """Replanning shell: occupancy grid each tick, a search at the replan rate, the shared follower.
 
-    Subclasses implement `search(grid, start, goal) -> list of cells from start to goal, or None`."""
+    Subclasses implement `search(grid, start, goal) -> cells from start to goal, or None`."""
 
     params = (
         SPEED,
@@ -250,8 +252,7 @@ class GridPlanner(Planner):
         self._static: OccupancyGrid | None = None
         self._static_seen: set[str] = set()    # names of the static obstacles marked on the static layer
         self._goal_cell: Cell | None = None
-        self._cells: list[Cell] | None = None
-        self._cell_array: np.ndarray | None = None     # the same, (n, 2), for the path check
+        self._cells: np.ndarray | None = None    # the current path's cells, (n, 2)
         self._last_replan = -math.inf
         self._no_path_since: float | None = None
         self._replanned = False
@@ -259,8 +260,9 @@ class GridPlanner(Planner):
         self.follower.set_path(None)
 
     @abstractmethod
-    def search(self, grid: OccupancyGrid, start: Cell, goal: Cell) -> list[Cell] | None:
-        """Cells from start to goal (both included) joined by line of sight, or None if unreachable."""
+    def search(self, grid: OccupancyGrid, start: Cell, goal: Cell) -> np.ndarray | list[Cell] | None:
+        """Cells from start to goal (both included) joined by line of sight, (n, 2) or a list of (i, j);
+        None or none at all if unreachable."""
 
     def current_grid(self, obs: Observation) -> OccupancyGrid:
         """The static layer (built once per episode) with the moving footprints marked on a copy."""
@@ -281,7 +283,7 @@ class GridPlanner(Planner):
         # World path = [robot, c0, ..., cn, goal]: follower segment k runs from cell k-1 to cell k.
         first = max(self.follower.segment - 1, 0)
         rows = footprints(obs.moving_obstacles, obs.quad_radius + self.margin, self.sweep_horizon)
-        return kernels.path_blocked_among(self._static.blocked, self.resolution, self._cell_array, first, rows)
+        return kernels.path_blocked_among(self._static.blocked, self.resolution, self._cells, first, rows)
 
     def _remember_static(self, obs: Observation) -> None:
         """Static obstacles seen for the first time join the static layer where they were first seen,
@@ -310,9 +312,8 @@ class GridPlanner(Planner):
             cells = None
             if start is not None and self._goal_cell is not None:
                 cells = self.search(grid, start, self._goal_cell)
-            self._cells = cells
-            self._cell_array = None if cells is None else np.array(cells, dtype=np.int64).reshape(-1, 2)
-            self.follower.set_path(None if cells is None else world_path(grid, obs.xy, cells, obs.goal))
+            self._cells = None if cells is None or len(cells) == 0 else np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+            self.follower.set_path(None if self._cells is None else world_path(grid, obs.xy, self._cells, obs.goal))
         if self._cells is None:
             if self._no_path_since is None:
                 self._no_path_since = obs.time

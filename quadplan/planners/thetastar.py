@@ -17,6 +17,8 @@ the segment's bounding box holds no blocked cell.
 
 from __future__ import annotations
 
+import numpy as np
+
 from quadplan.kernels import grid as kernels
 from quadplan.planners import register
 from quadplan.planners.astar import search_result
@@ -34,5 +36,5 @@ class ThetaStar(GridPlanner):
     name = "thetastar"
     description = "any-angle Theta* on an inflated occupancy grid, replanned every 0.5 s or when blocked"
 
-    def search(self, grid: OccupancyGrid, start: Cell, goal: Cell) -> list[Cell] | None:
-        return theta_star(grid, start, goal)[0]
+    def search(self, grid: OccupancyGrid, start: Cell, goal: Cell) -> np.ndarray:
+        return kernels.grid_search(grid.blocked, start[0], start[1], goal[0], goal[1], True)[0]

@@ -259,7 +259,7 @@ def path_blocked_among(blocked, res, cells, first, fps):
 
 @kernel
 def nearest_free(blocked, ci, cj):
-    """The free cell nearest to (ci, ci) in squared cell distance, the first in row-major order among
+    """The free cell nearest to (ci, cj) in squared cell distance, the first in row-major order among
     equals (np.argmin over np.argwhere), or (-1, -1) when every cell is blocked."""
     nx, ny = blocked.shape
     best, bi, bj = -1, -1, -1

@@ -264,8 +264,13 @@ class GridPlanner(Planner):
         """Cells from start to goal (both included) joined by line of sight, (n, 2) or a list of (i, j);
         None or none at all if unreachable."""
 
-    def current_grid(self, obs: Observation) -> OccupancyGrid:
-        """The static layer (built once per episode) with the moving footprints marked on a copy."""
+    def movers(self, obs: Observation) -> np.ndarray:
+        """The moving obstacles' footprint rows, inflated and swept as this planner marks them."""
+        return footprints(obs.moving_obstacles, obs.quad_radius + self.margin, self.sweep_horizon)
+
+    def current_grid(self, obs: Observation, movers: np.ndarray | None = None) -> OccupancyGrid:
+        """The static layer (built once per episode) with the moving footprints (`movers(obs)`)
+        marked on a copy."""
         inflation = obs.quad_radius + self.margin
         if self._static is None:
             self._static = OccupancyGrid.from_obstacles(obs.arena, obs.static_obstacles, inflation,
@@ -274,16 +279,15 @@ class GridPlanner(Planner):
             # The goal never moves: pick its search cell on the static map (again only if the map grows).
             self._goal_cell = self._static.nearest_free(self._static.cell_of(obs.goal))
         grid = self._static.copy()
-        grid.mark_all(footprints(obs.moving_obstacles, inflation, self.sweep_horizon))
+        grid.mark_all(self.movers(obs) if movers is None else movers)
         return grid
 
-    def _path_blocked_now(self, obs: Observation) -> bool:
+    def _path_blocked_now(self, movers: np.ndarray) -> bool:
         """Whether the part of the current path ahead of the robot lost line of sight on this tick's
         grid, asked of the static layer and the moving footprints without building the grid."""
         # World path = [robot, c0, ..., cn, goal]: follower segment k runs from cell k-1 to cell k.
         first = max(self.follower.segment - 1, 0)
-        rows = footprints(obs.moving_obstacles, obs.quad_radius + self.margin, self.sweep_horizon)
-        return kernels.path_blocked_among(self._static.blocked, self.resolution, self._cells, first, rows)
+        return kernels.path_blocked_among(self._static.blocked, self.resolution, self._cells, first, movers)
 
     def _remember_static(self, obs: Observation) -> None:
         """Static obstacles seen for the first time join the static layer where they were first seen,
@@ -303,8 +307,9 @@ class GridPlanner(Planner):
         if self._static is not None:
             self._remember_static(obs)
         due = obs.time - self._last_replan >= self.replan_period
-        if self._cells is None or due or self._path_blocked_now(obs):
-            grid = self.current_grid(obs)
+        movers = self.movers(obs)
+        if self._cells is None or due or self._path_blocked_now(movers):
+            grid = self.current_grid(obs, movers)
             self._replanned = True
             self._replans += 1
             self._last_replan = obs.time

@@ -21,7 +21,6 @@ from quadplan.kernels import grid as kernels
 from quadplan.planners import astar as astar_module
 from quadplan.planners import dstar_lite as dstar_module
 from quadplan.planners import grid as grid_module
-from quadplan.planners import thetastar as theta_module
 from quadplan.planners.astar import astar
 from quadplan.planners.base import ObstacleState
 from quadplan.planners.dstar_lite import DStarLite
@@ -29,7 +28,7 @@ from quadplan.planners.grid import OccupancyGrid, footprints
 from quadplan.planners.thetastar import theta_star
 
 reference = interpreted(kernels)
-PLANNER_MODULES = (grid_module, astar_module, theta_module, dstar_module)
+PLANNER_MODULES = (grid_module, astar_module, dstar_module)
 
 
 def both(run):

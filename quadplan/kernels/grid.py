@@ -125,7 +125,7 @@ def sift_down(keys, verts, pos, n, k):
     _place(keys, verts, pos, k, a, b, c, v)
 
 
-@kernel
+@kernel(inline=True)
 def heap_set(keys, verts, pos, n, v, a, b, c):
     """Insert v with key (a, b, c), or give the queued v this key."""
     k = pos[v]
@@ -142,7 +142,7 @@ def heap_set(keys, verts, pos, n, v, a, b, c):
     return n
 
 
-@kernel
+@kernel(inline=True)
 def heap_push_min(keys, verts, pos, n, v, a, b, c):
     """Insert v, or lower its key to min(current, key): where a lazy-deletion heap would pop it."""
     k = pos[v]
@@ -151,7 +151,7 @@ def heap_push_min(keys, verts, pos, n, v, a, b, c):
     return n
 
 
-@kernel
+@kernel(inline=True)
 def heap_remove(keys, verts, pos, n, v):
     k = pos[v]
     if k < 0:
@@ -207,7 +207,7 @@ def walk_step(x, y, err, dx, dy, sx, sy):
     return x + sx, y + sy, err + 2 * dx - 2 * dy, True
 
 
-@kernel
+@kernel(inline=True)
 def line_of_sight(blocked, x, y, x1, y1, check_start):
     """Whether every cell the segment between the centres of (x, y) and (x1, y1) touches is free; at
     a corner both cells beside it must be."""
@@ -439,19 +439,20 @@ def mark(blocked, res, fps):
 
 
 @kernel
-def summed_area(blocked):
-    """sat[i, j]: the number of blocked cells in blocked[:i, :j]."""
+def summed_area(blocked, sat):
+    """Fill sat[i, j] (nx + 1, ny + 1) with the number of blocked cells in blocked[:i, :j]."""
     nx, ny = blocked.shape
-    sat = np.zeros((nx + 1, ny + 1), dtype=np.int64)
+    for j in range(ny + 1):
+        sat[0, j] = 0
     for i in range(nx):
         run = 0
+        sat[i + 1, 0] = 0
         for j in range(ny):
             run += 1 if blocked[i, j] else 0
             sat[i + 1, j + 1] = sat[i, j + 1] + run
-    return sat
 
 
-@kernel
+@kernel(inline=True)
 def los_boxed(blocked, sat, x, y, x1, y1):
     """line_of_sight, at once when no cell of the segment's bounding box is blocked (the walk never
     leaves the box, so it would find none either)."""
@@ -477,20 +478,39 @@ def trace(parent, start, goal, ny):
 
 
 @kernel
-def grid_search(blocked, si, sj, ti, tj, theta):
+def search_space(nx, ny):
+    """grid_search's work arrays for an (nx, ny) grid, kept from one search to the next: g, parent,
+    closed, `seen` (the number of the search that last touched each vertex: its g, parent, closed
+    and queue place hold only then, so nothing is cleared per search), the heap, Theta*'s table."""
+    size = nx * ny
+    keys, verts, pos = new_heap(size)
+    return (np.empty(size), np.empty(size, dtype=np.int64), np.empty(size, dtype=np.bool_),
+            np.zeros(size, dtype=np.int64), keys, verts, pos, np.empty((nx + 1, ny + 1), dtype=np.int64))
+
+
+@kernel(inline=True)
+def touch(g, closed, seen, pos, search, v):
+    """v seen by this search: unvisited unless it was already."""
+    if seen[v] != search:
+        seen[v] = search
+        g[v] = INF
+        closed[v] = False
+        pos[v] = -1
+
+
+@kernel
+def grid_search(blocked, si, sj, ti, tj, theta, g, parent, closed, seen, keys, verts, pos, sat, search):
     """A* (planners.astar.astar: keys (f, -g, push counter)), or with `theta` Theta*
-    (planners.thetastar.theta_star: keys (f, 0, push counter)). (cells (n, 2), cost in cells), or an
-    empty (0, 2) array and inf when the goal is unreachable or either end is blocked."""
+    (planners.thetastar.theta_star: keys (f, 0, push counter)), in the work arrays of `search_space`
+    as search number `search` (> 0, a new one each time). (cells (n, 2), cost in cells), or an empty
+    (0, 2) array and inf when the goal is unreachable or either end is blocked."""
     nx, ny = blocked.shape
     if not (0 <= si < nx and 0 <= sj < ny and 0 <= ti < nx and 0 <= tj < ny) or blocked[si, sj] or blocked[ti, tj]:
         return np.empty((0, 2), dtype=np.int64), INF
-    size = nx * ny
     start, goal = si * ny + sj, ti * ny + tj
-    g = np.full(size, INF)
-    parent = np.empty(size, dtype=np.int64)
-    closed = np.zeros(size, dtype=np.bool_)
-    keys, verts, pos = new_heap(size)
-    sat = summed_area(blocked) if theta else np.zeros((1, 1), dtype=np.int64)
+    if theta:
+        summed_area(blocked, sat)
+    touch(g, closed, seen, pos, search, start)
     g[start] = 0.0
     parent[start] = start
     tie = 0
@@ -509,6 +529,7 @@ def grid_search(blocked, si, sj, ti, tj, theta):
                 continue
             a, b = ui + MDI[m], uj + MDJ[m]
             t = a * ny + b
+            touch(g, closed, seen, pos, search, t)
             if closed[t]:
                 continue
             src, gt = u, g[u] + COST[m]

@@ -14,11 +14,32 @@ that pops each vertex where the lazy-deletion heap would).
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from quadplan.kernels import grid as kernels
 from quadplan.planners import register
 from quadplan.planners.grid import Cell, GridPlanner, OccupancyGrid
+
+
+class SearchSpace(threading.local):
+    """The work arrays of `kernels.grid_search` for the last grid shape searched, kept between
+    searches (each search touches only the vertices it reaches: no allocating or clearing the whole
+    grid per search), one per thread."""
+
+    shape: tuple[int, int] | None = None
+
+    def search(self, grid: OccupancyGrid, start: Cell, goal: Cell, theta: bool) -> tuple[np.ndarray, float]:
+        """(cells (n, 2), cost in cells) of A* or, with `theta`, Theta*; no cells when unreachable."""
+        if grid.shape != self.shape:
+            self.shape, self.arrays, self.searches = grid.shape, kernels.search_space(*grid.shape), 0
+        self.searches += 1
+        return kernels.grid_search(grid.blocked, start[0], start[1], goal[0], goal[1], theta, *self.arrays,
+                                   self.searches)
+
+
+SPACE = SearchSpace()
 
 
 def search_result(grid: OccupancyGrid, cells, cost: float) -> tuple[list[Cell] | None, float]:
@@ -36,7 +57,7 @@ def cell_list(cells: np.ndarray) -> list[Cell]:
 def astar(grid: OccupancyGrid, start: Cell, goal: Cell) -> tuple[list[Cell] | None, float]:
     """Shortest 8-connected path from start to goal on `grid`: (cells, cost in metres), or
     (None, inf) when the goal is unreachable or either end is blocked."""
-    return search_result(grid, *kernels.grid_search(grid.blocked, start[0], start[1], goal[0], goal[1], False))
+    return search_result(grid, *SPACE.search(grid, start, goal, False))
 
 
 @register
@@ -45,4 +66,4 @@ class AStar(GridPlanner):
     description = "A* on an 8-connected inflated occupancy grid, replanned every 0.5 s or when blocked"
 
     def search(self, grid: OccupancyGrid, start: Cell, goal: Cell) -> np.ndarray:
-        return kernels.grid_search(grid.blocked, start[0], start[1], goal[0], goal[1], False)[0]
+        return SPACE.search(grid, start, goal, False)[0]

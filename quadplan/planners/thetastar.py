@@ -19,16 +19,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from quadplan.kernels import grid as kernels
 from quadplan.planners import register
-from quadplan.planners.astar import search_result
+from quadplan.planners.astar import SPACE, search_result
 from quadplan.planners.grid import Cell, GridPlanner, OccupancyGrid
 
 
 def theta_star(grid: OccupancyGrid, start: Cell, goal: Cell) -> tuple[list[Cell] | None, float]:
     """Any-angle path from start to goal: (vertex cells joined by line of sight, length in metres),
     or (None, inf) when the goal is unreachable or either end is blocked."""
-    return search_result(grid, *kernels.grid_search(grid.blocked, start[0], start[1], goal[0], goal[1], True))
+    return search_result(grid, *SPACE.search(grid, start, goal, True))
 
 
 @register
@@ -37,4 +36,4 @@ class ThetaStar(GridPlanner):
     description = "any-angle Theta* on an inflated occupancy grid, replanned every 0.5 s or when blocked"
 
     def search(self, grid: OccupancyGrid, start: Cell, goal: Cell) -> np.ndarray:
-        return kernels.grid_search(grid.blocked, start[0], start[1], goal[0], goal[1], True)[0]
+        return SPACE.search(grid, start, goal, True)[0]

@@ -589,18 +589,19 @@ def legal_moves(cells, i, j):
 
 
 @kernel(inline=True)
-def dkey(g, rhs, s, start, ny, km):
-    """DStarLite.key: (k1, the underconsistent first and then towards the larger g, the vertex)."""
+def dkey(g, rhs, s, i, j, si, sj, km):
+    """DStarLite.key of vertex s = cell (i, j), the start at (si, sj): (k1, the underconsistent first
+    and then towards the larger g, the vertex). (Cells come with their row and column: the searches
+    divide a flat index once.)"""
     m = min(g[s], rhs[s])
     k2 = -INF if g[s] < rhs[s] else -m
-    return m + octile(start // ny, start % ny, s // ny, s % ny) + km, k2, float(s)
+    return m + octile(si, sj, i, j) + km, k2, float(s)
 
 
 @kernel(inline=True)
-def best_rhs(cells, g, u):
-    """min over the successors s' of u of c(u, s') + g(s')."""
-    nx, ny = cells.shape
-    i, j = u // ny, u % ny
+def best_rhs(cells, g, i, j):
+    """min over the successors s' of cell (i, j) of c(u, s') + g(s')."""
+    ny = cells.shape[1]
     best = INF
     if cells[i, j]:
         return best
@@ -625,9 +626,9 @@ def set_g(g, near, u, v, ny):
 
 
 @kernel(inline=True)
-def update_vertex(keys, verts, pos, n, g, rhs, u, start, ny, km):
+def update_vertex(keys, verts, pos, n, g, rhs, u, i, j, si, sj, km):
     if g[u] != rhs[u]:
-        k1, k2, k3 = dkey(g, rhs, u, start, ny, km)
+        k1, k2, k3 = dkey(g, rhs, u, i, j, si, sj, km)
         return heap_set(keys, verts, pos, n, u, k1, k2, k3)
     return heap_remove(keys, verts, pos, n, u)
 
@@ -636,13 +637,15 @@ def update_vertex(keys, verts, pos, n, g, rhs, u, start, ny, km):
 def compute_shortest_path(cells, g, rhs, near, keys, verts, pos, n, start, goal, km):
     """DStarLite.compute_shortest_path; returns the queue's new size."""
     nx, ny = cells.shape
+    si, sj = start // ny, start % ny
     while n > 0:
         u = verts[0]
+        i, j = u // ny, u % ny
         a_old, b_old = keys[0, 0], keys[0, 1]
-        a_start, b_start, _ = dkey(g, rhs, start, start, ny, km)
+        a_start, b_start, _ = dkey(g, rhs, start, si, sj, si, sj, km)
         if not ((a_old < a_start or (a_old == a_start and b_old < b_start)) or rhs[start] > g[start]):
             break
-        a_new, b_new, c_new = dkey(g, rhs, u, start, ny, km)
+        a_new, b_new, c_new = dkey(g, rhs, u, i, j, si, sj, km)
         if a_old < a_new or (a_old == a_new and b_old < b_new):
             n = heap_set(keys, verts, pos, n, u, a_new, b_new, c_new)
             continue
@@ -651,10 +654,10 @@ def compute_shortest_path(cells, g, rhs, near, keys, verts, pos, n, start, goal,
         set_g(g, near, u, rhs[u] if overconsistent else INF, ny)
         if overconsistent:
             n = heap_remove(keys, verts, pos, n, u)
-        i, j = u // ny, u % ny
         if not cells[i, j]:
             for m in range(8):
-                s = (i + MDI[m]) * ny + j + MDJ[m]
+                a, b = i + MDI[m], j + MDJ[m]
+                s = a * ny + b
                 if not can_move(cells, i, j, m) or s == goal:
                     continue
                 c = COST[m]
@@ -662,13 +665,13 @@ def compute_shortest_path(cells, g, rhs, near, keys, verts, pos, n, start, goal,
                     # A neighbour whose rhs stays keeps its queue state and key (a lower bound).
                     if c + g[u] < rhs[s]:
                         rhs[s] = c + g[u]
-                        n = update_vertex(keys, verts, pos, n, g, rhs, s, start, ny, km)
+                        n = update_vertex(keys, verts, pos, n, g, rhs, s, a, b, si, sj, km)
                 elif rhs[s] == c + g_old:
-                    rhs[s] = best_rhs(cells, g, s)
-                    n = update_vertex(keys, verts, pos, n, g, rhs, s, start, ny, km)
+                    rhs[s] = best_rhs(cells, g, a, b)
+                    n = update_vertex(keys, verts, pos, n, g, rhs, s, a, b, si, sj, km)
         if not overconsistent:
             # rhs(u) does not depend on g(u) (no self loops): only its queue state changes.
-            n = update_vertex(keys, verts, pos, n, g, rhs, u, start, ny, km)
+            n = update_vertex(keys, verts, pos, n, g, rhs, u, i, j, si, sj, km)
     return n
 
 
@@ -709,7 +712,8 @@ def dstar_init(cells, start, goal):
     near, mark = np.zeros(size, dtype=np.int64), np.zeros(size, dtype=np.int64)
     keys, verts, pos = new_heap(size)
     rhs[goal] = 0.0
-    n = update_vertex(keys, verts, pos, 0, g, rhs, goal, start, cells.shape[1], 0.0)
+    ny = cells.shape[1]
+    n = update_vertex(keys, verts, pos, 0, g, rhs, goal, goal // ny, goal % ny, start // ny, start % ny, 0.0)
     n = compute_shortest_path(cells, g, rhs, near, keys, verts, pos, n, start, goal, 0.0)
     return g, rhs, near, mark, keys, verts, pos, n
 
@@ -750,7 +754,8 @@ def dstar_update(cells, new, g, rhs, near, keys, verts, pos, n, mark, stamp, las
             if u == goal:
                 continue
             rhs_u, recompute = rhs[u], False
-            now = legal_moves(cells, u // ny, u % ny)
+            i, j = u // ny, u % ny
+            now = legal_moves(cells, i, j)
             flips = now ^ before[k]
             for m in range(8):
                 if not flips >> m & 1:
@@ -761,10 +766,10 @@ def dstar_update(cells, new, g, rhs, near, keys, verts, pos, n, mark, stamp, las
                 elif rhs[u] == c + g_v:
                     recompute = True      # rhs(u) was achieved through an edge that got dearer
             if recompute:
-                rhs_u = best_rhs(cells, g, u)
+                rhs_u = best_rhs(cells, g, i, j)
             if rhs_u != rhs[u]:           # else u keeps its queue state and key, as in an expansion
                 rhs[u] = rhs_u
-                n = update_vertex(keys, verts, pos, n, g, rhs, u, start, ny, km)
+                n = update_vertex(keys, verts, pos, n, g, rhs, u, i, j, start // ny, start % ny, km)
     return compute_shortest_path(cells, g, rhs, near, keys, verts, pos, n, start, goal, km), len(changed), km
 
 

@@ -30,20 +30,10 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve()
+sys.path.insert(0, str(HERE.parent))
+from planning_time import scenario_refs  # noqa: E402   ('NAME:A..B' ranges)
+
 DEFAULT_FAMILIES = "paper-static,paper-dynamic,sparse:0..2,dense:0..2,crossing:0..2,trap:0..2,corridor:0..2,swarm:0..2"
-
-
-def scenario_refs(spec: str) -> list[str]:
-    """'paper-static,swarm:0..2' -> ['paper-static', 'swarm:0', 'swarm:1', 'swarm:2']."""
-    refs = []
-    for part in spec.split(","):
-        name, _, seeds = part.partition(":")
-        if ".." in seeds:
-            lo, hi = seeds.split("..")
-            refs += [f"{name}:{k}" for k in range(int(lo), int(hi) + 1)]
-        else:
-            refs.append(part)
-    return refs
 
 
 # -- in a worker (the checkout under test is on sys.path) --------------------------------------------

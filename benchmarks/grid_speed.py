@@ -30,9 +30,6 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve()
-sys.path.insert(0, str(HERE.parent))
-from planning_time import scenario_refs  # noqa: E402   ('NAME:A..B' ranges)
-
 DEFAULT_FAMILIES = "paper-static,paper-dynamic,sparse:0..2,dense:0..2,crossing:0..2,trap:0..2,corridor:0..2,swarm:0..2"
 
 
@@ -100,6 +97,8 @@ def worker(args) -> None:
     if args.worker == "startup":
         print(json.dumps({"seconds": startup()}))
     else:
+        from planning_time import scenario_refs  # ('NAME:A..B' ranges; imports quadplan, hence here)
+
         print(json.dumps(fly(args.planners.split(","), scenario_refs(args.families))))
 
 
@@ -147,7 +146,7 @@ def by_family(cells: dict) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--against", type=Path, help="the other checkout (its C extensions built)")
-    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--rounds", type=int, default=3, help="alternating rounds of episodes (0: --startup alone)")
     p.add_argument("--planners", default="astar,thetastar,dstar-lite")
     p.add_argument("--families", default=DEFAULT_FAMILIES)
     p.add_argument("--startup", action="store_true", help="also cold and warm start of a process")
@@ -165,12 +164,12 @@ def main(argv=None) -> int:
         for side, tree in (("this", this), ("other", other)):
             runs[side].append(run_in(tree, fly_argv))
         print(f"round {r + 1} of {args.rounds} done", file=sys.stderr, flush=True)
-    best = {side: by_family(least_disturbed(r)) for side, r in runs.items()}
+    best = {side: by_family(least_disturbed(r)) for side, r in runs.items() if r}
     print(f"this: {this}   other: {other}   {args.rounds} alternating rounds, each tick and episode at its "
           "least disturbed; ms per plan() call, s of episode wall time summed over the family; ratio = this / other")
     print(f"{'planner | family':<26} {'tick':>7} {'other':>7} {'ratio':>6}   {'replan':>7} {'other':>7} {'ratio':>6}   "
           f"{'no-replan':>9} {'other':>7} {'ratio':>6}   {'wall s':>7} {'other':>7} {'ratio':>6}")
-    for key in best["this"]:
+    for key in best.get("this", {}):
         a, b = best["this"][key], best["other"][key]
         row = f"{key:<26}"
         for k, width in (("tick", 7), ("replan", 7), ("rest", 9), ("wall", 7)):

@@ -368,7 +368,9 @@ def build_parser() -> argparse.ArgumentParser:
     _plugin_option(b)
     b.add_argument("--executor", choices=("local", "ray"), default="local", help="where episodes run: local "
                    "worker processes (default), or Ray (pip install 'quadplan[ray]'): a local Ray instance "
-                   "on 127.0.0.1 with --workers CPUs, or the cluster at --ray-address")
+                   "with --workers CPUs that only this machine can reach (its ports on 127.0.0.1, Ray's token "
+                   "authentication, no dashboard; stopped with the sweep, within seconds even if quadplan is "
+                   "killed), or the cluster at --ray-address")
     b.add_argument("--ray-address", metavar="ADDR", help="join a running Ray cluster: auto or HOST:PORT "
                    "(its head started with `ray start --head`)")
     b.add_argument("--episode-timeout", type=_finite_float, metavar="S", help="wall-clock limit per episode in "

@@ -327,8 +327,7 @@ class PlanningEnv(dm_env.Environment):
 
     def _final_observation(self) -> Observation:
         # EpisodeRun returns no observation once it has ended; the agent still gets the final state.
-        # _observe() is EpisodeRun's own reader (moving obstacles at their last observed velocity).
-        return self._run._observe()
+        return self._run.observe()
 
 
 # --------------------------------------------------------------------------- Gymnasium (optional)

@@ -39,7 +39,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 from quadplan import kernels
-from quadplan.executor import Executor, ExecutorLost, ScenarioQueue, error_record, run_job, timeout_message
+from quadplan.executor import Executor, ExecutorLost, ScenarioQueue, error_result, run_job, timeout_message
 from quadplan.suite import BenchError, Job, one_line
 
 HEALTH_EVERY = 5.0      # s between checks that the cluster still answers while no episode finishes
@@ -201,12 +201,11 @@ class _Actor:
 
     def run(self, job: Job, config) -> dict:
         if self.error is not None:
-            return {"record": error_record(job, self.error, config), "trajectory": None, "observer": None}
+            return error_result(job, self.error, config)
         try:
             return run_job(job, config, self.observer_factory)
         except BaseException as e:  # SystemExit / KeyboardInterrupt from plug-in code outside the loop
-            return {"record": error_record(job, f"{one_line(e)} raised outside the episode loop", config),
-                    "trajectory": None, "observer": None}
+            return error_result(job, f"{one_line(e)} raised outside the episode loop", config)
 
 
 class RayExecutor(Executor):
@@ -327,9 +326,8 @@ class RayExecutor(Executor):
                         pending.push_front(job)
                         feed(i)
                         continue
-                    result = {"record": error_record(job, "Ray worker died during the episode, twice "
-                                                          f"({type(e).__name__})", config),
-                              "trajectory": None, "observer": None}
+                    result = error_result(job, f"Ray worker died during the episode, twice ({type(e).__name__})",
+                                          config)
                 except Exception as e:
                     raise ExecutorLost(f"Ray: {one_line(e)[:300]}") from None
                 feed(i)
@@ -340,8 +338,7 @@ class RayExecutor(Executor):
                     self._bounded(lambda a=self.actors[i]: ray.kill(a, no_restart=True), "stopping a hung worker")
                     self.actors[i] = self._new_actor()
                     feed(i)
-                    yield job, {"record": error_record(job, timeout_message(self.episode_timeout), config),
-                                "trajectory": None, "observer": None}
+                    yield job, error_result(job, timeout_message(self.episode_timeout), config)
 
     def _check_alive(self) -> None:
         """A cheap call to the cluster's control store (GCS), bounded so that a dead head cannot hang us."""

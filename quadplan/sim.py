@@ -55,10 +55,11 @@ from quadplan.optimal import optimal_length
 from quadplan.planners import Observation, ObstacleState, Planner, PlannerStuck, Setpoint, make_planner
 from quadplan.planners.params import format_value
 from quadplan.scenario import Scenario
+from quadplan.schema import STATUSES  # noqa: F401 - defined once, with the record's schema
 from quadplan.sensing import Sensor
+from quadplan.text import fold, one_line
 from quadplan.world import World, build_world
 
-STATUSES = ("success", "collision", "timeout", "stuck", "diverged", "error")
 DIVERGENCE_EVERY = 25   # physics steps between divergence checks: a diverging state grows over many steps
 NEAR_EVERY = 25         # physics steps between clearance checks of every obstacle (20 Hz): those nearer than
 #                         near_distance (0.5 m) are then checked every step; at up to 2 m/s the quad moves
@@ -563,7 +564,7 @@ class EpisodeRun:
             self._sensor = Sensor(cond, world, [h.geom_id for h in handles], cfg.planner_rate, self.seed)
         self._event("takeoff", f"take-off from ({s.start[0]:.2f}, {s.start[1]:.2f}) to {s.altitude:.2f} m")
         self._wall0 = time.perf_counter()
-        self.truth = obs = self._observe()
+        self.truth = obs = self.observe()
         if self._sensor is None:
             return obs
         view = self._sensor.reset_view(obs)
@@ -593,7 +594,7 @@ class EpisodeRun:
             step = self._seg.step
             if self.phys.n_movers and step:      # the velocity over the last physics step, as observed
                 self._mover_vel = (self._track[step] - self._track[step - 1]) / self.phys.dt
-            self.truth = obs = self._observe()
+            self.truth = obs = self.observe()
             self._obs = obs if self._sensor is None else self._sensor.tick_view(obs)
             self._tick_time = step * self.phys.dt
         except Exception as e:  # noqa: BLE001 - e.g. an observer that failed: recorded, the sweep goes on
@@ -669,9 +670,12 @@ class EpisodeRun:
             control_effort=seg.effort, final_position=ph.position(), goal=s.goal, config=asdict(self.config))
         return Episode(record=record, telemetry=seg.telemetry(), events=self.events)
 
-    # ---------------------------------------------------------------- helpers
-    def _observe(self) -> Observation:
+    def observe(self) -> Observation:
+        """The true observation now (moving obstacles at their last velocity), e.g. after the end, when
+        `next_tick` returns none."""
         return observe(self.world, self.scenario.goal_tolerance, self._mover_vel, self._static, self._mover_shapes)
+
+    # ---------------------------------------------------------------- helpers
 
     def _weaken_rotor(self) -> None:
         """The weak rotor from this physics step on: its actuator's gain (and bias) scaled in the model."""
@@ -771,5 +775,4 @@ def _planner_error(e: BaseException) -> str:
 
 
 def _one_line(e: BaseException) -> str:
-    text = f"{type(e).__name__}: {e}" if not isinstance(e, PlannerStuck) else str(e)
-    return " ".join(text.split())[:500]
+    return fold(e) if isinstance(e, PlannerStuck) else one_line(e)   # a planner's own "stuck" reason as it said it

@@ -286,6 +286,8 @@ def main(argv=None) -> int:
     command = "python benchmarks/train_ppo.py " + " ".join(argv if argv is not None else sys.argv[1:])
     info = train(args.steps, args.seed, args.envs, args.out)
     print(json.dumps({k: v for k, v in info.items() if k != "curve"}), f"episodes={len(info['curve'])}")
+    # The whole curve beside the policy at once: an evaluation that fails later loses no training.
+    args.out.with_name(args.out.stem + ".curve.json").write_text(json.dumps(info))
     if args.no_eval:
         return 0
     import tempfile

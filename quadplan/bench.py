@@ -417,6 +417,28 @@ def _write_scenarios(out: Path, sweep: Sweep) -> None:
 
 # ------------------------------------------------------------------------------------------ command
 
+def warm_kernels(sweep: Sweep) -> None:
+    """The first sweep after an install compiles the numba kernels (quadplan.kernels): say so, and do it
+    here, once, by flying each of the sweep's planners briefly on `empty`, so that the workers start
+    from the cache instead of each compiling the same code for minutes."""
+    from quadplan import kernels
+
+    if not kernels.cold():
+        return
+    from quadplan.scenario import load_scenario
+    from quadplan.sim import EpisodeConfig, run_episode
+
+    t0 = time.perf_counter()
+    print("compiling quadplan's numba kernels once (the first run after an install; a minute or two on two "
+          "cores, then cached for every later run)...", file=sys.stderr, flush=True)
+    world = load_scenario("empty")
+    condition = next((c for c in sweep.conditions if c != "oracle"), "oracle")
+    for label in dict.fromkeys(sweep.planners):
+        with contextlib.suppress(Exception):   # a planner that fails here fails in its episodes too, recorded
+            run_episode(world, label, seed=0, config=EpisodeConfig(), condition=condition)
+    print(f"compiled in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+
+
 def resume_command(args) -> str:
     """The command that continues this sweep: the same options plus --resume."""
     import shlex
@@ -465,6 +487,7 @@ def cli(args, observer_factory: ObserverFactory | None = None) -> int:
                                  args.ray_address)
     elif args.ray_address is not None:
         raise BenchError("--ray-address: only with --executor ray")
+    warm_kernels(sweep)
     try:
         result = run_sweep(sweep, out, workers=args.workers, resume=args.resume,
                            progress="log" if args.quiet else "bar", command=typed,

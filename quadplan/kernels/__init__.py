@@ -82,3 +82,25 @@ def interpreted(module: ModuleType) -> ModuleType:
         _interpreting = False
     sys.modules[name] = copy
     return copy
+
+
+KERNEL_MODULES = ("cells", "grid", "local", "sense")
+
+
+def cold() -> bool:
+    """Whether some kernel has no machine code cached yet (the first run after an install, or after a
+    kernel changed): the next process to call it compiles it first, which takes a minute or two."""
+    if not COMPILED:
+        return False
+    try:
+        from numba.core.registry import CPUDispatcher
+
+        for name in KERNEL_MODULES:
+            module = importlib.import_module(f"{__name__}.{name}")
+            for obj in vars(module).values():
+                if isinstance(obj, CPUDispatcher) and obj.targetoptions.get("inline") != "always" \
+                        and not os.path.exists(obj._cache._cache_file._index_path):
+                    return True
+    except Exception:   # numba's cache layout is its own business: assume warm rather than fail
+        return False
+    return False

@@ -417,10 +417,14 @@ def _write_scenarios(out: Path, sweep: Sweep) -> None:
 
 # ------------------------------------------------------------------------------------------ command
 
-def warm_kernels(sweep: Sweep) -> None:
+WARM_UP_PLANNERS = ("astar", "thetastar", "dstar-lite", "fcdapf", "vo", "apf")
+"""Between them they call every kernel (grid, cells, local planners; under `noisy`, the sensor's)."""
+
+
+def warm_kernels() -> None:
     """The first sweep after an install compiles the numba kernels (quadplan.kernels): say so, and do it
-    here, once, by flying each of the sweep's planners briefly on `empty`, so that the workers start
-    from the cache instead of each compiling the same code for minutes."""
+    here, once, by flying planners that call every kernel briefly on `empty` under `noisy`, so that the
+    workers start from the cache instead of each compiling the same code for minutes."""
     from quadplan import kernels
 
     if not kernels.cold():
@@ -429,13 +433,12 @@ def warm_kernels(sweep: Sweep) -> None:
     from quadplan.sim import EpisodeConfig, run_episode
 
     t0 = time.perf_counter()
-    print("compiling quadplan's numba kernels once (the first run after an install; a minute or two on two "
-          "cores, then cached for every later run)...", file=sys.stderr, flush=True)
+    print("compiling quadplan's numba kernels once (the first run after an install: about two minutes on "
+          "two cores, then cached for every later run)...", file=sys.stderr, flush=True)
     world = load_scenario("empty")
-    condition = next((c for c in sweep.conditions if c != "oracle"), "oracle")
-    for label in dict.fromkeys(sweep.planners):
+    for name in WARM_UP_PLANNERS:
         with contextlib.suppress(Exception):   # a planner that fails here fails in its episodes too, recorded
-            run_episode(world, label, seed=0, config=EpisodeConfig(), condition=condition)
+            run_episode(world, name, seed=0, config=EpisodeConfig(), condition="noisy")
     print(f"compiled in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
 
 
@@ -487,7 +490,7 @@ def cli(args, observer_factory: ObserverFactory | None = None) -> int:
                                  args.ray_address)
     elif args.ray_address is not None:
         raise BenchError("--ray-address: only with --executor ray")
-    warm_kernels(sweep)
+    warm_kernels()
     try:
         result = run_sweep(sweep, out, workers=args.workers, resume=args.resume,
                            progress="log" if args.quiet else "bar", command=typed,

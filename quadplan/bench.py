@@ -89,8 +89,9 @@ HELP_DESCRIPTION = _paragraphs(
     be set); --plugin FILE.py adds your own. --executor ray runs the episodes on Ray (a local instance, or
     the cluster at --ray-address).""",
     """With no options: the default suite, every planner on paper-static and paper-dynamic at seeds 0-19
-    and on every generated family at seeds 0-19 (N = 20 per planner and family; about 50 s on two
-    cores). --full: every built-in and every family at seeds 0-119, for papers.""")
+    and on every generated family at seeds 0-19 (N = 20 per planner and family; about 70 s on two
+    quiet cores, measured, plus about 2 minutes of compiling the kernels once after an install).
+    --full: every built-in and every family at seeds 0-119, for papers.""")
 
 HELP_EPILOG = _paragraphs(
     """Seeds: a family named without a seed (crossing) becomes crossing:A .. crossing:B, one world per

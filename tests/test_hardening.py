@@ -68,7 +68,7 @@ def test_links_in_the_results_directory_are_replaced_not_followed(world, tmp_pat
     victim.write_text((out / bench.RUN_JSON).read_text())
     keep = victim.read_text()
     # Every file the resumed sweep rewrites or adds, planted as a link to the victim.
-    for name in (bench.RUN_JSON, "summary.md", "episodes.csv", "scenarios/index.json"):
+    for name in (bench.RUN_JSON, "summary.md", "episodes.csv", "scenarios/index.json", "plots/success_rate.png"):
         (out / name).unlink()
         (out / name).symlink_to(victim)
     (out / line["trajectory"]).unlink()

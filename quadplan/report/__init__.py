@@ -160,8 +160,9 @@ def generate(out: str | Path, plots: bool = True, baseline: str | None = None,
     atomic_write(out / "summary.md", summary_markdown(records, run, reference, stats).encode())
     written["summary"] = out / "summary.md"
     if plots and records:
-        pdir = out / "plots"
-        pdir.mkdir(exist_ok=True)
+        from quadplan import safeio
+
+        pdir = safeio.make_dir(out / "plots")   # a real directory: not a link to somewhere else
         # (function, arguments, what to warn about if it fails, or None: let it raise)
         figures: list[tuple] = [(plot_success, (records, pdir / "success_rate.png", stats), None),
                                 (plot_times, (records, pdir / "time_to_goal.png", stats), None)]

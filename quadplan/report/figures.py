@@ -132,7 +132,7 @@ def plot_success(records, path: Path, stats: dict | None = None) -> None:
     fig.suptitle(f"Success rate per planner and scenario family{per}\n(bars: 95 % interval as in summary.md; k/N at "
                  "right)", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -178,7 +178,7 @@ def plot_times(records, path: Path, stats: dict | None = None) -> None:
     fig.suptitle(f"Time to goal of the successful episodes\n(box: quartiles, whiskers 1.5 IQR, where n ≥ "
                  f"{BOX_MIN_N}; the points otherwise)", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -310,7 +310,7 @@ def plot_degradation(records: list[dict], group: dict, path: Path, colours: dict
     lines_per = max((lab.count("\n") + 1 for lab in labels), default=1)
     bottom = min(0.5, 0.03 + 0.045 * rows * lines_per)
     fig.tight_layout(rect=(0, bottom, 1, 1))
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -434,7 +434,7 @@ def plot_trajectories(out: Path, ref: str, recs: list[dict], path: Path, colours
     ax.set_title(f"{label}: tracks of every planner ({seed_text}{cond_text})", fontsize=11)
     ax.legend(loc="upper left", bbox_to_anchor=(1.22 if scenario is not None else 1.02, 1.0), fontsize=8,
               frameon=False)
-    fig.savefig(path, dpi=100, bbox_inches="tight")
+    save_figure(fig, path, dpi=100, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -469,6 +469,15 @@ def mover_tracks(scenario) -> list[np.ndarray]:
 
 def _extent(o) -> float:
     return o.radius if o.shape == "cylinder" else 0.5 * math.hypot(*o.size)
+
+
+def save_figure(fig, path: Path, **kwargs) -> None:
+    """A PNG written through safeio (a symlink planted at `path` is replaced, not written through)."""
+    from quadplan import safeio
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", **kwargs)
+    safeio.write_atomic(path, buf.getvalue())
 
 
 def _load_trajectory(out: Path, rec: dict):

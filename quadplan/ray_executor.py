@@ -149,22 +149,35 @@ def start_local(workers: int | None, env: dict[str, str]):
     return ray, watchdog
 
 
-def plugin_sources(plugins: Iterable[str]) -> list[tuple[str, str, str]]:
-    """(reference, file name, source) of every plug-in that can be shipped as one file."""
+MAX_SIBLINGS_BYTES = 4 * 2**20   # the .py files shipped beside a --plugin file, in all
+
+
+def plugin_sources(plugins: Iterable[str]) -> list[tuple[str, str, str, dict[str, str]]]:
+    """(reference, file name, source, {sibling file name: source}) of every plug-in that can be shipped:
+    a file goes with the .py modules beside it (it may import them, as it can here), up to
+    MAX_SIBLINGS_BYTES; a single-file module alone."""
     import importlib
 
+    from quadplan import safeio
     from quadplan.plugins import is_file
 
     out = []
     for ref in plugins:
         if is_file(ref):
             path = Path(ref).expanduser().resolve()
-            out.append((ref, path.name, path.read_text()))
+            siblings, total = {}, 0
+            for other in sorted(path.parent.glob("*.py")):
+                if other != path and safeio.is_regular(other):
+                    total += other.stat().st_size
+                    if total > MAX_SIBLINGS_BYTES:
+                        break
+                    siblings[other.name] = other.read_text()
+            out.append((ref, path.name, path.read_text(), siblings))
             continue
         module = importlib.import_module(ref)
         path = Path(getattr(module, "__file__", "") or "")
         if path.is_file() and path.name != "__init__.py":
-            out.append((ref, f"{ref}.py", path.read_text()))
+            out.append((ref, f"{ref}.py", path.read_text(), {}))
         # A package: it must be installed on the nodes, as quadplan is.
     return out
 
@@ -182,12 +195,14 @@ class _Actor:
         self.error = None
         folder = Path(tempfile.mkdtemp(prefix="quadplan-plugins-"))
         refs = []
-        for k, (ref, name, text) in enumerate(sources):
+        for k, (ref, name, text, siblings) in enumerate(sources):
             if name == f"{ref}.py":              # a module: importable by its own name from `folder`
                 (folder / name).write_text(text)
                 refs.append(ref)
-            else:                                # a file: its own subfolder, so equal names do not clash
-                (folder / str(k)).mkdir()
+            else:                                # a file: its own subfolder, so equal names do not clash,
+                (folder / str(k)).mkdir()        # with the modules that were beside it
+                for sibling, code in siblings.items():
+                    (folder / str(k) / sibling).write_text(code)
                 (folder / str(k) / name).write_text(text)
                 refs.append(str(folder / str(k) / name))
         sys.path.insert(0, str(folder))

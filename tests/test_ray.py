@@ -89,7 +89,8 @@ def test_records_on_a_two_node_cluster_equal_the_local_executors(cluster, world,
 
 def test_a_plugin_planner_reaches_the_ray_workers(cluster, world, tmp_path):
     plugin = tmp_path / "slow_planner.py"
-    plugin.write_text(SLOW)
+    (tmp_path / "slow_sibling.py").write_text("SIBLING = True\n")   # shipped with the file it sits beside
+    plugin.write_text("from slow_sibling import SIBLING  # noqa: F401\n" + SLOW)
     out = tmp_path / "res"
     env = dict(cluster["env"], QUADPLAN_TEST_PIDS="")
     p = quadplan("bench", "--plugin", str(plugin), "--planners", "test-slow,straight", "--scenarios", world,

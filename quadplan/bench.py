@@ -424,8 +424,9 @@ WARM_UP_PLANNERS = ("astar", "thetastar", "dstar-lite", "fcdapf", "vo", "apf")
 
 def warm_kernels() -> None:
     """The first sweep after an install compiles the numba kernels (quadplan.kernels): say so, and do it
-    here, once, by flying planners that call every kernel briefly on `empty` under `noisy`, so that the
-    workers start from the cache instead of each compiling the same code for minutes."""
+    here, once, by flying planners that call every kernel module on `paper-dynamic` (pillars and a
+    mover) under `noisy`, so that the workers start from the cache instead of each compiling the same
+    code for minutes."""
     from quadplan import kernels
 
     if not kernels.cold():
@@ -436,7 +437,7 @@ def warm_kernels() -> None:
     t0 = time.perf_counter()
     print("compiling quadplan's numba kernels once (the first run after an install: about two minutes on "
           "two cores, then cached for every later run)...", file=sys.stderr, flush=True)
-    world = load_scenario("empty")
+    world = load_scenario("paper-dynamic")
     for name in WARM_UP_PLANNERS:
         with contextlib.suppress(Exception):   # a planner that fails here fails in its episodes too, recorded
             run_episode(world, name, seed=0, config=EpisodeConfig(), condition="noisy")

@@ -378,3 +378,19 @@ def test_a_report_that_cannot_be_written_is_one_line(world, tmp_path, capsys, mo
     monkeypatch.setattr("quadplan.episodelog.atomic_write", read_only)
     assert main(["report", str(out), "--no-plots"]) == 2
     assert "cannot write the report: Read-only file system" in one_line_error(capsys)
+
+
+def test_a_cold_kernel_cache_is_said_and_filled_once_in_the_driver(monkeypatch, capsys):
+    from quadplan import kernels
+
+    flown = []
+    monkeypatch.setattr(kernels, "cold", lambda: True)
+    monkeypatch.setattr("quadplan.sim.run_episode", lambda world, name, **kw: flown.append((world.name, name,
+                                                                                            kw["condition"])))
+    bench.warm_kernels()
+    err = capsys.readouterr().err
+    assert err.startswith("compiling quadplan's numba kernels once") and "compiled in" in err
+    assert [f[1] for f in flown] == list(bench.WARM_UP_PLANNERS) and {f[2] for f in flown} == {"noisy"}
+    monkeypatch.setattr(kernels, "cold", lambda: False)
+    bench.warm_kernels()
+    assert capsys.readouterr().err == ""

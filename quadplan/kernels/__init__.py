@@ -88,8 +88,9 @@ KERNEL_MODULES = ("cells", "grid", "local", "sense")
 
 
 def cold() -> bool:
-    """Whether some kernel has no machine code cached yet (the first run after an install, or after a
-    kernel changed): the next process to call it compiles it first, which takes a minute or two."""
+    """Whether some kernel module has no machine code cached yet (the first run after an install, or
+    after its source changed): the next process to call it compiles it first, which takes a minute or
+    two. (A kernel that no run has needed yet compiles when first called, in seconds.)"""
     if not COMPILED:
         return False
     try:
@@ -97,10 +98,10 @@ def cold() -> bool:
 
         for name in KERNEL_MODULES:
             module = importlib.import_module(f"{__name__}.{name}")
-            for obj in vars(module).values():
-                if isinstance(obj, CPUDispatcher) and obj.targetoptions.get("inline") != "always" \
-                        and not os.path.exists(obj._cache._cache_file._index_path):
-                    return True
+            dispatchers = [obj for obj in vars(module).values()
+                           if isinstance(obj, CPUDispatcher) and obj.targetoptions.get("inline") != "always"]
+            if dispatchers and not any(os.path.exists(d._cache._cache_file._index_path) for d in dispatchers):
+                return True
     except Exception:   # numba's cache layout is its own business: assume warm rather than fail
         return False
     return False

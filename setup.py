@@ -1,10 +1,10 @@
 """Build hook, nothing else: everything about the package is in pyproject.toml.
 
-The physics segment in quadplan/_fastctl.c reads MuJoCo's structs, whose headers ship inside the
+The physics segment in quadplan/flight/_fastctl.c reads MuJoCo's structs, whose headers ship inside the
 mujoco wheel (a build requirement in pyproject.toml): this adds that include directory. Without
 mujoco at build time the extension is compiled without its segment (the controller alone) and
-quadplan flies the Python segment. The extension also includes quadplan/_segment_layout.h (generated
-from quadplan/segment_layout.py): a dependency, so that a changed layout rebuilds it and an sdist
+quadplan flies the Python segment. The extension also includes quadplan/flight/_segment_layout.h (generated
+from quadplan/flight/segment_layout.py): a dependency, so that a changed layout rebuilds it and an sdist
 carries it.
 """
 
@@ -18,11 +18,11 @@ class BuildExt(build_ext):
     def finalize_options(self):
         super().finalize_options()
         for ext in self.extensions:
-            if ext.name == "quadplan._fastctl":
-                ext.depends.append("quadplan/_segment_layout.h")
+            if ext.name == "quadplan.flight._fastctl":
+                ext.depends.append("quadplan/flight/_segment_layout.h")
 
     def build_extension(self, ext):
-        if ext.name == "quadplan._fastctl":
+        if ext.name == "quadplan.flight._fastctl":
             try:
                 import mujoco
 

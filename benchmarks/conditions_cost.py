@@ -53,8 +53,8 @@ def worker(episodes: list, conditions: list[str], repeat: int) -> dict:
     import inspect
 
     import quadplan
-    from quadplan.scenario import load_scenario
-    from quadplan.sim import run_episode
+    from quadplan.flight.sim import run_episode
+    from quadplan.worlds.scenario import load_scenario
 
     takes_condition = "condition" in inspect.signature(run_episode).parameters
     scenarios = {s: load_scenario(s) for s, _, _ in episodes}
@@ -89,7 +89,7 @@ def before_commit() -> str:
     raise SystemExit("error: the commit that brought conditions into the episode is not in the last 200")
 
 
-CHANGED = ("quadplan/sim.py", "quadplan/world.py", "quadplan/planners/grid.py")
+CHANGED = ("quadplan/flight/sim.py", "quadplan/worlds/world.py", "quadplan/planners/grid.py")
 """The files that bringing conditions into the episode changed on the oracle path."""
 
 

@@ -29,8 +29,8 @@ import matplotlib
 import mujoco
 import numpy as np
 
-from quadplan.airframe import asset_path
-from quadplan.control import Controller, Gains, Target, tilt_of, wrap_angle, yaw_of
+from quadplan.flight.airframe import asset_path
+from quadplan.flight.control import Controller, Gains, Target, tilt_of, wrap_angle, yaw_of
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -49,7 +49,7 @@ T_STILL = 55.0    # s of position hold in the wind before the zero-velocity setp
 def fly(target_fn, duration, mass_scale=1.0, yaw0=0.0, wind=0.0):
     """Fly from the hover keyframe; returns a dict of time series (index 0 = initial state)."""
     spec = mujoco.MjSpec.from_file(str(asset_path("scene.xml")))
-    if wind:                             # as quadplan.world.compose_mjcf writes a windy world
+    if wind:                             # as quadplan.worlds.world.compose_mjcf writes a windy world
         spec.option.wind, spec.option.density, spec.option.viscosity = [wind, 0.0, 0.0], 1.2, 1.8e-5
         spec.geom("collision").fluid_ellipsoid = 1
     m = spec.compile()

@@ -22,8 +22,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from quadplan import bench  # noqa: E402
-from quadplan.executor import Executor, run_job  # noqa: E402
+from quadplan.sweeps import bench  # noqa: E402
+from quadplan.sweeps.executor import Executor, run_job  # noqa: E402
 
 
 class InstantExecutor(Executor):

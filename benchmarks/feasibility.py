@@ -23,10 +23,10 @@ import time
 
 import numpy as np
 
-from quadplan.families import CLEARANCE, FAMILIES, FEASIBILITY_MARGIN, feasibility_grid, generate
-from quadplan.geometry import bounding_radius
-from quadplan.motion import min_center_distance
 from quadplan.planners.astar import astar
+from quadplan.worlds.families import CLEARANCE, FAMILIES, FEASIBILITY_MARGIN, feasibility_grid, generate
+from quadplan.worlds.geometry import bounding_radius
+from quadplan.worlds.motion import min_center_distance
 
 
 def world_ok(family: str, seed: int) -> str | None:

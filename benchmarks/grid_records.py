@@ -23,10 +23,10 @@ import sys
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
-from quadplan.metrics import WALL_CLOCK_KEYS  # noqa: E402
-from quadplan.scenario import load_scenario  # noqa: E402
-from quadplan.sim import run_episode  # noqa: E402
-from quadplan.suite import default_scenarios  # noqa: E402
+from quadplan.flight.metrics import WALL_CLOCK_KEYS  # noqa: E402
+from quadplan.flight.sim import run_episode  # noqa: E402
+from quadplan.sweeps.suite import default_scenarios  # noqa: E402
+from quadplan.worlds.scenario import load_scenario  # noqa: E402
 
 GRID_PLANNERS = "astar,thetastar,dstar-lite,vo"
 CONDITIONS = ("oracle", "range-3", "noisy")

@@ -38,9 +38,9 @@ DEFAULT_FAMILIES = "paper-static,paper-dynamic,sparse:0..2,dense:0..2,crossing:0
 
 def fly(planners: list[str], refs: list[str]) -> dict:
     """Per planner and scenario: plan() seconds of every tick, whether it replanned, episode wall time."""
+    from quadplan.flight.sim import run_episode
     from quadplan.planners import make_planner
-    from quadplan.scenario import load_scenario
-    from quadplan.sim import run_episode
+    from quadplan.worlds.scenario import load_scenario
 
     scenarios = {ref: load_scenario(ref) for ref in refs}
     out: dict = {}

@@ -42,9 +42,9 @@ def worker() -> None:
     """Serve episodes: read (world, planner, seed, condition) as JSON lines on stdin, fly each, write its wall
     time, tick mean and capture mean as a JSON line."""
     os.environ.setdefault("MUJOCO_GL", "disable")
-    import quadplan.sensing as sensing
-    from quadplan.scenario import load_scenario
-    from quadplan.sim import run_episode
+    import quadplan.flight.sensing as sensing
+    from quadplan.flight.sim import run_episode
+    from quadplan.worlds.scenario import load_scenario
 
     spent = [0.0, 0]
     capture = sensing.Sensor.capture
@@ -70,9 +70,9 @@ def worker() -> None:
 
 def _tick_of(world: str, planner: str, condition: str, at: float = 3.0):
     """The planner's view at sim time `at` of a seed-1 episode, and the episode's run (for its sensor)."""
+    from quadplan.flight.sim import run_episode
     from quadplan.planners import make_planner
-    from quadplan.scenario import load_scenario
-    from quadplan.sim import run_episode
+    from quadplan.worlds.scenario import load_scenario
 
     seen = {}
 
@@ -95,13 +95,13 @@ def _race_world(c_ext, world: str, race) -> None:
     """in_process's races on one world: fcdapf's patch and its reads, vo_select, the noisy view."""
     import numpy as np
 
-    from quadplan.conditions import parse_condition
+    from quadplan.flight.conditions import parse_condition
+    from quadplan.flight.sensing import Sensor
+    from quadplan.flight.sim import EpisodeRun
     from quadplan.kernels import local
     from quadplan.planners import make_planner, packing
     from quadplan.planners.fcd import _Patch
-    from quadplan.scenario import load_scenario
-    from quadplan.sensing import Sensor
-    from quadplan.sim import EpisodeRun
+    from quadplan.worlds.scenario import load_scenario
 
     # fcdapf: the patch of one decision and its reads (the neighbours of the cell and of two rollout cells)
     obs = _tick_of(world, "fcdapf", "oracle")
@@ -197,8 +197,8 @@ def start_up() -> float:
     """Seconds from a fresh process's start to the end of one short episode of each planner."""
     t0 = time.perf_counter()
     os.environ.setdefault("MUJOCO_GL", "disable")
-    from quadplan.scenario import load_scenario
-    from quadplan.sim import EpisodeConfig, run_episode
+    from quadplan.flight.sim import EpisodeConfig, run_episode
+    from quadplan.worlds.scenario import load_scenario
 
     sc = load_scenario("paper-dynamic")
     for p in PLANNERS:

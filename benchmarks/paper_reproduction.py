@@ -40,10 +40,10 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 
-from quadplan.airframe import QUAD_RADIUS
+from quadplan.flight.airframe import QUAD_RADIUS
+from quadplan.flight.sim import EpisodeConfig, run_episode
 from quadplan.planners import make_planner
-from quadplan.scenario import load_scenario
-from quadplan.sim import EpisodeConfig, run_episode
+from quadplan.worlds.scenario import load_scenario
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -581,7 +581,7 @@ comes from one run of
 ## Method
 
 - **Worlds.** Experiment 1 is the built-in scenario `paper-dynamic`, experiment 2 is `paper-static`
-  (`quadplan/scenarios/*.toml`). The paper gives only the centres. The rest is ours: pillar radius
+  (`quadplan/worlds/scenarios/*.toml`). The paper gives only the centres. The rest is ours: pillar radius
   0.5 m, an intruder of radius 0.3 m flying its straight track at 1.2 m/s from t = 1.46 s and halting at
   (1, 7). That timing was chosen so that the intruder crosses the diagonal y = x at (4.43, 4.43) at
   t = 6.22 s, which is when the ego, flying the diagonal at 1 m/s, gets there (measured in MuJoCo).
@@ -678,7 +678,7 @@ Issue 15 asks what the two experiments become when the planner no longer sees ev
 both are flown again by `fcd` and `fcdapf` (their default, surface distance; the oracle figures to
 compare with are the `surface` rows above) under the conditions `range-2`, `range-3` and `range-5`:
 an obstacle whose footprint is farther than R from the quad's centre is not in the planner's
-observation (SPEC §6, `quadplan/sensing.py`). Same seeds and gusts. What a planner remembers is its
+observation (SPEC §6, `quadplan/flight/sensing.py`). Same seeds and gusts. What a planner remembers is its
 own business:
 
 - `fcd` builds its one-off map at reset from the obstacles within R of the start and never updates

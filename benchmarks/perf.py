@@ -37,10 +37,10 @@ os.environ.setdefault("MUJOCO_GL", "disable")
 
 import mujoco  # noqa: E402
 
+from quadplan.flight.sim import EpisodeConfig, run_episode  # noqa: E402
 from quadplan.planners import planner_names  # noqa: E402
-from quadplan.scenario import load_scenario  # noqa: E402
-from quadplan.sim import EpisodeConfig, run_episode  # noqa: E402
-from quadplan.world import build_world  # noqa: E402
+from quadplan.worlds.scenario import load_scenario  # noqa: E402
+from quadplan.worlds.world import build_world  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import fuzzy_speed  # noqa: E402
@@ -97,7 +97,7 @@ def suite_efficiency(seeds: str | None) -> dict:
 
     Raw rates are measured for every world of the suite before and after the sweep, the best of the
     two kept (the least disturbed by other load). Steps of an episode = sim_time / 0.002."""
-    from quadplan import bench
+    from quadplan.sweeps import bench
 
     sweep = bench.plan_sweep(None, None, seeds)
     worlds = sorted({job.scenario for job in sweep.jobs})
@@ -134,7 +134,7 @@ def memory_over_a_long_run(episodes: int, seconds: float, seeds: str | None) -> 
     """What a sweep worker does, many times: short (3 s) episodes of every planner on every world of the
     default suite, in turn, in this process. RSS after one warm-up round (every world compiled and
     cached, every planner imported) and at the end; peak from getrusage."""
-    from quadplan import bench
+    from quadplan.sweeps import bench
 
     jobs = bench.plan_sweep(None, None, seeds).jobs
     short = {}
@@ -192,9 +192,9 @@ def main(argv=None) -> int:
     p.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     args = p.parse_args(argv)
     if args.python_segment:
-        import quadplan.sim
+        import quadplan.flight.sim
 
-        quadplan.sim._CSegment = None
+        quadplan.flight.sim._CSegment = None
     scenario = load_scenario(args.scenario)
     planners = args.planners.split(",") if args.planners else [n for n in planner_names()
                                                                if not n.startswith("test-")]

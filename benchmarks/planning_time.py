@@ -47,7 +47,7 @@ if "--pure" in sys.argv:   # before quadplan is imported: the interpreted kernel
 
 import numpy as np
 
-from quadplan.airframe import QUAD_RADIUS
+from quadplan.flight.airframe import QUAD_RADIUS
 from quadplan.planners.apf import APF
 from quadplan.planners.astar import AStar
 from quadplan.planners.base import Observation, ObstacleState, PlannerStuck
@@ -131,8 +131,8 @@ def scenario_refs(spec: str) -> list[str]:
 
 def timed_episode(scenario, name: str) -> tuple[list[float], float]:
     """One closed-loop episode: every plan() call's wall time (s), and physics steps per wall second."""
+    from quadplan.flight.sim import run_episode
     from quadplan.planners import make_planner
-    from quadplan.sim import run_episode
 
     planner = make_planner(name)
     ticks, plan = [], planner.plan
@@ -152,7 +152,7 @@ def closed_loop_table(refs: list[str], names, repeat: int) -> None:
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from perf import raw_steps_per_second
 
-    from quadplan.scenario import load_scenario
+    from quadplan.worlds.scenario import load_scenario
 
     print("\nclosed loop: plan() per tick pooled over each family's scenarios; ratio = episode steps/s over raw "
           "mj_step on the same world (best of alternating pairs), median over the family's scenarios")
@@ -183,9 +183,9 @@ def closed_loop_table(refs: list[str], names, repeat: int) -> None:
 
 def swarm_grid(ref: str = "swarm:0"):
     """The occupancy a grid planner sees at the start of a swarm world, its start and goal cells."""
+    from quadplan.flight.sim import run_episode
     from quadplan.planners.grid import DEFAULT_MARGIN, OccupancyGrid
-    from quadplan.scenario import load_scenario
-    from quadplan.sim import run_episode
+    from quadplan.worlds.scenario import load_scenario
 
     seen = []
 
@@ -257,10 +257,10 @@ def repair_table(trials: int, seed: int = 0) -> None:
 
 
 def repair_in_flight(refs: list[str]) -> None:
+    from quadplan.flight.sim import run_episode
     from quadplan.planners import make_planner
     from quadplan.planners.astar import astar
-    from quadplan.scenario import load_scenario
-    from quadplan.sim import run_episode
+    from quadplan.worlds.scenario import load_scenario
 
     rows = []   # (fraction changed, D* Lite update + path s, A* s)
     for ref in refs:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from quadplan import bench  # noqa: E402
+from quadplan.sweeps import bench  # noqa: E402
 
 
 def timed(sweep, executor: str, workers: int) -> tuple[float, float, float]:

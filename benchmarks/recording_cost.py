@@ -1,4 +1,4 @@
-"""Wall-time cost of a rerun recording: the same episode with and without `quadplan.record.Recorder`.
+"""Wall-time cost of a rerun recording: the same episode with and without `quadplan.outputs.record.Recorder`.
 
 One process; a recorded warm-up episode first (its extra cost, the first `finish()` in a process imports
 and sets up rerun; it is reported apart), then `--repeats` alternating pairs: unrecorded `run_episode`, and
@@ -22,10 +22,10 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
+from quadplan.flight.sim import run_episode  # noqa: E402
+from quadplan.outputs.record import Recorder  # noqa: E402
 from quadplan.planners import make_planner, planner_names  # noqa: E402
-from quadplan.record import Recorder  # noqa: E402
-from quadplan.scenario import load_scenario  # noqa: E402
-from quadplan.sim import run_episode  # noqa: E402
+from quadplan.worlds.scenario import load_scenario  # noqa: E402
 
 
 def timed(scenario, planner_name: str, seed: int, path: Path | None) -> tuple[float, float, dict]:

@@ -1,4 +1,4 @@
-"""Wall time of the report step (`python -m quadplan.report DIR`) of one source tree against another.
+"""Wall time of the report step (`python -m quadplan.outputs.report DIR`) of one source tree against another.
 
 The same results directory (copied once per run, so each starts from the same files), alternating
 between the trees `--repeats` times; prints every run's wall time and CPU time (user + system, of the
@@ -35,7 +35,7 @@ def timed(tree: Path, results: Path) -> tuple[float, float]:
         shutil.copytree(results, copy, ignore=shutil.ignore_patterns("plots"))
         env = dict(os.environ, PYTHONPATH=str(tree), MUJOCO_GL="disable")
         t0, c0 = time.perf_counter(), _cpu()
-        subprocess.run([sys.executable, "-m", "quadplan.report", str(copy)], cwd=tree, env=env, check=True,
+        subprocess.run([sys.executable, "-m", "quadplan.outputs.report", str(copy)], cwd=tree, env=env, check=True,
                        stdout=subprocess.DEVNULL)
         return time.perf_counter() - t0, _cpu() - c0
 

@@ -22,9 +22,9 @@ os.environ.setdefault("MUJOCO_GL", "disable")
 
 import numpy as np  # noqa: E402
 
-from quadplan.metrics import WALL_CLOCK_KEYS  # noqa: E402
-from quadplan.scenario import load_scenario  # noqa: E402
-from quadplan.sim import run_episode  # noqa: E402
+from quadplan.flight.metrics import WALL_CLOCK_KEYS  # noqa: E402
+from quadplan.flight.sim import run_episode  # noqa: E402
+from quadplan.worlds.scenario import load_scenario  # noqa: E402
 
 PLANNERS = ("fcd", "fcdapf", "fcd-online", "apf", "vo")
 WORLDS = ("paper-static", "paper-dynamic", "head-on", "u-trap", "slalom", "wall-gap", "sparse:1", "dense:1",

@@ -22,7 +22,7 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
-from quadplan import bench  # noqa: E402
+from quadplan.sweeps import bench  # noqa: E402
 
 
 def run(planners: str, scenarios: str, seeds: str, workers: int) -> dict:

@@ -177,7 +177,7 @@ def _check_export(model, path: Path, probe) -> None:
 def evaluate(policy: Path, seeds: str, out: Path) -> list[dict]:
     """The policy (as a plug-in planner over the file) and the classical planners on the training
     families at the benchmark's seeds, through the benchmark itself."""
-    from quadplan import bench
+    from quadplan.sweeps import bench
 
     plugin = out / "ppo_candidate.py"
     plugin.write_text(
@@ -197,7 +197,7 @@ def write_doc(info: dict, records: list[dict], command: str, doc: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from quadplan.report import wilson_interval
+    from quadplan.outputs.report import wilson_interval
 
     curve = info["curve"]
     steps = np.array([c["steps"] for c in curve])

@@ -13,7 +13,7 @@ import os
 import re
 import sys
 
-from quadplan.viewer import VIEWER_BIND, viewer_command  # noqa: F401 - also as quadplan.cli.*
+from quadplan.outputs.viewer import VIEWER_BIND, viewer_command  # noqa: F401 - also as quadplan.cli.*
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
@@ -72,7 +72,7 @@ def _make_planner(spec: str, params: dict):
 
 
 def _condition(spec):
-    from quadplan.conditions import parse_condition
+    from quadplan.flight.conditions import parse_condition
     from quadplan.planners import SpecError
 
     try:
@@ -82,14 +82,14 @@ def _condition(spec):
 
 
 def cmd_conditions(args) -> int:
-    from quadplan.conditions import describe
+    from quadplan.flight.conditions import describe
 
     print("\n".join(describe()))
     return 0
 
 
 def _load_plugins(refs) -> None:
-    from quadplan.plugins import PluginError, check_plugins
+    from quadplan.sweeps.plugins import PluginError, check_plugins
 
     try:
         check_plugins(refs or ())
@@ -98,7 +98,7 @@ def _load_plugins(refs) -> None:
 
 
 def _load(ref: str):
-    from quadplan.scenario import ScenarioError, load_scenario
+    from quadplan.worlds.scenario import ScenarioError, load_scenario
 
     try:
         return load_scenario(ref)
@@ -124,7 +124,7 @@ def _check_planner_rate(rate: float) -> None:
 def _check_rerun_target(path: str) -> None:
     """--rerun FILE.rrd: a regular file or none yet, in a directory that accepts a new file (proved by a
     probe before the episode flies, so a bad target never costs the episode)."""
-    from quadplan import safeio
+    from quadplan.common import safeio
 
     if not path.endswith(".rrd"):
         raise UsageError(f"--rerun: {path}: expected a .rrd file name")
@@ -137,9 +137,9 @@ def _check_rerun_target(path: str) -> None:
 
 
 def cmd_run(args) -> int:
-    from quadplan.conditions import KEYS
-    from quadplan.scenario import MAX_SEED, is_path
-    from quadplan.sim import EpisodeConfig, run_episode
+    from quadplan.flight.conditions import KEYS
+    from quadplan.flight.sim import EpisodeConfig, run_episode
+    from quadplan.worlds.scenario import MAX_SEED, is_path
 
     _load_plugins(args.plugin)
     scenario = _load(args.scenario)
@@ -163,13 +163,13 @@ def cmd_run(args) -> int:
     config = EpisodeConfig(planner_rate=args.planner_rate, gust_std=gust)
     recorder = None
     if args.rerun:
-        from quadplan.record import Recorder
+        from quadplan.outputs.record import Recorder
 
         recorder = Recorder(scenario, planner.label, args.seed)
     extra = {} if condition.is_oracle else {"condition": condition}
     episode = run_episode(scenario, planner, seed=args.seed, config=config, observer=recorder, **extra)
     if recorder is not None:
-        from quadplan import safeio
+        from quadplan.common import safeio
 
         try:
             with safeio.replacing(args.rerun) as tmp:   # a link at the target is replaced, never followed
@@ -226,7 +226,7 @@ def format_summary(rec: dict) -> str:
 
 
 def cmd_scenarios(args) -> int:
-    from quadplan.scenario import builtin_descriptions, family_descriptions
+    from quadplan.worlds.scenario import builtin_descriptions, family_descriptions
 
     for name, desc in builtin_descriptions().items():
         print(f"{name:<16} {desc}")
@@ -262,7 +262,7 @@ def cmd_view(args) -> int:
         raise UsageError(f"view: {path}: no such file")
     import subprocess
 
-    from quadplan.viewer import rerun_executable
+    from quadplan.outputs.viewer import rerun_executable
 
     try:
         exe = rerun_executable()
@@ -279,7 +279,7 @@ def cmd_view(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from quadplan import report
+    from quadplan.outputs import report
 
     argv = [args.out] + (["--no-plots"] if args.no_plots else []) \
         + (["--all-trajectories"] if args.all_trajectories else []) + (["--baseline", args.baseline] if args.baseline
@@ -288,11 +288,11 @@ def cmd_report(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from quadplan.bench import BenchError, cli
+    from quadplan.sweeps.bench import BenchError, cli
 
     factory = None
     if args.record != "none":
-        from quadplan.record import SweepRecordings
+        from quadplan.outputs.record import SweepRecordings
 
         factory = SweepRecordings(args.out, args.record)
     try:
@@ -352,7 +352,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("file", metavar="FILE.rrd", help="a recording written by quadplan run --rerun")
     v.set_defaults(func=cmd_view)
 
-    from quadplan.bench import HELP_DESCRIPTION, HELP_EPILOG
+    from quadplan.sweeps.bench import HELP_DESCRIPTION, HELP_EPILOG
 
     b = sub.add_parser("bench", help="sweep planners x scenarios x seeds on worker processes into a results "
                        "directory", description=HELP_DESCRIPTION, epilog=HELP_EPILOG,
@@ -399,7 +399,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     rp = sub.add_parser("report", help="rewrite a results directory's tables, summary and figures",
                         description="Rewrite episodes.csv/.parquet, summary.md and plots/ of a `quadplan bench` "
-                        "directory from its episodes.jsonl (the same as python -m quadplan.report DIR).")
+                        "directory from its episodes.jsonl (the same as python -m quadplan.outputs.report DIR).")
     rp.add_argument("out", metavar="DIR", help="the results directory (quadplan bench --out)")
     rp.add_argument("--baseline", metavar="SPEC", help="the planner the paired comparisons are made against "
                     "(default: the sweep's --baseline, else fcdapf when it ran, else the first planner)")

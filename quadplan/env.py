@@ -1,7 +1,7 @@
 """Reinforcement-learning environments on the benchmark's own episode loop, and policies as planners.
 
 `PlanningEnv` is a `dm_env.Environment` and `GymPlanningEnv` the same as a `gymnasium.Env`: one
-step is one planner tick of the very episode `quadplan.sim.run_episode` flies (an `EpisodeRun`): same
+step is one planner tick of the very episode `quadplan.flight.sim.run_episode` flies (an `EpisodeRun`): same
 physics, controller, take-off climb, gusts from the seed, terminal statuses and record (SPEC §4).
 `PolicyPlanner` runs a policy (any callable `observation dict -> action`) as a `Planner`, with the
 same encoding and action semantics, so a policy trained here enters a sweep like any planner.
@@ -19,7 +19,7 @@ Options (keywords of both environments; `PolicyPlanner` takes `k`, `action` and 
     v_max      2.0         m/s (`V_MAX`, the controller's velocity limit): bound of the action
     name       "policy"    the record's `planner`
     reward     Reward()    the reward's weights (see Reward)
-    config     None        a `quadplan.sim.EpisodeConfig` (planner rate, stuck window, gusts...)
+    config     None        a `quadplan.flight.sim.EpisodeConfig` (planner rate, stuck window, gusts...)
     compiled   None        as `EpisodeRun`: the compiled physics segment when built
     condition  None        a condition (`quadplan conditions`): limited or noisy sensing, wind, a weak
                            rotor; the observation is what the planner would see under it (default oracle)
@@ -44,7 +44,7 @@ Observation: a dict of float64 arrays (`encode`, shared with `PolicyPlanner`), w
     obstacle_size      (k, 2)  half extents of the footprint's world-axis bounding box: (r, r) for a
                                cylinder of radius r; a box's rotated rectangle's extents
     obstacle_distance  (k,)    signed distance from the ego centre to the footprint's surface (the quad's
-                               own radius not subtracted: 0.27 m, `quadplan.airframe.QUAD_RADIUS`)
+                               own radius not subtracted: 0.27 m, `quadplan.flight.airframe.QUAD_RADIUS`)
     obstacle_mask      (k,)    1 for an obstacle, 0 for a padding row (all its values 0)
 
 Rows are the k obstacles nearest by `obstacle_distance`, nearest first (ties by scenario order),
@@ -128,6 +128,7 @@ import dm_env
 import numpy as np
 from dm_env import specs
 
+from quadplan.flight.sim import Episode, EpisodeConfig, EpisodeRun
 from quadplan.planners import Observation
 from quadplan.planners.policy import (  # noqa: F401 - the encoding and the policy planner, also as quadplan.env.*
     ACTIONS,
@@ -141,8 +142,7 @@ from quadplan.planners.policy import (  # noqa: F401 - the encoding and the poli
     encode,
     to_setpoint,
 )
-from quadplan.scenario import Scenario, load_scenario
-from quadplan.sim import Episode, EpisodeConfig, EpisodeRun
+from quadplan.worlds.scenario import Scenario, load_scenario
 
 TERMINATIONS = frozenset({"success", "collision", "diverged"})   # discount 0; every other end truncates
 FAILURES = frozenset({"collision", "diverged"})
@@ -224,8 +224,8 @@ class PlanningEnv(dm_env.Environment):
     def __init__(self, scenario: str | Scenario, seed: int | None = None, *, k: int = K_NEAREST,
                  action: str = "velocity", v_max: float = V_MAX, name: str = "policy", reward: Reward | None = None,
                  config: EpisodeConfig | None = None, compiled: bool | None = None, condition=None):
-        from quadplan.conditions import parse_condition
-        from quadplan.families import FAMILIES
+        from quadplan.flight.conditions import parse_condition
+        from quadplan.worlds.families import FAMILIES
 
         _check_action_options(k, action, v_max)
         self.condition = parse_condition(condition)    # sensing, noise, wind, rotor (SPEC §6); bad: ValueError
@@ -308,7 +308,7 @@ class PlanningEnv(dm_env.Environment):
         return self.episode().record
 
     def episode(self) -> Episode:
-        """The ended episode: its record, telemetry and events (what `quadplan.record` draws)."""
+        """The ended episode: its record, telemetry and events (what `quadplan.outputs.record` draws)."""
         if self._run is None or not self._run.done:
             raise RuntimeError("record() before the episode ended (step until a LAST step)")
         if self._episode is None:
@@ -450,8 +450,8 @@ def _camel(ref: str) -> str:
 def gym_ids() -> dict[str, str]:
     """The Gymnasium ids this module registers, with their scenario: one per built-in
     (`quadplan/PaperStatic-v0`) and one per family (`quadplan/Crossing-v0`, seeded by reset)."""
-    from quadplan.families import FAMILIES
-    from quadplan.scenario import builtin_names
+    from quadplan.worlds.families import FAMILIES
+    from quadplan.worlds.scenario import builtin_names
 
     return {f"quadplan/{_camel(ref)}-v0": ref for ref in (*builtin_names(), *FAMILIES)}
 

@@ -18,6 +18,6 @@ def _kernels_compiled():
     """Compile the numba kernels once before any test (a fresh clone starts with an empty cache): a sweep
     under test then prints only its own lines, and its spawned workers load the cache instead of each
     compiling for minutes inside their wall-clock limit."""
-    from quadplan.bench import warm_kernels
+    from quadplan.sweeps.bench import warm_kernels
 
     warm_kernels()

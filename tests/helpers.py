@@ -6,8 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from quadplan import bench
 from quadplan.planners import PlannerStuck
+from quadplan.sweeps import bench
 
 # Start and goal 3 m apart on an empty 4 x 4 m arena: a straight flight of about 4 s.
 TINY = """name = "tiny"
@@ -60,7 +60,7 @@ def one_line_error(capsys) -> str:
 
 
 def fly_run(run, planner) -> list:
-    """Fly `planner` through the steppable episode `run` (quadplan.sim.EpisodeRun, not started) to its end
+    """Fly `planner` through the steppable episode `run` (quadplan.flight.sim.EpisodeRun, not started) to its end
     (a `PlannerStuck` ends it as stuck); returns [(truth, view)] at reset and at every planner tick."""
     view = run.start()
     pairs = [(run.truth, view)]

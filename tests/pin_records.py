@@ -6,8 +6,8 @@
 import json
 from pathlib import Path
 
-from quadplan.scenario import load_scenario
-from quadplan.sim import run_episode
+from quadplan.flight.sim import run_episode
+from quadplan.worlds.scenario import load_scenario
 
 CASES = [("paper-static", "fcdapf", 0), ("paper-dynamic", "fcd", 0), ("paper-dynamic", "fcdapf", 1),
          ("slalom", "astar", 1), ("head-on", "vo", 2), ("u-trap", "apf", 1), ("wall-gap", "dstar-lite", 0),

@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from quadplan.airframe import QUAD_RADIUS, asset_path
+from quadplan.flight.airframe import QUAD_RADIUS, asset_path
 
 # RotorS hummingbird.xacro
 MOTOR_CONSTANT = 8.54858e-06  # kg m / s^2 (thrust per (rad/s)^2)

@@ -2,8 +2,8 @@
 
 import pytest
 
-from quadplan.scenario import load_scenario
-from quadplan.sim import run_episode
+from quadplan.flight.sim import run_episode
+from quadplan.worlds.scenario import load_scenario
 
 GLOBAL = ["astar", "thetastar", "dstar-lite", "vo"]
 

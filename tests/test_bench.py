@@ -17,8 +17,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from quadplan import bench
 from quadplan.cli import main
+from quadplan.sweeps import bench
 from tests.helpers import TINY
 
 # A pillar on the line (straight collides), a box, and a mover on a pingpong path (a dashed track).

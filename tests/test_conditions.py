@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 from scipy.stats import binomtest
 
-from quadplan.conditions import parse_condition
+from quadplan.flight.conditions import parse_condition
+from quadplan.flight.sensing import SENSOR_STREAMS, latency_ticks
+from quadplan.flight.sim import EpisodeConfig, EpisodeRun, run_episode
 from quadplan.planners import Planner, Setpoint
-from quadplan.scenario import load_scenario, parse_scenario
-from quadplan.sensing import SENSOR_STREAMS, latency_ticks
-from quadplan.sim import EpisodeConfig, EpisodeRun, run_episode
-from quadplan.world import compose_mjcf
+from quadplan.worlds.scenario import load_scenario, parse_scenario
+from quadplan.worlds.world import compose_mjcf
 from tests.helpers import fly_run
 
 WALL_CLOCK = {"wall_time", "real_time_factor", "planner_tick_mean_ms", "planner_tick_p95_ms"}
@@ -181,7 +181,7 @@ def test_noise_std_is_the_setting():
 
 def test_sensor_rows_come_in_blocks_of_one_draw():
     """The per-capture rows are those of one draw of BLOCK rows at a time, a new block when the width changes."""
-    from quadplan.sensing import _Rows
+    from quadplan.flight.sensing import _Rows
 
     widths = [5] * 70 + [3] * 10 + [5] * 130 + [0] * 3
     for draw in (lambda rng, shape: rng.standard_normal(shape), lambda rng, shape: (rng.random(shape) > 0.3).tolist()):

@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from quadplan.airframe import asset_path
-from quadplan.control import Controller, Gains, Target, allocation_matrix, tilt_of, wrap_angle, yaw_of
+from quadplan.flight.airframe import asset_path
+from quadplan.flight.control import Controller, Gains, Target, allocation_matrix, tilt_of, wrap_angle, yaw_of
 
 
 @pytest.fixture()

@@ -1,4 +1,4 @@
-"""The paper's ODE (quadplan.dynamics) against MuJoCo flying the same MJCF.
+"""The paper's ODE (quadplan.flight.dynamics) against MuJoCo flying the same MJCF.
 
 Both read the same compiled model, so agreement checks the MJCF's geometry and gears and our reading of
 eq. (1)-(4); the perturbation tests show the comparison is tight enough to notice a wrong parameter.
@@ -10,8 +10,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from quadplan import dynamics as dyn
-from quadplan.airframe import asset_path
+from quadplan.flight import dynamics as dyn
+from quadplan.flight.airframe import asset_path
 
 POS_TOL = 1e-3  # m
 ATT_TOL = np.radians(0.1)  # rad

@@ -25,10 +25,10 @@ from dm_env import test_utils
 import quadplan.env as qenv
 from quadplan.cli import main
 from quadplan.env import PlanningEnv, PolicyPlanner, Reward, encode, to_setpoint
-from quadplan.metrics import WALL_CLOCK_KEYS
+from quadplan.flight.metrics import WALL_CLOCK_KEYS
+from quadplan.flight.sim import run_episode
 from quadplan.planners import Observation, ObstacleState, Setpoint
-from quadplan.scenario import load_scenario_file
-from quadplan.sim import run_episode
+from quadplan.worlds.scenario import load_scenario_file
 
 # Start and goal on the line y = 0.5; one static pillar well off the line, one mover crossing behind.
 TINY = """name = "tiny"
@@ -126,7 +126,7 @@ class PlanningEnvTest(test_utils.EnvironmentTestMixin, absltest.TestCase):
     def make_object_under_test(self):
         import tomllib
 
-        from quadplan.scenario import parse_scenario
+        from quadplan.worlds.scenario import parse_scenario
 
         return PlanningEnv(parse_scenario(tomllib.loads(TINY.format(time_limit=8.0)), "tiny"), seed=3)
 

@@ -12,8 +12,8 @@ import tomllib
 import numpy as np
 import pytest
 
-from quadplan.airframe import QUAD_RADIUS
-from quadplan.families import (
+from quadplan.flight.airframe import QUAD_RADIUS
+from quadplan.worlds.families import (
     CLEARANCE,
     CRUISE_SPEED,
     FAMILIES,
@@ -23,9 +23,9 @@ from quadplan.families import (
     generate,
     path_exists,
 )
-from quadplan.geometry import footprint_distance
-from quadplan.optimal import optimal_length
-from quadplan.scenario import load_scenario, parse_scenario, scenario_to_toml
+from quadplan.worlds.geometry import footprint_distance
+from quadplan.worlds.optimal import optimal_length
+from quadplan.worlds.scenario import load_scenario, parse_scenario, scenario_to_toml
 
 SEEDS = range(1000)
 DT = 0.1   # s: sampling of moving obstacles over the episode (movers cover <= 0.15 m in it)
@@ -79,7 +79,8 @@ def test_same_seed_same_scenario_and_seeds_differ(family):
 
 
 def test_generation_does_not_depend_on_pythons_hash_seed():
-    code = ("from quadplan.families import FAMILIES, generate; from quadplan.scenario import scenario_to_toml;"
+    code = ("from quadplan.worlds.families import FAMILIES, generate; "
+            "from quadplan.worlds.scenario import scenario_to_toml;"
             "import sys; sys.stdout.write(''.join(scenario_to_toml(generate(f, 3)) for f in FAMILIES))")
     texts = set()
     for hash_seed in ("1", "2"):
@@ -120,7 +121,7 @@ def test_every_world_has_a_path_on_the_grid_planners_own_grid(family):
         if seed < 20:   # the same grid as the planners' own from_obstacles of the static obstacles
             statics = [o for o in s.obstacles if not o.moving]
             if len(statics) == len(s.obstacles):
-                from quadplan.families import _persistent
+                from quadplan.worlds.families import _persistent
 
                 own = OccupancyGrid.from_obstacles(s.arena, _persistent(statics), QUAD_RADIUS + FEASIBILITY_MARGIN)
                 assert np.array_equal(own.blocked, grid.blocked)
@@ -134,7 +135,7 @@ def test_dense_2_is_feasible_for_the_grid_planners_now():
 
 
 def test_a_halting_mover_counts_as_an_obstacle_where_it_halts():
-    from quadplan.scenario import Motion, Obstacle
+    from quadplan.worlds.scenario import Motion, Obstacle
 
     wall = [Obstacle(f"w{k}", "box", (5.0, y), size=(0.2, 4.5)) for k, y in enumerate((1.75, 8.25))]
     start, goal = (2.0, 5.0), (8.0, 5.0)
@@ -259,7 +260,7 @@ def test_generate_rejects_unknown_family_and_bad_seed():
 
 def test_crossing_forces_an_encounter_in_mujoco():
     # The straight planner flies the line and never dodges: the timing must bring a mover onto it.
-    from quadplan.sim import run_episode
+    from quadplan.flight.sim import run_episode
 
     hits = 0
     for seed in range(6):

@@ -1,4 +1,4 @@
-"""The compiled controller (quadplan/_fastctl.c) against the Python reference, to the last bit."""
+"""The compiled controller (quadplan/flight/_fastctl.c) against the Python reference, to the last bit."""
 
 import math
 
@@ -6,15 +6,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from quadplan.airframe import asset_path
-from quadplan.control import Controller, Gains, Target, _fastctl
+from quadplan.flight.airframe import asset_path
+from quadplan.flight.control import Controller, Gains, Target, _fastctl
 from quadplan.planners import Planner, Setpoint
 
 QUAT, GYRO = 6, 0    # sensordata addresses of body_quat and body_gyro in assets/scene.xml (checked below)
 
 
 def test_the_fast_path_was_built():
-    assert _fastctl is not None, "quadplan._fastctl did not build: is a C compiler installed?"
+    assert _fastctl is not None, "quadplan.flight._fastctl did not build: is a C compiler installed?"
 
 
 def test_sensor_addresses():
@@ -120,16 +120,16 @@ def test_bad_use_is_refused():
 
 
 def test_the_compiled_segment_was_built_and_bound():
-    from quadplan import sim
+    from quadplan.flight import sim
 
     assert mujoco.mj_version() == _fastctl.MJ_VERSION_HEADER
-    assert sim._CSegment is not None, "quadplan._fastctl was built without MuJoCo's headers, or did not bind"
+    assert sim._CSegment is not None, "quadplan.flight._fastctl was built without MuJoCo's headers, or did not bind"
 
 
 def fly_both(scenario, planner, seed=3, **config):
     """The same episode flown by the compiled segment and controller, and by the pure-Python ones
     (each forced explicitly, whatever the process's backend)."""
-    from quadplan.sim import EpisodeConfig, run_episode
+    from quadplan.flight.sim import EpisodeConfig, run_episode
 
     cfg = EpisodeConfig(**config)
     return (run_episode(scenario, planner, seed=seed, config=cfg, compiled=True),
@@ -137,7 +137,7 @@ def fly_both(scenario, planner, seed=3, **config):
 
 
 def assert_same_episode(a, b):
-    from quadplan.metrics import WALL_CLOCK_KEYS
+    from quadplan.flight.metrics import WALL_CLOCK_KEYS
 
     strip = lambda r: {k: v for k, v in r.items() if k not in WALL_CLOCK_KEYS}  # noqa: E731
     assert strip(a.record) == strip(b.record)                  # every float to the bit
@@ -153,7 +153,7 @@ def assert_same_episode(a, b):
 ])
 def test_episodes_are_the_same_with_the_compiled_segment_and_in_pure_python(monkeypatch, scenario, planner, seed):
     from quadplan import kernels
-    from quadplan.scenario import load_scenario
+    from quadplan.worlds.scenario import load_scenario
 
     a, b = fly_both(load_scenario(scenario), planner, seed)
     assert_same_episode(a, b)
@@ -182,7 +182,7 @@ class Away(Planner):
 
 
 def test_the_segments_agree_on_every_status():
-    from quadplan.scenario import parse_scenario
+    from quadplan.worlds.scenario import parse_scenario
 
     def world(obstacles=(), goal=(9.0, 5.0), **top):
         return parse_scenario({"name": "t", "arena": {"size": [10.0, 10.0]}, "start": {"position": [1.0, 5.0]},
@@ -211,10 +211,10 @@ def test_the_segments_agree_on_every_status():
 # --------------------------------------------------------------------------- the layout and the switch
 
 def test_the_header_is_generated_from_the_layout():
-    from quadplan import segment_layout
+    from quadplan.flight import segment_layout
 
     assert segment_layout.HEADER.read_text() == segment_layout.header(), \
-        "quadplan/_segment_layout.h is stale: python -m quadplan.segment_layout"
+        "quadplan/flight/_segment_layout.h is stale: python -m quadplan.flight.segment_layout"
     assert _fastctl.LAYOUT_DIGEST == segment_layout.DIGEST          # the build is of this layout
     assert segment_layout.layout() == _fastctl.LAYOUT                # C's sizeof / offsetof, ctypes' too
     assert segment_layout.layout()["SegmentConfig"][1]["goal"] == 13 * 8   # 12 int64, dt, then the goal
@@ -222,7 +222,7 @@ def test_the_header_is_generated_from_the_layout():
 
 
 def test_structures_are_filled_by_name_and_checked_by_size():
-    from quadplan import segment_layout
+    from quadplan.flight import segment_layout
 
     with pytest.raises(TypeError, match=r"missing \['dt'\]"):
         segment_layout.pack(segment_layout.SegmentConfig, **{n: 0 for n, _ in segment_layout.SegmentConfig._fields_
@@ -238,8 +238,8 @@ def test_structures_are_filled_by_name_and_checked_by_size():
 
 def test_the_telemetry_columns_are_read_by_name():
     """The compiled segment's samples, read through the layout's dtype, are the state at their times."""
-    from quadplan.scenario import load_scenario
-    from quadplan.sim import EpisodeRun
+    from quadplan.flight.sim import EpisodeRun
+    from quadplan.worlds.scenario import load_scenario
 
     run = EpisodeRun(load_scenario("paper-dynamic"), "straight", 0, compiled=True)
     run.start()
@@ -269,8 +269,8 @@ def _segment_kinds(env: dict) -> str:
     import subprocess
     import sys
 
-    code = ("from quadplan.scenario import load_scenario\n"
-            "from quadplan.sim import EpisodeRun\n"
+    code = ("from quadplan.worlds.scenario import load_scenario\n"
+            "from quadplan.flight.sim import EpisodeRun\n"
             "run = EpisodeRun(load_scenario('paper-static'), 'straight', 0)\n"
             "run.start()\n"
             "print(type(run._seg).__name__, type(run._stepper).__name__)\n")
@@ -284,8 +284,8 @@ def test_one_switch_chooses_the_flight_side(monkeypatch):
     import os
 
     from quadplan import kernels
-    from quadplan.scenario import load_scenario
-    from quadplan.sim import EpisodeRun
+    from quadplan.flight.sim import EpisodeRun
+    from quadplan.worlds.scenario import load_scenario
 
     def kinds():
         run = EpisodeRun(load_scenario("paper-static"), "straight", 0)

@@ -306,8 +306,8 @@ def test_episodes_with_interpreted_kernels_are_the_same(monkeypatch, planner, sc
     import quadplan.planners.apf as apf_module
     import quadplan.planners.follower as follower_module
     import quadplan.planners.vo as vo_module
-    from quadplan.scenario import load_scenario
-    from quadplan.sim import run_episode
+    from quadplan.flight.sim import run_episode
+    from quadplan.worlds.scenario import load_scenario
 
     keys = ("status", "sim_time", "time_to_goal", "collisions", "path_length", "min_clearance", "control_effort",
             "planner_ticks", "final_position")

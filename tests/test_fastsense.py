@@ -10,15 +10,15 @@ and obstacle to the bit.
 import numpy as np
 import pytest
 
-import quadplan.sensing as sensing
-from quadplan.conditions import parse_condition
+import quadplan.flight.sensing as sensing
+from quadplan.flight.conditions import parse_condition
+from quadplan.flight.sensing import Sensor
+from quadplan.flight.sim import EpisodeRun
 from quadplan.kernels import interpreted
 from quadplan.kernels import sense as sense_kernels
 from quadplan.planners import make_planner
 from quadplan.planners.base import Observation, ObstacleState
-from quadplan.scenario import load_scenario
-from quadplan.sensing import Sensor
-from quadplan.sim import EpisodeRun
+from quadplan.worlds.scenario import load_scenario
 from tests.helpers import fly_run
 
 

@@ -15,11 +15,11 @@ from hypothesis import strategies as st
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from quadplan.geometry import footprint_distance
 from quadplan.planners.astar import astar
 from quadplan.planners.base import Observation, ObstacleState
 from quadplan.planners.grid import OccupancyGrid
 from quadplan.planners.thetastar import theta_star
+from quadplan.worlds.geometry import footprint_distance
 
 # -- independent references ------------------------------------------------------------------------
 

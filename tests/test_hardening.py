@@ -13,9 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from quadplan import bench, safeio
 from quadplan.cli import main
-from quadplan.scenario import fingerprint, load_scenario
+from quadplan.common import safeio
+from quadplan.sweeps import bench
+from quadplan.worlds.scenario import fingerprint, load_scenario
 from tests.helpers import TINY, one_line_error, rows
 
 BENCH = ["bench", "--planners", "straight", "--seeds", "0-1", "--workers", "1", "--quiet"]
@@ -375,7 +376,7 @@ def test_a_report_that_cannot_be_written_is_one_line(world, tmp_path, capsys, mo
         raise OSError(errno.EROFS, "Read-only file system", str(path))
 
     monkeypatch.setattr(bench, "atomic_write", read_only)
-    monkeypatch.setattr("quadplan.episodelog.atomic_write", read_only)
+    monkeypatch.setattr("quadplan.sweeps.episodelog.atomic_write", read_only)
     assert main(["report", str(out), "--no-plots"]) == 2
     assert "cannot write the report: Read-only file system" in one_line_error(capsys)
 
@@ -385,7 +386,7 @@ def test_a_cold_kernel_cache_is_said_and_filled_once_in_the_driver(monkeypatch, 
 
     flown = []
     monkeypatch.setattr(kernels, "cold", lambda: True)
-    monkeypatch.setattr("quadplan.sim.run_episode", lambda world, name, **kw: flown.append((world.name, name,
+    monkeypatch.setattr("quadplan.flight.sim.run_episode", lambda world, name, **kw: flown.append((world.name, name,
                                                                                             kw["condition"])))
     bench.warm_kernels()
     err = capsys.readouterr().err

@@ -240,8 +240,8 @@ def test_dstar_lite_is_the_same(case, n_changes):
 
 @pytest.mark.parametrize("planner", ["astar", "thetastar", "dstar-lite"])
 def test_episode_on_a_swarm_is_the_same(planner):
-    from quadplan.scenario import load_scenario
-    from quadplan.sim import run_episode
+    from quadplan.flight.sim import run_episode
+    from quadplan.worlds.scenario import load_scenario
 
     def record():
         rec = run_episode(load_scenario("swarm:0"), planner, seed=0, config=None).record

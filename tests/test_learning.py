@@ -18,9 +18,9 @@ from quadplan.env import (
     normalisation,
     observation_spec,
 )
-from quadplan.metrics import WALL_CLOCK_KEYS
-from quadplan.scenario import load_scenario
-from quadplan.sim import run_episode
+from quadplan.flight.metrics import WALL_CLOCK_KEYS
+from quadplan.flight.sim import run_episode
+from quadplan.worlds.scenario import load_scenario
 from tests.test_env import fly, hover, toward_goal
 
 

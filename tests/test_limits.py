@@ -14,9 +14,9 @@ import time
 import numpy as np
 import pytest
 
-from quadplan import scenario as sc
 from quadplan.cli import main
-from quadplan.scenario import ScenarioError, expand_scenario_refs, load_scenario, parse_scenario
+from quadplan.worlds import scenario as sc
+from quadplan.worlds.scenario import ScenarioError, expand_scenario_refs, load_scenario, parse_scenario
 
 BASE = {
     "name": "limits",
@@ -239,7 +239,7 @@ def test_cli_huge_seed_is_exit_2_one_line():
 
 def test_a_world_at_the_limits_measures_in_bounded_time_and_memory():
     """200 obstacles (20 of them moving, 100 waypoints each) in a 100 m arena for 600 s."""
-    from quadplan.optimal import optimal_length
+    from quadplan.worlds.optimal import optimal_length
 
     rng = np.random.default_rng(0)
     obstacles = []
@@ -273,7 +273,7 @@ def test_a_world_at_the_limits_measures_in_bounded_time_and_memory():
 # ------------------------------------------------------------------------------------------ screenshot
 
 def test_screenshot_without_a_vulkan_driver_is_one_line(tmp_path, monkeypatch):
-    from quadplan import record
+    from quadplan.outputs import record
 
     try:
         record.rerun_executable()

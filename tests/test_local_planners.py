@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
-from quadplan.airframe import QUAD_RADIUS
+from quadplan.flight.airframe import QUAD_RADIUS
 from quadplan.planners.apf import APF
 from quadplan.planners.astar import AStar
 from quadplan.planners.base import Observation, ObstacleState, PlannerStuck

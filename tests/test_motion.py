@@ -9,8 +9,8 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from quadplan.motion import min_center_distance, motion_position, motion_velocity, waypoint_path
-from quadplan.scenario import Motion
+from quadplan.worlds.motion import min_center_distance, motion_position, motion_velocity, waypoint_path
+from quadplan.worlds.scenario import Motion
 
 ORIGIN = (0.0, 0.0)
 LEGS = ((3.0, 0.0), (3.0, 4.0))      # 3 m east, then 4 m north; the way back to the origin is 5 m

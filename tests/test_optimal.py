@@ -10,10 +10,10 @@ import pytest
 from scipy.sparse import coo_array
 from scipy.sparse.csgraph import dijkstra
 
-from quadplan.airframe import QUAD_RADIUS as R
-from quadplan.families import generate
-from quadplan.optimal import optimal_length, optimal_path
-from quadplan.scenario import Obstacle, Scenario, load_scenario
+from quadplan.flight.airframe import QUAD_RADIUS as R
+from quadplan.worlds.families import generate
+from quadplan.worlds.optimal import optimal_length, optimal_path
+from quadplan.worlds.scenario import Obstacle, Scenario, load_scenario
 
 TOL = 1e-6   # m: the method is exact; this only absorbs floating point
 

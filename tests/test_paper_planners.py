@@ -14,11 +14,11 @@ import math
 import numpy as np
 import pytest
 
+from quadplan.flight.sim import run_episode
 from quadplan.planners import make_planner
 from quadplan.planners.base import ObstacleState
 from quadplan.planners.cells import CLIP, CellGrid, CellMap
-from quadplan.scenario import load_scenario
-from quadplan.sim import run_episode
+from quadplan.worlds.scenario import load_scenario
 
 SEEDS = (0, 1)
 CROSSING = (31 / 7, 31 / 7)   # intruder track (9, 1) -> (1, 7) meets the diagonal y = x

@@ -304,7 +304,7 @@ def test_variant_labels_in_csv_summary_and_trajectory_figure(world, tmp_path):
     assert "## Paired comparison with straight[speed=1.4]" in summary
     assert (out / "plots" / "trajectory_tiny.png").stat().st_size > 0
     # Re-rendered against the other planner.
-    from quadplan import report
+    from quadplan.outputs import report
 
     assert report.main([str(out), "--baseline", "straight", "--no-plots"]) == 0
     assert "## Paired comparison with straight\n" in (out / "summary.md").read_text()

@@ -19,8 +19,9 @@ from pathlib import Path
 
 import pytest
 
-from quadplan import bench, kernels
+from quadplan import kernels
 from quadplan.cli import main
+from quadplan.sweeps import bench
 from tests.helpers import SLOW_PLANNER as SLOW
 from tests.helpers import rows, stable
 
@@ -357,7 +358,8 @@ def test_the_watchdog_finds_psutil_where_ray_keeps_it(tmp_path):
     blocker.mkdir(parents=True)
     (blocker / "__init__.py").write_text("raise ImportError('No module named psutil')\n")
     root = Path(__file__).resolve().parents[1]
-    p = subprocess.run([sys.executable, "-c", "from quadplan.ray_watchdog import _psutil; print(_psutil().__file__)"],
+    p = subprocess.run([sys.executable, "-c",
+                        "from quadplan.sweeps.ray_watchdog import _psutil; print(_psutil().__file__)"],
                        capture_output=True, text=True, timeout=60,
                        env=dict(os.environ, PYTHONPATH=os.pathsep.join((str(blocker.parent), str(root)))))
     assert p.returncode == 0, p.stderr[-1000:]

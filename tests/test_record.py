@@ -10,12 +10,12 @@ import pyarrow as pa
 import pytest
 
 from quadplan.cli import main
+from quadplan.flight.sim import run_episode
+from quadplan.outputs.record import _HEADING_RGBA, _VELOCITY_RGBA, Recorder, record_path, rerun_executable, verify, xyzw
 from quadplan.planners import planner_names
 from quadplan.planners.base import Setpoint
 from quadplan.planners.straight import Straight
-from quadplan.record import _HEADING_RGBA, _VELOCITY_RGBA, Recorder, record_path, rerun_executable, verify, xyzw
-from quadplan.scenario import load_scenario
-from quadplan.sim import run_episode
+from quadplan.worlds.scenario import load_scenario
 
 rr = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402
@@ -399,7 +399,7 @@ def test_view_bad_file_is_one_line_and_exit_2(tmp_path, name, what):
 
 
 def test_record_path_names_episode_by_its_whole_key(tmp_path, small):
-    from quadplan.episodelog import trajectory_name
+    from quadplan.sweeps.episodelog import trajectory_name
 
     assert record_path(tmp_path, "paper-static", "fcdapf", 4) == tmp_path / "paper-static__fcdapf__4.rrd"
     assert record_path(tmp_path, "crossing:17", "fcdapf", 4).name == \

@@ -1,4 +1,4 @@
-"""quadplan.report: the statistics against pinned textbook values and scipy, the units pooled by world,
+"""quadplan.outputs.report: the statistics against pinned textbook values and scipy, the units pooled by world,
 the flattened table, the summary's headline, arithmetic, n < 3 rule and paired counts, and regeneration
 of a sweep directory on its own (also without the cell map)."""
 
@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 from scipy.stats import binomtest, wilcoxon
 
-from quadplan import report
-from quadplan.bench import EPISODES
+from quadplan.outputs import report
+from quadplan.sweeps.bench import EPISODES
 
 
 @pytest.mark.parametrize("k, n", [(0, 1), (0, 5), (1, 5), (5, 5), (3, 7), (17, 40), (99, 100), (500, 1000)])
@@ -238,7 +238,7 @@ def test_design_line_when_planners_ran_different_worlds_and_no_generated_family(
 def test_mover_tracks_draw_one_period():
     from types import SimpleNamespace as NS
 
-    from quadplan.scenario import Motion
+    from quadplan.worlds.scenario import Motion
 
     loop1 = NS(position=(1.0, 1.0), motion=Motion(kind="waypoints", speed=1.0, points=((4.0, 5.0),), mode="loop"))
     ping = NS(position=(0.0, 0.0), motion=Motion(kind="waypoints", speed=1.0, points=((2.0, 0.0), (2.0, 2.0)),
@@ -279,8 +279,8 @@ NEEDS = {"fcdapf": [2.0, 3.0, 5.0], "astar": [3.0, 5.0, 6.0]}
 
 def conditioned(label: str, **kw) -> dict:
     """`condition` and `conditions` as the executor writes them (inf as null, vectors as lists)."""
-    from quadplan.conditions import parse_condition
-    from quadplan.episodelog import finite
+    from quadplan.flight.conditions import parse_condition
+    from quadplan.sweeps.episodelog import finite
 
     c = parse_condition(label)
     return {"condition": c.label, "conditions": finite(c.as_dict()), **kw}
@@ -527,7 +527,7 @@ def test_bench_sweep_with_two_conditions_end_to_end(tmp_path, capsys):
 
 
 def test_trajectory_figures_for_fixed_scenarios_and_the_first_worlds_of_each_family():
-    from quadplan.report import TRAJECTORY_WORLDS, _drawn_worlds
+    from quadplan.outputs.report import TRAJECTORY_WORLDS, _drawn_worlds
 
     recs = [{"scenario": s, "family": s.partition(":")[0] if ":" in s else s}
             for s in ["paper-static", "u-trap", *(f"crossing:{i}" for i in (10, 2, 1, 0, 7)), "swarm:3"]]

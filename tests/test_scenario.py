@@ -9,8 +9,8 @@ import tomllib
 import numpy as np
 import pytest
 
-from quadplan.airframe import QUAD_RADIUS
-from quadplan.scenario import (
+from quadplan.flight.airframe import QUAD_RADIUS
+from quadplan.worlds.scenario import (
     Motion,
     Obstacle,
     Scenario,
@@ -392,11 +392,12 @@ def test_the_scenario_modules_depend_one_way():
             "print(' '.join(sorted(m for m in sys.modules if m.startswith('quadplan.'))))")
     loaded = {m: set(subprocess.run([sys.executable, "-c", code, m], capture_output=True, text=True,
                                     check=True).stdout.split())
-              for m in ("quadplan.motion", "quadplan.model", "quadplan.families")}
-    assert not {"quadplan.model", "quadplan.families", "quadplan.scenario"} & loaded["quadplan.motion"]
-    assert not {"quadplan.families", "quadplan.scenario"} & loaded["quadplan.model"]
-    assert "quadplan.scenario" not in loaded["quadplan.families"]
-    from quadplan import families, model, motion, scenario
+              for m in ("quadplan.worlds.motion", "quadplan.worlds.model", "quadplan.worlds.families")}
+    assert not {"quadplan.worlds.model", "quadplan.worlds.families", "quadplan.worlds.scenario"} \
+        & loaded["quadplan.worlds.motion"]
+    assert not {"quadplan.worlds.families", "quadplan.worlds.scenario"} & loaded["quadplan.worlds.model"]
+    assert "quadplan.worlds.scenario" not in loaded["quadplan.worlds.families"]
+    from quadplan.worlds import families, model, motion, scenario
 
     assert scenario.Motion is motion.Motion and scenario.Obstacle is model.Obstacle
     assert scenario.Scenario is model.Scenario and families.Scenario is model.Scenario

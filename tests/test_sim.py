@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from quadplan.conditions import parse_condition
+from quadplan.flight.conditions import parse_condition
+from quadplan.flight.sim import STATUSES, EpisodeConfig, EpisodeRun, run_episode
 from quadplan.planners import Planner, PlannerStuck, Setpoint, register
-from quadplan.scenario import parse_scenario
-from quadplan.sim import STATUSES, EpisodeConfig, EpisodeRun, run_episode
+from quadplan.worlds.scenario import parse_scenario
 
 REQUIRED = ["scenario", "planner", "seed", "status", "time_to_goal", "sim_time", "path_length", "optimal_length",
             "min_clearance", "min_clearance_static", "min_clearance_dynamic", "collisions", "first_collision",

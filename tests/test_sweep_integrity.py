@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from quadplan import bench
 from quadplan.cli import VIEWER_BIND, main, viewer_command
+from quadplan.sweeps import bench
 from tests.helpers import SLOW_PLANNER as SLOW
 from tests.helpers import TINY, one_line_error
 
@@ -61,7 +61,7 @@ def test_a_hand_edited_line_missing_fields_is_named_on_resume_and_in_the_report(
     capsys.readouterr()
     assert main(args + ["--resume"]) == 2
     assert "line 2: not an episode record (missing sim_time)" in one_line_error(capsys)
-    from quadplan import report
+    from quadplan.outputs import report
 
     assert report.main([str(out), "--no-plots"]) == 2
     assert "line 2" in one_line_error(capsys)
@@ -149,7 +149,7 @@ def _free_port() -> int:
 def test_the_viewer_listens_on_loopback_only(tmp_path):
     """`quadplan view`'s command line, run for real as a web viewer (no display here): every socket it
     listens on is 127.0.0.1."""
-    from quadplan.record import rerun_executable
+    from quadplan.outputs.record import rerun_executable
 
     rrd = tmp_path / "e.rrd"
     assert main(["run", "empty", "--planner", "straight", "--rerun", str(rrd)]) == 0

@@ -6,9 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from quadplan.scenario import load_scenario, parse_scenario
-from quadplan.sim import observe
-from quadplan.world import GROUND_CLEARANCE, build_world
+from quadplan.flight.sim import observe
+from quadplan.worlds.scenario import load_scenario, parse_scenario
+from quadplan.worlds.world import GROUND_CLEARANCE, build_world
 
 
 def scenario(obstacles, **top):
@@ -48,7 +48,7 @@ def test_obstacle_shapes_sizes_and_yaw():
     obs = observe(w, 0.3, np.zeros((0, 2)), ())
     assert obs.obstacles == ()  # static states are passed in by the loop; moving ones are read
     # A box corner point: signed distance 0 on the footprint seen by the planner.
-    from quadplan.sim import _obstacle_state
+    from quadplan.flight.sim import _obstacle_state
     st = _obstacle_state(w, w.obstacles[1], np.array([6.0, 4.0]), np.zeros(2))
     corner = np.array([6.0, 4.0]) + np.array([[math.cos(math.radians(30)), -math.sin(math.radians(30))],
                                              [math.sin(math.radians(30)), math.cos(math.radians(30))]]) @ [1.0, 0.25]

@@ -1,4 +1,4 @@
-"""The sensor's noise (quadplan/sensing.py): the planner's noisy view of the true state, in numbers.
+"""The sensor's noise (quadplan/flight/sensing.py): the planner's noisy view of the true state, in numbers.
 
 One capture draws a row z of 6 + 4 n scaled normals: the ego position (3) and velocity (3), then the n
 obstacles' positions (2 n) and velocities (2 n). The view is the truth plus z, element by element; the

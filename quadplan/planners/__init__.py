@@ -3,7 +3,7 @@
 Built-in modules register their classes with `@register` when they are imported. Installed
 distributions add planners through the entry-point group `quadplan.planners` (`NAME = "module:Class"`);
 they are loaded with the built-ins, in every process. Plug-ins that are not installed are imported
-with `quadplan.plugins.load_plugins` (`--plugin`), which also uses `register`.
+with `quadplan.sweeps.plugins.load_plugins` (`--plugin`), which also uses `register`.
 """
 
 from __future__ import annotations

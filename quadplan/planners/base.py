@@ -14,8 +14,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from quadplan.geometry import bounding_radius, footprint_distance
 from quadplan.planners.params import Param
+from quadplan.worlds.geometry import bounding_radius, footprint_distance
 
 SPEED = Param("speed", float, 1.0, "cruise speed, m/s", minimum=0.0, exclusive_minimum=True, maximum=5.0)
 

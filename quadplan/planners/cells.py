@@ -54,7 +54,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadplan.airframe import QUAD_RADIUS
+from quadplan.flight.airframe import QUAD_RADIUS
 from quadplan.kernels import cells as kernels
 from quadplan.planners import packing
 from quadplan.planners.base import ObstacleState

@@ -1,7 +1,7 @@
 """Obstacles as the kernels take them (quadplan.kernels): floats, made in one place.
 
 An obstacle's footprint is (box, radius, hx, hy, cos, sin): box 1.0 for a yawed rectangle (half sizes hx,
-hy) and 0.0 for a disc, the cos and sin of the yaw numpy's, as quadplan.geometry.rect_distance has them. VO
+hy) and 0.0 for a disc, the cos and sin of the yaw numpy's, as quadplan.worlds.geometry.rect_distance has them. VO
 and APF build rows of position, velocity and footprint (kernels.local's columns) from `floats` and
 `footprint`; the cell map, which packs every obstacle in view every tick, takes `states` and `shapes`
 apart: the positions and velocities as the simulation made them where it can, and the footprints, which
@@ -48,7 +48,7 @@ def floats(a) -> tuple[float, float]:
 
 
 def states(obstacles) -> tuple[np.ndarray, np.ndarray]:
-    """(n, 2) float64 arrays of the obstacles' positions and velocities. quadplan.sim.observe (the movers) and
+    """(n, 2) float64 arrays of the obstacles' positions and velocities. quadplan.flight.sim.observe (the movers) and
     the sensor (every obstacle, when all are in view) hand out these as the rows, in order, of one fresh (n, 2)
     array each: when every obstacle's rows come from such a pair, the pair itself, else a copy row by row."""
     n = len(obstacles)

@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from quadplan.control import Gains
+from quadplan.flight.control import Gains
 from quadplan.planners.base import Observation, Planner, Setpoint
 
 K_NEAREST = 8
@@ -196,7 +196,7 @@ class MLPPolicy:
     @classmethod
     def load(cls, path) -> MLPPolicy:
         """Read a policy file (the format above); ValueError naming the file for anything else."""
-        from quadplan import safeio
+        from quadplan.common import safeio
 
         try:
             with np.load(io.BytesIO(safeio.read_bounded(path, 256 * 2**20, "policy file")),

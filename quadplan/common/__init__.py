@@ -1,0 +1,1 @@
+"""What every layer uses: safe file I/O and small text helpers."""

@@ -1,0 +1,1 @@
+"""Flight: the episode loop, the controller and the airframe, conditions and sensing, the record."""

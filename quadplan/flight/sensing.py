@@ -1,0 +1,274 @@
+"""What the planner senses under a condition (SPEC §6): the true observation turned into the planner's view.
+
+`Sensor` is the one place where a condition's `sensing.*` and `noise.*` keys act. The episode loop
+(quadplan/flight/sim.py) reads the true `Observation` from MuJoCo at reset and at every planner tick and hands
+it to `Sensor.reset_view` / `Sensor.tick_view`; the planner (and the observer) get what comes back.
+Under a condition that changes nothing the planner observes (`Condition.senses_everything`, e.g.
+`oracle`) the episode has no sensor at all, so the oracle path pays nothing per tick.
+
+One capture, in this order, at the tick it is taken (the world as it is then):
+
+1. Visibility, decided on the true state; an obstacle must pass every test that is on:
+   - `sensing.range` R: the signed distance from the quad's centre to the obstacle's footprint (the
+     obstacles are vertical prisms taller than the flight altitude, quadplan.worlds.geometry) is at most R.
+   - `sensing.fov` F deg: some part of the obstacle's bounding circle lies within F/2 of the direction
+     of flight (the true horizontal velocity's direction; the yaw below 0.05 m/s, hovering). An
+     obstacle whose bounding circle holds the quad is always in view.
+   - `sensing.occlusion`: a ray from the quad's centre reaches it. MuJoCo casts them (`mj_ray`,
+     the quad's own body excluded, every geom group, static geoms included) toward a few points of
+     the footprint at flight altitude (its centre; a cylinder's two points at 0.8 r across the line of
+     sight; a box's four corners pulled 10 % toward its centre), and the obstacle is seen when some
+     ray's first hit is its geom. Moving obstacles occlude too. The rays are cast in the kinematics
+     MuJoCo computed at the start of the last physics step (2 ms old), so that sensing never touches
+     the physics' state. Rays go only to obstacles that passed range and fov, one at a time, the centre
+     first and the other points only until one reaches it (a call of mj_ray costs under 1 us here,
+     mj_multiRay about 5 us however few its rays).
+2. Dropout: each visible obstacle is dropped with probability `noise.dropout`, independently per tick.
+3. Noise: independent Gaussian noise of std `noise.position` on each observed obstacle's x and y
+   (static obstacles too: a sensor does not know what moves) and `noise.velocity` on its velocity,
+   `noise.ego_position` on each of the quad's three coordinates and `noise.ego_velocity` on each
+   velocity component. Shapes, sizes, names and the `moving` flag are exact; so are time, goal and yaw.
+
+Latency: captures go into a ring buffer at the planner rate and the planner is handed the one taken
+exactly round(`noise.latency` × planner_rate) ticks earlier (the oldest one while fewer have been taken:
+the first ticks all see the first capture). The reset observation (t = 0, before take-off) is a capture
+of its own, never delayed.
+
+Random streams: every draw comes from the episode seed, through children of
+`numpy.random.SeedSequence(seed)` that nothing else uses (`SENSOR_STREAMS`): the gust keeps the episode's
+`default_rng(seed)` to itself, so adding sensor noise changes no physics. Each capture draws a fixed
+number of values (noise for every obstacle, visible or not; a dropout draw for every obstacle), so
+turning one key on never reshuffles another key's draws.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import mujoco
+import numpy as np
+
+from quadplan.flight.conditions import Condition
+from quadplan.kernels import sense
+from quadplan.planners import packing
+from quadplan.planners.base import Observation, ObstacleState
+
+SENSOR_STREAMS = {"noise": 0, "dropout": 1}
+"""Index of each stream among `SeedSequence(seed).spawn(len(SENSOR_STREAMS))`."""
+HOVER_SPEED = 0.05      # m/s: below it the direction of flight is the yaw
+CYLINDER_SPREAD = 0.8   # the side points of a cylinder, as a fraction of its radius
+BOX_SPREAD = 0.9        # a box's corner points, as a fraction of the way from its centre
+RAY_HEIGHT = 0.9        # an obstacle lower than the flight altitude is aimed at this fraction of its height
+
+
+def latency_ticks(latency: float, planner_rate: float) -> int:
+    """How many ticks old the delivered observation is."""
+    return int(round(latency * planner_rate))
+
+
+class Sensor:
+    """The planner's view of one episode's world under a condition (see the module docstring).
+
+    `world` is the episode's `quadplan.worlds.world.World`; `obstacle_geoms` the geom id of each obstacle in
+    the order of the true observation's `obstacles` (static first, then the movers)."""
+
+    def __init__(self, condition: Condition, world, obstacle_geoms: list[int], planner_rate: float, seed: int):
+        c = condition
+        self.condition = c
+        self.range = float(c["sensing.range"])
+        self.half_fov = math.radians(float(c["sensing.fov"])) / 2.0
+        self.occlusion = bool(c["sensing.occlusion"])
+        self.sd_pos, self.sd_vel = float(c["noise.position"]), float(c["noise.velocity"])
+        self.sd_ego_pos, self.sd_ego_vel = float(c["noise.ego_position"]), float(c["noise.ego_velocity"])
+        self.dropout = float(c["noise.dropout"])
+        self.latency = latency_ticks(float(c["noise.latency"]), planner_rate)
+        self._limits_view = math.isfinite(self.range) or self.half_fov < math.pi or self.occlusion
+        self._noisy = any(v > 0 for v in (self.sd_pos, self.sd_vel, self.sd_ego_pos, self.sd_ego_vel))
+        streams = np.random.SeedSequence(seed).spawn(len(SENSOR_STREAMS))
+        self._rng_noise = np.random.default_rng(streams[SENSOR_STREAMS["noise"]])
+        self._rng_drop = np.random.default_rng(streams[SENSOR_STREAMS["dropout"]])
+        self._buffer: deque[Observation] = deque(maxlen=self.latency + 1)
+        self.last_capture: Observation | None = None      # the newest capture (before the latency)
+        self.last_visible: list[bool] | None = None       # which true obstacles passed visibility
+        self._model, self._data = world.model, world.data
+        self._quad_body = int(world.quad_body)
+        self._geoms = [int(g) for g in obstacle_geoms]
+        self._origin, self._vec, self._hit = np.zeros(3), np.zeros(3), np.zeros(1, dtype=np.int32)
+        self._static: tuple[np.ndarray, np.ndarray] | None = None
+        self._normals = _Rows(lambda shape: self._rng_noise.standard_normal(shape) * self._scales(shape[1]))
+        self._keep = _Rows(lambda shape: (self._rng_drop.random(shape) >= self.dropout).tolist())
+
+    # ---------------------------------------------------------------- the episode's calls
+    def reset_view(self, truth: Observation) -> Observation:
+        """The reset observation (t = 0): captured, never delayed; the tick buffer starts empty."""
+        self._buffer.clear()
+        return self.capture(truth)
+
+    def tick_view(self, truth: Observation) -> Observation:
+        """A planner tick: capture now, hand out the capture of `latency` ticks ago (or the oldest)."""
+        self._buffer.append(self.capture(truth))
+        return self._buffer[0]
+
+    # ---------------------------------------------------------------- one capture
+    def capture(self, truth: Observation) -> Observation:
+        obstacles = truth.obstacles
+        n = len(obstacles)
+        if self.dropout > 0.0 and n:
+            keep = self._keep.row(n)
+            visible = [v and k for v, k in zip(self.visible(truth), keep, strict=True)] if self._limits_view else keep
+        else:
+            visible = self.visible(truth) if self._limits_view else [True] * n
+        self.last_visible = visible
+        if not self._noisy:
+            seen = tuple(o for o, v in zip(obstacles, visible, strict=True) if v)
+            self.last_capture = obs = _observation(truth, truth.position, truth.velocity, seen)
+            return obs
+        # A row of 6 + 4 n scaled normals: ego position (3), ego velocity (3), then the obstacles'
+        # positions (2 n) and velocities (2 n).
+        z = self._normals.row(6 + 4 * n)
+        self.last_capture = obs = self._noisy_view(truth, visible, z)
+        return obs
+
+    def _noisy_view(self, truth: Observation, visible: list[bool], z: np.ndarray) -> Observation:
+        """The truth plus the noise z (kernels.sense.noisy_states), as fresh arrays whose rows are handed out in
+        copies of the observation and of its visible obstacles."""
+        obstacles = truth.obstacles
+        n = len(obstacles)
+        if self._static is None:
+            self._keep_static(obstacles)
+        sp, sv = self._static
+        positions, velocities = packing.states(obstacles[len(sp):])
+        ego, pos, vel = np.empty((2, 3)), np.empty((n, 2)), np.empty((n, 2))
+        sense.noisy_states(z, _float64(truth.position), _float64(truth.velocity), sp, sv, positions, velocities, ego,
+                           pos, vel)
+        seen = tuple([_with(o, p, v) for o, p, v, k in zip(obstacles, pos, vel, visible, strict=True) if k])
+        return _observation(truth, ego[0], ego[1], seen)
+
+    def _scales(self, width: int) -> np.ndarray:
+        n = (width - 6) // 4
+        return np.array([self.sd_ego_pos] * 3 + [self.sd_ego_vel] * 3 + [self.sd_pos] * (2 * n)
+                        + [self.sd_vel] * (2 * n))
+
+    def _keep_static(self, obstacles) -> None:
+        k = sum(1 for o in obstacles if not o.moving)
+        self._static = (np.array([o.position for o in obstacles[:k]], dtype=float).reshape(k, 2),
+                        np.array([o.velocity for o in obstacles[:k]], dtype=float).reshape(k, 2))
+
+    def visible(self, truth: Observation) -> list[bool]:
+        """Range, field of view and line of sight, on the true state (module docstring, step 1)."""
+        qx, qy = float(truth.position[0]), float(truth.position[1])
+        out = []
+        heading = None
+        if self.half_fov < math.pi:
+            vx, vy = float(truth.velocity[0]), float(truth.velocity[1])
+            heading = math.atan2(vy, vx) if vx * vx + vy * vy >= HOVER_SPEED ** 2 else truth.yaw
+        for o in truth.obstacles:
+            ox, oy = float(o.position[0]), float(o.position[1])
+            ok = True
+            if self.range < math.inf:
+                ok = _surface_distance(o, ox, oy, qx, qy) <= self.range
+            if ok and heading is not None:
+                dx, dy = ox - qx, oy - qy
+                dist = math.sqrt(dx * dx + dy * dy)
+                rb = o.bounding_radius
+                if dist > rb:
+                    off = abs((math.atan2(dy, dx) - heading + math.pi) % (2.0 * math.pi) - math.pi)
+                    ok = off <= self.half_fov + math.asin(rb / dist)
+            out.append(ok)
+        if self.occlusion:
+            candidates = [i for i, ok in enumerate(out) if ok]
+            if candidates:
+                seen = self._line_of_sight(truth, candidates)
+                for i in candidates:
+                    out[i] = i in seen
+        return out
+
+    def _line_of_sight(self, truth: Observation, candidates: list[int]) -> set[int]:
+        """The candidates some ray from the quad's centre reaches first (MuJoCo's mj_ray, one ray at a
+        time: the centre first, the other points only while none has reached the obstacle)."""
+        m, d, body = self._model, self._data, self._quad_body
+        origin, vec, hit = self._origin, self._vec, self._hit
+        origin[:] = d.xpos[body]                  # the quad's centre in the last step's kinematics
+        ox, oy, oz = origin.tolist()
+        obstacles, geoms = truth.obstacles, self._geoms
+        seen: set[int] = set()
+        for i in candidates:
+            o = obstacles[i]
+            h = RAY_HEIGHT * o.height
+            vec[2] = (oz if oz < h else h) - oz
+            cx, cy = float(o.position[0]), float(o.position[1])
+            for px, py in _points(o, cx, cy, ox, oy):
+                vec[0], vec[1] = px - ox, py - oy
+                mujoco.mj_ray(m, d, origin, vec, None, True, body, hit)
+                if hit[0] == geoms[i]:
+                    seen.add(i)
+                    break
+        return seen
+
+
+def _surface_distance(o: ObstacleState, ox: float, oy: float, qx: float, qy: float) -> float:
+    """Signed distance from (qx, qy) to the obstacle's footprint (quadplan.worlds.geometry, in scalars)."""
+    dx, dy = qx - ox, qy - oy
+    if o.shape == "cylinder":
+        return math.sqrt(dx * dx + dy * dy) - o.radius
+    c, s = math.cos(o.yaw), math.sin(o.yaw)
+    lx = abs(c * dx + s * dy) - o.half_size[0]
+    ly = abs(-s * dx + c * dy) - o.half_size[1]
+    mx, my = max(lx, 0.0), max(ly, 0.0)
+    return math.sqrt(mx * mx + my * my) + min(max(lx, ly), 0.0)
+
+
+class _Rows:
+    """Per-capture rows of random values drawn BLOCK rows at a time: the same values as one draw of a
+    row per capture (a Generator fills an array in order), for a tenth of the calls. A block of another
+    width starts afresh. `draw((rows, width))` makes a block; its rows are handed out in order."""
+
+    BLOCK = 64
+
+    def __init__(self, draw):
+        self._draw, self._rows, self._width = draw, iter(()), None
+
+    def row(self, width: int):
+        if width == self._width and (r := next(self._rows, None)) is not None:
+            return r
+        self._width, self._rows = width, iter(self._draw((self.BLOCK, width)))
+        return next(self._rows)
+
+
+def _points(o: ObstacleState, cx: float, cy: float, qx: float, qy: float):
+    """The footprint's points that rays aim at, the centre first (module docstring)."""
+    yield cx, cy
+    if o.shape == "cylinder":
+        dx, dy = cx - qx, cy - qy
+        k = CYLINDER_SPREAD * o.radius / (math.sqrt(dx * dx + dy * dy) or 1.0)
+        yield cx - dy * k, cy + dx * k
+        yield cx + dy * k, cy - dx * k
+        return
+    c, s = math.cos(o.yaw), math.sin(o.yaw)
+    hx, hy = BOX_SPREAD * o.half_size[0], BOX_SPREAD * o.half_size[1]
+    for a, b in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy)):
+        yield cx + c * a - s * b, cy + s * a + c * b
+
+
+def _float64(a) -> np.ndarray:
+    """A float64 array of a (itself when it is one)."""
+    return a if type(a) is np.ndarray and a.dtype.char == "d" else np.asarray(a, dtype=float)
+
+
+def _observation(truth: Observation, position, velocity, obstacles) -> Observation:
+    """A copy of the true observation with another ego state and obstacles (frozen dataclass, no __init__)."""
+    new = object.__new__(Observation)
+    d = new.__dict__
+    d.update(truth.__dict__)
+    d["position"], d["velocity"], d["obstacles"] = position, velocity, obstacles
+    return new
+
+
+def _with(o: ObstacleState, position: np.ndarray, velocity: np.ndarray) -> ObstacleState:
+    """A copy of an obstacle's state at another position and velocity (frozen dataclass, no __init__)."""
+    new = object.__new__(ObstacleState)
+    d = new.__dict__
+    d.update(o.__dict__)
+    d["position"], d["velocity"] = position, velocity
+    return new

@@ -1,0 +1,1 @@
+"""Outputs: the report (statistics, tables, figures), rerun recordings and the viewer."""

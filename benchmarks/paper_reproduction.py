@@ -117,10 +117,10 @@ def closest_approach(telemetry: dict, radius: float, goal) -> dict | None:
     if movers.ndim != 3 or movers.shape[1] == 0:
         return None
     xy = telemetry["pos"][:, :2]
-    d = np.hypot(*(xy - movers[:, 0]).T)
+    d = np.hypot(*(xy - movers[:, 0, :2]).T)
     k = int(np.argmin(d))
     j = int(np.argmin(np.hypot(*(xy[:k + 1] - np.asarray(goal)).T)))
-    return {"time": float(telemetry["t"][k]), "position": xy[k].tolist(), "mover": movers[k, 0].tolist(),
+    return {"time": float(telemetry["t"][k]), "position": xy[k].tolist(), "mover": movers[k, 0, :2].tolist(),
             "centre_distance": float(d[k]), "gap": float(d[k] - radius - QUAD_RADIUS),
             "turn_time": float(telemetry["t"][j]), "turn_position": xy[j].tolist(),
             "turn_distance": float(d[j])}

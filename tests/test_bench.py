@@ -140,7 +140,7 @@ def test_end_to_end_cli(worlds, tmp_path, capsys):
     assert pos.shape == (len(t), 3) and 8 <= 1 / np.median(np.diff(t)) <= 12  # ~10 Hz
     obs_rec = next(r for r in recs if r["family"] == "tinyobs")
     with np.load(out / obs_rec["trajectory"]) as z:
-        assert z["movers"].shape[1:] == (1, 2)
+        assert z["movers"].shape[1:] == (1, 3)
 
 
 # ------------------------------------------------------------------------------------------ durability

@@ -251,7 +251,7 @@ def test_the_telemetry_columns_are_read_by_name():
                                        run._stepper.last_vel_sp, run._stepper.attitude_setpoint)
     ep = run.finish()
     t = ep.telemetry
-    assert t["movers"].shape == (len(t["t"]), run.phys.n_movers, 2) and run.phys.n_movers > 0
+    assert t["movers"].shape == (len(t["t"]), run.phys.n_movers, 3) and run.phys.n_movers > 0
     checked = 0
     for i, step in enumerate(np.round(t["t"] / run.phys.dt).astype(int)):
         if step in tele:           # a sample taken at a planner tick (telemetry at 50 Hz, ticks at 20 Hz)

@@ -34,8 +34,8 @@ typedef struct {
     double iv[3], iw[3], qd[4], thrust, cmd[4], vel_sp[3];
     int clipped;                     /* the tilt cone clipped the last outer demand */
     /* target */
-    int has_target, position_mode;
-    double t_z, t_yaw, t_a, t_b;
+    int has_target, position_mode, climb_mode;
+    double t_z, t_yaw, t_a, t_b, t_vz;
 } Stepper;
 
 /* Python's min(max(v, lo), hi) */
@@ -104,7 +104,7 @@ static void outer(Stepper *c, const double *pos, const double *vel, const double
         vx = c->t_a;
         vy = c->t_b;
     }
-    double vz = clamp(c->p.kp_z * (c->t_z - pos[2]), -c->p.v_max_z, c->p.v_max_z);
+    double vz = clamp(c->climb_mode ? c->t_vz : c->p.kp_z * (c->t_z - pos[2]), -c->p.v_max_z, c->p.v_max_z);
     double dt = c->p.dt_outer;
     double ex = vx - vel[0], ey = vy - vel[1], ez = vz - vel[2];
     double lim = c->p.i_limit, lx, ly;
@@ -235,19 +235,26 @@ static int get_pair(PyObject *o, const char *name, double *a, double *b, int *pr
     return ok;
 }
 
-/* set_target(target): a control.Target (z, yaw, position | velocity) */
+/* set_target(target): a control.Target (z, yaw, position | velocity, vz or None) */
 static PyObject *Stepper_set_target(Stepper *c, PyObject *target) {
-    double z, yaw, a = 0, b = 0;
+    double z, yaw, a = 0, b = 0, vz = 0.0;
     int is_pos = 0, is_vel = 0;
     if (get_double(target, "z", &z) < 0 || get_double(target, "yaw", &yaw) < 0) return NULL;
+    PyObject *climb = PyObject_GetAttrString(target, "vz");
+    if (climb == NULL) return NULL;
+    int climb_mode = climb != Py_None;
+    if (climb_mode) vz = PyFloat_AsDouble(climb);
+    Py_DECREF(climb);
+    if (climb_mode && vz == -1.0 && PyErr_Occurred()) return NULL;
     if (get_pair(target, "position", &a, &b, &is_pos) < 0) return NULL;
     if (!is_pos && get_pair(target, "velocity", &a, &b, &is_vel) < 0) return NULL;
     if (!is_pos && !is_vel) {
         PyErr_SetString(PyExc_ValueError, "a Target has a position or a velocity");
         return NULL;
     }
-    c->t_z = z; c->t_yaw = yaw; c->t_a = a; c->t_b = b;
+    c->t_z = z; c->t_yaw = yaw; c->t_a = a; c->t_b = b; c->t_vz = vz;
     c->position_mode = is_pos;
+    c->climb_mode = climb_mode;
     c->has_target = 1;
     Py_RETURN_NONE;
 }
@@ -409,9 +416,9 @@ typedef struct {
     /* state */
     long step, pause_step;           /* pause_step: advance() stops once at the start of that step, or -1 */
     int cruising, pre_done;
-    double x, y, z, last_x, last_y, gust[3];
+    double x, y, z, last_x, last_y, last_z, gust[3];
     /* tallies */
-    double effort, path_length, min_clear[2];
+    double effort, path_length, path_length_3d, min_clear[2];
     long collisions, first_step;
     int first_obstacle;
     double first_x, first_y;
@@ -492,10 +499,7 @@ static int log_sample(Segment *s) {
     for (int i = 0; i < 4; i++) r->att_sp[i] = s->ctl->qd[i];
     for (int i = 0; i < 4; i++) r->thrust[i] = d->act[s->c.act_adr + i];
     double *movers = (double *)(r + 1);
-    for (int i = 0; i < s->c.n_movers; i++) {
-        movers[2 * i] = d->mocap_pos[3 * i];
-        movers[2 * i + 1] = d->mocap_pos[3 * i + 1];
-    }
+    for (int i = 0; i < 3 * s->c.n_movers; i++) movers[i] = d->mocap_pos[i];
     return 0;
 }
 
@@ -503,18 +507,15 @@ static int log_sample(Segment *s) {
 static int pre_step(Segment *s) {
     long st = s->step;
     if (s->c.n_movers) {
-        const double *tr = (const double *)s->track.buf + (size_t)st * s->c.n_movers * 2;
-        for (int i = 0; i < s->c.n_movers; i++) {
-            s->d->mocap_pos[3 * i] = tr[2 * i];
-            s->d->mocap_pos[3 * i + 1] = tr[2 * i + 1];
-        }
+        const double *tr = (const double *)s->track.buf + (size_t)st * s->c.n_movers * 3;
+        for (int i = 0; i < 3 * s->c.n_movers; i++) s->d->mocap_pos[i] = tr[i];
     }
     if (st == s->pause_step) {
         s->pause_step = -1;
         return R_PAUSE;
     }
-    double dx = s->c.goal[0] - s->x, dy = s->c.goal[1] - s->y;
-    if (sqrt(dx * dx + dy * dy) < s->c.goal_tolerance) return R_SUCCESS;
+    double dx = s->c.goal[0] - s->x, dy = s->c.goal[1] - s->y, dz = s->c.goal_3d ? s->c.goal[2] - s->z : 0.0;
+    if (sqrt(dx * dx + dy * dy + dz * dz) < s->c.goal_tolerance) return R_SUCCESS;
     if (st >= s->c.n_steps) return R_TIMEOUT;
     if (!s->cruising && fabs(s->z - s->c.altitude) < s->c.takeoff_tolerance) {
         s->cruising = 1;
@@ -577,8 +578,11 @@ static int diverged(Segment *s) {
             detail = Py_BuildValue("(si)", "warning", warning);
         else if (acos(clamp(1.0 - 2.0 * (x * x + y * y), -1.0, 1.0)) > M_PI / 2)
             detail = Py_BuildValue("(s)", "flipped");
-        else if (!(-1.0 <= q[0] && q[0] <= s->c.arena[0] + 1.0 && -1.0 <= q[1] && q[1] <= s->c.arena[1] + 1.0))
-            detail = Py_BuildValue("(sdd)", "arena", q[0], q[1]);
+        else if (!(-1.0 <= q[0] && q[0] <= s->c.arena[0] + 1.0 && -1.0 <= q[1] && q[1] <= s->c.arena[1] + 1.0 &&
+                   q[2] <= s->c.arena_top + 1.0))
+            detail = Py_BuildValue("(sdddO)", "arena", q[0], q[1], q[2],
+                                   (-1.0 <= q[0] && q[0] <= s->c.arena[0] + 1.0 && -1.0 <= q[1] &&
+                                    q[1] <= s->c.arena[1] + 1.0) ? Py_False : Py_True);
         else
             return 0;
     }
@@ -608,10 +612,12 @@ static int physics_step(Segment *s) {
     s->x = d->qpos[s->c.qpos_adr];
     s->y = d->qpos[s->c.qpos_adr + 1];
     s->z = d->qpos[s->c.qpos_adr + 2];
-    double dx = s->x - s->last_x, dy = s->y - s->last_y;
+    double dx = s->x - s->last_x, dy = s->y - s->last_y, dz = s->z - s->last_z;
     s->path_length += sqrt(dx * dx + dy * dy);
+    s->path_length_3d += sqrt(dx * dx + dy * dy + dz * dz);
     s->last_x = s->x;
     s->last_y = s->y;
+    s->last_z = s->z;
     for (int k = 0; k < s->n_near; k++) clearance(s, s->near[k], -INFINITY);
     if (collision(s)) return R_COLLISION;
     if (st % s->c.tele_every == 0 && log_sample(s) < 0) return -1;
@@ -699,7 +705,7 @@ static void *zalloc(size_t n) {
 }
 
 /* Segment(model, data, stepper, rng, track, quad_geoms, obstacle_geoms, is_moving, config): config a
- * segment_layout.SegmentConfig, track the movers' (x, y) at every step */
+ * segment_layout.SegmentConfig, track the movers' (x, y, z) at every step */
 static int Segment_init(Segment *s, PyObject *args, PyObject *kwds) {
     PyObject *model, *data, *stepper, *rng, *track, *quad_geoms, *geoms, *moving, *config;
     if (s->m != NULL) {
@@ -741,8 +747,8 @@ static int Segment_init(Segment *s, PyObject *args, PyObject *kwds) {
     }
     if (PyObject_GetBuffer(track, &s->track, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
     s->have_track = 1;
-    if (strcmp(s->track.format, "d") != 0 || s->track.len != (c->n_steps + 1) * c->n_movers * 2 * 8) {
-        PyErr_SetString(PyExc_ValueError, "track: expected (n_steps + 1, n_movers, 2) float64");
+    if (strcmp(s->track.format, "d") != 0 || s->track.len != (c->n_steps + 1) * c->n_movers * 3 * 8) {
+        PyErr_SetString(PyExc_ValueError, "track: expected (n_steps + 1, n_movers, 3) float64");
         return -1;
     }
     int ngeom = m->ngeom, nob = s->n_obstacles;
@@ -774,6 +780,7 @@ static int Segment_init(Segment *s, PyObject *args, PyObject *kwds) {
              * of any other kind or pose is never skipped. */
             int upright = d->geom_xmat[9 * g + 8] == 1.0;
             if (upright && m->geom_type[g] == mjGEOM_CYLINDER) s->obstacle_radius[i] = size[0];
+            else if (m->geom_type[g] == mjGEOM_SPHERE) s->obstacle_radius[i] = size[0];
             else if (upright && m->geom_type[g] == mjGEOM_BOX) s->obstacle_radius[i] = sqrt(size[0] * size[0] + size[1] * size[1]);
             else s->obstacle_radius[i] = INFINITY;
         }
@@ -784,11 +791,11 @@ static int Segment_init(Segment *s, PyObject *args, PyObject *kwds) {
 
     s->quad_rbound = m->geom_rbound[c->quad_geom] > 0 ? m->geom_rbound[c->quad_geom] : INFINITY;
     s->x = d->qpos[c->qpos_adr]; s->y = d->qpos[c->qpos_adr + 1]; s->z = d->qpos[c->qpos_adr + 2];
-    s->last_x = s->x; s->last_y = s->y;
+    s->last_x = s->x; s->last_y = s->y; s->last_z = s->z;
     s->min_clear[0] = s->min_clear[1] = INFINITY;
     s->first_obstacle = -1;
     s->pause_step = -1;
-    s->tele_row_size = sizeof(qp_telemetry_row) + 2 * (size_t)s->c.n_movers * sizeof(double);
+    s->tele_row_size = sizeof(qp_telemetry_row) + 3 * (size_t)s->c.n_movers * sizeof(double);
     Py_INCREF(model); Py_INCREF(data); Py_INCREF(stepper); Py_INCREF(rng);
     s->model_obj = model; s->data_obj = data; s->stepper_obj = stepper; s->rng = rng;
     s->ctl = ctl;
@@ -828,6 +835,7 @@ static PyObject *Segment_get_collisions(Segment *s, void *c) { return PyLong_Fro
 static PyObject *Segment_get_cruising(Segment *s, void *c) { return PyBool_FromLong(s->cruising); }
 static PyObject *Segment_get_effort(Segment *s, void *c) { return PyFloat_FromDouble(s->effort); }
 static PyObject *Segment_get_path_length(Segment *s, void *c) { return PyFloat_FromDouble(s->path_length); }
+static PyObject *Segment_get_path_length_3d(Segment *s, void *c) { return PyFloat_FromDouble(s->path_length_3d); }
 
 static PyMethodDef Segment_methods[] = {
     {"advance", (PyCFunction)Segment_advance, METH_NOARGS,
@@ -846,6 +854,7 @@ static PyGetSetDef Segment_getset[] = {
     {"cruising", (getter)Segment_get_cruising, NULL, "the take-off climb is over", NULL},
     {"effort", (getter)Segment_get_effort, NULL, "control effort so far, N s", NULL},
     {"path_length", (getter)Segment_get_path_length, NULL, "horizontal path flown, m", NULL},
+    {"path_length_3d", (getter)Segment_get_path_length_3d, NULL, "path flown in 3-D, m", NULL},
     {"min_clear", (getter)Segment_get_min_clear, NULL, "smallest clearance (static, moving)", NULL},
     {"collisions", (getter)Segment_get_collisions, NULL, "contact events", NULL},
     {"first_hit", (getter)Segment_get_first_hit, NULL, "(obstacle, step, x, y) of the first contact, or None", NULL},

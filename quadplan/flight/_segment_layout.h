@@ -3,7 +3,7 @@
 #define QUADPLAN_SEGMENT_LAYOUT_H
 #include <stdint.h>
 
-#define QP_LAYOUT_DIGEST "2e3ee8fdbc6ea3a6"
+#define QP_LAYOUT_DIGEST "fda15168f7d896ef"
 
 /* The controller bound to one MjData (control.Controller.stepper). */
 typedef struct {
@@ -58,7 +58,8 @@ typedef struct {
     int64_t tele_every;  /* physics steps per telemetry sample */
     int64_t stop_on_collision;  /* 1: the first contact ends the episode */
     double dt;  /* s, physics step */
-    double goal[2];  /* m, (x, y) */
+    double goal[3];  /* m, (x, y, z) */
+    int64_t goal_3d;  /* 1: the goal is reached in 3-D (else horizontally; goal[2] unused) */
     double goal_tolerance;  /* m */
     double altitude;  /* m, the cruise altitude */
     double takeoff_tolerance;  /* m: cruise starts within this of the altitude */
@@ -66,9 +67,10 @@ typedef struct {
     double gust_decay;  /* the gust's Ornstein-Uhlenbeck decay per outer update */
     double gust_kick;  /* N, its kick per standard normal */
     double arena[2];  /* m, (x, y) size */
+    double arena_top;  /* m: above this by 1 m the flight has diverged (inf: no top) */
 } qp_segment_config;
 
-/* One telemetry sample; n_movers (x, y) pairs follow it. */
+/* One telemetry sample; n_movers (x, y, z) triples follow it. */
 typedef struct {
     double t;  /* s, sim time */
     double pos[3];  /* m, world position */
@@ -131,6 +133,7 @@ typedef struct {
     FIELD(qp_segment_config, stop_on_collision) \
     FIELD(qp_segment_config, dt) \
     FIELD(qp_segment_config, goal) \
+    FIELD(qp_segment_config, goal_3d) \
     FIELD(qp_segment_config, goal_tolerance) \
     FIELD(qp_segment_config, altitude) \
     FIELD(qp_segment_config, takeoff_tolerance) \
@@ -138,6 +141,7 @@ typedef struct {
     FIELD(qp_segment_config, gust_decay) \
     FIELD(qp_segment_config, gust_kick) \
     FIELD(qp_segment_config, arena) \
+    FIELD(qp_segment_config, arena_top) \
     STRUCT(TelemetryRow, qp_telemetry_row) \
     FIELD(qp_telemetry_row, t) \
     FIELD(qp_telemetry_row, pos) \

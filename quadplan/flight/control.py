@@ -73,13 +73,15 @@ class Gains:
 
 @dataclass(frozen=True)
 class Target:
-    """A controller reference: hold `position` (x, y) or fly `velocity` (vx, vy); always hold
-    altitude `z` and yaw `yaw` (rad)."""
+    """A controller reference: hold `position` (x, y) or fly `velocity` (vx, vy); hold altitude `z`, or
+    with `vz` climb (or descend) at vz m/s instead (both within the controller's v_max_z); hold yaw
+    `yaw` (rad)."""
 
     z: float
     yaw: float = 0.0
     position: tuple[float, float] | None = None
     velocity: tuple[float, float] | None = None
+    vz: float | None = None
 
     def __post_init__(self):
         if (self.position is None) == (self.velocity is None):
@@ -202,7 +204,7 @@ class Controller:
                 vx, vy = vx * g.v_max_xy / n, vy * g.v_max_xy / n
         else:
             vx, vy = target.velocity
-        vz = min(max(g.kp_z * (target.z - pos[2]), -g.v_max_z), g.v_max_z)
+        vz = min(max(g.kp_z * (target.z - pos[2]) if target.vz is None else target.vz, -g.v_max_z), g.v_max_z)
 
         dt = self.dt_outer
         ex, ey, ez = vx - vel[0], vy - vel[1], vz - vel[2]

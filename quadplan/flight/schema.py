@@ -64,6 +64,15 @@ FIELDS = (
     Field("goal_distance", float, nullable=True, low=0.0, required=False, since=True),
     Field("final_position", list, nullable=True, required=False, since=True),
     Field("config", dict, nullable=True, required=False, since=True),
+    # SPEC §7: the flight in 3-D and the world's difficulty (every record has them, 2-D worlds too)
+    Field("path_length_3d", float, nullable=True, low=0.0, required=False, since=True),
+    Field("optimal_length_method", str, nullable=True, required=False, since=True),
+    Field("accel_integral", float, nullable=True, low=0.0, required=False, since=True),
+    Field("jerk_integral", float, nullable=True, low=0.0, required=False, since=True),
+    Field("max_speed", float, nullable=True, low=0.0, required=False, since=True),
+    Field("altitude_min", float, nullable=True, required=False, since=True),
+    Field("altitude_max", float, nullable=True, required=False, since=True),
+    Field("difficulty", dict, nullable=True, required=False, since=True),
 )
 BY_NAME = {f.name: f for f in FIELDS}
 

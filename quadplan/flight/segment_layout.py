@@ -6,7 +6,7 @@ Three records, each defined once here as a ctypes structure with named fields:
                     periods, the vehicle it believes in, the mixer and the gains (control.Controller)
     SegmentConfig   the physics segment between planner ticks: addresses, periods, the scenario's
                     goal, altitude and arena, the gust's constants (sim._CSegment)
-    TelemetryRow    one telemetry sample, the columns sim.TELEMETRY names; the movers' (x, y) follow it
+    TelemetryRow    one telemetry sample, the columns sim.TELEMETRY names; the movers' (x, y, z) follow it
 
 Python fills a structure by field name (`pack`) and hands its bytes to C; C reads the fields of the
 struct of the same name in quadplan/flight/_segment_layout.h, which is generated from these definitions:
@@ -89,7 +89,8 @@ SegmentConfig = _structure("SegmentConfig", "The physics segment between planner
     ("tele_every", _I, "physics steps per telemetry sample"),
     ("stop_on_collision", _I, "1: the first contact ends the episode"),
     ("dt", _D, "s, physics step"),
-    ("goal", _D * 2, "m, (x, y)"),
+    ("goal", _D * 3, "m, (x, y, z)"),
+    ("goal_3d", _I, "1: the goal is reached in 3-D (else horizontally; goal[2] unused)"),
     ("goal_tolerance", _D, "m"),
     ("altitude", _D, "m, the cruise altitude"),
     ("takeoff_tolerance", _D, "m: cruise starts within this of the altitude"),
@@ -97,9 +98,10 @@ SegmentConfig = _structure("SegmentConfig", "The physics segment between planner
     ("gust_decay", _D, "the gust's Ornstein-Uhlenbeck decay per outer update"),
     ("gust_kick", _D, "N, its kick per standard normal"),
     ("arena", _D * 2, "m, (x, y) size"),
+    ("arena_top", _D, "m: above this by 1 m the flight has diverged (inf: no top)"),
 ])
 
-TelemetryRow = _structure("TelemetryRow", "One telemetry sample; n_movers (x, y) pairs follow it.", [
+TelemetryRow = _structure("TelemetryRow", "One telemetry sample; n_movers (x, y, z) triples follow it.", [
     ("t", _D, "s, sim time"),
     ("pos", _D * 3, "m, world position"),
     ("quat", _D * 4, "body quaternion (w, x, y, z)"),
@@ -129,9 +131,9 @@ def layout() -> dict[str, tuple[int, dict[str, int]]]:
 
 
 def telemetry_dtype(n_movers: int) -> np.dtype:
-    """A telemetry sample as C writes it: TelemetryRow, then the movers' (x, y)."""
+    """A telemetry sample as C writes it: TelemetryRow, then the movers' (x, y, z)."""
     row = np.dtype(TelemetryRow)
-    return np.dtype([(n, row.fields[n][0]) for n in row.names] + [("movers", np.float64, (n_movers, 2))])
+    return np.dtype([(n, row.fields[n][0]) for n in row.names] + [("movers", np.float64, (n_movers, 3))])
 
 
 # ------------------------------------------------------------------------------------ the C header

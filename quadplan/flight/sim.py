@@ -4,13 +4,13 @@ Every episode: the quadrotor rests on the floor at the start, takes off and clim
 under the controller (position mode), then flies the planner's setpoints through the controller and
 its four actuators until one of the terminal events below. First event wins:
 
-    success    horizontal distance to the goal below its tolerance
+    success    distance to the goal below its tolerance (horizontal; in 3-D for a goal with an altitude)
     collision  a MuJoCo contact between the quad's geoms and an obstacle geom
     timeout    sim time reached the scenario's time limit
     stuck      the planner raised PlannerStuck, or no progress: less than `stuck_progress` m closer to
                the goal over any `stuck_window` s of cruise
     diverged   non-finite state, a MuJoCo warning, flipped over (tilt > 90 deg) or left the arena by
-               more than 1 m
+               more than 1 m (sideways, or above the height of an open 3-D arena)
     error      the planner raised (its message is recorded; SystemExit and KeyboardInterrupt raised by
                planner code included)
 
@@ -51,12 +51,14 @@ from quadplan.flight import segment_layout
 from quadplan.flight.conditions import DEFAULTS as CONDITION_DEFAULTS
 from quadplan.flight.conditions import Condition, parse_condition
 from quadplan.flight.control import Controller, Target, _fastctl, compiled_flight, tilt_of, yaw_of
-from quadplan.flight.metrics import episode_record
+from quadplan.flight.metrics import episode_record, flight_figures
 from quadplan.flight.schema import STATUSES  # noqa: F401 - defined once, with the record's schema
 from quadplan.flight.sensing import Sensor
 from quadplan.planners import Observation, ObstacleState, Planner, PlannerStuck, Setpoint, make_planner
+from quadplan.planners.base import planar_view
 from quadplan.planners.params import format_value
-from quadplan.worlds.optimal import optimal_length
+from quadplan.worlds.difficulty import difficulty
+from quadplan.worlds.optimal import optimal_length, optimal_length_method
 from quadplan.worlds.scenario import Scenario
 from quadplan.worlds.world import World, build_world
 
@@ -108,8 +110,9 @@ class Physics:
         self.qa, self.va = world.qpos_adr, world.qvel_adr
         self.quat_adr, self.gyro_adr = world.quat_adr, world.gyro_adr
         self.quad_body, self.quad_geom, self.quad_geoms = world.quad_body, world.quad_geom, world.quad_geoms
-        self.obstacle_geoms = [h.geom_id for h in world.obstacles]
-        self.is_moving = [h.mocap_id >= 0 for h in world.obstacles]
+        self.obstacle_geoms = list(world.collision_geoms)     # the obstacles, then a solid ceiling
+        self.is_moving = [h.mocap_id >= 0 for h in world.obstacles] + [False] * (len(self.obstacle_geoms)
+                                                                                 - len(world.obstacles))
         self.geom_to_obstacle = world.geom_to_obstacle
         # Mocap ids 0..k-1 are exactly the movers (the world's only mocap bodies), and the four rotors are
         # consecutive actuators with consecutive activations (one attached airframe): plain slices then
@@ -122,7 +125,7 @@ class Physics:
         if (rotor_act != list(range(self.act0, self.act0 + 4))
                 or world.actuators != list(range(self.ctrl0, self.ctrl0 + 4))):
             raise ValueError("rotor actuators are not contiguous")
-        self._mocap_xy = d.mocap_pos[:self.n_movers, :2]      # a view: assigning into it moves the bodies
+        self._mocap = d.mocap_pos[:self.n_movers]             # a view: assigning into it moves the bodies
 
     def time(self) -> float:
         return float(self.data.time)
@@ -140,10 +143,10 @@ class Physics:
         return self.data.act[self.act0:self.act0 + 4].tolist()
 
     def movers(self) -> list[list[float]]:
-        return self._mocap_xy.tolist()
+        return self._mocap.tolist()
 
-    def set_movers(self, xy) -> None:
-        self._mocap_xy[:] = xy
+    def set_movers(self, xyz) -> None:
+        self._mocap[:] = xyz
 
     def set_gust(self, force) -> None:
         self.data.xfrc_applied[self.quad_body, 0:3] = force
@@ -181,14 +184,16 @@ def observe(world: World, goal_tolerance: float, velocities: np.ndarray,
     if world.moving:
         if mover_shapes is None:
             mover_shapes = [_shape_of(world, h) for h in world.moving]
-        xy = d.mocap_pos[[h.mocap_id for h in world.moving], :2]      # fresh arrays: their rows are handed out
-        vel = np.array(velocities, dtype=float)
-        moving = tuple(ObstacleState(position=xy[k], velocity=vel[k], **shape) for k, shape in enumerate(mover_shapes))
+        pos = d.mocap_pos[[h.mocap_id for h in world.moving]]      # fresh arrays: their rows are handed out
+        xy, vel = pos[:, :2], np.array(velocities, dtype=float)
+        moving = tuple(ObstacleState(position=xy[k], velocity=vel[k, :2], z=float(pos[k, 2]), vz=float(vel[k, 2]),
+                                     **shape) for k, shape in enumerate(mover_shapes))
     return Observation(
         time=float(d.time), position=d.qpos[a:a + 3].copy(), velocity=d.qvel[v:v + 3].copy(),
         yaw=yaw_of(d.sensordata[world.quat_adr:world.quat_adr + 4].tolist()), goal=np.array(s.goal, dtype=float),
         goal_tolerance=goal_tolerance, arena=tuple(s.arena), altitude=s.altitude, quad_radius=world.quad_radius,
-        obstacles=static_states + moving)
+        obstacles=static_states + moving, goal_z=s.goal_z, arena_height=s.arena_height, ceiling=s.ceiling,
+        quad_half_height=world.quad_half_height)
 
 
 def _shape_of(world: World, h) -> dict:
@@ -197,18 +202,20 @@ def _shape_of(world: World, h) -> dict:
     g = h.geom_id
     size = m.geom_size[g]
     if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER:
-        shape, radius, half = "cylinder", float(size[0]), (0.0, 0.0)
+        shape, radius, half, height = "cylinder", float(size[0]), (0.0, 0.0), 2.0 * float(size[1])
+    elif m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE:
+        shape, radius, half, height = "sphere", float(size[0]), (0.0, 0.0), 2.0 * float(size[0])
     else:
-        shape, radius, half = "box", 0.0, (float(size[0]), float(size[1]))
+        shape, radius, half, height = "box", 0.0, (float(size[0]), float(size[1])), 2.0 * float(size[2])
     xmat = world.data.geom_xmat[g]
     return dict(name=h.spec.name, shape=shape, radius=radius, half_size=half, yaw=math.atan2(xmat[3], xmat[0]),
-                height=2.0 * float(size[2] if shape == "box" else size[1]), moving=h.mocap_id >= 0)
+                height=height, moving=h.mocap_id >= 0)
 
 
 def _obstacle_state(world: World, h, position, velocity) -> ObstacleState:
-    """Shape and size from the compiled model's geom, pose as given."""
+    """Shape and size from the compiled model's geom, pose as given (at its height)."""
     return ObstacleState(position=np.asarray(position, dtype=float), velocity=np.asarray(velocity, dtype=float),
-                         **_shape_of(world, h))
+                         z=float(h.z), **_shape_of(world, h))
 
 
 # --------------------------------------------------------------------------- the physics segment
@@ -229,8 +236,8 @@ class _PySegment:
     def __init__(self, phys: Physics, stepper, track: np.ndarray, rng: np.random.Generator, cfg: EpisodeConfig,
                  scenario: Scenario, n_steps: int, tick_every: int, outer_every: int, dt_outer: float):
         self.phys, self._stepper, self._track, self._rng = phys, stepper, track, rng
-        self._goal, self._tol, self._alt, self._arena = tuple(scenario.goal), scenario.goal_tolerance, \
-            scenario.altitude, tuple(scenario.arena)
+        self._goal, self._tol, self._alt = _goal_of(scenario), scenario.goal_tolerance, scenario.start_altitude
+        self._arena = (*scenario.arena, _arena_top(scenario))
         self._takeoff_tol, self._near_distance = cfg.takeoff_tolerance, cfg.near_distance
         self._stop_on_collision = cfg.stop_on_collision
         self._n_steps, self._tick_every, self._outer_every = n_steps, tick_every, outer_every
@@ -240,9 +247,9 @@ class _PySegment:
         self.step, self.cruising, self._pre_done = 0, False, False
         self._pause_step = -1
         self.x, self.y, self.z = phys.position()      # the quad's position, read once per step
-        self._last_x, self._last_y = self.x, self.y
+        self._last_x, self._last_y, self._last_z = self.x, self.y, self.z
         # The tallies (metrics accumulation): inline, at 500 Hz a call per quantity costs more than it.
-        self.effort, self.path_length = 0.0, 0.0
+        self.effort, self.path_length, self.path_length_3d = 0.0, 0.0, 0.0
         self.min_clear = [math.inf, math.inf]         # static, moving
         self.collisions, self.first_hit = 0, None     # first_hit: (obstacle index, step, x, y)
         self.detail = None                            # why it diverged: (kind, *values)
@@ -273,7 +280,7 @@ class _PySegment:
         if s == self._pause_step:
             self._pause_step = -1
             return "pause"
-        if _success(self.x, self.y, self._goal, self._tol):
+        if _success(self.x, self.y, self.z, self._goal, self._tol):
             return "success"
         if _timeout(s, self._n_steps):
             return "timeout"
@@ -314,9 +321,10 @@ class _PySegment:
         t0, t1, t2, t3 = ph.thrusts()
         self.effort += (t0 + t1 + t2 + t3) * ph.dt
         self.x, self.y, self.z = ph.position()
-        dx, dy = self.x - self._last_x, self.y - self._last_y
+        dx, dy, dz = self.x - self._last_x, self.y - self._last_y, self.z - self._last_z
         self.path_length += math.sqrt(dx * dx + dy * dy)   # not math.hypot: C's libm would differ in the last bit
-        self._last_x, self._last_y = self.x, self.y
+        self.path_length_3d += math.sqrt(dx * dx + dy * dy + dz * dz)
+        self._last_x, self._last_y, self._last_z = self.x, self.y, self.z
         for i in self._near:
             self._clearance(i)
 
@@ -365,8 +373,18 @@ class _PySegment:
 
     def telemetry(self) -> dict[str, np.ndarray]:
         out = {k: np.asarray(v, dtype=float) for k, v in self._tele.items()}
-        out["movers"] = out["movers"].reshape(len(out["t"]), self.phys.n_movers, 2)
+        out["movers"] = out["movers"].reshape(len(out["t"]), self.phys.n_movers, 3)
         return out
+
+
+def _goal_of(scenario: Scenario) -> tuple[float, float, float | None]:
+    """The goal the segment checks: (x, y, z), z None when it is reached horizontally."""
+    return (*scenario.goal, scenario.goal_z)
+
+
+def _arena_top(scenario: Scenario) -> float:
+    """Above this by 1 m the flight has diverged: an open 3-D arena's height (inf without one)."""
+    return math.inf if scenario.arena_height is None else scenario.arena_height
 
 
 def _telemetry_every(cfg: EpisodeConfig, dt: float) -> int:
@@ -414,9 +432,10 @@ if _Segment is not None:
                 act_adr=phys.act0, quad_body=phys.quad_body, quad_geom=phys.quad_geom, n_movers=phys.n_movers,
                 n_steps=n_steps, tick_every=tick_every, outer_every=outer_every,
                 tele_every=_telemetry_every(cfg, phys.dt), stop_on_collision=int(cfg.stop_on_collision),
-                dt=phys.dt, goal=scenario.goal, goal_tolerance=scenario.goal_tolerance, altitude=scenario.altitude,
+                dt=phys.dt, goal=scenario.goal3, goal_3d=int(scenario.goal_z is not None),
+                goal_tolerance=scenario.goal_tolerance, altitude=scenario.start_altitude,
                 takeoff_tolerance=cfg.takeoff_tolerance, near_distance=cfg.near_distance, gust_decay=decay,
-                gust_kick=kick, arena=scenario.arena)
+                gust_kick=kick, arena=scenario.arena, arena_top=_arena_top(scenario))
             super().__init__(phys.model, phys.data, stepper, rng, np.ascontiguousarray(track, dtype=float),
                              sorted(phys.quad_geoms), phys.obstacle_geoms, [int(b) for b in phys.is_moving], config)
             self.phys = phys
@@ -430,9 +449,9 @@ else:
 
 # --------------------------------------------------------------------------- terminal checks
 
-def _success(x: float, y: float, goal, tolerance: float) -> bool:
-    dx, dy = goal[0] - x, goal[1] - y
-    return math.sqrt(dx * dx + dy * dy) < tolerance
+def _success(x: float, y: float, z: float, goal, tolerance: float) -> bool:
+    dx, dy, dz = goal[0] - x, goal[1] - y, (0.0 if goal[2] is None else goal[2] - z)
+    return math.sqrt(dx * dx + dy * dy + dz * dz) < tolerance
 
 
 def _timeout(step: int, n_steps: int) -> bool:
@@ -450,9 +469,9 @@ def _diverged(ph: Physics, arena) -> tuple | None:
         return ("warning", int(np.argmax(warnings > 0)))
     if tilt_of(qpos[3:7]) > math.pi / 2:
         return ("flipped",)
-    x, y = qpos[0], qpos[1]
-    if not (-1.0 <= x <= arena[0] + 1.0 and -1.0 <= y <= arena[1] + 1.0):
-        return ("arena", float(x), float(y))
+    x, y, z = qpos[0], qpos[1], qpos[2]
+    if not (-1.0 <= x <= arena[0] + 1.0 and -1.0 <= y <= arena[1] + 1.0 and z <= arena[2] + 1.0):
+        return ("arena", float(x), float(y), float(z), not (-1.0 <= x <= arena[0] + 1.0 and -1.0 <= y <= arena[1] + 1.0))
     return None
 
 
@@ -464,7 +483,8 @@ def _divergence_message(detail: tuple) -> str:
         return f"MuJoCo warning {mujoco.mjtWarning(detail[1]).name}"
     if kind == "flipped":
         return "flipped over"
-    return f"left the arena at ({detail[1]:.2f}, {detail[2]:.2f})"
+    where = f"({detail[1]:.2f}, {detail[2]:.2f})"
+    return f"left the arena at {where}" if detail[4] else f"left the arena above its height at {where}, z = {detail[3]:.2f}"
 
 
 def _stuck(progress: deque, t: float, goal_distance: float, cfg: EpisodeConfig) -> str | None:
@@ -525,6 +545,8 @@ class EpisodeRun:
         self.time_to_goal, self.first_collision = None, None
         self._obs, self._wall0, self._wall, self._tick_time = None, None, 0.0, 0.0
         self._progress = deque()                 # (t, goal distance) at planner ticks during cruise
+        self._cruise_time = None                 # s: when the planner took over
+        self._dims = int(getattr(planner, "dims", 2))
 
     def start(self) -> Observation:
         """Build the world (the quad resting at the start) and return the t = 0 observation."""
@@ -538,7 +560,7 @@ class EpisodeRun:
         # Moving obstacles follow their motion spec as a function of sim time: evaluated for every
         # physics step at once.
         self._track = world.obstacle_track(np.arange(n_steps + 1) * ph.dt)
-        self._mover_vel = np.zeros((ph.n_movers, 2))
+        self._mover_vel = np.zeros((ph.n_movers, 3))
         self._static = tuple(_obstacle_state(world, h, np.array(h.spec.position, dtype=float), np.zeros(2))
                              for h in world.obstacles if h.mocap_id < 0)
         self._mover_shapes = [_shape_of(world, h) for h in world.moving]
@@ -549,7 +571,7 @@ class EpisodeRun:
             raise RuntimeError("the compiled physics segment is not available (quadplan.flight._fastctl not built with "
                                "MuJoCo's headers, or another MuJoCo version at run time)")
         self._stepper = ctl.stepper(world.data, ph.qa, ph.va, ph.quat_adr, ph.gyro_adr, ph.ctrl0, compiled=compiled)
-        self._stepper.set_target(Target(z=s.altitude, yaw=s.start_heading, position=tuple(s.start)))
+        self._stepper.set_target(Target(z=s.start_altitude, yaw=s.start_heading, position=tuple(s.start)))
         # The compiled controller without the compiled segment (built without MuJoCo's headers, or
         # another MuJoCo at run time) flies in the Python segment.
         segment = _CSegment if compiled and _CSegment is not None else _PySegment
@@ -562,15 +584,15 @@ class EpisodeRun:
         if not cond.senses_everything:
             handles = [h for h in world.obstacles if h.mocap_id < 0] + world.moving   # the observation's order
             self._sensor = Sensor(cond, world, [h.geom_id for h in handles], cfg.planner_rate, self.seed)
-        self._event("takeoff", f"take-off from ({s.start[0]:.2f}, {s.start[1]:.2f}) to {s.altitude:.2f} m")
+        self._event("takeoff", f"take-off from ({s.start[0]:.2f}, {s.start[1]:.2f}) to {s.start_altitude:.2f} m")
         self._wall0 = time.perf_counter()
         self.truth = obs = self.observe()
         if self._sensor is None:
-            return obs
+            return self._planner_view(obs)
         view = self._sensor.reset_view(obs)
         if hasattr(self.observer, "on_truth"):   # what the planner saw at take-off (FCD's one-off map)
             self.observer.on_truth(0.0, self.truth, self._sensor.last_visible)
-        return view
+        return self._planner_view(view)
 
     def next_tick(self) -> Observation | None:
         """Fly the physics (the take-off climb, then cruise) up to the next planner tick and return its
@@ -586,7 +608,8 @@ class EpisodeRun:
                     self._weaken_rotor()
                     continue
                 if why == "cruise":
-                    self._event("cruise", f"reached {self.scenario.altitude:.2f} m, planner {self.label} takes over")
+                    self._event("cruise", f"reached {self.scenario.start_altitude:.2f} m, planner {self.label} takes over")
+                    self._cruise_time = self._seg.step * self.phys.dt
                     continue
                 self._terminal(why)
                 return None
@@ -595,7 +618,7 @@ class EpisodeRun:
             if self.phys.n_movers and step:      # the velocity over the last physics step, as observed
                 self._mover_vel = (self._track[step] - self._track[step - 1]) / self.phys.dt
             self.truth = obs = self.observe()
-            self._obs = obs if self._sensor is None else self._sensor.tick_view(obs)
+            self._obs = self._planner_view(obs if self._sensor is None else self._sensor.tick_view(obs))
             self._tick_time = step * self.phys.dt
         except Exception as e:  # noqa: BLE001 - e.g. an observer that failed: recorded, the sweep goes on
             self.end_with("error", error=_one_line(e))
@@ -617,16 +640,16 @@ class EpisodeRun:
                 self.tick_ms.append(tick_ms)
             if not isinstance(setpoint, Setpoint):
                 raise TypeError(f"planner returned {type(setpoint).__name__}, not a Setpoint")
-            self._stepper.set_target(Target(z=s.altitude, yaw=s.start_heading, position=setpoint.position)
-                                     if setpoint.position is not None
-                                     else Target(z=s.altitude, yaw=s.start_heading, velocity=setpoint.velocity))
+            self._stepper.set_target(_target(setpoint, s.altitude, s.start_heading))
             if self.observer is not None:
                 self.observer.on_tick(self._tick_time, obs, setpoint, debug)
                 if self._sensor is not None and hasattr(self.observer, "on_truth"):
                     self.observer.on_truth(self._tick_time, self.truth, self._sensor.last_visible)
-            x, y, _ = self.phys.position()
-            why = _stuck(self._progress, self._seg.step * self.phys.dt, math.hypot(s.goal[0] - x, s.goal[1] - y),
-                         self.config)
+            x, y, z = self.phys.position()
+            gz = 0.0 if s.goal_z is None else s.goal_z - z
+            why = _stuck(self._progress, self._seg.step * self.phys.dt,
+                         math.hypot(s.goal[0] - x, s.goal[1] - y) if s.goal_z is None
+                         else math.hypot(s.goal[0] - x, s.goal[1] - y, gz), self.config)
             if why:
                 self.end_with("stuck", why)
         except Exception as e:  # noqa: BLE001 - a planner's bad answer: recorded, the sweep goes on
@@ -658,6 +681,7 @@ class EpisodeRun:
             self._event(self.status, self.message or self.error or self.status)
         self._seg.log()
         seg, ph, s = self._seg, self.phys, self.scenario
+        telemetry = seg.telemetry()
         record = episode_record(
             scenario=s, planner=self.label, seed=self.seed, planner_params=self.planner_params,
             condition=self.condition.label, conditions=_json_conditions(self.condition),
@@ -667,8 +691,11 @@ class EpisodeRun:
             clearance_static=seg.min_clear[0] if not all(ph.is_moving) else None,
             clearance_moving=seg.min_clear[1] if any(ph.is_moving) else None,
             collisions=seg.collisions, first_collision=self.first_collision, tick_ms=self.tick_ms,
-            control_effort=seg.effort, final_position=ph.position(), goal=s.goal, config=asdict(self.config))
-        return Episode(record=record, telemetry=seg.telemetry(), events=self.events)
+            control_effort=seg.effort, final_position=ph.position(), goal=s.goal, config=asdict(self.config),
+            path_length_3d=seg.path_length_3d, optimal_length_method=optimal_length_method(s),
+            flight=flight_figures(telemetry["t"], telemetry["pos"], telemetry["vel"], self._cruise_time),
+            difficulty=difficulty(s, self.world.quad_radius))
+        return Episode(record=record, telemetry=telemetry, events=self.events)
 
     def observe(self) -> Observation:
         """The true observation now (moving obstacles at their last velocity), e.g. after the end, when
@@ -676,6 +703,12 @@ class EpisodeRun:
         return observe(self.world, self.scenario.goal_tolerance, self._mover_vel, self._static, self._mover_shapes)
 
     # ---------------------------------------------------------------- helpers
+
+    def _planner_view(self, obs: Observation) -> Observation:
+        """What the planner is shown: a 2-D planner in a 3-D world sees its altitude band only."""
+        if self._dims == 2 and self.scenario.dims == 3:
+            return planar_view(obs)
+        return obs
 
     def _weaken_rotor(self) -> None:
         """The weak rotor from this physics step on: its actuator's gain (and bias) scaled in the model."""
@@ -698,7 +731,7 @@ class EpisodeRun:
         if hit is None or self.first_collision is not None:
             return
         i, step, x, y = hit
-        name = self.world.obstacles[i].spec.name
+        name = self.world.collision_names[i]
         self.first_collision = {"time": step * self.phys.dt, "position": [x, y], "obstacle": name}
         self._event("collision", f"hit {name} at ({x:.2f}, {y:.2f})", at=step * self.phys.dt)
 
@@ -747,6 +780,16 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
         else:
             run.apply(sp, debug, tick_ms=ms)
     return run.finish()
+
+
+def _target(setpoint: Setpoint, altitude: float, yaw: float) -> Target:
+    """The controller's target for a setpoint: a 2-D one holds the altitude; a 3-D position holds its
+    height; a 3-D velocity climbs at its vz."""
+    if setpoint.position is not None:
+        p = setpoint.position
+        return Target(z=altitude if len(p) == 2 else float(p[2]), yaw=yaw, position=(p[0], p[1]))
+    v = setpoint.velocity
+    return Target(z=altitude, yaw=yaw, velocity=(v[0], v[1]), vz=None if len(v) == 2 else float(v[2]))
 
 
 def _json_conditions(cond: Condition) -> dict:

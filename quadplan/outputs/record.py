@@ -530,10 +530,9 @@ class _Writer:
         for ob in sc["obstacles"]:
             path = f"world/obstacles/{slug(ob['name'])}"
             if ob["moving"]:
-                xy = tele["movers"][:, moving_k, :] if len(tele["t"]) else np.zeros((0, 2))
+                xyz = tele["movers"][:, moving_k, :] if len(tele["t"]) else np.zeros((0, 3))
                 t = np.concatenate([[0.0], tele["t"]])
-                xy = np.concatenate([ob["pos"][None, :2], xy])
-                pos = np.column_stack([xy, np.full(len(t), ob["pos"][2])])
+                pos = np.concatenate([ob["pos"][None, :3], xyz])
                 self.columns(path, t, [_column("Transform3D:translation", _vectors(pos, 3))])
                 moving_k += 1
         fc = self.ep.record.get("first_collision")

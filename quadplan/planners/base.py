@@ -1,15 +1,20 @@
 """The one planner interface every planner implements, and what it sees.
 
 A planner never reads the scenario file: the episode loop hands it an `Observation` read from the
-MuJoCo model and data at every planner tick, and it answers with a `Setpoint` in the horizontal plane
-(the altitude is held by the controller).
+MuJoCo model and data at every planner tick, and it answers with a `Setpoint`: in the horizontal plane
+(the altitude is held by the controller) or, in 3-D, with a height or a climb rate.
+
+`Planner.dims` says which: a 2-D planner (`dims = 2`, every planner of the paper and its baselines)
+flying a 3-D world is shown `planar_view(obs)`: only the obstacles that intersect its altitude band
+(the flight altitude ± the quad's vertical half-extent + BAND_MARGIN), each as the footprint it has
+there, so a beam above the band does not exist for it and a ball is the disc it cuts in the band.
 """
 
 from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import ClassVar
 
 import numpy as np
@@ -18,21 +23,36 @@ from quadplan.planners.params import Param
 from quadplan.worlds.geometry import bounding_radius, footprint_distance
 
 SPEED = Param("speed", float, 1.0, "cruise speed, m/s", minimum=0.0, exclusive_minimum=True, maximum=5.0)
+BAND_MARGIN = 0.1   # m: a 2-D planner's altitude band reaches this far beyond the quad's vertical extent
 
 
 @dataclass(frozen=True)
 class ObstacleState:
-    """One obstacle as observed now."""
+    """One obstacle as observed now: its footprint in the plane, and its vertical extent."""
 
     name: str
-    shape: str                      # "cylinder" | "box"
-    position: np.ndarray            # (2,) m, footprint centre now
+    shape: str                      # "cylinder" | "box" | "sphere"
+    position: np.ndarray            # (2,) m, centre (x, y) now
     velocity: np.ndarray            # (2,) m/s
-    radius: float = 0.0             # cylinder radius, m (0 for boxes)
+    radius: float = 0.0             # cylinder or sphere radius, m (0 for boxes)
     half_size: tuple[float, float] = (0.0, 0.0)  # box half side lengths, m (0 for cylinders)
     yaw: float = 0.0                # box yaw, rad
-    height: float = 3.0
+    height: float = 3.0             # m, full vertical extent (a sphere: 2 radius)
     moving: bool = False
+    z: float | None = None          # m, the body's vertical centre now (None given: standing on the floor)
+    vz: float = 0.0                 # m/s, vertical velocity
+
+    def __post_init__(self):
+        if self.z is None:
+            object.__setattr__(self, "z", self.height / 2.0)
+
+    @property
+    def bottom(self) -> float:
+        return self.z - self.height / 2.0
+
+    @property
+    def top(self) -> float:
+        return self.z + self.height / 2.0
 
     def distance(self, points, position=None) -> np.ndarray:
         """Signed distance from points (..., 2) to the footprint surface (at `position` if given)."""
@@ -55,9 +75,18 @@ class Observation:
     goal: np.ndarray                # (2,) m
     goal_tolerance: float           # m
     arena: tuple[float, float]      # (size_x, size_y), m
-    altitude: float                 # m
+    altitude: float                 # m, where a 2-D setpoint holds the quad
     quad_radius: float              # m, horizontal radius of the quad's collision shape
     obstacles: tuple[ObstacleState, ...] = ()
+    goal_z: float | None = None     # m: a goal reached in 3-D has an altitude
+    arena_height: float | None = None   # m: a 3-D arena's height (None: no top)
+    ceiling: bool = False           # the arena's top is solid
+    quad_half_height: float = 0.04  # m, vertical semi-axis of the quad's collision shape
+
+    @property
+    def goal3(self) -> np.ndarray:
+        """The goal in space (at the flight altitude when it has none of its own)."""
+        return np.array([self.goal[0], self.goal[1], self.altitude if self.goal_z is None else self.goal_z])
 
     @property
     def xy(self) -> np.ndarray:
@@ -74,19 +103,43 @@ class Observation:
 
 @dataclass(frozen=True)
 class Setpoint:
-    """A horizontal command: fly to `position`, or fly at `velocity` (exactly one is set)."""
+    """A command: fly to `position`, or fly at `velocity` (exactly one is set). Two entries are
+    horizontal (the altitude is held); three are 3-D: a position with its height, a velocity with its
+    climb rate (the controller limits the climb to its v_max_z, 1 m/s by default)."""
 
-    position: tuple[float, float] | None = None
-    velocity: tuple[float, float] | None = None
+    position: tuple[float, ...] | None = None
+    velocity: tuple[float, ...] | None = None
 
     def __post_init__(self):
         if (self.position is None) == (self.velocity is None):
             raise ValueError("a Setpoint has exactly one of position and velocity")
+        given = self.position if self.position is not None else self.velocity
+        if len(given) not in (2, 3):
+            raise ValueError(f"a Setpoint has 2 or 3 components, got {len(given)}")
 
     @classmethod
-    def heading(cls, theta: float, speed: float) -> Setpoint:
-        """Fly along heading `theta` (rad, 0 = +x, counter-clockwise) at `speed` m/s."""
-        return cls(velocity=(speed * math.cos(theta), speed * math.sin(theta)))
+    def heading(cls, theta: float, speed: float, climb: float = 0.0) -> Setpoint:
+        """Fly along heading `theta` (rad, 0 = +x, counter-clockwise) at `speed` m/s; with `climb`
+        (m/s, + up) climb meanwhile (0: hold the altitude)."""
+        v = (speed * math.cos(theta), speed * math.sin(theta))
+        return cls(velocity=v if climb == 0.0 else (*v, climb))
+
+
+def planar_view(obs: Observation, margin: float = BAND_MARGIN) -> Observation:
+    """What a 2-D planner sees of a 3-D world: the obstacles that intersect its altitude band
+    [altitude - h, altitude + h], h = the quad's vertical half-extent + `margin`, each as its footprint
+    in the band (a ball as the disc of its widest section within the band, as a cylinder); the goal
+    and everything else as they are."""
+    lo, hi = obs.altitude - obs.quad_half_height - margin, obs.altitude + obs.quad_half_height + margin
+    seen = []
+    for o in obs.obstacles:
+        if o.top < lo or o.bottom > hi:
+            continue
+        if o.shape == "sphere":
+            gap = max(lo - o.z, o.z - hi, 0.0)      # from the centre to the band, vertically
+            o = replace(o, shape="cylinder", radius=math.sqrt(max(o.radius * o.radius - gap * gap, 0.0)))
+        seen.append(o)
+    return replace(obs, obstacles=tuple(seen))
 
 
 class PlannerStuck(Exception):
@@ -108,6 +161,9 @@ class Planner(ABC):
 
     name: ClassVar[str] = ""
     description: ClassVar[str] = ""
+    dims: ClassVar[int] = 2
+    """2: plans in the horizontal plane at the flight altitude (shown `planar_view` in a 3-D world);
+    3: plans in space (shown every obstacle, answers with 3-D setpoints)."""
     params: ClassVar[tuple[Param, ...]] = (SPEED,)
     """The constructor's keyword parameters, declared once (see `quadplan.planners.params`); a subclass
     with other parameters declares them all (usually `Parent.params + (...)`)."""

@@ -1,8 +1,9 @@
-"""Planar footprint geometry shared by validation, cell maps, occupancy grids and metrics.
+"""Obstacle geometry shared by validation, cell maps, occupancy grids and metrics.
 
-Every obstacle stands on the floor and is taller than the flight altitude, so in the plane of flight
-it is its footprint: a disc (cylinder) or a yawed rectangle (box). Distances are signed: negative
-inside the footprint.
+In a 2-D world every obstacle stands on the floor and is taller than the flight altitude, so in the
+plane of flight it is its footprint: a disc (cylinder, and a sphere's widest section) or a yawed
+rectangle (box). In 3-D the solid is that footprint over its vertical extent (a sphere: a ball).
+Distances are signed: negative inside.
 """
 
 from __future__ import annotations
@@ -31,8 +32,8 @@ def rect_distance(points: np.ndarray, center, half_size, yaw: float) -> np.ndarr
 
 def footprint_distance(points: np.ndarray, shape: str, center, radius: float = 0.0,
                        half_size=(0.0, 0.0), yaw: float = 0.0) -> np.ndarray:
-    """Signed distance from points (..., 2) to a cylinder's or box's footprint."""
-    if shape == "cylinder":
+    """Signed distance from points (..., 2) to a cylinder's, sphere's or box's footprint."""
+    if shape in ("cylinder", "sphere"):
         return disc_distance(points, center, radius)
     if shape == "box":
         return rect_distance(points, center, half_size, yaw)
@@ -41,4 +42,20 @@ def footprint_distance(points: np.ndarray, shape: str, center, radius: float = 0
 
 def bounding_radius(shape: str, radius: float = 0.0, half_size=(0.0, 0.0)) -> float:
     """Radius of the smallest disc about the centre that holds the footprint."""
-    return radius if shape == "cylinder" else float(np.hypot(half_size[0], half_size[1]))
+    return radius if shape in ("cylinder", "sphere") else float(np.hypot(half_size[0], half_size[1]))
+
+
+def solid_distance(points: np.ndarray, shape: str, center, radius: float = 0.0, half_size=(0.0, 0.0),
+                   yaw: float = 0.0, half_height: float = 0.0) -> np.ndarray:
+    """Signed distance from points (..., 3) to a solid: a ball (sphere, `radius` about the 3-D `center`),
+    or a footprint (cylinder, box) extruded `half_height` above and below `center`'s z."""
+    p = np.asarray(points, dtype=float)
+    c = np.asarray(center, dtype=float)
+    if shape == "sphere":
+        d = p - c
+        return np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2 + d[..., 2] ** 2) - radius
+    across = footprint_distance(p[..., :2], shape, c[:2], radius, half_size, yaw)
+    up = np.abs(p[..., 2] - c[2]) - half_height
+    # Exact for a prism whose footprint distance is exact: outside in both senses the corner distance.
+    outside = np.hypot(np.maximum(across, 0.0), np.maximum(up, 0.0))
+    return outside + np.minimum(np.maximum(across, up), 0.0)

@@ -49,6 +49,14 @@ HASH_CELL = 1.0       # m: cell of the hash grid that pairs points with nearby o
 _START, _GOAL = 0, 1  # node ids
 
 
+METHOD_2D = "tangent-visibility-graph"   # exact (module docstring)
+
+
+def optimal_length_method(scenario: Scenario) -> str:
+    """How `optimal_length` computes the scenario's value (the record's optimal_length_method)."""
+    return METHOD_2D
+
+
 def optimal_length(scenario: Scenario, inflate: float = QUAD_RADIUS) -> float:
     """Length of the shortest static path (m); math.inf when the goal cannot be reached."""
     return _solve(scenario, inflate, want_path=False)[0]

@@ -50,13 +50,14 @@ import numpy as np
 from quadplan.common import safeio
 from quadplan.worlds import families
 from quadplan.worlds.model import DEFAULT_HEIGHT, Motion, Obstacle, Scenario
+from quadplan.worlds.motion import GRAVITY, landing_time, waypoint_path
 
 __all__ = ["DEFAULT_HEIGHT", "LIMITS", "MAX_SEED", "Motion", "Obstacle", "Scenario", "ScenarioError",
            "builtin_descriptions", "builtin_names", "expand_scenario_refs", "family_descriptions",
            "load_scenario", "load_scenario_file", "parse_scenario", "scenario_to_toml"]
 
-SHAPES = ("cylinder", "box")
-MOTION_KINDS = ("waypoints", "circle")
+SHAPES = ("cylinder", "box", "sphere")
+MOTION_KINDS = ("waypoints", "circle", "ballistic")
 MOTION_MODES = ("once", "loop", "pingpong")
 NAME_PATTERN = re.compile(r"^[a-z0-9-]+$")
 OBSTACLE_NAME_PATTERN = re.compile(r"^[A-Za-z0-9_-]+$")
@@ -78,6 +79,7 @@ MAX_ALTITUDE = 20.0             # m
 MAX_HEIGHT = 50.0               # m: obstacle height
 MAX_ANGLE = 360.0               # deg: |heading|, |yaw|
 MAX_SPEED = 50.0                # m/s
+MAX_GRAVITY = 100.0             # m/s^2, a ballistic motion's
 MAX_FILE_BYTES = 4 * 2**20      # bytes of a scenario file
 MAX_SEED = 2**31                # seeds are 0 <= seed < MAX_SEED (fits a C int and numpy's int32)
 MAX_SEED_RANGE = 100_000        # seeds in one FAMILY:A-B
@@ -85,7 +87,7 @@ LIMITS = {"arena.size": MAX_ARENA_SIZE, "time_limit": MAX_TIME_LIMIT, "obstacles
           "moving obstacles": MAX_MOVING_OBSTACLES, "motion.points": MAX_WAYPOINTS,
           "name": MAX_NAME_LENGTH, "description": MAX_DESCRIPTION_LENGTH, "coordinate": MAX_COORDINATE,
           "altitude": MAX_ALTITUDE, "height": MAX_HEIGHT, "angle": MAX_ANGLE, "speed": MAX_SPEED,
-          "file bytes": MAX_FILE_BYTES, "seed": MAX_SEED, "seed range": MAX_SEED_RANGE}
+          "file bytes": MAX_FILE_BYTES, "seed": MAX_SEED, "seed range": MAX_SEED_RANGE, "gravity": MAX_GRAVITY}
 
 
 class ScenarioError(ValueError):
@@ -101,11 +103,12 @@ class ScenarioError(ValueError):
 # --------------------------------------------------------------------------------------------- parsing
 
 _TOP_KEYS = {"name", "description", "time_limit", "altitude", "arena", "start", "goal", "obstacles"}
-_TABLE_KEYS = {"arena": {"size"}, "start": {"position", "heading"}, "goal": {"position", "tolerance"}}
+_TABLE_KEYS = {"arena": {"size", "ceiling"}, "start": {"position", "heading"}, "goal": {"position", "tolerance"}}
 _OBSTACLE_KEYS = {"name", "shape", "position", "radius", "size", "yaw", "height", "motion"}
-_SHAPE_ONLY = {"radius": "cylinder", "size": "box", "yaw": "box"}
-_MOTION_KEYS = {"kind", "speed", "points", "mode", "center", "start_time"}
-_KIND_ONLY = {"points": "waypoints", "mode": "waypoints", "center": "circle"}
+_SHAPE_ONLY = {"radius": ("cylinder", "sphere"), "size": ("box",), "yaw": ("box",), "height": ("cylinder", "box")}
+_MOTION_KEYS = {"kind", "speed", "points", "mode", "center", "start_time", "velocity", "gravity"}
+_KIND_ONLY = {"points": ("waypoints",), "mode": ("waypoints",), "center": ("circle",), "speed": ("waypoints", "circle"),
+              "velocity": ("ballistic",), "gravity": ("ballistic",)}
 _TYPE_NAMES = {str: "string", bool: "boolean", int: "integer", float: "float", list: "array", dict: "table"}
 
 
@@ -186,30 +189,41 @@ class _Reader:
         return value
 
     def _pair(self, value, key: str, positive: bool = False, bound: float = MAX_COORDINATE,
-              unit: str = "m") -> tuple[float, float]:
-        if not isinstance(value, list) or len(value) != 2:
+              unit: str = "m", lengths: tuple[int, ...] = (2,)) -> tuple[float, ...]:
+        """An array of numbers of one of `lengths` entries (2: (x, y); 3: (x, y, z), SPEC §7)."""
+        if not isinstance(value, list) or len(value) not in lengths:
             got = f"{len(value)} items" if isinstance(value, list) else _type_name(value)
-            self.fail(key, f"expected an array of 2 numbers, got {got}")
+            self.fail(key, f"expected an array of {' or '.join(map(str, lengths))} numbers, got {got}")
         pair = tuple(self._to_float(v, key) for v in value)
+        shown = ", ".join(f"{v:g}" for v in pair)
         if positive and not min(pair) > 0:
-            self.fail(key, f"both values must be > 0, got [{pair[0]:g}, {pair[1]:g}]")
-        if max(abs(pair[0]), abs(pair[1])) > bound:
-            self.fail(key, f"[{pair[0]:g}, {pair[1]:g}] is beyond the limit of {bound:g} {unit}"
+            self.fail(key, f"{'both' if len(pair) == 2 else 'all'} values must be > 0, got [{shown}]")
+        if max(abs(v) for v in pair) > bound:
+            self.fail(key, f"[{shown}] is beyond the limit of {bound:g} {unit}"
                            + ("" if positive else " from the origin"))
         return pair
 
-    def pair(self, key: str, default=None, positive: bool = False,
-             bound: float = MAX_COORDINATE) -> tuple[float, float] | None:
+    def pair(self, key: str, default=None, positive: bool = False, bound: float = MAX_COORDINATE,
+             lengths: tuple[int, ...] = (2,)) -> tuple[float, ...] | None:
         value = self.raw(key, default is None)
-        return default if value is None else self._pair(value, key, positive, bound)
+        return default if value is None else self._pair(value, key, positive, bound, lengths=lengths)
 
-    def pairs(self, key: str, max_count: int = MAX_WAYPOINTS) -> tuple[tuple[float, float], ...]:
+    def pairs(self, key: str, max_count: int = MAX_WAYPOINTS,
+              lengths: tuple[int, ...] = (2,)) -> tuple[tuple[float, ...], ...]:
         value = self.raw(key, True)
         if not isinstance(value, list):
             self.fail(key, f"expected an array of [x, y] points, got {_type_name(value)}")
         if len(value) > max_count:
             self.fail(key, f"too many points: {len(value)} (at most {max_count})")
-        return tuple(self._pair(v, f"{key}[{i}]") for i, v in enumerate(value))
+        return tuple(self._pair(v, f"{key}[{i}]", lengths=lengths) for i, v in enumerate(value))
+
+    def boolean(self, key: str, default: bool) -> bool:
+        value = self.raw(key, False)
+        if value is None:
+            return default
+        if not isinstance(value, bool):
+            self.fail(key, f"expected true or false, got {_type_name(value)}")
+        return value
 
     def choice(self, key: str, options: tuple[str, ...], default: str | None = None) -> str:
         value = self.string(key, default)
@@ -218,63 +232,146 @@ class _Reader:
         return value
 
 
-def _parse_motion(where: str, data, path: str, position) -> Motion:
+def _only_for(r: _Reader, owners: dict[str, tuple[str, ...]], value: str, what: str) -> None:
+    for key, owner in owners.items():
+        if r.has(key) and value not in owner:
+            r.fail(key, f"only allowed for {what} = {' or '.join(repr(o) for o in owner)}")
+
+
+def _parse_motion(where: str, data, path: str, position) -> tuple[Motion, bool]:
+    """The motion table, and whether it used a 3-D key (3-D points, ballistic)."""
     r = _Reader(where, data, path, _MOTION_KEYS)
     kind = r.choice("kind", MOTION_KINDS)
-    for key, owner in _KIND_ONLY.items():
-        if r.has(key) and owner != kind:
-            r.fail(key, f"only allowed for kind = {owner!r}")
+    _only_for(r, _KIND_ONLY, kind, "kind")
     start_time = r.number("start_time", 0.0, nonnegative=True, bound=MAX_TIME_LIMIT, unit="s")
+    if kind == "ballistic":
+        velocity = r.pair("velocity", lengths=(3,), bound=MAX_SPEED)
+        gravity = r.number("gravity", GRAVITY, positive=True, bound=MAX_GRAVITY, unit="m/s^2")
+        return Motion(kind, velocity=velocity, gravity=gravity, start_time=start_time), True
     if kind == "circle":
         speed = r.number("speed", nonzero=True, bound=MAX_SPEED, unit="m/s")
         center = r.pair("center")
         if math.hypot(position[0] - center[0], position[1] - center[1]) == 0.0:
             r.fail("center", "coincides with the obstacle's position: the circle has radius 0")
-        return Motion(kind, speed, center=center, start_time=start_time)
+        return Motion(kind, speed, center=center, start_time=start_time), False
     speed = r.number("speed", positive=True, bound=MAX_SPEED, unit="m/s")
-    points = r.pairs("points")
+    points = r.pairs("points", lengths=(2, 3))
     if not points:
         r.fail("points", "must hold at least one point (a moving obstacle needs a path)")
-    if all(p == tuple(position) for p in points):
+    in_3d = any(len(p) == 3 for p in points)
+    if all(tuple(p) == tuple(position[:len(p)]) for p in points):
         r.fail("points", "the path has zero length (every point equals the obstacle's position)")
     mode = r.choice("mode", MOTION_MODES, "once")
-    return Motion(kind, speed, points=points, mode=mode, start_time=start_time)
+    return Motion(kind, speed, points=points, mode=mode, start_time=start_time), in_3d
 
 
-def _parse_obstacle(where: str, data, index: int, altitude: float) -> Obstacle:
+def _parse_obstacle(where: str, data, index: int) -> tuple[Obstacle, bool]:
+    """One obstacle, and whether it used a 3-D key (an altitude, a sphere, a box size with height)."""
     path = f"obstacles[{index}]"
     r = _Reader(where, data, path, _OBSTACLE_KEYS)
     name = r.string("name", f"obstacle-{index}")
     if not OBSTACLE_NAME_PATTERN.fullmatch(name):
         r.fail("name", f"{name!r} must match {OBSTACLE_NAME_PATTERN.pattern}")
     shape = r.choice("shape", SHAPES)
-    for key, owner in _SHAPE_ONLY.items():
-        if r.has(key) and owner != shape:
-            r.fail(key, f"only allowed for shape = {owner!r}")
-    position = r.pair("position")
-    height = r.number("height", DEFAULT_HEIGHT, positive=True, bound=MAX_HEIGHT, unit="m")
-    if not height > altitude:
-        r.fail("height", f"must exceed the flight altitude ({altitude:g} m), got {height:g}")
+    _only_for(r, _SHAPE_ONLY, shape, "shape")
+    position = r.pair("position", lengths=(2, 3))
+    xy, z = position[:2], (position[2] if len(position) == 3 else None)
+    in_3d = z is not None or shape == "sphere"
+    radius, size, yaw = 0.0, (0.0, 0.0), 0.0
+    if shape == "box":
+        size = r.pair("size", positive=True, bound=MAX_ARENA_SIZE, lengths=(2, 3))
+        yaw = math.radians(r.number("yaw", 0.0, bound=MAX_ANGLE, unit="deg"))
+    else:
+        radius = r.number("radius", positive=True, bound=MAX_ARENA_SIZE, unit="m")
+    if shape == "sphere":
+        height = 2.0 * radius
+    elif len(size) == 3:
+        if r.has("height"):
+            r.fail("height", "given twice: the box's size already has a third entry, its height")
+        if size[2] > MAX_HEIGHT:
+            r.fail("size", f"height {size[2]:g} is beyond the limit of {MAX_HEIGHT:g} m")
+        height, size, in_3d = size[2], size[:2], True
+    else:
+        height = r.number("height", DEFAULT_HEIGHT, positive=True, bound=MAX_HEIGHT, unit="m")
     motion = None
     if r.has("motion"):
-        motion = _parse_motion(where, r.data["motion"], f"{path}.motion", position)
-    if shape == "cylinder":
-        return Obstacle(name, shape, position, radius=r.number("radius", positive=True, bound=MAX_ARENA_SIZE,
-                                                               unit="m"), height=height, motion=motion)
-    return Obstacle(name, shape, position, size=r.pair("size", positive=True, bound=MAX_ARENA_SIZE),
-                    yaw=math.radians(r.number("yaw", 0.0, bound=MAX_ANGLE, unit="deg")), height=height,
-                    motion=motion)
+        motion, moves_3d = _parse_motion(where, r.data["motion"], f"{path}.motion",
+                                         (*xy, height / 2.0 if z is None else z))
+        in_3d = in_3d or moves_3d
+    return Obstacle(name, shape, xy, radius=radius, size=size, yaw=yaw, height=height, motion=motion, z=z), in_3d
 
 
-def _check_point(where: str, key: str, point, arena, obstacles) -> None:
-    x, y = point
+def _inside(where: str, key: str, point, arena) -> None:
+    x, y = point[:2]
     if not (0.0 <= x <= arena[0] and 0.0 <= y <= arena[1]):
         raise ScenarioError(where, key, f"({x:g}, {y:g}) is outside the arena "
                                         f"[0, {arena[0]:g}] x [0, {arena[1]:g}]")
+
+
+def _check_point(where: str, key: str, point, arena, obstacles) -> None:
+    """A 2-D start or goal: in the arena and outside every footprint at t = 0."""
+    _inside(where, key, point, arena)
+    x, y = point
     for i, o in enumerate(obstacles):
         if o.distance(np.asarray(point), 0.0) <= 0.0:
             raise ScenarioError(where, key, f"({x:g}, {y:g}) is inside obstacle {o.name!r} "
                                             f"(obstacles[{i}]) at t = 0")
+
+
+TAKEOFF_STEP = 0.01   # m: the take-off column is checked at this spacing
+
+
+def _check_point_3d(where: str, key: str, point, arena, obstacles, column: bool) -> None:
+    """A 3-D start (`column`: the whole take-off column from the floor up to it) or goal: in the arena
+    and outside every obstacle's volume at t = 0."""
+    _inside(where, key, point, arena)
+    x, y, z = point
+    zs = np.linspace(0.0, z, int(math.ceil(z / TAKEOFF_STEP)) + 1) if column else np.array([z])
+    pts = np.stack([np.full_like(zs, x), np.full_like(zs, y), zs], axis=-1)
+    for i, o in enumerate(obstacles):
+        inside = o.distance3(pts, 0.0) <= 0.0
+        if inside.any():
+            what = (f"its take-off column passes through obstacle {o.name!r} (obstacles[{i}]) at z = "
+                    f"{zs[np.argmax(inside)]:.2f} m" if column else f"is inside obstacle {o.name!r} (obstacles[{i}])")
+            raise ScenarioError(where, key, f"({x:g}, {y:g}, {z:g}) {what} at t = 0")
+
+
+_FLOOR_TOLERANCE = 1e-9   # m: a body resting on the floor given by its centre (z = height / 2) is on it
+
+
+def _check_volume(where: str, i: int, o: Obstacle, arena, top: float | None, ceiling: bool) -> None:
+    """A 3-D world's obstacle: its body between the floor and a solid ceiling at every instant; a 3-D
+    motion (points, ballistic) inside the arena."""
+    field = f"obstacles[{i}]"
+
+    def span(z: float, what: str) -> None:
+        if z - o.half_height < -_FLOOR_TOLERANCE:
+            raise ScenarioError(where, field, f"{what} reaches below the floor (its bottom at z = "
+                                              f"{z - o.half_height:g} m)")
+        if ceiling and z + o.half_height > top + _FLOOR_TOLERANCE:
+            raise ScenarioError(where, field, f"{what} reaches through the ceiling (its top at z = "
+                                              f"{z + o.half_height:g} m, the ceiling at {top:g} m)")
+
+    span(o.center_z, "the body")
+    m = o.motion
+    if m is None or m.planar:
+        return
+    if m.kind == "ballistic":
+        t_land = m.start_time + landing_time(m, o.origin, o.half_height)
+        vz = m.velocity[2]
+        apex = o.center_z + (vz * vz / (2.0 * m.gravity) if vz > 0 else 0.0)
+        if top is not None and apex + o.half_height > top + _FLOOR_TOLERANCE:
+            raise ScenarioError(where, f"{field}.motion.velocity", f"the throw rises to z = {apex + o.half_height:g} m,"
+                                                                   f" above the arena's height of {top:g} m")
+        _inside(where, f"{field}.position", o.position, arena)
+        _inside(where, f"{field}.motion.velocity", o.position3_at(t_land)[:2], arena)
+        return
+    for k, p in enumerate(waypoint_path(m, o.origin)):
+        _inside(where, f"{field}.motion.points", p, arena)
+        span(p[2], f"at waypoint {k} the body")
+        if top is not None and p[2] + o.half_height > top + _FLOOR_TOLERANCE:
+            raise ScenarioError(where, f"{field}.motion.points", f"at waypoint {k} the body rises above the "
+                                                                 f"arena's height of {top:g} m")
 
 
 def parse_scenario(data: dict, where: str, source: str | None = None) -> Scenario:
@@ -287,12 +384,29 @@ def parse_scenario(data: dict, where: str, source: str | None = None) -> Scenari
     time_limit = r.number("time_limit", DEFAULT_TIME_LIMIT, positive=True, bound=MAX_TIME_LIMIT, unit="s")
     altitude = r.number("altitude", DEFAULT_ALTITUDE, positive=True, bound=MAX_ALTITUDE, unit="m")
     tables = {key: _Reader(where, r.raw(key, True), key, allowed) for key, allowed in _TABLE_KEYS.items()}
-    arena = tables["arena"].pair("size", positive=True, bound=MAX_ARENA_SIZE)
-    start = tables["start"].pair("position")
+    arena = tables["arena"].pair("size", positive=True, bound=MAX_ARENA_SIZE, lengths=(2, 3))
+    arena, top = arena[:2], (arena[2] if len(arena) == 3 else None)
+    if top is not None and top > MAX_HEIGHT:
+        tables["arena"].fail("size", f"height {top:g} is beyond the limit of {MAX_HEIGHT:g} m")
+    ceiling = tables["arena"].boolean("ceiling", False)
+    if ceiling and top is None:
+        tables["arena"].fail("ceiling", "needs the arena's height: size = [x, y, z]")
+    start = tables["start"].pair("position", lengths=(2, 3))
     heading = math.radians(tables["start"].number("heading", 0.0, bound=MAX_ANGLE, unit="deg"))
-    goal = tables["goal"].pair("position")
+    goal = tables["goal"].pair("position", lengths=(2, 3))
     tolerance = tables["goal"].number("tolerance", DEFAULT_TOLERANCE, positive=True, bound=MAX_ARENA_SIZE,
                                       unit="m")
+    start, start_z = start[:2], (start[2] if len(start) == 3 else None)
+    goal, goal_z = goal[:2], (goal[2] if len(goal) == 3 else None)
+    if start_z is not None and not r.has("altitude"):
+        altitude = start_z            # the 2-D planners fly where the take-off ends
+    for key, z in (("start.position", start_z), ("goal.position", goal_z), ("altitude", altitude)):
+        if z is None:
+            continue
+        if not 0.0 < z <= MAX_ALTITUDE:
+            raise ScenarioError(where, key, f"altitude {z:g} m must be > 0 and at most {MAX_ALTITUDE:g} m")
+        if top is not None and z > top:
+            raise ScenarioError(where, key, f"altitude {z:g} m is above the arena's height of {top:g} m")
 
     raw_obstacles = r.raw("obstacles", False)
     if raw_obstacles is None:
@@ -301,7 +415,16 @@ def parse_scenario(data: dict, where: str, source: str | None = None) -> Scenari
         r.fail("obstacles", f"expected an array of tables ([[obstacles]]), got {_type_name(raw_obstacles)}")
     if len(raw_obstacles) > MAX_OBSTACLES:
         r.fail("obstacles", f"too many obstacles: {len(raw_obstacles)} (at most {MAX_OBSTACLES})")
-    obstacles = tuple(_parse_obstacle(where, o, i, altitude) for i, o in enumerate(raw_obstacles))
+    parsed = [_parse_obstacle(where, o, i) for i, o in enumerate(raw_obstacles)]
+    obstacles = tuple(o for o, _ in parsed)
+    dims = 3 if (top is not None or ceiling or start_z is not None or goal_z is not None
+                 or any(in_3d for _, in_3d in parsed)) else 2
+    for i, o in enumerate(obstacles):
+        if dims == 2 and not o.height > altitude:   # a 2-D world: every obstacle crosses the flight plane
+            raise ScenarioError(where, f"obstacles[{i}].height",
+                                f"must exceed the flight altitude ({altitude:g} m), got {o.height:g}")
+        if dims == 3:
+            _check_volume(where, i, o, arena, top, ceiling)
     moving = [i for i, o in enumerate(obstacles) if o.moving]
     if len(moving) > MAX_MOVING_OBSTACLES:
         raise ScenarioError(where, f"obstacles[{moving[MAX_MOVING_OBSTACLES]}].motion",
@@ -312,10 +435,17 @@ def parse_scenario(data: dict, where: str, source: str | None = None) -> Scenari
             raise ScenarioError(where, f"obstacles[{i}].name",
                                 f"duplicate name {o.name!r} (also obstacles[{seen[o.name]}])")
         seen[o.name] = i
-    _check_point(where, "start.position", start, arena, obstacles)
-    _check_point(where, "goal.position", goal, arena, obstacles)
+    if dims == 2:
+        _check_point(where, "start.position", start, arena, obstacles)
+        _check_point(where, "goal.position", goal, arena, obstacles)
+    else:
+        _check_point_3d(where, "start.position", (*start, altitude if start_z is None else start_z), arena,
+                        obstacles, column=True)
+        _check_point_3d(where, "goal.position", (*goal, altitude if goal_z is None else goal_z), arena, obstacles,
+                        column=False)
     return Scenario(name, description, time_limit, altitude, arena, start, heading, goal, tolerance,
-                    obstacles, source=where if source is None else source)
+                    obstacles, source=where if source is None else source, dims=dims, arena_height=top,
+                    ceiling=ceiling, start_z=start_z, goal_z=goal_z)
 
 
 def load_scenario_file(path: str | Path, source: str | None = None) -> Scenario:
@@ -529,29 +659,43 @@ def scenario_to_toml(s: Scenario) -> str:
     """TOML text that `parse_scenario` reads back to an equal Scenario (for saving generated worlds).
 
     Every field is written explicitly; floats use their shortest round-trip text and angles are
-    written as the degrees that convert back to the very same radians."""
+    written as the degrees that convert back to the very same radians. A 2-D world is written with the
+    keys of SPEC §1 only (its text, and so its fingerprint, as before); a 3-D world's boxes carry their
+    height in `size`, which marks the file 3-D even without another key of SPEC §7."""
+    def vec(*values) -> str:
+        return "[" + ", ".join(_toml_float(v) for v in values) + "]"
+
+    def point(p, z) -> str:
+        return _toml_pair(p) if z is None else vec(*p, z)
+
+    arena = _toml_pair(s.arena) if s.arena_height is None else vec(*s.arena, s.arena_height)
     lines = [f"name = {_toml_str(s.name)}", f"description = {_toml_str(s.description)}",
              f"time_limit = {_toml_float(s.time_limit)}", f"altitude = {_toml_float(s.altitude)}", "",
-             "[arena]", f"size = {_toml_pair(s.arena)}", "",
-             "[start]", f"position = {_toml_pair(s.start)}",
+             "[arena]", f"size = {arena}"] + (["ceiling = true"] if s.ceiling else []) + ["",
+             "[start]", f"position = {point(s.start, s.start_z)}",
              f"heading = {_toml_float(_degrees_exact(s.start_heading))}", "",
-             "[goal]", f"position = {_toml_pair(s.goal)}", f"tolerance = {_toml_float(s.goal_tolerance)}"]
+             "[goal]", f"position = {point(s.goal, s.goal_z)}", f"tolerance = {_toml_float(s.goal_tolerance)}"]
     for o in s.obstacles:
         lines += ["", "[[obstacles]]", f"name = {_toml_str(o.name)}", f"shape = {_toml_str(o.shape)}",
-                  f"position = {_toml_pair(o.position)}"]
-        if o.shape == "cylinder":
+                  f"position = {point(o.position, o.z)}"]
+        if o.shape != "box":
             lines.append(f"radius = {_toml_float(o.radius)}")
+        elif s.dims == 3:
+            lines += [f"size = {vec(*o.size, o.height)}", f"yaw = {_toml_float(_degrees_exact(o.yaw))}"]
         else:
             lines += [f"size = {_toml_pair(o.size)}", f"yaw = {_toml_float(_degrees_exact(o.yaw))}"]
-        lines.append(f"height = {_toml_float(o.height)}")
+        if o.shape == "cylinder" or (o.shape == "box" and s.dims == 2):
+            lines.append(f"height = {_toml_float(o.height)}")
         m = o.motion
         if m is not None:
-            lines += ["", "[obstacles.motion]", f"kind = {_toml_str(m.kind)}",
-                      f"speed = {_toml_float(m.speed)}"]
-            if m.kind == "waypoints":
-                lines += [f"points = [{', '.join(_toml_pair(p) for p in m.points)}]",
-                          f"mode = {_toml_str(m.mode)}"]
+            lines += ["", "[obstacles.motion]", f"kind = {_toml_str(m.kind)}"]
+            if m.kind == "ballistic":
+                lines += [f"velocity = {vec(*m.velocity)}", f"gravity = {_toml_float(m.gravity)}"]
             else:
+                lines.append(f"speed = {_toml_float(m.speed)}")
+            if m.kind == "waypoints":
+                lines += [f"points = [{', '.join(vec(*p) for p in m.points)}]", f"mode = {_toml_str(m.mode)}"]
+            elif m.kind == "circle":
                 lines.append(f"center = {_toml_pair(m.center)}")
             lines.append(f"start_time = {_toml_float(m.start_time)}")
     return "\n".join(lines) + "\n"

@@ -3,7 +3,8 @@
 The world is composed with `dm_control.mjcf`: an arena (floor, boundary markers), the quadrotor from
 assets/quadrotor.xml attached at the start pose, static obstacles as world geoms and moving obstacles
 as mocap bodies (kinematic: they push the quadrotor but are not pushed, and they do not collide with
-static geometry). After composition only the plain `mujoco` API is used, with ids resolved once.
+static geometry). A 3-D world's obstacles sit at their own height, spheres are sphere geoms, and a
+solid ceiling (`arena.ceiling`) is a thin slab whose contacts are collisions like an obstacle's. After composition only the plain `mujoco` API is used, with ids resolved once.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ QUAD = "quadrotor"          # the attached model's name: its elements are prefix
 FREEJOINT = "quadrotor-free"
 GROUND_CLEARANCE = 0.045    # m: body origin height when resting on the floor (collision half-height 0.04)
 OBSTACLE_RGBA = {False: (0.55, 0.55, 0.6, 1.0), True: (0.95, 0.75, 0.1, 1.0)}
+CEILING = "ceiling"         # the solid ceiling's geom, and its name in a collision record
+CEILING_THICKNESS = 0.05    # m, the slab above the arena's height
 
 
 @dataclass
@@ -57,13 +60,21 @@ class World:
         self.qpos_adr = int(m.jnt_qposadr[joint])
         self.qvel_adr = int(m.jnt_dofadr[joint])
         self.quad_radius = float(m.geom_size[self.quad_geom, 0])
+        # The collision cylinder's vertical half-extent (0.04 m): the quad is flat, not a ball.
+        self.quad_half_height = float(m.geom_size[self.quad_geom, 1])
         self.obstacles: list[ObstacleHandle] = []
         for ob in scenario.obstacles:
             geom = m.geom(f"obstacle:{ob.name}").id
             mocap = int(m.body_mocapid[m.geom_bodyid[geom]]) if ob.moving else -1
-            self.obstacles.append(ObstacleHandle(ob, geom, mocap, ob.height / 2.0))
+            self.obstacles.append(ObstacleHandle(ob, geom, mocap, ob.center_z))
         self.moving = [h for h in self.obstacles if h.mocap_id >= 0]
-        self.geom_to_obstacle = {h.geom_id: i for i, h in enumerate(self.obstacles)}
+        # What a contact can hit: the obstacles, then a solid ceiling (static, never observed as one).
+        self.collision_geoms = [h.geom_id for h in self.obstacles]
+        self.collision_names = [h.spec.name for h in self.obstacles]
+        if scenario.ceiling:
+            self.collision_geoms.append(m.geom(CEILING).id)
+            self.collision_names.append(CEILING)
+        self.geom_to_obstacle = {g: i for i, g in enumerate(self.collision_geoms)}
         self.reset()
 
     def reset(self) -> None:
@@ -77,20 +88,18 @@ class World:
         mujoco.mj_forward(m, d)
 
     def obstacle_track(self, times) -> np.ndarray:
-        """Positions (len(times), n_moving, 2) of the moving obstacles at the given times, in one
+        """Centres (len(times), n_moving, 3) of the moving obstacles at the given times, in one
         vectorised evaluation of their motion specs (the episode loop precomputes its steps)."""
         times = np.asarray(times, dtype=float)
         if not self.moving:
-            return np.zeros((len(times), 0, 2))
-        return np.stack([np.asarray(h.spec.position_at(times)) for h in self.moving], axis=1)
+            return np.zeros((len(times), 0, 3))
+        return np.stack([np.asarray(h.spec.position3_at(times)) for h in self.moving], axis=1)
 
     def move_obstacles(self, t: float) -> None:
         """Put every moving obstacle where its motion spec says it is at sim time t."""
         mocap_pos = self.data.mocap_pos
         for h in self.moving:
-            x, y = h.spec.position_at(t)
-            mocap_pos[h.mocap_id, 0] = x
-            mocap_pos[h.mocap_id, 1] = y
+            mocap_pos[h.mocap_id] = h.spec.position3_at(t)
 
 
 def build_world(scenario: Scenario, wind=(0.0, 0.0)) -> World:
@@ -147,8 +156,16 @@ def compose_mjcf(scenario: Scenario, wind=(0.0, 0.0)) -> mjcf.RootElement:
         root.worldbody.add("geom", name=f"boundary-{i}", type="box", size=(hx, hy, 0.02), pos=(cx, cy, 0.02),
                            contype=0, conaffinity=0, rgba=(0.9, 0.9, 0.9, 1))
     gx, gy = scenario.goal
-    root.worldbody.add("site", name="goal", type="cylinder", size=(scenario.goal_tolerance, 0.005),
-                       pos=(gx, gy, 0.005), rgba=(0.1, 0.9, 0.2, 0.5))
+    if scenario.goal_z is None:   # reached horizontally: a disc on the floor
+        root.worldbody.add("site", name="goal", type="cylinder", size=(scenario.goal_tolerance, 0.005),
+                           pos=(gx, gy, 0.005), rgba=(0.1, 0.9, 0.2, 0.5))
+    else:                         # reached in 3-D: the ball it is reached in
+        root.worldbody.add("site", name="goal", type="sphere", size=(scenario.goal_tolerance,),
+                           pos=(gx, gy, scenario.goal_z), rgba=(0.1, 0.9, 0.2, 0.4))
+    if scenario.ceiling:
+        root.worldbody.add("geom", name=CEILING, type="box", size=(sx / 2 + 1, sy / 2 + 1, CEILING_THICKNESS / 2),
+                           pos=(sx / 2, sy / 2, scenario.arena_height + CEILING_THICKNESS / 2),
+                           rgba=(0.7, 0.8, 0.9, 0.15), contype=1, conaffinity=1)
 
     quad = mjcf.from_path(str(asset_path()))
     # The free joint moves to the attachment frame (it must be top level) and the airframe body sits
@@ -175,11 +192,13 @@ def _add_obstacle(root: mjcf.RootElement, ob: Obstacle) -> None:
     h = ob.height / 2.0
     if ob.shape == "cylinder":
         geom = dict(type="cylinder", size=(ob.radius, h))
+    elif ob.shape == "sphere":
+        geom = dict(type="sphere", size=(ob.radius,))
     else:
         geom = dict(type="box", size=(ob.size[0] / 2, ob.size[1] / 2, h))
     geom.update(name=f"obstacle:{ob.name}", rgba=OBSTACLE_RGBA[ob.moving], contype=1, conaffinity=1)
     quat = (math.cos(ob.yaw / 2), 0.0, 0.0, math.sin(ob.yaw / 2))
-    pos = (ob.position[0], ob.position[1], h)
+    pos = ob.origin
     if ob.moving:
         body = root.worldbody.add("body", name=f"mover:{ob.name}", mocap=True, pos=pos, quat=quat)
         body.add("geom", **geom)

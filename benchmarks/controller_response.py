@@ -8,6 +8,10 @@ Every case starts from the `hover` keyframe of assets/scene.xml (1 m altitude) a
   stays within 5 %, speed overshoot, peak altitude error;
 * heading reversal (0 -> 180 deg at 1 m/s): altitude loss, time until the reversed along-track speed
   stays within 5 %;
+* climb and descent steps of 1 m (a 3-D position setpoint): rise time, overshoot, settling time to
+  within 5 cm and 2 % of the step, peak climb rate (the controller limits it to v_max_z), horizontal drift;
+* climb mode (a 3-D velocity setpoint, vz = 0.8 m/s with zero horizontal velocity): time to 95 % of
+  the rate, rate error once settled;
 * yaw step 170 -> -170 deg: direction and amount turned (the short way is +20 deg), settling time;
 * plant 30 % heavier than the controller believes: worst altitude error after 3 s;
 * over-aggressive commands (position 100 m away, velocity 10 m/s): peak tilt against Gains().tilt_max;
@@ -37,6 +41,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 Z0 = 1.0          # m, hover altitude of the keyframe and of every target
 STEP_X = 2.0      # m
+STEP_Z = 1.0      # m, the climb and descent steps
+CLIMB = 0.8       # m/s, the climb mode's rate
+T_PRE = 6.0       # s: the descent step starts from STEP_Z above Z0, held this long
 SPEED = 1.0       # m/s, heading-mode speed
 T_REVERSE = 3.0   # s, when the heading reverses
 T_YAW = 1.0       # s, when the yaw setpoint steps
@@ -108,6 +115,39 @@ def position_step():
         "peak_altitude_error_m": float(np.abs(log["z"] - Z0).max()),
         "peak_tilt_deg": math.degrees(log["tilt"].max()),
     }
+    return res, log
+
+
+def altitude_step(dz: float):
+    """A 3-D position setpoint dz above (or below) the altitude the quad holds, as `Setpoint(position=(x,
+    y, z))` becomes in the episode loop. A descent first climbs dz and holds there for T_PRE s."""
+    t0 = 0.0 if dz > 0 else T_PRE
+    z0 = Z0 if dz > 0 else Z0 - dz
+    target = z0 + dz
+    log = fly(lambda t: Target(z=target if t >= t0 else z0, position=(0.0, 0.0)), t0 + 6.0)
+    after = log["t"] >= t0
+    t, z = log["t"][after] - t0, log["z"][after]
+    rise = (z - z0) / dz                       # 0 -> 1 whichever the direction
+    res = {
+        "rise_time_s": first_reach(t, rise, 0.9) - first_reach(t, rise, 0.1),
+        "overshoot_pct": 100.0 * max(rise.max() - 1.0, 0.0),
+        "settling_5cm_s": settling(t, z - target, 0.05),
+        "settling_2pct_s": settling(t, z - target, 0.02 * abs(dz)),
+        "peak_climb_rate_m_s": float(np.abs(log["vz"][after]).max()),
+        "peak_horizontal_drift_m": float(np.hypot(log["x"], log["y"]).max()),
+    }
+    return res, {"t": t, "z": z}
+
+
+def climb_mode():
+    """A 3-D velocity setpoint: climb at CLIMB m/s, hold the horizontal position still."""
+    log = fly(lambda t: Target(z=Z0, velocity=(0.0, 0.0), vz=CLIMB), 3.0)
+    t, vz = log["t"], log["vz"]
+    settle = settling(t, vz - CLIMB, 0.05 * CLIMB)
+    res = {"time_to_95pct_s": first_reach(t, vz, 0.95 * CLIMB),
+           "settling_5pct_s": settle,
+           "rate_error_after_settling_m_s": float(np.abs(vz[t >= settle] - CLIMB).max()) if not math.isnan(settle)
+           else math.nan}
     return res, log
 
 
@@ -223,6 +263,18 @@ def print_table(results):
     add("180 deg reversal", "altitude loss", r["altitude_loss_m"], "m")
     add("", "reversed speed within 5 % after", r["time_to_reversed_speed_within_5pct_s"], "s")
     add("", "peak cross-track speed", r["peak_cross_track_speed_m_s"], "m/s")
+    for key, label in (("climb_step_1m", "1 m climb step"), ("descent_step_1m", "1 m descent step")):
+        r = results[key]
+        add(label, "rise time 10-90 %", r["rise_time_s"], "s")
+        add("", "overshoot", r["overshoot_pct"], "%")
+        add("", "settling time, 5 cm", r["settling_5cm_s"], "s")
+        add("", "settling time, 2 % (2 cm)", r["settling_2pct_s"], "s")
+        add("", "peak climb rate", r["peak_climb_rate_m_s"], "m/s")
+        add("", "peak horizontal drift", r["peak_horizontal_drift_m"], "m")
+    r = results["climb_mode_0.8m_s"]
+    add(f"climb mode {CLIMB:g} m/s", "time to 95 % rate", r["time_to_95pct_s"], "s")
+    add("", "time to stay within 5 %", r["settling_5pct_s"], "s")
+    add("", "rate error after that", r["rate_error_after_settling_m_s"], "m/s")
     r = results["yaw_step_170_to_-170deg"]
     add("yaw 170 -> -170 deg", "direction", r["direction"])
     add("", "amount turned", r["turned_deg"], "deg")
@@ -257,7 +309,7 @@ def print_table(results):
 def plot(logs, results, path):
     plt.rcParams.update({"font.size": 10, "axes.titlesize": 11, "axes.labelsize": 10,
                          "legend.fontsize": 8.5, "lines.linewidth": 1.6})
-    fig, ax = plt.subplots(2, 2, figsize=(10, 7), constrained_layout=True)
+    fig, ax = plt.subplots(3, 2, figsize=(10, 10.5), constrained_layout=True)
 
     a, log, r = ax[0, 0], logs["step"], results["position_step_2m"]
     a.axhspan(STEP_X - 0.05, STEP_X + 0.05, color="tab:green", alpha=0.2, label="±5 cm band")
@@ -301,6 +353,20 @@ def plot(logs, results, path):
     a.set_ylim(math.degrees(YAW_A) - 5, yaw_b + 8)
     a.legend(loc="center right")
 
+    for a, key, name, sign in ((ax[2, 0], "climb_step_1m", "climb", 1.0),
+                               (ax[2, 1], "descent_step_1m", "descent", -1.0)):
+        log, r = logs[key], results[key]
+        target = Z0 + STEP_Z if sign > 0 else Z0
+        a.axhspan(target - 0.05, target + 0.05, color="tab:green", alpha=0.2, label="±5 cm band")
+        a.axhline(target, color="k", ls="--", lw=1, label="target")
+        a.plot(log["t"], log["z"], color="tab:blue", label="z")
+        a.axvline(r["settling_5cm_s"], color="tab:green", ls=":", lw=1.2,
+                  label=f"settled (5 cm): {r['settling_5cm_s']:.2f} s")
+        a.set(title=f"({'e' if sign > 0 else 'f'}) 1 m {name} (overshoot {r['overshoot_pct']:.1f} %, "
+                    f"peak {r['peak_climb_rate_m_s']:.2f} m/s)", xlabel="time (s)", ylabel="z (m)",
+              xlim=(0, log["t"][-1]))
+        a.legend(loc="lower right" if sign > 0 else "upper right")
+
     for a in ax.flat:
         a.grid(True, alpha=0.3)
     fig.savefig(path, dpi=200)
@@ -318,6 +384,9 @@ def main(argv=None):
     results["position_step_2m"], logs["step"] = position_step()
     results["heading_mode_1m_s"], logs["heading"] = heading_mode()
     results["heading_reversal_180deg"], logs["reversal"] = heading_reversal()
+    results["climb_step_1m"], logs["climb_step_1m"] = altitude_step(STEP_Z)
+    results["descent_step_1m"], logs["descent_step_1m"] = altitude_step(-STEP_Z)
+    results["climb_mode_0.8m_s"], _ = climb_mode()
     results["yaw_step_170_to_-170deg"], logs["yaw"] = yaw_step()
     results["plant_mass_+30pct"], _ = heavy_plant()
     results["aggressive_command"], _ = aggressive()

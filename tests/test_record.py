@@ -204,7 +204,7 @@ def test_obstacles_have_their_shapes_and_the_mover_moves(recorded):
     drifter = temporal(chunks, "/world/obstacles/drifter")
     xy = np.array([r[0][:2] for r in drifter.column("Transform3D:translation").to_pylist()])
     assert xy[0] == pytest.approx([5.0, 0.3])
-    assert xy[1:] == pytest.approx(episode.telemetry["movers"][:, 0, :], abs=1e-5)  # float32
+    assert xy[1:] == pytest.approx(episode.telemetry["movers"][:, 0, :2], abs=1e-5)  # float32
 
 
 def test_cell_map_rows_are_y_from_the_top(recorded, small):

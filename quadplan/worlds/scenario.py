@@ -13,8 +13,8 @@ Validation rules beyond SPEC §1's list (each keeps the 2-D benchmark honest):
 - `start_time` >= 0; a waypoint path of zero total length counts as "no path".
 
 Limits (`LIMITS`, each an error naming the field): a world within them runs in bounded memory and
-time (the per-step mover track of the episode loop is 16 bytes x movers x steps: at 600 s and 500 Hz
-with 20 movers, 96 MB, filled in about 7 s; the `optimal_length` graph at 200 obstacles takes
+time (the per-step mover track of the episode loop is 24 bytes x movers x steps: at 600 s and 500 Hz
+with 20 movers, 144 MB, filled in about 7 s; the `optimal_length` graph at 200 obstacles takes
 under 2 s, tests/test_limits.py).
 
 | what | limit |

@@ -392,3 +392,63 @@ def test_flight_figures_against_closed_forms():
     assert f["max_speed"] == pytest.approx(math.hypot(a * 4.0, 0.5 * jk * 16.0))
     assert f["altitude_min"] == pytest.approx(1.0 + jk / 6) and f["altitude_max"] == pytest.approx(1.0 + jk * 64 / 6)
     assert flight_figures(t[:1], pos[:1], vel[:1], None)["accel_integral"] is None
+
+
+# --------------------------------------------------------------------------------------- trajectory setpoints
+
+R_CIRCLE, W_CIRCLE = 1.5, 0.5     # m, rad/s: 0.75 m/s, 0.375 m/s^2 towards the centre, climbing 0.2 m/s
+
+
+def _circle(t: float):
+    c, s = math.cos(W_CIRCLE * t), math.sin(W_CIRCLE * t)
+    p = (5.0 + R_CIRCLE * c, 5.0 + R_CIRCLE * s, 1.0 + 0.2 * t)
+    v = (-R_CIRCLE * W_CIRCLE * s, R_CIRCLE * W_CIRCLE * c, 0.2)
+    a = (-R_CIRCLE * W_CIRCLE ** 2 * c, -R_CIRCLE * W_CIRCLE ** 2 * s, 0.0)
+    return p, v, a
+
+
+@register
+class CircleTracker(Planner):
+    """Follows a climbing circle given as position only, with velocity, or with velocity and acceleration."""
+
+    name = "test-circle"
+    description = "tracks a climbing circle (tests)"
+    dims = 3
+    params = ()
+
+    def __init__(self, form: str = "full"):
+        self.form = form
+
+    def reset(self, obs):
+        self.t0, self.errors = None, []
+
+    def plan(self, obs):
+        self.t0 = obs.time if self.t0 is None else self.t0
+        t = obs.time - self.t0
+        if t > 2.0:                                   # where the reference was 1 tick ago vs where the quad is
+            p_now = _circle(t)[0]
+            self.errors.append(float(np.linalg.norm(np.array(p_now) - obs.position)))
+        p, v, a = _circle(t + 0.05)                   # the point due at the next tick
+        if self.form == "position":
+            return Setpoint(position=p)
+        return Setpoint.trajectory(p, v, a if self.form == "full" else None)
+
+
+def test_a_trajectory_setpoint_tracks_with_feed_forward():
+    s = parse_scenario(world3d(start=(6.5, 5.0, 1.0), goal=(0.5, 0.5, 3.9), time_limit=9.0), "circle.toml")
+    error = {}
+    for form in ("position", "velocity", "full"):
+        p = CircleTracker(form)
+        rec = run_episode(s, p, config=CALM).record
+        assert rec["status"] == "timeout"
+        error[form] = float(np.mean(p.errors))
+    assert error["full"] < error["velocity"] < 0.5 * error["position"], error
+    assert error["full"] < 0.05, error
+    with pytest.raises(ValueError, match="belongs to a trajectory"):
+        Setpoint(position=(1.0, 2.0, 3.0), acceleration=(0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="one dimension"):
+        Setpoint.trajectory((1.0, 2.0, 3.0), (0.0, 0.0))
+    a = run_episode(s, CircleTracker("full"), seed=2, compiled=True).record
+    b = run_episode(s, CircleTracker("full"), seed=2, compiled=False).record
+    wall = {"wall_time", "real_time_factor", "planner_tick_mean_ms", "planner_tick_p95_ms"}
+    assert {k: v for k, v in a.items() if k not in wall} == {k: v for k, v in b.items() if k not in wall}

@@ -34,8 +34,8 @@ typedef struct {
     double iv[3], iw[3], qd[4], thrust, cmd[4], vel_sp[3];
     int clipped;                     /* the tilt cone clipped the last outer demand */
     /* target */
-    int has_target, position_mode, climb_mode;
-    double t_z, t_yaw, t_a, t_b, t_vz;
+    int has_target, position_mode, climb_mode, climb_ff, feedforward, accel_ff;
+    double t_z, t_yaw, t_a, t_b, t_vz, t_ff[3], t_acc[3];
 } Stepper;
 
 /* Python's min(max(v, lo), hi) */
@@ -95,6 +95,7 @@ static void outer(Stepper *c, const double *pos, const double *vel, const double
     if (c->position_mode) {
         vx = c->p.kp_xy * (c->t_a - pos[0]);
         vy = c->p.kp_xy * (c->t_b - pos[1]);
+        if (c->feedforward) { vx += c->t_ff[0]; vy += c->t_ff[1]; }   /* the trajectory's velocity */
         double n = sqrt(vx * vx + vy * vy);
         if (n > c->p.v_max_xy) {
             vx = vx * c->p.v_max_xy / n;
@@ -104,7 +105,11 @@ static void outer(Stepper *c, const double *pos, const double *vel, const double
         vx = c->t_a;
         vy = c->t_b;
     }
-    double vz = clamp(c->climb_mode ? c->t_vz : c->p.kp_z * (c->t_z - pos[2]), -c->p.v_max_z, c->p.v_max_z);
+    double vz;
+    if (c->climb_mode) vz = c->t_vz;                                       /* velocity mode: climb */
+    else if (c->climb_ff) vz = c->p.kp_z * (c->t_z - pos[2]) + c->t_ff[2];  /* a trajectory's climb */
+    else vz = c->p.kp_z * (c->t_z - pos[2]);
+    vz = clamp(vz, -c->p.v_max_z, c->p.v_max_z);
     double dt = c->p.dt_outer;
     double ex = vx - vel[0], ey = vy - vel[1], ez = vz - vel[2];
     double lim = c->p.i_limit, lx, ly;
@@ -121,6 +126,7 @@ static void outer(Stepper *c, const double *pos, const double *vel, const double
     double ax = c->p.kv_xy * ex + c->p.ki_xy * c->iv[0];
     double ay = c->p.kv_xy * ey + c->p.ki_xy * c->iv[1];
     double az = c->p.kv_z * ez + c->p.ki_z * c->iv[2];
+    if (c->accel_ff) { ax += c->t_acc[0]; ay += c->t_acc[1]; az += c->t_acc[2]; }   /* the trajectory's */
 
     double fz = az + GRAVITY;
     if (0.2 * GRAVITY > fz) fz = 0.2 * GRAVITY;       /* max(az + G, 0.2 G) */
@@ -247,14 +253,38 @@ static PyObject *Stepper_set_target(Stepper *c, PyObject *target) {
     Py_DECREF(climb);
     if (climb_mode && vz == -1.0 && PyErr_Occurred()) return NULL;
     if (get_pair(target, "position", &a, &b, &is_pos) < 0) return NULL;
-    if (!is_pos && get_pair(target, "velocity", &a, &b, &is_vel) < 0) return NULL;
+    double fa = 0.0, fb = 0.0, acc[3] = {0.0, 0.0, 0.0};
+    int has_acc = 0;
+    if (is_pos) {               /* a trajectory: the position with its velocity (and acceleration) */
+        if (get_pair(target, "velocity", &fa, &fb, &is_vel) < 0) return NULL;
+        PyObject *av = PyObject_GetAttrString(target, "acceleration");
+        if (av == NULL) return NULL;
+        has_acc = av != Py_None;
+        if (has_acc) {
+            PyObject *seq = PySequence_Fast(av, "acceleration: three numbers");
+            if (seq == NULL || PySequence_Fast_GET_SIZE(seq) != 3) {
+                if (seq != NULL) { PyErr_SetString(PyExc_ValueError, "acceleration: three numbers"); Py_DECREF(seq); }
+                Py_DECREF(av);
+                return NULL;
+            }
+            for (int i = 0; i < 3; i++) acc[i] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(seq, i));
+            Py_DECREF(seq);
+        }
+        Py_DECREF(av);
+        if (PyErr_Occurred()) return NULL;
+    } else if (get_pair(target, "velocity", &a, &b, &is_vel) < 0) return NULL;
     if (!is_pos && !is_vel) {
         PyErr_SetString(PyExc_ValueError, "a Target has a position or a velocity");
         return NULL;
     }
     c->t_z = z; c->t_yaw = yaw; c->t_a = a; c->t_b = b; c->t_vz = vz;
     c->position_mode = is_pos;
-    c->climb_mode = climb_mode;
+    c->feedforward = is_pos && is_vel;
+    c->climb_mode = climb_mode && !is_pos;
+    c->climb_ff = climb_mode && is_pos;
+    c->t_ff[0] = fa; c->t_ff[1] = fb; c->t_ff[2] = (is_pos && climb_mode) ? vz : 0.0;
+    c->accel_ff = has_acc;
+    for (int i = 0; i < 3; i++) c->t_acc[i] = acc[i];
     c->has_target = 1;
     Py_RETURN_NONE;
 }

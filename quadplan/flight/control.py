@@ -73,19 +73,26 @@ class Gains:
 
 @dataclass(frozen=True)
 class Target:
-    """A controller reference: hold `position` (x, y) or fly `velocity` (vx, vy); hold altitude `z`, or
-    with `vz` climb (or descend) at vz m/s instead (both within the controller's v_max_z); hold yaw
-    `yaw` (rad)."""
+    """A controller reference, with yaw `yaw` (rad) held throughout:
+
+    - hold `position` (x, y) and altitude `z`;
+    - fly `velocity` (vx, vy) and hold `z`, or with `vz` climb (or descend) at vz m/s instead;
+    - a trajectory: `position` and `z` tracked with `velocity` (and `vz`) as velocity feed-forward and
+      `acceleration` (ax, ay, az) as acceleration feed-forward.
+    Velocities stay within the controller's v_max_xy and v_max_z."""
 
     z: float
     yaw: float = 0.0
     position: tuple[float, float] | None = None
     velocity: tuple[float, float] | None = None
     vz: float | None = None
+    acceleration: tuple[float, float, float] | None = None
 
     def __post_init__(self):
-        if (self.position is None) == (self.velocity is None):
-            raise ValueError("a Target has exactly one of position and velocity")
+        if self.position is None and self.velocity is None:
+            raise ValueError("a Target has a position, a velocity or both (a trajectory)")
+        if self.acceleration is not None and (self.position is None or self.velocity is None):
+            raise ValueError("an acceleration feed-forward belongs to a trajectory (position and velocity)")
 
     @classmethod
     def heading(cls, theta: float, speed: float, z: float, yaw: float = 0.0) -> Target:
@@ -199,12 +206,20 @@ class Controller:
         if target.position is not None:
             vx = g.kp_xy * (target.position[0] - pos[0])
             vy = g.kp_xy * (target.position[1] - pos[1])
+            if target.velocity is not None:      # a trajectory: its velocity is the feed-forward
+                vx, vy = vx + target.velocity[0], vy + target.velocity[1]
             n = math.sqrt(vx * vx + vy * vy)   # not math.hypot: the compiled path must match to the bit
             if n > g.v_max_xy:
                 vx, vy = vx * g.v_max_xy / n, vy * g.v_max_xy / n
         else:
             vx, vy = target.velocity
-        vz = min(max(g.kp_z * (target.z - pos[2]) if target.vz is None else target.vz, -g.v_max_z), g.v_max_z)
+        if target.vz is None:
+            vz = g.kp_z * (target.z - pos[2])
+        elif target.position is None:           # climb mode
+            vz = target.vz
+        else:                                   # a trajectory's climb feed-forward
+            vz = g.kp_z * (target.z - pos[2]) + target.vz
+        vz = min(max(vz, -g.v_max_z), g.v_max_z)
 
         dt = self.dt_outer
         ex, ey, ez = vx - vel[0], vy - vel[1], vz - vel[2]
@@ -220,6 +235,8 @@ class Controller:
         ax = g.kv_xy * ex + g.ki_xy * iv[0]
         ay = g.kv_xy * ey + g.ki_xy * iv[1]
         az = g.kv_z * ez + g.ki_z * iv[2]
+        if target.acceleration is not None:
+            ax, ay, az = ax + target.acceleration[0], ay + target.acceleration[1], az + target.acceleration[2]
 
         # Tilt limit: keep the vertical demand, shrink the horizontal part to fit the cone.
         fz = max(az + GRAVITY, 0.2 * GRAVITY)

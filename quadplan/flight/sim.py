@@ -788,12 +788,16 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
 
 def _target(setpoint: Setpoint, altitude: float, yaw: float) -> Target:
     """The controller's target for a setpoint: a 2-D one holds the altitude; a 3-D position holds its
-    height; a 3-D velocity climbs at its vz."""
-    if setpoint.position is not None:
-        p = setpoint.position
-        return Target(z=altitude if len(p) == 2 else float(p[2]), yaw=yaw, position=(p[0], p[1]))
-    v = setpoint.velocity
-    return Target(z=altitude, yaw=yaw, velocity=(v[0], v[1]), vz=None if len(v) == 2 else float(v[2]))
+    height; a 3-D velocity climbs at its vz; a trajectory's velocity and acceleration are feed-forward."""
+    p, v, a = setpoint.position, setpoint.velocity, setpoint.acceleration
+    vz = None if v is None or len(v) == 2 else float(v[2])
+    if p is None:
+        return Target(z=altitude, yaw=yaw, velocity=(v[0], v[1]), vz=vz)
+    z = altitude if len(p) == 2 else float(p[2])
+    if v is None:
+        return Target(z=z, yaw=yaw, position=(p[0], p[1]))
+    acc = None if a is None else (float(a[0]), float(a[1]), float(a[2]) if len(a) == 3 else 0.0)
+    return Target(z=z, yaw=yaw, position=(p[0], p[1]), velocity=(v[0], v[1]), vz=vz, acceleration=acc)
 
 
 def _json_conditions(cond: Condition) -> dict:

@@ -103,19 +103,36 @@ class Observation:
 
 @dataclass(frozen=True)
 class Setpoint:
-    """A command: fly to `position`, or fly at `velocity` (exactly one is set). Two entries are
-    horizontal (the altitude is held); three are 3-D: a position with its height, a velocity with its
-    climb rate (the controller limits the climb to its v_max_z, 1 m/s by default)."""
+    """A command: fly to `position`, or fly at `velocity`, or follow a trajectory (`Setpoint.trajectory`:
+    the position now with its velocity and acceleration as feed-forward). Two entries are horizontal
+    (the altitude is held); three are 3-D: a position with its height, a velocity with its climb rate
+    (the controller limits the climb to its v_max_z, 1 m/s by default)."""
 
     position: tuple[float, ...] | None = None
     velocity: tuple[float, ...] | None = None
+    acceleration: tuple[float, ...] | None = None
 
     def __post_init__(self):
-        if (self.position is None) == (self.velocity is None):
-            raise ValueError("a Setpoint has exactly one of position and velocity")
-        given = self.position if self.position is not None else self.velocity
-        if len(given) not in (2, 3):
-            raise ValueError(f"a Setpoint has 2 or 3 components, got {len(given)}")
+        if self.position is None and self.velocity is None:
+            raise ValueError("a Setpoint has a position, a velocity or both (a trajectory)")
+        if self.acceleration is not None and not self.is_trajectory:
+            raise ValueError("an acceleration belongs to a trajectory setpoint (position and velocity)")
+        given = [v for v in (self.position, self.velocity, self.acceleration) if v is not None]
+        if any(len(v) not in (2, 3) for v in given):
+            raise ValueError(f"a Setpoint has 2 or 3 components, got {[len(v) for v in given]}")
+        if len({len(v) for v in given}) > 1:
+            raise ValueError("a trajectory setpoint's position, velocity and acceleration have one dimension")
+
+    @property
+    def is_trajectory(self) -> bool:
+        return self.position is not None and self.velocity is not None
+
+    @classmethod
+    def trajectory(cls, position, velocity, acceleration=None) -> Setpoint:
+        """Track `position` with `velocity` (and `acceleration`) as feed-forward: a point of a smooth
+        trajectory, e.g. a minimum-snap polynomial evaluated at the tick."""
+        return cls(position=tuple(position), velocity=tuple(velocity),
+                   acceleration=None if acceleration is None else tuple(acceleration))
 
     @classmethod
     def heading(cls, theta: float, speed: float, climb: float = 0.0) -> Setpoint:

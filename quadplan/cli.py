@@ -217,8 +217,9 @@ def format_summary(rec: dict) -> str:
                      f", t = {fc['time']:.2f} s")
     lines.append(f"  path           {num(rec['path_length'], ' m')} flown, optimal {num(rec['optimal_length'], ' m')}")
     if rec.get("path_length_3d") is not None:
-        lines.append(f"  flight         {num(rec['path_length_3d'], ' m')} in 3-D, altitude {num(rec['altitude_min'], '')}"
-                     f"-{num(rec['altitude_max'], ' m')}, max speed {num(rec['max_speed'], ' m/s')}, "
+        lines.append(f"  flight         {num(rec['path_length_3d'], ' m')} in 3-D, altitude "
+                     f"{num(rec['altitude_min'])}-{num(rec['altitude_max'], ' m')}, max speed "
+                     f"{num(rec['max_speed'], ' m/s')}, "
                      f"jerk integral {num(rec['jerk_integral'], ' m2/s5', '.1f')}")
     lines.append(f"  clearance      min {num(rec['min_clearance'], ' m')} "
                  f"(static {num(rec['min_clearance_static'], ' m')}, moving {num(rec['min_clearance_dynamic'], ' m')})")

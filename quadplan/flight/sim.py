@@ -193,7 +193,7 @@ def observe(world: World, goal_tolerance: float, velocities: np.ndarray,
         yaw=yaw_of(d.sensordata[world.quat_adr:world.quat_adr + 4].tolist()), goal=np.array(s.goal, dtype=float),
         goal_tolerance=goal_tolerance, arena=tuple(s.arena), altitude=s.altitude, quad_radius=world.quad_radius,
         obstacles=static_states + moving, goal_z=s.goal_z, arena_height=s.arena_height, ceiling=s.ceiling,
-        quad_half_height=world.quad_half_height)
+        quad_half_height=world.quad_half_height, dims=s.dims)
 
 
 def _shape_of(world: World, h) -> dict:
@@ -768,6 +768,7 @@ def run_episode(scenario: Scenario, planner: str | Planner, seed: int = 0,
                      compiled=compiled, condition=condition)
     obs = run.start()
     try:
+        planner.seed(seed)
         planner.reset(obs)
     except BaseException as e:  # noqa: BLE001 - a planner that cannot even start is an episode error
         run.end_with("error", error=_planner_error(e))

@@ -82,6 +82,7 @@ class Observation:
     arena_height: float | None = None   # m: a 3-D arena's height (None: no top)
     ceiling: bool = False           # the arena's top is solid
     quad_half_height: float = 0.04  # m, vertical semi-axis of the quad's collision shape
+    dims: int = 2                   # the world's: 3 for a world of SPEC §7 (a 2-D world is flown in its plane)
 
     @property
     def goal3(self) -> np.ndarray:
@@ -192,6 +193,10 @@ class Planner(ABC):
 
     def reset(self, obs: Observation) -> None:  # noqa: B027 - optional hook
         """Called once per episode before take-off with the first observation."""
+
+    def seed(self, seed: int) -> None:  # noqa: B027 - optional hook
+        """Called once per episode before `reset` with the episode's seed: a planner that samples draws
+        from its own Generator seeded with it, so the same episode gives the same record."""
 
     @abstractmethod
     def plan(self, obs: Observation) -> Setpoint:

@@ -85,3 +85,16 @@ def shapes(obstacles) -> np.ndarray:
                 _SHAPES.clear()
             _SHAPES[key] = out
     return out
+
+
+def rows3d(obstacles) -> np.ndarray:
+    """(n, 13) float64: the obstacles as quadplan.kernels.space takes them (centre, velocity, solid)."""
+    out = np.empty((len(obstacles), 13))
+    for k, o in enumerate(obstacles):
+        if o.shape == "sphere":
+            solid = (2.0, float(o.radius), 0.0, 0.0, 0.0, 0.0, float(o.radius))
+        else:
+            box, radius, hx, hy, c, s = footprint(o)[1]
+            solid = (box, radius, hx, hy, c, s, float(o.height) / 2.0)
+        out[k] = (*floats(o.position), float(o.z), *floats(o.velocity), float(o.vz), *solid)
+    return out

@@ -1,0 +1,148 @@
+"""Kernels in space: the flat quad's clearance to 3-D obstacles, and MPPI's roll-outs over them.
+
+An obstacle reaches these kernels as one row of floats (`quadplan.planners.packing.rows3d`): its centre
+and velocity in 3-D, then its solid as (kind, radius, hx, hy, cos, sin, half_height), kind 0.0 for a
+vertical cylinder, 1.0 for a yawed box, 2.0 for a ball.
+
+The quad is a flat cylinder (radius R, half-height h), so its configuration-space obstacle is the solid's
+Minkowski sum with that cylinder, not with a ball: for a prism (cylinder, box) the footprint grows by R
+and the vertical extent by h; for a ball of radius r it is the set of points within r of the quad's
+cylinder about them. `clearance` is the signed distance to that sum (exact outside it, a lower bound
+of the depth inside).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from quadplan.kernels import kernel
+from quadplan.kernels.local import footprint_distance
+
+# Columns of a 3-D obstacle row.
+PX, PY, PZ, VX, VY, VZ, KIND, RADIUS, HX, HY, COS, SIN, HH = range(13)
+ROW_WIDTH = 13
+PRISM_DISC, PRISM_BOX, BALL = 0.0, 1.0, 2.0
+
+
+@kernel(inline=True)
+def _corner(a, b):
+    """Signed distance from a point whose excesses over two slabs are a and b to their intersection."""
+    outside = math.sqrt((a if a > 0.0 else 0.0) ** 2 + (b if b > 0.0 else 0.0) ** 2)
+    m = a if a > b else b
+    return outside + (m if m < 0.0 else 0.0)
+
+
+@kernel(inline=True)
+def clearance(row, x, y, z, t, quad_radius, quad_half_height):
+    """Signed clearance between the quad centred at (x, y, z) and obstacle `row` at time t (its centre
+    moved on at its velocity)."""
+    dx = x - (row[PX] + row[VX] * t)
+    dy = y - (row[PY] + row[VY] * t)
+    dz = abs(z - (row[PZ] + row[VZ] * t))
+    if row[KIND] == BALL:
+        return _corner(math.sqrt(dx * dx + dy * dy) - quad_radius, dz - quad_half_height) - row[RADIUS]
+    box = 1.0 if row[KIND] == PRISM_BOX else 0.0
+    across = footprint_distance(box, row[RADIUS], row[HX], row[HY], row[COS], row[SIN], dx, dy) - quad_radius
+    return _corner(across, dz - row[HH] - quad_half_height)
+
+
+@kernel(inline=True)
+def least_clearance(rows, x, y, z, t, quad_radius, quad_half_height):
+    """The smallest clearance to any of the rows at time t (inf without rows)."""
+    best = math.inf
+    for k in range(rows.shape[0]):
+        c = clearance(rows[k], x, y, z, t, quad_radius, quad_half_height)
+        if c < best:
+            best = c
+    return best
+
+
+@kernel(inline=True)
+def _cost_to_go(field, origin, resolution, goal, x, y, z):
+    """The cost-to-go at (x, y, z): trilinear in `field` (geodesic metres to the goal on a grid; inf where
+    blocked) over the cell's free corners, plus a resolution's worth for the blocked share; the
+    straight-line distance to the goal without a field (shape (0, 0, 0))."""
+    euclid = math.sqrt((x - goal[0]) ** 2 + (y - goal[1]) ** 2 + (z - goal[2]) ** 2)
+    nx, ny, nz = field.shape
+    if nx == 0:
+        return euclid
+    fx = min(max((x - origin[0]) / resolution, 0.0), nx - 1.000001)
+    fy = min(max((y - origin[1]) / resolution, 0.0), ny - 1.000001)
+    fz = min(max((z - origin[2]) / resolution, 0.0), nz - 1.000001) if nz > 1 else 0.0
+    i, j, k = int(fx), int(fy), int(fz)
+    u, v, w = fx - i, fy - j, fz - k
+    total, weight = 0.0, 0.0
+    for di in range(2):
+        for dj in range(2):
+            for dk in range(2 if nz > 1 else 1):
+                value = field[i + di, j + dj, k + dk]
+                c = (u if di else 1.0 - u) * (v if dj else 1.0 - v) * ((w if dk else 1.0 - w) if nz > 1 else 1.0)
+                if value < math.inf:
+                    total += c * value
+                    weight += c
+    if weight <= 0.0:
+        return 1e3 + euclid                 # deep in blocked space: steer out by the straight line
+    return total / weight + (1.0 - weight) * resolution
+
+
+@kernel
+def mppi_rollouts(state, nominal, noise, rows, dt, a_max, az_max, v_max, vz_max, quad_radius, quad_half_height,
+                  margin, bounds, field, origin, resolution, goal, weights, planar, costs, controls):
+    """Roll every sample out on the double integrator and score it (MPPI's inner loop).
+
+    state (6,): position and velocity now; nominal (H, 3): the mean accelerations; noise (K, H, 3): the
+    samples' perturbations; rows: obstacles (predicted at their observed velocity); bounds (6,): x, y, z
+    ranges the centre must stay in; weights (5,): goal progress, terminal cost-to-go, control effort,
+    proximity, collision. Each sample's acceleration is clipped (horizontally to a_max, vertically to
+    az_max; none vertically when `planar`) and its velocity capped (v_max, vz_max); the clipped
+    accelerations go to controls (K, H, 3) and the costs to costs (K,)."""
+    n_samples, horizon = noise.shape[0], noise.shape[1]
+    w_goal, w_term, w_effort, w_near, w_hit = weights[0], weights[1], weights[2], weights[3], weights[4]
+    for s in range(n_samples):
+        x, y, z, vx, vy, vz = state[0], state[1], state[2], state[3], state[4], state[5]
+        cost = 0.0
+        for t in range(horizon):
+            ax = nominal[t, 0] + noise[s, t, 0]
+            ay = nominal[t, 1] + noise[s, t, 1]
+            az = 0.0 if planar else nominal[t, 2] + noise[s, t, 2]
+            n = math.sqrt(ax * ax + ay * ay)
+            if n > a_max:
+                ax, ay = ax * a_max / n, ay * a_max / n
+            az = min(max(az, -az_max), az_max)
+            controls[s, t, 0], controls[s, t, 1], controls[s, t, 2] = ax, ay, az
+            vx, vy, vz = vx + ax * dt, vy + ay * dt, vz + az * dt
+            n = math.sqrt(vx * vx + vy * vy)
+            if n > v_max:
+                vx, vy = vx * v_max / n, vy * v_max / n
+            vz = min(max(vz, -vz_max), vz_max)
+            x, y, z = x + vx * dt, y + vy * dt, z + vz * dt
+            cost += (w_goal * _cost_to_go(field, origin, resolution, goal, x, y, z)
+                     + w_effort * (ax * ax + ay * ay + az * az)) * dt
+            if not (bounds[0] <= x <= bounds[1] and bounds[2] <= y <= bounds[3] and bounds[4] <= z <= bounds[5]):
+                cost += w_hit
+            c = least_clearance(rows, x, y, z, (t + 1) * dt, quad_radius, quad_half_height)
+            if c < 0.0:
+                cost += w_hit
+            elif c < margin:
+                cost += w_near * (margin - c) * (margin - c) / (margin * margin)
+        costs[s] = cost + w_term * _cost_to_go(field, origin, resolution, goal, x, y, z)
+
+
+@kernel
+def integrate(state, controls, dt, v_max, vz_max):
+    """The positions (H + 1, 3) of one control sequence from `state`, capped as in `mppi_rollouts`."""
+    horizon = controls.shape[0]
+    out = np.empty((horizon + 1, 3))
+    x, y, z, vx, vy, vz = state[0], state[1], state[2], state[3], state[4], state[5]
+    out[0, 0], out[0, 1], out[0, 2] = x, y, z
+    for t in range(horizon):
+        vx, vy, vz = vx + controls[t, 0] * dt, vy + controls[t, 1] * dt, vz + controls[t, 2] * dt
+        n = math.sqrt(vx * vx + vy * vy)
+        if n > v_max:
+            vx, vy = vx * v_max / n, vy * v_max / n
+        vz = min(max(vz, -vz_max), vz_max)
+        x, y, z = x + vx * dt, y + vy * dt, z + vz * dt
+        out[t + 1, 0], out[t + 1, 1], out[t + 1, 2] = x, y, z
+    return out

@@ -1,0 +1,133 @@
+"""`mppi` and the kernels in space: the flat quad's clearance to solids, the roll-outs, the planner."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from quadplan import kernels
+from quadplan.flight.sim import EpisodeConfig, run_episode
+from quadplan.kernels import space
+from quadplan.planners import make_planner
+from quadplan.planners.base import Observation, ObstacleState
+from quadplan.planners.packing import rows3d
+from quadplan.worlds.geometry import solid_distance
+from quadplan.worlds.scenario import load_scenario, parse_scenario
+
+R, H = 0.27, 0.04            # the quad's collision cylinder
+WALL = {"wall_time", "real_time_factor", "planner_tick_mean_ms", "planner_tick_p95_ms"}
+
+
+def _random_states(rng, n):
+    out = []
+    for k in range(n):
+        shape = ("cylinder", "box", "sphere")[k % 3]
+        radius = float(rng.uniform(0.2, 0.8))
+        out.append(ObstacleState(name=f"o{k}", shape=shape, position=rng.uniform(0, 10, 2), velocity=rng.normal(0, 1, 2),
+                                 radius=0.0 if shape == "box" else radius,
+                                 half_size=tuple(rng.uniform(0.1, 1.0, 2)) if shape == "box" else (0.0, 0.0),
+                                 yaw=float(rng.uniform(0, math.pi)) if shape == "box" else 0.0,
+                                 height=2 * radius if shape == "sphere" else float(rng.uniform(0.3, 3.0)),
+                                 z=float(rng.uniform(0.5, 3.0)), vz=float(rng.normal())))
+    return out
+
+
+def _quad_points(n=24):
+    """Points filling the quad's cylinder (rings on three levels and the axis), about the origin."""
+    pts = [(0.0, 0.0, dz) for dz in (-H, 0.0, H)]
+    for r in (R / 2, R):
+        for a in np.linspace(0, 2 * math.pi, n, endpoint=False):
+            pts += [(r * math.cos(a), r * math.sin(a), dz) for dz in (-H, 0.0, H)]
+    return np.array(pts)
+
+
+def test_clearance_is_the_distance_between_the_quad_cylinder_and_the_solid():
+    """Outside the Minkowski sum, the kernel's clearance is the least distance from any point of the quad's
+    cylinder to the solid: brute force over points filling the cylinder (an upper bound, within the
+    sampling's spacing) and never below the kernel's value by more than rounding."""
+    rng = np.random.default_rng(7)
+    quad = _quad_points()
+    states = _random_states(rng, 30)
+    rows = rows3d(states)
+    for o, row in zip(states, rows, strict=True):
+        centre = np.array([*o.position, o.z])
+        for _ in range(20):
+            p = centre + rng.uniform(-2.0, 2.0, 3)
+            t = float(rng.uniform(0.0, 1.5))
+            moved = centre + np.array([*o.velocity, o.vz]) * t
+            c = space.clearance(row, *p, t, R, H)
+            brute = solid_distance(p + quad, o.shape, moved, o.radius, o.half_size, o.yaw, o.height / 2).min()
+            if c > 0.02:
+                assert brute >= c - 1e-9 and brute <= c + 0.03, (o.shape, c, brute)
+            if brute < -1e-9:
+                assert c < 0.0
+
+
+def test_the_kernels_compiled_equal_the_kernels_interpreted():
+    ref = kernels.interpreted(space)
+    rng = np.random.default_rng(3)
+    rows = rows3d(_random_states(rng, 12))
+    state = np.array([1.0, 5.0, 1.5, 0.5, 0.0, 0.0])
+    nominal = rng.normal(0, 0.5, (20, 3))
+    noise = rng.normal(0, 1.5, (64, 20, 3))
+    bounds = np.array([0.0, 10.0, 0.0, 10.0, 0.14, 3.9])
+    weights = np.array([1.0, 1.0, 0.05, 20.0, 1e4])
+    field = rng.uniform(0.0, 12.0, (20, 20, 8))
+    field[3:6, 4:9, :] = np.inf
+    outs = []
+    for mod in (space, ref):
+        costs, controls = np.empty(64), np.empty((64, 20, 3))
+        mod.mppi_rollouts(state, nominal, noise, rows, 0.1, 3.0, 2.0, 1.5, 1.0, R, H, 0.3, bounds, field,
+                          np.zeros(3), 0.5, np.array([9.0, 5.0, 1.5]), weights, False, costs, controls)
+        outs.append((costs, controls, mod.integrate(state, nominal, 0.1, 1.5, 1.0)))
+    for a, b in zip(*outs, strict=True):
+        assert np.array_equal(a, b)
+
+
+def _obs(**kw) -> Observation:
+    base = dict(time=2.0, position=np.array([1.0, 5.0, 1.5]), velocity=np.array([0.3, 0.1, 0.0]), yaw=0.0,
+                goal=np.array([9.0, 5.0]), goal_tolerance=0.3, arena=(10.0, 10.0), altitude=1.5, quad_radius=R,
+                obstacles=(), goal_z=1.5, arena_height=4.0, dims=3)
+    base.update(kw)
+    return Observation(**base)
+
+
+def test_without_noise_it_flies_its_nominal():
+    p = make_planner("mppi[noise=0]")
+    p.seed(1)
+    obs = _obs()
+    p.reset(obs)
+    sp = p.plan(obs)           # every sample is the nominal (zero): its velocity is the one it has
+    assert sp.velocity == pytest.approx(tuple(obs.velocity))
+    path = p.debug()["path"]
+    assert np.allclose(path, space.integrate(np.concatenate([obs.position, obs.velocity]), np.zeros((30, 3)), 0.1,
+                                              1.0, 1.0))
+
+
+def test_the_same_seed_gives_the_same_record_another_seed_another():
+    s = load_scenario("paper-dynamic")
+    a = run_episode(s, "mppi", seed=4).record
+    b = run_episode(s, "mppi", seed=4).record
+    c = run_episode(s, "mppi", seed=5).record
+    assert {k: v for k, v in a.items() if k not in WALL} == {k: v for k, v in b.items() if k not in WALL}
+    assert a["path_length"] != c["path_length"]
+
+
+def test_it_avoids_a_mover_that_straight_hits():
+    s = load_scenario("head-on")
+    calm = EpisodeConfig(gust_std=0.0)
+    assert run_episode(s, "straight", config=calm).record["status"] == "collision"
+    rec = run_episode(s, "mppi", config=calm).record
+    assert rec["status"] == "success" and rec["min_clearance_dynamic"] > 0.0
+
+
+def test_in_3d_it_climbs_to_a_goal_above_and_flies_in_the_plane_of_a_2d_world():
+    doc = {"name": "up", "time_limit": 20.0, "arena": {"size": [10.0, 10.0, 4.0]},
+           "start": {"position": [1.0, 5.0, 1.0]}, "goal": {"position": [8.0, 5.0, 3.0]},
+           "obstacles": [{"name": "low-wall", "shape": "box", "position": [4.5, 5.0, 0.75], "size": [0.3, 10.0, 1.5]}]}
+    rec = run_episode(parse_scenario(doc, "up.toml"), "mppi").record
+    assert rec["status"] == "success" and rec["altitude_max"] > 2.5      # over the low wall, up to the goal
+    flat = run_episode(load_scenario("paper-static"), "mppi").record
+    assert abs(flat["altitude_max"] - 1.0) < 0.05 and abs(flat["altitude_min"] - 1.0) < 0.06

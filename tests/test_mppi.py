@@ -25,7 +25,8 @@ def _random_states(rng, n):
     for k in range(n):
         shape = ("cylinder", "box", "sphere")[k % 3]
         radius = float(rng.uniform(0.2, 0.8))
-        out.append(ObstacleState(name=f"o{k}", shape=shape, position=rng.uniform(0, 10, 2), velocity=rng.normal(0, 1, 2),
+        out.append(ObstacleState(name=f"o{k}", shape=shape, position=rng.uniform(0, 10, 2),
+                                 velocity=rng.normal(0, 1, 2),
                                  radius=0.0 if shape == "box" else radius,
                                  half_size=tuple(rng.uniform(0.1, 1.0, 2)) if shape == "box" else (0.0, 0.0),
                                  yaw=float(rng.uniform(0, math.pi)) if shape == "box" else 0.0,

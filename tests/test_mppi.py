@@ -13,7 +13,7 @@ from quadplan.kernels import space
 from quadplan.planners import make_planner
 from quadplan.planners.base import Observation, ObstacleState
 from quadplan.planners.packing import rows3d
-from quadplan.worlds.geometry import solid_distance
+from quadplan.worlds.geometry import footprint_distance, solid_distance
 from quadplan.worlds.scenario import load_scenario, parse_scenario
 
 R, H = 0.27, 0.04            # the quad's collision cylinder
@@ -132,3 +132,54 @@ def test_in_3d_it_climbs_to_a_goal_above_and_flies_in_the_plane_of_a_2d_world():
     assert rec["status"] == "success" and rec["altitude_max"] > 2.5      # over the low wall, up to the goal
     flat = run_episode(load_scenario("paper-static"), "mppi").record
     assert abs(flat["altitude_max"] - 1.0) < 0.05 and abs(flat["altitude_min"] - 1.0) < 0.06
+
+
+# --------------------------------------------------------------------------------------- apf3d
+
+def test_apf3d_repulsion_against_an_independent_field():
+    """The kernel's repulsion equals eta (1/rho - 1/rho0) / rho^2 x grad rho summed by hand: rho the
+    distance between the quad's cylinder and a separated prism, from numpy's footprint distance (the
+    footprint grown by R, the extent by H: the corner of two slabs), the gradient by numpy differences;
+    the floor and the ceiling push as planes."""
+    rng = np.random.default_rng(11)
+    states = [s for s in _random_states(rng, 9) if s.shape != "sphere"]
+    rows = rows3d(states)
+    eta, rho0, eps = 0.05, 1.0, 1e-4
+
+    def rho(o, p):
+        across = float(footprint_distance(p[:2], o.shape, o.position, o.radius, o.half_size, o.yaw)) - R
+        up = abs(p[2] - o.z) - o.height / 2 - H
+        return math.hypot(max(across, 0.0), max(up, 0.0)) if max(across, up) > 0 else max(across, up)
+
+    ref = kernels.interpreted(space)
+    for _ in range(40):
+        p = np.array([*rng.uniform(0, 10, 2), rng.uniform(0.3, 3.5)])
+        expect = np.zeros(3)
+        for o in states:
+            r = rho(o, p)
+            if r > rho0 or r < 0.02:
+                continue
+            grad = np.array([(rho(o, p + e) - rho(o, p - e)) / (2 * eps) for e in np.eye(3) * eps])
+            expect += eta * (1 / r - 1 / rho0) / r ** 2 * grad
+        for plane, sign in ((p[2] - H, 1.0), (4.0 - p[2] - H, -1.0)):
+            if plane <= rho0:
+                expect[2] += sign * eta * (1 / max(plane, 0.01) - 1 / rho0) / max(plane, 0.01) ** 2
+        if all(rho(o, p) > rho0 or rho(o, p) >= 0.02 for o in states):
+            got = space.apf_repulsion(*p, rows, R, H, rho0, eta, eps, 0.01, 2.0, 0.0, 4.0)
+            assert np.allclose(got, expect, rtol=1e-4, atol=1e-6)
+            assert got == ref.apf_repulsion(*p, rows, R, H, rho0, eta, eps, 0.01, 2.0, 0.0, 4.0)
+
+
+def test_over_a_low_wall_mppi_climbs_apf3d_is_trapped_and_a_2d_planner_blocked():
+    doc = {"name": "over", "time_limit": 30.0, "arena": {"size": [10.0, 10.0, 4.0]},
+           "start": {"position": [1.0, 5.0, 1.6]}, "goal": {"position": [9.0, 5.0, 1.6]},
+           "obstacles": [{"name": "low-wall", "shape": "box", "position": [5.0, 5.0, 0.775], "size": [0.3, 10.0, 1.55]}]}
+    s = parse_scenario(doc, "over.toml")
+    over = run_episode(s, "mppi").record
+    assert over["status"] == "success" and over["altitude_max"] > 1.6 + 0.3
+    assert run_episode(s, "apf3d").record["status"] == "stuck"        # the face's repulsion points back
+    assert run_episode(s, "astar").record["status"] == "stuck"        # a wall across its 2-D map
+    doc["goal"]["position"] = [8.0, 3.0, 3.2]
+    doc["obstacles"] = []
+    rec = run_episode(parse_scenario(doc, "up.toml"), "apf3d").record
+    assert rec["status"] == "success" and rec["altitude_max"] > 3.0

@@ -146,3 +146,33 @@ def integrate(state, controls, dt, v_max, vz_max):
         x, y, z = x + vx * dt, y + vy * dt, z + vz * dt
         out[t + 1, 0], out[t + 1, 1], out[t + 1, 2] = x, y, z
     return out
+
+
+@kernel
+def apf_repulsion(x, y, z, rows, quad_radius, quad_half_height, rho0, eta, eps, min_rho, power, floor, top):
+    """A potential field's repulsion in 3-D: the sum over the rows, the floor (at `floor`) and a solid
+    top (at `top`; inf for none) within rho0 of eta (1/rho - 1/rho0) / rho**power x the clearance's
+    gradient (central differences, step eps), rho floored at min_rho so that a penetration still pushes."""
+    rx, ry, rz, twice = 0.0, 0.0, 0.0, 2.0 * eps
+    for k in range(rows.shape[0] + 2):
+        if k < rows.shape[0]:
+            row = rows[k]
+            rho = clearance(row, x, y, z, 0.0, quad_radius, quad_half_height)
+            if rho > rho0:
+                continue
+            gx = (clearance(row, x + eps, y, z, 0.0, quad_radius, quad_half_height)
+                  - clearance(row, x - eps, y, z, 0.0, quad_radius, quad_half_height)) / twice
+            gy = (clearance(row, x, y + eps, z, 0.0, quad_radius, quad_half_height)
+                  - clearance(row, x, y - eps, z, 0.0, quad_radius, quad_half_height)) / twice
+            gz = (clearance(row, x, y, z + eps, 0.0, quad_radius, quad_half_height)
+                  - clearance(row, x, y, z - eps, 0.0, quad_radius, quad_half_height)) / twice
+        elif k == rows.shape[0]:                      # the floor pushes up
+            rho, gx, gy, gz = z - quad_half_height - floor, 0.0, 0.0, 1.0
+        else:                                         # a solid top pushes down
+            rho, gx, gy, gz = top - z - quad_half_height, 0.0, 0.0, -1.0
+        if rho > rho0:
+            continue
+        rho = min_rho if min_rho > rho else rho
+        coef = eta * (1.0 / rho - 1.0 / rho0) / rho ** power
+        rx, ry, rz = rx + coef * gx, ry + coef * gy, rz + coef * gz
+    return rx, ry, rz

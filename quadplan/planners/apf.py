@@ -92,15 +92,18 @@ class APF(Planner):
         r = local.apf_repulsion(x, y, rows, float(obs.quad_radius), self.rho0, self.eta, _EPS, _MIN_RHO, 2.0)
         return attract, np.array(r, dtype=float)
 
+    def goal_distance(self, obs: Observation) -> float:
+        return math.hypot(*(np.asarray(obs.goal) - obs.xy))
+
     def plan(self, obs: Observation) -> Setpoint:
         attract, repulse = self.forces(obs)
         force = attract + repulse
         magnitude = math.hypot(*force)
-        dist = math.hypot(*(np.asarray(obs.goal) - obs.xy))
+        dist = self.goal_distance(obs)
         self._debug = {"attractive": attract, "repulsive": repulse, "force": force}
 
         if dist > obs.goal_tolerance and magnitude < self.min_gradient:
-            raise PlannerStuck(f"apf: potential gradient vanished ({magnitude:.3g} m/s) "
+            raise PlannerStuck(f"{self.name}: potential gradient vanished ({magnitude:.3g} m/s) "
                                f"{dist:.2f} m from the goal (local minimum)")
         self._history.append((obs.time, dist))
         # Keep exactly one sample at least a window old: the reference for the progress test.
@@ -108,13 +111,13 @@ class APF(Planner):
             self._history.popleft()
         t0, d0 = self._history[0]
         if obs.time - t0 >= self.stuck_window and d0 - dist < self.stuck_progress:
-            raise PlannerStuck(f"apf: {d0 - dist:.2f} m progress towards the goal in the last "
+            raise PlannerStuck(f"{self.name}: {d0 - dist:.2f} m progress towards the goal in the last "
                                f"{obs.time - t0:.1f} s (local minimum)")
 
         if magnitude == 0:
-            return Setpoint(velocity=(0.0, 0.0))
+            return Setpoint(velocity=(0.0,) * len(force))
         v = force * (min(magnitude, self.speed) / magnitude)
-        return Setpoint(velocity=(float(v[0]), float(v[1])))
+        return Setpoint(velocity=tuple(float(c) for c in v))
 
     def debug(self) -> dict:
         return dict(self._debug)

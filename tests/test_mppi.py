@@ -173,7 +173,8 @@ def test_apf3d_repulsion_against_an_independent_field():
 def test_over_a_low_wall_mppi_climbs_apf3d_is_trapped_and_a_2d_planner_blocked():
     doc = {"name": "over", "time_limit": 30.0, "arena": {"size": [10.0, 10.0, 4.0]},
            "start": {"position": [1.0, 5.0, 1.6]}, "goal": {"position": [9.0, 5.0, 1.6]},
-           "obstacles": [{"name": "low-wall", "shape": "box", "position": [5.0, 5.0, 0.775], "size": [0.3, 10.0, 1.55]}]}
+           "obstacles": [{"name": "low-wall", "shape": "box", "position": [5.0, 5.0, 0.775],
+                          "size": [0.3, 10.0, 1.55]}]}
     s = parse_scenario(doc, "over.toml")
     over = run_episode(s, "mppi").record
     assert over["status"] == "success" and over["altitude_max"] > 1.6 + 0.3

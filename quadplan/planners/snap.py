@@ -1,0 +1,155 @@
+"""Minimum-snap piecewise polynomials through waypoints, and their time allocation under limits.
+
+Reference: D. Mellinger, V. Kumar, "Minimum Snap Trajectory Generation and Control for Quadrotors",
+ICRA 2011 (the QP); C. Richter, A. Bry, N. Roy, "Polynomial Trajectory Planning for Aggressive Quadrotor
+Flight in Dense Indoor Environments", ISRR 2013 (time scaling of a polynomial trajectory).
+
+Each segment i of duration T_i is a polynomial of degree 7 in normalised time s = t / T_i (eight
+coefficients per axis; normalising keeps the system well conditioned whatever the durations). The
+trajectory minimises J = sum over segments of the integral of |d^4 p / dt^4|^2 dt subject to: every
+waypoint passed at its segment boundary; velocity, acceleration and jerk given at the start (the state
+the quad is in) and zero at the end; velocity, acceleration and jerk continuous at every interior
+waypoint. It is the equality-constrained QP min c'Qc s.t. Ac = b, solved exactly through its KKT
+system (one factorisation for the three axes). The optimum is continuous to the sixth derivative at
+interior waypoints (the Euler-Lagrange condition of J; tests/test_minsnap.py measures it).
+
+Time allocation: durations start from the trapezoidal time of each leg at `v_max`, `a_max`; then all
+durations are scaled by one factor k (time scaling: velocity / k, acceleration / k^2, the shape kept)
+until the sampled speed and acceleration are within the limits.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+DEGREE = 7
+N_COEF = DEGREE + 1
+CONTINUOUS = 3          # derivatives constrained continuous at interior waypoints (the optimum is C6)
+
+
+@lru_cache(maxsize=16)
+def _derivative_row(order: int, s: float) -> np.ndarray:
+    """d^order/ds^order of (1, s, s^2, ..., s^7) at s: the row that picks a coefficient vector's value."""
+    row = np.zeros(N_COEF)
+    for k in range(order, N_COEF):
+        row[k] = math.factorial(k) / math.factorial(k - order) * s ** (k - order)
+    row.setflags(write=False)
+    return row
+
+
+@lru_cache(maxsize=1)
+def _snap_cost_unit() -> np.ndarray:
+    """The integral over s in [0, 1] of (d^4/ds^4 p)^2 as a quadratic form in the coefficients."""
+    q = np.zeros((N_COEF, N_COEF))
+    for j in range(4, N_COEF):
+        for k in range(4, N_COEF):
+            fj = math.factorial(j) / math.factorial(j - 4)
+            fk = math.factorial(k) / math.factorial(k - 4)
+            q[j, k] = fj * fk / (j + k - 7)
+    q.setflags(write=False)
+    return q
+
+
+@dataclass(frozen=True)
+class PiecewisePolynomial:
+    """Segments' coefficients (M, 8, D) in normalised time and their durations (M,), from t = 0."""
+
+    coefficients: np.ndarray
+    durations: np.ndarray
+
+    @property
+    def duration(self) -> float:
+        return float(self.durations.sum())
+
+    def evaluate(self, t: float, order: int = 0) -> np.ndarray:
+        """The `order`-th time derivative at time t (clamped to [0, duration])."""
+        bounds = np.concatenate([[0.0], np.cumsum(self.durations)])
+        t = min(max(float(t), 0.0), float(bounds[-1]))
+        i = min(int(np.searchsorted(bounds, t, side="right")) - 1, len(self.durations) - 1)
+        T = float(self.durations[i])
+        return (_derivative_row(order, (t - bounds[i]) / T) @ self.coefficients[i]) / T ** order
+
+    def sample(self, n_per_segment: int = 20, order: int = 0) -> np.ndarray:
+        """The derivative at n points per segment, ends included: (M * n + 1, D)."""
+        bounds = np.concatenate([[0.0], np.cumsum(self.durations)])
+        ts = np.concatenate([np.linspace(bounds[i], bounds[i + 1], n_per_segment, endpoint=False)
+                             for i in range(len(self.durations))] + [bounds[-1:]])
+        return np.array([self.evaluate(t, order) for t in ts])
+
+    def snap_cost(self) -> float:
+        """J = the integral of |snap|^2 over the trajectory."""
+        q = _snap_cost_unit()
+        return float(sum(np.einsum("kd,kl,ld->", c, q, c) / T ** 7 for c, T in zip(self.coefficients, self.durations,
+                                                                                   strict=True)))
+
+
+def min_snap(waypoints, durations, start_derivatives=None) -> PiecewisePolynomial:
+    """The minimum-snap trajectory through `waypoints` (M + 1, D) with segment `durations` (M,).
+
+    `start_derivatives` (3, D): velocity, acceleration and jerk at the start (default zero); the end is
+    at rest (velocity, acceleration and jerk zero)."""
+    w = np.asarray(waypoints, dtype=float)
+    T = np.asarray(durations, dtype=float)
+    m, dims = len(T), w.shape[1]
+    if len(w) != m + 1 or m < 1 or not (T > 0).all():
+        raise ValueError("need M >= 1 positive durations for M + 1 waypoints")
+    start = np.zeros((3, dims)) if start_derivatives is None else np.asarray(start_derivatives, dtype=float)
+    n = N_COEF * m
+    rows, rhs = [], []
+
+    def constrain(seg: int, order: int, s: float, value) -> None:
+        row = np.zeros(n)
+        row[seg * N_COEF:(seg + 1) * N_COEF] = _derivative_row(order, s) / T[seg] ** order
+        rows.append(row)
+        rhs.append(value)
+
+    for i in range(m):                                    # the waypoints
+        constrain(i, 0, 0.0, w[i])
+        constrain(i, 0, 1.0, w[i + 1])
+    for order in range(1, 4):                             # the ends
+        constrain(0, order, 0.0, start[order - 1])
+        constrain(m - 1, order, 1.0, np.zeros(dims))
+    for i in range(m - 1):                                # continuity at interior waypoints
+        for order in range(1, CONTINUOUS + 1):
+            row = np.zeros(n)
+            row[i * N_COEF:(i + 1) * N_COEF] = _derivative_row(order, 1.0) / T[i] ** order
+            row[(i + 1) * N_COEF:(i + 2) * N_COEF] = -_derivative_row(order, 0.0) / T[i + 1] ** order
+            rows.append(row)
+            rhs.append(np.zeros(dims))
+    a, b = np.array(rows), np.array(rhs)
+    q = np.zeros((n, n))
+    for i in range(m):
+        q[i * N_COEF:(i + 1) * N_COEF, i * N_COEF:(i + 1) * N_COEF] = _snap_cost_unit() / T[i] ** 7
+    kkt = np.block([[2.0 * q, a.T], [a, np.zeros((len(a), len(a)))]])
+    solution = np.linalg.lstsq(kkt, np.concatenate([np.zeros((n, dims)), b]), rcond=None)[0]
+    return PiecewisePolynomial(solution[:n].reshape(m, N_COEF, dims), T.copy())
+
+
+def leg_times(waypoints, v_max: float, a_max: float) -> np.ndarray:
+    """Each leg's time on a trapezoidal speed profile from rest to rest at `v_max`, `a_max`."""
+    d = np.linalg.norm(np.diff(np.asarray(waypoints, dtype=float), axis=0), axis=1)
+    ramp = v_max * v_max / a_max                          # distance to reach v_max and stop again
+    return np.where(d >= ramp, d / v_max + v_max / a_max, 2.0 * np.sqrt(d / a_max))
+
+
+def allocate(waypoints, v_max: float, a_max: float, start_derivatives=None, samples: int = 24,
+             rounds: int = 8) -> PiecewisePolynomial:
+    """A minimum-snap trajectory through the waypoints whose sampled speed and acceleration stay within
+    `v_max` and `a_max`: durations from `leg_times`, scaled together until they do (each round scales by
+    the worst ratio, velocity / k and acceleration / k^2; a start velocity does not scale, so a few
+    rounds may be needed)."""
+    T = np.maximum(leg_times(waypoints, v_max, a_max), 1e-3)
+    traj = min_snap(waypoints, T, start_derivatives)
+    for _ in range(rounds):
+        v = np.linalg.norm(traj.sample(samples, 1), axis=1).max()
+        a = np.linalg.norm(traj.sample(samples, 2), axis=1).max()
+        k = max(v / v_max, math.sqrt(a / a_max))
+        if k <= 1.0 + 1e-9:
+            break
+        T = T * k * 1.02
+        traj = min_snap(waypoints, T, start_derivatives)
+    return traj

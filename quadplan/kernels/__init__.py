@@ -84,7 +84,7 @@ def interpreted(module: ModuleType) -> ModuleType:
     return copy
 
 
-KERNEL_MODULES = ("cells", "grid", "local", "sense", "space")
+KERNEL_MODULES = ("cells", "grid", "local", "sense", "space", "voxel_search")
 
 
 def cold() -> bool:

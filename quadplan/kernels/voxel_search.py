@@ -1,0 +1,243 @@
+"""The 3-D grid planners' inner loops: moves on a 26-connected voxel grid, the static cost-to-go field,
+A*, Lazy Theta* and the line of sight.
+
+Grids are 3-D bool arrays `blocked[i, j, k]` (quadplan.planners.voxels.VoxelGrid); voxel (i, j, k) is
+vertex (i * ny + j) * nz + k. A move goes to one of the 26 neighbours at cost 1, sqrt 2 or sqrt 3
+voxels, each rounded to 30 fractional bits (dyadic, as quadplan.kernels.grid's sqrt 2: sums of move
+costs are exact, so ties are ties); a diagonal move is allowed only when every voxel of the move's
+bounding box is free (no corner or edge cutting), so the segment between the two centres stays in free
+voxels. Open lists are quadplan.kernels.grid's indexed heap.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from quadplan.kernels import kernel
+from quadplan.kernels.grid import heap_push_min, heap_remove, heap_set, new_heap
+
+SQRT2 = 1518500250.0 / 1073741824.0
+SQRT3 = 1859775393.0 / 1073741824.0
+INF = math.inf
+
+
+def _moves():
+    out = [(di, dj, dk) for di in (-1, 0, 1) for dj in (-1, 0, 1) for dk in (-1, 0, 1) if (di, dj, dk) != (0, 0, 0)]
+    out.sort(key=lambda d: (abs(d[0]) + abs(d[1]) + abs(d[2]), d))     # the 6 faces, 12 edges, 8 corners
+    return np.array(out, dtype=np.int64)
+
+
+MOVES = _moves()
+MDI, MDJ, MDK = MOVES[:, 0].copy(), MOVES[:, 1].copy(), MOVES[:, 2].copy()
+COST = np.array([(1.0, SQRT2, SQRT3)[abs(d).sum() - 1] for d in MOVES])
+
+
+@kernel(inline=True)
+def octile3(ai, aj, ak, bi, bj, bk):
+    """The cost of the cheapest unobstructed 26-connected path between two voxels (the exact
+    heuristic of an empty grid): sqrt 3 per step along all three axes, sqrt 2 along two, 1 along one."""
+    d1, d2, d3 = abs(ai - bi), abs(aj - bj), abs(ak - bk)
+    if d1 < d2:
+        d1, d2 = d2, d1
+    if d2 < d3:
+        d2, d3 = d3, d2
+    if d1 < d2:
+        d1, d2 = d2, d1
+    return SQRT3 * d3 + SQRT2 * (d2 - d3) + (d1 - d2)
+
+
+@kernel(inline=True)
+def euclid3(ai, aj, ak, bi, bj, bk):
+    return math.sqrt((ai - bi) ** 2 + (aj - bj) ** 2 + (ak - bk) ** 2)
+
+
+@kernel(inline=True)
+def can_move(blocked, i, j, k, m):
+    """Whether move m from voxel (i, j, k) stays in the grid and in free voxels, its bounding box
+    included."""
+    nx, ny, nz = blocked.shape
+    di, dj, dk = MDI[m], MDJ[m], MDK[m]
+    a, b, c = i + di, j + dj, k + dk
+    if not (0 <= a < nx and 0 <= b < ny and 0 <= c < nz):
+        return False
+    for x in range(2 if di != 0 else 1):
+        for y in range(2 if dj != 0 else 1):
+            for z in range(2 if dk != 0 else 1):
+                if (x or y or z) and blocked[i + x * di, j + y * dj, k + z * dk]:
+                    return False
+    return True
+
+
+@kernel
+def search_space(size):
+    """The work arrays of a search over `size` vertices: g, parent, closed, seen (the number of the
+    search that last touched each vertex, so nothing is cleared per search) and the heap."""
+    keys, verts, pos = new_heap(size)
+    return (np.empty(size), np.empty(size, dtype=np.int64), np.empty(size, dtype=np.bool_),
+            np.zeros(size, dtype=np.int64), keys, verts, pos)
+
+
+@kernel(inline=True)
+def _touch(g, closed, seen, pos, search, v):
+    if seen[v] != search:
+        seen[v] = search
+        g[v] = INF
+        closed[v] = False
+        pos[v] = -1
+
+
+@kernel
+def distance_field(blocked, ti, tj, tk):
+    """The cost (voxels) of the cheapest path from every voxel to (ti, tj, tk): Dijkstra over the
+    reversed moves (the moves are symmetric); inf where none, or everywhere when the goal is blocked."""
+    nx, ny, nz = blocked.shape
+    field = np.full((nx, ny, nz), INF)
+    if not (0 <= ti < nx and 0 <= tj < ny and 0 <= tk < nz) or blocked[ti, tj, tk]:
+        return field
+    keys, verts, pos = new_heap(nx * ny * nz)
+    goal = (ti * ny + tj) * nz + tk
+    flat = field.reshape(-1)
+    flat[goal] = 0.0
+    n = heap_set(keys, verts, pos, 0, goal, 0.0, 0.0, 0.0)
+    while n > 0:
+        u = verts[0]
+        n = heap_remove(keys, verts, pos, n, u)
+        ui, uj, uk = u // (ny * nz), (u // nz) % ny, u % nz
+        for m in range(26):
+            if not can_move(blocked, ui, uj, uk, m):
+                continue
+            t = ((ui + MDI[m]) * ny + uj + MDJ[m]) * nz + uk + MDK[m]
+            d = flat[u] + COST[m]
+            if d < flat[t]:
+                flat[t] = d
+                n = heap_push_min(keys, verts, pos, n, t, d, 0.0, 0.0)
+    return field
+
+
+@kernel
+def trace(parent, start, goal, ny, nz):
+    """The voxels (n, 3) from start to goal along parent pointers."""
+    n, u = 1, goal
+    while u != start:
+        u = parent[u]
+        n += 1
+    out = np.empty((n, 3), dtype=np.int64)
+    u = goal
+    for q in range(n - 1, -1, -1):
+        out[q, 0], out[q, 1], out[q, 2] = u // (ny * nz), (u // nz) % ny, u % nz
+        u = parent[u]
+    return out
+
+
+@kernel
+def line_of_sight(blocked, ai, aj, ak, bi, bj, bk):
+    """Whether the segment between the centres of two voxels passes through free voxels only: a voxel
+    walk (Amanatides and Woo) in exact integer arithmetic (the segment crosses the n-th boundary along
+    an axis of extent D at t = (2n + 1) / 2D), which, where it crosses an edge or a corner exactly, also
+    checks every voxel meeting there (conservative at ties)."""
+    if blocked[ai, aj, ak] or blocked[bi, bj, bk]:
+        return False
+    di, dj, dk = abs(bi - ai), abs(bj - aj), abs(bk - ak)
+    si = 1 if bi > ai else (-1 if bi < ai else 0)
+    sj = 1 if bj > aj else (-1 if bj < aj else 0)
+    sk = 1 if bk > ak else (-1 if bk < ak else 0)
+    ni, nj, nk = 0, 0, 0                                  # boundaries crossed per axis
+    i, j, k = ai, aj, ak
+    while ni < di or nj < dj or nk < dk:
+        # the next crossing time as a fraction num / den (den = 2D; compared by cross-multiplying)
+        num, den = 1, 0                                   # +inf
+        if ni < di:
+            num, den = 2 * ni + 1, 2 * di
+        if nj < dj and (den == 0 or (2 * nj + 1) * den < num * 2 * dj):
+            num, den = 2 * nj + 1, 2 * dj
+        if nk < dk and (den == 0 or (2 * nk + 1) * den < num * 2 * dk):
+            num, den = 2 * nk + 1, 2 * dk
+        mi = ni < di and (2 * ni + 1) * den == num * 2 * di
+        mj = nj < dj and (2 * nj + 1) * den == num * 2 * dj
+        mk = nk < dk and (2 * nk + 1) * den == num * 2 * dk
+        for x in range(2 if mi else 1):                   # every voxel meeting at this crossing
+            for y in range(2 if mj else 1):
+                for z in range(2 if mk else 1):
+                    if blocked[i + x * si, j + y * sj, k + z * sk]:
+                        return False
+        if mi:
+            i += si
+            ni += 1
+        if mj:
+            j += sj
+            nj += 1
+        if mk:
+            k += sk
+            nk += 1
+    return True
+
+
+@kernel
+def voxel_search(blocked, s, goal, theta, heuristic, g, parent, closed, seen, keys, verts, pos, search):
+    """A* (keys (f, -g, push counter)), or with `theta` Lazy Theta* (Nash, Koenig and Tovey 2010: keys
+    (f, 0, push counter); a vertex takes its parent's parent on trust when queued and is checked when
+    expanded), from voxel `s` to voxel `goal` (index triples), in `search_space`'s arrays as search
+    number `search` (> 0, new each time). The heuristic: `heuristic` (a cost-to-go field, e.g.
+    `distance_field` of the static map: exact there and admissible with more voxels blocked) when its
+    shape is the grid's, else octile3 (A*) or the straight line (Theta*). Returns (voxels (n, 3), cost
+    in voxels), or an empty (0, 3) array and inf when unreachable or an end is blocked."""
+    nx, ny, nz = blocked.shape
+    si, sj, sk = s[0], s[1], s[2]
+    gi, gj, gk = goal[0], goal[1], goal[2]
+    if not (0 <= si < nx and 0 <= sj < ny and 0 <= sk < nz and 0 <= gi < nx and 0 <= gj < ny and 0 <= gk < nz) \
+            or blocked[si, sj, sk] or blocked[gi, gj, gk]:
+        return np.empty((0, 3), dtype=np.int64), INF
+    field = heuristic.shape[0] == nx and heuristic.shape[1] == ny and heuristic.shape[2] == nz
+    start, target = (si * ny + sj) * nz + sk, (gi * ny + gj) * nz + gk
+    _touch(g, closed, seen, pos, search, start)
+    g[start] = 0.0
+    parent[start] = start
+    tie = 0
+    h0 = heuristic[si, sj, sk] if field else (euclid3(si, sj, sk, gi, gj, gk) if theta else
+                                              octile3(si, sj, sk, gi, gj, gk))
+    n = heap_set(keys, verts, pos, 0, start, h0, 0.0, tie)
+    while n > 0:
+        u = verts[0]
+        n = heap_remove(keys, verts, pos, n, u)
+        ui, uj, uk = u // (ny * nz), (u // nz) % ny, u % nz
+        if theta and parent[u] != u:                # Lazy Theta*: is the trusted parent visible?
+            p = parent[u]
+            pi, pj, pk = p // (ny * nz), (p // nz) % ny, p % nz
+            if not line_of_sight(blocked, pi, pj, pk, ui, uj, uk):
+                best, best_v = INF, u
+                for m in range(26):                 # the best closed neighbour instead
+                    a, b, c = ui - MDI[m], uj - MDJ[m], uk - MDK[m]
+                    if not (0 <= a < nx and 0 <= b < ny and 0 <= c < nz):
+                        continue
+                    v = (a * ny + b) * nz + c
+                    if seen[v] == search and closed[v] and can_move(blocked, a, b, c, m) \
+                            and g[v] + COST[m] < best:
+                        best, best_v = g[v] + COST[m], v
+                g[u], parent[u] = best, best_v
+        if u == target:
+            return trace(parent, start, target, ny, nz), g[target]
+        closed[u] = True
+        pu = parent[u]
+        pi, pj, pk = pu // (ny * nz), (pu // nz) % ny, pu % nz
+        for m in range(26):
+            if not can_move(blocked, ui, uj, uk, m):
+                continue
+            a, b, c = ui + MDI[m], uj + MDJ[m], uk + MDK[m]
+            t = (a * ny + b) * nz + c
+            _touch(g, closed, seen, pos, search, t)
+            if closed[t]:
+                continue
+            if theta:
+                src, gt = pu, g[pu] + euclid3(pi, pj, pk, a, b, c)
+            else:
+                src, gt = u, g[u] + COST[m]
+            if gt < g[t]:
+                g[t] = gt
+                parent[t] = src
+                tie += 1
+                h = heuristic[a, b, c] if field else (euclid3(a, b, c, gi, gj, gk) if theta else
+                                                      octile3(a, b, c, gi, gj, gk))
+                n = heap_push_min(keys, verts, pos, n, t, gt + h, 0.0 if theta else -gt, tie)
+    return np.empty((0, 3), dtype=np.int64), INF

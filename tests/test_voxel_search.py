@@ -1,0 +1,171 @@
+"""The voxel searches (quadplan/kernels/voxel_search.py) against an independent Dijkstra, and Theta*'s
+any-angle paths against the voxels they cross."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from scipy.sparse import csr_array
+from scipy.sparse.csgraph import dijkstra
+
+from quadplan import kernels
+from quadplan.kernels import voxel_search as vs
+
+S2, S3 = vs.SQRT2, vs.SQRT3
+
+
+def _world(seed, shape=(14, 12, 8), density=0.22):
+    rng = np.random.default_rng(seed)
+    blocked = rng.random(shape) < density
+    for _ in range(3):                                       # a few walls and slabs as well as scatter
+        axis = rng.integers(3)
+        at = rng.integers(2, shape[axis] - 2)
+        sl = [slice(None)] * 3
+        sl[axis] = at
+        wall = np.ones([s for a, s in enumerate(shape) if a != axis], dtype=bool)
+        wall[rng.integers(wall.shape[0]), rng.integers(wall.shape[1])] = False     # one hole
+        blocked[tuple(sl)] |= wall
+    return blocked
+
+
+def _graph(blocked):
+    """The 26-connected graph, built here from the rule as stated: a move is allowed when the target
+    and every voxel of the move's bounding box are free."""
+    nx, ny, nz = blocked.shape
+    idx = np.arange(blocked.size).reshape(blocked.shape)
+    rows, cols, costs = [], [], []
+    for i, j, k in itertools.product(range(nx), range(ny), range(nz)):
+        if blocked[i, j, k]:
+            continue
+        for d in itertools.product((-1, 0, 1), repeat=3):
+            if d == (0, 0, 0):
+                continue
+            a, b, c = i + d[0], j + d[1], k + d[2]
+            if not (0 <= a < nx and 0 <= b < ny and 0 <= c < nz):
+                continue
+            box = blocked[min(i, a):max(i, a) + 1, min(j, b):max(j, b) + 1, min(k, c):max(k, c) + 1]
+            if box.any():
+                continue
+            rows.append(idx[i, j, k])
+            cols.append(idx[a, b, c])
+            costs.append((1.0, S2, S3)[sum(map(abs, d)) - 1])
+    return csr_array((costs, (rows, cols)), shape=(blocked.size, blocked.size))
+
+
+def _free_pair(blocked, rng):
+    free = np.argwhere(~blocked)
+    a, b = free[rng.integers(len(free))], free[rng.integers(len(free))]
+    return a.astype(np.int64), b.astype(np.int64)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_astar_costs_and_the_field_equal_scipys_dijkstra(seed):
+    blocked = _world(seed)
+    graph = _graph(blocked)
+    rng = np.random.default_rng(100 + seed)
+    work = vs.search_space(blocked.size)
+    for search in range(1, 9):
+        a, b = _free_pair(blocked, rng)
+        ref = dijkstra(graph, indices=int(np.ravel_multi_index(b, blocked.shape)))
+        field = vs.distance_field(blocked, *b)
+        assert np.allclose(np.where(np.isinf(ref), -1, ref), np.where(np.isinf(field.reshape(-1)), -1,
+                                                                       field.reshape(-1)))
+        expect = ref[np.ravel_multi_index(a, blocked.shape)]
+        for n, heuristic in enumerate((np.zeros((0, 0, 0)), field)):
+            path, cost = vs.voxel_search(blocked, a, b, False, heuristic, *work, 2 * search + n)
+            assert cost == pytest.approx(expect, abs=1e-9), (seed, search)
+            if math.isfinite(expect):
+                steps = np.abs(np.diff(path, axis=0))
+                assert (steps.max(axis=1) == 1).all() and not blocked[tuple(path.T)].any()
+                assert sum((1.0, S2, S3)[s.sum() - 1] for s in steps) == pytest.approx(cost)
+            else:
+                assert len(path) == 0
+
+
+def _segment_voxels_free(blocked, p, q, n=400):
+    """Dense samples along the segment between voxel centres, each sample's voxel (and, on a boundary, the
+    voxels on both sides) free."""
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    pts = (p + 0.5) + t * (q - p)
+    for off in itertools.product((-1e-9, 1e-9), repeat=3):
+        cells = np.floor(pts + np.array(off)).astype(int)
+        cells = np.clip(cells, 0, np.array(blocked.shape) - 1)
+        if blocked[tuple(cells.T)].any():
+            return False
+    return True
+
+
+def test_the_line_of_sight_sees_no_voxel_a_dense_walk_finds_blocked():
+    rng = np.random.default_rng(5)
+    for seed in range(3):
+        blocked = _world(seed, density=0.08)
+        for _ in range(300):
+            a, b = _free_pair(blocked, rng)
+            los = vs.line_of_sight(blocked, *a, *b)
+            if los:
+                assert _segment_voxels_free(blocked, a, b), (a, b)
+    straight = np.zeros((6, 6, 6), dtype=bool)
+    assert vs.line_of_sight(straight, 0, 0, 0, 5, 5, 5)
+    straight[0, 5, 0] = straight[4, 1, 2] = True      # off the diagonal: not touched
+    assert vs.line_of_sight(straight, 0, 0, 0, 5, 5, 5)
+    straight[2, 3, 2] = True                   # meets the diagonal only at its corner (3, 3, 3): a tie, blocked
+    assert not vs.line_of_sight(straight, 0, 0, 0, 5, 5, 5)
+    flat = np.zeros((6, 6, 1), dtype=bool)
+    flat[1, 2, 0] = True                       # (0, 0) -> (4, 2) passes (1.5, 1.25): the voxel (1, 1) only
+    assert vs.line_of_sight(flat, 0, 0, 0, 4, 2, 0)
+    flat[1, 1, 0] = True
+    assert not vs.line_of_sight(flat, 0, 0, 0, 4, 2, 0)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_lazy_theta_paths_are_free_and_no_longer_than_astars(seed):
+    blocked = _world(seed, density=0.1)
+    rng = np.random.default_rng(200 + seed)
+    work = vs.search_space(blocked.size)
+    none = np.zeros((0, 0, 0))
+    for search in range(1, 12):
+        a, b = _free_pair(blocked, rng)
+        _, astar = vs.voxel_search(blocked, a, b, False, none, *work, 2 * search)
+        path, theta = vs.voxel_search(blocked, a, b, True, none, *work, 2 * search + 1)
+        if not math.isfinite(astar):
+            assert not math.isfinite(theta)
+            continue
+        assert theta <= astar + 1e-9
+        length = sum(math.dist(p, q) for p, q in zip(path[:-1], path[1:], strict=True))
+        assert length == pytest.approx(theta)
+        for p, q in zip(path[:-1], path[1:], strict=True):
+            assert vs.line_of_sight(blocked, *p, *q) and _segment_voxels_free(blocked, p, q)
+
+
+def test_compiled_kernels_equal_interpreted():
+    ref = kernels.interpreted(vs)
+    blocked = _world(9, shape=(10, 9, 6))
+    a, b = np.array([0, 0, 0]), np.array([9, 8, 5])
+    blocked[tuple(a)] = blocked[tuple(b)] = False
+    assert np.array_equal(vs.distance_field(blocked, *b), ref.distance_field(blocked, *b))
+    for theta in (False, True):
+        out = [m.voxel_search(blocked, a, b, theta, np.zeros((0, 0, 0)), *m.search_space(blocked.size), 1)
+               for m in (vs, ref)]
+        assert np.array_equal(out[0][0], out[1][0]) and out[0][1] == out[1][1]
+
+
+def test_the_static_field_stays_an_exact_search_heuristic_when_movers_block_more():
+    """A* guided by the static map's cost-to-go (admissible and consistent on any grid with more voxels
+    blocked) finds the same costs as Dijkstra on the grid with the movers in it."""
+    rng = np.random.default_rng(42)
+    static = _world(1, density=0.12)
+    work = vs.search_space(static.size)
+    for search in range(1, 7):
+        a, b = _free_pair(static, rng)
+        field = vs.distance_field(static, *b)
+        now = static.copy()
+        for _ in range(4):                                   # movers: blocks of 2-3 voxels somewhere
+            c = rng.integers(0, np.array(static.shape) - 3)
+            now[c[0]:c[0] + 3, c[1]:c[1] + 3, c[2]:c[2] + 2] = True
+        now[tuple(a)] = now[tuple(b)] = False
+        ref = dijkstra(_graph(now), indices=int(np.ravel_multi_index(b, now.shape)))[np.ravel_multi_index(a, now.shape)]
+        _, cost = vs.voxel_search(now, a, b, False, field, *work, search)
+        assert cost == pytest.approx(ref, abs=1e-9) or (math.isinf(cost) and math.isinf(ref))

@@ -202,9 +202,9 @@ def test_obstacles_have_their_shapes_and_the_mover_moves(recorded):
     q = crate.column("Boxes3D:quaternions")[0].as_py()[0]
     assert q == pytest.approx([0, 0, math.sin(math.radians(15)), math.cos(math.radians(15))], abs=1e-6)
     drifter = temporal(chunks, "/world/obstacles/drifter")
-    xy = np.array([r[0][:2] for r in drifter.column("Transform3D:translation").to_pylist()])
-    assert xy[0] == pytest.approx([5.0, 0.3])
-    assert xy[1:] == pytest.approx(episode.telemetry["movers"][:, 0, :], abs=1e-5)  # float32
+    xyz = np.array([r[0] for r in drifter.column("Transform3D:translation").to_pylist()])
+    assert xyz[0] == pytest.approx([5.0, 0.3, 1.5])
+    assert xyz[1:] == pytest.approx(episode.telemetry["movers"][:, 0, :], abs=1e-5)  # float32
 
 
 def test_cell_map_rows_are_y_from_the_top(recorded, small):

@@ -74,6 +74,7 @@ from quadplan.outputs.viewer import (  # noqa: F401 - the viewer process, also a
     verify,
     vulkan_drivers,
 )
+from quadplan.worlds.world import CEILING_THICKNESS
 
 APPLICATION_ID = "quadplan"
 NEIGHBOUR_ANGLES = [45.0 * k for k in range(8)]      # u1..u8: 0 deg = +x, counter-clockwise
@@ -267,11 +268,13 @@ class Recorder:
 
     def _layout_key(self) -> tuple:
         b = self.buffers
-        return (tuple(b.scene["arena"]), bool(b.maps), any("neighbours" in tk.debug for tk in b.ticks))
+        height = (b.scene["arena_height"] or 0.0) if b.scene.get("dims") == 3 else None
+        return (tuple(b.scene["arena"]), bool(b.maps), any("neighbours" in tk.debug for tk in b.ticks), height)
 
 
-def layout(arena, has_map: bool, has_fuzzy: bool):
-    """The default blueprint: 3-D scene and top-down map, decision (FCD planners), signals, events."""
+def layout(arena, has_map: bool, has_fuzzy: bool, height: float | None = None):
+    """The default blueprint: 3-D scene and top-down map, decision (FCD planners), signals, events; a 3-D
+    world (`height`: its arena's, or 0 for an open top) gets a side view as well."""
     import rerun.blueprint as rrb
 
     sx, sy = arena
@@ -284,10 +287,18 @@ def layout(arena, has_map: bool, has_fuzzy: bool):
         overrides={"/world/trail": rrb.VisibleTimeRanges([_all_until_cursor(rrb)])})
     top = rrb.Spatial3DView(
         origin="/world", name="cell map" if has_map else "top view",
-        contents=["+ /world/**", "- /world/quad/footprint"],
+        contents=["+ /world/**", "- /world/quad/footprint"] + (["- /world/ceiling"] if height is not None else []),
         eye_controls=rrb.EyeControls3D(position=(sx / 2, sy / 2, 1.25 * size), look_target=centre,
                                        eye_up=(0, 1, 0)),
         overrides={"/world/trail": rrb.VisibleTimeRanges([_all_until_cursor(rrb)])})
+    side = []
+    if height is not None:        # from -y, level with the middle of the flight space
+        hz = (height or 3.0) / 2
+        side = [rrb.Spatial3DView(
+            origin="/world", name="side view", contents=["+ /world/**", "- /world/quad/footprint", "- /world/ceiling"],
+            eye_controls=rrb.EyeControls3D(position=(sx / 2, -0.8 * size, hz), look_target=(sx / 2, sy / 2, hz),
+                                           eye_up=(0, 0, 1)),
+            overrides={"/world/trail": rrb.VisibleTimeRanges([_all_until_cursor(rrb)])})]
     decision = ([rrb.Tabs(rrb.BarChartView(origin="/planner/neighbours_relative",
                                            name="u1..u8 minus the cell's value (0..315 deg)"),
                           rrb.BarChartView(origin="/planner/neighbours", name="u1..u8 (0..315 deg)")),
@@ -298,14 +309,14 @@ def layout(arena, has_map: bool, has_fuzzy: bool):
                rrb.TimeSeriesView(origin="/signals/attitude", name="roll, pitch, yaw (deg): actual, setpoint"),
                rrb.TimeSeriesView(origin="/signals/thrust", name="rotor thrust (N)")]
     left = rrb.Vertical(scene, rrb.TextLogView(origin="/events", name="events"), row_shares=[4, 1])
-    middle = rrb.Vertical(top, *decision, row_shares=[3] + [1] * len(decision))
+    middle = rrb.Vertical(top, *side, *decision, row_shares=[3] * (1 + len(side)) + [1] * len(decision))
     right = rrb.Vertical(*signals)
     return rrb.Blueprint(rrb.Horizontal(left, middle, right, column_shares=[4, 3, 3]),
                          rrb.TimePanel(timeline="sim_time"), collapse_panels=True)
 
 
 @functools.lru_cache(maxsize=16)
-def _layout_chunks(arena, has_map: bool, has_fuzzy: bool):
+def _layout_chunks(arena, has_map: bool, has_fuzzy: bool, height: float | None = None):
     """`layout(...)` as blueprint chunks, rendered once per process and layout.
 
     Logging a blueprint entity by entity costs about 5 ms of rerun's Python API per file, as much as
@@ -315,7 +326,8 @@ def _layout_chunks(arena, has_map: bool, has_fuzzy: bool):
     from rerun.blueprint.api import create_in_memory_blueprint
     from rerun.chunk import ChunkStore, RrdReader
 
-    memory = create_in_memory_blueprint(application_id=APPLICATION_ID, blueprint=layout(arena, has_map, has_fuzzy))
+    memory = create_in_memory_blueprint(application_id=APPLICATION_ID,
+                                        blueprint=layout(arena, has_map, has_fuzzy, height))
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "layout.rbl"
         path.write_bytes(memory.storage.concat_as_bytes())
@@ -362,16 +374,21 @@ def _scene_of(world) -> dict:
         size = m.geom_size[g].copy()
         xquat = np.empty(4)
         mujoco.mju_mat2Quat(xquat, d.geom_xmat[g])
-        obstacles.append({"name": h.spec.name, "cylinder": m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER,
-                          "size": size, "pos": d.geom_xpos[g].copy(), "quat": xquat, "moving": h.mocap_id >= 0,
+        obstacles.append({"name": h.spec.name, "shape": _SHAPES.get(int(m.geom_type[g]), "box"), "size": size,
+                          "pos": d.geom_xpos[g].copy(), "quat": xquat, "moving": h.mocap_id >= 0,
                           "rgba": m.geom_rgba[g].copy()})
     a = world.qpos_adr
     return {"arena": tuple(s.arena), "goal": tuple(s.goal), "goal_tolerance": s.goal_tolerance,
             "start": tuple(s.start), "altitude": s.altitude, "dt": float(m.opt.timestep),
+            "dims": s.dims, "arena_height": s.arena_height, "ceiling": s.ceiling, "goal_z": s.goal_z,
+            "start_altitude": s.start_altitude,
             "quad_radius": world.quad_radius, "rotors": rotors, "prop_radius": float(prop_r),
             "hull": np.asarray(hull, dtype=float), "obstacles": obstacles,
             "pose0": (float(d.time), d.qpos[a:a + 3].copy(), d.qpos[a + 3:a + 7].copy()),
             "body_com": m.body_ipos[body].copy()}
+
+
+_SHAPES = {int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder", int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere"}
 
 
 def _geom_size(m, name: str, default):
@@ -395,6 +412,16 @@ def euler_deg(wxyz) -> np.ndarray:
     pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
     yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return np.degrees(np.stack([roll, pitch, yaw], axis=1))
+
+
+def _half_height(ob: dict) -> float:
+    """An obstacle's vertical half-extent from its geom size (cylinder: r, h; box: x, y, z; sphere: r)."""
+    return float(ob["size"][{"cylinder": 1, "box": 2, "sphere": 0}[ob["shape"]]])
+
+
+def _at(p, z: float) -> tuple[float, float, float]:
+    """A 2- or 3-component position as a point in space: a 2-D one at the altitude `z`."""
+    return (float(p[0]), float(p[1]), float(p[2]) if len(p) > 2 else z)
 
 
 def _rgba(c, alpha: int = 255) -> list[int]:
@@ -474,30 +501,47 @@ class _Writer:
         rr, sc = self.rr, self.sc
         sx, sy = sc["arena"]
         corners = np.array([[0, 0, 0], [sx, 0, 0], [sx, sy, 0], [0, sy, 0], [0, 0, 0]], dtype=float)
+        top = sc.get("arena_height")
+        # A 3-D arena's boundary is its box: the floor's outline, the top's and the four vertical edges.
+        edges = [corners] if top is None else [corners, corners + [0, 0, top]] + [[c, c + [0, 0, top]]
+                                                                                 for c in corners[:4]]
         gx, gy = sc["goal"]
+        gz = sc.get("goal_z")
+        goal = (rr.Cylinders3D(centers=[[gx, gy, 0.01]], radii=[sc["goal_tolerance"]], lengths=[0.02],
+                               colors=[[30, 220, 60, 140]], labels=["goal"], fill_mode="solid") if gz is None else
+                rr.Ellipsoids3D(centers=[[gx, gy, gz]], half_sizes=[[sc["goal_tolerance"]] * 3],
+                                colors=[[30, 220, 60, 110]], labels=["goal"], fill_mode="solid"))
         chunks = [
             _static_chunk("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP),
             _static_chunk("world/floor", rr.Boxes3D(centers=[[sx / 2, sy / 2, -0.01]],
                                                     half_sizes=[[sx / 2, sy / 2, 0.01]], colors=[[45, 55, 65, 255]],
                                                     fill_mode="solid")),
-            _static_chunk("world/arena", rr.LineStrips3D([corners], colors=[[220, 220, 220, 255]], radii=[0.02])),
-            _static_chunk("world/goal", rr.Cylinders3D(centers=[[gx, gy, 0.01]], radii=[sc["goal_tolerance"]],
-                                                       lengths=[0.02], colors=[[30, 220, 60, 140]], labels=["goal"],
-                                                       fill_mode="solid")),
+            _static_chunk("world/arena", rr.LineStrips3D(edges, colors=[[220, 220, 220, 255]], radii=[0.02])),
+            _static_chunk("world/goal", goal),
             _static_chunk("world/start", rr.Points3D([[sc["start"][0], sc["start"][1], 0.01]], radii=[0.06],
                                                      colors=[[240, 240, 240, 255]], labels=["start"]))]
+        if sc.get("ceiling"):          # a solid top: translucent, so the scene stays visible through it
+            chunks.append(_static_chunk("world/ceiling", rr.Boxes3D(
+                centers=[[sx / 2, sy / 2, top + CEILING_THICKNESS / 2]],
+                half_sizes=[[sx / 2, sy / 2, CEILING_THICKNESS / 2]], colors=[_CEILING_RGBA], fill_mode="solid",
+                labels=["ceiling"], show_labels=False)))
         for ob in sc["obstacles"]:
             colour = [_rgba(np.asarray(ob["rgba"][:3]) * 255, 230)]
             local = np.zeros(3) if ob["moving"] else ob["pos"]          # a moving one is placed by its transform
             q = [xyzw(ob["quat"])]
             if sensed:
                 colour = None
-            if ob["cylinder"]:
+            if ob["shape"] == "cylinder":
                 shape = rr.Cylinders3D.from_fields(centers=[local], radii=[ob["size"][0]],
                                                    lengths=[2 * ob["size"][1]], quaternions=q, colors=colour,
                                                    labels=[ob["name"]], fill_mode="solid")
                 outline = rr.Cylinders3D.from_fields(centers=[local], quaternions=q, colors=[_SEEN_RGBA],
                                                      line_radii=[0.012], fill_mode="majorwireframe")
+            elif ob["shape"] == "sphere":
+                shape = rr.Ellipsoids3D.from_fields(centers=[local], half_sizes=[[ob["size"][0]] * 3], colors=colour,
+                                                    labels=[ob["name"]], fill_mode="solid")
+                outline = rr.Ellipsoids3D.from_fields(centers=[local], colors=[_SEEN_RGBA], line_radii=[0.012],
+                                                      fill_mode="majorwireframe")
             else:
                 shape = rr.Boxes3D.from_fields(centers=[local], half_sizes=[ob["size"]], quaternions=q, colors=colour,
                                                labels=[ob["name"]], fill_mode="solid")
@@ -565,16 +609,20 @@ class _Writer:
             path = f"world/obstacles/{slug(ob['name'])}"
             own = np.asarray(ob["rgba"][:3]) * 255
             colours = np.where(on[:, None], _rgba(own, 230), _rgba(0.3 * own + 0.7 * np.array(_DIM_RGB), 80))
-            kind = "Cylinders3D" if ob["cylinder"] else "Boxes3D"
+            kind = _ARCHETYPE[ob["shape"]]
             self.columns(path, t[change], [_column(f"{kind}:colors", _batch(f"{kind}:colors",
                                                                              colours.astype(np.uint8)))])
             n_on = int(on.sum())
             rows = np.concatenate([[0], np.cumsum(on, dtype=np.int32)]).astype(np.int32)
-            if ob["cylinder"]:
+            if ob["shape"] == "cylinder":
                 r, half = ob["size"][0], ob["size"][1]
                 outline = [_column("Cylinders3D:radii", _batch("Cylinders3D:radii", [r + _OUTLINE_GAP] * n_on), rows),
                            _column("Cylinders3D:lengths", _batch("Cylinders3D:lengths",
                                                                  [2 * half + _OUTLINE_GAP] * n_on), rows)]
+            elif ob["shape"] == "sphere":
+                r = ob["size"][0] + _OUTLINE_GAP
+                outline = [_column("Ellipsoids3D:half_sizes", _batch("Ellipsoids3D:half_sizes", [[r, r, r]] * n_on),
+                                   rows)]
             else:
                 outline = [_column("Boxes3D:half_sizes", _batch("Boxes3D:half_sizes",
                                                                 [ob["size"] + _OUTLINE_GAP] * n_on), rows)]
@@ -606,8 +654,7 @@ class _Writer:
                          [_column("Transform3D:quaternion", _vectors(quat, 4))])
         # Where the view's positions are not the truth's: what the planner was given, beside the bodies.
         if self.r.differs[0]:
-            top = {index[ob["name"]]: float(ob["pos"][2] + ob["size"][1 if ob["cylinder"] else 2]) + 0.05
-                   for ob in sc["obstacles"]}
+            top = {index[ob["name"]]: float(ob["pos"][2] + _half_height(ob)) + 0.05 for ob in sc["obstacles"]}
             points = [(float(p[0]), float(p[1]), top[i])
                       for v in views for i, p in zip(v.seen, v.observed, strict=True)]
             self.static("world/observed/obstacles", rr.Points3D.from_fields(colors=[_OBSERVED_RGBA], radii=[0.06]))
@@ -654,20 +701,23 @@ class _Writer:
         heading = [float(dbgs[k]["heading"]) for k in hk]
         vk = [k for k, d in enumerate(dbgs) if "heading" not in d and ("velocity" in d or "force" in d)]
         if hk or vk:
-            head = np.column_stack([[math.cos(h) for h in heading], [math.sin(h) for h in heading]]).reshape(-1, 2)
+            head = np.column_stack([[math.cos(h) for h in heading], [math.sin(h) for h in heading],
+                                    [0.0] * len(heading)]).reshape(-1, 3)
             given = [d["velocity"] if "velocity" in d else d.get("force") for d in (dbgs[k] for k in vk)]
-            try:        # the commands' x and y, as float(v[0]), float(v[1]) of each
-                command = np.asarray(given, dtype=float).reshape(len(vk), -1)[:, :2] if vk else np.zeros((0, 2))
+            try:        # the commands' x, y (and z: a 3-D command climbs), as float(v[i]) of each
+                command = np.asarray(given, dtype=float).reshape(len(vk), -1)[:, :3] if vk else np.zeros((0, 3))
                 if command.shape[1] < 2:
                     raise ValueError
             except (ValueError, TypeError):                     # ragged: one by one
-                command = np.asarray([(float(v[0]), float(v[1])) for v in given]).reshape(-1, 2)
-            rows, xy = hk + vk, np.concatenate([head, command])
+                command = np.asarray([(float(v[0]), float(v[1]), float(v[2]) if len(v) > 2 else 0.0)
+                                      for v in given]).reshape(-1, 3)
+            command = np.pad(command, ((0, 0), (0, 3 - command.shape[1])))
+            rows, xyz = hk + vk, np.concatenate([head, command])
             if hk and vk:
                 order = np.argsort(rows, kind="stable")
-                rows, xy = [rows[i] for i in order], xy[order]
+                rows, xyz = [rows[i] for i in order], xyz[order]
             arrows = [_column("Arrows3D:origins", _vectors([ticks[k].position for k in rows], 3)),
-                      _column("Arrows3D:vectors", _vectors(np.column_stack([xy, np.zeros(len(rows))]), 3))]
+                      _column("Arrows3D:vectors", _vectors(xyz, 3))]
             # Colour and radius are the same for a whole episode (one planner): logged once, statically.
             if not vk or not hk:
                 self.style(("world/heading", _HEADING_RGBA if hk else _VELOCITY_RGBA))
@@ -691,17 +741,19 @@ class _Writer:
             self.columns("planner/heading", [ticks[k][0] for k in hk],
                          [_column("Scalars:scalars", _floats([math.degrees(h) for h in heading]))])
         targets = [(tk.t, tk.debug.get("target", tk.setpoint_position)) for tk in ticks]
-        targets = [(t, (float(p[0]), float(p[1]), z)) for t, p in targets if p is not None]
+        targets = [(t, _at(p, z)) for t, p in targets if p is not None]
         if targets:
             self.style("world/target")
             self.columns("world/target", [t for t, _ in targets],
                          [_column("Points3D:positions", _vectors([p for _, p in targets], 3))])
         t_p, paths, last_path = [], [], None
         for k in [k for k, d in enumerate(dbgs) if "path" in d]:
-            p = np.asarray(dbgs[k]["path"], dtype=float).reshape(-1, 2)
+            p = np.asarray(dbgs[k]["path"], dtype=float)
+            # (K, 2): a 2-D planner's path, at the flight altitude; (K, 3): a 3-D planner's, as it is.
+            p = p.reshape(-1, 3 if p.ndim == 2 and p.shape[1] == 3 else 2)
             if last_path is None or p.shape != last_path.shape or not np.array_equal(p, last_path):
                 t_p.append(ticks[k][0])
-                paths.append(np.column_stack([p, np.full(len(p), z)]))
+                paths.append(p if p.shape[1] == 3 else np.column_stack([p, np.full(len(p), z)]))
                 last_path = p
         if t_p:
             self.style("world/path")
@@ -747,11 +799,12 @@ class _Writer:
             self.columns(path, t, [_column("Scalars:scalars", _floats(values), _rows_of(*values.shape))])
 
         series("signals/position/actual", t, tele["pos"])
-        # Position setpoints where the planner gave one (a take-off target first), as points.
+        # Position setpoints where the planner gave one (a take-off target first), as points; a 2-D one holds
+        # the flight altitude.
         z = sc["altitude"]
         given = [(tk.t, tk.setpoint_position) for tk in self.r.ticks if tk.setpoint_position is not None]
         sp_t = [0.0] + [t for t, _ in given]
-        sp = [(sc["start"][0], sc["start"][1], z)] + [(float(p[0]), float(p[1]), z) for _, p in given]
+        sp = [(sc["start"][0], sc["start"][1], sc.get("start_altitude", z))] + [_at(p, z) for _, p in given]
         series("signals/position/setpoint", sp_t, sp)
         series("signals/velocity/actual", t, tele["vel"])
         series("signals/velocity/setpoint", t, tele["vel_sp"])
@@ -774,6 +827,8 @@ class _Writer:
             _column("TextDocument:media_type", rr.components.MediaTypeBatch(["text/markdown"]))]))
 
 
+_ARCHETYPE = {"cylinder": "Cylinders3D", "box": "Boxes3D", "sphere": "Ellipsoids3D"}
+_CEILING_RGBA = (170, 200, 230, 45)     # a solid ceiling, seen through
 _SEEN_RGBA = (255, 255, 255, 255)       # an obstacle's outline while in the planner's view
 _DIM_RGB = (45, 55, 65)                 # unseen obstacles fade toward the floor's colour
 _OUTLINE_GAP = 0.03                     # m: the outline stands this far off the body

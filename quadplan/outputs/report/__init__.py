@@ -21,7 +21,15 @@ from pathlib import Path
 
 from quadplan.common.text import slug
 from quadplan.outputs.report.figures import *  # noqa: F403 - the report's names, also as quadplan.outputs.report.*
-from quadplan.outputs.report.figures import _colours, plot_degradation, plot_success, plot_times, plot_trajectories
+from quadplan.outputs.report.figures import (
+    _colours,
+    load_world,
+    plot_degradation,
+    plot_difficulty,
+    plot_success,
+    plot_times,
+    plot_trajectories,
+)
 from quadplan.outputs.report.statistics import *  # noqa: F403 - the report's names, also as quadplan.outputs.report.*
 from quadplan.outputs.report.statistics import natural_key
 from quadplan.outputs.report.tables import *  # noqa: F403 - the report's names, also as quadplan.outputs.report.*
@@ -34,10 +42,12 @@ from quadplan.outputs.report.tables import (
     condition_of,
     condition_table,
     degradation_groups,
+    difficulty_keys,
     episodes_frame,
     generated_families,
     load_records,
     summary_markdown,
+    three_d_families,
 )
 
 os.environ.setdefault("MUJOCO_GL", "disable")
@@ -157,7 +167,8 @@ def generate(out: str | Path, plots: bool = True, baseline: str | None = None,
     written["csv"], written["parquet"] = out / "episodes.csv", out / "episodes.parquet"
     reference = choose_reference(records, run, baseline)
     stats = aggregate(records)     # once: the bootstrap intervals are most of the statistics' cost
-    atomic_write(out / "summary.md", summary_markdown(records, run, reference, stats).encode())
+    three_d = three_d_families(records, lambda ref: load_world(out, ref))
+    atomic_write(out / "summary.md", summary_markdown(records, run, reference, stats, three_d).encode())
     written["summary"] = out / "summary.md"
     if plots and records:
         from quadplan.common import safeio
@@ -191,6 +202,9 @@ def generate(out: str | Path, plots: bool = True, baseline: str | None = None,
             for group in degradation_groups(table):
                 figures.append((plot_degradation, (records, group, pdir / f"{group['name']}.png", colours),
                                 f"{group['name']}: degradation figure"))
+        if difficulty_keys(records):
+            figures.append((plot_difficulty, (records, pdir / "success_vs_difficulty.png", colours),
+                            "success against difficulty figure"))
         _draw(figures, workers)
         written["plots"] = pdir
     return written

@@ -19,10 +19,12 @@ from quadplan.outputs.report.tables import (
     _families,
     _ordered_planners,
     aggregate,
+    cell_stats,
     changes_text,
     condition_of,
     condition_table,
     degradation_cells,
+    difficulty_keys,
     format_condition_value,
     generated_families,
 )
@@ -314,6 +316,84 @@ def plot_degradation(records: list[dict], group: dict, path: Path, colours: dict
     plt.close(fig)
 
 
+DIFFICULTY_BINS = 5
+"""The success-against-difficulty figure splits the worlds into at most this many bins of one figure."""
+
+
+def difficulty_bins(values: dict[str, float], most: int = DIFFICULTY_BINS) -> list[list[str]]:
+    """Worlds (name -> a difficulty figure) in bins of ascending value: one per distinct value when there
+    are at most `most`, else `most` bins of as equal a count as the ties allow (equal values share a bin)."""
+    worlds = sorted(values, key=lambda w: (values[w], natural_key(w)))
+    distinct = sorted(set(values.values()))
+    if len(distinct) <= most:
+        return [[w for w in worlds if values[w] == v] for v in distinct]
+    bins: list[list[str]] = []
+    for i, w in enumerate(worlds):
+        start = len(bins) < most and i >= len(worlds) * len(bins) / most
+        if not bins or (start and values[w] != values[bins[-1][-1]]):
+            bins.append([])
+        bins[-1].append(w)
+    return bins
+
+
+def difficulty_points(recs: list[dict], key: str) -> tuple[dict, int, int]:
+    """The curve of one difficulty figure: {planner: [(x, success %, low %, high %)]} with x each bin's
+    median value (`difficulty_bins` over the worlds' values), the worlds and the bins."""
+    values = {}
+    for r in recs:
+        v = (r.get("difficulty") or {}).get(key)
+        if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v):
+            values.setdefault(r["scenario"], float(v))
+    bins = difficulty_bins(values)
+    curves = {}
+    for p in _ordered_planners(r["planner"] for r in recs):
+        pts = []
+        for b in bins:
+            members = set(b)
+            cell = [r for r in recs if r["planner"] == p and r["scenario"] in members]
+            if cell:
+                s = cell_stats(cell)
+                x = float(np.median([values[w] for w in b]))
+                pts.append((x, 100 * s["success"] / s["n"], *(100 * v for v in s["success_ci"])))
+        if pts:
+            curves[p] = pts
+    return curves, len(values), len(bins)
+
+
+def plot_difficulty(records: list[dict], path: Path, colours: dict) -> None:
+    """Success rate (band: its 95 % interval, as in the tables) against each difficulty figure the records
+    carry (`difficulty_keys`), one panel per figure: the worlds binned by the figure's value
+    (`difficulty_bins`), each point at its bin's median value. Under the first condition of the sweep
+    (`oracle` when it ran)."""
+    import matplotlib.pyplot as plt
+
+    cond = next(iter(condition_table(records)), ORACLE)
+    recs = [r for r in records if condition_of(r) == cond]
+    keys = difficulty_keys(recs)
+    ncols, nrows = _grid(len(keys), 3)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.6 * ncols, 3.8 * nrows + 0.8), squeeze=False)
+    for ax in axes.flat[len(keys):]:
+        ax.set_visible(False)
+    for ax, key in zip(axes.flat, keys, strict=False):
+        curves, n_worlds, n_bins = difficulty_points(recs, key)
+        for p, pts in curves.items():
+            x, y, lo, hi = (np.array(v, dtype=float) for v in zip(*pts, strict=True))
+            ax.plot(x, y, "-o", color=colours.get(p, "black"), ms=5, lw=1.5, label=plot_label(p, 30), zorder=3)
+            ok = np.isfinite(lo)
+            ax.fill_between(x[ok], lo[ok], hi[ok], color=colours.get(p, "black"), alpha=0.13, lw=0, zorder=1)
+        ax.set_ylim(-3, 103)
+        ax.set_xlabel(f"difficulty: {key} (bin median; {n_worlds} worlds in {n_bins} bins)", fontsize=8)
+        ax.set_ylabel("success rate [%]")
+        ax.grid(alpha=0.3)
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(4, max(1, len(labels))), fontsize=8, frameon=False)
+    fig.suptitle(f"Success rate against the worlds' difficulty figures (condition {cond}; band: 95 % interval)",
+                 fontsize=10)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    save_figure(fig, path, dpi=110)
+    plt.close(fig)
+
+
 def load_world(out: Path, ref: str):
     """The scenario a sweep ran: its saved TOML first (the results are self-contained), else the reference."""
     from quadplan.sweeps.episodelog import SCENARIOS, scenario_file_name
@@ -334,7 +414,7 @@ def _footprint_patch(ax, o, position=None, inflate: float = 0.0, **kw):
     from matplotlib.transforms import Affine2D
 
     x, y = position if position is not None else o.position
-    if o.shape == "cylinder":
+    if o.shape in ("cylinder", "sphere"):
         return Circle((x, y), o.radius + inflate, **kw)
     w, h = o.size
     if inflate > 0:
@@ -348,11 +428,27 @@ def _footprint_patch(ax, o, position=None, inflate: float = 0.0, **kw):
 def plot_trajectories(out: Path, ref: str, recs: list[dict], path: Path, colours: dict,
                       condition: str | None = None) -> None:
     """Every planner's tracks in one scenario (under one condition: `generate` gives each condition its
-    own figure) over the static footprints grown by the quad's radius; `condition` goes into the title."""
+    own figure) over the static footprints grown by the quad's radius; `condition` goes into the title.
+    A 3-D world's figure has a side view beside the top view (`trajectory_figure`)."""
+    import matplotlib.pyplot as plt
+
+    fig = trajectory_figure(out, ref, recs, colours, condition)
+    save_figure(fig, path, dpi=100, bbox_inches="tight")
+    plt.close(fig)
+
+
+def trajectory_figure(out: Path, ref: str, recs: list[dict], colours: dict, condition: str | None = None):
+    """The figure of `plot_trajectories`: the top view (x-y), and for a 3-D world the side view beside it
+    (altitude against the distance along the start-goal line, `_side_view`)."""
     import matplotlib.pyplot as plt
 
     scenario = load_world(out, ref)
-    fig, ax = plt.subplots(figsize=(8.6, 6.6))
+    side = None
+    if scenario is not None and scenario.dims == 3:
+        fig, (ax, side) = plt.subplots(1, 2, figsize=(16.0, 6.6), width_ratios=[1.0, 1.2])
+    else:
+        fig, ax = plt.subplots(figsize=(8.6, 6.6))
+    flown = []
     if scenario is not None:
         sx, sy = scenario.arena
         from quadplan.flight.airframe import QUAD_RADIUS
@@ -362,9 +458,14 @@ def plot_trajectories(out: Path, ref: str, recs: list[dict], path: Path, colours
         for o in scenario.static_obstacles:
             ax.add_patch(_footprint_patch(ax, o, inflate=QUAD_RADIUS, facecolor="#dddddd", edgecolor="none",
                                           zorder=0))
-        ax.text(0.01, 0.01, "light grey: footprints grown by the quad's radius (where its centre cannot go)",
+        ax.text(0.01, 0.01, "light grey: footprints grown by the quad's radius (where its centre cannot go)"
+                + (";\nhatched: in the air (the quad may pass under)" if side is not None else ""),
                 transform=ax.transAxes, fontsize=7, color="grey")
         for o in scenario.static_obstacles:
+            if side is not None and o.center_z - o.half_height > 1e-9:    # in the air: over the floor's shade
+                ax.add_patch(_footprint_patch(ax, o, facecolor="#aaaaaa", edgecolor="black", lw=0.8, hatch="///",
+                                              zorder=2))
+                continue
             ax.add_patch(_footprint_patch(ax, o, facecolor="#555555", edgecolor="black", lw=0.8, zorder=2))
         for o in scenario.moving_obstacles:
             ax.add_patch(_footprint_patch(ax, o, facecolor="none", edgecolor="black", ls="--", lw=1.0, zorder=2))
@@ -395,6 +496,7 @@ def plot_trajectories(out: Path, ref: str, recs: list[dict], path: Path, colours
                 label = f"{plot_label(p, 30)} ({ok}/{len(group)} ok)" if first else None
                 ax.plot(traj["pos"][:, 0], traj["pos"][:, 1], color=colours[p], lw=1.3, alpha=0.85, label=label,
                         zorder=4)
+                flown.append((p, r, traj))
                 first = False
                 end = traj["pos"][-1, :2]
                 mv = traj.get("movers")
@@ -432,10 +534,75 @@ def plot_trajectories(out: Path, ref: str, recs: list[dict], path: Path, colours
     conds = sorted({condition_of(r) for r in recs}, key=natural_key)
     cond_text = f", condition {condition or ', '.join(conds)}" if condition or conds != [ORACLE] else ""
     ax.set_title(f"{label}: tracks of every planner ({seed_text}{cond_text})", fontsize=11)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.22 if scenario is not None else 1.02, 1.0), fontsize=8,
-              frameon=False)
-    save_figure(fig, path, dpi=100, bbox_inches="tight")
-    plt.close(fig)
+    if side is None:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.22 if scenario is not None else 1.02, 1.0), fontsize=8,
+                  frameon=False)
+        return fig
+    ax.set_title(f"{label}: top view ({seed_text}{cond_text})", fontsize=11)
+    t_end = max((float(r.get("sim_time") or 0.0) for r in recs), default=0.0) or scenario.time_limit
+    _side_view(side, scenario, flown, colours, t_end)
+    handles, labels = ax.get_legend_handles_labels()
+    more = [(h, lab) for h, lab in zip(*side.get_legend_handles_labels(), strict=True) if lab not in labels]
+    side.legend(handles + [h for h, _ in more], labels + [lab for _, lab in more], loc="upper left",
+                bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False)
+    fig.tight_layout()
+    return fig
+
+
+def _side_view(ax, scenario, flown: list, colours: dict, t_end: float) -> None:
+    """Altitude against the distance along the start-goal line: the static obstacles as they cut that
+    line's vertical plane, each moving one's path over [0, t_end], the floor and the arena's top (solid: a
+    ceiling), and every track of `flown` [(planner, record, trajectory)]."""
+    from matplotlib.patches import Circle, Rectangle
+
+    from quadplan.outputs.report.section import cut, route
+
+    line = route(scenario)
+    sx, sy = scenario.arena
+    ends = line.along(np.array([[0.0, 0.0], [sx, 0.0], [sx, sy], [0.0, sy]]))
+    for o in scenario.static_obstacles:
+        c = cut(o, line)
+        if c is None:
+            continue
+        if c.kind == "rect":
+            s0, s1, z0, z1 = c.values
+            ax.add_patch(Rectangle((s0, z0), s1 - s0, z1 - z0, facecolor="#555555", edgecolor="black", lw=0.8,
+                                   zorder=2))
+        else:
+            s, z, r = c.values
+            ax.add_patch(Circle((s, z), r, facecolor="#555555", edgecolor="black", lw=0.8, zorder=2))
+    times = np.linspace(0.0, t_end, 400)
+    for k, o in enumerate(scenario.moving_obstacles):
+        xyz = o.position3_at(times)
+        ax.plot(line.along(xyz), xyz[:, 2], color="black", ls=(0, (5, 4)), lw=1.0, zorder=3,
+                label="moving obstacle centre, side view" if k == 0 else None)
+    top = scenario.arena_height
+    ax.axhline(0.0, color="black", lw=1.2, zorder=1)
+    if top is not None:
+        ax.axhline(top, color="black", lw=2.2 if scenario.ceiling else 0.8, ls="-" if scenario.ceiling else ":",
+                   zorder=1, label="ceiling" if scenario.ceiling else "arena top")
+    highest = top if top is not None else scenario.altitude
+    for p, r, traj in flown:
+        pos = traj["pos"]
+        s, z = line.along(pos), pos[:, 2]
+        ax.plot(s, z, color=colours[p], lw=1.3, alpha=0.85, zorder=4)
+        highest = max(highest, float(z.max()))
+        fc = r.get("first_collision")
+        if fc and fc.get("time") is not None and len(traj.get("t", [])):
+            i = int(np.argmin(np.abs(np.asarray(traj["t"], dtype=float) - fc["time"])))
+            ax.plot(s[i], z[i], marker="x", color=colours[p], mew=2.5, ms=10, ls="none", zorder=5)
+    gz = scenario.goal3[2]
+    ax.plot(0.0, scenario.start_altitude, marker="^", color="green", ms=10, ls="none", zorder=6)
+    ax.plot(line.length, gz, marker="*", color="gold", mec="black", ms=15, ls="none", zorder=6)
+    if scenario.goal_z is not None:
+        ax.add_patch(Circle((line.length, gz), scenario.goal_tolerance, fill=False, ec="black", lw=0.6, ls=":",
+                            zorder=6))
+    ax.set_xlim(float(ends.min()) - 0.2, float(ends.max()) + 0.2)
+    ax.set_ylim(-0.2, highest + 0.3)
+    ax.set_aspect("equal")
+    ax.set_xlabel("distance along the start–goal line [m]")
+    ax.set_ylabel("altitude [m]")
+    ax.set_title("side view: the obstacles as they cut the vertical plane through start and goal", fontsize=10)
 
 
 _END_MARKERS = {"stuck": "s", "timeout": "D"}
@@ -445,13 +612,16 @@ _END_MARKERS = {"stuck": "s", "timeout": "D"}
 def mover_tracks(scenario) -> list[np.ndarray]:
     """One period of each moving obstacle's centre path, (M, 2) each: the waypoint polyline (closed for
     `loop`; a `pingpong` retraces it) or the circle, so that a repeating motion is drawn once."""
-    from quadplan.worlds.motion import waypoint_path
+    from quadplan.worlds.motion import landing_time, waypoint_path
 
     tracks = []
     for o in scenario.moving_obstacles:
         m = o.motion
         with contextlib.suppress(Exception):
-            if m.kind == "circle":
+            if m.kind == "ballistic":    # from the throw to where it lands, then at rest
+                land = landing_time(m, o.origin, o.half_height)
+                tracks.append(o.position3_at(np.linspace(m.start_time, m.start_time + land, 60))[:, :2])
+            elif m.kind == "circle":
                 c = np.asarray(m.center, dtype=float)
                 rad = math.hypot(o.position[0] - c[0], o.position[1] - c[1])
                 a = np.linspace(0.0, 2 * math.pi, 181)
@@ -468,7 +638,7 @@ def mover_tracks(scenario) -> list[np.ndarray]:
 
 
 def _extent(o) -> float:
-    return o.radius if o.shape == "cylinder" else 0.5 * math.hypot(*o.size)
+    return o.radius if o.shape in ("cylinder", "sphere") else 0.5 * math.hypot(*o.size)
 
 
 def save_figure(fig, path: Path, **kwargs) -> None:

@@ -436,7 +436,20 @@ def cell_stats(recs: list[dict]) -> dict:
         "effort": _median([r.get("control_effort") for r in ok]),
         "tick_p95": _median([r.get("planner_tick_p95_ms") for r in recs]),
         "times": [t for t in times if t is not None],
+        # SPEC §7's figures of the flight (the 3-D section shows them for 3-D worlds)
+        "path_3d": _median([r.get("path_length_3d") for r in ok]),
+        "ratio_3d": _median([r["path_length_3d"] / r["optimal_length"] for r in ok
+                             if r.get("optimal_length") and r.get("path_length_3d") is not None]),
+        "jerk": _median([r.get("jerk_integral") for r in ok]),
+        "max_speed": _median([r.get("max_speed") for r in recs]),
+        "altitude": (_extreme(min, [r.get("altitude_min") for r in recs]),
+                     _extreme(max, [r.get("altitude_max") for r in recs])),
     }
+
+
+def _extreme(pick, values) -> float:
+    x = [v for v in values if v is not None and math.isfinite(v)]
+    return float(pick(x)) if x else math.nan
 
 
 def aggregate(records: list[dict]) -> dict[tuple[str, str, str], dict]:
@@ -627,6 +640,31 @@ def design_line(records: list[dict]) -> str:
             f"{' under every condition' if axis else ''} (see each row's N and worlds)")
 
 
+def three_d_families(records: list[dict], world) -> set[str]:
+    """The families whose worlds are 3-D (SPEC §7), from one world of each: `world(ref)` is the Scenario
+    of a reference, or None where it cannot be loaded (then the family counts as 2-D)."""
+    first: dict[str, str] = {}
+    for r in records:
+        first.setdefault(r["family"], r["scenario"])
+    out = set()
+    for fam, ref in first.items():
+        scenario = world(ref)
+        if scenario is not None and getattr(scenario, "dims", 2) == 3:
+            out.add(fam)
+    return out
+
+
+def difficulty_keys(records: list[dict]) -> list[str]:
+    """The numeric difficulty figures the records carry (`difficulty`, a dict; episodes.csv's
+    difficulty_* columns), in their first order; none while no record has them."""
+    keys: list[str] = []
+    for r in records:
+        for k, v in (r.get("difficulty") or {}).items():
+            if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and k not in keys:
+                keys.append(k)
+    return keys
+
+
 def _head_key(recs: list[dict]) -> str | None:
     """The row the headline shows: the generated families pooled, else `all`, else the one family."""
     fams = _families(recs)
@@ -662,8 +700,9 @@ def _headline_lines(recs, cond, stats, pairs, reference, h) -> list[str]:
     return L
 
 
-def _detail_lines(recs, cond, stats, pairs, reference, h) -> list[str]:
-    """Outcomes, performance and paired comparisons of one condition's episodes."""
+def _detail_lines(recs, cond, stats, pairs, reference, h, three_d: set | frozenset = frozenset()) -> list[str]:
+    """Outcomes, performance, the flight in 3-D (the families in `three_d`, 3-D worlds) and paired
+    comparisons of one condition's episodes."""
     planners = _ordered_planners(r["planner"] for r in recs)
     fams = _families(recs)
     gen_fams = [f for f in fams if f in generated_families()]
@@ -692,6 +731,7 @@ def _detail_lines(recs, cond, stats, pairs, reference, h) -> list[str]:
         cl, ncl = s["clearance"]
         L.append(f"| {md(fam)} | {md(p)} | {s['time'][1]} | {_time_cell(s)} | {_f(s['ratio'][0], '.3f')} | "
                  f"{_f(cl, '.3f')} ({ncl}) | {_f(s['effort'][0], '.1f')} | {_f(s['tick_p95'][0], '.3f')} |")
+    L += _flight3d_lines([(fam, p, s) for fam, p, s in cells if fam in three_d], h)
     L += ["", f"{h} Paired comparison with {reference}", ""]
     mine = [(fam, p, pairs[(cond, fam, p)]) for fam in rows for p in planners if (cond, fam, p) in pairs]
     if not mine:
@@ -710,6 +750,25 @@ def _detail_lines(recs, cond, stats, pairs, reference, h) -> list[str]:
                      f"{c['only_reference']} | {c['neither']} | {c['units_better']}/{c['units_worse']} | "
                      f"{_p(c['mcnemar_p'])} | {c['time_n']} | {_f(c['time_median_diff'], '+.2f')} | "
                      f"{_p(c['wilcoxon_p'])} |")
+    return L
+
+
+def _flight3d_lines(cells: list, h: str) -> list[str]:
+    """The 3-D worlds' families: the flight's 3-D figures per planner (SPEC §7's record keys)."""
+    if not cells:
+        return []
+    L = ["", f"{h} Flight in 3-D", "",
+         "The families of 3-D worlds. Medians over the successful episodes (ok): the 3-D path length, over the "
+         "optimal length where the world has one, and FlightBench's smoothness ∫‖j‖² dt; over all episodes: the "
+         "maximum speed; the altitude flown, the lowest and highest over all episodes.", "",
+         "| family | planner | ok | path 3-D, m | path 3-D/opt | ∫‖j‖² dt, m²/s⁵ | max speed, m/s "
+         "| altitude, m: lowest–highest |",
+         "|---|---|---:|---|---|---|---|---|"]
+    for fam, p, s in cells:
+        lo, hi = s["altitude"]
+        L.append(f"| {md(fam)} | {md(p)} | {s['time'][1]} | {_f(s['path_3d'][0], '.2f')} | "
+                 f"{_f(s['ratio_3d'][0], '.3f')} | {_f(s['jerk'][0], '.1f')} | {_f(s['max_speed'][0], '.2f')} | "
+                 f"{_f(lo, '.2f')}–{_f(hi, '.2f')} |")
     return L
 
 
@@ -814,11 +873,12 @@ def _degradation_lines(records: list[dict], groups: list[dict], planners: list[s
 
 
 def summary_markdown(records: list[dict], run: dict | None = None, reference: str = REFERENCE_PLANNER,
-                     stats: dict | None = None) -> str:
+                     stats: dict | None = None, three_d: set | frozenset = frozenset()) -> str:
     """summary.md: the headline (pooled over the generated families), how to read it, outcomes,
     performance, paired comparisons, errors. With several conditions: the conditions, a headline row per
     planner across them, the degradation tables, then one section per condition with its own headline,
-    outcomes, performance and paired comparisons. `stats`: `aggregate(records)`, if already made."""
+    outcomes, performance and paired comparisons. `stats`: `aggregate(records)`, if already made.
+    `three_d`: the families of 3-D worlds (`three_d_families`), which get the section "Flight in 3-D"."""
     stats = aggregate(records) if stats is None else stats
     pairs = paired(records, reference)
     planners = _ordered_planners(r["planner"] for r in records)
@@ -843,7 +903,7 @@ def summary_markdown(records: list[dict], run: dict | None = None, reference: st
             L += ["", f"Every episode ran under the condition `{md(cond)}` ({changed})."]
         L += _headline_lines(records, cond, stats, pairs, reference, "##")
         L += ["", *_how_to_read(reference, False, False)]
-        L += _detail_lines(records, cond, stats, pairs, reference, "##")
+        L += _detail_lines(records, cond, stats, pairs, reference, "##", three_d)
     else:
         L += ["", "## Conditions", "",
               "| condition | keys changed from oracle | episodes | planners |", "|---|---|---:|---:|"]
@@ -867,7 +927,7 @@ def summary_markdown(records: list[dict], run: dict | None = None, reference: st
             L += [f"## Condition `{md(c)}`", "", f"{design_line(recs)}; keys changed from oracle: "
                   f"{md(changes_text(condition_changes(table[c])))}."]
             L += _headline_lines(recs, c, stats, pairs, reference, "###")
-            L += [""] + _detail_lines(recs, c, stats, pairs, reference, "###") + [""]
+            L += [""] + _detail_lines(recs, c, stats, pairs, reference, "###", three_d) + [""]
 
     errors = [r for r in records if r["status"] == "error"]
     if errors:
@@ -886,6 +946,13 @@ def summary_markdown(records: list[dict], run: dict | None = None, reference: st
           "period of each moving obstacle's track)"
           + ("; one figure per scenario and condition, `trajectory_<scenario>__<condition>.png` for a condition "
              "other than oracle." if len(table) > 1 or next(iter(table), ORACLE) != ORACLE else ".")]
+    if any(three_d):
+        L.append("- A 3-D world's trajectory figure has a side view beside the top view: the altitude against the "
+                 "distance along the start–goal line, with the obstacles as they cut that line's vertical plane "
+                 "(hatched in the top view: obstacles in the air).")
+    if difficulty_keys(records):
+        L.append("- `plots/success_vs_difficulty.png`: success rate per planner against each difficulty figure of "
+                 "the worlds (episodes.csv's `difficulty_*` columns), the worlds binned by its value.")
     if curves:
         L.append("- `plots/degradation_<key>.png`: per planner, the success rate (band: its 95 % interval) and the "
                  "median time to goal (bars: 95 % interval) against the key's value, as in the Degradation tables; "

@@ -60,7 +60,7 @@ start_time = {BALL["t0"]}
 
 class Planner3D(Straight):
     """`straight` as a 3-D planner whose debug path is 3-D on four ticks of eight (rising with the tick) and
-    2-D on the others, and whose target is a point in the air."""
+    2-D on the others, whose target is a point in the air and whose velocity command climbs."""
 
     name = "test-3d"
     dims = 3
@@ -76,7 +76,7 @@ class Planner3D(Straight):
             path = np.array([[1.0, 3.0, 1.0 + 0.01 * k], [4.0, 3.0, 2.0], [7.0, 3.0, Z]])
         else:
             path = np.array([[1.0, 3.0], [7.0, 3.0 + 0.01 * k]])
-        self._debug = {"path": path, "target": (7.0, 3.0, 2.0 + 0.01 * k)}
+        self._debug = {"path": path, "target": (7.0, 3.0, 2.0 + 0.01 * k), "velocity": (0.5, 0.1, 0.01 * k)}
         return sp
 
     def debug(self):
@@ -211,6 +211,9 @@ def test_planner_path_in_3d_and_a_2d_path_at_the_altitude(recorded, world):
     _, targets = temporal(chunks, "/world/target", "Points3D:positions")
     assert np.array([r[0] for r in targets]) == pytest.approx(np.array([tk.debug["target"] for tk in ticks]),
                                                               abs=1e-5)
+    _, arrows = temporal(chunks, "/world/heading", "Arrows3D:vectors")
+    assert np.array([r[0] for r in arrows]) == pytest.approx(np.array([tk.debug["velocity"] for tk in ticks]),
+                                                             abs=1e-6)
 
 
 def _view_names(path) -> list[str]:

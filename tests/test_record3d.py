@@ -13,9 +13,7 @@ from quadplan.outputs.record import Recorder, verify
 from quadplan.planners.straight import Straight
 from quadplan.worlds.scenario import load_scenario
 from quadplan.worlds.world import CEILING_THICKNESS
-
-pytest.importorskip("rerun")
-from rerun.chunk import RrdReader  # noqa: E402
+from tests.test_record import _view_names, read, static_values
 
 H, Z, G = 4.0, 1.5, 9.81
 BALL = {"origin": (5.5, 1.0, 1.0), "v": (0.0, 1.0, 3.0), "t0": 1.0, "r": 0.2}
@@ -81,22 +79,6 @@ class Planner3D(Straight):
 
     def debug(self):
         return dict(self._debug)
-
-
-def read(path) -> dict[str, list]:
-    out: dict[str, list] = {}
-    for c in RrdReader(path).stream().to_chunks():
-        out.setdefault(c.entity_path, []).append(c)
-    return out
-
-
-def static_values(chunks, path: str) -> dict:
-    out = {}
-    for c in chunks[path]:
-        if c.is_static:
-            batch = c.to_record_batch()
-            out.update({n: batch.column(n)[0].as_py() for n in batch.schema.names if ":" in n})
-    return out
 
 
 def temporal(chunks, path: str, column: str) -> tuple[np.ndarray, list]:
@@ -214,17 +196,6 @@ def test_planner_path_in_3d_and_a_2d_path_at_the_altitude(recorded, world):
     _, arrows = temporal(chunks, "/world/heading", "Arrows3D:vectors")
     assert np.array([r[0] for r in arrows]) == pytest.approx(np.array([tk.debug["velocity"] for tk in ticks]),
                                                              abs=1e-6)
-
-
-def _view_names(path) -> list[str]:
-    reader = RrdReader(path)
-    (store,) = reader.blueprints()
-    names = []
-    for c in reader.stream(store=store).to_chunks():
-        batch = c.to_record_batch()
-        if "ViewBlueprint:display_name" in batch.schema.names:
-            names += [row[0] for row in batch.column("ViewBlueprint:display_name").to_pylist()]
-    return names
 
 
 def test_a_3d_world_opens_with_a_side_view(recorded):

@@ -12,15 +12,19 @@ reads, never writes, so a recorded episode is the same episode.
 Entity paths, on the timelines `sim_time` (duration, s) and `step` (physics step index):
 
     world                      view coordinates (right-handed, z up)
-    world/floor, world/arena   floor slab and arena boundary (static)
-    world/goal, world/start    goal disc of the tolerance radius, start marker (static)
-    world/obstacles/NAME       true shape and size; moving ones follow their motion (Transform3D)
+    world/floor, world/arena   floor slab and arena boundary (static; a 3-D arena's box up to its height)
+    world/ceiling              a 3-D world's solid ceiling, translucent (static)
+    world/goal, world/start    goal disc of the tolerance radius (a goal with z: the ball it is reached in),
+                               start marker (static)
+    world/obstacles/NAME       true shape (cylinder, box, sphere as Ellipsoids3D), size and height; moving
+                               ones follow their motion in 3-D (Transform3D)
     world/quad                 pose (Transform3D: translation + quaternion xyzw) with body axes
     world/quad/hull|arms|rotors|footprint   airframe in the body frame; rotors at the model's rotor sites
     world/trail                flown path (segments at 10 Hz, shown from t = 0 to the cursor)
     world/map                  the planner's cell map as a heat map (GridMap), if it has weight_map()
     world/heading              chosen heading (FCD planners) or velocity (vo, apf) as an arrow
-    world/target               the planner's aim point, world/path its current path (grid planners)
+    world/target               the planner's aim point, world/path its current path (grid planners): a 2-D
+                               planner's at the flight altitude, a 3-D planner's (K, 3) path as it is
     world/collision            first contact point
     planner/neighbours         the eight neighbour values u1..u8 (bar chart over 0..315 deg)
     planner/neighbours_relative  the same minus the current cell's value (what the decision compares)
@@ -48,6 +52,7 @@ of these exist under `oracle`, whose recordings are as they were:
                                latency)
     world/observed/quad        where the planner's view puts the quad, where it differs (ego noise, latency)
 
+A 3-D world's layout adds a side view (from -y, level with the middle of the arena's height).
 MuJoCo's w-x-y-z quaternions become rerun's x-y-z-w here and nowhere else.
 """
 

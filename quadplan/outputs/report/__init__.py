@@ -1,7 +1,8 @@
 """A sweep's tables, statistics and figures, from its `episodes.jsonl` alone.
 
 One module a job: `statistics` (intervals and tests), `tables` (the episodes table, aggregation,
-summary.md), `figures` (plots/); this module reads a results directory and writes them all.
+summary.md), `figures` (plots/), `section` (a 3-D world's side view: where obstacles cut the vertical
+plane through start and goal); this module reads a results directory and writes them all.
 
 `generate(DIR)` writes `episodes.csv`, `episodes.parquet`, `summary.md` and `plots/*.png`; `quadplan
 bench` calls it at the end of a sweep, and `python -m quadplan.outputs.report DIR` reruns it on any sweep

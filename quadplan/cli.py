@@ -228,11 +228,31 @@ def format_summary(rec: dict) -> str:
 def cmd_scenarios(args) -> int:
     from quadplan.worlds.scenario import builtin_descriptions, family_descriptions
 
+    if args.name:
+        print("\n".join(_family_lines(args.name)))
+        return 0
     for name, desc in builtin_descriptions().items():
         print(f"{name:<16} {desc}")
     for name, desc in family_descriptions().items():
         print(f"{name + ':SEED':<16} {desc}")
     return 0
+
+
+def _family_lines(name: str) -> list[str]:
+    """`quadplan scenarios FAMILY`: its parameters in the table `quadplan planners NAME` prints."""
+    from types import SimpleNamespace
+
+    from quadplan.planners.params import describe
+    from quadplan.worlds.families import REGISTRY
+
+    fam = REGISTRY.get(name)
+    if fam is None:
+        raise UsageError(f"scenarios: unknown family {name!r} (known: {', '.join(REGISTRY)})")
+    lines = describe(SimpleNamespace(name=name, description=fam.summary, params=fam.declared))
+    if not fam.declared:   # a 2-D family: fixed ranges, listed in its one line
+        return lines + [f"fixed: {fam.describe()}", "", f"use as a scenario reference: {name}:SEED"]
+    example = f"{name}[{fam.declared[0].name}=...]:SEED"
+    return lines[:-1] + [f"use as a scenario reference, e.g. '{example}' (or {name}:SEED for the defaults)"]
 
 
 def cmd_planners(args) -> int:
@@ -333,7 +353,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description="List the built-in scenarios and the generated families, one per line with "
                        "a short description. A scenario reference is resolved in this order: a path when it "
                        "ends in .toml or contains a '/' (./NAME for any other file), else FAMILY:SEED, else a "
-                       "built-in name.")
+                       "built-in name. With a family's name: its parameters (name, type, default, range, "
+                       "meaning), set as FAMILY[key=value,...]:SEED.")
+    s.add_argument("name", nargs="?", metavar="FAMILY", help="a family: print its parameters")
     s.set_defaults(func=cmd_scenarios)
     c = sub.add_parser("conditions", help="list condition presets and keys (sensing, noise, wind, rotor)",
                        description="Condition presets and keys, with units, defaults and ranges. A condition is "

@@ -13,6 +13,10 @@ salted `hash`). Every world is feasible by construction, for every built-in plan
   the movers that halt for good (`once`), at their final point. A free cell centre is at least
   QUAD_RADIUS + 0.15 m from every footprint, so each grid path is also a truly collision-free
   polyline for the bare quad (the distance function is 1-Lipschitz), and `optimal_length` is finite.
+Families may declare settable parameters (`Family.declared`, `planners.params.Param`, set as
+`FAMILY[key=value,...]:SEED`); these 2-D families declare none, so that their worlds stay exactly
+as they are. `REGISTRY` holds every family by name, these and the 3-D ones of
+quadplan.worlds.families3d; `FAMILIES` only these.
 A draw that fails is thrown away and the next draw of the same Generator is tried (so a world changes
 only for seeds whose earlier draw failed a check; benchmarks/feasibility.py checks 10,000 seeds).
 
@@ -55,6 +59,7 @@ counts inclusive):
 from __future__ import annotations
 
 import math
+import re
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -66,6 +71,7 @@ from scipy import ndimage
 from quadplan.flight.airframe import QUAD_RADIUS
 from quadplan.planners.base import ObstacleState
 from quadplan.planners.grid import DEFAULT_RESOLUTION, OccupancyGrid
+from quadplan.planners.params import Param, PlannerSpec, format_value, resolve
 from quadplan.worlds.geometry import bounding_radius, footprint_distance
 from quadplan.worlds.model import Obstacle, Scenario
 from quadplan.worlds.motion import Motion, min_center_distance
@@ -88,9 +94,17 @@ class Family:
     params: MappingProxyType
     # (rng, start, goal, params) -> obstacles, or None to reject the draw
     build: Callable[[np.random.Generator, np.ndarray, np.ndarray, MappingProxyType], list[Obstacle] | None]
+    # Settable parameters, declared as planners declare theirs (`FAMILY[key=value,...]:SEED`); the 2-D
+    # families have none (their ranges above are fixed, so that their worlds stay as they are).
+    declared: tuple[Param, ...] = ()
+    # A 3-D family (quadplan.worlds.families3d) draws a whole world: (rng, values) -> the Scenario's
+    # fields, or None to reject the draw; `build` is then unused.
+    world: Callable[[np.random.Generator, dict], dict | None] | None = None
 
     def describe(self) -> str:
-        """One line: the summary and every parameter with its unit."""
+        """One line: the summary and every parameter with its unit (a 3-D family: its defaults)."""
+        if self.world is not None:
+            return f"{self.summary} ({', '.join(f'{p.name}={format_value(p.default)}' for p in self.declared)})"
         def fmt(key, v):
             text = "-".join(f"{x:g}" for x in v) if isinstance(v, tuple) else f"{v:g}"
             unit = _UNITS.get(key, "")
@@ -280,9 +294,9 @@ def _build_crossing(rng, start, goal, p):
     return obstacles + _pillars(rng, p, start, goal, movers=obstacles, off_line=True)
 
 
-def _ray_to_edge(p, u, inset: float = 0.3) -> float:
+def _ray_to_edge(p, u, inset: float = 0.3, arena=ARENA) -> float:
     """Distance from p along unit u to the arena boundary moved `inset` inwards."""
-    lo, hi = inset, np.array(ARENA) - inset
+    lo, hi = inset, np.array(arena) - inset
     with np.errstate(divide="ignore"):
         t = np.where(u > 0, (hi - p) / u, np.where(u < 0, (lo - p) / u, np.inf))
     return max(float(np.min(t)), 0.0)
@@ -406,19 +420,47 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
 )}
 
 
+# Every family by name, the 2-D ones above and the 3-D ones of quadplan.worlds.families3d (which add
+# themselves when their module runs): what references resolve. FAMILIES keeps the 2-D ones, the worlds
+# of SPEC §2 whose properties tests/test_families.py checks family by family.
+REGISTRY: dict[str, Family] = dict(FAMILIES)
+
+
 def family_rng(family: str, seed: int) -> np.random.Generator:
     """The Generator for one family and seed: a stable function of both (crc32, not `hash`)."""
     return np.random.default_rng([zlib.crc32(family.encode()), int(seed)])
 
 
-def generate(family: str, seed: int) -> Scenario:
-    """The scenario `FAMILY:SEED`: the first feasible draw of the family's Generator."""
-    if family not in FAMILIES:
-        raise KeyError(f"unknown family {family!r} (known: {', '.join(FAMILIES)})")
+def family_spec(family: str, given: dict | None = None) -> PlannerSpec:
+    """The family's parameters `given` (text or typed values) validated against its declaration: the
+    non-default ones, sorted; `.label` is the normalised `FAMILY[key=value,...]`. KeyError for an
+    unknown family, `planners.params.SpecError` for a bad key, value, type or range."""
+    if family not in REGISTRY:
+        raise KeyError(f"unknown family {family!r} (known: {', '.join(REGISTRY)})")
+    return resolve(family, REGISTRY[family].declared, given or {})
+
+
+def _scenario_name(label: str, seed: int) -> str:
+    """`forest-7`, `forest-spacing-3-7`: a scenario name (lowercase letters, digits, '-')."""
+    return re.sub(r"[^a-z0-9]+", "-", label.lower()).strip("-")[:48] + f"-{seed}"
+
+
+def generate(family: str, seed: int, params: dict | None = None) -> Scenario:
+    """The scenario `FAMILY[params]:SEED`: the first feasible draw of the family's Generator."""
+    spec = family_spec(family, params)
     if isinstance(seed, bool) or int(seed) != seed or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    fam = FAMILIES[family]
+    fam = REGISTRY[family]
     rng = family_rng(family, seed)
+    if fam.world is not None:
+        values = {p.name: p.default for p in fam.declared} | spec.kwargs
+        for _ in range(MAX_DRAWS):
+            fields = fam.world(rng, values)
+            if fields is not None:
+                return Scenario(name=_scenario_name(spec.label, seed),
+                                description=f"{spec.label} seed {seed}: {fam.describe()}",
+                                source=f"{spec.label}:{seed}", **fields)
+        raise RuntimeError(f"{spec.label}:{seed}: no feasible draw in {MAX_DRAWS}")
     for _ in range(MAX_DRAWS):
         start, goal = _endpoints_we(rng) if family == "corridor" else _endpoints(rng)
         obstacles = fam.build(rng, start, goal, fam.params)
@@ -434,3 +476,7 @@ def generate(family: str, seed: int) -> Scenario:
             goal=(float(goal[0]), float(goal[1])), goal_tolerance=0.3, obstacles=tuple(obstacles),
             source=f"{family}:{seed}")
     raise RuntimeError(f"{family}:{seed}: no feasible draw in {MAX_DRAWS}")
+
+
+# The 3-D families build on the helpers above and add themselves to REGISTRY when their module runs.
+import quadplan.worlds.families3d  # noqa: E402, F401

@@ -31,6 +31,7 @@ under 2 s, tests/test_limits.py).
 | `speed` | <= MAX_SPEED = 50 m/s (|speed| for circles); `start_time` <= MAX_TIME_LIMIT |
 | the file | <= MAX_FILE_BYTES = 4 MB; TOML nested at most as deep as tomllib's recursion allows |
 | seeds (`FAMILY:SEED`, `FAMILY:A-B`) | 0 <= seed < MAX_SEED = 2**31; a range holds <= MAX_SEED_RANGE seeds |
+| family parameters (`FAMILY[key=value,...]`) | the family's declaration (`quadplan scenarios FAMILY`) |
 
 Integers too large for a double (beyond ±1.8e308) are rejected by name like any other bad number.
 """
@@ -48,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from quadplan.common import safeio
+from quadplan.planners.params import SpecError, split_spec
 from quadplan.worlds import families
 from quadplan.worlds.model import DEFAULT_HEIGHT, Motion, Obstacle, Scenario
 from quadplan.worlds.motion import GRAVITY, landing_time, waypoint_path
@@ -502,7 +504,7 @@ def builtin_descriptions() -> dict[str, str]:
 
 def family_descriptions() -> dict[str, str]:
     """Family -> one line with its difficulty parameters."""
-    return {name: fam.describe() for name, fam in families.FAMILIES.items()}
+    return {name: fam.describe() for name, fam in families.REGISTRY.items()}
 
 
 # ------------------------------------------------------------------------------------------ references
@@ -523,9 +525,34 @@ def is_path(ref: str) -> bool:
 
 
 def _family(ref: str, family: str):
-    if family not in families.FAMILIES:
-        raise ScenarioError(ref, "family", f"unknown family {family!r} (known: {', '.join(families.FAMILIES)})")
+    if family not in families.REGISTRY:
+        raise ScenarioError(ref, "family", f"unknown family {family!r} (known: {', '.join(families.REGISTRY)})")
     return family
+
+
+def _split_ref(ref: str) -> tuple[str, str | None]:
+    """`FAMILY[k=v,...]:SPEC` -> (`FAMILY[k=v,...]`, SPEC); SPEC is None without a ':' after the brackets."""
+    colon = ref.find(":", ref.rfind("]") + 1)
+    return (ref, None) if colon < 0 else (ref[:colon], ref[colon + 1:])
+
+
+def family_spec(ref: str, head: str):
+    """`FAMILY` or `FAMILY[key=value,...]` validated (the rules of planner specs): a
+    `planners.params.PlannerSpec` whose `label` is the normalised head (keys sorted, defaults dropped)."""
+    try:
+        name, given = split_spec(head)
+    except SpecError as e:
+        raise ScenarioError(ref, "family", str(e)) from None
+    _family(ref, name)
+    try:
+        return families.family_spec(name, given)
+    except SpecError as e:
+        raise ScenarioError(ref, "parameters", str(e)) from None
+
+
+def _is_family(ref: str) -> bool:
+    """A bare `FAMILY` or `FAMILY[...]` (it still needs seeds)."""
+    return ref in families.REGISTRY or ("[" in ref and ref.partition("[")[0] in families.REGISTRY)
 
 
 def _seed(ref: str, text: str) -> int:
@@ -550,12 +577,15 @@ def load_scenario(ref: str) -> Scenario:
     `FAMILY:SEED`, else a built-in name."""
     if is_path(ref):
         return load_scenario_file(ref)
-    if ":" in ref:
-        family, _, seed = ref.partition(":")
-        _family(ref, family)
+    head, seed = _split_ref(ref)
+    if seed is not None:
+        spec = family_spec(ref, head)
         if not _SEED.match(seed):
             raise ScenarioError(ref, "seed", f"{seed[:20]!r} is not a non-negative integer")
-        return families.generate(family, _seed(ref, seed))
+        return families.generate(spec.name, _seed(ref, seed), spec.kwargs)
+    if _is_family(ref):
+        family_spec(ref, ref)
+        raise ScenarioError(ref, "seed", "a family needs a seed: FAMILY:SEED or FAMILY[key=value,...]:SEED")
     if ref in builtin_names():
         return _load_builtin(ref)
     raise ScenarioError(ref[:200], "scenario", f"unknown scenario: not a built-in ({', '.join(builtin_names())}), "
@@ -582,9 +612,9 @@ def expand_scenario_refs(refs: list[str], seeds: list[int] | None) -> list[tuple
         if is_path(ref):
             load_scenario_file(ref)
             out.append((ref, None))
-        elif ":" in ref:
-            family, _, spec = ref.partition(":")
-            _family(ref, family)
+        elif _split_ref(ref)[1] is not None:
+            head, spec = _split_ref(ref)
+            family = family_spec(ref, head).label
             if _SEED.match(spec):
                 out.append((f"{family}:{_seed(ref, spec)}", None))
                 continue
@@ -601,11 +631,12 @@ def expand_scenario_refs(refs: list[str], seeds: list[int] | None) -> list[tuple
         elif ref in builtin_names():
             out.append((ref, None))
         else:
-            if ref not in families.FAMILIES:
+            if not _is_family(ref):
                 raise ScenarioError(ref[:200], "scenario", "unknown: not a built-in, a family or a .toml file")
+            family = family_spec(ref, ref).label
             if not seeds:
                 raise ScenarioError(ref, "seed", "a family needs seeds: FAMILY:SEED, FAMILY:A-B or --seeds")
-            out.extend((f"{ref}:{check_seed(ref, s)}", None) for s in seeds)
+            out.extend((f"{family}:{check_seed(ref, s)}", None) for s in seeds)
     return out
 
 

@@ -235,3 +235,12 @@ def test_a_2d_planner_flies_a_forest_at_its_altitude():
     rec = json.loads(p.stdout)
     assert rec["scenario"] == "forest[spacing=3]:7" and rec["status"] != "error", rec.get("error")
     assert abs(rec["altitude_max"] - ALTITUDE) < 0.2 and rec["path_length"] > 10.0
+
+
+def test_bench_expands_family_parameters_and_runs_each_generated_world_once():
+    from quadplan.sweeps.suite import plan_sweep
+
+    sweep = plan_sweep("straight", "forest[spacing=3,radius=0.2]:1-2,dodge[level=easy]", "5-6")
+    pairs = sorted((j.scenario, j.seed) for j in sweep.jobs)
+    assert pairs == [("dodge[level=easy]:5", 5), ("dodge[level=easy]:6", 6),
+                     ("forest[radius=0.2,spacing=3]:1", 1), ("forest[radius=0.2,spacing=3]:2", 2)]

@@ -112,9 +112,13 @@ def default_scenarios(full: bool = False) -> list[str]:
 
 
 def _split_list(text: str, option: str) -> list[str]:
-    items = [x.strip() for x in str(text).split(",")]
-    if not items or any(not x for x in items):
-        raise BenchError(f"{option}: {text!r}: expected a comma-separated list without empty items")
+    """Comma-separated items; commas inside brackets belong to their item (`forest[spacing=3,radius=0.2]:1`)."""
+    from quadplan.planners.params import SpecError, split_list
+
+    try:
+        items = split_list(text)
+    except SpecError:
+        raise BenchError(f"{option}: {text!r}: expected a comma-separated list without empty items") from None
     return list(dict.fromkeys(items))  # de-duplicated, order kept
 
 
@@ -163,7 +167,7 @@ def plan_sweep(planners: str | list[str] | None = None, scenarios: str | list[st
         refs = default_scenarios(full)
     else:
         refs = _split_list(scenarios, "--scenarios") if isinstance(scenarios, str) else list(scenarios)
-    families = set(family_names())
+    from quadplan.worlds.families import REGISTRY  # every family, 2-D and 3-D, with or without [parameters]
 
     expanded: list[tuple[str, list[str], bool]] = []     # (reference, its worlds, generated?)
     for ref in refs:
@@ -171,8 +175,8 @@ def plan_sweep(planners: str | list[str] | None = None, scenarios: str | list[st
             rs = [r for r, _ in expand_scenario_refs([ref], seed_list)]
         except ScenarioError as e:
             raise BenchError(str(e)) from None
-        expanded.append((ref, rs, ref in families or (":" in ref and "-" in ref.partition(":")[2]
-                                                      and not is_path(ref))))
+        bare = not is_path(ref) and ":" not in ref and ref.partition("[")[0] in REGISTRY
+        expanded.append((ref, rs, bare or (":" in ref and "-" in ref.partition(":")[2] and not is_path(ref))))
     # Bounded before any world is built: a typo such as --seeds 0-1000000 on a family is refused at once.
     n_worlds = len({r for _, rs, _ in expanded for r in rs})
     n_episodes = sum(len(rs) * (1 if gen else len(seed_list)) for _, rs, gen in expanded) \

@@ -33,9 +33,9 @@ The families (every parameter: `quadplan scenarios FAMILY`):
   (1-2.5 m long, 0.15-0.25 m thick) at 1-3 m sticking out of it, and `beams` floating horizontal
   beams (3-8 m long, 0.2-0.3 m square, at 0.9-2.6 m) across the route within 30° of square to it, in a
   16 x 10 x 5 m open arena: under, over or around.
-- `urban`: `blocks` box buildings (sides 1.2-3 m, yaw within ±15°, 0.6 m-`height_max` tall, streets of at
-  least 0.8 m between their bounding circles) in a 16 x 12 x 5 m arena below a solid ceiling: over or
-  around.
+- `urban`: up to `blocks` box buildings (as many as fit; sides 1.2-3 m, yaw within ±15°, 0.6 m to
+  `height_max` tall, streets of at least 0.8 m between their bounding circles) in a 16 x 12 x 5 m
+  arena below a solid ceiling: over or around.
 - `dodge`: spheres thrown (ballistic) across the straight-line route of a 16 x 10 x 6 m open arena,
   crossing it at 20-80 % of its length at 60-120° to it, at 1.5 m ± 0.3 m, just when the nominal
   ego (CRUISE_SPEED along the line, from TAKEOFF_TIME_3D) gets there; thrown from 0.5-1.5 m up, with
@@ -295,7 +295,7 @@ FAMILIES_3D = {f.name: f for f in (
             Param("branches", int, 2, "branches per tree", 0, 4),
             Param("beams", int, 3, "floating beams across the route", 0, 6)),
     _family("urban", "blocks of varied heights below a solid ceiling: over or around", _urban,
-            Param("blocks", int, 10, "buildings", 0, 24),
+            Param("blocks", int, 10, "buildings wanted (as many as fit with the streets)", 0, 24),
             Param("height_max", float, 4.0, "tallest building, m (the ceiling is at 5 m)", 1.0, 4.4)),
     _family("dodge", f"balls thrown across the route when the nominal ego (1 m/s from t = {TAKEOFF_TIME_3D:g} s) "
             "gets there", _dodge,

@@ -50,18 +50,19 @@ class MPPI(Planner):
         Param("temperature", float, 0.5, "of the exponential weights (lower: greedier)", 1e-6, 1e3),
         Param("noise", float, 1.5, "std of the sampled accelerations, m/s^2", 0.0, 20.0),
         Param("accel", float, 3.0, "horizontal acceleration limit of the model, m/s^2", 0.1, 5.0),
-        Param("margin", float, 0.3, "clearance below which proximity is penalised, m", 0.01, 5.0),
+        Param("proximity", float, 0.3, "clearance below which nearness is penalised (not an inflation), m", 0.01,
+              5.0),
         Param("effort_weight", float, 0.05, "weight of |a|^2 in the running cost", 0.0, 100.0),
-        Param("proximity_weight", float, 20.0, "penalty at zero clearance (quadratic from the margin)", 0.0, 1e4),
+        Param("proximity_weight", float, 20.0, "penalty at zero clearance (quadratic from `proximity`)", 0.0, 1e4),
     )
 
     def __init__(self, speed: float = 1.0, samples: int = 256, horizon: int = 30, dt: float = 0.1,
-                 temperature: float = 0.5, noise: float = 1.5, accel: float = 3.0, margin: float = 0.3,
+                 temperature: float = 0.5, noise: float = 1.5, accel: float = 3.0, proximity: float = 0.3,
                  effort_weight: float = 0.05, proximity_weight: float = 20.0):
         super().__init__(speed)
         self.samples, self.horizon, self.dt = int(samples), int(horizon), float(dt)
         self.temperature, self.noise, self.accel = float(temperature), float(noise), float(accel)
-        self.margin, self.effort_weight, self.proximity_weight = float(margin), float(effort_weight), float(
+        self.proximity, self.effort_weight, self.proximity_weight = float(proximity), float(effort_weight), float(
             proximity_weight)
         self._rng = np.random.default_rng(0)
         self._nominal = np.zeros((self.horizon, 3))
@@ -82,7 +83,7 @@ class MPPI(Planner):
                          top - obs.quad_half_height - 0.05])
 
     def _in_reach(self, obs: Observation, state: np.ndarray) -> np.ndarray:
-        """The obstacle rows that some roll-out could come within the margin of: the others cannot change
+        """The obstacle rows that some roll-out could come within `proximity` of: the others cannot change
         a cost (bounding discs and vertical extents against how far the quad and each obstacle can go)."""
         rows = packing.rows3d(obs.obstacles)
         if not len(rows):
@@ -91,9 +92,9 @@ class MPPI(Planner):
         bound = np.where(rows[:, space.KIND] == space.PRISM_BOX, np.hypot(rows[:, space.HX], rows[:, space.HY]),
                          rows[:, space.RADIUS])
         reach = (self.speed + np.hypot(rows[:, space.VX], rows[:, space.VY])) * span + bound + obs.quad_radius \
-            + self.margin
+            + self.proximity
         near = np.hypot(rows[:, space.PX] - state[0], rows[:, space.PY] - state[1]) <= reach
-        rise = (VZ_MAX + np.abs(rows[:, space.VZ])) * span + rows[:, space.HH] + obs.quad_half_height + self.margin
+        rise = (VZ_MAX + np.abs(rows[:, space.VZ])) * span + rows[:, space.HH] + obs.quad_half_height + self.proximity
         near &= np.abs(rows[:, space.PZ] - state[2]) <= rise
         return rows[near]
 
@@ -106,7 +107,7 @@ class MPPI(Planner):
             goal = np.array([obs.goal[0], obs.goal[1], obs.altitude])
         noise = self._rng.standard_normal((self.samples, self.horizon, 3)) * self.noise
         space.mppi_rollouts(state, self._nominal, noise, self._in_reach(obs, state), self.dt, self.accel, AZ_MAX,
-                            self.speed, VZ_MAX, obs.quad_radius, obs.quad_half_height, self.margin,
+                            self.speed, VZ_MAX, obs.quad_radius, obs.quad_half_height, self.proximity,
                             self._bounds(obs), NO_FIELD, np.zeros(3), 1.0, goal, self._weights, planar,
                             self._costs, self._controls)
         w = np.exp(-(self._costs - self._costs.min()) / self.temperature)

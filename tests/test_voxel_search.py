@@ -74,8 +74,8 @@ def test_astar_costs_and_the_field_equal_scipys_dijkstra(seed):
         assert np.allclose(np.where(np.isinf(ref), -1, ref), np.where(np.isinf(field.reshape(-1)), -1,
                                                                        field.reshape(-1)))
         expect = ref[np.ravel_multi_index(a, blocked.shape)]
-        for n, heuristic in enumerate((np.zeros((0, 0, 0)), field)):
-            path, cost = vs.voxel_search(blocked, a, b, False, heuristic, *work, 2 * search + n)
+        for n, reverse in enumerate((vs.no_reverse(), vs.reverse_search(blocked, b, a))):
+            path, cost = vs.voxel_search(blocked, a, b, False, *reverse, *work, 2 * search + n)
             assert cost == pytest.approx(expect, abs=1e-9), (seed, search)
             if math.isfinite(expect):
                 steps = np.abs(np.diff(path, axis=0))
@@ -125,11 +125,11 @@ def test_lazy_theta_paths_are_free_and_no_longer_than_astars(seed):
     blocked = _world(seed, density=0.1)
     rng = np.random.default_rng(200 + seed)
     work = vs.search_space(blocked.size)
-    none = np.zeros((0, 0, 0))
+    none = vs.no_reverse()
     for search in range(1, 12):
         a, b = _free_pair(blocked, rng)
-        _, astar = vs.voxel_search(blocked, a, b, False, none, *work, 2 * search)
-        path, theta = vs.voxel_search(blocked, a, b, True, none, *work, 2 * search + 1)
+        _, astar = vs.voxel_search(blocked, a, b, False, *none, *work, 2 * search)
+        path, theta = vs.voxel_search(blocked, a, b, True, *none, *work, 2 * search + 1)
         if not math.isfinite(astar):
             assert not math.isfinite(theta)
             continue
@@ -147,25 +147,43 @@ def test_compiled_kernels_equal_interpreted():
     blocked[tuple(a)] = blocked[tuple(b)] = False
     assert np.array_equal(vs.distance_field(blocked, *b), ref.distance_field(blocked, *b))
     for theta in (False, True):
-        out = [m.voxel_search(blocked, a, b, theta, np.zeros((0, 0, 0)), *m.search_space(blocked.size), 1)
+        out = [m.voxel_search(blocked, a, b, theta, *m.reverse_search(blocked, b, a), *m.search_space(blocked.size), 1)
                for m in (vs, ref)]
         assert np.array_equal(out[0][0], out[1][0]) and out[0][1] == out[1][1]
 
 
-def test_the_static_field_stays_an_exact_search_heuristic_when_movers_block_more():
-    """A* guided by the static map's cost-to-go (admissible and consistent on any grid with more voxels
-    blocked) finds the same costs as Dijkstra on the grid with the movers in it."""
+def test_the_static_cost_to_go_stays_an_exact_search_heuristic_when_movers_block_more():
+    """A* guided by the static map's cost-to-go on demand (a reverse search kept across searches and
+    resumed; admissible and consistent on any grid with more voxels blocked) finds the same costs as
+    Dijkstra on the grid with the movers in it, from start after start; the reverse search's closed
+    values are the static field's."""
     rng = np.random.default_rng(42)
     static = _world(1, density=0.12)
     work = vs.search_space(static.size)
+    a, b = _free_pair(static, rng)
+    reverse = vs.reverse_search(static, b, a)
+    field = vs.distance_field(static, *b).reshape(-1)
     for search in range(1, 7):
-        a, b = _free_pair(static, rng)
-        field = vs.distance_field(static, *b)
+        a = _free_pair(static, rng)[0]
         now = static.copy()
         for _ in range(4):                                   # movers: blocks of 2-3 voxels somewhere
             c = rng.integers(0, np.array(static.shape) - 3)
             now[c[0]:c[0] + 3, c[1]:c[1] + 3, c[2]:c[2] + 2] = True
         now[tuple(a)] = now[tuple(b)] = False
         ref = dijkstra(_graph(now), indices=int(np.ravel_multi_index(b, now.shape)))[np.ravel_multi_index(a, now.shape)]
-        _, cost = vs.voxel_search(now, a, b, False, field, *work, search)
+        _, cost = vs.voxel_search(now, a, b, False, *reverse, *work, search)
         assert cost == pytest.approx(ref, abs=1e-9) or (math.isinf(cost) and math.isinf(ref))
+        rg, rclosed = reverse[2], reverse[3]
+        assert rclosed.any() and np.array_equal(rg[rclosed], field[rclosed])
+
+
+def test_nearest_free_is_the_nearest_by_brute_force():
+    rng = np.random.default_rng(8)
+    blocked = _world(2, density=0.6)
+    free = np.argwhere(~blocked)
+    for _ in range(200):
+        q = rng.integers(0, blocked.shape)
+        d = ((free - q) ** 2).sum(axis=1)
+        expect = tuple(free[np.flatnonzero(d == d.min())[0]])    # argwhere is in index order
+        assert vs.nearest_free(blocked, *q) == expect
+    assert vs.nearest_free(np.ones((3, 3, 3), dtype=bool), 1, 1, 1) == (-1, -1, -1)

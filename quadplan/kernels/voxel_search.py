@@ -1,5 +1,5 @@
-"""The 3-D grid planners' inner loops: moves on a 26-connected voxel grid, the static cost-to-go field,
-A*, Lazy Theta* and the line of sight.
+"""The 3-D grid planners' inner loops: moves on a 26-connected voxel grid, the static cost-to-go (a whole
+field, or on demand by a resumable reverse search), A*, Lazy Theta* and the line of sight.
 
 Grids are 3-D bool arrays `blocked[i, j, k]` (quadplan.planners.voxels.VoxelGrid); voxel (i, j, k) is
 vertex (i * ny + j) * nz + k. A move goes to one of the 26 neighbours at cost 1, sqrt 2 or sqrt 3
@@ -174,29 +174,104 @@ def line_of_sight(blocked, ai, aj, ak, bi, bj, bk):
     return True
 
 
+# -- the static cost-to-go on demand: Reverse Resumable A* ---------------------------------------------
+# (D. Silver, "Cooperative Pathfinding", AIIDE 2005.) An A* from the goal towards the first start over the
+# static map, kept between searches: a vertex it has closed has its exact static cost-to-go; a forward
+# search that needs the cost of another resumes it until that vertex is closed. Its state: the static
+# grid, the first start (its heuristic's target), g, closed, its heap and the heap's size (rn[0]).
+
+
+def no_reverse():
+    """The arguments of `voxel_search` for no reverse search."""
+    return (np.zeros((1, 1, 1), dtype=np.bool_), np.zeros(3, dtype=np.int64), np.zeros(0), np.zeros(0, dtype=np.bool_),
+            np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.int64))
+
+
+def reverse_search(rblocked, goal, first):
+    """A reverse search's arguments of `voxel_search`, begun at `goal` towards `first` on the static grid."""
+    rg, rclosed, rkeys, rverts, rpos, rn = reverse_space(rblocked.size)
+    goal, first = np.asarray(goal, dtype=np.int64), np.asarray(first, dtype=np.int64)
+    reverse_start(rblocked, goal, first, rg, rclosed, rkeys, rverts, rpos, rn)
+    return rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn
+
+
 @kernel
-def voxel_search(blocked, s, goal, theta, heuristic, g, parent, closed, seen, keys, verts, pos, search):
+def reverse_space(size):
+    """The arrays of a reverse search over `size` vertices: g, closed, the heap, its size."""
+    keys, verts, pos = new_heap(size)
+    return np.full(size, INF), np.zeros(size, dtype=np.bool_), keys, verts, pos, np.zeros(1, dtype=np.int64)
+
+
+@kernel
+def reverse_start(rblocked, goal, first, rg, rclosed, rkeys, rverts, rpos, rn):
+    """Begin the reverse search at voxel `goal` towards voxel `first`."""
+    nx, ny, nz = rblocked.shape
+    v = (goal[0] * ny + goal[1]) * nz + goal[2]
+    rg[v] = 0.0
+    rn[0] = heap_set(rkeys, rverts, rpos, 0, v, octile3(goal[0], goal[1], goal[2], first[0], first[1], first[2]),
+                     0.0, 0.0)
+
+
+@kernel(inline=True)
+def cost_to_go(rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn, t):
+    """Vertex t's exact static cost-to-go (voxels; inf when the goal cannot be reached from it), resuming
+    the reverse search until t is closed."""
+    if rclosed[t]:
+        return rg[t]
+    nx, ny, nz = rblocked.shape
+    n = rn[0]
+    while n > 0:
+        u = rverts[0]
+        n = heap_remove(rkeys, rverts, rpos, n, u)
+        rclosed[u] = True
+        ui, uj, uk = u // (ny * nz), (u // nz) % ny, u % nz
+        for m in range(26):
+            if not can_move(rblocked, ui, uj, uk, m):
+                continue
+            a, b, c = ui + MDI[m], uj + MDJ[m], uk + MDK[m]
+            w = (a * ny + b) * nz + c
+            d = rg[u] + COST[m]
+            if not rclosed[w] and d < rg[w]:
+                rg[w] = d
+                n = heap_push_min(rkeys, rverts, rpos, n, w, d + octile3(a, b, c, first[0], first[1], first[2]),
+                                  -d, 0.0)
+        if u == t:
+            break
+    rn[0] = n
+    return rg[t] if rclosed[t] else INF
+
+
+@kernel
+def voxel_search(blocked, s, goal, theta, rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn,
+                 g, parent, closed, seen, keys, verts, pos, search):
     """A* (keys (f, -g, push counter)), or with `theta` Lazy Theta* (Nash, Koenig and Tovey 2010: keys
     (f, 0, push counter); a vertex takes its parent's parent on trust when queued and is checked when
     expanded), from voxel `s` to voxel `goal` (index triples), in `search_space`'s arrays as search
-    number `search` (> 0, new each time). The heuristic: `heuristic` (a cost-to-go field, e.g.
-    `distance_field` of the static map: exact there and admissible with more voxels blocked) when its
-    shape is the grid's, else octile3 (A*) or the straight line (Theta*). Returns (voxels (n, 3), cost
-    in voxels), or an empty (0, 3) array and inf when unreachable or an end is blocked."""
+    number `search` (> 0, new each time).
+
+    The heuristic: with a reverse search (`reverse_space`, `reverse_start` on the static map, towards
+    the goal; rg non-empty) A* takes its exact static cost-to-go (`cost_to_go`): exact where nothing
+    moved, admissible and consistent whatever more `blocked` blocks; without one, octile3 (A*) or the
+    straight line (Theta*). Returns (voxels (n, 3), cost in voxels), or an empty (0, 3) array and inf when
+    unreachable or an end is blocked."""
     nx, ny, nz = blocked.shape
     si, sj, sk = s[0], s[1], s[2]
     gi, gj, gk = goal[0], goal[1], goal[2]
     if not (0 <= si < nx and 0 <= sj < ny and 0 <= sk < nz and 0 <= gi < nx and 0 <= gj < ny and 0 <= gk < nz) \
             or blocked[si, sj, sk] or blocked[gi, gj, gk]:
         return np.empty((0, 3), dtype=np.int64), INF
-    field = heuristic.shape[0] == nx and heuristic.shape[1] == ny and heuristic.shape[2] == nz
+    reverse = rg.shape[0] == blocked.size and not theta
     start, target = (si * ny + sj) * nz + sk, (gi * ny + gj) * nz + gk
     _touch(g, closed, seen, pos, search, start)
     g[start] = 0.0
     parent[start] = start
     tie = 0
-    h0 = heuristic[si, sj, sk] if field else (euclid3(si, sj, sk, gi, gj, gk) if theta else
-                                              octile3(si, sj, sk, gi, gj, gk))
+    if reverse:
+        h0 = cost_to_go(rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn, start)
+    else:
+        h0 = euclid3(si, sj, sk, gi, gj, gk) if theta else octile3(si, sj, sk, gi, gj, gk)
+    if h0 == INF:
+        return np.empty((0, 3), dtype=np.int64), INF
     n = heap_set(keys, verts, pos, 0, start, h0, 0.0, tie)
     while n > 0:
         u = verts[0]
@@ -234,10 +309,48 @@ def voxel_search(blocked, s, goal, theta, heuristic, g, parent, closed, seen, ke
             else:
                 src, gt = u, g[u] + COST[m]
             if gt < g[t]:
+                if reverse:
+                    h = cost_to_go(rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn, t)
+                    if h == INF:                    # the goal cannot be reached from t even without movers
+                        continue
+                else:
+                    h = euclid3(a, b, c, gi, gj, gk) if theta else octile3(a, b, c, gi, gj, gk)
                 g[t] = gt
                 parent[t] = src
                 tie += 1
-                h = heuristic[a, b, c] if field else (euclid3(a, b, c, gi, gj, gk) if theta else
-                                                      octile3(a, b, c, gi, gj, gk))
                 n = heap_push_min(keys, verts, pos, n, t, gt + h, 0.0 if theta else -gt, tie)
     return np.empty((0, 3), dtype=np.int64), INF
+
+
+@kernel
+def path_clear(blocked, voxels, first):
+    """Whether the polyline through the voxels' centres from voxel `first` on has line of sight on `blocked`."""
+    for q in range(first, voxels.shape[0] - 1):
+        if not line_of_sight(blocked, voxels[q, 0], voxels[q, 1], voxels[q, 2], voxels[q + 1, 0], voxels[q + 1, 1],
+                             voxels[q + 1, 2]):
+            return False
+    return True
+
+
+@kernel
+def nearest_free(blocked, i, j, k):
+    """The free voxel whose centre is nearest to voxel (i, j, k)'s (itself when free; ties to the first in
+    index order), searched in growing cubes; (-1, -1, -1) when every voxel is blocked."""
+    nx, ny, nz = blocked.shape
+    if not blocked[i, j, k]:
+        return i, j, k
+    best, bi, bj, bk = INF, -1, -1, -1
+    r = 1
+    while r < max(nx, ny, nz):
+        if best <= (r - 1) * (r - 1):          # nothing in this shell can be nearer than what was found
+            break
+        for a in range(max(i - r, 0), min(i + r, nx - 1) + 1):
+            for b in range(max(j - r, 0), min(j + r, ny - 1) + 1):
+                for c in range(max(k - r, 0), min(k + r, nz - 1) + 1):
+                    if max(abs(a - i), abs(b - j), abs(c - k)) != r or blocked[a, b, c]:
+                        continue
+                    d = (a - i) ** 2 + (b - j) ** 2 + (c - k) ** 2
+                    if d < best or (d == best and (a, b, c) < (bi, bj, bk)):
+                        best, bi, bj, bk = d, a, b, c
+        r += 1
+    return bi, bj, bk

@@ -79,7 +79,19 @@ def _load_all() -> None:
     if _loaded:
         return
     _loaded = True
-    from quadplan.planners import apf, apf3d, astar, dstar_lite, fcd, mppi, straight, thetastar, vo  # noqa: F401
+    from quadplan.planners import (  # noqa: F401
+        apf,
+        apf3d,
+        astar,
+        astar3d,
+        dstar_lite,
+        fcd,
+        mppi,
+        straight,
+        thetastar,
+        thetastar3d,
+        vo,
+    )
 
     BUILTINS = frozenset(n for n, c in REGISTRY.items() if c.__module__.startswith("quadplan.planners."))
     _load_entry_points()

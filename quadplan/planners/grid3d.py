@@ -1,0 +1,225 @@
+"""The replanning shell of the 3-D grid planners (astar3d, thetastar3d): the voxel grid of the world,
+a search at the replan rate, the 3-D path follower.
+
+The grid (quadplan.planners.voxels.VoxelGrid, 0.1 m voxels by default) covers the arena's volume: up to
+its height, or in an open world without one up to 1 m above the highest of the obstacles, the start and
+the goal. A voxel is blocked when the quad centred there would come within the margin of a solid:
+solids are inflated anisotropically (the quad is flat), horizontally by the quad's radius + `margin`,
+vertically by its half-height + `margin`; the floor and a solid ceiling block the voxels within the
+vertical inflation of them. In a 2-D world the grid is one layer at the flight altitude (the planner
+then flies in the plane, as the 2-D ones do).
+
+Static obstacles make a layer built once per episode (and grown when one is first seen), with the
+static cost-to-go to the goal, the exact heuristic of A* there and an admissible one whatever movers add,
+computed on demand (a reverse A* from the goal, resumed when a search needs a voxel it has not closed:
+`voxel_search.cost_to_go`), so an episode pays for the voxels its searches touch, not for the volume.
+Moving obstacles are marked at every replan at their observed position and along their velocity over
+`sweep_horizon` s (at most every half voxel of their travel).
+The planner replans every `replan_period` s of sim time or at once when the path ahead lost its line of
+sight on the current grid, and flies the path (robot, voxel centres, goal) with `PathFollower3D`.
+Without a path it brakes; after `stuck_timeout` s without one it is stuck.
+
+Memory: the forward and reverse searches' arrays take about 100 bytes a voxel; a world whose grid
+would exceed MAX_VOXELS (4 million: 400 MB at that rate, e.g. 40 x 20 x 5 m at 0.1 m) is refused with
+one line at reset (use a coarser `resolution`).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from abc import abstractmethod
+from dataclasses import replace
+
+import numpy as np
+
+from quadplan.kernels import voxel_search as vs
+from quadplan.planners.base import SPEED, Observation, Planner, PlannerStuck, Setpoint
+from quadplan.planners.follower import PathFollower3D
+from quadplan.planners.grid import DEFAULT_MARGIN
+from quadplan.planners.params import Param
+from quadplan.planners.voxels import VoxelGrid
+
+MAX_VOXELS = 4_000_000
+OPEN_TOP = 1.0          # m above the highest thing in an open world without a height
+
+
+class SearchSpace(threading.local):
+    """The work arrays of `voxel_search` for the last grid size, kept between searches, one per thread."""
+
+    size = -1
+
+    def arrays(self, size: int):
+        if size != self.size:
+            self.size, self.work, self.searches = size, vs.search_space(size), 0
+        self.searches += 1
+        return self.work, self.searches
+
+
+SPACE = SearchSpace()
+
+
+def world_volume(obs: Observation, resolution: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """(size, origin) of the grid over the world's volume (module docstring)."""
+    if obs.dims == 2:                   # one layer, centred on the flight altitude
+        return (obs.arena[0], obs.arena[1], resolution), (0.0, 0.0, obs.altitude - resolution / 2.0)
+    top = obs.arena_height
+    if top is None:
+        top = max([o.top for o in obs.obstacles] + [float(obs.position[2]), float(obs.goal3[2])]) + OPEN_TOP
+    return (obs.arena[0], obs.arena[1], top), (0.0, 0.0, 0.0)
+
+
+class VoxelPlanner(Planner):
+    """The shell; subclasses implement `search(blocked, start, goal, reverse) -> (voxels (n, 3), cost)`,
+    `reverse` the static cost-to-go's reverse search (`voxel_search.reverse_search`) when `uses_reverse`."""
+
+    dims = 3
+    uses_reverse = False
+    params = (
+        SPEED,
+        Param("resolution", float, 0.1, "voxel size, m", 0.02, 1.0),
+        Param("margin", float, DEFAULT_MARGIN, "inflation beyond the quad's radius and half-height, m", 0.0, 5.0),
+        Param("replan_period", float, 0.5, "s of sim time between replans", 0.0, 60.0, exclusive_minimum=True),
+        Param("sweep_horizon", float, 1.0, "s a mover is swept along its velocity", 0.0, 10.0),
+        Param("lookahead", float, 0.6, "path follower look-ahead, m", 0.0, 10.0, exclusive_minimum=True),
+        Param("stuck_timeout", float, 10.0, "s without a path before stuck", 0.0, 600.0, exclusive_minimum=True),
+    )
+
+    def __init__(self, speed: float = 1.0, resolution: float = 0.1, margin: float = DEFAULT_MARGIN,
+                 replan_period: float = 0.5, sweep_horizon: float = 1.0, lookahead: float = 0.6,
+                 stuck_timeout: float = 10.0):
+        super().__init__(speed)
+        self.resolution, self.margin = float(resolution), float(margin)
+        self.replan_period, self.sweep_horizon = float(replan_period), float(sweep_horizon)
+        self.stuck_timeout = float(stuck_timeout)
+        self.follower = PathFollower3D(lookahead=lookahead)
+        self.reset(None)
+
+    def reset(self, obs: Observation | None) -> None:
+        self._static: VoxelGrid | None = None
+        self._seen: set[str] = set()
+        self._reverse = vs.no_reverse()
+        self._goal_voxel = None
+        self._voxels: np.ndarray | None = None
+        self._last_replan = -math.inf
+        self._no_path_since: float | None = None
+        self._replanned, self._replans = False, 0
+        self.follower.set_path(None)
+        if obs is not None:
+            size, _ = world_volume(obs, self.resolution)
+            n = math.prod(max(int(math.ceil(s / self.resolution - 1e-9)), 1) for s in size)
+            if n > MAX_VOXELS:
+                raise ValueError(f"{self.name}: the world's grid would hold {n:,} voxels at {self.resolution:g} m "
+                                 f"(at most {MAX_VOXELS:,}): use a coarser resolution")
+
+    @abstractmethod
+    def search(self, blocked: np.ndarray, start, goal, reverse: tuple) -> tuple[np.ndarray, float]:
+        """Voxels (n, 3) from start to goal joined by line of sight, and the cost; none when unreachable."""
+
+    # -- the grid -------------------------------------------------------------------------------------
+
+    def _inflation(self, obs: Observation) -> tuple[float, float]:
+        return obs.quad_radius + self.margin, obs.quad_half_height + self.margin
+
+    def _goal(self, obs: Observation) -> np.ndarray:
+        if obs.dims == 2:
+            return np.array([obs.goal[0], obs.goal[1], obs.altitude])
+        return obs.goal3 if obs.goal_z is not None else np.array([obs.goal[0], obs.goal[1], obs.altitude])
+
+    def _build_static(self, obs: Observation) -> None:
+        size, origin = world_volume(obs, self.resolution)
+        horizontal, vertical = self._inflation(obs)
+        ceiling = obs.ceiling and obs.dims == 3
+        if obs.dims == 2:          # one layer: no floor or ceiling to block
+            grid = VoxelGrid(size, self.resolution, origin)
+            grid.mark(obs.static_obstacles, horizontal, vertical)
+        else:
+            grid = VoxelGrid.from_obstacles(size, obs.static_obstacles, horizontal, vertical, self.resolution,
+                                            ceiling=ceiling, origin=origin)
+        self._static = grid
+        self._seen = {o.name for o in obs.static_obstacles}
+        self._restart_reverse(obs)
+
+    def _restart_reverse(self, obs: Observation) -> None:
+        """The goal's voxel on the static map and, for a planner that uses it, a new reverse search."""
+        grid = self._static
+        self._goal_voxel = nearest_free(grid.blocked, grid.index_of(self._goal(obs)))
+        self._reverse = vs.no_reverse()
+        if self.uses_reverse and self._goal_voxel is not None:
+            first = nearest_free(grid.blocked, grid.index_of(self._position(obs))) or self._goal_voxel
+            self._reverse = vs.reverse_search(grid.blocked, self._goal_voxel, first)
+
+    @staticmethod
+    def _position(obs: Observation) -> np.ndarray:
+        return np.array(obs.position, dtype=float) if obs.dims == 3 else np.array([*obs.xy, obs.altitude])
+
+    def _remember_static(self, obs: Observation) -> None:
+        new = [o for o in obs.static_obstacles if o.name not in self._seen]
+        if new:
+            self._static.mark(new, *self._inflation(obs))
+            self._seen |= {o.name for o in new}
+            self._restart_reverse(obs)
+
+    def current_grid(self, obs: Observation) -> np.ndarray:
+        """The static layer with the movers marked on a copy, swept along their velocity."""
+        blocked = self._static.blocked.copy()
+        movers = obs.moving_obstacles
+        if movers:
+            grid = VoxelGrid.__new__(VoxelGrid)
+            grid.origin, grid.resolution, grid.shape, grid.blocked = (self._static.origin, self.resolution,
+                                                                      self._static.shape, blocked)
+            swept = []
+            for o in movers:
+                speed = math.hypot(float(o.velocity[0]), float(o.velocity[1]), float(o.vz))
+                n = 0 if speed == 0.0 else min(int(math.ceil(speed * self.sweep_horizon / (self.resolution / 2))), 20)
+                for t in np.linspace(0.0, self.sweep_horizon, n + 1):
+                    swept.append(replace(o, position=o.position + o.velocity * t, z=o.z + o.vz * t))
+            grid.mark(swept, *self._inflation(obs))
+        return blocked
+
+    # -- the tick -------------------------------------------------------------------------------------
+
+    def _path_blocked(self, blocked: np.ndarray) -> bool:
+        """Whether the path ahead (follower segment k runs from voxel k - 1 to voxel k) lost its line of sight."""
+        return not vs.path_clear(blocked, self._voxels, max(self.follower.segment - 1, 0))
+
+    def plan(self, obs: Observation) -> Setpoint:
+        self._replanned = False
+        if self._static is None:
+            self._build_static(obs)
+        else:
+            self._remember_static(obs)
+        moving = bool(obs.moving_obstacles)
+        blocked = self.current_grid(obs) if moving else self._static.blocked
+        due = obs.time - self._last_replan >= self.replan_period
+        p = self._position(obs)
+        # Without movers nothing can block the path between replans (a newly seen static restarts it).
+        if self._voxels is None or due or (moving and self._path_blocked(blocked)):
+            self._replanned, self._replans, self._last_replan = True, self._replans + 1, obs.time
+            start = nearest_free(blocked, self._static.index_of(p))
+            voxels = np.empty((0, 3), dtype=np.int64)
+            if start is not None and self._goal_voxel is not None:
+                voxels, _ = self.search(blocked, np.array(start), np.array(self._goal_voxel), self._reverse)
+            self._voxels = voxels if len(voxels) else None
+            self.follower.set_path(None if self._voxels is None else
+                                   np.vstack([p, self._static.centre(self._voxels), self._goal(obs)]))
+        if self._voxels is None:
+            self._no_path_since = obs.time if self._no_path_since is None else self._no_path_since
+            if obs.time - self._no_path_since >= self.stuck_timeout:
+                raise PlannerStuck(f"{self.name}: no path to the goal for {self.stuck_timeout:g} s")
+            return Setpoint(velocity=(0.0, 0.0) if obs.dims == 2 else (0.0, 0.0, 0.0))
+        self._no_path_since = None
+        sp = self.follower.setpoint(p, self.speed)
+        return Setpoint(velocity=sp.velocity[:2]) if obs.dims == 2 else sp
+
+    def debug(self) -> dict:
+        path = self.follower.path
+        return {"path": np.empty((0, 3)) if path is None else path.copy(), "replanned": self._replanned,
+                "replans": self._replans}
+
+
+def nearest_free(blocked: np.ndarray, index) -> tuple[int, int, int] | None:
+    """The free voxel nearest (by centre) to `index` (itself when free), None when none is; ties to the
+    first in index order."""
+    i, j, k = vs.nearest_free(blocked, int(index[0]), int(index[1]), int(index[2]))
+    return None if i < 0 else (int(i), int(j), int(k))

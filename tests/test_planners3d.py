@@ -51,7 +51,7 @@ WORLDS = {
 
 
 @pytest.mark.parametrize("world", list(WORLDS))
-@pytest.mark.parametrize("planner", ["astar3d", "thetastar3d", "mppi"])
+@pytest.mark.parametrize("planner", ["astar3d", "thetastar3d", "minsnap", "mppi"])
 def test_a_3d_planner_flies_what_only_3d_motion_can(world, planner):
     rec = run_episode(WORLDS[world], planner, config=CALM).record
     assert rec["status"] == "success", (world, planner, rec["status"], rec["message"])
@@ -106,3 +106,25 @@ def test_the_voxel_planners_fly_a_forest_and_their_paths_keep_clear():
         rec = run_episode(s, planner, config=CALM).record
         assert rec["status"] == "success" and rec["min_clearance"] > 0.0
         assert math.isfinite(rec["planner_tick_p95_ms"])
+
+
+def test_minsnap_flies_its_trajectory_within_its_limits():
+    """The flight keeps to the trajectory's speed limit (1 m/s, plus the controller's tracking error) and
+    every tick is a trajectory setpoint: position, velocity and acceleration feed-forward."""
+    from quadplan.planners.base import Setpoint
+
+    seen = []
+
+    class Spy:
+        def on_start(self, world, planner):
+            pass
+
+        def on_tick(self, t, obs, sp, debug):
+            seen.append(sp)
+
+        def on_event(self, t, kind, text):
+            pass
+
+    rec = run_episode(WORLDS["high-window"], "minsnap", config=CALM, observer=Spy()).record
+    assert rec["status"] == "success" and rec["max_speed"] < 1.25
+    assert seen and all(isinstance(sp, Setpoint) and sp.is_trajectory and sp.acceleration is not None for sp in seen)

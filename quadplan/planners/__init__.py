@@ -86,6 +86,7 @@ def _load_all() -> None:
         astar3d,
         dstar_lite,
         fcd,
+        minsnap,
         mppi,
         straight,
         thetastar,

@@ -41,6 +41,13 @@ def _derivative_row(order: int, s: float) -> np.ndarray:
     return row
 
 
+def _basis(order: int, s: np.ndarray) -> np.ndarray:
+    """`_derivative_row` at many s: (len(s), 8)."""
+    k = np.arange(N_COEF)
+    coef = np.array([math.factorial(j) / math.factorial(j - order) if j >= order else 0.0 for j in k])
+    return coef * np.asarray(s, dtype=float)[:, None] ** np.maximum(k - order, 0)
+
+
 @lru_cache(maxsize=1)
 def _snap_cost_unit() -> np.ndarray:
     """The integral over s in [0, 1] of (d^4/ds^4 p)^2 as a quadratic form in the coefficients."""
@@ -74,11 +81,21 @@ class PiecewisePolynomial:
         return (_derivative_row(order, (t - bounds[i]) / T) @ self.coefficients[i]) / T ** order
 
     def sample(self, n_per_segment: int = 20, order: int = 0) -> np.ndarray:
-        """The derivative at n points per segment, ends included: (M * n + 1, D)."""
+        """The derivative at n evenly spaced points per segment, and at the end: (M * n + 1, D)."""
+        s = np.arange(n_per_segment) / n_per_segment
+        basis = _basis(order, s)                                            # (n, 8)
+        out = [basis @ c / T ** order for c, T in zip(self.coefficients, self.durations, strict=True)]
+        out.append(self.evaluate(self.duration, order)[None])
+        return np.concatenate(out)
+
+    def at(self, times, order: int = 0) -> np.ndarray:
+        """The derivative at many times (clamped to [0, duration]): (len(times), D)."""
         bounds = np.concatenate([[0.0], np.cumsum(self.durations)])
-        ts = np.concatenate([np.linspace(bounds[i], bounds[i + 1], n_per_segment, endpoint=False)
-                             for i in range(len(self.durations))] + [bounds[-1:]])
-        return np.array([self.evaluate(t, order) for t in ts])
+        t = np.clip(np.asarray(times, dtype=float), 0.0, bounds[-1])
+        seg = np.minimum(np.searchsorted(bounds, t, side="right") - 1, len(self.durations) - 1)
+        T = self.durations[seg]
+        basis = _basis(order, (t - bounds[seg]) / T)
+        return np.einsum("nk,nkd->nd", basis, self.coefficients[seg]) / (T ** order)[:, None]
 
     def snap_cost(self) -> float:
         """J = the integral of |snap|^2 over the trajectory."""
@@ -130,26 +147,32 @@ def min_snap(waypoints, durations, start_derivatives=None) -> PiecewisePolynomia
 
 
 def leg_times(waypoints, v_max: float, a_max: float) -> np.ndarray:
-    """Each leg's time on a trapezoidal speed profile from rest to rest at `v_max`, `a_max`."""
+    """A first guess of each leg's time: its length at `v_max`, the first and last legs with the ramp to
+    and from rest at `a_max` (v_max / 2 a_max each), every leg at least the time to cover it from rest."""
     d = np.linalg.norm(np.diff(np.asarray(waypoints, dtype=float), axis=0), axis=1)
-    ramp = v_max * v_max / a_max                          # distance to reach v_max and stop again
-    return np.where(d >= ramp, d / v_max + v_max / a_max, 2.0 * np.sqrt(d / a_max))
+    t = d / v_max
+    t[0] += v_max / (2.0 * a_max)
+    t[-1] += v_max / (2.0 * a_max)
+    return np.maximum(t, np.sqrt(d / a_max))
 
 
 def allocate(waypoints, v_max: float, a_max: float, start_derivatives=None, samples: int = 24,
              rounds: int = 8) -> PiecewisePolynomial:
     """A minimum-snap trajectory through the waypoints whose sampled speed and acceleration stay within
-    `v_max` and `a_max`: durations from `leg_times`, scaled together until they do (each round scales by
-    the worst ratio, velocity / k and acceleration / k^2; a start velocity does not scale, so a few
-    rounds may be needed)."""
+    `v_max` and `a_max`, and reach one of them: durations from `leg_times`, scaled together by the worst
+    ratio k = max(v / v_max, sqrt(a / a_max)) (time scaling: velocity / k, acceleration / k^2) until k is
+    within 2 % of 1 from below (a start velocity does not scale, so it may take a few rounds); the
+    last trajectory within the limits is returned."""
     T = np.maximum(leg_times(waypoints, v_max, a_max), 1e-3)
-    traj = min_snap(waypoints, T, start_derivatives)
+    traj, ok = min_snap(waypoints, T, start_derivatives), None
     for _ in range(rounds):
         v = np.linalg.norm(traj.sample(samples, 1), axis=1).max()
         a = np.linalg.norm(traj.sample(samples, 2), axis=1).max()
         k = max(v / v_max, math.sqrt(a / a_max))
-        if k <= 1.0 + 1e-9:
-            break
-        T = T * k * 1.02
+        if k <= 1.0:
+            ok = traj
+            if k >= 0.98:
+                break
+        T = T * k * 1.01
         traj = min_snap(waypoints, T, start_derivatives)
-    return traj
+    return ok if ok is not None else traj

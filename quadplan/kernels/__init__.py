@@ -84,7 +84,7 @@ def interpreted(module: ModuleType) -> ModuleType:
     return copy
 
 
-KERNEL_MODULES = ("cells", "grid", "local", "sense")
+KERNEL_MODULES = ("cells", "grid", "local", "sense", "solids")
 
 
 def cold() -> bool:

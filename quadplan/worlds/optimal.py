@@ -33,6 +33,7 @@ quad can leave; the result is then the optimum for a slightly thinner quad.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -40,6 +41,7 @@ from scipy.sparse import csr_array
 from scipy.sparse.csgraph import dijkstra
 
 from quadplan.flight.airframe import QUAD_RADIUS
+from quadplan.worlds.optimal3d import METHOD_3D, optimal_length_3d
 from quadplan.worlds.scenario import Scenario
 
 EPS = 1e-9            # m: tolerance for touching an inflated boundary (paths run along it)
@@ -54,11 +56,15 @@ METHOD_2D = "tangent-visibility-graph"   # exact (module docstring)
 
 def optimal_length_method(scenario: Scenario) -> str:
     """How `optimal_length` computes the scenario's value (the record's optimal_length_method)."""
-    return METHOD_2D
+    return METHOD_3D if scenario.dims == 3 else METHOD_2D
 
 
+@functools.lru_cache(maxsize=256)
 def optimal_length(scenario: Scenario, inflate: float = QUAD_RADIUS) -> float:
-    """Length of the shortest static path (m); math.inf when the goal cannot be reached."""
+    """Length of the shortest static path (m); math.inf when the goal cannot be reached. In a 3-D world
+    (`dims == 3`) the 3-D value of quadplan.worlds.optimal3d. Cached: every record of a world asks."""
+    if scenario.dims == 3:
+        return optimal_length_3d(scenario, inflate)
     return _solve(scenario, inflate, want_path=False)[0]
 
 

@@ -82,8 +82,18 @@ def _blocked_by(row, ax, ay, az, bx, by, bz, R, h, eps):
             or min(ay, by) > cy + reach or max(az, bz) < cz - row[9] - h or min(az, bz) > cz + row[9] + h):
         return False
     if kind == BALL:
-        lo, hi = 0.0, 1.0
         dx, dy, dz = bx - ax, by - ay, bz - az
+        # The quad's cylinder holds its centre and lies within hypot(R, h) of it: decide by the
+        # segment's distance to the ball's centre where that settles it.
+        n = dx * dx + dy * dy + dz * dz
+        u = 0.0 if n <= 0.0 else ((cx - ax) * dx + (cy - ay) * dy + (cz - az) * dz) / n
+        u = min(max(u, 0.0), 1.0)
+        near = np.sqrt((ax + u * dx - cx) ** 2 + (ay + u * dy - cy) ** 2 + (az + u * dz - cz) ** 2)
+        if near >= row[4] + np.hypot(R, h):
+            return False
+        if near < row[4] - eps:
+            return True
+        lo, hi = 0.0, 1.0
         for _ in range(BALL_ITERATIONS):
             u = hi - GOLDEN * (hi - lo)
             v = lo + GOLDEN * (hi - lo)
@@ -137,14 +147,27 @@ def segments_blocked(solids, a, b, R, h, eps):
 
 @kernel
 def visible_pairs(solids, nodes, R, h, eps):
-    """Every pair i < j of nodes (n, 3) whose segment is clear, as (pairs (m, 2), lengths (m,))."""
+    """Every pair i < j of nodes (n, 3) whose segment is clear, as (pairs (m, 2), lengths (m,)).
+
+    The solid that blocked the last segment is tried first: neighbouring segments from one node are
+    mostly blocked by the same solid."""
     n = nodes.shape[0]
     pairs = np.empty((n * (n - 1) // 2, 2), dtype=np.int64)
     m = 0
+    last = 0
     for i in range(n):
+        ax, ay, az = nodes[i, 0], nodes[i, 1], nodes[i, 2]
         for j in range(i + 1, n):
-            if not segment_blocked(solids, nodes[i, 0], nodes[i, 1], nodes[i, 2],
-                                   nodes[j, 0], nodes[j, 1], nodes[j, 2], R, h, eps):
+            bx, by, bz = nodes[j, 0], nodes[j, 1], nodes[j, 2]
+            if solids.shape[0] and _blocked_by(solids[last], ax, ay, az, bx, by, bz, R, h, eps):
+                continue
+            blocked = False
+            for k in range(solids.shape[0]):
+                if k != last and _blocked_by(solids[k], ax, ay, az, bx, by, bz, R, h, eps):
+                    blocked = True
+                    last = k
+                    break
+            if not blocked:
                 pairs[m, 0], pairs[m, 1] = i, j
                 m += 1
     lengths = np.empty(m)
@@ -243,16 +266,22 @@ def _slide(solids, path, i, R, h, eps):
 
 @kernel
 def shorten(solids, path, R, h, eps, passes, tol):
-    """Pull the polyline `path` (k, 3) taut in place, its ends fixed, every segment kept clear.
+    """Pull the polyline `path` (k, 3) taut in place, its ends fixed, every segment kept clear; returns the
+    passes made.
 
     Each pass moves every inner vertex in turn: toward the nearest point of the chord between its
     neighbours (where its two segments would be one straight line), by the largest of the steps 1, 1/2,
     ... 1/2^20 of the way that keeps both of them clear; when a solid holds it back, then also along the
-    faces and edges next to it (`_slide`). Stops after `passes`, or when no vertex moved by more than `tol` in a pass.
-    The length never grows: every move shortens."""
+    faces and edges next to it (`_slide`). Stops after `passes`, or after a pass that shortened the
+    path by less than `tol` (m). The length never grows: every move shortens."""
     k = path.shape[0]
+    done = 0
     for _ in range(passes):
-        moved = 0.0
+        done += 1
+        before = 0.0
+        for i in range(1, k):
+            before += np.sqrt((path[i, 0] - path[i - 1, 0]) ** 2 + (path[i, 1] - path[i - 1, 1]) ** 2
+                              + (path[i, 2] - path[i - 1, 2]) ** 2)
         for i in range(1, k - 1):
             ax, ay, az = path[i - 1, 0], path[i - 1, 1], path[i - 1, 2]
             bx, by, bz = path[i + 1, 0], path[i + 1, 1], path[i + 1, 2]
@@ -263,17 +292,19 @@ def shorten(solids, path, R, h, eps, passes, tol):
             u = min(max(u, 0.0), 1.0)
             tx, ty, tz = ax + u * dx - px, ay + u * dy - py, az + u * dz - pz
             step = 1.0
-            done = 0.0
             for _ in range(21):
                 qx, qy, qz = px + step * tx, py + step * ty, pz + step * tz
                 if (not segment_blocked(solids, ax, ay, az, qx, qy, qz, R, h, eps)
                         and not segment_blocked(solids, qx, qy, qz, bx, by, bz, R, h, eps)):
                     path[i, 0], path[i, 1], path[i, 2] = qx, qy, qz
-                    done = step * np.sqrt(tx * tx + ty * ty + tz * tz)
                     break
                 step *= 0.5
             if step < 1.0:    # held back by a solid: slide along it too
-                done += _slide(solids, path, i, R, h, eps)
-            moved = max(moved, done)
-        if moved < tol:
+                _slide(solids, path, i, R, h, eps)
+        after = 0.0
+        for i in range(1, k):
+            after += np.sqrt((path[i, 0] - path[i - 1, 0]) ** 2 + (path[i, 1] - path[i - 1, 1]) ** 2
+                             + (path[i, 2] - path[i - 1, 2]) ** 2)
+        if before - after < tol:
             break
+    return done

@@ -63,10 +63,13 @@ LEVEL_STEP = 1.0        # m: nodes on the vertical edges between the rims
 NODE_OFFSET = 1e-6      # m: nodes sit this far outside the polyhedra
 EPS = 1e-9              # m: a segment may touch an inflated solid, not enter it deeper
 PASSES = 400            # shortening passes per round, at most
-MOVE_TOL = 1e-7         # m: a pass that moves no vertex further ends the round
+PASS_TOL = 1e-8         # m: a pass that shortens the path by less ends the round
 SEGMENT_MIN = 0.02      # m: segments at a bend are halved until they are no longer than this
 TURN_MIN = 1e-3         # rad: a vertex turning by less is no bend
 ROUNDS = 10             # refinement rounds, at most
+ROUGH_ROUNDS = 2        # rounds for each candidate route before the shortest is refined
+CANDIDATES = 4          # graph routes pulled taut, at most (the shortest and others: _routes)
+CLASS_SLACK = 0.05      # ... those no longer than this fraction over the shortest
 
 
 def optimal_length_3d(scenario: Scenario, inflate: float = QUAD_RADIUS, **fineness) -> float:
@@ -153,6 +156,12 @@ def _nodes(prisms, ends: np.ndarray, zlo: float, zhi: float, side_step: float, l
         levels = np.concatenate([[z for z in ends[:, 2] if lo <= z <= hi],
                                  np.linspace(lo, hi, max(2, math.ceil((hi - lo) / level_step) + 1))])
         pts.append(np.column_stack([np.repeat(ring, len(levels), axis=0), np.tile(levels, len(ring))]))
+        # And where an even climb from start to goal would pass each corner (its progress along the line).
+        line = ends[1, :2] - ends[0, :2]
+        progress = np.clip((ring - ends[0, :2]) @ line / max(float(line @ line), 1e-12), 0.0, 1.0)
+        ramp = ends[0, 2] + progress * (ends[1, 2] - ends[0, 2])
+        inside = (ramp >= lo) & (ramp <= hi)
+        pts.append(np.column_stack([ring[inside], ramp[inside]]))
         rim = _densified(ring, side_step)
         for z, inside in ((top + NODE_OFFSET, top < zhi), (bottom - NODE_OFFSET, bottom > zlo)):
             if inside:
@@ -192,11 +201,11 @@ def _turns(path: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.arccos(cos), [0.0]])
 
 
-def _taut(rows, path: np.ndarray, R: float, h: float) -> np.ndarray:
+def _taut(rows, path: np.ndarray, R: float, h: float, rounds: int = ROUNDS) -> np.ndarray:
     """The route pulled taut (module docstring, step 3)."""
     path = np.ascontiguousarray(path, dtype=float)
-    for _ in range(ROUNDS):
-        kernels.shorten(rows, path, R, h, EPS, PASSES, MOVE_TOL)
+    for _ in range(rounds):
+        kernels.shorten(rows, path, R, h, EPS, PASSES, PASS_TOL)
         keep = [0]
         for i in range(1, len(path) - 1):     # drop vertices whose neighbours see each other
             if kernels.segment_blocked(rows, *path[keep[-1]], *path[i + 1], R, h, EPS):
@@ -236,20 +245,45 @@ def _solve(scenario: Scenario, inflate: float, sides: int = POLYGON_SIDES, side_
     zlo, zhi = z_range(scenario, ends, QUAD_HALF_HEIGHT)
     nodes = _nodes(_prisms(statics, R, h, sides), ends, zlo, zhi, side_step, level_step)
     sx, sy = scenario.arena
-    inside = ((nodes[:, 0] >= 0.0) & (nodes[:, 0] <= sx) & (nodes[:, 1] >= 0.0) & (nodes[:, 1] <= sy)
-              & (nodes[:, 2] >= zlo) & (nodes[:, 2] <= zhi))
-    inside[:2] = True
-    nodes = nodes[inside]
-    nodes = nodes[~kernels.segments_blocked(rows, nodes, nodes, R, h, EPS) | (np.arange(len(nodes)) < 2)]
-    pairs, lengths = kernels.visible_pairs(rows, np.ascontiguousarray(nodes), R, h, EPS)
+    keep = ((nodes[:, 0] >= 0.0) & (nodes[:, 0] <= sx) & (nodes[:, 1] >= 0.0) & (nodes[:, 1] <= sy)
+            & (nodes[:, 2] >= zlo) & (nodes[:, 2] <= zhi))
+    keep &= ~kernels.segments_blocked(rows, nodes, nodes, R, h, EPS)
+    keep[:2] = True
+    nodes = np.ascontiguousarray(nodes[keep])
+    pairs, lengths = kernels.visible_pairs(rows, nodes, R, h, EPS)
     if not len(pairs):
         return math.inf, None
     graph = csr_array((np.maximum(lengths, 1e-12), (pairs[:, 0], pairs[:, 1])), shape=(len(nodes), len(nodes)))
-    dist, pred = dijkstra(graph, directed=False, indices=0, return_predecessors=True)
-    if not math.isfinite(dist[1]):
+    dist, pred = dijkstra(graph, directed=False, indices=[0, 1], return_predecessors=True)
+    if not math.isfinite(dist[0, 1]):
         return math.inf, None
-    chain = [1]
-    while chain[-1] != 0:
-        chain.append(int(pred[chain[-1]]))
-    path = _taut(rows, nodes[chain[::-1]], R, h)
-    return _length(path), path
+    # Each candidate route pulled roughly taut, the shortest of them to the end.
+    rough = [_taut(rows, nodes[route], R, h, ROUGH_ROUNDS) for route in _routes(dist, pred)]
+    best = _taut(rows, min(rough, key=_length), R, h)
+    return _length(best), best
+
+
+def _routes(dist: np.ndarray, pred: np.ndarray) -> list[np.ndarray]:
+    """The graph's shortest route and up to CANDIDATES - 1 others through nodes off the routes taken so
+    far, each the shortest through its node, within CLASS_SLACK of the shortest: routes that may pass
+    the obstacles differently, one of which can be the optimum's class when the graph's discretisation
+    makes it look a little longer than another."""
+    def walk(tree, node):
+        chain = [node]
+        while pred[tree, chain[-1]] >= 0:
+            chain.append(int(pred[tree, chain[-1]]))
+        return chain
+
+    through = dist[0] + dist[1]
+    limit = (1.0 + CLASS_SLACK) * through[1]
+    taken = np.zeros(len(through), dtype=bool)
+    routes = []
+    for node in np.argsort(through, kind="stable"):
+        if through[node] > limit or len(routes) == CANDIDATES:
+            break
+        if taken[node]:
+            continue
+        route = np.array(walk(0, node)[::-1] + walk(1, node)[1:])
+        taken[route] = True
+        routes.append(route)
+    return routes

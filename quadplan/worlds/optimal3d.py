@@ -17,28 +17,34 @@ Method ("visibility-graph-3d+shortening"): exact shortest paths among polyhedra 
    sum in a stack of SPHERE_BANDS such prisms. Graph nodes are the start, the goal, and points just
    outside the polyhedra's edges: the polygon corners at the top and bottom rims (and every SIDE_STEP
    along long sides, where a path crosses a wall's top), and on the vertical edges at the start's and
-   goal's altitudes and every LEVEL_STEP between the rims. Nodes inside an obstacle are dropped.
+   goal's altitudes, every LEVEL_STEP between the rims and where an even climb from start to goal
+   would pass. Nodes inside an obstacle or outside the arena are dropped.
 2. Edges join every pair of nodes whose segment is clear of the exact inflated solids (checked
-   exactly, not against the polyhedra); Dijkstra gives the route. Its length is an upper bound.
-3. The route is pulled taut against the exact solids (quadplan.kernels.solids.shorten: each vertex
-   moves toward the chord of its neighbours as far as stays clear), then every segment is halved and
-   the path pulled again, vertices whose neighbours see each other dropped, until a round shortens it
-   by less than ROUND_TOL of its length. The bends end up ever closer along the curved sides, so a
-   polyline hugging a disc of radius rho with segments of length s is longer than the arc by about
-   (s / rho)^2 / 12 of it.
+   exactly, not against the polyhedra); Dijkstra from both ends gives the shortest route and up to
+   CANDIDATES others through nodes off it, within CLASS_SLACK of it (routes passing the obstacles
+   differently, one of which may be the optimum's class when the discretisation makes it look longer).
+3. Each route is pulled taut against the exact solids (quadplan.kernels.solids.shorten: each vertex
+   moves toward the chord of its neighbours as far as stays clear, and slides along the faces and
+   edges that hold it back), new vertices are put either side of every bend so that it can spread
+   round a curved side, and again, for ROUGH_ROUNDS rounds; the shortest is refined for up to ROUNDS,
+   until no bend's new vertices would be nearer than SEGMENT_MIN / 2. A polyline hugging a curved
+   side of radius rho with segments s long is longer than the arc by about (s / rho)^2 / 12 of it.
 
 Bound. The value V is the length of a path every segment of which is checked clear of the exact
 configuration-space obstacles (to 1e-9 m), so it is never below the optimum: opt <= V. Above it,
-V <= (1 + EPSILON) opt with EPSILON = 0.5 %, provided the graph's route is in the optimal route's
-class (it passes each obstacle on the same side, over or under): the shortening then converges to
-that class's shortest path, and the stopping rule leaves under 0.1 %. The graph finds the optimal
-class whenever that class has a path through the nodes (its bends moved to the nearest nodes) that is
-clear; a gap narrower than the polygons' excess over the solids (rho (1/cos(pi/POLYGON_SIDES) - 1),
-0.04 rho for 16 sides) can lose it, and V is then the best clear class's length. Tested: extruded worlds
-against the exact 2-D value, a low wall and a window against their closed forms, and random worlds
-against a finer computation (four times the sides, a quarter of the steps).
+V <= (1 + EPSILON) opt with EPSILON = 0.5 %, provided one of the candidate routes is in the optimal
+route's class (passes each obstacle on the same side, over or under): its shortening converges to
+that class's shortest path, and the stopping rule leaves well under 0.1 % (measured: below 0.05 % on
+the tests' worlds). The graph holds a route of the optimal class whenever that class's path with its
+bends moved to the nearest nodes is clear and within CLASS_SLACK (the polygons add up to
+1/cos(pi/16) - 1 = 1.9 % along curved sides); a gap narrower than the polygons' excess over the solids
+(0.02 rho for 16 sides) can hide a class, and V is then the best clear class's length. Tested:
+extruded worlds against the exact 2-D value (level and climbing), a low wall, the arena's top, a
+window and a ball against their closed forms, random worlds against a finer computation (twice the
+sides, half the steps) and for clearance.
 
-Cost: dominated by the node pairs (quadplan.kernels.solids.visible_pairs): benchmarks/optimal3d_speed.py.
+Cost: dominated by the node pairs (quadplan.kernels.solids.visible_pairs, O(nodes^2 x solids)):
+benchmarks/optimal3d_speed.py.
 """
 
 from __future__ import annotations

@@ -1,7 +1,8 @@
 """Time of the 3-D `optimal_length` (quadplan.worlds.optimal3d) per world, once compiled.
 
 Worlds: the example 3-D file's kind (a wall with a window, a beam; /tmp/w3/win.toml when present), the
-test suite's random worlds (pillars, blocks, floating yawed boxes, beams, balls under a ceiling) with 10
+test suite's random worlds (pillars, blocks, floating yawed boxes, beams, balls, floating cylinders under
+a ceiling) with 10
 and 30 obstacles, and the 2-D families extruded floor to ceiling, next to the exact 2-D value's time on
 the same world. Run: PYTHONPATH=$PWD python benchmarks/optimal3d_speed.py [seeds]
 """

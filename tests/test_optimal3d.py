@@ -29,15 +29,15 @@ def world(obstacles, start, goal, height=ARENA_HEIGHT, ceiling=True) -> Scenario
 
 
 def random_world(seed: int, n: int = 8) -> Scenario:
-    """Pillars, blocks, floating yawed boxes, beams and balls under a ceiling, start and goal at random
-    altitudes on opposite sides."""
+    """Pillars, blocks, floating yawed boxes, beams, balls and floating cylinders under a ceiling, start
+    and goal at random altitudes on opposite sides."""
     rng = np.random.default_rng(seed)
     start = (0.8, rng.uniform(1.0, 9.0), rng.uniform(0.5, 3.0))
     goal = (9.2, rng.uniform(1.0, 9.0), rng.uniform(0.5, 3.0))
     obstacles = []
     while len(obstacles) < n:
         x, y, yaw = rng.uniform(2.0, 8.0), rng.uniform(0.5, 9.5), rng.uniform(0.0, math.pi)
-        kind = rng.choice(["pillar", "block", "floating", "beam", "ball"])
+        kind = rng.choice(["pillar", "block", "floating", "beam", "ball", "overhang"])
         name = f"o{len(obstacles)}"
         if kind == "pillar":
             o = Obstacle(name, "cylinder", (x, y), radius=rng.uniform(0.2, 0.6), height=rng.uniform(1.0, ARENA_HEIGHT))
@@ -51,6 +51,10 @@ def random_world(seed: int, n: int = 8) -> Scenario:
         elif kind == "beam":
             o = Obstacle(name, "box", (x, y), size=(rng.uniform(0.2, 0.4), rng.uniform(3.0, 8.0)), yaw=yaw,
                          height=0.3, z=rng.uniform(0.8, 3.2))
+        elif kind == "overhang":    # a cylinder in the air
+            height = rng.uniform(0.2, 1.0)
+            o = Obstacle(name, "cylinder", (x, y), radius=rng.uniform(0.3, 1.0), height=height,
+                         z=rng.uniform(height / 2, ARENA_HEIGHT - height / 2))
         else:
             r = rng.uniform(0.2, 0.6)
             o = Obstacle(name, "sphere", (x, y), radius=r, height=2 * r, z=rng.uniform(r, ARENA_HEIGHT - r))

@@ -232,3 +232,11 @@ def test_compiled_kernels_agree_with_interpreted():
     got = kernels.segments_blocked(rows, a, b, R, H, 1e-9)
     assert 0 < got.sum() < len(got)
     assert np.array_equal(got, reference.segments_blocked(rows, a, b, R, H, 1e-9))
+
+
+def test_the_inflation_is_the_quads_collision_cylinder():
+    from quadplan.worlds.world import build_world
+
+    w = build_world(random_world(0, n=2))
+    assert w.quad_half_height == pytest.approx(H, abs=1e-9)
+    assert w.quad_radius == pytest.approx(R, abs=1e-9)

@@ -3,7 +3,8 @@
 Worlds: the example 3-D file's kind (a wall with a window, a beam; /tmp/w3/win.toml when present), the
 test suite's random worlds (pillars, blocks, floating yawed boxes, beams, balls, floating cylinders under
 a ceiling) with 10 and 30 obstacles, and the 2-D families extruded floor to ceiling, climbing from 0.6 to
-2.6 m (the last column: the ratio to the exact 2-D value's time on the flat world, measured alongside). Run: PYTHONPATH=$PWD python benchmarks/optimal3d_speed.py [seeds]
+2.6 m (the last column: the ratio to the exact 2-D value's time on the flat world, measured alongside).
+Run: PYTHONPATH=$PWD python benchmarks/optimal3d_speed.py [seeds]
 """
 
 from __future__ import annotations

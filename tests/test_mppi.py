@@ -9,7 +9,7 @@ import pytest
 
 from quadplan import kernels
 from quadplan.flight.sim import EpisodeConfig, run_episode
-from quadplan.kernels import space
+from quadplan.kernels import space, voxel_search
 from quadplan.planners import make_planner
 from quadplan.planners.base import Observation, ObstacleState
 from quadplan.planners.packing import rows3d
@@ -75,13 +75,15 @@ def test_the_kernels_compiled_equal_the_kernels_interpreted():
     noise = rng.normal(0, 1.5, (64, 20, 3))
     bounds = np.array([0.0, 10.0, 0.0, 10.0, 0.14, 3.9])
     weights = np.array([1.0, 1.0, 0.05, 20.0, 1e4])
-    field = rng.uniform(0.0, 12.0, (20, 20, 8))
-    field[3:6, 4:9, :] = np.inf
+    blocked = rng.random((20, 20, 8)) < 0.2
+    blocked[18, 10, 3] = blocked[2, 10, 3] = False
     outs = []
     for mod in (space, ref):
+        vsm = kernels.interpreted(voxel_search) if mod is ref else voxel_search
+        reverse = vsm.reverse_search(blocked, np.array([18, 10, 3]), np.array([2, 10, 3]))
         costs, controls = np.empty(64), np.empty((64, 20, 3))
-        mod.mppi_rollouts(state, nominal, noise, rows, 0.1, 3.0, 2.0, 1.5, 1.0, R, H, 0.3, bounds, field,
-                          np.zeros(3), 0.5, np.array([9.0, 5.0, 1.5]), weights, False, costs, controls)
+        mod.mppi_rollouts(state, nominal, noise, rows, 0.1, 3.0, 2.0, 1.5, 1.0, R, H, 0.3, bounds, np.zeros(3), 0.5,
+                          reverse, np.array([9.0, 5.0, 1.5]), weights, False, costs, controls)
         outs.append((costs, controls, mod.integrate(state, nominal, 0.1, 1.5, 1.0)))
     for a, b in zip(*outs, strict=True):
         assert np.array_equal(a, b)
@@ -184,3 +186,10 @@ def test_over_a_low_wall_mppi_climbs_apf3d_is_trapped_and_a_2d_planner_blocked()
     doc["obstacles"] = []
     rec = run_episode(parse_scenario(doc, "up.toml"), "apf3d").record
     assert rec["status"] == "success" and rec["altitude_max"] > 3.0
+
+
+def test_mppi_is_not_held_by_a_trap_its_cost_to_go_goes_round():
+    """u-trap: the straight-line cost-to-go has its minimum inside the U; the global one does not."""
+    s = load_scenario("u-trap")
+    assert run_episode(s, "mppi", config=EpisodeConfig(gust_std=0.0)).record["status"] == "success"
+    assert run_episode(s, "mppi[map_resolution=0]", config=EpisodeConfig(gust_std=0.0)).record["status"] != "success"

@@ -19,6 +19,7 @@ import numpy as np
 
 from quadplan.kernels import kernel
 from quadplan.kernels.local import footprint_distance
+from quadplan.kernels.voxel_search import cost_to_go
 
 # Columns of a 3-D obstacle row.
 PX, PY, PZ, VX, VY, VZ, KIND, RADIUS, HX, HY, COS, SIN, HH = range(13)
@@ -60,41 +61,33 @@ def least_clearance(rows, x, y, z, t, quad_radius, quad_half_height):
 
 
 @kernel(inline=True)
-def _cost_to_go(field, origin, resolution, goal, x, y, z):
-    """The cost-to-go at (x, y, z): trilinear in `field` (geodesic metres to the goal on a grid; inf where
-    blocked) over the cell's free corners, plus a resolution's worth for the blocked share; the
-    straight-line distance to the goal without a field (shape (0, 0, 0))."""
+def _cost_to_go(origin, resolution, goal, reverse, x, y, z):
+    """The cost-to-go (m) at (x, y, z): the static map's exact one at its voxel (`voxel_search.cost_to_go`,
+    the reverse search resumed as needed), or the straight line to the goal without a map (an empty
+    reverse search); in a blocked or unreachable voxel, or off the map, 1 km plus the straight line."""
     euclid = math.sqrt((x - goal[0]) ** 2 + (y - goal[1]) ** 2 + (z - goal[2]) ** 2)
-    nx, ny, nz = field.shape
-    if nx == 0:
+    rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn = reverse
+    if rg.shape[0] == 0:
         return euclid
-    fx = min(max((x - origin[0]) / resolution, 0.0), nx - 1.000001)
-    fy = min(max((y - origin[1]) / resolution, 0.0), ny - 1.000001)
-    fz = min(max((z - origin[2]) / resolution, 0.0), nz - 1.000001) if nz > 1 else 0.0
-    i, j, k = int(fx), int(fy), int(fz)
-    u, v, w = fx - i, fy - j, fz - k
-    total, weight = 0.0, 0.0
-    for di in range(2):
-        for dj in range(2):
-            for dk in range(2 if nz > 1 else 1):
-                value = field[i + di, j + dj, k + dk]
-                c = (u if di else 1.0 - u) * (v if dj else 1.0 - v) * ((w if dk else 1.0 - w) if nz > 1 else 1.0)
-                if value < math.inf:
-                    total += c * value
-                    weight += c
-    if weight <= 0.0:
-        return 1e3 + euclid                 # deep in blocked space: steer out by the straight line
-    return total / weight + (1.0 - weight) * resolution
+    nx, ny, nz = rblocked.shape
+    i = int(math.floor((x - origin[0]) / resolution))
+    j = int(math.floor((y - origin[1]) / resolution))
+    k = int(math.floor((z - origin[2]) / resolution)) if nz > 1 else 0
+    if not (0 <= i < nx and 0 <= j < ny and 0 <= k < nz) or rblocked[i, j, k]:
+        return 1e3 + euclid
+    h = cost_to_go(rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn, (i * ny + j) * nz + k)
+    return 1e3 + euclid if h == math.inf else h * resolution
 
 
 @kernel
 def mppi_rollouts(state, nominal, noise, rows, dt, a_max, az_max, v_max, vz_max, quad_radius, quad_half_height,
-                  margin, bounds, field, origin, resolution, goal, weights, planar, costs, controls):
+                  margin, bounds, origin, resolution, reverse, goal, weights, planar, costs, controls):
     """Roll every sample out on the double integrator and score it (MPPI's inner loop).
 
     state (6,): position and velocity now; nominal (H, 3): the mean accelerations; noise (K, H, 3): the
     samples' perturbations; rows: obstacles (predicted at their observed velocity); bounds (6,): x, y, z
-    ranges the centre must stay in; weights (5,): goal progress, terminal cost-to-go, control effort,
+    ranges the centre must stay in; reverse: the static cost-to-go's reverse search (`_cost_to_go`) on a grid
+    at `origin` and `resolution`; weights (5,): goal progress, terminal cost-to-go, control effort,
     proximity, collision. Each sample's acceleration is clipped (horizontally to a_max, vertically to
     az_max; none vertically when `planar`) and its velocity capped (v_max, vz_max); the clipped
     accelerations go to controls (K, H, 3) and the costs to costs (K,)."""
@@ -118,7 +111,7 @@ def mppi_rollouts(state, nominal, noise, rows, dt, a_max, az_max, v_max, vz_max,
                 vx, vy = vx * v_max / n, vy * v_max / n
             vz = min(max(vz, -vz_max), vz_max)
             x, y, z = x + vx * dt, y + vy * dt, z + vz * dt
-            cost += (w_goal * _cost_to_go(field, origin, resolution, goal, x, y, z)
+            cost += (w_goal * _cost_to_go(origin, resolution, goal, reverse, x, y, z)
                      + w_effort * (ax * ax + ay * ay + az * az)) * dt
             if not (bounds[0] <= x <= bounds[1] and bounds[2] <= y <= bounds[3] and bounds[4] <= z <= bounds[5]):
                 cost += w_hit
@@ -127,7 +120,7 @@ def mppi_rollouts(state, nominal, noise, rows, dt, a_max, az_max, v_max, vz_max,
                 cost += w_hit
             elif c < margin:
                 cost += w_near * (margin - c) * (margin - c) / (margin * margin)
-        costs[s] = cost + w_term * _cost_to_go(field, origin, resolution, goal, x, y, z)
+        costs[s] = cost + w_term * _cost_to_go(origin, resolution, goal, reverse, x, y, z)
 
 
 @kernel

@@ -69,6 +69,58 @@ def world_volume(obs: Observation, resolution: float) -> tuple[tuple[float, floa
     return (obs.arena[0], obs.arena[1], top), (0.0, 0.0, 0.0)
 
 
+def goal_point(obs: Observation) -> np.ndarray:
+    """Where a 3-D planner heads: the goal in space (at the flight altitude when reached horizontally)."""
+    if obs.dims == 3 and obs.goal_z is not None:
+        return obs.goal3
+    return np.array([obs.goal[0], obs.goal[1], obs.altitude])
+
+
+def position_of(obs: Observation) -> np.ndarray:
+    """The quad's position as a 3-D planner takes it (in a 2-D world, at the flight altitude)."""
+    return np.array(obs.position, dtype=float) if obs.dims == 3 else np.array([*obs.xy, obs.altitude])
+
+
+class StaticMap:
+    """A world's static voxel layer (built at the first observation, grown when a static obstacle is
+    first seen), the goal's voxel on it and, with `reverse`, the reverse search of its exact cost-to-go
+    (restarted whenever the layer grows)."""
+
+    def __init__(self, obs: Observation, resolution: float, margin: float, reverse: bool, who: str):
+        size, origin = world_volume(obs, resolution)
+        n = math.prod(max(int(math.ceil(s / resolution - 1e-9)), 1) for s in size)
+        if n > MAX_VOXELS:
+            raise ValueError(f"{who}: the world's grid would hold {n:,} voxels at {resolution:g} m "
+                             f"(at most {MAX_VOXELS:,}): use a coarser resolution")
+        self.inflation = (obs.quad_radius + margin, obs.quad_half_height + margin)
+        self.use_reverse = reverse
+        if obs.dims == 2:          # one layer: no floor or ceiling to block
+            self.grid = VoxelGrid(size, resolution, origin)
+            self.grid.mark(obs.static_obstacles, *self.inflation)
+        else:
+            self.grid = VoxelGrid.from_obstacles(size, obs.static_obstacles, *self.inflation, resolution,
+                                                 ceiling=obs.ceiling, origin=origin)
+        self.seen = {o.name for o in obs.static_obstacles}
+        self._restart(obs)
+
+    def _restart(self, obs: Observation) -> None:
+        grid = self.grid
+        self.goal_voxel = nearest_free(grid.blocked, grid.index_of(goal_point(obs)))
+        self.reverse = vs.no_reverse()
+        if self.use_reverse and self.goal_voxel is not None:
+            first = nearest_free(grid.blocked, grid.index_of(position_of(obs))) or self.goal_voxel
+            self.reverse = vs.reverse_search(grid.blocked, self.goal_voxel, first)
+
+    def update(self, obs: Observation) -> bool:
+        """Mark the static obstacles seen for the first time; whether there were any."""
+        new = [o for o in obs.static_obstacles if o.name not in self.seen]
+        if new:
+            self.grid.mark(new, *self.inflation)
+            self.seen |= {o.name for o in new}
+            self._restart(obs)
+        return bool(new)
+
+
 class VoxelPlanner(Planner):
     """The shell; subclasses implement `search(blocked, start, goal, reverse) -> (voxels (n, 3), cost)`,
     `reverse` the static cost-to-go's reverse search (`voxel_search.reverse_search`) when `uses_reverse`."""
@@ -96,21 +148,33 @@ class VoxelPlanner(Planner):
         self.reset(None)
 
     def reset(self, obs: Observation | None) -> None:
-        self._static: VoxelGrid | None = None
-        self._seen: set[str] = set()
-        self._reverse = vs.no_reverse()
-        self._goal_voxel = None
+        self._map: StaticMap | None = None
         self._voxels: np.ndarray | None = None
         self._last_replan = -math.inf
         self._no_path_since: float | None = None
         self._replanned, self._replans = False, 0
         self.follower.set_path(None)
-        if obs is not None:
-            size, _ = world_volume(obs, self.resolution)
-            n = math.prod(max(int(math.ceil(s / self.resolution - 1e-9)), 1) for s in size)
-            if n > MAX_VOXELS:
-                raise ValueError(f"{self.name}: the world's grid would hold {n:,} voxels at {self.resolution:g} m "
-                                 f"(at most {MAX_VOXELS:,}): use a coarser resolution")
+        if obs is not None:      # the grid's size is checked (and refused in one line) before take-off
+            self._map = StaticMap(obs, self.resolution, self.margin, self.uses_reverse, self.name)
+
+    @property
+    def _static(self) -> VoxelGrid:
+        return self._map.grid
+
+    @property
+    def _goal_voxel(self):
+        return self._map.goal_voxel
+
+    @property
+    def _reverse(self):
+        return self._map.reverse
+
+    def _update_map(self, obs: Observation) -> bool:
+        """The static map, built at the first plan (or reset) and grown as obstacles are first seen."""
+        if self._map is None:
+            self._map = StaticMap(obs, self.resolution, self.margin, self.uses_reverse, self.name)
+            return True
+        return self._map.update(obs)
 
     @abstractmethod
     def search(self, blocked: np.ndarray, start, goal, reverse: tuple) -> tuple[np.ndarray, float]:
@@ -121,44 +185,8 @@ class VoxelPlanner(Planner):
     def _inflation(self, obs: Observation) -> tuple[float, float]:
         return obs.quad_radius + self.margin, obs.quad_half_height + self.margin
 
-    def _goal(self, obs: Observation) -> np.ndarray:
-        if obs.dims == 2:
-            return np.array([obs.goal[0], obs.goal[1], obs.altitude])
-        return obs.goal3 if obs.goal_z is not None else np.array([obs.goal[0], obs.goal[1], obs.altitude])
-
-    def _build_static(self, obs: Observation) -> None:
-        size, origin = world_volume(obs, self.resolution)
-        horizontal, vertical = self._inflation(obs)
-        ceiling = obs.ceiling and obs.dims == 3
-        if obs.dims == 2:          # one layer: no floor or ceiling to block
-            grid = VoxelGrid(size, self.resolution, origin)
-            grid.mark(obs.static_obstacles, horizontal, vertical)
-        else:
-            grid = VoxelGrid.from_obstacles(size, obs.static_obstacles, horizontal, vertical, self.resolution,
-                                            ceiling=ceiling, origin=origin)
-        self._static = grid
-        self._seen = {o.name for o in obs.static_obstacles}
-        self._restart_reverse(obs)
-
-    def _restart_reverse(self, obs: Observation) -> None:
-        """The goal's voxel on the static map and, for a planner that uses it, a new reverse search."""
-        grid = self._static
-        self._goal_voxel = nearest_free(grid.blocked, grid.index_of(self._goal(obs)))
-        self._reverse = vs.no_reverse()
-        if self.uses_reverse and self._goal_voxel is not None:
-            first = nearest_free(grid.blocked, grid.index_of(self._position(obs))) or self._goal_voxel
-            self._reverse = vs.reverse_search(grid.blocked, self._goal_voxel, first)
-
-    @staticmethod
-    def _position(obs: Observation) -> np.ndarray:
-        return np.array(obs.position, dtype=float) if obs.dims == 3 else np.array([*obs.xy, obs.altitude])
-
-    def _remember_static(self, obs: Observation) -> None:
-        new = [o for o in obs.static_obstacles if o.name not in self._seen]
-        if new:
-            self._static.mark(new, *self._inflation(obs))
-            self._seen |= {o.name for o in new}
-            self._restart_reverse(obs)
+    _goal = staticmethod(goal_point)
+    _position = staticmethod(position_of)
 
     def current_grid(self, obs: Observation) -> np.ndarray:
         """The static layer with the movers marked on a copy, swept along their velocity."""
@@ -185,10 +213,7 @@ class VoxelPlanner(Planner):
 
     def plan(self, obs: Observation) -> Setpoint:
         self._replanned = False
-        if self._static is None:
-            self._build_static(obs)
-        else:
-            self._remember_static(obs)
+        self._update_map(obs)
         moving = bool(obs.moving_obstacles)
         blocked = self.current_grid(obs) if moving else self._static.blocked
         due = obs.time - self._last_replan >= self.replan_period

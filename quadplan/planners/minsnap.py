@@ -131,12 +131,7 @@ class MinSnap(VoxelPlanner):
 
     def plan(self, obs: Observation) -> Setpoint:
         self._replanned = False
-        seen = len(self._seen)
-        if self._static is None:
-            self._build_static(obs)
-        else:
-            self._remember_static(obs)
-        grown = len(self._seen) != seen
+        grown = self._update_map(obs)
         moving = bool(obs.moving_obstacles)
         blocked = self.current_grid(obs) if moving else self._static.blocked
         p = self._position(obs)

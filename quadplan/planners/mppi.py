@@ -17,9 +17,11 @@ the samples' average weighted by exp(-(S - min S) / temperature); its first acce
 velocity setpoint (3-D in a 3-D world; 2-D in a 2-D one, where the rollouts stay in the plane), and the
 sequence is shifted by one tick for the next.
 
-The cost-to-go is the straight-line distance to the goal: enough in open space and among movers; a wall
-with one opening traps it (a local minimum of the distance), which a cost-to-go from a global search
-lifts. Noise is drawn from a Generator seeded with the episode's seed (`Planner.seed`): same episode,
+The cost-to-go is the static map's exact one from a global search (quadplan.planners.grid3d.StaticMap:
+the 26-connected voxel grid at `map_resolution`, inflated by the quad's size + `map_margin`, its reverse
+A* from the goal resumed for the voxels the roll-outs reach), so a wall with one opening, a trap or a
+window does not hold it in a local minimum of the distance; `map_resolution=0` takes the straight line
+instead. Noise is drawn from a Generator seeded with the episode's seed (`Planner.seed`): same episode,
 same record.
 """
 
@@ -28,13 +30,14 @@ from __future__ import annotations
 import numpy as np
 
 from quadplan.kernels import space
+from quadplan.kernels import voxel_search as vs
 from quadplan.planners import packing, register
 from quadplan.planners.base import SPEED, Observation, Planner, Setpoint
+from quadplan.planners.grid3d import StaticMap
 from quadplan.planners.params import Param
 
 VZ_MAX = 1.0          # m/s: the controller's climb limit (Gains.v_max_z)
 AZ_MAX = 2.0          # m/s^2: vertical acceleration the rollouts may ask for
-NO_FIELD = np.zeros((0, 0, 0))
 
 
 @register
@@ -54,16 +57,20 @@ class MPPI(Planner):
               5.0),
         Param("effort_weight", float, 0.05, "weight of |a|^2 in the running cost", 0.0, 100.0),
         Param("proximity_weight", float, 20.0, "penalty at zero clearance (quadratic from `proximity`)", 0.0, 1e4),
+        Param("map_resolution", float, 0.1, "voxel size of the cost-to-go's map, m (0: the straight line)", 0.0, 1.0),
+        Param("map_margin", float, 0.05, "inflation of that map beyond the quad's size, m", 0.0, 2.0),
     )
 
     def __init__(self, speed: float = 1.0, samples: int = 256, horizon: int = 30, dt: float = 0.1,
                  temperature: float = 0.5, noise: float = 1.5, accel: float = 3.0, proximity: float = 0.3,
-                 effort_weight: float = 0.05, proximity_weight: float = 20.0):
+                 effort_weight: float = 0.05, proximity_weight: float = 20.0, map_resolution: float = 0.1,
+                 map_margin: float = 0.05):
         super().__init__(speed)
         self.samples, self.horizon, self.dt = int(samples), int(horizon), float(dt)
         self.temperature, self.noise, self.accel = float(temperature), float(noise), float(accel)
         self.proximity, self.effort_weight, self.proximity_weight = float(proximity), float(effort_weight), float(
             proximity_weight)
+        self.map_resolution, self.map_margin = float(map_resolution), float(map_margin)
         self._rng = np.random.default_rng(0)
         self._nominal = np.zeros((self.horizon, 3))
         self._debug: dict = {}
@@ -76,6 +83,9 @@ class MPPI(Planner):
         self._costs = np.empty(self.samples)
         self._controls = np.empty((self.samples, self.horizon, 3))
         self._weights = np.array([1.0, 1.0, self.effort_weight, self.proximity_weight, 1e4])
+        self._map = None
+        if obs is not None and self.map_resolution > 0:
+            self._map = StaticMap(obs, self.map_resolution, self.map_margin, True, self.name)
 
     def _bounds(self, obs: Observation) -> np.ndarray:
         top = obs.arena_height if obs.arena_height is not None else max(obs.altitude, float(obs.goal3[2])) + 3.0
@@ -106,9 +116,14 @@ class MPPI(Planner):
             state[2], state[5] = obs.altitude, 0.0
             goal = np.array([obs.goal[0], obs.goal[1], obs.altitude])
         noise = self._rng.standard_normal((self.samples, self.horizon, 3)) * self.noise
+        if self._map is not None:
+            self._map.update(obs)
+            origin, resolution, reverse = self._map.grid.origin, self._map.grid.resolution, self._map.reverse
+        else:
+            origin, resolution, reverse = np.zeros(3), 1.0, vs.no_reverse()
         space.mppi_rollouts(state, self._nominal, noise, self._in_reach(obs, state), self.dt, self.accel, AZ_MAX,
                             self.speed, VZ_MAX, obs.quad_radius, obs.quad_half_height, self.proximity,
-                            self._bounds(obs), NO_FIELD, np.zeros(3), 1.0, goal, self._weights, planar,
+                            self._bounds(obs), origin, resolution, reverse, goal, self._weights, planar,
                             self._costs, self._controls)
         w = np.exp(-(self._costs - self._costs.min()) / self.temperature)
         nominal = np.tensordot(w / w.sum(), self._controls, axes=1)

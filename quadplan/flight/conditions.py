@@ -21,13 +21,19 @@ from quadplan.planners.params import Param, SpecError, format_value, split_list
 
 KEYS: tuple[Param, ...] = (
     Param("sensing.range", float, math.inf, "m: obstacles whose surface is farther from the quad's centre are "
-          "not observed", 0.0, math.inf, exclusive_minimum=True),
-    Param("sensing.occlusion", bool, False, "true: obstacles no ray from the quad reaches (MuJoCo ray queries) "
-          "are not observed"),
+          "not observed (a 2-D world: the footprint's surface; 3-D: the solid's)", 0.0, math.inf,
+          exclusive_minimum=True),
+    Param("sensing.occlusion", bool, False, "true: obstacles no ray from the quad reaches (MuJoCo ray queries; "
+          "in 3-D aimed at the obstacle's own height) are not observed"),
     Param("sensing.fov", float, 360.0, "deg: field of view centred on the direction of flight", 0.0, 360.0,
           exclusive_minimum=True),
-    Param("noise.position", float, 0.0, "m: std of the observed obstacle positions", 0.0, 5.0),
-    Param("noise.velocity", float, 0.0, "m/s: std of the observed obstacle velocities", 0.0, 10.0),
+    Param("sensing.vfov", float, 180.0, "deg: vertical field of view about the horizontal plane through the "
+          "quad's centre: an obstacle is observed when some point of it has an elevation, seen from there, within "
+          "+-vfov/2 (180: no limit)", 0.0, 180.0, exclusive_minimum=True),
+    Param("noise.position", float, 0.0, "m: std of the observed obstacle positions (x, y; and z in a 3-D world)",
+          0.0, 5.0),
+    Param("noise.velocity", float, 0.0, "m/s: std of the observed obstacle velocities (and vz in a 3-D world)",
+          0.0, 10.0),
     Param("noise.ego_position", float, 0.0, "m: std of the position the planner sees of itself", 0.0, 5.0),
     Param("noise.ego_velocity", float, 0.0, "m/s: std of the velocity the planner sees of itself", 0.0, 10.0),
     Param("noise.dropout", float, 0.0, "probability per obstacle per tick of not being observed", 0.0, 0.99),

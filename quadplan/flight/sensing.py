@@ -10,7 +10,8 @@ One capture, in this order, at the tick it is taken (the world as it is then):
 
 1. Visibility, decided on the true state; an obstacle must pass every test that is on:
    - `sensing.range` R: the signed distance from the quad's centre to the obstacle's footprint (the
-     obstacles are vertical prisms taller than the flight altitude, quadplan.worlds.geometry) is at most R.
+     obstacles of a 2-D world are vertical prisms taller than the flight altitude,
+     quadplan.worlds.geometry) is at most R.
    - `sensing.fov` F deg: some part of the obstacle's bounding circle lies within F/2 of the direction
      of flight (the true horizontal velocity's direction; the yaw below 0.05 m/s, hovering). An
      obstacle whose bounding circle holds the quad is always in view.
@@ -23,16 +24,28 @@ One capture, in this order, at the tick it is taken (the world as it is then):
      the physics' state. Rays go only to obstacles that passed range and fov, one at a time, the centre
      first and the other points only until one reaches it (a call of mj_ray costs under 1 us here,
      mj_multiRay about 5 us however few its rays).
+   - `sensing.vfov` V deg: some point of the obstacle has an elevation, seen from the quad's centre,
+     within V/2 of the horizontal plane through it (|atan2(dz, horizontal distance)| <= V/2): one that
+     spans the quad's height always; a prism above or below it by a gap g when atan2(g, the horizontal
+     distance of its farthest footprint point) <= V/2; a ball when its centre's elevation less its
+     angular radius asin(r / distance) is. 180 (the default) tests nothing.
+   In a 3-D world (`scenario.dims == 3`) the obstacles are solids anywhere in the air, and two tests
+   are in space: `sensing.range` is the signed distance from the quad's centre to the solid (a beam
+   3 m overhead is 3 m away), and the occlusion rays are 3-D, aimed at the obstacle's own height: at
+   its footprint's points at the quad's height clamped into the middle RAY_HEIGHT band of the
+   obstacle's extent (its bottom and top 10 % left out), then at that band's top and bottom; a ball at
+   its centre, then at 0.8 r across the line of sight sideways and in the vertical plane of sight.
 2. Dropout: each visible obstacle is dropped with probability `noise.dropout`, independently per tick.
 3. Noise: independent Gaussian noise of std `noise.position` on each observed obstacle's x and y
-   (static obstacles too: a sensor does not know what moves) and `noise.velocity` on its velocity,
+   (static obstacles too: a sensor does not know what moves) and `noise.velocity` on its velocity
+   (in a 3-D world also on its vertical centre z and its vz),
    `noise.ego_position` on each of the quad's three coordinates and `noise.ego_velocity` on each
    velocity component. Shapes, sizes, names and the `moving` flag are exact; so are time, goal and yaw.
 
-Latency: captures go into a ring buffer at the planner rate and the planner is handed the one taken
-exactly round(`noise.latency` × planner_rate) ticks earlier (the oldest one while fewer have been taken:
-the first ticks all see the first capture). The reset observation (t = 0, before take-off) is a capture
-of its own, never delayed.
+Latency: captures (every observed field, z and vz included) go into a ring buffer at the planner rate
+and the planner is handed the one taken exactly round(`noise.latency` × planner_rate) ticks earlier (the
+oldest one while fewer have been taken: the first ticks all see the first capture). The reset
+observation (t = 0, before take-off) is a capture of its own, never delayed.
 
 Random streams: every draw comes from the episode seed, through children of
 `numpy.random.SeedSequence(seed)` that nothing else uses (`SENSOR_STREAMS`): the gust keeps the episode's
@@ -59,7 +72,8 @@ SENSOR_STREAMS = {"noise": 0, "dropout": 1}
 HOVER_SPEED = 0.05      # m/s: below it the direction of flight is the yaw
 CYLINDER_SPREAD = 0.8   # the side points of a cylinder, as a fraction of its radius
 BOX_SPREAD = 0.9        # a box's corner points, as a fraction of the way from its centre
-RAY_HEIGHT = 0.9        # an obstacle lower than the flight altitude is aimed at this fraction of its height
+RAY_HEIGHT = 0.9        # 2-D: an obstacle lower than the flight altitude is aimed at this fraction of its height;
+                        # 3-D: rays aim within this fraction of its extent, centred
 
 
 def latency_ticks(latency: float, planner_rate: float) -> int:
@@ -79,11 +93,14 @@ class Sensor:
         self.range = float(c["sensing.range"])
         self.half_fov = math.radians(float(c["sensing.fov"])) / 2.0
         self.occlusion = bool(c["sensing.occlusion"])
+        self.half_vfov = math.radians(float(c["sensing.vfov"])) / 2.0
+        self.dims = int(world.scenario.dims)    # 3: range, rays and noise in space (module docstring)
         self.sd_pos, self.sd_vel = float(c["noise.position"]), float(c["noise.velocity"])
         self.sd_ego_pos, self.sd_ego_vel = float(c["noise.ego_position"]), float(c["noise.ego_velocity"])
         self.dropout = float(c["noise.dropout"])
         self.latency = latency_ticks(float(c["noise.latency"]), planner_rate)
-        self._limits_view = math.isfinite(self.range) or self.half_fov < math.pi or self.occlusion
+        self._limits_view = (math.isfinite(self.range) or self.half_fov < math.pi or self.occlusion
+                             or self.half_vfov < math.pi / 2)
         self._noisy = any(v > 0 for v in (self.sd_pos, self.sd_vel, self.sd_ego_pos, self.sd_ego_vel))
         streams = np.random.SeedSequence(seed).spawn(len(SENSOR_STREAMS))
         self._rng_noise = np.random.default_rng(streams[SENSOR_STREAMS["noise"]])
@@ -125,8 +142,8 @@ class Sensor:
             self.last_capture = obs = _observation(truth, truth.position, truth.velocity, seen)
             return obs
         # A row of 6 + 4 n scaled normals: ego position (3), ego velocity (3), then the obstacles'
-        # positions (2 n) and velocities (2 n).
-        z = self._normals.row(6 + 4 * n)
+        # positions (2 n) and velocities (2 n); in a 3-D world then their z (n) and vz (n).
+        z = self._normals.row(6 + (6 if self.dims == 3 else 4) * n)
         self.last_capture = obs = self._noisy_view(truth, visible, z)
         return obs
 
@@ -142,13 +159,19 @@ class Sensor:
         ego, pos, vel = np.empty((2, 3)), np.empty((n, 2)), np.empty((n, 2))
         sense.noisy_states(z, _float64(truth.position), _float64(truth.velocity), sp, sv, positions, velocities, ego,
                            pos, vel)
-        seen = tuple([_with(o, p, v) for o, p, v, k in zip(obstacles, pos, vel, visible, strict=True) if k])
+        if self.dims == 3:      # the vertical centre and velocity, from the row's last 2 n values
+            up = z[6 + 4 * n:].reshape(2, n) + np.array([[o.z for o in obstacles], [o.vz for o in obstacles]])
+            seen = tuple([_with(o, p, v, float(h), float(vh))
+                          for o, p, v, h, vh, k in zip(obstacles, pos, vel, up[0], up[1], visible, strict=True) if k])
+        else:
+            seen = tuple([_with(o, p, v) for o, p, v, k in zip(obstacles, pos, vel, visible, strict=True) if k])
         return _observation(truth, ego[0], ego[1], seen)
 
     def _scales(self, width: int) -> np.ndarray:
-        n = (width - 6) // 4
+        per = 6 if self.dims == 3 else 4
+        n = (width - 6) // per
         return np.array([self.sd_ego_pos] * 3 + [self.sd_ego_vel] * 3 + [self.sd_pos] * (2 * n)
-                        + [self.sd_vel] * (2 * n))
+                        + [self.sd_vel] * (2 * n) + ([self.sd_pos] * n + [self.sd_vel] * n if per == 6 else []))
 
     def _keep_static(self, obstacles) -> None:
         k = sum(1 for o in obstacles if not o.moving)
@@ -156,8 +179,10 @@ class Sensor:
                         np.array([o.velocity for o in obstacles[:k]], dtype=float).reshape(k, 2))
 
     def visible(self, truth: Observation) -> list[bool]:
-        """Range, field of view and line of sight, on the true state (module docstring, step 1)."""
-        qx, qy = float(truth.position[0]), float(truth.position[1])
+        """Range, fields of view and line of sight, on the true state (module docstring, step 1)."""
+        qx, qy, qz = (float(v) for v in truth.position[:3])
+        solid = self.dims == 3
+        vertical = self.half_vfov < math.pi / 2
         out = []
         heading = None
         if self.half_fov < math.pi:
@@ -167,7 +192,8 @@ class Sensor:
             ox, oy = float(o.position[0]), float(o.position[1])
             ok = True
             if self.range < math.inf:
-                ok = _surface_distance(o, ox, oy, qx, qy) <= self.range
+                d = _solid_distance(o, ox, oy, qx, qy, qz) if solid else _surface_distance(o, ox, oy, qx, qy)
+                ok = d <= self.range
             if ok and heading is not None:
                 dx, dy = ox - qx, oy - qy
                 dist = math.sqrt(dx * dx + dy * dy)
@@ -175,6 +201,8 @@ class Sensor:
                 if dist > rb:
                     off = abs((math.atan2(dy, dx) - heading + math.pi) % (2.0 * math.pi) - math.pi)
                     ok = off <= self.half_fov + math.asin(rb / dist)
+            if ok and vertical:
+                ok = _elevation(o, ox, oy, qx, qy, qz) <= self.half_vfov
             out.append(ok)
         if self.occlusion:
             candidates = [i for i, ok in enumerate(out) if ok]
@@ -193,6 +221,16 @@ class Sensor:
         ox, oy, oz = origin.tolist()
         obstacles, geoms = truth.obstacles, self._geoms
         seen: set[int] = set()
+        if self.dims == 3:
+            for i in candidates:
+                o = obstacles[i]
+                for px, py, pz in _aims(o, float(o.position[0]), float(o.position[1]), ox, oy, oz):
+                    vec[0], vec[1], vec[2] = px - ox, py - oy, pz - oz
+                    mujoco.mj_ray(m, d, origin, vec, None, True, body, hit)
+                    if hit[0] == geoms[i]:
+                        seen.add(i)
+                        break
+            return seen
         for i in candidates:
             o = obstacles[i]
             h = RAY_HEIGHT * o.height
@@ -217,6 +255,37 @@ def _surface_distance(o: ObstacleState, ox: float, oy: float, qx: float, qy: flo
     ly = abs(-s * dx + c * dy) - o.half_size[1]
     mx, my = max(lx, 0.0), max(ly, 0.0)
     return math.sqrt(mx * mx + my * my) + min(max(lx, ly), 0.0)
+
+
+def _solid_distance(o: ObstacleState, ox: float, oy: float, qx: float, qy: float, qz: float) -> float:
+    """Signed distance from (qx, qy, qz) to the obstacle's solid (quadplan.worlds.geometry.solid_distance,
+    in scalars)."""
+    dz = qz - o.z
+    if o.shape == "sphere":
+        dx, dy = qx - ox, qy - oy
+        return math.sqrt(dx * dx + dy * dy + dz * dz) - o.radius
+    across, up = _surface_distance(o, ox, oy, qx, qy), abs(dz) - o.height / 2.0
+    return math.hypot(across, up) if across > 0.0 and up > 0.0 else max(across, up)
+
+
+def _elevation(o: ObstacleState, ox: float, oy: float, qx: float, qy: float, qz: float) -> float:
+    """The smallest |elevation| (rad) of a point of the obstacle seen from (qx, qy, qz): 0 when it spans the
+    quad's height. A prism's is that of its farthest footprint point at its nearest height; a ball's is its
+    centre's elevation less its angular radius."""
+    dx, dy = ox - qx, oy - qy
+    flat = math.sqrt(dx * dx + dy * dy)
+    if o.shape == "sphere":
+        dz = abs(o.z - qz)
+        dist = math.hypot(flat, dz)
+        return 0.0 if dist <= o.radius else max(math.atan2(dz, flat) - math.asin(o.radius / dist), 0.0)
+    gap = max(o.bottom - qz, qz - o.top, 0.0)
+    if gap == 0.0:
+        return 0.0
+    if o.shape == "cylinder":
+        far = flat + o.radius
+    else:
+        far = max(math.hypot(px - qx, py - qy) for px, py in _corners(o, ox, oy, 1.0))
+    return math.atan2(gap, far)
 
 
 class _Rows:
@@ -245,10 +314,37 @@ def _points(o: ObstacleState, cx: float, cy: float, qx: float, qy: float):
         yield cx - dy * k, cy + dx * k
         yield cx + dy * k, cy - dx * k
         return
+    yield from _corners(o, cx, cy, BOX_SPREAD)
+
+
+def _corners(o: ObstacleState, cx: float, cy: float, spread: float):
+    """A box's four corners, pulled to `spread` of the way from its centre."""
     c, s = math.cos(o.yaw), math.sin(o.yaw)
-    hx, hy = BOX_SPREAD * o.half_size[0], BOX_SPREAD * o.half_size[1]
+    hx, hy = spread * o.half_size[0], spread * o.half_size[1]
     for a, b in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy)):
         yield cx + c * a - s * b, cy + s * a + c * b
+
+
+def _aims(o: ObstacleState, cx: float, cy: float, qx: float, qy: float, qz: float):
+    """The points of a 3-D world's obstacle that rays aim at (module docstring), the likeliest first."""
+    if o.shape == "sphere":     # the centre, then 0.8 r across the line of sight: sideways, then up and down
+        yield cx, cy, o.z
+        dx, dy, dz = cx - qx, cy - qy, o.z - qz
+        flat = math.sqrt(dx * dx + dy * dy)
+        side = (-dy / flat, dx / flat, 0.0) if flat > 0.0 else (1.0, 0.0, 0.0)
+        dist = math.sqrt(flat * flat + dz * dz) or 1.0
+        # The unit vector in the vertical plane of sight, square to it (horizontal, ahead, when seen from below).
+        lift = (-dx * dz / (flat * dist), -dy * dz / (flat * dist), flat / dist) if flat > 0.0 else (0.0, 1.0, 0.0)
+        k = CYLINDER_SPREAD * o.radius
+        for u in (side, lift):
+            yield cx + k * u[0], cy + k * u[1], o.z + k * u[2]
+            yield cx - k * u[0], cy - k * u[1], o.z - k * u[2]
+        return
+    lo, hi = o.bottom + (1.0 - RAY_HEIGHT) * o.height, o.bottom + RAY_HEIGHT * o.height
+    levels = dict.fromkeys((min(max(qz, lo), hi), hi, lo))     # the quad's own height within reach first
+    for pz in levels:
+        for px, py in _points(o, cx, cy, qx, qy):
+            yield px, py, pz
 
 
 def _float64(a) -> np.ndarray:
@@ -265,10 +361,14 @@ def _observation(truth: Observation, position, velocity, obstacles) -> Observati
     return new
 
 
-def _with(o: ObstacleState, position: np.ndarray, velocity: np.ndarray) -> ObstacleState:
-    """A copy of an obstacle's state at another position and velocity (frozen dataclass, no __init__)."""
+def _with(o: ObstacleState, position: np.ndarray, velocity: np.ndarray, z: float | None = None,
+          vz: float | None = None) -> ObstacleState:
+    """A copy of an obstacle's state at another position and velocity (and, given, z and vz) (frozen dataclass,
+    no __init__)."""
     new = object.__new__(ObstacleState)
     d = new.__dict__
     d.update(o.__dict__)
     d["position"], d["velocity"] = position, velocity
+    if z is not None:
+        d["z"], d["vz"] = z, vz
     return new

@@ -39,6 +39,7 @@ Observation: a dict of float64 arrays (`encode`, shared with `PolicyPlanner`), w
     time               (1,)    s of sim time (the time limit is the scenario's)
     goal               (2,)    goal position
     goal_relative      (2,)    goal - ego (x, y)
+    goal_relative_z    (1,)    the goal's altitude - ego z (a 2-D goal's altitude is the flight altitude)
     obstacle_position  (k, 2)  obstacle footprint centre - ego (x, y)
     obstacle_velocity  (k, 2)  the obstacle's own velocity (subtract `velocity[:2]` for the relative one)
     obstacle_size      (k, 2)  half extents of the footprint's world-axis bounding box: (r, r) for a
@@ -46,9 +47,15 @@ Observation: a dict of float64 arrays (`encode`, shared with `PolicyPlanner`), w
     obstacle_distance  (k,)    signed distance from the ego centre to the footprint's surface (the quad's
                                own radius not subtracted: 0.27 m, `quadplan.flight.airframe.QUAD_RADIUS`)
     obstacle_mask      (k,)    1 for an obstacle, 0 for a padding row (all its values 0)
+    obstacle_vertical  (k, 2)  the obstacle's vertical extent: its bottom - ego z and its top - ego z (a
+                               pillar standing on the floor of a 2-D world: (-z, height - z))
+    obstacle_vz        (k,)    the obstacle's vertical velocity (a thrown ball's; 0 for the others)
 
 Rows are the k obstacles nearest by `obstacle_distance`, nearest first (ties by scenario order),
-static and moving alike; fewer than k obstacles leave padding rows at the end.
+static and moving alike; fewer than k obstacles leave padding rows at the end. The actions are
+horizontal, so the policy is a 2-D planner (SPEC §7): in a 3-D world it observes the obstacles that
+cross its altitude band (`quadplan.planners.base.planar_view`: a ball as the disc it cuts there), with
+their true vertical extent, as `PolicyPlanner` does in a sweep.
 
 Action: `action_spec()`, clipped to its bounds (a non-finite action raises ValueError):
 
@@ -130,6 +137,7 @@ from dm_env import specs
 
 from quadplan.flight.sim import Episode, EpisodeConfig, EpisodeRun
 from quadplan.planners import Observation
+from quadplan.planners.base import planar_view
 from quadplan.planners.policy import (  # noqa: F401 - the encoding and the policy planner, also as quadplan.env.*
     ACTIONS,
     K_NEAREST,
@@ -326,8 +334,10 @@ class PlanningEnv(dm_env.Environment):
         return math.hypot(obs.goal[0] - obs.position[0], obs.goal[1] - obs.position[1])
 
     def _final_observation(self) -> Observation:
-        # EpisodeRun returns no observation once it has ended; the agent still gets the final state.
-        return self._run.observe()
+        # EpisodeRun returns no observation once it has ended; the agent still gets the final state, in a
+        # 3-D world as the 2-D planner it is sees it (its altitude band).
+        obs = self._run.observe()
+        return planar_view(obs) if self.scenario.dims == 3 else obs
 
 
 # --------------------------------------------------------------------------- Gymnasium (optional)
@@ -422,9 +432,11 @@ GYM_DOC = """`PlanningEnv` as a `gymnasium.Env`: the same episodes, observations
                config (EpisodeConfig), compiled, condition: see quadplan.env's module docstring
 
     Observation space: a Dict of float64 Boxes, world frame (m, m/s, rad): position (3,), velocity (3,),
-    yaw (1,), time (1,), goal (2,), goal_relative (2,), and the k nearest obstacles' rows
-    obstacle_position (k, 2) (centre - ego), obstacle_velocity (k, 2), obstacle_size (k, 2) (half
-    extents), obstacle_distance (k,) (to the surface), obstacle_mask (k,) (1 real, 0 padding).
+    yaw (1,), time (1,), goal (2,), goal_relative (2,), goal_relative_z (1,) (the goal's altitude - ego
+    z), and the k nearest obstacles' rows obstacle_position (k, 2) (centre - ego), obstacle_velocity
+    (k, 2), obstacle_size (k, 2) (half extents), obstacle_distance (k,) (to the surface), obstacle_mask
+    (k,) (1 real, 0 padding), obstacle_vertical (k, 2) (bottom - ego z, top - ego z), obstacle_vz (k,).
+    In a 3-D world the obstacles are those crossing the altitude band (the actions are horizontal).
     `normalisation(env)` gives a centre and a scale per key for a network's input.
 
     Action space: "velocity": (vx, vy) in [-v_max, v_max]^2 m/s (norm capped at v_max); "heading":
@@ -469,25 +481,45 @@ def register_gym_envs() -> list[str]:
 def normalisation(env) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """(centre, scale) per observation key, from the env's arena, time limit and v_max: (x - centre) /
     scale is of order one for every key (positions by the arena's half size about its centre, distances
-    by its diagonal, velocities by v_max, time by the time limit, yaw by pi)."""
+    by its diagonal, velocities by v_max, time by the time limit, yaw by pi; heights relative to the quad
+    by the world's height span, `vertical_span`; vertical velocities by v_max or, faster, the fastest
+    vertical speed of an obstacle's motion). A 3-D arena with a height centres z on half of it."""
     inner = getattr(env, "env", env)
     sc = inner.scenario
     half = np.array(sc.arena, dtype=np.float64) / 2.0
     diag = float(np.hypot(*sc.arena))
     v = float(inner.v_max)
     k = inner.k
+    span = vertical_span(sc)
+    times = np.linspace(0.0, sc.time_limit, 1001)
+    vz = max([v] + [float(np.abs(o.velocity3_at(times)[:, 2]).max()) for o in sc.moving_obstacles])
+    if sc.arena_height is None:
+        position = (np.array([*half, sc.altitude]), np.array([*half, max(sc.altitude, 1.0)]))
+    else:
+        position = (np.array([*half, sc.arena_height / 2.0]), np.array([*half, sc.arena_height / 2.0]))
 
     def rows(c, sc_, n):
         return np.broadcast_to(np.asarray(c, dtype=np.float64), (k, n) if n else (k,)).copy(), \
             np.broadcast_to(np.asarray(sc_, dtype=np.float64), (k, n) if n else (k,)).copy()
 
-    return {"position": (np.array([*half, sc.altitude]), np.array([*half, max(sc.altitude, 1.0)])),
+    return {"position": position,
             "velocity": (np.zeros(3), np.full(3, v)), "yaw": (np.zeros(1), np.full(1, math.pi)),
             "time": (np.zeros(1), np.full(1, sc.time_limit)), "goal": (half.copy(), half.copy()),
-            "goal_relative": (np.zeros(2), np.full(2, diag)),
+            "goal_relative": (np.zeros(2), np.full(2, diag)), "goal_relative_z": (np.zeros(1), np.full(1, span)),
             "obstacle_position": rows(0.0, diag, 2), "obstacle_velocity": rows(0.0, v, 2),
             "obstacle_size": rows(0.0, 1.0, 2), "obstacle_distance": rows(0.0, diag, 0),
-            "obstacle_mask": rows(0.0, 1.0, 0)}
+            "obstacle_mask": rows(0.0, 1.0, 0), "obstacle_vertical": rows(0.0, span, 2),
+            "obstacle_vz": rows(0.0, vz, 0)}
+
+
+def vertical_span(scenario: Scenario) -> float:
+    """m: the height a world spans, the scale of its relative heights: the arena's height, or without one
+    the highest of the obstacles' tops (over their motion), the altitude and the start's and goal's."""
+    if scenario.arena_height is not None:
+        return float(scenario.arena_height)
+    times = np.linspace(0.0, scenario.time_limit, 1001)
+    return float(max([scenario.altitude, scenario.start_altitude, scenario.goal3[2]]
+                     + [float(o.position3_at(times)[:, 2].max()) + o.half_height for o in scenario.obstacles]))
 
 
 def __getattr__(name: str):

@@ -21,9 +21,10 @@ from quadplan.planners.base import Observation, Planner, Setpoint
 K_NEAREST = 8
 V_MAX = Gains().v_max_xy    # m/s: the controller's own velocity limit (position mode)
 ACTIONS = ("velocity", "heading")
-_VECTOR_KEYS = (("position", 3), ("velocity", 3), ("yaw", 1), ("time", 1), ("goal", 2), ("goal_relative", 2))
+_VECTOR_KEYS = (("position", 3), ("velocity", 3), ("yaw", 1), ("time", 1), ("goal", 2), ("goal_relative", 2),
+                ("goal_relative_z", 1))
 _OBSTACLE_KEYS = (("obstacle_position", 2), ("obstacle_velocity", 2), ("obstacle_size", 2),
-                  ("obstacle_distance", 0), ("obstacle_mask", 0))
+                  ("obstacle_distance", 0), ("obstacle_mask", 0), ("obstacle_vertical", 2), ("obstacle_vz", 0))
 
 
 def _shapes(k: int) -> dict[str, tuple[int, ...]]:
@@ -44,10 +45,11 @@ def encode(obs: Observation, k: int = K_NEAREST) -> dict[str, np.ndarray]:
     """The observation dict (quadplan.env's module docstring lists its keys) of one planner tick; fresh
     arrays every call."""
     xy = np.asarray(obs.position[:2], dtype=np.float64)
+    z = float(obs.position[2])
     goal = np.asarray(obs.goal, dtype=np.float64)
     out = {"position": np.array(obs.position, dtype=np.float64), "velocity": np.array(obs.velocity, dtype=np.float64),
            "yaw": np.array([obs.yaw], dtype=np.float64), "time": np.array([obs.time], dtype=np.float64),
-           "goal": goal.copy(), "goal_relative": goal - xy}
+           "goal": goal.copy(), "goal_relative": goal - xy, "goal_relative_z": np.array([obs.goal3[2] - z])}
     rows = {key: np.zeros(shape) for key, shape in _shapes(k).items() if key.startswith("obstacle_")}
     if obs.obstacles and k:
         dist = np.array([float(o.distance(xy)) for o in obs.obstacles])
@@ -58,6 +60,8 @@ def encode(obs: Observation, k: int = K_NEAREST) -> dict[str, np.ndarray]:
             rows["obstacle_size"][row] = _half_extents(o)
             rows["obstacle_distance"][row] = dist[i]
             rows["obstacle_mask"][row] = 1.0
+            rows["obstacle_vertical"][row] = (o.bottom - z, o.top - z)
+            rows["obstacle_vz"][row] = o.vz
     out.update(rows)
     return out
 

@@ -8,8 +8,6 @@ sampled from the solids); and whole episodes through `EpisodeRun`, comparing the
 truth tick by tick."""
 
 import math
-import subprocess
-import sys
 
 import mujoco
 import numpy as np
@@ -35,6 +33,13 @@ def world3(obstacles, start=(1.0, 5.0, 1.0), goal=(9.0, 5.0, 1.0), height=8.0, *
 
 def box(name, x, y, z, sx, sy, sz, yaw=0.0):
     return {"name": name, "shape": "box", "position": [x, y, z], "size": [sx, sy, sz], "yaw": yaw}
+
+
+def three_solids(slab_z: float):
+    """A yawed slab in the air, a short floating post and a ball: one solid of each shape."""
+    return world3([box("slab", 5.0, 5.0, slab_z, 2.0, 1.0, 0.4, yaw=30.0),
+                   {"name": "post", "shape": "cylinder", "position": [2.5, 7.5, 1.5], "radius": 0.4, "height": 1.0},
+                   {"name": "ball", "shape": "sphere", "position": [7.5, 2.5, 5.0], "radius": 0.6}])
 
 
 def state(o) -> ObstacleState:
@@ -158,10 +163,7 @@ def test_a_beam_overhead_is_as_far_as_its_solid_in_flight():
 
 def test_range_is_the_solid_distance_for_every_shape_and_side():
     rng = np.random.default_rng(5)
-    scenario = world3([box("slab", 5.0, 5.0, 3.0, 2.0, 1.0, 0.4, yaw=30.0),
-                       {"name": "post", "shape": "cylinder", "position": [2.5, 7.5, 1.5], "radius": 0.4,
-                        "height": 1.0},
-                       {"name": "ball", "shape": "sphere", "position": [7.5, 2.5, 5.0], "radius": 0.6}])
+    scenario = three_solids(slab_z=3.0)
     for _ in range(40):
         q = rng.uniform([0.5, 0.5, 0.3], [9.5, 9.5, 7.5])
         r = rng.uniform(0.5, 6.0)
@@ -264,10 +266,7 @@ def test_a_vertical_field_of_view_leaves_out_an_obstacle_far_above():
 
 def test_the_vertical_field_of_view_is_the_sampled_solids_smallest_elevation():
     rng = np.random.default_rng(3)
-    scenario = world3([box("slab", 5.0, 5.0, 5.0, 2.0, 1.0, 0.4, yaw=30.0),
-                       {"name": "post", "shape": "cylinder", "position": [2.5, 7.5, 1.5], "radius": 0.4,
-                        "height": 1.0},
-                       {"name": "ball", "shape": "sphere", "position": [7.5, 2.5, 5.0], "radius": 0.6}])
+    scenario = three_solids(slab_z=5.0)
     tested = 0
     for _ in range(12):
         q = rng.uniform([0.5, 0.5, 0.3], [9.5, 9.5, 7.5])
@@ -285,12 +284,13 @@ def test_the_vertical_field_of_view_is_the_sampled_solids_smallest_elevation():
 
 @pytest.mark.parametrize("spec", ["sensing.vfov=0", "sensing.vfov=181", "sensing.vfov=-10", "sensing.vfov=nan",
                                   "sensing.vfov=wide"])
-def test_bad_vertical_fields_of_view_are_one_line_and_exit_2(spec):
-    p = subprocess.run([sys.executable, "-m", "quadplan", "run", "empty", "--planner", "straight", "--condition",
-                        spec], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 2 and p.stdout == ""
-    lines = p.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: --condition") and "sensing.vfov" in lines[0]
+def test_bad_vertical_fields_of_view_are_one_line_and_exit_2(spec, capsys):
+    from quadplan.cli import main
+
+    assert main(["run", "empty", "--planner", "straight", "--condition", spec]) == 2
+    out = capsys.readouterr()
+    assert out.out == "" and out.err.count("\n") == 1 and "Traceback" not in out.err
+    assert out.err.startswith("error: --condition") and "sensing.vfov" in out.err
 
 
 def test_the_vertical_field_of_view_is_documented_and_labelled():

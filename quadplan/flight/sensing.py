@@ -180,7 +180,8 @@ class Sensor:
 
     def visible(self, truth: Observation) -> list[bool]:
         """Range, fields of view and line of sight, on the true state (module docstring, step 1)."""
-        qx, qy, qz = (float(v) for v in truth.position[:3])
+        p = truth.position
+        qx, qy, qz = float(p[0]), float(p[1]), float(p[2])
         solid = self.dims == 3
         vertical = self.half_vfov < math.pi / 2
         out = []

@@ -470,8 +470,9 @@ def _diverged(ph: Physics, arena) -> tuple | None:
     if tilt_of(qpos[3:7]) > math.pi / 2:
         return ("flipped",)
     x, y, z = qpos[0], qpos[1], qpos[2]
-    if not (-1.0 <= x <= arena[0] + 1.0 and -1.0 <= y <= arena[1] + 1.0 and z <= arena[2] + 1.0):
-        return ("arena", float(x), float(y), float(z), not (-1.0 <= x <= arena[0] + 1.0 and -1.0 <= y <= arena[1] + 1.0))
+    inside = -1.0 <= x <= arena[0] + 1.0 and -1.0 <= y <= arena[1] + 1.0
+    if not (inside and z <= arena[2] + 1.0):
+        return ("arena", float(x), float(y), float(z), not inside)
     return None
 
 
@@ -484,7 +485,9 @@ def _divergence_message(detail: tuple) -> str:
     if kind == "flipped":
         return "flipped over"
     where = f"({detail[1]:.2f}, {detail[2]:.2f})"
-    return f"left the arena at {where}" if detail[4] else f"left the arena above its height at {where}, z = {detail[3]:.2f}"
+    if detail[4]:
+        return f"left the arena at {where}"
+    return f"left the arena above its height at {where}, z = {detail[3]:.2f}"
 
 
 def _stuck(progress: deque, t: float, goal_distance: float, cfg: EpisodeConfig) -> str | None:
@@ -608,7 +611,8 @@ class EpisodeRun:
                     self._weaken_rotor()
                     continue
                 if why == "cruise":
-                    self._event("cruise", f"reached {self.scenario.start_altitude:.2f} m, planner {self.label} takes over")
+                    self._event("cruise",
+                                f"reached {self.scenario.start_altitude:.2f} m, planner {self.label} takes over")
                     self._cruise_time = self._seg.step * self.phys.dt
                     continue
                 self._terminal(why)

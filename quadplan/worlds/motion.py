@@ -31,7 +31,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
 GRAVITY = 9.81   # m/s^2, a ballistic motion's default
 
 

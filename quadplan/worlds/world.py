@@ -4,7 +4,8 @@ The world is composed with `dm_control.mjcf`: an arena (floor, boundary markers)
 assets/quadrotor.xml attached at the start pose, static obstacles as world geoms and moving obstacles
 as mocap bodies (kinematic: they push the quadrotor but are not pushed, and they do not collide with
 static geometry). A 3-D world's obstacles sit at their own height, spheres are sphere geoms, and a
-solid ceiling (`arena.ceiling`) is a thin slab whose contacts are collisions like an obstacle's. After composition only the plain `mujoco` API is used, with ids resolved once.
+solid ceiling (`arena.ceiling`) is a thin slab whose contacts are collisions like an obstacle's. After
+composition only the plain `mujoco` API is used, with ids resolved once.
 """
 
 from __future__ import annotations

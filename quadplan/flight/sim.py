@@ -470,9 +470,9 @@ def _diverged(ph: Physics, arena) -> tuple | None:
     if tilt_of(qpos[3:7]) > math.pi / 2:
         return ("flipped",)
     x, y, z = qpos[0], qpos[1], qpos[2]
-    if not (-1.0 <= x <= arena[0] + 1.0 and -1.0 <= y <= arena[1] + 1.0 and z <= arena[2] + 1.0):
-        sideways = not (-1.0 <= x <= arena[0] + 1.0 and -1.0 <= y <= arena[1] + 1.0)
-        return ("arena", float(x), float(y), float(z), sideways)
+    inside = -1.0 <= x <= arena[0] + 1.0 and -1.0 <= y <= arena[1] + 1.0
+    if not (inside and z <= arena[2] + 1.0):
+        return ("arena", float(x), float(y), float(z), not inside)
     return None
 
 

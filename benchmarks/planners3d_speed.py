@@ -141,7 +141,8 @@ def main(argv=None) -> int:
               f"{t['success']}/{t['episodes']} success")
     a = results["astar3d_forest"]
     print(f"astar3d on forest: replan p95 {a['replan_ms_p95']:.2f} ms (target <= 5), mean "
-          f"{a['replan_ms_mean']:.2f} ms, first tick {a['first_tick_ms_median']:.1f} ms (median), {a['replans']} replans")
+          f"{a['replan_ms_mean']:.2f} ms, first tick {a['first_tick_ms_median']:.1f} ms (median), "
+          f"{a['replans']} replans")
     m = results["mppi_forest"]
     print(f"mppi on forest at 256 x 30: tick {m['tick_ms_mean']:.2f} ms mean, {m['tick_ms_p95']:.2f} ms p95 "
           f"(target <= 2)")

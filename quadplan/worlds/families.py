@@ -104,7 +104,11 @@ class Family:
     def describe(self) -> str:
         """One line: the summary and every parameter with its unit (a 3-D family: its defaults)."""
         if self.world is not None:
-            return f"{self.summary} ({', '.join(f'{p.name}={format_value(p.default)}' for p in self.declared)})"
+            def settable(p):
+                span = "|".join(p.choices) if p.choices else f"{p.minimum:g}-{p.maximum:g}"
+                return f"{p.name}={format_value(p.default)} in {span}"
+
+            return f"{self.summary} ({', '.join(settable(p) for p in self.declared)})"
         def fmt(key, v):
             text = "-".join(f"{x:g}" for x in v) if isinstance(v, tuple) else f"{v:g}"
             unit = _UNITS.get(key, "")

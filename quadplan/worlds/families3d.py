@@ -297,8 +297,8 @@ FAMILIES_3D = {f.name: f for f in (
     _family("urban", "blocks of varied heights below a solid ceiling: over or around", _urban,
             Param("blocks", int, 10, "buildings wanted (as many as fit with the streets)", 0, 24),
             Param("height_max", float, 4.0, "tallest building, m (the ceiling is at 5 m)", 1.0, 4.4)),
-    _family("dodge", f"balls thrown across the route when the nominal ego (1 m/s from t = {TAKEOFF_TIME_3D:g} s) "
-            "gets there", _dodge,
+    _family("dodge", "balls thrown across the start-goal line when the nominal ego (1 m/s from "
+            f"t = {TAKEOFF_TIME_3D:g} s) gets there", _dodge,
             Param("level", str, "medium", "throws, speed and ball size: easy 2 at 2-3 m/s, medium 4 at 3.5-5 "
                   "m/s, hard 6 at 5.5-7.5 m/s", choices=tuple(LEVELS))),
 )}

@@ -233,7 +233,7 @@ class PlanningEnv(dm_env.Environment):
                  action: str = "velocity", v_max: float = V_MAX, name: str = "policy", reward: Reward | None = None,
                  config: EpisodeConfig | None = None, compiled: bool | None = None, condition=None):
         from quadplan.flight.conditions import parse_condition
-        from quadplan.worlds.families import FAMILIES
+        from quadplan.worlds.families import REGISTRY as FAMILIES
 
         _check_action_options(k, action, v_max)
         self.condition = parse_condition(condition)    # sensing, noise, wind, rotor (SPEC §6); bad: ValueError
@@ -462,7 +462,7 @@ def _camel(ref: str) -> str:
 def gym_ids() -> dict[str, str]:
     """The Gymnasium ids this module registers, with their scenario: one per built-in
     (`quadplan/PaperStatic-v0`) and one per family (`quadplan/Crossing-v0`, seeded by reset)."""
-    from quadplan.worlds.families import FAMILIES
+    from quadplan.worlds.families import REGISTRY as FAMILIES
     from quadplan.worlds.scenario import builtin_names
 
     return {f"quadplan/{_camel(ref)}-v0": ref for ref in (*builtin_names(), *FAMILIES)}

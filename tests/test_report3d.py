@@ -202,23 +202,25 @@ def test_difficulty_bins_and_curve():
 
 
 def test_difficulty_figure_only_when_the_records_carry_difficulty(bench, tmp_path):
-    """The bench's records have no difficulty (None): no figure. The same sweep with difficulty figures
-    in its lines gets difficulty_* columns and the figure."""
+    """The bench's records carry their world's difficulty figures: the difficulty_* columns hold them and
+    the figure is drawn. The same sweep with the figures stripped (None, as in logs written before they
+    existed) draws none."""
     import shutil
 
     out, _, _ = bench
-    assert not (out / "plots" / "success_vs_difficulty.png").exists()
+    lines = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    recs = [line.get("record", line) for line in lines]
+    assert all(r["difficulty"] for r in recs)
+    assert (out / "plots" / "success_vs_difficulty.png").exists()
+    df = pd.read_csv(out / "episodes.csv")
+    assert df["difficulty_density"].tolist() == pytest.approx([r["difficulty"]["density"] for r in recs])
+    assert "success_vs_difficulty.png" in (out / "summary.md").read_text()
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
-    lines = [json.loads(line) for line in (copy / "episodes.jsonl").read_text().splitlines()]
     for line in lines:
-        if "record" in line:
-            line["record"]["difficulty"] = {"density": 0.12, "free_distance": 2.5}
-        else:
-            line["difficulty"] = {"density": 0.12, "free_distance": 2.5}
+        line.get("record", line)["difficulty"] = None
     (copy / "episodes.jsonl").write_text("".join(json.dumps(line) + "\n" for line in lines))
+    shutil.rmtree(copy / "plots")
     report.generate(copy, workers=1)
-    assert (copy / "plots" / "success_vs_difficulty.png").exists()
-    df = pd.read_csv(copy / "episodes.csv")
-    assert df["difficulty_density"].tolist() == [0.12, 0.12] and df["difficulty_free_distance"].tolist() == [2.5, 2.5]
-    assert "success_vs_difficulty.png" in (copy / "summary.md").read_text()
+    assert not (copy / "plots" / "success_vs_difficulty.png").exists()
+    assert "success_vs_difficulty.png" not in (copy / "summary.md").read_text()

@@ -121,39 +121,38 @@ class StaticMap:
         return bool(new)
 
 
-class VoxelPlanner(Planner):
-    """The shell; subclasses implement `search(blocked, start, goal, reverse) -> (voxels (n, 3), cost)`,
-    `reverse` the static cost-to-go's reverse search (`voxel_search.reverse_search`) when `uses_reverse`."""
+RESOLUTION = Param("resolution", float, 0.1, "voxel size, m", 0.02, 1.0)
+MARGIN = Param("margin", float, DEFAULT_MARGIN, "inflation beyond the quad's radius and half-height, m", 0.0, 5.0)
+SWEEP = Param("sweep_horizon", float, 1.0, "s a mover is swept along its velocity", 0.0, 10.0)
+STUCK = Param("stuck_timeout", float, 10.0, "s without a path before stuck", 0.0, 600.0, exclusive_minimum=True)
+
+
+class VoxelBase(Planner):
+    """What every voxel planner has: the static map, movers marked each tick, the search. Subclasses
+    implement `search(blocked, start, goal, reverse) -> (voxels (n, 3), cost)` (`reverse` the static
+    cost-to-go's reverse search, `voxel_search.reverse_search`, when `uses_reverse`) and `plan`."""
 
     dims = 3
     uses_reverse = False
     params = (
-        SPEED,
-        Param("resolution", float, 0.1, "voxel size, m", 0.02, 1.0),
-        Param("margin", float, DEFAULT_MARGIN, "inflation beyond the quad's radius and half-height, m", 0.0, 5.0),
+        SPEED, RESOLUTION, MARGIN,
         Param("replan_period", float, 0.5, "s of sim time between replans", 0.0, 60.0, exclusive_minimum=True),
-        Param("sweep_horizon", float, 1.0, "s a mover is swept along its velocity", 0.0, 10.0),
-        Param("lookahead", float, 0.6, "path follower look-ahead, m", 0.0, 10.0, exclusive_minimum=True),
-        Param("stuck_timeout", float, 10.0, "s without a path before stuck", 0.0, 600.0, exclusive_minimum=True),
+        SWEEP, STUCK,
     )
 
     def __init__(self, speed: float = 1.0, resolution: float = 0.1, margin: float = DEFAULT_MARGIN,
-                 replan_period: float = 0.5, sweep_horizon: float = 1.0, lookahead: float = 0.6,
-                 stuck_timeout: float = 10.0):
+                 replan_period: float = 0.5, sweep_horizon: float = 1.0, stuck_timeout: float = 10.0):
         super().__init__(speed)
         self.resolution, self.margin = float(resolution), float(margin)
         self.replan_period, self.sweep_horizon = float(replan_period), float(sweep_horizon)
         self.stuck_timeout = float(stuck_timeout)
-        self.follower = PathFollower3D(lookahead=lookahead)
         self.reset(None)
 
     def reset(self, obs: Observation | None) -> None:
         self._map: StaticMap | None = None
-        self._voxels: np.ndarray | None = None
         self._last_replan = -math.inf
         self._no_path_since: float | None = None
         self._replanned, self._replans = False, 0
-        self.follower.set_path(None)
         if obs is not None:      # the grid's size is checked (and refused in one line) before take-off
             self._map = StaticMap(obs, self.resolution, self.margin, self.uses_reverse, self.name)
 
@@ -206,6 +205,26 @@ class VoxelPlanner(Planner):
         return blocked
 
     # -- the tick -------------------------------------------------------------------------------------
+
+
+
+class VoxelPlanner(VoxelBase):
+    """The path planners' shell: the search's voxels flown by `PathFollower3D`, replanned every
+    `replan_period` s or when the path ahead lost its line of sight."""
+
+    params = VoxelBase.params[:5] + (
+        Param("lookahead", float, 0.6, "path follower look-ahead, m", 0.0, 10.0, exclusive_minimum=True), STUCK)
+
+    def __init__(self, speed: float = 1.0, resolution: float = 0.1, margin: float = DEFAULT_MARGIN,
+                 replan_period: float = 0.5, sweep_horizon: float = 1.0, lookahead: float = 0.6,
+                 stuck_timeout: float = 10.0):
+        self.follower = PathFollower3D(lookahead=lookahead)
+        super().__init__(speed, resolution, margin, replan_period, sweep_horizon, stuck_timeout)
+
+    def reset(self, obs: Observation | None) -> None:
+        super().reset(obs)
+        self._voxels: np.ndarray | None = None
+        self.follower.set_path(None)
 
     def _path_blocked(self, blocked: np.ndarray) -> bool:
         """Whether the path ahead (follower segment k runs from voxel k - 1 to voxel k) lost its line of sight."""

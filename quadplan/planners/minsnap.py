@@ -26,7 +26,7 @@ import numpy as np
 from quadplan.kernels import voxel_search as vs
 from quadplan.planners import register
 from quadplan.planners.base import Observation, PlannerStuck, Setpoint
-from quadplan.planners.grid3d import SPACE, VoxelPlanner, nearest_free
+from quadplan.planners.grid3d import SPACE, VoxelBase, nearest_free
 from quadplan.planners.params import Param
 from quadplan.planners.snap import allocate
 
@@ -64,11 +64,11 @@ def prune(blocked: np.ndarray, voxels: np.ndarray) -> list[int]:
 
 
 @register
-class MinSnap(VoxelPlanner):
+class MinSnap(VoxelBase):
     name = "minsnap"
     description = "voxel A* path pruned to waypoints, a minimum-snap trajectory under speed and acceleration limits"
     uses_reverse = True
-    params = VoxelPlanner.params[:3] + (
+    params = VoxelBase.params[:3] + (
         Param("replan_period", float, 1.0, "s of sim time between new trajectories", 0.0, 60.0, exclusive_minimum=True),
         Param("sweep_horizon", float, 1.0, "s a mover is swept along its velocity", 0.0, 10.0),
         Param("stuck_timeout", float, 10.0, "s without a path before stuck", 0.0, 600.0, exclusive_minimum=True),
@@ -82,7 +82,7 @@ class MinSnap(VoxelPlanner):
     def __init__(self, speed: float = 1.0, resolution: float = 0.1, margin: float = 0.15, replan_period: float = 1.0,
                  sweep_horizon: float = 1.0, stuck_timeout: float = 10.0, accel: float = 2.0, check_step: float = 0.05,
                  check_horizon: float = 2.0, refinements: int = 4, max_deviation: float = 0.5):
-        super().__init__(speed, resolution, margin, replan_period, sweep_horizon, stuck_timeout=stuck_timeout)
+        super().__init__(speed, resolution, margin, replan_period, sweep_horizon, stuck_timeout)
         self.accel, self.check_step, self.check_horizon = float(accel), float(check_step), float(check_horizon)
         self.refinements, self.max_deviation = int(refinements), float(max_deviation)
 

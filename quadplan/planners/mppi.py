@@ -115,7 +115,8 @@ class MPPI(Planner):
         if planar:
             state[2], state[5] = obs.altitude, 0.0
             goal = np.array([obs.goal[0], obs.goal[1], obs.altitude])
-        noise = self._rng.standard_normal((self.samples, self.horizon, 3)) * self.noise
+        noise = self._rng.standard_normal((self.samples, self.horizon, 3))
+        noise *= self.noise
         if self._map is not None:
             self._map.update(obs)
             origin, resolution, reverse = self._map.grid.origin, self._map.grid.resolution, self._map.reverse
@@ -126,7 +127,7 @@ class MPPI(Planner):
                             self._bounds(obs), origin, resolution, reverse, goal, self._weights, planar,
                             self._costs, self._controls)
         w = np.exp(-(self._costs - self._costs.min()) / self.temperature)
-        nominal = np.tensordot(w / w.sum(), self._controls, axes=1)
+        nominal = (w @ self._controls.reshape(self.samples, -1)).reshape(self.horizon, 3) / w.sum()
         v = state[3:] + nominal[0] * self.dt
         self._debug = {"path": space.integrate(state, nominal, self.dt, self.speed, VZ_MAX),
                        "best_cost": float(self._costs.min())}

@@ -94,10 +94,10 @@ def parse_seeds(text: str) -> list[int]:
 def family_names() -> list[str]:
     """The generated families, or none while quadplan.worlds.families is missing (the suite then skips them)."""
     try:
-        from quadplan.worlds.families import FAMILIES
+        from quadplan.worlds.families import REGISTRY
     except ImportError:
         return []
-    return list(FAMILIES)
+    return list(REGISTRY)        # every family, 2-D and 3-D
 
 
 def default_scenarios(full: bool = False) -> list[str]:

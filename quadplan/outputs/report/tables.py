@@ -348,9 +348,9 @@ def _median(values) -> tuple[float, int]:
 def generated_families() -> set[str]:
     """The names of the generated families (`FAMILY:SEED` scenarios), from quadplan.worlds.families."""
     try:
-        from quadplan.worlds.families import FAMILIES
+        from quadplan.worlds.families import REGISTRY
 
-        return set(FAMILIES)
+        return set(REGISTRY)
     except Exception:  # the report must not depend on the generators importing cleanly
         return set()
 

@@ -85,6 +85,7 @@ def _load_all() -> None:
         astar,
         astar3d,
         dstar_lite,
+        dstar_lite3d,
         fcd,
         minsnap,
         mppi,

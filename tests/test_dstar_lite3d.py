@@ -14,7 +14,7 @@ from quadplan import kernels
 from quadplan.flight.sim import EpisodeConfig, run_episode
 from quadplan.kernels import voxel_dstar
 from quadplan.kernels import voxel_search as vs
-from quadplan.planners.dstar_lite3d import DStarLite3D
+from quadplan.planners.dstar_lite3d import DStarLite3D, DStarLite3DPlanner
 from quadplan.worlds.scenario import load_scenario
 from tests.test_voxel_search import _free_pair, _graph, _world
 
@@ -120,3 +120,32 @@ def test_compiled_kernels_equal_interpreted():
         assert len(a) == len(b)
         for x, y in zip(a, b, strict=True):
             assert np.array_equal(x, y)
+
+
+class Checked(DStarLite3DPlanner):
+    """dstar-lite3d, each of its answers in flight checked against a fresh A* on the same grid."""
+
+    name = "dstar-lite3d"
+
+    def reset(self, obs) -> None:
+        super().reset(obs)
+        self.answers, self.changed = 0, 0
+
+    def search(self, blocked, start, goal, reverse):
+        path, cost = super().search(blocked, start, goal, reverse)
+        work = vs.search_space(blocked.size)
+        _, expect = vs.voxel_search(blocked, start, goal, False, *vs.no_reverse(), *work, 1)
+        assert cost == expect, (self.answers, cost, expect)
+        assert len(path) == 0 or (tuple(path[0]) == tuple(start) and tuple(path[-1]) == tuple(goal))
+        self.answers, self.changed = self.answers + 1, self.changed + self._dstar.changed
+        return path, cost
+
+
+@pytest.mark.parametrize("world", ["window-beam-ball", "dodge:1"])
+def test_the_planner_flies_worlds_with_movers_equal_to_a_fresh_astar_at_every_replan(world):
+    """Movers thrown across the way (astar3d is hit by these balls as well: the shell's sweep, not the
+    search, decides that): no error, and every incremental answer is a fresh A*'s."""
+    planner = Checked()
+    rec = run_episode(load_scenario(world), planner, config=EpisodeConfig(gust_std=0.0)).record
+    assert rec["status"] in ("success", "collision", "timeout"), (rec["status"], rec.get("error"))
+    assert planner.answers >= 3 and planner.changed > 0

@@ -87,7 +87,7 @@ class DStarLite3D:
 @register
 class DStarLite3DPlanner(VoxelPlanner):
     name = "dstar-lite3d"
-    description = "D* Lite (optimised) on a 26-connected voxel grid (0.1 m), repaired as footprints enter and leave voxels"
+    description = "D* Lite (optimised) on a 26-connected voxel grid (0.1 m), repaired as footprints enter and leave"
 
     def reset(self, obs) -> None:
         super().reset(obs)

@@ -51,7 +51,7 @@ WORLDS = {
 
 
 @pytest.mark.parametrize("world", list(WORLDS))
-@pytest.mark.parametrize("planner", ["astar3d", "thetastar3d", "minsnap", "mppi"])
+@pytest.mark.parametrize("planner", ["astar3d", "thetastar3d", "minsnap", "mppi", "vo3d"])
 def test_a_3d_planner_flies_what_only_3d_motion_can(world, planner):
     rec = run_episode(WORLDS[world], planner, config=CALM).record
     assert rec["status"] == "success", (world, planner, rec["status"], rec["message"])

@@ -92,6 +92,7 @@ def _load_all() -> None:
         thetastar,
         thetastar3d,
         vo,
+        vo3d,
     )
 
     BUILTINS = frozenset(n for n, c in REGISTRY.items() if c.__module__.startswith("quadplan.planners."))

@@ -44,6 +44,9 @@ from quadplan.planners.follower import PathFollower3D
 from quadplan.planners.grid import DEFAULT_MARGIN
 from quadplan.planners.grid3d import SPACE, StaticMap, goal_point, nearest_free, position_of
 from quadplan.planners.params import Param
+from quadplan.planners.vo import VelocityObstacle
+
+_VO = {p.name: p for p in VelocityObstacle.params}      # the parameters it shares with `vo`
 
 VZ_MAX = 1.0       # m/s: the controller's climb limit (Gains.v_max_z)
 _SAMPLE = 0.05     # m, largest relative travel between two time samples
@@ -75,21 +78,16 @@ class VelocityObstacle3D(Planner):
     dims = 3
     params = (
         SPEED,
-        Param("horizon", float, 2.0, "s of the velocity-obstacle time horizon", 0.0, 30.0, exclusive_minimum=True),
-        Param("margin", float, 0.15, "extra clearance to moving obstacles, m", 0.0, 5.0),
+        *(_VO[name] for name in ("horizon", "margin")),
         Param("n_headings", int, 16, "candidate headings", 4, 720),
         Param("n_speeds", int, 3, "candidate horizontal speeds per heading", 1, 50),
         Param("n_climbs", int, 5, "candidate climb rates from -1 to 1 m/s (1: level only)", 1, 21),
-        Param("static_horizon", float, 0.5, "s of look-ahead against static obstacles", 0.0, 30.0),
-        Param("static_margin", float, 0.05, "extra clearance to static obstacles, m", 0.0, 5.0),
+        *(_VO[name] for name in ("static_horizon", "static_margin")),
         Param("resolution", float, 0.1, "voxel size of the global path's map, m", 0.02, 1.0),
         Param("map_margin", float, DEFAULT_MARGIN, "inflation of that map beyond the quad's size, m", 0.0, 5.0),
-        Param("lookahead", float, 0.6, "path follower look-ahead, m", 0.0, 10.0, exclusive_minimum=True),
         Param("replan_period", float, 1.0, "s of sim time between global replans", 0.0, 600.0,
               exclusive_minimum=True),
-        Param("replan_distance", float, 1.0, "m off the global path before it is replanned", 0.0, 100.0,
-              exclusive_minimum=True),
-        Param("smoothing", float, 0.5, "weight of the previous velocity in the choice", 0.0, 100.0),
+        *(_VO[name] for name in ("lookahead", "replan_distance", "smoothing")),
         Param("accel_limit", float, 15.0, "largest observed acceleration of a mover taken as one, m/s^2 "
               "(0: constant velocity)", 0.0, 1000.0),
     )

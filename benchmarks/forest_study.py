@@ -68,7 +68,13 @@ def _floats(text: str, option: str) -> list[float]:
 
 
 def _label(planner: str, speed: float | None) -> str:
-    return make_planner(planner if speed is None else f"{planner}[speed={speed:g}]").label
+    spec = planner if speed is None else f"{planner}[speed={speed:g}]"
+    try:
+        return make_planner(spec).label
+    except KeyError as e:
+        raise BenchError(f"--planners: {e.args[0]}") from None
+    except ValueError as e:    # a SpecError: a speed out of the planner's range
+        raise BenchError(f"--speeds: {e}") from None
 
 
 def _world_label(family: str, key: str, value) -> str:
@@ -102,7 +108,8 @@ def run_study(name: str, planners: dict[str, tuple], worlds: dict[str, object], 
 
 def cell(recs: list[dict]) -> dict:
     """The four figures of one cell: success and collision counts with Wilson intervals; the medians of
-    time to goal and of ∫‖j‖² dt over the successful episodes with percentile-bootstrap intervals."""
+    time to goal and of ∫‖j‖² dt over the successful episodes with percentile-bootstrap intervals; and
+    the median of the episodes' maximum speed (what the commanded speed became)."""
     n = len(recs)
     ok = [r for r in recs if r["status"] == "success"]
     hits = sum(r["status"] == "collision" for r in recs)
@@ -111,7 +118,9 @@ def cell(recs: list[dict]) -> dict:
     return {"n": n, "success": len(ok), "success_ci": wilson_interval(len(ok), n), "collision": hits,
             "collision_ci": wilson_interval(hits, n),
             "time": float(np.median(times)) if times else math.nan, "time_ci": bootstrap_median_ci(times),
-            "jerk": float(np.median(jerks)) if jerks else math.nan, "jerk_ci": bootstrap_median_ci(jerks)}
+            "jerk": float(np.median(jerks)) if jerks else math.nan, "jerk_ci": bootstrap_median_ci(jerks),
+            "max_speed": float(np.median(speeds)) if (speeds := [r["max_speed"] for r in recs
+                                                                 if r["max_speed"] is not None]) else math.nan}
 
 
 def cells(records: dict, rows: list[tuple], cols: list[tuple]) -> dict:
@@ -136,7 +145,7 @@ def _median(x: float, ci, fmt: str) -> str:
 
 
 FOREST_COLUMNS = ("planner", "spacing m", "speed m/s", "success [95 % CI]", "collision [95 % CI]",
-                  "time to goal s, median [CI]", "∫‖j‖² dt m²/s⁵, median [CI]")
+                  "time to goal s, median [CI]", "∫‖j‖² dt m²/s⁵, median [CI]", "max speed m/s, median")
 DODGE_COLUMNS = ("planner", "level", "success [95 % CI]", "collision [95 % CI]", "time to goal s, median [CI]")
 
 
@@ -148,7 +157,8 @@ def forest_rows(table: dict, planners: list[str], spacings: list[float], speeds:
                 c = table[((p, v), s)]
                 rows.append((p, f"{s:g}", f"{v:g}", _rate(c["success"], c["n"], c["success_ci"]),
                              _rate(c["collision"], c["n"], c["collision_ci"]), _median(c["time"], c["time_ci"], ".1f"),
-                             _median(c["jerk"], c["jerk_ci"], ".0f")))
+                             _median(c["jerk"], c["jerk_ci"], ".0f"),
+                             "—" if not math.isfinite(c["max_speed"]) else f"{c['max_speed']:.2f}"))
     return rows
 
 
@@ -249,8 +259,8 @@ Every number and figure on this page comes from one run of
   30° tilt limit. Measured on `forest[spacing=8]:0` before the study: `astar3d[speed=4]` reached a
   maximum speed of 3.9 m/s and `fcdapf[speed=3]` 3.05 m/s, while `minsnap[speed=3]` reached only
   1.5 m/s (its trajectory setpoints are within v_max_xy and its own acceleration limits). The
-  commanded speed is therefore an upper bound, reached by the heading-mode planners; the time to goal
-  shows what each planner made of it.
+  commanded speed is therefore an upper bound; the table's last column (the median over the cell's
+  episodes of the maximum speed flown) shows what each planner made of it.
 - **Metrics.** Success and collision: the episode's status. Time to goal: sim time at success.
   ∫‖j‖² dt: the record's `jerk_integral` (jerk from the 50 Hz telemetry's velocity differences, from
   take-over to the end). Times and jerk are taken over the successful episodes only.

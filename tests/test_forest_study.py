@@ -64,7 +64,7 @@ def test_forest_table_is_the_records(run):
     rows = study.parse_table(text, study.FOREST_COLUMNS)
     assert len(rows) == 4
     seen = set()
-    for planner, spacing, speed, success, collision, time_cell, jerk_cell in rows:
+    for planner, spacing, speed, success, collision, time_cell, jerk_cell, vmax_cell in rows:
         # The records name the cell by its labels (defaults dropped): fcdapf at 1 m/s is "fcdapf".
         label = planner if float(speed) == 1 else f"{planner}[speed={speed}]"
         family = "forest" if float(spacing) == 4 else f"forest[spacing={spacing}]"
@@ -80,6 +80,7 @@ def test_forest_table_is_the_records(run):
             assert float(jerk_cell.split()[0]) == pytest.approx(np.median(jerks), abs=0.51)
         else:
             assert time_cell == jerk_cell == "—"
+        assert float(vmax_cell) == pytest.approx(np.median([r["max_speed"] for r in cell]), abs=0.0051)
     assert len(seen) == len(recs)               # every record is in exactly one cell
     assert "1 planners × 2 spacings × 2 speeds × 2 worlds = 8 episodes" in text
     assert (doc.parent / study.FOREST_FIGURE).stat().st_size > 0

@@ -286,8 +286,10 @@ def render_doc(*, command: str, cpus: int, forest: dict | None, dodge: dict | No
                      f"{dodge['worlds']} worlds = {dodge['episodes']} episodes.")
         walls.append(f"dodge {dodge['wall'] / 60:.1f} min")
     planners = (forest or dodge)["planners"]
-    missing = [p for p in OPTIONAL_PLANNERS if p not in planners]
+    missing = [p for p in OPTIONAL_PLANNERS if p not in planners and p not in default_planners()]
+    left_out = [p for p in default_planners() if p not in planners]
     note = (f"Studied: {', '.join(f'`{p}`' for p in planners)}"
+            + (f"; registered but not in this run: {', '.join(f'`{p}`' for p in left_out)}" if left_out else "")
             + (f"; not registered when this ran: {', '.join(f'`{p}`' for p in missing)}." if missing else "."))
     text = _INTRO.format(
         command=command, counts=" ".join(parts), wall=", ".join(walls), cpus=cpus,

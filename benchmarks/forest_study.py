@@ -104,6 +104,10 @@ def run_study(name: str, planners: dict[str, tuple], worlds: dict[str, object], 
     return {k: r for k, r in read_episodes(out).items() if k in wanted}, wall
 
 
+def _episode_time(records: dict) -> float:
+    return sum(r.get("wall_time") or 0.0 for r in records.values())
+
+
 # ------------------------------------------------------------------------------------------ statistics
 
 def cell(recs: list[dict]) -> dict:
@@ -236,8 +240,10 @@ Every number and figure on this page comes from one run of
 {command}
 ```
 
-{counts} Wall time: {wall} (the sweep's own measure, summed over its sessions, on this machine's
-{cpus} shared cores).
+{counts} Wall time: {wall}. Elapsed is the sweep's own measure summed over the sessions of its results
+directory (a directory resumed with more planners counts their sessions too); episode time is the sum
+of the records' `wall_time` (each episode's own, without worker start-up), on this machine's {cpus}
+shared cores.
 
 ## Method
 
@@ -280,11 +286,11 @@ def render_doc(*, command: str, cpus: int, forest: dict | None, dodge: dict | No
     if forest:
         parts.append(f"Forest: {len(forest['planners'])} planners × {len(forest['spacings'])} spacings × "
                      f"{len(forest['speeds'])} speeds × {forest['worlds']} worlds = {forest['episodes']} episodes.")
-        walls.append(f"forest {forest['wall'] / 60:.1f} min")
+        walls.append(f"forest {forest['wall'] / 60:.1f} min elapsed, {forest['episode_time'] / 60:.1f} min of episodes")
     if dodge:
         parts.append(f"Dodge: {len(dodge['planners'])} planners × {len(dodge['levels'])} levels × "
                      f"{dodge['worlds']} worlds = {dodge['episodes']} episodes.")
-        walls.append(f"dodge {dodge['wall'] / 60:.1f} min")
+        walls.append(f"dodge {dodge['wall'] / 60:.1f} min elapsed, {dodge['episode_time'] / 60:.1f} min of episodes")
     planners = (forest or dodge)["planners"]
     missing = [p for p in OPTIONAL_PLANNERS if p not in planners and p not in default_planners()]
     left_out = [p for p in default_planners() if p not in planners]
@@ -392,7 +398,7 @@ def _main(args, argv) -> int:
         table = cells(records, [((p, v), lb) for lb, (p, v) in labels.items()],
                       [(s, fl) for fl, s in fams.items()])
         forest = {"table": table, "planners": planners, "spacings": spacings, "speeds": speeds, "worlds": worlds,
-                  "wall": wall, "episodes": len(records)}
+                  "wall": wall, "episodes": len(records), "episode_time": _episode_time(records)}
     if levels:
         labels = {_label(p, None): (p, None) for p in planners}
         fams = {_world_label("dodge", "level", lv): lv for lv in levels}
@@ -400,7 +406,7 @@ def _main(args, argv) -> int:
                                   args.progress)
         table = cells(records, [(p, lb) for lb, (p, _) in labels.items()], [(lv, fl) for fl, lv in fams.items()])
         dodge = {"table": table, "planners": planners, "levels": levels, "worlds": dodge_worlds, "wall": wall,
-                 "episodes": len(records)}
+                 "episodes": len(records), "episode_time": _episode_time(records)}
     if forest is None and dodge is None:
         raise BenchError("--skip-forest: and no --levels: nothing to run")
     print(f"flown in {time.perf_counter() - t0:.0f} s", file=sys.stderr)

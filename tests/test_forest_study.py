@@ -83,6 +83,8 @@ def test_forest_table_is_the_records(run):
         assert float(vmax_cell) == pytest.approx(np.median([r["max_speed"] for r in cell]), abs=0.0051)
     assert len(seen) == len(recs)               # every record is in exactly one cell
     assert "1 planners × 2 spacings × 2 speeds × 2 worlds = 8 episodes" in text
+    spent = float(re.search(r"forest [0-9.]+ min elapsed, ([0-9.]+) min of episodes", text)[1])
+    assert spent == pytest.approx(sum(r["wall_time"] for r in recs) / 60, abs=0.051)
     assert (doc.parent / study.FOREST_FIGURE).stat().st_size > 0
 
 

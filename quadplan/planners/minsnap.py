@@ -8,8 +8,8 @@ position and velocity to the goal at rest, become a minimum-snap piecewise polyn
 snap: the QP solved exactly, durations scaled until the sampled speed and acceleration are within
 `speed` and `accel`). The trajectory is checked against the grid, sampled every `check_step` s: where a
 sample falls in a blocked voxel (the polynomial bulges past a corner), the leg's midpoint on the A*
-path becomes a waypoint and it is solved again (up to `refinements` times, then the A* path's voxels
-themselves are the waypoints).
+path becomes a waypoint and it is solved again (up to `refinements` times, then every third voxel of
+the A* path is a waypoint).
 
 Each tick flies `Setpoint.trajectory(p, v, a)` at the time one tick ahead, with velocity and
 acceleration feed-forward. A trajectory is kept while it is good: it is replaced (from where the quad is,
@@ -32,6 +32,7 @@ from quadplan.planners.snap import allocate
 
 TICK_AHEAD = 0.05      # s: the setpoint is the trajectory's state one planner tick (20 Hz) ahead
 MAX_LEG = 1.0          # m: legs are subdivided to at most this (see `subdivide`)
+FALLBACK_STEP = 3      # voxels between the waypoints when the refinements did not clear a trajectory
 
 
 def _segment_distance(x: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
@@ -127,7 +128,8 @@ class MinSnap(VoxelBase):
             if b - a < 2:
                 break
             keep.insert(leg + 1, (a + b) // 2)
-        return allocate(subdivide(np.vstack([p, centres[1:-1], goal]), MAX_LEG), self.speed, self.accel, start)
+        dense = centres[1:-1][::FALLBACK_STEP]    # the A* path itself, every FALLBACK_STEP-th voxel
+        return allocate(subdivide(np.vstack([p, dense, goal]), MAX_LEG), self.speed, self.accel, start)
 
     def plan(self, obs: Observation) -> Setpoint:
         self._replanned = False

@@ -10,7 +10,7 @@ trajectory minimises J = sum over segments of the integral of |d^4 p / dt^4|^2 d
 waypoint passed at its segment boundary; velocity, acceleration and jerk given at the start (the state
 the quad is in) and zero at the end; velocity, acceleration and jerk continuous at every interior
 waypoint. It is the equality-constrained QP min c'Qc s.t. Ac = b, solved exactly through its KKT
-system (one factorisation for the three axes). The optimum is continuous to the sixth derivative at
+system (one LU factorisation for the three axes). The optimum is continuous to the sixth derivative at
 interior waypoints (the Euler-Lagrange condition of J; tests/test_minsnap.py measures it).
 
 Time allocation: durations start from the trapezoidal time of each leg at `v_max`, `a_max`; then all
@@ -142,18 +142,23 @@ def min_snap(waypoints, durations, start_derivatives=None) -> PiecewisePolynomia
     for i in range(m):
         q[i * N_COEF:(i + 1) * N_COEF, i * N_COEF:(i + 1) * N_COEF] = _snap_cost_unit() / T[i] ** 7
     kkt = np.block([[2.0 * q, a.T], [a, np.zeros((len(a), len(a)))]])
-    solution = np.linalg.lstsq(kkt, np.concatenate([np.zeros((n, dims)), b]), rcond=None)[0]
+    rhs = np.concatenate([np.zeros((n, dims)), b])
+    try:       # the constraints are independent: the KKT matrix is regular (LU, not least squares)
+        solution = np.linalg.solve(kkt, rhs)
+    except np.linalg.LinAlgError:
+        solution = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
     return PiecewisePolynomial(solution[:n].reshape(m, N_COEF, dims), T.copy())
 
 
 def leg_times(waypoints, v_max: float, a_max: float) -> np.ndarray:
     """A first guess of each leg's time: its length at `v_max`, the first and last legs with the ramp to
-    and from rest at `a_max` (v_max / 2 a_max each), every leg at least the time to cover it from rest."""
+    and from rest at `a_max` (v_max / 2 a_max each) and at least the time to cover them from rest (the
+    interior legs are flown through, not from rest)."""
     d = np.linalg.norm(np.diff(np.asarray(waypoints, dtype=float), axis=0), axis=1)
     t = d / v_max
-    t[0] += v_max / (2.0 * a_max)
-    t[-1] += v_max / (2.0 * a_max)
-    return np.maximum(t, np.sqrt(d / a_max))
+    t[0] = max(t[0] + v_max / (2.0 * a_max), math.sqrt(d[0] / a_max))
+    t[-1] = max(t[-1] + v_max / (2.0 * a_max), math.sqrt(d[-1] / a_max))
+    return t
 
 
 def allocate(waypoints, v_max: float, a_max: float, start_derivatives=None, samples: int = 24,

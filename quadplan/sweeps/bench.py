@@ -419,7 +419,10 @@ def _write_scenarios(out: Path, sweep: Sweep) -> None:
 # ------------------------------------------------------------------------------------------ command
 
 WARM_UP_PLANNERS = ("astar", "thetastar", "dstar-lite", "fcdapf", "vo", "apf")
-"""Between them they call every kernel (grid, cells, local planners; under `noisy`, the sensor's)."""
+"""Between them they call every kernel of the 2-D planners (grid, cells, local; under `noisy`, the sensor's)."""
+WARM_UP_PLANNERS_3D = ("astar3d", "thetastar3d", "dstar-lite3d", "vo3d", "apf3d", "mppi")
+"""Flown on `window-beam-ball` (a 3-D world with a thrown ball) they call the 3-D kernels (voxel marking and
+searches, D* Lite, the clearance in space, VO in 3-D), and its record the 3-D optimal length's (solids)."""
 
 
 def warm_kernels() -> None:
@@ -435,12 +438,16 @@ def warm_kernels() -> None:
     from quadplan.worlds.scenario import load_scenario
 
     t0 = time.perf_counter()
-    print("compiling quadplan's numba kernels once (the first run after an install: about two minutes on "
+    print("compiling quadplan's numba kernels once (the first run after an install: a few minutes on "
           "two cores, then cached for every later run)...", file=sys.stderr, flush=True)
     world = load_scenario("paper-dynamic")
     for name in WARM_UP_PLANNERS:
         with contextlib.suppress(Exception):   # a planner that fails here fails in its episodes too, recorded
             run_episode(world, name, seed=0, config=EpisodeConfig(), condition="noisy")
+    world3d = load_scenario("window-beam-ball")
+    for name in WARM_UP_PLANNERS_3D:
+        with contextlib.suppress(Exception):
+            run_episode(world3d, name, seed=0, config=EpisodeConfig(), condition="oracle")
     print(f"compiled in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
 
 

@@ -177,6 +177,22 @@ def test_the_static_cost_to_go_stays_an_exact_search_heuristic_when_movers_block
         assert rclosed.any() and np.array_equal(rg[rclosed], field[rclosed])
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_a_completed_reverse_search_holds_dijkstras_field_everywhere(seed):
+    """Run to its end (what mppi does once per static map), the reverse search has closed every voxel the
+    goal can be reached from, with scipy's Dijkstra cost, and left the others open at inf: each later
+    lookup is one read."""
+    blocked = _world(seed)
+    a, b = _free_pair(blocked, np.random.default_rng(7 + seed))
+    reverse = vs.reverse_search(blocked, b, a)
+    vs.complete_reverse(*reverse)
+    rg, rclosed, rn = reverse[2], reverse[3], reverse[7]
+    ref = dijkstra(_graph(blocked), indices=int(np.ravel_multi_index(b, blocked.shape)))
+    reach = np.isfinite(ref)
+    assert rn[0] == 0 and np.array_equal(rclosed, reach)
+    assert np.allclose(rg[reach], ref[reach], atol=1e-9) and np.isinf(rg[~reach]).all()
+
+
 def test_nearest_free_is_the_nearest_by_brute_force():
     rng = np.random.default_rng(8)
     blocked = _world(2, density=0.6)

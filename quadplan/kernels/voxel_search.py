@@ -218,6 +218,20 @@ def cost_to_go(rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn, t):
     the reverse search until t is closed."""
     if rclosed[t]:
         return rg[t]
+    resume(rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn, t)
+    return rg[t] if rclosed[t] else INF
+
+
+@kernel
+def complete_reverse(rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn):
+    """Run the reverse search to its end: every voxel's cost-to-go exact, each later lookup one read
+    (for a planner that asks for many voxels all over the map, as MPPI's roll-outs do)."""
+    resume(rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn, -1)
+
+
+@kernel(inline=True)
+def resume(rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn, t):
+    """Expand the reverse search until vertex t is closed (t = -1: until nothing is left open)."""
     nx, ny, nz = rblocked.shape
     n = rn[0]
     while n > 0:
@@ -238,7 +252,6 @@ def cost_to_go(rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn, t):
         if u == t:
             break
     rn[0] = n
-    return rg[t] if rclosed[t] else INF
 
 
 @kernel

@@ -84,16 +84,18 @@ def position_of(obs: Observation) -> np.ndarray:
 class StaticMap:
     """A world's static voxel layer (built at the first observation, grown when a static obstacle is
     first seen), the goal's voxel on it and, with `reverse`, the reverse search of its exact cost-to-go
-    (restarted whenever the layer grows)."""
+    (restarted whenever the layer grows); with `complete`, that search is run to its end at once, for a
+    planner that looks up voxels all over the map."""
 
-    def __init__(self, obs: Observation, resolution: float, margin: float, reverse: bool, who: str):
+    def __init__(self, obs: Observation, resolution: float, margin: float, reverse: bool, who: str,
+                 complete: bool = False):
         size, origin = world_volume(obs, resolution)
         n = math.prod(max(int(math.ceil(s / resolution - 1e-9)), 1) for s in size)
         if n > MAX_VOXELS:
             raise ValueError(f"{who}: the world's grid would hold {n:,} voxels at {resolution:g} m "
                              f"(at most {MAX_VOXELS:,}): use a coarser resolution")
         self.inflation = (obs.quad_radius + margin, obs.quad_half_height + margin)
-        self.use_reverse = reverse
+        self.use_reverse, self.complete = reverse, complete
         if obs.dims == 2:          # one layer: no floor or ceiling to block
             self.grid = VoxelGrid(size, resolution, origin)
             self.grid.mark(obs.static_obstacles, *self.inflation)
@@ -110,6 +112,8 @@ class StaticMap:
         if self.use_reverse and self.goal_voxel is not None:
             first = nearest_free(grid.blocked, grid.index_of(position_of(obs))) or self.goal_voxel
             self.reverse = vs.reverse_search(grid.blocked, self.goal_voxel, first)
+            if self.complete:
+                vs.complete_reverse(*self.reverse)
 
     def update(self, obs: Observation) -> bool:
         """Mark the static obstacles seen for the first time; whether there were any."""

@@ -19,7 +19,8 @@ sequence is shifted by one tick for the next.
 
 The cost-to-go is the static map's exact one from a global search (quadplan.planners.grid3d.StaticMap:
 the 26-connected voxel grid at `map_resolution`, inflated by the quad's size + `map_margin`, its reverse
-A* from the goal resumed for the voxels the roll-outs reach), so a wall with one opening, a trap or a
+A* from the goal run to its end when the map is built or grows: the roll-outs look up thousands of
+voxels a tick, each then one read), so a wall with one opening, a trap or a
 window does not hold it in a local minimum of the distance; `map_resolution=0` takes the straight line
 instead. Noise is drawn from a Generator seeded with the episode's seed (`Planner.seed`): same episode,
 same record.
@@ -57,13 +58,13 @@ class MPPI(Planner):
               5.0),
         Param("effort_weight", float, 0.05, "weight of |a|^2 in the running cost", 0.0, 100.0),
         Param("proximity_weight", float, 20.0, "penalty at zero clearance (quadratic from `proximity`)", 0.0, 1e4),
-        Param("map_resolution", float, 0.1, "voxel size of the cost-to-go's map, m (0: the straight line)", 0.0, 1.0),
+        Param("map_resolution", float, 0.2, "voxel size of the cost-to-go's map, m (0: the straight line)", 0.0, 1.0),
         Param("map_margin", float, 0.05, "inflation of that map beyond the quad's size, m", 0.0, 2.0),
     )
 
     def __init__(self, speed: float = 1.0, samples: int = 256, horizon: int = 30, dt: float = 0.1,
                  temperature: float = 0.5, noise: float = 1.5, accel: float = 3.0, proximity: float = 0.3,
-                 effort_weight: float = 0.05, proximity_weight: float = 20.0, map_resolution: float = 0.1,
+                 effort_weight: float = 0.05, proximity_weight: float = 20.0, map_resolution: float = 0.2,
                  map_margin: float = 0.05):
         super().__init__(speed)
         self.samples, self.horizon, self.dt = int(samples), int(horizon), float(dt)
@@ -85,7 +86,7 @@ class MPPI(Planner):
         self._weights = np.array([1.0, 1.0, self.effort_weight, self.proximity_weight, 1e4])
         self._map = None
         if obs is not None and self.map_resolution > 0:
-            self._map = StaticMap(obs, self.map_resolution, self.map_margin, True, self.name)
+            self._map = StaticMap(obs, self.map_resolution, self.map_margin, True, self.name, complete=True)
 
     def _bounds(self, obs: Observation) -> np.ndarray:
         top = obs.arena_height if obs.arena_height is not None else max(obs.altitude, float(obs.goal3[2])) + 3.0

@@ -15,12 +15,15 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, replace
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
 from quadplan.planners.params import Param
 from quadplan.worlds.geometry import bounding_radius, footprint_distance
+
+if TYPE_CHECKING:
+    from quadplan.perception.occupancy import Occupancy
 
 SPEED = Param("speed", float, 1.0, "cruise speed, m/s", minimum=0.0, exclusive_minimum=True, maximum=5.0)
 BAND_MARGIN = 0.1   # m: a 2-D planner's altitude band reaches this far beyond the quad's vertical extent
@@ -66,7 +69,12 @@ class ObstacleState:
 
 @dataclass(frozen=True)
 class Observation:
-    """Ego state and world as read from the simulation at one planner tick."""
+    """Ego state and world as read from the simulation at one planner tick.
+
+    Under a perception condition (`sensing.source = depth | lidar`, SPEC §8) `obstacles` is what
+    perception produced (the map's static part as boxes, the tracked movers as moving cylinders or
+    spheres), `points` the last scan's returns and `occupancy` a read-only view of the voxel map;
+    under `oracle` both stay None."""
 
     time: float                     # s of sim time
     position: np.ndarray            # (3,) m
@@ -83,6 +91,8 @@ class Observation:
     ceiling: bool = False           # the arena's top is solid
     quad_half_height: float = 0.04  # m, vertical semi-axis of the quad's collision shape
     dims: int = 2                   # the world's: 3 for a world of SPEC §7 (a 2-D world is flown in its plane)
+    points: np.ndarray | None = None        # (N, 3) m, world frame: the last scan's returns (perception only)
+    occupancy: Occupancy | None = None      # read-only log-odds voxel map (origin, resolution, array)
 
     @property
     def goal3(self) -> np.ndarray:

@@ -7,6 +7,12 @@ the keys that differ from `oracle`, sorted (`noise.position=0.05,sensing.range=3
 of an episode's identity (scenario, planner, seed, condition) and of the record (`condition`, with the
 resolved keys in `conditions`).
 
+`sensing.source` (SPEC §8) picks where the obstacles come from: `oracle` (the simulation's object list,
+which the other `sensing.*` keys and noise.position/velocity/dropout degrade) or `depth` / `lidar`
+(perception, quadplan.perception: the sensor's `depth.*` or `lidar.*` keys and `map.resolution`). A key
+that would do nothing under the chosen source is refused (a LiDAR key under `depth`, `sensing.range`
+under perception); the ego noise, latency, wind and rotor keys apply under every source.
+
 What each key does is the episode's business (`quadplan.flight.sensing` for the observation, the world and
 the episode loop for wind and rotors); this module only declares, validates and names.
 """
@@ -19,6 +25,7 @@ from dataclasses import dataclass
 
 from quadplan.planners.params import Param, SpecError, format_value, split_list
 
+SOURCES = ("oracle", "depth", "lidar")
 KEYS: tuple[Param, ...] = (
     Param("sensing.range", float, math.inf, "m: obstacles whose surface is farther from the quad's centre are "
           "not observed (a 2-D world: the footprint's surface; 3-D: the solid's)", 0.0, math.inf,
@@ -30,6 +37,30 @@ KEYS: tuple[Param, ...] = (
     Param("sensing.vfov", float, 180.0, "deg: vertical field of view about the horizontal plane through the "
           "quad's centre: an obstacle is observed when some point of it has an elevation, seen from there, within "
           "+-vfov/2 (180: no limit)", 0.0, 180.0, exclusive_minimum=True),
+    Param("sensing.source", str, "oracle", "what the planner's obstacles come from: the simulation's object list "
+          "(oracle, degraded by the keys above and noise.*) or perception from the quad's own depth camera or LiDAR "
+          "(quadplan.perception: a voxel map's boxes and tracked movers)", choices=SOURCES),
+    Param("depth.width", int, 64, "depth camera: pixels across", 1, 640),
+    Param("depth.height", int, 48, "depth camera: pixels down", 1, 480),
+    Param("depth.hfov", float, 87.0, "deg: depth camera horizontal field of view", 0.0, 179.0, exclusive_minimum=True),
+    Param("depth.vfov", float, 58.0, "deg: depth camera vertical field of view", 0.0, 179.0, exclusive_minimum=True),
+    Param("depth.pitch", float, 0.0, "deg: depth camera pitched down from the body's x axis (negative: up)", -90.0,
+          90.0),
+    Param("depth.range", float, 8.0, "m: depth camera's range (no return beyond)", 0.0, 100.0, exclusive_minimum=True),
+    Param("depth.rate", float, 20.0, "Hz: depth frames per second (scanned at planner ticks: at most one a tick)",
+          0.0, 1000.0, exclusive_minimum=True),
+    Param("depth.noise", float, 0.01, "depth range noise: std per metre of range", 0.0, 1.0),
+    Param("depth.dropout", float, 0.01, "probability per pixel per frame of no return", 0.0, 0.99),
+    Param("lidar.channels", int, 16, "LiDAR: rings in elevation", 1, 128),
+    Param("lidar.vfov", float, 30.0, "deg: LiDAR's vertical field of view (rings over +-vfov/2)", 0.0, 179.0,
+          exclusive_minimum=True),
+    Param("lidar.azimuth_samples", int, 360, "LiDAR: rays per ring over 360 deg", 1, 4096),
+    Param("lidar.range", float, 15.0, "m: LiDAR's range", 0.0, 200.0, exclusive_minimum=True),
+    Param("lidar.rate", float, 10.0, "Hz: LiDAR sweeps per second (at planner ticks: at most one a tick)", 0.0,
+          1000.0, exclusive_minimum=True),
+    Param("lidar.noise", float, 0.003, "LiDAR range noise: std per metre of range", 0.0, 1.0),
+    Param("lidar.dropout", float, 0.0, "probability per ray per sweep of no return", 0.0, 0.99),
+    Param("map.resolution", float, 0.1, "m: the perception map's voxel edge", 0.02, 1.0),
     Param("noise.position", float, 0.0, "m: std of the observed obstacle positions (x, y; and z in a 3-D world)",
           0.0, 5.0),
     Param("noise.velocity", float, 0.0, "m/s: std of the observed obstacle velocities (and vz in a 3-D world)",
@@ -61,6 +92,8 @@ PRESETS: dict[str, dict] = {
     "laggy": {"noise.latency": 0.2},
     "windy": {"wind.velocity": (3.0, 0.0), "wind.gust": 0.15},
     "weak-rotor": {"rotor.index": 1, "rotor.factor": 0.7, "rotor.time": 5.0},
+    "depth": {"sensing.source": "depth"},
+    "lidar-16": {"sensing.source": "lidar"},
 }
 PRESET_HELP = {
     "oracle": "every obstacle exact, everywhere, every tick; gusts of 0.05 N (the default)",
@@ -73,7 +106,12 @@ PRESET_HELP = {
     "laggy": "observations 0.2 s old",
     "windy": "3 m/s wind from the west and 0.15 N gusts",
     "weak-rotor": "rotor 1 at 70 % of its thrust from t = 5 s, the controller not told",
+    "depth": "perception from a 64 x 48 depth camera at 20 Hz: a voxel map and tracked movers",
+    "lidar-16": "perception from a 16-channel LiDAR at 10 Hz: a voxel map and tracked movers",
 }
+OBJECT_LIST_KEYS = ("sensing.range", "sensing.occlusion", "sensing.fov", "sensing.vfov", "noise.position",
+                    "noise.velocity", "noise.dropout")
+"""The keys that degrade the simulation's object list: perception has no object list to degrade."""
 
 
 @dataclass(frozen=True)
@@ -103,6 +141,11 @@ class Condition:
     def senses_everything(self) -> bool:
         """No key that changes what the planner observes."""
         return not any(k.startswith(("sensing.", "noise.")) for k in self.changes)
+
+    @property
+    def source(self) -> str:
+        """Where the planner's obstacles come from: `oracle` (the object list) or a perception sensor."""
+        return self["sensing.source"]
 
 
 ORACLE_LABEL = "oracle"
@@ -159,9 +202,26 @@ def parse_condition(spec: str | Condition | None = None) -> Condition:
                 raise SpecError(f"{key} given twice")
             seen.add(key)
             values[key] = _value(key, value.strip())
+        _check_source(values)
     except SpecError as e:
         raise SpecError(f"{text}: {e}") from None
     return Condition(_label(values), tuple(sorted(values.items())))
+
+
+def _check_source(values: dict) -> None:
+    """Sensor keys belong to their sensor, object-list keys to the object list: a key that would do nothing
+    under the chosen source is refused rather than silently ignored."""
+    source = values["sensing.source"]
+    for k, v in values.items():
+        if v == DEFAULTS[k]:
+            continue
+        if k.startswith(("depth.", "lidar.")) and k.split(".")[0] != source:
+            raise SpecError(f"{k} applies only under sensing.source={k.split('.')[0]}")
+        if k.startswith("map.") and source == "oracle":
+            raise SpecError(f"{k} applies only under perception (sensing.source=depth or lidar)")
+        if k in OBJECT_LIST_KEYS and source != "oracle":
+            raise SpecError(f"{k} degrades the object list and does not apply under sensing.source={source} "
+                            "(perception: use the depth.* or lidar.* keys)")
 
 
 def _label(values: dict) -> str:

@@ -47,6 +47,12 @@ and the planner is handed the one taken exactly round(`noise.latency` × planner
 oldest one while fewer have been taken: the first ticks all see the first capture). The reset
 observation (t = 0, before take-off) is a capture of its own, never delayed.
 
+Perception (`sensing.source = depth | lidar`, SPEC §8): the capture's obstacles, points and occupancy come
+from `quadplan.perception.pipeline.Perception` (the quad's own sensor, a voxel map and tracked movers)
+instead of steps 1-3; the object-list keys (sensing.range/occlusion/fov/vfov, noise.position/velocity/
+dropout) do not apply there and the condition refuses them. The ego noise and the latency act as above, on
+top. `last_visible` then says which true obstacles some ray of the newest scan returned from.
+
 Random streams: every draw comes from the episode seed, through children of
 `numpy.random.SeedSequence(seed)` that nothing else uses (`SENSOR_STREAMS`): the gust keeps the episode's
 `default_rng(seed)` to itself, so adding sensor noise changes no physics. Each capture draws a fixed
@@ -67,7 +73,7 @@ from quadplan.kernels import sense
 from quadplan.planners import packing
 from quadplan.planners.base import Observation, ObstacleState
 
-SENSOR_STREAMS = {"noise": 0, "dropout": 1}
+SENSOR_STREAMS = {"noise": 0, "dropout": 1, "perception": 2}
 """Index of each stream among `SeedSequence(seed).spawn(len(SENSOR_STREAMS))`."""
 HOVER_SPEED = 0.05      # m/s: below it the direction of flight is the yaw
 CYLINDER_SPREAD = 0.8   # the side points of a cylinder, as a fraction of its radius
@@ -115,6 +121,12 @@ class Sensor:
         self._static: tuple[np.ndarray, np.ndarray] | None = None
         self._normals = _Rows(lambda shape: self._rng_noise.standard_normal(shape) * self._scales(shape[1]))
         self._keep = _Rows(lambda shape: (self._rng_drop.random(shape) >= self.dropout).tolist())
+        self._perception = None
+        if c.source != "oracle":    # imported here: the object-list path never loads the perception package
+            from quadplan.perception.pipeline import Perception
+
+            self._perception = Perception(c, world, planner_rate, seed, snapshot=self.latency > 0)
+            self._geom_ids = np.array(self._geoms, dtype=np.int32)
 
     # ---------------------------------------------------------------- the episode's calls
     def reset_view(self, truth: Observation) -> Observation:
@@ -129,6 +141,8 @@ class Sensor:
 
     # ---------------------------------------------------------------- one capture
     def capture(self, truth: Observation) -> Observation:
+        if self._perception is not None:
+            return self._perceive(truth)
         obstacles = truth.obstacles
         n = len(obstacles)
         if self.dropout > 0.0 and n:
@@ -145,6 +159,17 @@ class Sensor:
         # positions (2 n) and velocities (2 n); in a 3-D world then their z (n) and vz (n).
         z = self._normals.row(6 + (6 if self.dims == 3 else 4) * n)
         self.last_capture = obs = self._noisy_view(truth, visible, z)
+        return obs
+
+    def _perceive(self, truth: Observation) -> Observation:
+        """Perception's capture, with the ego noise on top (a row of 6 normals: position, velocity)."""
+        obs = self._perception.capture(truth)
+        scan = self._perception.last_scan
+        self.last_visible = np.isin(self._geom_ids, scan.geoms[scan.hit]).tolist()
+        if self.sd_ego_pos > 0 or self.sd_ego_vel > 0:
+            z = self._normals.row(6)
+            obs = _observation(obs, _float64(truth.position) + z[:3], _float64(truth.velocity) + z[3:], obs.obstacles)
+        self.last_capture = obs
         return obs
 
     def _noisy_view(self, truth: Observation, visible: list[bool], z: np.ndarray) -> Observation:

@@ -1,0 +1,142 @@
+"""Perception behind one `Observation`: the quad's sensor, the voxel map and the tracker (SPEC §8).
+
+`Perception(condition, world, planner_rate, seed).capture(truth)` turns the episode's true observation at a
+planner tick into what perception produced; the ego state, goal and arena stay the truth's (the Sensor,
+quadplan/flight/sensing.py, puts the ego noise and the latency on top). Per capture:
+
+1. Scan when due: the sensor (`sensing.source = depth | lidar`, its `depth.*` or `lidar.*` keys) takes frame
+   k = floor(tick × rate / planner_rate) at the first tick of that frame, so a 20 Hz camera scans every 20 Hz
+   tick, a 10 Hz LiDAR every other one and a sensor faster than the planner once a tick. The rays
+   (quadplan.perception.rays) leave the quad's body with its attitude and draw their noise from the
+   perception stream of the episode seed (`SENSOR_STREAMS["perception"]`).
+2. Returns dropped: on the floor (z below one voxel) and above the arena's top (an open top: above its
+   height; a solid ceiling, known to every planner: within one voxel of it). Their rays still clear the
+   free space up to them.
+3. `explained = map.explains(points)`; the rest go to the tracker, `moving = tracker.update(t, rest)`;
+   `map.integrate(origin, ends, hit)` with the hits of the points that are not moving (a mover's rays clear
+   the free space before it and leave no mark), rays without a return clearing up to the sensor's range.
+   A dropped return is a ray without one: it clears free space up to the range, as a real sensor's
+   missing pixel does not (a voxel's log-odds outvote the rare miss).
+4. The observation: `obstacles` = the map's occupied voxels merged into boxes (`ObstacleState(shape="box")`
+   named `map:i,j,k` by their lowest voxel, rebuilt only when the map's `version` changes), then the moving
+   tracks predicted to the tick (`track:ID`, moving, their filtered velocity): a cylinder of the track's
+   radius and height, or in a 3-D world a sphere of radius max(radius, half_height) when the two agree
+   within SPHERE_RATIO (a ball seen from any side spreads as far across as up); extents are at least one
+   voxel. `points` = the last scan's kept returns (M x 3, world frame), `occupancy` = the map's read-only view.
+
+The map covers the arena: [0, size_x] x [0, size_y] x [0, top], top the arena's height in a 3-D world and
+twice the flight altitude in a 2-D one (whose obstacles are prisms through the flight band), at
+`map.resolution`. Perception knows the quad's true pose (the map is in the world frame, no drift); only
+the planner's view of its own state takes `noise.ego_*`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from quadplan.flight.sensing import SENSOR_STREAMS
+from quadplan.perception.occupancy import Occupancy, OccupancyMap
+from quadplan.perception.rays import RayCaster, depth_directions, lidar_directions
+from quadplan.perception.tracking import Tracker
+from quadplan.planners.base import Observation, ObstacleState
+
+SPHERE_RATIO = 1.25     # 3-D: a track whose radius and half-height are within this factor is a ball
+_STILL = np.zeros(2)
+_STILL.flags.writeable = False
+
+
+class Perception:
+    """One episode's perception (module docstring). `snapshot`: hand out a copy of the map per scan instead of
+    the live view, for an observation that is delivered later (latency)."""
+
+    def __init__(self, condition, world, planner_rate: float, seed: int, *, snapshot: bool = False):
+        c, s = condition, world.scenario
+        source = c.source
+        if source == "depth":
+            directions = depth_directions(c["depth.width"], c["depth.height"], c["depth.hfov"], c["depth.vfov"],
+                                          c["depth.pitch"])
+        elif source == "lidar":
+            directions = lidar_directions(c["lidar.channels"], c["lidar.vfov"], c["lidar.azimuth_samples"])
+        else:
+            raise ValueError(f"perception needs sensing.source depth or lidar, not {source!r}")
+        stream = np.random.SeedSequence(seed).spawn(len(SENSOR_STREAMS))[SENSOR_STREAMS["perception"]]
+        self.range = float(c[f"{source}.range"])
+        self.caster = RayCaster(world.model, world.data, int(world.quad_body), directions, self.range,
+                                noise=float(c[f"{source}.noise"]), dropout=float(c[f"{source}.dropout"]),
+                                rng=np.random.default_rng(stream))
+        self.rate, self.planner_rate = float(c[f"{source}.rate"]), float(planner_rate)
+        self.resolution = res = float(c["map.resolution"])
+        self.dims = int(s.dims)
+        top = s.arena_height if s.arena_height is not None else 2.0 * s.altitude
+        self.map = OccupancyMap(np.zeros(3), np.array([s.arena[0], s.arena[1], top], dtype=float), res)
+        self.tracker = Tracker()
+        # Returns kept: above the floor's voxel and below the arena's top (a ceiling: its voxel too).
+        self._floor = res
+        self._top = math.inf if s.arena_height is None else s.arena_height - (res if s.ceiling else 0.0)
+        self._snapshot = snapshot
+        self._frame = -1
+        self.last_scan = None                   # the newest Scan (quadplan.perception.rays)
+        self.points = np.empty((0, 3))          # its kept returns
+        self._boxes: tuple[ObstacleState, ...] = ()
+        self._version = None
+        self._occupancy: Occupancy = self.map.view()
+
+    def capture(self, truth: Observation) -> Observation:
+        """What perception gives the planner at this tick (module docstring)."""
+        t = float(truth.time)
+        frame = math.floor(round(t * self.planner_rate) * self.rate / self.planner_rate + 1e-9)
+        if frame > self._frame:
+            self._frame = frame
+            self._scan(t)
+        movers = tuple(self._mover(k) for k in self.tracker.tracks(t) if k.moving)
+        return replace(truth, obstacles=self._static() + movers, points=self.points, occupancy=self._occupancy)
+
+    def _scan(self, t: float) -> None:
+        scan = self.last_scan = self.caster.scan()
+        rays = np.flatnonzero(scan.hit)
+        points = scan.points
+        kept = (points[:, 2] >= self._floor) & (points[:, 2] <= self._top)
+        rays, points = rays[kept], points[kept]
+        explained = self.map.explains(points)
+        moving = np.zeros(len(points), bool)
+        moving[~explained] = self.tracker.update(t, points[~explained], origin=scan.origin)
+        hit = np.zeros(len(scan.hit), bool)
+        hit[rays[~moving]] = True
+        self.map.integrate(scan.origin, scan.ends(self.range), hit)
+        self.points = points
+        if self._snapshot:
+            view = self.map.view()
+            array = view.array.copy()
+            array.flags.writeable = False
+            self._occupancy = replace(view, array=array)
+        else:
+            self._occupancy = self.map.view()
+
+    def _static(self) -> tuple[ObstacleState, ...]:
+        """The map's boxes as obstacles, rebuilt when the occupied set changed."""
+        if self.map.version != self._version:
+            self._version = self.map.version
+            boxes = self.map.boxes()
+            lo, hi = boxes[:, :3], boxes[:, 3:]
+            centre, half = (lo + hi) / 2.0, (hi - lo) / 2.0
+            index = np.rint((lo - self.map.lower) / self.resolution).astype(int)
+            self._boxes = tuple(
+                ObstacleState(name=f"map:{i},{j},{k}", shape="box", position=c[:2], velocity=_STILL,
+                              half_size=(float(h[0]), float(h[1])), height=2.0 * float(h[2]), z=float(c[2]))
+                for (i, j, k), c, h in zip(index.tolist(), centre, half, strict=True))
+        return self._boxes
+
+    def _mover(self, track) -> ObstacleState:
+        """A moving track as an obstacle: a cylinder, or in 3-D a ball when it is about as tall as wide."""
+        p, v = track.position, track.velocity
+        r, h = max(track.radius, self.resolution), max(track.half_height, self.resolution)
+        if self.dims == 3 and max(r, h) <= SPHERE_RATIO * min(r, h):
+            r = h = max(r, h)
+            shape = "sphere"
+        else:
+            shape = "cylinder"
+        return ObstacleState(name=f"track:{track.id}", shape=shape, position=p[:2].copy(), velocity=v[:2].copy(),
+                             radius=r, height=2.0 * h, moving=True, z=float(p[2]), vz=float(v[2]))

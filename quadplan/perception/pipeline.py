@@ -13,8 +13,11 @@ quadplan/flight/sensing.py, puts the ego noise and the latency on top). Per capt
    height; a solid ceiling, known to every planner: within one voxel of it). Their rays still clear the
    free space up to them.
 3. `explained = map.explains(points)`; the rest go to the tracker, `moving = tracker.update(t, rest)`;
-   `map.integrate(origin, ends, hit)` with the hits of the points that are not moving (a mover's rays clear
-   the free space before it and leave no mark), rays without a return clearing up to the sensor's range.
+   `map.integrate(origin, ends, hit)` with the hits of the points that are neither moving nor on probation
+   (within a track not yet confirmed, `confirm` scans: else a mover's first scans would enter the map before
+   its track has a speed, and the map would explain it from then on); their rays clear the free space
+   before them and leave no mark, rays without a return clear up to the sensor's range. A new static
+   obstacle thus enters the map `confirm` scans after it is first seen.
    A dropped return is a ray without one: it clears free space up to the range, as a real sensor's
    missing pixel does not (a voxel's log-odds outvote the rare miss).
 4. The observation: `obstacles` = the map's occupied voxels merged into boxes (`ObstacleState(shape="box")`
@@ -101,10 +104,12 @@ class Perception:
         kept = (points[:, 2] >= self._floor) & (points[:, 2] <= self._top)
         rays, points = rays[kept], points[kept]
         explained = self.map.explains(points)
-        moving = np.zeros(len(points), bool)
-        moving[~explained] = self.tracker.update(t, points[~explained], origin=scan.origin)
+        fresh = ~explained
+        held = np.zeros(len(points), bool)          # kept out of the map this scan
+        held[fresh] = self.tracker.update(t, points[fresh], origin=scan.origin)
+        held[fresh] |= self._on_probation(points[fresh], t)
         hit = np.zeros(len(scan.hit), bool)
-        hit[rays[~moving]] = True
+        hit[rays[~held]] = True
         self.map.integrate(scan.origin, scan.ends(self.range), hit)
         self.points = points
         if self._snapshot:
@@ -114,6 +119,17 @@ class Perception:
             self._occupancy = replace(view, array=array)
         else:
             self._occupancy = self.map.view()
+
+    def _on_probation(self, points: np.ndarray, t: float) -> np.ndarray:
+        """Per point, whether it lies in a track not yet confirmed (moving or not): a mover's first scans would
+        otherwise enter the map before its track has a speed, and the map would then explain (and hide) it."""
+        young = [k for k in self.tracker.tracks(t) if k.hits < self.tracker.confirm]
+        out = np.zeros(len(points), bool)
+        reach = self.tracker.link
+        for k in young:
+            across = np.hypot(points[:, 0] - k.position[0], points[:, 1] - k.position[1])
+            out |= (across <= k.radius + reach) & (np.abs(points[:, 2] - k.position[2]) <= k.half_height + reach)
+        return out
 
     def _static(self) -> tuple[ObstacleState, ...]:
         """The map's boxes as obstacles, rebuilt when the occupied set changed."""

@@ -84,7 +84,7 @@ def interpreted(module: ModuleType) -> ModuleType:
     return copy
 
 
-KERNEL_MODULES = ("cells", "grid", "local", "sense", "solids", "space", "vo3d", "voxel", "voxel_dstar",
+KERNEL_MODULES = ("cells", "clusters", "grid", "local", "sense", "solids", "space", "vo3d", "voxel", "voxel_dstar",
                   "voxel_search")
 
 

@@ -1,0 +1,170 @@
+"""Kernels of the tracker (quadplan/perception/tracking.py): Euclidean clusters of a point cloud and their extents.
+
+`label` is single-linkage clustering at distance `link`: two points at most `link` apart are in one cluster,
+and clusters chain. Points are binned into cubic cells of side `link`, so a point's partners lie in its own
+cell or one of the 26 around it; the cells live in an open-addressing hash table (no grid over the cloud's
+bounding box, so memory is O(N) however far apart the points are), the points are counting-sorted by cell,
+and a union-find joins every pair of points in neighbouring cells that passes the exact distance test.
+Expected time O(N) at bounded density (each cell holds a bounded number of points).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from quadplan.kernels import kernel
+
+# Spatial-hash multipliers (large primes). Cell coordinates are non-negative and below 2**21 (CELLS), so a
+# cell packs into one int64 key and the products stay inside int64 under both backends.
+CELLS = 1 << 21
+_P1, _P2, _P3 = 73856093, 19349663, 83492791
+
+
+@kernel(inline=True)
+def _slot(keys, cx, cy, cz, mask):
+    """The table slot of cell (cx, cy, cz): its own, or the empty one where it would go (linear probing)."""
+    key = (cx << 42) | (cy << 21) | cz
+    h = ((cx * _P1) ^ (cy * _P2) ^ (cz * _P3)) & mask
+    while keys[h] >= 0 and keys[h] != key:
+        h = (h + 1) & mask
+    return h
+
+
+@kernel(inline=True)
+def _root(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]     # path halving
+        i = parent[i]
+    return i
+
+
+@kernel
+def label(points, link):
+    """Cluster labels (N,) int64 of points (N, 3): single linkage at distance `link` (> 0), the clusters
+    numbered 0, 1, ... in the order of their first point."""
+    n = points.shape[0]
+    labels = np.empty(n, np.int64)
+    if n == 0:
+        return labels
+    lo = np.empty(3)
+    for d in range(3):
+        lo[d] = points[0, d]
+        for i in range(n):
+            lo[d] = min(lo[d], points[i, d])
+    # each point's cell, offset by one so that every neighbour's coordinates are >= 0
+    cells = np.empty((n, 3), np.int64)
+    for i in range(n):
+        for d in range(3):
+            cells[i, d] = np.int64(np.floor((points[i, d] - lo[d]) / link)) + 1
+    size = 1
+    while size < 2 * n:
+        size *= 2
+    mask = size - 1
+    keys = np.full(size, -1, np.int64)            # the cells' packed coordinates, -1 where empty
+    ids = np.empty(size, np.int64)
+    cell_of = np.empty(n, np.int64)
+    ncells = 0
+    for i in range(n):
+        cx, cy, cz = cells[i, 0], cells[i, 1], cells[i, 2]
+        h = _slot(keys, cx, cy, cz, mask)
+        if keys[h] < 0:
+            keys[h] = (cx << 42) | (cy << 21) | cz
+            ids[h] = ncells
+            ncells += 1
+        cell_of[i] = ids[h]
+    # counting sort: the points of cell c are order[start[c]:start[c + 1]], in index order
+    start = np.zeros(ncells + 1, np.int64)
+    for i in range(n):
+        start[cell_of[i] + 1] += 1
+    for c in range(ncells):
+        start[c + 1] += start[c]
+    fill = start[:ncells].copy()
+    order = np.empty(n, np.int64)
+    first = np.empty(ncells, np.int64)           # one point of each cell, for its coordinates
+    for i in range(n):
+        c = cell_of[i]
+        if fill[c] == start[c]:
+            first[c] = i
+        order[fill[c]] = i
+        fill[c] += 1
+    parent = np.arange(n)
+    link2 = link * link
+    for c in range(ncells):
+        p = first[c]
+        for dx in range(0, 2):             # the cell itself and the 13 neighbours after it: each pair once
+            for dy in range(-1, 2):
+                for dz in range(-1, 2):
+                    if dx == 0 and (dy < 0 or (dy == 0 and dz < 0)):
+                        continue
+                    h = _slot(keys, cells[p, 0] + dx, cells[p, 1] + dy, cells[p, 2] + dz, mask)
+                    if keys[h] < 0:                       # no point there
+                        continue
+                    e = ids[h]
+                    for a in range(start[c], start[c + 1]):
+                        i = order[a]
+                        for b in range(a + 1 if e == c else start[e], start[e + 1]):
+                            j = order[b]
+                            ex = points[i, 0] - points[j, 0]
+                            ey = points[i, 1] - points[j, 1]
+                            ez = points[i, 2] - points[j, 2]
+                            if ex * ex + ey * ey + ez * ez <= link2:
+                                ri, rj = _root(parent, i), _root(parent, j)
+                                if ri != rj:
+                                    parent[max(ri, rj)] = min(ri, rj)
+    # number the roots by first appearance
+    name = np.full(n, -1, np.int64)
+    count = 0
+    for i in range(n):
+        r = _root(parent, i)
+        if name[r] < 0:
+            name[r] = count
+            count += 1
+        labels[i] = name[r]
+    return labels
+
+
+@kernel
+def extents(points, labels, count, origin, push):
+    """Per cluster k < count: (centres (count, 3), sizes (count,) int64, radii (count,), half_heights (count,)).
+
+    A centre is the cluster's centroid; with `push` > 0 it is then moved horizontally away from `origin` by
+    push x the cluster's half-width across the horizontal line of sight (the silhouette's half-width, a
+    cylinder's radius), when the centroid is farther from the origin than that half-width. The radius is the
+    largest horizontal distance of a point from its centre, the half-height the largest vertical one."""
+    centres = np.zeros((count, 3))
+    sizes = np.zeros(count, np.int64)
+    for i in range(points.shape[0]):
+        k = labels[i]
+        sizes[k] += 1
+        for d in range(3):
+            centres[k, d] += points[i, d]
+    for k in range(count):
+        for d in range(3):
+            centres[k, d] /= max(sizes[k], 1)
+    if push > 0.0:
+        # the line of sight's horizontal unit vector (bx, by) per cluster, and the extent across it
+        bx = centres[:, 0] - origin[0]
+        by = centres[:, 1] - origin[1]
+        reach = np.sqrt(bx * bx + by * by)
+        lo = np.full(count, np.inf)
+        hi = np.full(count, -np.inf)
+        for i in range(points.shape[0]):
+            k = labels[i]
+            if reach[k] > 0.0:
+                across = (-(points[i, 0] - origin[0]) * by[k] + (points[i, 1] - origin[1]) * bx[k]) / reach[k]
+                lo[k] = min(lo[k], across)
+                hi[k] = max(hi[k], across)
+        for k in range(count):
+            half = 0.5 * (hi[k] - lo[k])
+            if reach[k] > 0.0 and reach[k] > half:
+                centres[k, 0] += push * half * bx[k] / reach[k]
+                centres[k, 1] += push * half * by[k] / reach[k]
+    radii = np.zeros(count)
+    half_heights = np.zeros(count)
+    for i in range(points.shape[0]):
+        k = labels[i]
+        ex = points[i, 0] - centres[k, 0]
+        ey = points[i, 1] - centres[k, 1]
+        radii[k] = max(radii[k], np.sqrt(ex * ex + ey * ey))
+        half_heights[k] = max(half_heights[k], abs(points[i, 2] - centres[k, 2]))
+    return centres, sizes, radii, half_heights

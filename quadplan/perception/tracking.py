@@ -1,0 +1,218 @@
+"""Moving obstacles tracked from points: Euclidean clusters associated over scans, a constant-velocity filter each.
+
+The pipeline (quadplan/perception/pipeline.py) hands `Tracker.update` the points of a scan that the static
+map does not explain. They are clustered (`cluster`: single linkage at `link`, quadplan/kernels/clusters.py);
+clusters of fewer than `min_points` points are ignored. Each remaining cluster is summarised by a centre and
+an extent, and associated to a track by gated nearest neighbour: the cluster-track pairs closer than `gate`
+(the cluster's centre against the track's position predicted to the scan's time) are taken greedily,
+nearest first, each cluster and track at most once. A cluster that matches no track starts one; a track
+unseen for longer than `miss_time` is dropped.
+
+Each track runs a constant-velocity Kalman filter on (x, y, z, vx, vy, vz): white-acceleration process noise
+(a piecewise-constant acceleration of std `accel_std` per step, so Q = accel_std^2 G G^T with G = (dt^2/2,
+dt) per axis) and the cluster's centre as the measurement, std `meas_std` per axis. The three axes share
+their transition, noise and measurement model, so the 6 x 6 covariance is three copies of one 2 x 2 block,
+and the filter keeps that block alone (`_Filter`). The new track starts at rest with a velocity std of
+INITIAL_SPEED_STD, so the first two measurements give it about their difference's velocity.
+
+A track is `moving` once confirmed (at least `confirm` updates) with a filtered speed of at least
+`moving_speed`; `update` returns, per point, whether it went to a moving track, so that the pipeline keeps
+those points out of the static map.
+
+The centre of a cluster and its bias. A sensor sees only the near side of a surface, so the centroid of
+the points lies toward the sensor: for an upright cylinder of radius r seen from the side, by r times the
+mean of cos(a) over the visible half (a the angle from the line of sight), 2/pi r = 0.64 r when the points
+are spread evenly in angle around the axis and pi/4 r = 0.79 r when they are spread evenly across the
+silhouette, as a pinhole camera or a distant LiDAR spreads them; for a ball seen by a camera 2/3 r. Given
+the sensor's `origin`, `update` corrects it: the centroid is pushed horizontally away from the origin by
+PUSH = pi/4 times the cluster's half-width across the line of sight (the silhouette's half-width, which
+is r for a cylinder or a ball in full view). What remains is at most (pi/4 - 2/pi) r = 0.15 r for those
+spreads (0.05 m for a quad-sized mover), plus pi/8 of the rays' spacing at the object's range (its
+silhouette, sampled by rays, looks narrower by up to one spacing: 0.05 m at 5 m for 1.4 degree rays); a
+partly hidden object shows a narrower silhouette still, so it is pushed less, and its centre stays
+biased toward the sensor by at most r. Without `origin` the centroid
+is used as it is (biased by up to r). The push is horizontal only: a cylinder's height is seen whole.
+
+Extent: a track's `radius` is the largest horizontal distance of its cluster's points from the (pushed)
+centre, its `half_height` the largest vertical one, each smoothed over updates (EXTENT_SMOOTHING), so
+they bound the seen points (noise included) rather than fit the surface.
+
+No random numbers are drawn: the same scans give the same tracks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from quadplan.kernels import clusters as kclusters
+
+PUSH = math.pi / 4          # the centre lies this many half-widths beyond the centroid (see above)
+INITIAL_SPEED_STD = 2.0     # m/s: a new track's velocity prior (at rest), wide enough for any mover here
+EXTENT_SMOOTHING = 0.3      # the weight of a new cluster's radius and half-height in a track's
+
+
+def cluster(points: np.ndarray, link: float) -> np.ndarray:
+    """Cluster labels (N,) int of points (N, 3): points at most `link` apart are in one cluster, and
+    clusters chain (single linkage); the clusters are numbered 0, 1, ... in the order of their first point."""
+    points = _points(points, "cluster")
+    if not (math.isfinite(link) and link > 0):
+        raise ValueError(f"cluster: link must be a positive number of metres, not {link!r}")
+    if len(points) and float(np.max(np.ptp(points, axis=0))) / link >= kclusters.CELLS - 3:
+        raise ValueError(f"cluster: the points span more than {kclusters.CELLS - 3} cells of {link} m")
+    return kclusters.label(points, float(link))
+
+
+@dataclass(frozen=True)
+class Track:
+    """A tracked obstacle at some time: its filtered position and velocity predicted to then (world frame,
+    m and m/s), its bounding cylinder's radius and half-height, whether it moves, how many scans updated
+    it and how long ago it was first seen (s)."""
+
+    id: int
+    position: np.ndarray
+    velocity: np.ndarray
+    radius: float
+    half_height: float
+    moving: bool
+    hits: int
+    age: float
+
+
+class _Filter:
+    """Constant-velocity Kalman filter on three axes with one shared 2 x 2 covariance [[a, b], [b, c]]
+    (position variance a, position-velocity covariance b, velocity variance c, the same on every axis)."""
+
+    def __init__(self, position: np.ndarray, meas_var: float):
+        self.position = position.copy()
+        self.velocity = np.zeros(3)
+        self.a, self.b, self.c = meas_var, 0.0, INITIAL_SPEED_STD ** 2
+
+    def predict(self, dt: float, accel_var: float) -> None:
+        """x <- F x, P <- F P F^T + Q, F = [[1, dt], [0, 1]], Q = accel_var [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]."""
+        self.position = self.position + dt * self.velocity
+        a, b, c = self.a, self.b, self.c
+        self.a = a + 2 * dt * b + dt * dt * c + accel_var * dt ** 4 / 4
+        self.b = b + dt * c + accel_var * dt ** 3 / 2
+        self.c = c + accel_var * dt * dt
+
+    def correct(self, measured: np.ndarray, meas_var: float) -> None:
+        """The update with a measured position: gain K = (a, b) / (a + meas_var)."""
+        a, b, c = self.a, self.b, self.c
+        s = a + meas_var
+        innovation = measured - self.position
+        self.position = self.position + (a / s) * innovation
+        self.velocity = self.velocity + (b / s) * innovation
+        self.a, self.b, self.c = a * meas_var / s, b * meas_var / s, c - b * b / s
+
+
+class _Track:
+    """A live track: its filter, extent and bookkeeping (times of the last update and of the first)."""
+
+    def __init__(self, ident: int, t: float, centre: np.ndarray, radius: float, half_height: float,
+                 meas_var: float):
+        self.id = ident
+        self.filter = _Filter(centre, meas_var)
+        self.radius, self.half_height = radius, half_height
+        self.hits = 1
+        self.born = self.seen = t
+
+
+class Tracker:
+    """Tracks of the obstacles seen in points that the static map does not explain (see the module's doc)."""
+
+    def __init__(self, *, link: float = 0.3, min_points: int = 3, gate: float = 0.8, confirm: int = 3,
+                 moving_speed: float = 0.3, miss_time: float = 0.5, accel_std: float = 2.0, meas_std: float = 0.05):
+        for name, value in (("link", link), ("gate", gate), ("meas_std", meas_std)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"Tracker: {name} must be a positive number, not {value!r}")
+        for name, value in (("moving_speed", moving_speed), ("miss_time", miss_time), ("accel_std", accel_std)):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"Tracker: {name} must be a number >= 0, not {value!r}")
+        for name, value in (("min_points", min_points), ("confirm", confirm)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"Tracker: {name} must be an integer >= 1, not {value!r}")
+        self.link, self.min_points, self.gate, self.confirm = float(link), min_points, float(gate), confirm
+        self.moving_speed, self.miss_time = float(moving_speed), float(miss_time)
+        self.accel_var, self.meas_var = float(accel_std) ** 2, float(meas_std) ** 2
+        self._tracks: list[_Track] = []
+        self._next_id = 0
+        self._t = -math.inf
+
+    def update(self, t: float, points: np.ndarray, *, origin: np.ndarray | None = None) -> np.ndarray:
+        """Take the unexplained points (N, 3) of the scan at time t (s, not before the last scan's) and return
+        per point whether it belongs to a moving track. `origin` (3,): the sensor's position at the scan;
+        given, the clusters' centres are corrected for seeing only their near side (module doc)."""
+        points = _points(points, "Tracker.update")
+        if not math.isfinite(t) or t < self._t:
+            raise ValueError(f"Tracker.update: time {t!r} is before the last scan's ({self._t})")
+        if origin is not None:
+            origin = np.asarray(origin, dtype=np.float64)
+            if origin.shape != (3,) or not np.all(np.isfinite(origin)):
+                raise ValueError(f"Tracker.update: origin must be 3 finite numbers, not shape {origin.shape}")
+        self._t = t
+        self._tracks = [k for k in self._tracks if t - k.seen <= self.miss_time]
+        labels = cluster(points, self.link)
+        count = int(labels.max()) + 1 if len(labels) else 0
+        centres, sizes, radii, half_heights = kclusters.extents(
+            points, labels, count, np.zeros(3) if origin is None else origin, 0.0 if origin is None else PUSH)
+        kept = np.flatnonzero(sizes >= self.min_points)
+        owner = self._associate(t, centres[kept])
+        track_of = np.full(count, -1)
+        for j, k in enumerate(kept):
+            track = owner[j]
+            if track is None:
+                track = _Track(self._next_id, t, centres[k], float(radii[k]), float(half_heights[k]), self.meas_var)
+                self._next_id += 1
+                self._tracks.append(track)
+            else:
+                track.filter.predict(t - track.seen, self.accel_var)
+                track.filter.correct(centres[k], self.meas_var)
+                track.radius += EXTENT_SMOOTHING * (float(radii[k]) - track.radius)
+                track.half_height += EXTENT_SMOOTHING * (float(half_heights[k]) - track.half_height)
+                track.hits += 1
+                track.seen = t
+            if self._moving(track):
+                track_of[k] = track.id
+        return track_of[labels] >= 0 if count else np.zeros(len(points), bool)
+
+    def tracks(self, t: float) -> list[Track]:
+        """The live tracks (unseen for at most `miss_time` at t), by id, predicted to time t."""
+        out = []
+        for k in self._tracks:
+            if t - k.seen <= self.miss_time:
+                f = k.filter
+                out.append(Track(k.id, f.position + (t - k.seen) * f.velocity, f.velocity.copy(), k.radius,
+                                 k.half_height, self._moving(k), k.hits, t - k.born))
+        return out
+
+    def _moving(self, track: _Track) -> bool:
+        return track.hits >= self.confirm and float(np.linalg.norm(track.filter.velocity)) >= self.moving_speed
+
+    def _associate(self, t: float, centres: np.ndarray) -> list[_Track | None]:
+        """Per cluster centre, its track (or None): the pairs within `gate` of a track's predicted position,
+        nearest first, each cluster and each track taken once."""
+        owner: list[_Track | None] = [None] * len(centres)
+        if not self._tracks or not len(centres):
+            return owner
+        predicted = np.array([k.filter.position + (t - k.seen) * k.filter.velocity for k in self._tracks])
+        distance = np.linalg.norm(centres[:, None, :] - predicted[None, :, :], axis=2)
+        taken = np.zeros(len(self._tracks), bool)
+        for flat in np.argsort(distance, axis=None, kind="stable"):
+            j, k = divmod(int(flat), len(self._tracks))
+            if distance[j, k] > self.gate:
+                break
+            if owner[j] is None and not taken[k]:
+                owner[j], taken[k] = self._tracks[k], True
+        return owner
+
+
+def _points(points: np.ndarray, where: str) -> np.ndarray:
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"{where}: points must be an (N, 3) array, not shape {points.shape}")
+    if not np.all(np.isfinite(points)):
+        raise ValueError(f"{where}: points must be finite")
+    return points

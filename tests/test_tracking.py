@@ -1,0 +1,310 @@
+"""Tracking (quadplan/perception/tracking.py, kernels in quadplan/kernels/clusters.py).
+
+The clusters against scipy's single linkage (an independent O(N^2) reference) and compiled against
+interpreted; the filter against a textbook 6-state Kalman filter written here in matrices; tracks of
+scripted movers sampled as a sensor sees them (rays cast at a cylinder in closed form, the near side
+only, range-proportional noise) against their truth.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.cluster.hierarchy import fcluster, linkage
+
+from quadplan.kernels import clusters as kclusters
+from quadplan.kernels import interpreted
+from quadplan.perception.tracking import Tracker, cluster
+
+reference = interpreted(kclusters)
+RATE = 20.0                      # Hz, the scans
+STEP = math.radians(1.4)         # a 64-pixel row over 90 degrees
+SENSOR = np.array([0.0, 0.0, 1.0])
+
+
+def same_partition(a, b) -> bool:
+    """Whether labelings a and b group the points alike (a bijection between their labels)."""
+    pairs = set(zip(a.tolist(), b.tolist(), strict=True))
+    return len(pairs) == len(set(a.tolist())) == len(set(b.tolist()))
+
+
+def clouds(rng):
+    """Random clouds of several kinds: uniform, clumped, on a line (chains), with duplicates."""
+    yield rng.uniform(0, 3, (300, 3))
+    centres = rng.uniform(-5, 5, (8, 3))
+    yield (centres[rng.integers(0, 8, 400)] + rng.normal(0, 0.2, (400, 3)))
+    yield np.column_stack([np.cumsum(rng.uniform(0, 0.5, 200)), rng.normal(0, 0.05, (200, 2))])
+    p = rng.uniform(-1, 1, (100, 3))
+    yield np.concatenate([p, p[:30]])
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("link", [0.1, 0.3, 0.7])
+def test_clusters_are_single_linkage_at_link(seed, link):
+    rng = np.random.default_rng(seed)
+    for points in clouds(rng):
+        labels = cluster(points, link)
+        truth = fcluster(linkage(points, "single"), t=link, criterion="distance")
+        assert same_partition(labels, truth)
+        assert 1 < labels.max() + 1 < len(points) or link == 0.7      # neither all one nor all apart
+        first = [int(np.flatnonzero(labels == k)[0]) for k in range(labels.max() + 1)]
+        assert first == sorted(first)                                # numbered by first point
+
+
+def test_the_cluster_kernels_compiled_equal_interpreted():
+    rng = np.random.default_rng(7)
+    for points in clouds(rng):
+        a, b = kclusters.label(points, 0.3), reference.label(points, 0.3)
+        assert np.array_equal(a, b)
+        count = int(a.max()) + 1
+        for push in (0.0, math.pi / 4):
+            fast = kclusters.extents(points, a, count, np.array([-6.0, 1.0, 0.5]), push)
+            slow = reference.extents(points, a, count, np.array([-6.0, 1.0, 0.5]), push)
+            for x, y in zip(fast, slow, strict=True):
+                assert x.dtype == y.dtype and np.array_equal(x, y)
+
+
+def test_cluster_edge_cases():
+    assert cluster(np.zeros((0, 3)), 0.3).shape == (0,)
+    assert cluster(np.zeros((1, 3)), 0.3).tolist() == [0]
+    # points exactly link apart chain; a hair more does not (the cells' boundaries do not matter)
+    line = np.array([[0.0, 0, 0], [0.25, 0, 0], [0.5, 0, 0], [0.75 + 1e-9, 0, 0]])
+    assert cluster(line, 0.25).tolist() == [0, 0, 0, 1]
+    far = np.array([[0.0, 0, 0], [1e4, 0, 0], [1e4, 0.1, 0]])
+    assert cluster(far, 0.3).tolist() == [0, 1, 1]
+    for bad in (np.zeros((3, 2)), np.array([[0.0, 0, np.nan]])):
+        with pytest.raises(ValueError, match="cluster: points"):
+            cluster(bad, 0.3)
+    with pytest.raises(ValueError, match="cluster: link"):
+        cluster(np.zeros((2, 3)), 0.0)
+
+
+def test_the_extents_of_a_cluster():
+    """Centroid, horizontal radius and half-height around it, by hand; the push along the line of sight."""
+    pts = np.array([[2.0, 0, 0], [2.0, 1, 0], [2.0, 0, 1], [2.0, 1, 1]])
+    centres, sizes, radii, half = kclusters.extents(pts, np.zeros(4, np.int64), 1, np.zeros(3), 0.0)
+    assert np.allclose(centres, [[2.0, 0.5, 0.5]]) and sizes.tolist() == [4]
+    assert np.allclose(radii, [0.5]) and np.allclose(half, [0.5])
+    origin = np.array([2.0 - 3.0, 0.5 - 4.0, 7.0])          # the line of sight along (3, 4) / 5
+    centres, _, radii, _ = kclusters.extents(pts, np.zeros(4, np.int64), 1, origin, 0.5)
+    across = 0.5 * (3 / 5 * 1.0)                            # half the points' spread across (-4, 3) / 5
+    assert np.allclose(centres, [[2.0 + 0.5 * across * 3 / 5, 0.5 + 0.5 * across * 4 / 5, 0.5]])
+
+
+# --- the scripted movers, seen by a sensor --------------------------------------------------------------
+
+
+def hit_distance(sensor, u, centre, radius):
+    """The horizontal distance along unit u (2,) from the sensor to an upright cylinder's side: the nearest
+    root of |o + s u - c|^2 = r^2, or inf."""
+    rel = np.asarray(centre[:2], float) - sensor[:2]
+    b = float(u @ rel)
+    disc = b * b - (float(rel @ rel) - radius * radius)
+    return b - math.sqrt(disc) if disc >= 0 and b > 0 else math.inf
+
+
+def cylinder_points(centre, radius, z_lo, z_hi, noise, rng, sensor=SENSOR, others=()):
+    """The points a scanner at `sensor` gets from an upright cylinder: rays every STEP in azimuth and
+    elevation (a grid fixed in the world), each hitting the cylinder's side (hit_distance), kept where the
+    hit's height is on the cylinder and no other cylinder ((centre, radius) in `others`) is nearer on the
+    same azimuth; range noise of std noise x range."""
+    rel = np.asarray(centre[:2], float) - sensor[:2]
+    d = float(np.hypot(*rel))
+    bearing, half = math.atan2(rel[1], rel[0]), math.asin(radius / d)
+    out = []
+    for phi in np.arange(math.ceil((bearing - half) / STEP), math.floor((bearing + half) / STEP) + 1) * STEP:
+        u = np.array([math.cos(phi), math.sin(phi)])
+        s = hit_distance(sensor, u, centre, radius)
+        if not s < min([hit_distance(sensor, u, c, r) for c, r in others], default=math.inf):
+            continue
+        lo, hi = math.atan2(z_lo - sensor[2], s), math.atan2(z_hi - sensor[2], s)
+        for theta in np.arange(math.ceil(lo / STEP), math.floor(hi / STEP) + 1) * STEP:
+            reach = s / math.cos(theta) * (1 + noise * rng.standard_normal())
+            out.append(sensor + reach * np.array([math.cos(theta) * u[0], math.cos(theta) * u[1], math.sin(theta)]))
+    return np.array(out).reshape(-1, 3)
+
+
+def turning_path(t):
+    """A mover at 1 m/s: 2 s along +y from (4, -2), then a quarter turn to the left at 1 rad/s (radius
+    1 m), then along -x. (position (2,), velocity (2,))."""
+    if t <= 2.0:
+        return np.array([4.0, -2.0 + t]), np.array([0.0, 1.0])
+    a = t - 2.0
+    if a <= math.pi / 2:
+        return (np.array([3.0 + math.cos(a), math.sin(a)]), np.array([-math.sin(a), math.cos(a)]))
+    return np.array([3.0 - (a - math.pi / 2), 1.0]), np.array([-1.0, 0.0])
+
+
+def still(x, y):
+    return lambda t: (np.array([x, y]), np.zeros(2))
+
+
+def run(tracker, movers, duration, noise=0.01, seed=0, with_origin=True, sensor=SENSOR):
+    """Scan the movers ((path, radius) each; path(t) -> position (2,), velocity (2,)) from `sensor` at RATE
+    for `duration` s; yield (t, truths [(position (3,), velocity (3,), points seen)], moving mask, points)."""
+    rng = np.random.default_rng(seed)
+    for n in range(int(duration * RATE) + 1):
+        t = n / RATE
+        at = [(path(t), radius) for path, radius in movers]
+        truths, clouds_ = [], []
+        for m, ((p, v), radius) in enumerate(at):
+            others = [(q, r) for k, ((q, _), r) in enumerate(at) if k != m]
+            clouds_.append(cylinder_points(p, radius, 0.5, 1.5, noise, rng, sensor, others))
+            truths.append((np.array([p[0], p[1], 1.0]), np.array([v[0], v[1], 0.0]), len(clouds_[-1])))
+        points = np.concatenate(clouds_)
+        mask = tracker.update(t, points, origin=sensor if with_origin else None)
+        yield t, truths, mask, points
+
+
+def nearest(tracks, position):
+    return min(tracks, key=lambda k: float(np.linalg.norm(k.position - position)))
+
+
+def test_a_turning_mover_is_tracked_within_the_bounds():
+    tracker = Tracker()
+    pos_err, vel_err, ids = [], [], set()
+    for t, [(p, v, _)], mask, points in run(tracker, [(turning_path, 0.3)], 5.0):
+        assert len(points) > 20
+        [track] = tracker.tracks(t)
+        ids.add(track.id)
+        if track.hits >= tracker.confirm:
+            assert track.moving and mask.all()
+            pos_err.append(np.linalg.norm(track.position - p))
+            vel_err.append(np.linalg.norm(track.velocity - v))
+        else:
+            assert not mask.any()
+    assert ids == {0} and len(pos_err) > 90
+    pos_rms, vel_rms = math.sqrt(np.mean(np.square(pos_err))), math.sqrt(np.mean(np.square(vel_err)))
+    assert pos_rms <= 0.15 and vel_rms <= 0.3, (pos_rms, vel_rms)
+    assert 0.25 <= track.radius <= 0.45 and 0.45 <= track.half_height <= 0.6
+
+
+def test_the_centre_correction_removes_the_near_side_bias():
+    """Without the sensor's origin the centroid lies about pi/4 r = 0.24 m toward the sensor; with it, under
+    0.07 m (the silhouette seen by rays 0.12 m apart at 5 m is narrower than the cylinder by up to a spacing,
+    so the push falls short by up to pi/8 of one). Across the line of sight the ray grid's phase shifts
+    the points by up to half a spacing."""
+    def errors(with_origin):
+        tracker = Tracker()
+        out = []
+        for t, [(p, _, _)], _, _ in run(tracker, [(still(5.0, 0.0), 0.3)], 2.0, with_origin=with_origin):
+            out.append(tracker.tracks(t)[0].position - p)
+        return np.mean(out, axis=0)
+    bias, corrected = errors(False), errors(True)
+    assert -0.3 < bias[0] < -0.15 and abs(bias[1]) < 0.07
+    assert abs(corrected[0]) < 0.07 and abs(corrected[1]) < 0.07 and abs(corrected[2]) < 0.02
+
+
+def test_a_static_cluster_is_never_moving():
+    tracker = Tracker()
+    for t, _, mask, _ in run(tracker, [(still(3.0, 1.0), 0.3)], 10.0, noise=0.02):
+        assert not mask.any()
+        [track] = tracker.tracks(t)
+        assert not track.moving and track.id == 0
+    assert track.hits == 201 and np.linalg.norm(track.velocity) < 0.1
+
+
+def test_two_movers_crossing_keep_their_ids():
+    """Two movers whose paths cross at right angles through (5, 0), 1.0 m apart at the closest, the near
+    one hiding the far one for a third of a second after that: while both are in view each has a track on it,
+    the two distinct, and each keeps its id through the occlusion."""
+    def diagonal(ux, uy, delay):
+        return lambda t: (np.array([5.0, 0.0]) + (t - 2.0 - delay) * np.array([ux, uy]), np.array([ux, uy]))
+    h = math.sqrt(0.5)
+    movers = [(diagonal(h, h, 0.0), 0.3), (diagonal(h, -h, math.sqrt(2.0)), 0.3)]
+    tracker = Tracker()
+    first, both_seen, hidden = {}, 0, 0
+    for t, truths, _, _ in run(tracker, movers, 5.0):
+        if min(seen for _, _, seen in truths) < 10 or t < 0.2:
+            hidden += t >= 0.2
+            continue
+        both_seen += 1
+        tracks = tracker.tracks(t)
+        on = [nearest(tracks, p) for p, _, _ in truths]
+        for m, ((p, _, _), track) in enumerate(zip(truths, on, strict=True)):
+            assert np.linalg.norm(track.position - p) < 0.3, (t, m)
+            assert first.setdefault(m, track.id) == track.id, (t, m)
+        assert on[0].id != on[1].id
+    assert both_seen > 80 and hidden >= 5
+
+
+def test_an_unseen_track_is_dropped_after_miss_time():
+    tracker = Tracker(miss_time=0.5)
+    pts = cylinder_points(np.array([3.0, 0.0]), 0.3, 0.5, 1.5, 0.0, np.random.default_rng(0))
+    tracker.update(0.0, pts)
+    tracker.update(0.05, pts)
+    assert [k.hits for k in tracker.tracks(0.05)] == [2]
+    tracker.update(0.3, np.zeros((0, 3)))
+    assert len(tracker.tracks(0.55)) == 1 and tracker.tracks(0.551) == []
+    tracker.update(0.6, pts + [0.0, 0.0, 0.0])                      # back, but as a new track
+    assert [(k.id, k.hits) for k in tracker.tracks(0.6)] == [(1, 1)]
+
+
+def test_small_clusters_are_ignored_and_the_mask_is_per_point():
+    tracker = Tracker(min_points=3)
+    blob = cylinder_points(np.array([3.0, 0.0]), 0.3, 0.5, 1.5, 0.0, np.random.default_rng(0))
+    speck = np.array([[0.0, 5.0, 1.0], [0.0, 5.1, 1.0]])          # two points: too few
+    for n in range(6):
+        mask = tracker.update(n / RATE, np.concatenate([blob + [0.0, n / RATE, 0.0], speck]))
+    assert len(tracker.tracks(n / RATE)) == 1
+    assert mask[:len(blob)].all() and not mask[len(blob):].any()
+
+
+def test_the_filter_is_the_textbook_kalman_filter():
+    """The track's estimate equals a 6-state constant-velocity Kalman filter in matrices, fed the same
+    centroids at irregular times (no origin, so the measurement is the centroid itself)."""
+    accel_std, meas_std = 1.5, 0.07
+    tracker = Tracker(accel_std=accel_std, meas_std=meas_std, gate=2.0)
+    rng = np.random.default_rng(3)
+    times = np.cumsum(rng.uniform(0.02, 0.15, 25))
+    blob = rng.normal(0, 0.05, (12, 3))
+    x, P = None, None
+    for t_prev, t in zip(np.concatenate([[np.nan], times[:-1]]), times, strict=True):
+        z = np.array([1.0 + 0.8 * t, -0.5 * t, 1.0]) + rng.normal(0, 0.03, 3)
+        points = z + blob - blob.mean(axis=0)
+        tracker.update(float(t), points)
+        z = points.mean(axis=0)
+        if x is None:
+            x = np.concatenate([z, np.zeros(3)])
+            P = np.diag([meas_std ** 2] * 3 + [4.0] * 3)
+        else:
+            dt = t - t_prev
+            F = np.eye(6)
+            F[:3, 3:] = dt * np.eye(3)
+            G = np.vstack([dt * dt / 2 * np.eye(3), dt * np.eye(3)])
+            x, P = F @ x, F @ P @ F.T + accel_std ** 2 * G @ G.T
+            H = np.hstack([np.eye(3), np.zeros((3, 3))])
+            S = H @ P @ H.T + meas_std ** 2 * np.eye(3)
+            K = P @ H.T @ np.linalg.inv(S)
+            x, P = x + K @ (z - H @ x), (np.eye(6) - K @ H) @ P
+        [track] = tracker.tracks(float(t))
+        assert np.allclose(track.position, x[:3], atol=1e-12) and np.allclose(track.velocity, x[3:], atol=1e-12)
+    assert track.hits == 25 and track.moving
+
+
+def test_tracking_is_deterministic():
+    def history():
+        tracker = Tracker()
+        out = []
+        for t, _, mask, _ in run(tracker, [(turning_path, 0.3)], 2.0, seed=4):
+            out.append((mask.tolist(), [(k.id, k.position.tolist(), k.velocity.tolist(), k.radius)
+                                        for k in tracker.tracks(t)]))
+        return out
+    assert history() == history()
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="Tracker: gate"):
+        Tracker(gate=-1.0)
+    with pytest.raises(ValueError, match="Tracker: confirm"):
+        Tracker(confirm=0)
+    tracker = Tracker()
+    tracker.update(1.0, np.zeros((0, 3)))
+    with pytest.raises(ValueError, match="Tracker.update: time"):
+        tracker.update(0.5, np.zeros((0, 3)))
+    with pytest.raises(ValueError, match="Tracker.update: points"):
+        tracker.update(2.0, np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="Tracker.update: origin"):
+        tracker.update(2.0, np.zeros((4, 3)), origin=np.zeros(2))

@@ -52,6 +52,22 @@ of these exist under `oracle`, whose recordings are as they were:
                                latency)
     world/observed/quad        where the planner's view puts the quad, where it differs (ego noise, latency)
 
+Under perception (`sensing.source = depth | lidar`, SPEC §8: the planner's observation carries `points` and
+`occupancy`), what the quad's own sensor made of the world, against the truth (none of it under `oracle`):
+
+    world/perception/points    the scan's returns the planner was given (Points3D, world frame), each new scan
+    world/perception/voxels    the map's occupied voxels (log-odds >= 0) as boxes (Boxes3D), logged only when
+                               the occupied set changed and at most every `voxel_every` planner ticks
+    world/perception/tracks    the moving obstacles the planner observed (Cylinders3D wireframes of the
+                               tracks' extents, a ball's as its bounding cylinder) against the true movers of
+                               world/obstacles/NAME; their estimated velocity as arrows (.../velocity)
+    world/quad/sensor          the sensor's frustum in the body frame, so it tilts with the quad: the depth
+                               camera's four edge rays and far rectangle, or the LiDAR's two cones (its top
+                               and bottom rings), out to the range (LineStrips3D, static)
+    perception/track_error     per tick, the mean distance (m) from each track to the nearest true mover
+    world/obstacles/NAME       its colour over time as under a sensor above: bright while the newest scan
+                               returned from it (the episode's `on_truth` visibility)
+
 A 3-D world's layout adds a side view (from -y, level with the middle of the arena's height).
 MuJoCo's w-x-y-z quaternions become rerun's x-y-z-w here and nowhere else.
 """
@@ -150,6 +166,26 @@ class Event(NamedTuple):
     text: str
 
 
+class Cloud(NamedTuple):            # under perception: a scan's returns as the planner was given them
+    t: float
+    points: np.ndarray              # (M, 3) float32, world frame
+
+
+class Voxels(NamedTuple):           # under perception: the map's occupied voxels when they changed
+    t: float
+    centres: np.ndarray             # (K, 3) float32, world frame
+    size: float                     # m, the voxel's edge
+
+
+class Tracks(NamedTuple):           # under perception: the moving obstacles the planner observed at a tick
+    t: float
+    centres: np.ndarray             # (K, 3)
+    velocities: np.ndarray          # (K, 3)
+    radii: np.ndarray               # (K,)
+    heights: np.ndarray             # (K,)
+    error: float                    # m: mean distance to the nearest true mover (nan: no track or no mover)
+
+
 @dataclass
 class Buffers:
     """What a Recorder keeps of an episode, and all that the writer reads of it."""
@@ -163,6 +199,10 @@ class Buffers:
     views: list[View] = field(default_factory=list)
     differs: list[bool] = field(default_factory=lambda: [False, False])   # some observed obstacle, the ego, not true
     index: dict[str, int] | None = None        # obstacle name -> its index in the true observation
+    perception: bool = False                   # the planner's observations carry points / occupancy
+    clouds: list[Cloud] = field(default_factory=list)
+    voxels: list[Voxels] = field(default_factory=list)
+    tracks: list[Tracks] = field(default_factory=list)
 
 
 class Recorder:
@@ -174,10 +214,11 @@ class Recorder:
 
     map_period: sim seconds between cell-map snapshots (planners with `weight_map()` only).
     trail_period: sim seconds between trail points.
+    voxel_every: planner ticks at least between two looks at a perception map's occupied voxels.
     """
 
     def __init__(self, scenario, planner_name: str, seed: int = 0, *, map_period: float = 1.0,
-                 trail_period: float = 0.1):
+                 trail_period: float = 0.1, voxel_every: int = 10):
         self.scenario = scenario
         self.planner_name = planner_name
         self.seed = int(seed)
@@ -188,6 +229,10 @@ class Recorder:
         self._next_map = -math.inf
         self._map_key: bytes | None = None
         self._obs = None                           # this tick's planner view, until on_truth takes it
+        self.voxel_every = max(1, int(voxel_every))
+        self._voxel_wait = 0                       # ticks until the occupied voxels are looked at again
+        self._voxel_key: bytes | None = None
+        self._points = None                        # the last scan's points seen (an array handed out per scan)
 
     # -- the observer protocol ---------------------------------------------------------------------
 
@@ -200,6 +245,8 @@ class Recorder:
     def on_tick(self, t, obs, setpoint, debug) -> None:
         self._obs = obs
         self.buffers.ticks.append(Tick(t, obs.position, setpoint.position, setpoint.velocity, debug))
+        if obs.points is not None or obs.occupancy is not None:
+            self._perceived(float(t), obs)
         # A planner's map is a function of the obstacles it observes, and only moving ones change:
         # while none has moved since the last snapshot, the map is not recomputed.
         if self._planner is not None and t >= self._next_map:
@@ -223,9 +270,13 @@ class Recorder:
         index = b.index
         if index is None:
             index = b.index = {o.name: i for i, o in enumerate(truths)}
-        if obs is None:
+        if obs is None or b.perception:
+            # Perception's obstacles are boxes and tracks, not the truth's: in view is what the newest scan
+            # returned from (`visible`), at the truth's own positions.
             seen = tuple(o for o, v in zip(truths, visible, strict=True) if v)
-            ego = truth.position
+            ego = truth.position if obs is None else obs.position
+            if obs is not None and b.tracks and b.tracks[-1].t == float(t):
+                b.tracks[-1] = b.tracks[-1]._replace(error=_track_error(b.tracks[-1].centres, truth))
         else:
             seen, ego = obs.obstacles, obs.position
         ids = tuple(index[o.name] for o in seen)
@@ -243,6 +294,31 @@ class Recorder:
 
     def on_event(self, t, kind, text) -> None:
         self.buffers.events.append(Event(float(t), kind, text))
+
+    def _perceived(self, t: float, obs) -> None:
+        """Buffer what perception gave the planner: a new scan's points, the occupied voxels (when they
+        changed, at most every `voxel_every` ticks) and the tracks."""
+        b = self.buffers
+        b.perception = True
+        if obs.points is not None and obs.points is not self._points:
+            self._points = obs.points
+            b.clouds.append(Cloud(t, np.array(obs.points, dtype=np.float32).reshape(-1, 3)))
+        occ = obs.occupancy
+        self._voxel_wait -= 1
+        if occ is not None and self._voxel_wait <= 0:
+            self._voxel_wait = self.voxel_every
+            occupied = np.argwhere(np.asarray(occ.array) >= _OCCUPIED)
+            origin, size = np.asarray(occ.origin, dtype=float), float(occ.resolution)
+            key = occupied.tobytes() + origin.tobytes() + np.float64(size).tobytes()
+            if key != self._voxel_key:
+                self._voxel_key = key
+                b.voxels.append(Voxels(t, (origin + (occupied + 0.5) * size).astype(np.float32), size))
+        movers = obs.moving_obstacles
+        b.tracks.append(Tracks(
+            t, np.array([(o.position[0], o.position[1], o.z) for o in movers], dtype=float).reshape(-1, 3),
+            np.array([(o.velocity[0], o.velocity[1], o.vz) for o in movers], dtype=float).reshape(-1, 3),
+            np.array([o.bounding_radius for o in movers], dtype=float),
+            np.array([o.height for o in movers], dtype=float), math.nan))
 
     def _movers_moved(self, obs) -> bool:
         key = b"".join(o.position.tobytes() for o in obs.moving_obstacles)
@@ -274,12 +350,14 @@ class Recorder:
     def _layout_key(self) -> tuple:
         b = self.buffers
         height = (b.scene["arena_height"] or 0.0) if b.scene.get("dims") == 3 else None
-        return (tuple(b.scene["arena"]), bool(b.maps), any("neighbours" in tk.debug for tk in b.ticks), height)
+        return (tuple(b.scene["arena"]), bool(b.maps), any("neighbours" in tk.debug for tk in b.ticks), height,
+                b.perception)
 
 
-def layout(arena, has_map: bool, has_fuzzy: bool, height: float | None = None):
+def layout(arena, has_map: bool, has_fuzzy: bool, height: float | None = None, perception: bool = False):
     """The default blueprint: 3-D scene and top-down map, decision (FCD planners), signals, events; a 3-D
-    world (`height`: its arena's, or 0 for an open top) gets a side view as well."""
+    world (`height`: its arena's, or 0 for an open top) gets a side view as well, and an episode under
+    perception the tracks' error against the true movers."""
     import rerun.blueprint as rrb
 
     sx, sy = arena
@@ -313,6 +391,8 @@ def layout(arena, has_map: bool, has_fuzzy: bool, height: float | None = None):
                rrb.TimeSeriesView(origin="/signals/velocity", name="velocity (m/s): actual, setpoint"),
                rrb.TimeSeriesView(origin="/signals/attitude", name="roll, pitch, yaw (deg): actual, setpoint"),
                rrb.TimeSeriesView(origin="/signals/thrust", name="rotor thrust (N)")]
+    if perception:
+        signals.append(rrb.TimeSeriesView(origin="/perception", name="tracks: distance to the nearest true mover (m)"))
     left = rrb.Vertical(scene, rrb.TextLogView(origin="/events", name="events"), row_shares=[4, 1])
     middle = rrb.Vertical(top, *side, *decision, row_shares=[3] * (1 + len(side)) + [1] * len(decision))
     right = rrb.Vertical(*signals)
@@ -321,7 +401,7 @@ def layout(arena, has_map: bool, has_fuzzy: bool, height: float | None = None):
 
 
 @functools.lru_cache(maxsize=16)
-def _layout_chunks(arena, has_map: bool, has_fuzzy: bool, height: float | None = None):
+def _layout_chunks(arena, has_map: bool, has_fuzzy: bool, height: float | None = None, perception: bool = False):
     """`layout(...)` as blueprint chunks, rendered once per process and layout.
 
     Logging a blueprint entity by entity costs about 5 ms of rerun's Python API per file, as much as
@@ -332,7 +412,7 @@ def _layout_chunks(arena, has_map: bool, has_fuzzy: bool, height: float | None =
     from rerun.chunk import ChunkStore, RrdReader
 
     memory = create_in_memory_blueprint(application_id=APPLICATION_ID,
-                                        blueprint=layout(arena, has_map, has_fuzzy, height))
+                                        blueprint=layout(arena, has_map, has_fuzzy, height, perception))
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "layout.rbl"
         path.write_bytes(memory.storage.concat_as_bytes())
@@ -484,6 +564,8 @@ class _Writer:
         self.send()
         if sensed:
             self.sensing()
+        if self.r.perception:
+            self.perception()
         self.quad()
         self.send()
         self.planner()
@@ -671,6 +753,43 @@ class _Writer:
             self.columns("world/observed/quad", [v.t for v in views], [_column(
                 "Points3D:positions", _vectors(np.array([v.ego for v in views], dtype=float), 3))])
 
+    def perception(self) -> None:
+        """What the quad's own sensor made of the world (module docstring), in columns like the rest."""
+        rr, b = self.rr, self.r
+        if b.clouds:
+            self.style("world/perception/points")
+            self.columns("world/perception/points", [c.t for c in b.clouds], [_column(
+                "Points3D:positions", _vectors(np.concatenate([c.points for c in b.clouds]), 3),
+                _offsets([len(c.points) for c in b.clouds]))])
+        if b.voxels:
+            half = b.voxels[0].size / 2
+            self.static("world/perception/voxels", rr.Boxes3D.from_fields(
+                half_sizes=[[half, half, half]], colors=[_VOXEL_RGBA], fill_mode="solid"))
+            self.columns("world/perception/voxels", [v.t for v in b.voxels], [_column(
+                "Boxes3D:centers", _vectors(np.concatenate([v.centres for v in b.voxels]), 3),
+                _offsets([len(v.centres) for v in b.voxels]))])
+        if b.tracks and any(len(k.centres) for k in b.tracks):
+            t, rows = [k.t for k in b.tracks], _offsets([len(k.centres) for k in b.tracks])
+            self.style("world/perception/tracks")
+            self.columns("world/perception/tracks", t, [
+                _column("Cylinders3D:centers", _vectors(np.concatenate([k.centres for k in b.tracks]), 3), rows),
+                _column("Cylinders3D:radii", _batch("Cylinders3D:radii", np.concatenate([k.radii for k in b.tracks])),
+                        rows),
+                _column("Cylinders3D:lengths", _batch("Cylinders3D:lengths",
+                                                      np.concatenate([k.heights for k in b.tracks])), rows)])
+            self.style("world/perception/tracks/velocity")
+            self.columns("world/perception/tracks/velocity", t, [
+                _column("Arrows3D:origins", _vectors(np.concatenate([k.centres for k in b.tracks]), 3), rows),
+                _column("Arrows3D:vectors", _vectors(np.concatenate([k.velocities for k in b.tracks]), 3), rows)])
+        errors = [(k.t, k.error) for k in b.tracks if math.isfinite(k.error)]
+        if errors:
+            self.style("perception/track_error")
+            self.columns("perception/track_error", [t for t, _ in errors],
+                         [_column("Scalars:scalars", _floats([e for _, e in errors]))])
+        strips = _frustum((self.ep.record.get("conditions") or {}) if self.ep is not None else {})
+        if strips:
+            self.static("world/quad/sensor", rr.LineStrips3D(strips, colors=[_FOV_RGBA], radii=[0.01]))
+
     def quad(self) -> None:
         sc, tele = self.sc, self.ep.telemetry
         t0, p0, q0 = sc["pose0"]
@@ -842,6 +961,11 @@ _RANGE_EDGE_RGBA = (110, 190, 255, 220)
 _FOV_RGBA = (150, 230, 255, 220)
 _OBSERVED_RGBA = (40, 240, 255, 255)    # an observed obstacle centre (noise, latency)
 _OBSERVED_QUAD_RGBA = (255, 90, 220, 255)
+_POINTS_RGBA = (255, 90, 60, 255)       # perception: a scan's returns
+_VOXEL_RGBA = (120, 200, 255, 110)      # the map's occupied voxels, seen through
+_TRACK_RGBA = (255, 255, 80, 255)       # a tracked mover's estimated extent
+_OCCUPIED = 0.0                         # log-odds at which a voxel counts as occupied (the map's default)
+_FRUSTUM_RING = 72                      # points on each LiDAR cone's ring
 _HEADING_RGBA = (255, 150, 40, 255)     # the paper planners' chosen heading
 _VELOCITY_RGBA = (255, 60, 200, 255)    # a velocity or force command (vo, apf)
 
@@ -879,6 +1003,11 @@ def _style_chunks() -> dict:
         "signals/attitude/actual": lines(["roll", "pitch", "yaw"], strong, 2.0),
         "signals/attitude/setpoint": lines(["roll setpoint", "pitch setpoint", "yaw setpoint"], light, 1.0),
         "signals/thrust": lines([f"rotor{i}" for i in range(1, 5)], _AXIS_RGB, 1.5),
+        "world/perception/points": rr.Points3D.from_fields(colors=[_POINTS_RGBA], radii=[0.04]),
+        "world/perception/tracks": rr.Cylinders3D.from_fields(colors=[_TRACK_RGBA], line_radii=[0.015],
+                                                              fill_mode="majorwireframe"),
+        "world/perception/tracks/velocity": rr.Arrows3D.from_fields(colors=[_TRACK_RGBA], radii=[0.02]),
+        "perception/track_error": rr.SeriesLines(names=["track error"], colors=[_TRACK_RGBA[:3]]),
     }
     return {key: _static_chunk(key if isinstance(key, str) else key[0], style) for key, style in styles.items()}
 
@@ -1016,6 +1145,47 @@ def _floats(values) -> _Values:
 def _vector_type(k: int):
     rr = _rr()
     return (rr.components.RotationQuatBatch if k == 4 else rr.components.Translation3DBatch)._ARROW_DATATYPE
+
+
+def _offsets(lengths) -> np.ndarray:
+    """Row offsets (int32 from 0) of rows of the given lengths."""
+    offsets = np.zeros(len(lengths) + 1, dtype=np.int32)
+    np.cumsum(lengths, out=offsets[1:])
+    return offsets
+
+
+def _track_error(centres: np.ndarray, truth) -> float:
+    """Mean distance from each track centre to the nearest true mover's centre (nan: none of either)."""
+    movers = truth.moving_obstacles
+    if not len(centres) or not movers:
+        return math.nan
+    true = np.array([(o.position[0], o.position[1], o.z) for o in movers], dtype=float)
+    return float(np.linalg.norm(centres[:, None, :] - true[None], axis=2).min(axis=1).mean())
+
+
+def _frustum(conditions: dict) -> list:
+    """The sensor's frustum in the body frame (line strips), from the episode's condition keys: the depth
+    camera's four edge rays and its far rectangle, or the LiDAR's top and bottom cones (each its ring and
+    four rays to it), out to the range. None under the object list."""
+    from quadplan.perception.rays import DEPTH, LIDAR, depth_directions
+
+    source = conditions.get("sensing.source", "oracle")
+    if source == "depth":
+        key = {k: conditions.get(f"depth.{k}", DEPTH[k]) for k in ("hfov", "vfov", "pitch", "range")}
+        corners = key["range"] * depth_directions(2, 2, key["hfov"], key["vfov"], key["pitch"])   # TL, TR, BL, BR
+        origin = np.zeros(3)
+        return [np.array([origin, c]) for c in corners] + [corners[[0, 1, 3, 2, 0]]]
+    if source == "lidar":
+        reach = float(conditions.get("lidar.range", LIDAR["range"]))
+        half = math.radians(float(conditions.get("lidar.vfov", LIDAR["vfov"]))) / 2
+        a = np.linspace(0.0, 2 * math.pi, _FRUSTUM_RING + 1)
+        strips = []
+        for elevation in (half, -half):
+            ring = reach * np.column_stack([math.cos(elevation) * np.cos(a), math.cos(elevation) * np.sin(a),
+                                            np.full(len(a), math.sin(elevation))])
+            strips += [ring] + [np.array([np.zeros(3), ring[k]]) for k in range(0, _FRUSTUM_RING, _FRUSTUM_RING // 4)]
+        return strips
+    return []
 
 
 def _rows_of(n: int, k: int) -> np.ndarray:

@@ -8,7 +8,14 @@ alone on the same world-frame rays from the same pose, on a `forest` world (3-D,
 (a 2-D family, movers). Poses: along the start-goal line at the flight height, facing the goal, the
 movers where they are at mid-flight. Each round times every (world, sensor, method) back to back over
 `--scans` scans per pose; a figure is its fastest round (the machine is shared: ratios drift less than
-absolute times). The pipeline's own stages (map, tracking) are for the pipeline to add here.
+absolute times).
+
+The pipeline after the rays (quadplan/perception/pipeline.py: the returns filtered, `explains`, the tracker,
+the map's integration, then per tick the boxes and tracks as obstacles), measured inside flown episodes
+under the default depth camera (64 × 48, 20 Hz) and the LiDAR, on the same two worlds: per scan, the
+rays (`RayCaster.scan`) against the rest, each stage timed around its call. And the whole episode's wall
+time under `depth` and `lidar-16` against `oracle`, the same planner, scenario and seed, flown in turn
+in each round (`--episodes-only` / `--scans-only` run one part).
 """
 
 from __future__ import annotations
@@ -25,11 +32,14 @@ import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
+from quadplan.flight.sim import EpisodeRun  # noqa: E402
 from quadplan.perception.rays import DEPTH, LIDAR, RayCaster, depth_directions, lidar_directions  # noqa: E402
 from quadplan.worlds.scenario import load_scenario  # noqa: E402
 from quadplan.worlds.world import build_world  # noqa: E402
 
 WORLDS = ("forest:0", "crossing:0")
+FLIGHTS = (("crossing:0", "vo"), ("crossing:0", "straight"), ("forest:0", "astar3d"), ("forest:0", "straight"))
+CONDITIONS = ("oracle", "depth", "lidar-16")
 SENSORS = {
     "depth 64x48": (lambda: depth_directions(DEPTH["width"], DEPTH["height"], DEPTH["hfov"], DEPTH["vfov"],
                                              DEPTH["pitch"]), DEPTH),
@@ -110,16 +120,121 @@ def measure(rounds: int, scans: int) -> list[dict]:
     return rows
 
 
+def fly(ref: str, planner: str, condition: str, stages: dict | None = None) -> float:
+    """Fly one episode (seed 0) and return its wall time, s; `stages` collects per-stage seconds and counts."""
+    from quadplan.planners import make_planner
+
+    p = make_planner(planner)
+    run = EpisodeRun(load_scenario(ref), planner, 0, None, None, p, condition=condition)
+    t0 = time.perf_counter()
+    obs = run.start()
+    if stages is not None:
+        _instrument(run._sensor._perception, stages)
+    p.seed(0)
+    p.reset(obs)
+    while (obs := run.next_tick()) is not None:
+        try:
+            sp = p.plan(obs)
+        except Exception as e:  # noqa: BLE001 - a stuck planner ends its episode, as in run_episode
+            run.end_with("stuck", str(e))
+            break
+        run.apply(sp)
+    return time.perf_counter() - t0
+
+
+def _instrument(perception, stages: dict) -> None:
+    """Time the rays, the scan's whole processing and the whole capture around their calls (the instance's
+    methods wrapped; the code under test is unchanged)."""
+    def timed(name, f):
+        def call(*args, **kwargs):
+            t0 = time.perf_counter()
+            out = f(*args, **kwargs)
+            stages[name] = stages.get(name, 0.0) + time.perf_counter() - t0
+            stages[name + "#"] = stages.get(name + "#", 0) + 1
+            return out
+        return call
+
+    perception.caster.scan = timed("rays", perception.caster.scan)
+    perception._scan = timed("scan", perception._scan)
+    perception.capture = timed("capture", perception.capture)
+
+
+def measure_pipeline(rounds: int) -> list[dict]:
+    """Per scan: the rays against the pipeline after them, in flown episodes (fastest round)."""
+    rows = []
+    for ref in WORLDS:
+        for condition in ("depth", "lidar-16"):
+            best = None
+            for _ in range(rounds):
+                stages: dict = {}
+                fly(ref, "straight", condition, stages)
+                scans, ticks = stages["rays#"], stages["capture#"]
+                rays = stages["rays"] / scans
+                after = (stages["capture"] - stages["rays"]) / scans      # all but the rays, per scan
+                row = dict(world=ref, condition=condition, scans=scans, ticks=ticks, rays_us=rays * 1e6,
+                           map_track_us=(stages["scan"] - stages["rays"]) / scans * 1e6,
+                           obstacles_us_per_tick=(stages["capture"] - stages["scan"]) / ticks * 1e6,
+                           after_us=after * 1e6, ratio=after / rays)
+                if best is None or row["after_us"] < best["after_us"]:
+                    best = row
+            rows.append(best)
+    return rows
+
+
+def measure_episodes(rounds: int) -> list[dict]:
+    """Whole-episode wall time per condition, fastest of `rounds` (conditions flown in turn each round)."""
+    rows = []
+    for ref, planner in FLIGHTS:
+        fly(ref, planner, "depth")     # warm-up (kernels compiled, caches filled)
+        times = {c: [] for c in CONDITIONS}
+        for _ in range(rounds):
+            for c in CONDITIONS:
+                times[c].append(fly(ref, planner, c))
+        best = {c: min(v) for c, v in times.items()}
+        rows.append(dict(world=ref, planner=planner, **{f"{c}_s": best[c] for c in CONDITIONS},
+                         **{f"{c}_ratio": best[c] / best["oracle"] for c in CONDITIONS[1:]}))
+    return rows
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=7)
     parser.add_argument("--scans", type=int, default=40, help="scans per pose per round")
     parser.add_argument("--json", help="also write the rows to this file")
+    parser.add_argument("--flights", type=int, default=3, help="rounds of flown episodes")
+    parser.add_argument("--scans-only", action="store_true", help="the rays alone")
+    parser.add_argument("--episodes-only", action="store_true", help="the pipeline and the episodes alone")
     args = parser.parse_args(argv)
-    if args.rounds < 1 or args.scans < 1:
-        print("error: perception_cost: --rounds and --scans must be >= 1", file=sys.stderr)
+    if args.rounds < 1 or args.scans < 1 or args.flights < 1:
+        print("error: perception_cost: --rounds, --scans and --flights must be >= 1", file=sys.stderr)
         return 2
-    rows = measure(args.rounds, args.scans)
+    out = {}
+    if not args.episodes_only:
+        out["rays"] = _print_rays(args, measure(args.rounds, args.scans))
+    if not args.scans_only:
+        out["pipeline"] = rows = measure_pipeline(args.flights)
+        print(f"\nThe pipeline after the rays, per scan, in flown episodes (planner straight, seed 0; fastest of "
+              f"{args.flights})")
+        print(f"{'world':12} {'condition':9} {'scans':>5} | {'rays us':>8} | {'map+track us':>12} "
+              f"{'obstacles us/tick':>17} | {'after rays us':>13} {'ratio':>5}")
+        for r in rows:
+            print(f"{r['world']:12} {r['condition']:9} {r['scans']:5d} | {r['rays_us']:8.0f} | "
+                  f"{r['map_track_us']:12.0f} {r['obstacles_us_per_tick']:17.0f} | {r['after_us']:13.0f} "
+                  f"{r['ratio']:5.2f}")
+        out["episodes"] = rows = measure_episodes(args.flights)
+        print(f"\nWhole episodes, wall time (seed 0; fastest of {args.flights})")
+        print(f"{'world':12} {'planner':9} | {'oracle s':>8} {'depth s':>8} {'lidar s':>8} | {'depth x':>7} "
+              f"{'lidar x':>7}")
+        for r in rows:
+            print(f"{r['world']:12} {r['planner']:9} | {r['oracle_s']:8.2f} {r['depth_s']:8.2f} {r['lidar-16_s']:8.2f}"
+                  f" | {r['depth_ratio']:7.2f} {r['lidar-16_ratio']:7.2f}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=1)
+    return 0
+
+
+def _print_rays(args, rows: list[dict]) -> list[dict]:
     print(f"RayCaster.scan against mj_multiRay alone on the same rays (fastest of {args.rounds} rounds, "
           f"{args.scans} scans x {POSES} poses each; mujoco {mujoco.__version__})")
     print(f"{'world':12} {'sensor':13} {'rays':>5} {'obst':>4} {'hits':>5} | {'scan us':>8} {'us/ray':>7} | "
@@ -128,10 +243,7 @@ def main(argv=None) -> int:
         print(f"{r['world']:12} {r['sensor']:13} {r['rays']:5d} {r['obstacles']:4d} {r['hit_share']:5.0%} | "
               f"{r['scan_us']:8.0f} {r['scan_us_per_ray']:7.3f} | {r['multiray_us']:11.0f} "
               f"{r['multiray_us_per_ray']:7.3f} | {r['ratio']:5.2f}")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(rows, f, indent=1)
-    return 0
+    return rows
 
 
 if __name__ == "__main__":

@@ -448,7 +448,7 @@ def warm_kernels() -> None:
     for name in WARM_UP_PLANNERS_3D:
         with contextlib.suppress(Exception):
             run_episode(world3d, name, seed=0, config=EpisodeConfig(), condition="oracle")
-    from quadplan.perception.occupancy import OccupancyMap   # perception's map: one ray, its queries
+    from quadplan.perception.occupancy import OccupancyMap  # perception's map: one ray, its queries
 
     grid = OccupancyMap((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), 0.5)
     grid.integrate((0.25, 0.25, 0.25), [(0.75, 0.75, 0.75)], [True])

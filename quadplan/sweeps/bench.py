@@ -451,6 +451,12 @@ def warm_kernels() -> None:
     from quadplan.perception.tracking import Tracker
 
     Tracker().update(0.0, [[1.0, 0.0, 1.0], [1.1, 0.0, 1.0], [1.0, 0.1, 1.0]], origin=(0.0, 0.0, 0.0))  # the clusters
+    from quadplan.perception.occupancy import OccupancyMap  # perception's map: one ray, its queries
+
+    grid = OccupancyMap((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), 0.5)
+    grid.integrate((0.25, 0.25, 0.25), [(0.75, 0.75, 0.75)], [True])
+    grid.explains([(0.75, 0.75, 0.75)])
+    grid.boxes()
     print(f"compiled in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
 
 

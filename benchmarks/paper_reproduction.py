@@ -17,6 +17,10 @@ surface distance) under the conditions `range-2`, `range-3` and `range-5` (an ob
 farther than R from the quad is not observed): does FCDAPF still give way to the intruder, and does
 FCD's one-off map, now built from what it sees at take-off, fail on the static world?
 
+Under perception (issue 24): experiments 1 and 2 again, flown by `fcd` and `fcdapf` under `depth` (the
+planner's obstacles are what a 64 x 48 depth camera on the quad built: a voxel map's boxes and tracked
+movers, SPEC §8): does FCDAPF still give way to an intruder it must track from depth returns?
+
 Prints a per-episode table, a summary per configuration and the verdict per claim; writes
 episodes.json, report.md, fig10-reproduction.png and fig11-reproduction.png to --out, and the committed
 page docs/paper-reproduction.md (with its two figures beside it) to --doc: that page is this script's
@@ -59,6 +63,7 @@ PAPER_AVOID = (4.5, 4.5)      # Fig. 10(b): FCDAPF avoids here
 CROSSING = (31 / 7, 31 / 7)   # where the intruder's track crosses the diagonal y = x
 SENSING_RANGES = (2.0, 3.0, 5.0)    # m: the conditions range-2, range-3, range-5
 SENSING_PLANNERS = ("fcd", "fcdapf")
+PERCEPTION = ("depth",)             # the perception conditions the two experiments are flown under
 COLOURS = {"fcd": "tab:green", "fcdapf": "tab:blue", "fcd-online": "tab:purple", "astar": "0.35",
            "straight": "0.6"}
 
@@ -81,6 +86,15 @@ def sensing_configurations() -> list[tuple[int, str, float]]:
 
 def sensing_jobs(seeds: list[int], gust_std: float) -> list[tuple]:
     return [(exp, p, None, s, gust_std, f"range-{r:g}") for exp, p, r in sensing_configurations() for s in seeds]
+
+
+def perception_configurations() -> list[tuple[int, str, str]]:
+    """(experiment, planner, perception condition) in table order, flown with the planners' default distance."""
+    return [(exp, p, c) for exp in EXPERIMENTS for c in PERCEPTION for p in SENSING_PLANNERS]
+
+
+def perception_jobs(seeds: list[int], gust_std: float) -> list[tuple]:
+    return [(exp, p, None, s, gust_std, c) for exp, p, c in perception_configurations() for s in seeds]
 
 
 class _FirstMap:
@@ -229,6 +243,19 @@ def sensing_rows(results: list[dict]) -> list[tuple]:
         n = len(load_scenario(EXPERIMENTS[exp]).obstacles)
         rows.append((exp, cond, name, f"{'/'.join(map(str, seen)) or '—'} of {n}", *_summary_cells(eps)))
     return rows
+
+
+PERCEPTION_COLUMNS = ("exp", "condition", "planner", "map boxes + tracks at take-off", "status",
+                      "t_goal s mean [min, max]", "ratio (successes)", "clear static min", "clear moving min",
+                      "collision / approach (mean)")
+
+
+def perception_rows(results: list[dict]) -> list[tuple]:
+    """One row per (experiment, perception condition, planner) over the seeds."""
+    out: dict[tuple, list[dict]] = {}
+    for r in results:
+        out.setdefault((r["experiment"], r["condition"], r["planner"]), []).append(r)
+    return [(exp, cond, name, _seen(eps) or "—", *_summary_cells(eps)) for (exp, cond, name), eps in out.items()]
 
 
 def _summary_cells(eps: list[dict]) -> tuple:
@@ -432,6 +459,43 @@ def sensing_verdicts(sensing: list[dict], results: list[dict]) -> list[str]:
                + f". FCD's one-off map fails on the static world at {ms(fails)} (it starts blind to the pillars "
                f"farther than R and flies into one of them) and holds at {ms(holds)}, where what it sees at take-off "
                "is enough for its route.")
+    return out
+
+
+def perception_verdicts(perceived: list[dict], results: list[dict]) -> list[str]:
+    """Per perception condition, what FCD and FCDAPF did in each experiment against the oracle (the surface
+    rows of `results`)."""
+    def pick(rs, exp, planner, cond=None):
+        return [r for r in rs if r["experiment"] == exp and r["planner"] == planner
+                and (cond is None or r["condition"] == cond)]
+
+    def hits(rs, name=None):
+        return sum(r["record"]["first_collision"] is not None
+                   and (name is None or r["record"]["first_collision"]["obstacle"] == name) for r in rs)
+
+    def outcome(rs):
+        return ", ".join(f"{n}/{len(rs)} {k}" for k, n in Counter(r["record"]["status"] for r in rs).most_common())
+
+    def mean_time(rs):
+        t = [r["record"]["time_to_goal"] for r in rs if r["record"]["time_to_goal"] is not None]
+        return f"{np.mean(t):.2f} s" if t else "—"
+
+    oracle = [r for r in results if r["distance"] == "surface"]
+    out = []
+    for cond in PERCEPTION:
+        fcd, apf = pick(perceived, 1, "fcd", cond), pick(perceived, 1, "fcdapf", cond)
+        o_fcd, o_apf = pick(oracle, 1, "fcd"), pick(oracle, 1, "fcdapf")
+        clear = [r["record"]["min_clearance_dynamic"] for r in apf if r["record"]["min_clearance_dynamic"] is not None]
+        o_clear = [r["record"]["min_clearance_dynamic"] for r in o_apf
+                   if r["record"]["min_clearance_dynamic"] is not None]
+        out.append(f"[{cond}] Exp. 1: FCD hits the intruder in {hits(fcd, 'intruder')}/{len(fcd)} seeds (oracle "
+                   f"{hits(o_fcd, 'intruder')}/{len(o_fcd)}); FCDAPF touches it in {hits(apf, 'intruder')}/{len(apf)} "
+                   f"({outcome(apf)}; oracle {outcome(o_apf)}) and keeps at least "
+                   f"{min(clear, default=math.nan):.3f} m from it (oracle {min(o_clear, default=math.nan):.3f} m).")
+        for planner in SENSING_PLANNERS:
+            rs, o = pick(perceived, 2, planner, cond), pick(oracle, 2, planner)
+            out.append(f"[{cond}] Exp. 2: {planner.upper()} {outcome(rs)}, mean time to goal {mean_time(rs)} "
+                       f"(oracle {outcome(o)}, {mean_time(o)}), {hits(rs)} collisions.")
     return out
 
 
@@ -689,12 +753,25 @@ own business:
 """
 
 
+_DOC_PERCEPTION = """\
+Issue 24 asks the same of a planner that sees through its own sensor. Here both experiments are flown
+again by `fcd` and `fcdapf` (surface distance) under `depth`: a 64 x 48 depth camera on the quad's body
+(87 x 58 deg, 8 m, 20 Hz, 1 cm per metre of range noise, 1 % dropout), whose returns build a 0.1 m voxel
+map and whose unexplained returns are tracked (SPEC §8, `quadplan/perception/pipeline.py`). The planner's
+obstacles are the map's occupied voxels merged into boxes and the tracked movers as moving cylinders:
+many more obstacles than the scenario's two or four ("map boxes + tracks at take-off"), each a sliver
+of a surface, so planners that add a term per obstacle weigh a pillar by how much of it was seen. FCD's
+one-off map is what the camera saw from the floor before take-off. Same seeds and gusts.
+"""
+
+
 def _md_rows(columns, rows) -> str:
     return md_table(columns, rows)
 
 
 def render_doc(seeds: list[int], gust_std: float, summary: list[tuple], episodes: list[tuple],
-               verdict: list[str], sensing: list[tuple] | None = None, sensing_verdict: list[str] | None = None) -> str:
+               verdict: list[str], sensing: list[tuple] | None = None, sensing_verdict: list[str] | None = None,
+               perception: list[tuple] | None = None, perception_verdict: list[str] | None = None) -> str:
     """The page docs/paper-reproduction.md from the run's tables and verdicts (strings or numbers as
     the tables print them); everything else on it is this script's text. `sensing`, `sensing_verdict`:
     the section under limited sensing (absent when None)."""
@@ -704,14 +781,15 @@ def render_doc(seeds: list[int], gust_std: float, summary: list[tuple], episodes
     command = "python benchmarks/paper_reproduction.py --seeds " + arg
     if gust_std != EpisodeConfig().gust_std:
         command += f" --gust-std {gust_std:g}"
-    n = len(episodes) + (len(sensing) * len(seeds) if sensing else 0)
+    n = len(episodes) + (len(sensing) * len(seeds) if sensing else 0) + (len(perception) * len(seeds) if perception
+                                                                         else 0)
     intro = _DOC_INTRO.format(command=command, n=n, seeds=span, gust=f"{gust_std:g}",
                               radius=QUAD_RADIUS, contact=intruder.radius + QUAD_RADIUS, **_PAPER_ROWS)
     return (f"{intro}\n{_md_rows(SUMMARY_COLUMNS, summary)}\n\n"
             f"<details><summary>Per episode ({len(episodes)} rows)</summary>\n\n"
             f"{_md_rows(EPISODE_COLUMNS, episodes)}\n\n</details>\n\n{_DOC_FIGURES}\n## Verdicts\n\n"
             + "\n".join(f"- {v}" for v in verdict) + "\n\n" + _sensing_section(sensing, sensing_verdict)
-            + _DOC_NOTES)
+            + _perception_section(perception, perception_verdict) + _DOC_NOTES)
 
 
 def _sensing_section(rows: list[tuple] | None, verdict: list[str] | None) -> str:
@@ -719,6 +797,13 @@ def _sensing_section(rows: list[tuple] | None, verdict: list[str] | None) -> str
         return ""
     return (f"## Under limited sensing\n\n{_DOC_SENSING}\n{_md_rows(SENSING_COLUMNS, rows)}\n\n"
             "### Verdicts under limited sensing\n\n" + "\n".join(f"- {v}" for v in verdict or ()) + "\n\n")
+
+
+def _perception_section(rows: list[tuple] | None, verdict: list[str] | None) -> str:
+    if rows is None:
+        return ""
+    return (f"## Under perception\n\n{_DOC_PERCEPTION}\n{_md_rows(PERCEPTION_COLUMNS, rows)}\n\n"
+            "### Verdicts under perception\n\n" + "\n".join(f"- {v}" for v in verdict or ()) + "\n\n")
 
 
 def parse_doc(text: str) -> dict:
@@ -744,9 +829,12 @@ def parse_doc(text: str) -> dict:
         return [line[2:] for line in body.split("\n")]
 
     sensing = "| " + " | ".join(SENSING_COLUMNS) + " |" in text
+    perception = "| " + " | ".join(PERCEPTION_COLUMNS) + " |" in text
     return {"seeds": seeds, "gust_std": gust, "summary": rows(SUMMARY_COLUMNS), "episodes": rows(EPISODE_COLUMNS),
             "verdict": bullets("\n## Verdicts\n\n"), "sensing": rows(SENSING_COLUMNS) if sensing else None,
-            "sensing_verdict": bullets("\n### Verdicts under limited sensing\n\n")}
+            "sensing_verdict": bullets("\n### Verdicts under limited sensing\n\n"),
+            "perception": rows(PERCEPTION_COLUMNS) if perception else None,
+            "perception_verdict": bullets("\n### Verdicts under perception\n\n")}
 
 
 # --------------------------------------------------------------------------------------------- main
@@ -763,14 +851,15 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     seeds = parse_seeds(args.seeds)
     jobs = [(exp, p, mode, s, args.gust_std) for exp, p, mode in configurations() for s in seeds]
-    jobs += sensing_jobs(seeds, args.gust_std)
+    jobs += sensing_jobs(seeds, args.gust_std) + perception_jobs(seeds, args.gust_std)
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as pool:
             flown = list(pool.map(run_one, jobs))
     else:
         flown = [run_one(j) for j in jobs]
     results = [r for r in flown if r["condition"] == "oracle"]
-    sensing = [r for r in flown if r["condition"] != "oracle"]
+    perceived = [r for r in flown if r["condition"] in PERCEPTION]
+    sensing = [r for r in flown if r["condition"] not in ("oracle", *PERCEPTION)]
 
     args.out.mkdir(parents=True, exist_ok=True)
     head = (f"Paper reproduction: seeds {seeds}, gusts {args.gust_std:g} N std (tau 1 s), "
@@ -779,11 +868,14 @@ def main(argv=None) -> None:
             f"FCD and fcd-online have unit gains.")
     ep_rows, sum_rows, verdict = episode_rows(results), summary_rows(results), verdicts(results)
     sense_rows, sense_verdict = sensing_rows(sensing), sensing_verdicts(sensing, results)
+    perc_rows, perc_verdict = perception_rows(perceived), perception_verdicts(perceived, results)
     print(head, "\n\nPer episode:\n" + text_table(EPISODE_COLUMNS, ep_rows))
     print("\nSummary over seeds:\n" + text_table(SUMMARY_COLUMNS, sum_rows))
     print("\nVerdicts:\n" + "\n".join(f"- {v}" for v in verdict))
     print("\nUnder limited sensing:\n" + text_table(SENSING_COLUMNS, sense_rows))
     print("\n" + "\n".join(f"- {v}" for v in sense_verdict))
+    print("\nUnder perception:\n" + text_table(PERCEPTION_COLUMNS, perc_rows))
+    print("\n" + "\n".join(f"- {v}" for v in perc_verdict))
 
     for exp in EXPERIMENTS:
         figure(results, exp, args.out / f"fig{9 + exp}-reproduction.png")
@@ -791,8 +883,11 @@ def main(argv=None) -> None:
         f"{head}\n\n## Summary over seeds\n\n{md_table(SUMMARY_COLUMNS, sum_rows)}\n\n## Per episode\n\n"
         f"{md_table(EPISODE_COLUMNS, ep_rows)}\n\n## Verdicts\n\n" + "\n".join(f"- {v}" for v in verdict) + "\n\n"
         f"## Under limited sensing\n\n{md_table(SENSING_COLUMNS, sense_rows)}\n\n"
-        + "\n".join(f"- {v}" for v in sense_verdict) + "\n")
-    keep = [{k: v for k, v in r.items() if k not in ("track", "track_t", "map0")} for r in results + sensing]
+        + "\n".join(f"- {v}" for v in sense_verdict) + "\n\n"
+        f"## Under perception\n\n{md_table(PERCEPTION_COLUMNS, perc_rows)}\n\n"
+        + "\n".join(f"- {v}" for v in perc_verdict) + "\n")
+    keep = [{k: v for k, v in r.items() if k not in ("track", "track_t", "map0")}
+            for r in results + sensing + perceived]
     (args.out / "episodes.json").write_text(json.dumps(keep, indent=1, default=float))
     print(f"\nwrote {args.out}/report.md, episodes.json, fig10-reproduction.png, fig11-reproduction.png")
     if args.doc:
@@ -800,7 +895,8 @@ def main(argv=None) -> None:
         doc.parent.mkdir(parents=True, exist_ok=True)
         for exp in EXPERIMENTS:
             figure(results, exp, doc.parent / f"fig{9 + exp}-reproduction.png")
-        doc.write_text(render_doc(seeds, args.gust_std, sum_rows, ep_rows, verdict, sense_rows, sense_verdict))
+        doc.write_text(render_doc(seeds, args.gust_std, sum_rows, ep_rows, verdict, sense_rows, sense_verdict,
+                                  perc_rows, perc_verdict))
         print(f"wrote {doc} and its figures")
 
 

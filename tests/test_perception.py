@@ -302,3 +302,29 @@ def test_a_stuck_planner_under_perception_is_stuck_not_an_error():
 
     rec = run_episode(flat_world(), Quits(), seed=0, condition="lidar-16").record
     assert rec["status"] == "stuck"
+
+
+# --------------------------------------------------------------------------- the report
+
+
+def test_perception_conditions_make_a_degradation_curve_in_the_report(tmp_path):
+    import json
+
+    from quadplan.outputs import report
+    from quadplan.sweeps.bench import EPISODES
+    from tests.test_report import conditioned, degradation_table, record
+
+    wins = {"oracle": 3, "depth": 2, "lidar-16": 1}      # successes of 3 worlds x 1 seed, per condition
+    recs = [record(p, f"crossing:{w}", 0, "success" if w < wins[c] else "collision", 10.0 + w, **conditioned(c))
+            for c in wins for p in ("fcdapf", "astar") for w in range(3)]
+    md = report.summary_markdown(recs, reference="fcdapf")
+    for c in wins:
+        assert f"## Condition `{c}`" in md
+    rows, header = degradation_table(md, "sensing.source")
+    assert header == "| planner | depth (`depth`) | lidar (`lidar-16`) | oracle (`oracle`) |"
+    assert rows["astar"] == rows["fcdapf"] == [(2, 3), (1, 3), (3, 3)]
+    out = tmp_path / "sweep"
+    out.mkdir()
+    (out / EPISODES).write_text("".join(json.dumps(r) + "\n" for r in recs))
+    assert report.main([str(out)]) == 0
+    assert (out / "plots" / "degradation_sensing_source.png").is_file()

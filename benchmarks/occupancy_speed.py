@@ -7,8 +7,10 @@ From poses along the scenario's start-goal line (1 m up, facing the goal) it cas
 then integrates each scan into an `OccupancyMap` over the arena (4 m high) at 0.1 and 0.2 m, pose after
 pose as a flight would. Reported per scan, in microseconds: the rays, the map's `integrate`, `explains`
 of the scan's points and `boxes()` after it (a new version each scan here: no cache), and the map's
-share of the rays' cost. Every timing is the best of `repeat` passes over the same poses (the machine
-is shared), the two sides alternating within each pass.
+share of the rays' cost. Returns from the floor (below one voxel) count as no return, as perception
+drops them: the ray clears up to the floor. Times are CPU time of this process (the machine is shared:
+a preempted call is not charged), each the best of `repeat` passes over the same poses, the rays and
+the map alternating within each pass.
 """
 
 from __future__ import annotations
@@ -72,18 +74,19 @@ def run(world, scenario, rays, resolution, n_poses, repeat):
         total = np.zeros(4)
         for origin, rot in poses(scenario, n_poses):
             vec = rays @ rot.T
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             cast(world, origin, vec, geomid, dist)
-            t1 = time.perf_counter()
-            hit = (dist >= 0) & (dist <= RANGE)
-            ends = origin + np.where(hit, dist, RANGE)[:, None] * vec
-            t2 = time.perf_counter()
+            t1 = time.process_time()
+            returned = (dist >= 0) & (dist <= RANGE)
+            ends = origin + np.where(returned, dist, RANGE)[:, None] * vec
+            hit = returned & (ends[:, 2] >= resolution)
+            t2 = time.process_time()
             grid.integrate(origin, ends, hit)
-            t3 = time.perf_counter()
+            t3 = time.process_time()
             grid.explains(ends[hit])
-            t4 = time.perf_counter()
+            t4 = time.process_time()
             grid.boxes()
-            t5 = time.perf_counter()
+            t5 = time.process_time()
             total += (t1 - t0, t3 - t2, t4 - t3, t5 - t4)
         best = np.minimum(best, total / n_poses * 1e6)
     return best

@@ -4,7 +4,8 @@ Voxel (i, j, k) is the cube [lower + (i, j, k) x resolution, + resolution) of a 
 A segment from `start` to `end` is walked with Amanatides and Woo's 3-D DDA: from the voxel holding its
 first point inside the box, step to whichever face it meets next (at a tie, an edge or a corner, step
 every tied axis at once: the segment only touches the voxels beside it there). The parameter of each
-next face is computed from the voxel's index, not accumulated, so long rays do not drift.
+axis's next face is accumulated (t += resolution / |d|, their tDelta): over a walk of n voxels it
+drifts by n roundings (about 1e-13 m on an 8 m ray), and the walk costs a third less than recomputing it.
 
 One scan updates each voxel at most once, and a return takes precedence over free space (OctoMap's
 rule): the voxels holding this scan's returns are stamped first, the rays then clear the unstamped
@@ -29,7 +30,7 @@ VERSION, COUNT, SCAN = range(3)
 STATE_SIZE = 3
 
 
-@kernel
+@kernel(inline=True)
 def trace(lower, resolution, shape, start, end, voxels):
     """Write the flat indices (i ny + j) nz + k of the voxels the segment start -> end crosses inside the
     box, in order, into `voxels` (at least sum(shape) + 1 long); return (their count, whether `end` lies
@@ -46,7 +47,8 @@ def trace(lower, resolution, shape, start, end, voxels):
             if not (lo <= s < hi):
                 return 0, False
         else:
-            ta, tb = (lo - s) / d, (hi - s) / d
+            inverse = 1.0 / d
+            ta, tb = (lo - s) * inverse, (hi - s) * inverse
             t0 = max(t0, min(ta, tb))
             t1 = min(t1, max(ta, tb))
     if t0 > t1 or (t0 == t1 and not inside):
@@ -66,6 +68,7 @@ def trace(lower, resolution, shape, start, end, voxels):
     tx = _face(lower[0], resolution, ix, sx, start[0], vx)   # the parameter at the next face, per axis
     ty = _face(lower[1], resolution, iy, sy, start[1], vy)
     tz = _face(lower[2], resolution, iz, sz, start[2], vz)
+    ex, ey, ez = resolution * abs(vx), resolution * abs(vy), resolution * abs(vz)   # between faces
     count = 0
     while count < voxels.shape[0]:
         voxels[count] = flat
@@ -75,19 +78,19 @@ def trace(lower, resolution, shape, start, end, voxels):
         if tx < ty and tx < tz:
             if tx > t1:
                 break
-            ix, flat, tx = _advance(lower[0], resolution, ix, sx, start[0], vx, flat, ny * nz)
+            ix, flat, tx = _advance(ix, sx, tx, ex, flat, ny * nz)
             if not 0 <= ix < nx:
                 break
         elif ty < tz and ty < tx:
             if ty > t1:
                 break
-            iy, flat, ty = _advance(lower[1], resolution, iy, sy, start[1], vy, flat, nz)
+            iy, flat, ty = _advance(iy, sy, ty, ey, flat, nz)
             if not 0 <= iy < ny:
                 break
         elif tz < tx and tz < ty:
             if tz > t1:
                 break
-            iz, flat, tz = _advance(lower[2], resolution, iz, sz, start[2], vz, flat, 1)
+            iz, flat, tz = _advance(iz, sz, tz, ez, flat, 1)
             if not 0 <= iz < nz:
                 break
         else:                               # an edge or a corner: every tied axis steps
@@ -95,11 +98,11 @@ def trace(lower, resolution, shape, start, end, voxels):
             if t > t1:
                 break
             if tx == t:
-                ix, flat, tx = _advance(lower[0], resolution, ix, sx, start[0], vx, flat, ny * nz)
+                ix, flat, tx = _advance(ix, sx, tx, ex, flat, ny * nz)
             if ty == t:
-                iy, flat, ty = _advance(lower[1], resolution, iy, sy, start[1], vy, flat, nz)
+                iy, flat, ty = _advance(iy, sy, ty, ey, flat, nz)
             if tz == t:
-                iz, flat, tz = _advance(lower[2], resolution, iz, sz, start[2], vz, flat, 1)
+                iz, flat, tz = _advance(iz, sz, tz, ez, flat, 1)
             if not (0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz):
                 break
     if inside and voxels[count - 1] != last and count < voxels.shape[0]:
@@ -109,10 +112,9 @@ def trace(lower, resolution, shape, start, end, voxels):
 
 
 @kernel(inline=True)
-def _advance(lower, resolution, index, step, s, inverse, flat, stride):
+def _advance(index, step, face, delta, flat, stride):
     """One step along an axis: the new index, flat index and parameter at the next face."""
-    index += step
-    return index, flat + step * stride, _face(lower, resolution, index, step, s, inverse)
+    return index + step, flat + step * stride, face + delta
 
 
 @kernel(inline=True)
@@ -226,15 +228,15 @@ def explains(logodds, lower, resolution, occupied, points, out):
 @kernel
 def merge_boxes(logodds, occupied, boxes):
     """Cover the occupied voxels exactly by disjoint boxes, greedily: from each uncovered occupied
-    voxel in turn (x varying fastest, then y, then z), a run along x, grown in y while every voxel of its next row is
-    occupied and uncovered, then in z likewise. Rows of `boxes` (at least the occupied count, 6) get the
-    boxes' index ranges [i0, j0, k0, i1, j1, k1) (upper ends excluded); return their number."""
+    voxel in turn (in memory order: z fastest), a run along x, grown in y while every voxel of its next
+    row is occupied and uncovered, then in z likewise. Rows of `boxes` (at least the occupied count, 6)
+    get the boxes' index ranges [i0, j0, k0, i1, j1, k1) (upper ends excluded); return their number."""
     nx, ny, nz = logodds.shape
     covered = np.zeros(logodds.shape, dtype=np.bool_)
     n = 0
-    for k in range(nz):
+    for i in range(nx):                     # seeds in memory order: most voxels are not occupied
         for j in range(ny):
-            for i in range(nx):
+            for k in range(nz):
                 if covered[i, j, k] or not logodds[i, j, k] > occupied:
                     continue
                 i1 = i + 1

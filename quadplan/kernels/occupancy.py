@@ -237,7 +237,7 @@ def merge_boxes(logodds, occupied, boxes):
     for i in range(nx):                     # seeds in memory order: most voxels are not occupied
         for j in range(ny):
             for k in range(nz):
-                if covered[i, j, k] or not logodds[i, j, k] > occupied:
+                if not logodds[i, j, k] > occupied or covered[i, j, k]:
                     continue
                 i1 = i + 1
                 while i1 < nx and not covered[i1, j, k] and logodds[i1, j, k] > occupied:

@@ -7,12 +7,14 @@ before free space; log-odds stay within `clamp`, so a voxel seen for long turns 
 number of scans (from 3.5 to free in 9 misses) and a mover's trace is cleared by the rays that later
 pass where it was. A voxel is occupied when its log-odds exceed `occupied`: an unknown voxel (0) is not.
 
-Resolution: DEFAULT_RESOLUTION = 0.1 m, measured in benchmarks/occupancy_speed.py: on a 10 x 10 x 4 m
-arena a 64 x 48 depth scan at 8 m integrates at 0.1 m in well under the cost of its rays (the walk is a
-few ns a voxel), the box holds 400,000 voxels (3.2 MB), and 0.1 m is the grid planners' resolution
-(quadplan/planners/voxels.py), so their voxels and the map's agree; 0.2 m would halve the walk but
-blur a surface by up to 0.2 m against a quad 0.27 m in radius. Memory is 8 bytes a voxel (log-odds and
-the scan's stamp); a map above MAX_VOXELS (8 million: 64 MB, e.g. 20 x 20 x 2 m at 0.1 m) is refused.
+Resolution: DEFAULT_RESOLUTION = 0.2 m, from benchmarks/occupancy_speed.py (dense:0, 10 x 10 x 4 m,
+rays to 8 m, CPU time side by side with `mj_multiRay` for the same rays). A ray walks range /
+resolution voxels, so the map costs nearly half at 0.2 m what it does at 0.1 m: integrating a 64 x 48
+depth scan costs about 1.2-1.4 x its rays at 0.1 m (a 16 x 360 LiDAR scan 1.6-1.8 x) and 0.7-0.8 x at
+0.2 m (LiDAR 0.75-0.9 x), so only 0.2 m leaves the rest of perception a share of the rays' budget. The box then
+holds 50,000 voxels (400 kB); a surface is blurred by under 0.2 m, against a quad 0.27 m in radius.
+Memory is 8 bytes a voxel (log-odds and the scan's stamp); a map above MAX_VOXELS (8 million, 64 MB:
+e.g. 40 x 40 x 5 m at 0.1 m, 100 x 100 x 6.4 m at 0.2 m) is refused in one line.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import numpy as np
 
 from quadplan.kernels import occupancy as _k
 
-DEFAULT_RESOLUTION = 0.1   # m
+DEFAULT_RESOLUTION = 0.2   # m
 MAX_VOXELS = 8_000_000
 _RESTAMP = 2**29           # scans before the stamps (int32, 2 scan + 1) are reset
 

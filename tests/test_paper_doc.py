@@ -37,6 +37,7 @@ def test_the_page_is_the_scripts_rendering_of_its_own_tables(script, page):
     assert len(parsed["summary"]) == len(configurations)
     assert script.render_doc(**parsed) == page
     assert len(parsed["sensing"]) == len(script.sensing_configurations()) and parsed["sensing_verdict"]
+    assert len(parsed["perception"]) == len(script.perception_configurations()) and parsed["perception_verdict"]
     for fig in ("fig10-reproduction.png", "fig11-reproduction.png"):
         assert (script.DOC.parent / fig).is_file()
 
@@ -61,4 +62,14 @@ def test_a_row_under_limited_sensing_flown_again_is_the_row_on_the_page(script, 
     assert len(jobs) == len(parsed["seeds"])
     row = tuple(map(str, script.sensing_rows([script.run_one(j) for j in jobs])[0]))
     on_page = [r for r in parsed["sensing"] if r[:3] == ("2", "range-2", "fcd")]
+    assert on_page == [row], "docs/paper-reproduction.md is stale: rerun benchmarks/paper_reproduction.py"
+
+
+def test_a_row_under_perception_flown_again_is_the_row_on_the_page(script, page):
+    """FCD on paper-static under depth, every seed (its one-off map is what the camera saw before take-off)."""
+    parsed = script.parse_doc(page)
+    jobs = [j for j in script.perception_jobs(parsed["seeds"], parsed["gust_std"]) if j[0] == 2 and j[1] == "fcd"]
+    assert len(jobs) == len(parsed["seeds"])
+    row = tuple(map(str, script.perception_rows([script.run_one(j) for j in jobs])[0]))
+    on_page = [r for r in parsed["perception"] if r[:3] == ("2", "depth", "fcd")]
     assert on_page == [row], "docs/paper-reproduction.md is stale: rerun benchmarks/paper_reproduction.py"

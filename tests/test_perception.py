@@ -99,8 +99,8 @@ def test_presets_and_labels():
     assert parse_condition("sensing.source=depth").label == "depth"
     assert parse_condition("sensing.source=lidar").label == "lidar-16"
     assert parse_condition("lidar-16")["lidar.channels"] == 16
-    c = parse_condition("depth,depth.range=5,map.resolution=0.2")
-    assert c.label == "depth.range=5,map.resolution=0.2,sensing.source=depth" and c.source == "depth"
+    c = parse_condition("depth,depth.range=5,map.resolution=0.15")
+    assert c.label == "depth.range=5,map.resolution=0.15,sensing.source=depth" and c.source == "depth"
     # oracle spelled out with its defaults is oracle: the label, the changes and the sensor-less path
     o = parse_condition("sensing.source=oracle")
     assert o.label == "oracle" and o.is_oracle and o.senses_everything
@@ -110,7 +110,7 @@ def test_presets_and_labels():
 @pytest.mark.parametrize("spec, words", [
     ("depth.range=5", "applies only under sensing.source=depth"),
     ("depth,lidar.channels=32", "applies only under sensing.source=lidar"),
-    ("map.resolution=0.2", "applies only under perception"),
+    ("map.resolution=0.15", "applies only under perception"),
     ("lidar-16,sensing.range=3", "does not apply under sensing.source=lidar"),
     ("depth,noise.position=0.1", "does not apply under sensing.source=depth"),
     ("depth,sensing.occlusion=true", "does not apply"),

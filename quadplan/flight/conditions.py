@@ -23,6 +23,8 @@ import math
 import re
 from dataclasses import dataclass
 
+from quadplan.perception.occupancy import DEFAULT_RESOLUTION
+from quadplan.perception.rays import DEPTH, LIDAR
 from quadplan.planners.params import Param, SpecError, format_value, split_list
 
 SOURCES = ("oracle", "depth", "lidar")
@@ -40,27 +42,30 @@ KEYS: tuple[Param, ...] = (
     Param("sensing.source", str, "oracle", "what the planner's obstacles come from: the simulation's object list "
           "(oracle, degraded by the keys above and noise.*) or perception from the quad's own depth camera or LiDAR "
           "(quadplan.perception: a voxel map's boxes and tracked movers)", choices=SOURCES),
-    Param("depth.width", int, 64, "depth camera: pixels across", 1, 640),
-    Param("depth.height", int, 48, "depth camera: pixels down", 1, 480),
-    Param("depth.hfov", float, 87.0, "deg: depth camera horizontal field of view", 0.0, 179.0, exclusive_minimum=True),
-    Param("depth.vfov", float, 58.0, "deg: depth camera vertical field of view", 0.0, 179.0, exclusive_minimum=True),
-    Param("depth.pitch", float, 0.0, "deg: depth camera pitched down from the body's x axis (negative: up)", -90.0,
-          90.0),
-    Param("depth.range", float, 8.0, "m: depth camera's range (no return beyond)", 0.0, 100.0, exclusive_minimum=True),
-    Param("depth.rate", float, 20.0, "Hz: depth frames per second (scanned at planner ticks: at most one a tick)",
-          0.0, 1000.0, exclusive_minimum=True),
-    Param("depth.noise", float, 0.01, "depth range noise: std per metre of range", 0.0, 1.0),
-    Param("depth.dropout", float, 0.01, "probability per pixel per frame of no return", 0.0, 0.99),
-    Param("lidar.channels", int, 16, "LiDAR: rings in elevation", 1, 128),
-    Param("lidar.vfov", float, 30.0, "deg: LiDAR's vertical field of view (rings over +-vfov/2)", 0.0, 179.0,
+    Param("depth.width", int, DEPTH["width"], "depth camera: pixels across", 1, 640),
+    Param("depth.height", int, DEPTH["height"], "depth camera: pixels down", 1, 480),
+    Param("depth.hfov", float, DEPTH["hfov"], "deg: depth camera horizontal field of view", 0.0, 179.0,
           exclusive_minimum=True),
-    Param("lidar.azimuth_samples", int, 360, "LiDAR: rays per ring over 360 deg", 1, 4096),
-    Param("lidar.range", float, 15.0, "m: LiDAR's range", 0.0, 200.0, exclusive_minimum=True),
-    Param("lidar.rate", float, 10.0, "Hz: LiDAR sweeps per second (at planner ticks: at most one a tick)", 0.0,
-          1000.0, exclusive_minimum=True),
-    Param("lidar.noise", float, 0.003, "LiDAR range noise: std per metre of range", 0.0, 1.0),
-    Param("lidar.dropout", float, 0.0, "probability per ray per sweep of no return", 0.0, 0.99),
-    Param("map.resolution", float, 0.1, "m: the perception map's voxel edge", 0.02, 1.0),
+    Param("depth.vfov", float, DEPTH["vfov"], "deg: depth camera vertical field of view", 0.0, 179.0,
+          exclusive_minimum=True),
+    Param("depth.pitch", float, DEPTH["pitch"], "deg: depth camera pitched down from the body's x axis "
+          "(negative: up)", -90.0, 90.0),
+    Param("depth.range", float, DEPTH["range"], "m: depth camera's range (no return beyond)", 0.0, 100.0,
+          exclusive_minimum=True),
+    Param("depth.rate", float, DEPTH["rate"], "Hz: depth frames per second (scanned at planner ticks: at most "
+          "one a tick)", 0.0, 1000.0, exclusive_minimum=True),
+    Param("depth.noise", float, DEPTH["noise"], "depth range noise: std per metre of range", 0.0, 1.0),
+    Param("depth.dropout", float, DEPTH["dropout"], "probability per pixel per frame of no return", 0.0, 0.99),
+    Param("lidar.channels", int, LIDAR["channels"], "LiDAR: rings in elevation", 1, 128),
+    Param("lidar.vfov", float, LIDAR["vfov"], "deg: LiDAR's vertical field of view (rings over +-vfov/2)", 0.0,
+          179.0, exclusive_minimum=True),
+    Param("lidar.azimuth_samples", int, LIDAR["azimuth_samples"], "LiDAR: rays per ring over 360 deg", 1, 4096),
+    Param("lidar.range", float, LIDAR["range"], "m: LiDAR's range", 0.0, 200.0, exclusive_minimum=True),
+    Param("lidar.rate", float, LIDAR["rate"], "Hz: LiDAR sweeps per second (at planner ticks: at most one a tick)",
+          0.0, 1000.0, exclusive_minimum=True),
+    Param("lidar.noise", float, LIDAR["noise"], "LiDAR range noise: std per metre of range", 0.0, 1.0),
+    Param("lidar.dropout", float, LIDAR["dropout"], "probability per ray per sweep of no return", 0.0, 0.99),
+    Param("map.resolution", float, DEFAULT_RESOLUTION, "m: the perception map's voxel edge", 0.02, 1.0),
     Param("noise.position", float, 0.0, "m: std of the observed obstacle positions (x, y; and z in a 3-D world)",
           0.0, 5.0),
     Param("noise.velocity", float, 0.0, "m/s: std of the observed obstacle velocities (and vz in a 3-D world)",

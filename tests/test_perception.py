@@ -20,6 +20,7 @@ from quadplan.planners.base import BAND_MARGIN
 from quadplan.planners.params import SpecError
 from quadplan.worlds.scenario import parse_scenario
 from tests.helpers import fly_run, stable
+from tests.test_sim import Quiet
 
 PILLAR = (3.0, 3.9, 0.4)        # x, y, radius: beside the start-goal line of both small worlds
 
@@ -221,16 +222,7 @@ def test_the_occupancy_is_a_read_only_view_of_the_arena_map():
 def test_the_observer_is_shown_the_truth_and_which_obstacles_the_scan_returned_from():
     seen = []
 
-    class Watch:
-        def on_start(self, world, planner):
-            pass
-
-        def on_tick(self, t, obs, setpoint, debug):
-            pass
-
-        def on_event(self, t, kind, text):
-            pass
-
+    class Watch(Quiet):
         def on_truth(self, t, truth, visible):
             seen.append(([o.name for o in truth.obstacles], visible))
 

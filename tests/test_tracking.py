@@ -3,20 +3,26 @@
 The clusters against scipy's single linkage (an independent O(N^2) reference) and compiled against
 interpreted; the filter against a textbook 6-state Kalman filter written here in matrices; tracks of
 scripted movers sampled as a sensor sees them (rays cast at a cylinder in closed form, the near side
-only, range-proportional noise) against their truth.
+only, range-proportional noise) against their truth; and tracks of a `crossing` world's movers from
+real MuJoCo depth scans (quadplan.perception.rays).
 """
 
 from __future__ import annotations
 
 import math
 
+import mujoco
 import numpy as np
 import pytest
 from scipy.cluster.hierarchy import fcluster, linkage
 
 from quadplan.kernels import clusters as kclusters
 from quadplan.kernels import interpreted
+from quadplan.perception.rays import DEPTH, RayCaster, depth_directions
 from quadplan.perception.tracking import Tracker, cluster
+from quadplan.worlds.families import generate
+from quadplan.worlds.geometry import solid_distance
+from quadplan.worlds.world import build_world
 
 reference = interpreted(kclusters)
 RATE = 20.0                      # Hz, the scans
@@ -308,3 +314,53 @@ def test_bad_input():
         tracker.update(2.0, np.zeros((4, 2)))
     with pytest.raises(ValueError, match="Tracker.update: origin"):
         tracker.update(2.0, np.zeros((4, 3)), origin=np.zeros(2))
+
+
+def test_the_movers_of_a_crossing_world_tracked_from_depth_scans():
+    """Real MuJoCo scans: `crossing` seed 0, the quad hovering at the start facing the goal, the default
+    depth camera (64 x 48, range noise and dropout) at 20 Hz for 12 s while both movers cross its view.
+    The points off the floor and off the static obstacles (their true geometry) go to the tracker. Every
+    mover in view (10 returns or more) has a confirmed moving track on it, but for the first scans of
+    its view; every track is on a mover; the tracks' horizontal position RMS error <= 0.15 m and their
+    velocity RMS error <= 0.3 m/s (the movers are prisms taller than the view, so their centre's height
+    is not seen)."""
+    scenario = generate("crossing", 0)
+    world = build_world(scenario)
+    start, goal = np.array([*scenario.start, scenario.start_altitude]), np.array(scenario.goal)
+    yaw = math.atan2(goal[1] - start[1], goal[0] - start[0])
+    world.data.qpos[world.qpos_adr:world.qpos_adr + 7] = [*start, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+    camera = RayCaster(world.model, world.data, world.quad_body,
+                       depth_directions(64, 48, DEPTH["hfov"], DEPTH["vfov"], DEPTH["pitch"]), DEPTH["range"],
+                       noise=DEPTH["noise"], dropout=DEPTH["dropout"], rng=np.random.default_rng(0))
+    statics = [h.spec for h in world.obstacles if h.mocap_id < 0]
+    tracker = Tracker()
+    pos_err, vel_err, in_view, untracked = [], [], 0, 0
+    for n in range(int(12 * RATE)):
+        t = n / RATE
+        world.move_obstacles(t)
+        mujoco.mj_forward(world.model, world.data)
+        scan = camera.scan()
+        points = scan.points
+        keep = points[:, 2] > 0.1
+        for o in statics:
+            keep &= solid_distance(points, o.shape, o.origin, o.radius, o.half_size, o.yaw, o.half_height) > 0.05
+        tracker.update(t, points[keep], origin=scan.origin)
+        tracks = tracker.tracks(t)
+        truths = [(h.spec.position3_at(t), h.spec.velocity3_at(t), int(np.sum(scan.geoms == h.geom_id)))
+                  for h in world.moving]
+        for track in tracks:
+            assert min(np.linalg.norm(track.position[:2] - p[:2]) for p, _, _ in truths) < 0.8, (t, track)
+        for p, v, returns in truths:
+            if returns < 10:
+                continue
+            in_view += 1
+            on = [k for k in tracks if k.moving and np.linalg.norm(k.position[:2] - p[:2]) < tracker.gate]
+            if not on:
+                untracked += 1
+                continue
+            track = min(on, key=lambda k: float(np.linalg.norm(k.position[:2] - p[:2])))
+            pos_err.append(np.linalg.norm(track.position[:2] - p[:2]))
+            vel_err.append(np.linalg.norm(track.velocity - v))
+    assert in_view > 300 and untracked <= 0.03 * in_view, (in_view, untracked)
+    pos_rms, vel_rms = math.sqrt(np.mean(np.square(pos_err))), math.sqrt(np.mean(np.square(vel_err)))
+    assert pos_rms <= 0.15 and vel_rms <= 0.3, (pos_rms, vel_rms)

@@ -85,6 +85,8 @@ def test_cluster_edge_cases():
             cluster(bad, 0.3)
     with pytest.raises(ValueError, match="cluster: link"):
         cluster(np.zeros((2, 3)), 0.0)
+    with pytest.raises(ValueError, match="cluster: the points span more than"):      # 2**21 cells an axis
+        cluster(np.array([[0.0, 0, 0], [1e6, 0, 0]]), 0.3)
 
 
 def test_the_extents_of_a_cluster():

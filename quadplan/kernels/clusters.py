@@ -1,11 +1,14 @@
 """Kernels of the tracker (quadplan/perception/tracking.py): Euclidean clusters of a point cloud and their extents.
 
 `label` is single-linkage clustering at distance `link`: two points at most `link` apart are in one cluster,
-and clusters chain. Points are binned into cubic cells of side `link`, so a point's partners lie in its own
-cell or one of the 26 around it; the cells live in an open-addressing hash table (no grid over the cloud's
-bounding box, so memory is O(N) however far apart the points are), the points are counting-sorted by cell,
-and a union-find joins every pair of points in neighbouring cells that passes the exact distance test.
-Expected time O(N) at bounded density (each cell holds a bounded number of points).
+and clusters chain. Points are binned into cubic cells of side SIDE x link, a hair under link / sqrt(3), so
+that the points of one cell are all within `link` of each other: a cell is a node of a union-find, and
+a point's partners lie in its own cell or in one of the 124 cells at most two steps away on each axis
+(three steps away is 2 SIDE link > link). The cells live in an open-addressing hash table (no grid over
+the cloud's bounding box, so memory is O(N) however far apart the points are); the points are
+counting-sorted by cell. Each pair of neighbouring cells is looked at once, and only while they are in
+different clusters: then its points' pairs are tested, exactly, until one is within `link`. So a dense
+surface costs a few tests per cell, not per pair of points: expected time O(N) at bounded density.
 """
 
 from __future__ import annotations
@@ -14,9 +17,11 @@ import numpy as np
 
 from quadplan.kernels import kernel
 
+SIDE = 0.57735      # a cell's side over link: under 1 / sqrt(3) = 0.5773502..., with room for rounding
 # Spatial-hash multipliers (large primes). Cell coordinates are non-negative and below 2**21 (CELLS), so a
 # cell packs into one int64 key and the products stay inside int64 under both backends.
 CELLS = 1 << 21
+REACH = 2           # the neighbouring cells: up to this many steps away on each axis
 _P1, _P2, _P3 = 73856093, 19349663, 83492791
 
 
@@ -38,6 +43,21 @@ def _root(parent, i):
     return i
 
 
+@kernel(inline=True)
+def _touch(points, order, a0, a1, b0, b1, link2):
+    """Whether some point order[a0:a1] is within sqrt(link2) of some point order[b0:b1]."""
+    for a in range(a0, a1):
+        i = order[a]
+        for b in range(b0, b1):
+            j = order[b]
+            ex = points[i, 0] - points[j, 0]
+            ey = points[i, 1] - points[j, 1]
+            ez = points[i, 2] - points[j, 2]
+            if ex * ex + ey * ey + ez * ez <= link2:
+                return True
+    return False
+
+
 @kernel
 def label(points, link):
     """Cluster labels (N,) int64 of points (N, 3): single linkage at distance `link` (> 0), the clusters
@@ -46,16 +66,17 @@ def label(points, link):
     labels = np.empty(n, np.int64)
     if n == 0:
         return labels
+    side = SIDE * link
     lo = np.empty(3)
     for d in range(3):
         lo[d] = points[0, d]
         for i in range(n):
             lo[d] = min(lo[d], points[i, d])
-    # each point's cell, offset by one so that every neighbour's coordinates are >= 0
+    # each point's cell, offset by REACH so that every neighbour's coordinates are >= 0
     cells = np.empty((n, 3), np.int64)
     for i in range(n):
         for d in range(3):
-            cells[i, d] = np.int64(np.floor((points[i, d] - lo[d]) / link)) + 1
+            cells[i, d] = np.int64(np.floor((points[i, d] - lo[d]) / side)) + REACH
     size = 1
     while size < 2 * n:
         size *= 2
@@ -80,42 +101,31 @@ def label(points, link):
         start[c + 1] += start[c]
     fill = start[:ncells].copy()
     order = np.empty(n, np.int64)
-    first = np.empty(ncells, np.int64)           # one point of each cell, for its coordinates
     for i in range(n):
         c = cell_of[i]
-        if fill[c] == start[c]:
-            first[c] = i
         order[fill[c]] = i
         fill[c] += 1
-    parent = np.arange(n)
+    parent = np.arange(ncells)
     link2 = link * link
     for c in range(ncells):
-        p = first[c]
-        for dx in range(0, 2):             # the cell itself and the 13 neighbours after it: each pair once
-            for dy in range(-1, 2):
-                for dz in range(-1, 2):
-                    if dx == 0 and (dy < 0 or (dy == 0 and dz < 0)):
+        p = order[start[c]]
+        for dx in range(0, REACH + 1):          # the neighbours after the cell (lexicographically): each pair once
+            for dy in range(-REACH, REACH + 1):
+                for dz in range(-REACH, REACH + 1):
+                    if dx == 0 and (dy < 0 or (dy == 0 and dz <= 0)):
                         continue
                     h = _slot(keys, cells[p, 0] + dx, cells[p, 1] + dy, cells[p, 2] + dz, mask)
                     if keys[h] < 0:                       # no point there
                         continue
                     e = ids[h]
-                    for a in range(start[c], start[c + 1]):
-                        i = order[a]
-                        for b in range(a + 1 if e == c else start[e], start[e + 1]):
-                            j = order[b]
-                            ex = points[i, 0] - points[j, 0]
-                            ey = points[i, 1] - points[j, 1]
-                            ez = points[i, 2] - points[j, 2]
-                            if ex * ex + ey * ey + ez * ez <= link2:
-                                ri, rj = _root(parent, i), _root(parent, j)
-                                if ri != rj:
-                                    parent[max(ri, rj)] = min(ri, rj)
-    # number the roots by first appearance
-    name = np.full(n, -1, np.int64)
+                    rc, re = _root(parent, c), _root(parent, e)
+                    if rc != re and _touch(points, order, start[c], start[c + 1], start[e], start[e + 1], link2):
+                        parent[max(rc, re)] = min(rc, re)
+    # number the clusters by their first point
+    name = np.full(ncells, -1, np.int64)
     count = 0
     for i in range(n):
-        r = _root(parent, i)
+        r = _root(parent, cell_of[i])
         if name[r] < 0:
             name[r] = count
             count += 1

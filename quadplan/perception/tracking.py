@@ -57,12 +57,9 @@ EXTENT_SMOOTHING = 0.3      # the weight of a new cluster's radius and half-heig
 def cluster(points: np.ndarray, link: float) -> np.ndarray:
     """Cluster labels (N,) int of points (N, 3): points at most `link` apart are in one cluster, and
     clusters chain (single linkage); the clusters are numbered 0, 1, ... in the order of their first point."""
-    points = _points(points, "cluster")
     if not (math.isfinite(link) and link > 0):
         raise ValueError(f"cluster: link must be a positive number of metres, not {link!r}")
-    if len(points) and float(np.max(np.ptp(points, axis=0))) / link >= kclusters.CELLS - 3:
-        raise ValueError(f"cluster: the points span more than {kclusters.CELLS - 3} cells of {link} m")
-    return kclusters.label(points, float(link))
+    return _labels(_points(points, "cluster"), float(link), "cluster")
 
 
 @dataclass(frozen=True)
@@ -154,7 +151,7 @@ class Tracker:
                 raise ValueError(f"Tracker.update: origin must be 3 finite numbers, not shape {origin.shape}")
         self._t = t
         self._tracks = [k for k in self._tracks if t - k.seen <= self.miss_time]
-        labels = cluster(points, self.link)
+        labels = _labels(points, self.link, "Tracker.update")
         count = int(labels.max()) + 1 if len(labels) else 0
         centres, sizes, radii, half_heights = kclusters.extents(
             points, labels, count, np.zeros(3) if origin is None else origin, 0.0 if origin is None else PUSH)
@@ -207,6 +204,14 @@ class Tracker:
             if owner[j] is None and not taken[k]:
                 owner[j], taken[k] = self._tracks[k], True
         return owner
+
+
+def _labels(points: np.ndarray, link: float, where: str) -> np.ndarray:
+    """The kernel's labels of checked points, once their span fits its cell coordinates."""
+    cells = kclusters.CELLS - 2 * kclusters.REACH - 1
+    if len(points) and float(np.max(np.ptp(points, axis=0))) / (kclusters.SIDE * link) >= cells:
+        raise ValueError(f"{where}: the points span more than {cells} cells of {kclusters.SIDE * link:g} m")
+    return kclusters.label(points, link)
 
 
 def _points(points: np.ndarray, where: str) -> np.ndarray:

@@ -1,6 +1,6 @@
 """What tracking costs per scan, against the scan's own rays, measured side by side in one run.
 
-    python benchmarks/tracking_speed.py [--rounds 5] [--json out.json]
+    python benchmarks/tracking_speed.py [--rounds 5]
 
 The default depth camera (64 x 48 = 3,072 rays, quadplan.perception.rays.DEPTH) on two sequences of
 scans at 20 Hz, recorded once:
@@ -8,7 +8,8 @@ scans at 20 Hz, recorded once:
   the view; the tracker gets the returns off the floor (what the pipeline hands it once the static map
   explains the rest: here there is no static obstacle), 100-700 points a scan;
 - `forest:0 all`: five poses along the start-goal line among the trees, every return off the floor
-  (the first scans of an episode, before the map explains anything: the worst case), up to 3,072 points.
+  (the first scans of an episode, before the map explains anything), a few hundred points;
+- `forest:0 +floor`: the same with the floor's returns too, nearly every ray's: the size of a whole scan.
 Per sequence, each round times `Tracker.update` over the whole sequence (a fresh tracker, the sensor's
 origin given), `cluster` alone on the same points, and `mujoco.mj_multiRay` for the scan's 3,072 rays from
 the same poses in the same world states; a figure is its fastest round (the machine is shared: the ratio
@@ -18,7 +19,6 @@ drifts less than absolute times).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -49,9 +49,9 @@ def facing(world, fraction: float) -> tuple[np.ndarray, float]:
     return start + fraction * (goal - start), math.atan2(goal[1] - start[1], goal[0] - start[0])
 
 
-def record(ref: str, states) -> dict:
+def record(ref: str, states, floor: float = FLOOR) -> dict:
     """Scan `ref`'s world in each (time, fraction along the line) state: per scan the world state, the
-    origin and the points off the floor."""
+    origin and the points above `floor`."""
     world = build_world(load_scenario(ref))
     camera = RayCaster(world.model, world.data, world.quad_body,
                        depth_directions(DEPTH["width"], DEPTH["height"], DEPTH["hfov"], DEPTH["vfov"], DEPTH["pitch"]),
@@ -61,7 +61,7 @@ def record(ref: str, states) -> dict:
         set_state(world, t, fraction)
         scan = camera.scan()
         points = scan.points
-        scans.append((t, fraction, scan.origin, np.ascontiguousarray(points[points[:, 2] > FLOOR])))
+        scans.append((t, fraction, scan.origin, np.ascontiguousarray(points[points[:, 2] > floor])))
     return dict(world=world, camera=camera, scans=scans)
 
 
@@ -106,6 +106,8 @@ def measure(rounds: int) -> list[dict]:
     cases = {
         "crossing:0 movers": record("crossing:0", [(n / RATE, 0.0) for n in range(int(12 * RATE))]),
         "forest:0 all": record("forest:0", [(0.0, f) for f in np.linspace(0.1, 0.9, 5) for _ in range(8)]),
+        "forest:0 +floor": record("forest:0", [(0.0, f) for f in np.linspace(0.1, 0.9, 5) for _ in range(8)],
+                                  floor=-math.inf),
     }
     times = {name: dict(update=[], cluster=[], multiray=[]) for name in cases}
     for _ in range(rounds + 1):           # the first round warms up (and is dropped)
@@ -126,7 +128,6 @@ def measure(rounds: int) -> list[dict]:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=5)
-    parser.add_argument("--json", help="also write the rows to this file")
     args = parser.parse_args(argv)
     if args.rounds < 1:
         print("error: tracking_speed: --rounds must be >= 1", file=sys.stderr)
@@ -139,9 +140,6 @@ def main(argv=None) -> int:
     for r in rows:
         print(f"{r['case']:18} {r['scans']:5d} {r['points_mean']:5.0f}/{r['points_max']:<5d} | {r['update_us']:9.0f} "
               f"{r['cluster_us']:10.0f} | {r['multiray_us']:11.0f} | {r['ratio']:11.2f}")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(rows, f, indent=1)
     return 0
 
 

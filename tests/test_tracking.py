@@ -90,14 +90,16 @@ def test_cluster_edge_cases():
 
 
 def test_the_extents_of_a_cluster():
-    """Centroid, horizontal radius and half-height around it, by hand; the push along the line of sight."""
+    """Centroid, horizontal radius and half-height around it, by hand; the push along the line of sight by
+    push x sqrt(3) x the points' standard deviation across it."""
     pts = np.array([[2.0, 0, 0], [2.0, 1, 0], [2.0, 0, 1], [2.0, 1, 1]])
     centres, sizes, radii, half = kclusters.extents(pts, np.zeros(4, np.int64), 1, np.zeros(3), 0.0)
     assert np.allclose(centres, [[2.0, 0.5, 0.5]]) and sizes.tolist() == [4]
     assert np.allclose(radii, [0.5]) and np.allclose(half, [0.5])
     origin = np.array([2.0 - 3.0, 0.5 - 4.0, 7.0])          # the line of sight along (3, 4) / 5
     centres, _, radii, _ = kclusters.extents(pts, np.zeros(4, np.int64), 1, origin, 0.5)
-    across = 0.5 * (3 / 5 * 1.0)                            # half the points' spread across (-4, 3) / 5
+    # across (-4, 3) / 5 the points lie in two pairs 3/5 apart: std 0.3, a half-width of sqrt(3) x that
+    across = math.sqrt(3) * 0.3
     assert np.allclose(centres, [[2.0 + 0.5 * across * 3 / 5, 0.5 + 0.5 * across * 4 / 5, 0.5]])
 
 
@@ -149,20 +151,21 @@ def still(x, y):
     return lambda t: (np.array([x, y]), np.zeros(2))
 
 
-def run(tracker, movers, duration, noise=0.01, seed=0, with_origin=True, sensor=SENSOR):
-    """Scan the movers ((path, radius) each; path(t) -> position (2,), velocity (2,)) from `sensor` at RATE
+def run(tracker, movers, duration, noise=0.01, seed=0, with_origin=True, sensor=lambda t: SENSOR):
+    """Scan the movers ((path, radius) each; path(t) -> position (2,), velocity (2,)) from sensor(t) at RATE
     for `duration` s; yield (t, truths [(position (3,), velocity (3,), points seen)], moving mask, points)."""
     rng = np.random.default_rng(seed)
     for n in range(int(duration * RATE) + 1):
         t = n / RATE
+        origin = sensor(t)
         at = [(path(t), radius) for path, radius in movers]
         truths, clouds_ = [], []
         for m, ((p, v), radius) in enumerate(at):
             others = [(q, r) for k, ((q, _), r) in enumerate(at) if k != m]
-            clouds_.append(cylinder_points(p, radius, 0.5, 1.5, noise, rng, sensor, others))
+            clouds_.append(cylinder_points(p, radius, 0.5, 1.5, noise, rng, origin, others))
             truths.append((np.array([p[0], p[1], 1.0]), np.array([v[0], v[1], 0.0]), len(clouds_[-1])))
         points = np.concatenate(clouds_)
-        mask = tracker.update(t, points, origin=sensor if with_origin else None)
+        mask = tracker.update(t, points, origin=origin if with_origin else None)
         yield t, truths, mask, points
 
 
@@ -191,9 +194,8 @@ def test_a_turning_mover_is_tracked_within_the_bounds():
 
 def test_the_centre_correction_removes_the_near_side_bias():
     """Without the sensor's origin the centroid lies about pi/4 r = 0.24 m toward the sensor; with it, under
-    0.07 m (the silhouette seen by rays 0.12 m apart at 5 m is narrower than the cylinder by up to a spacing,
-    so the push falls short by up to pi/8 of one). Across the line of sight the ray grid's phase shifts
-    the points by up to half a spacing."""
+    0.04 m. Across the line of sight the ray grid's phase shifts the points by up to half a spacing (0.06 m
+    at 5 m)."""
     def errors(with_origin):
         tracker = Tracker()
         out = []
@@ -202,7 +204,7 @@ def test_the_centre_correction_removes_the_near_side_bias():
         return np.mean(out, axis=0)
     bias, corrected = errors(False), errors(True)
     assert -0.3 < bias[0] < -0.15 and abs(bias[1]) < 0.07
-    assert abs(corrected[0]) < 0.07 and abs(corrected[1]) < 0.07 and abs(corrected[2]) < 0.02
+    assert abs(corrected[0]) < 0.04 and abs(corrected[1]) < 0.07 and abs(corrected[2]) < 0.02
 
 
 def test_a_static_cluster_is_never_moving():
@@ -212,6 +214,26 @@ def test_a_static_cluster_is_never_moving():
         [track] = tracker.tracks(t)
         assert not track.moving and track.id == 0
     assert track.hits == 201 and np.linalg.norm(track.velocity) < 0.1
+
+
+@pytest.mark.parametrize("with_origin", [True, False])
+def test_a_static_cylinder_flown_past_settles_still(with_origin):
+    """The sensor flies past a static cylinder at 2 m/s, 2.5 m off. The centroid's bias turns with the line
+    of sight, and the corrected centre jitters by a few cm as the rays' grid slides over the cylinder
+    (5-7 rays across it), so the velocity of 3 updates can read above moving_speed for a scan; from the
+    tenth update on the track is still and, with the correction, on the cylinder (within 0.1 m)."""
+    tracker = Tracker()
+    moving = 0
+    for t, [(p, _, _)], mask, _ in run(tracker, [(still(4.0, 0.0), 0.3)], 3.0, with_origin=with_origin,
+                                       sensor=lambda t: np.array([1.0 + 2.0 * t, -2.5, 1.0])):
+        [track] = tracker.tracks(t)
+        assert track.id == 0 and mask.all() == track.moving and not (mask.any() and not mask.all())
+        moving += track.moving
+        if track.hits >= 10:
+            assert not track.moving and np.linalg.norm(track.velocity) < 0.25
+            if with_origin:
+                assert np.linalg.norm(track.position[:2] - p[:2]) < 0.1
+    assert moving <= 2
 
 
 def test_two_movers_crossing_keep_their_ids():

@@ -138,9 +138,12 @@ def extents(points, labels, count, origin, push):
     """Per cluster k < count: (centres (count, 3), sizes (count,) int64, radii (count,), half_heights (count,)).
 
     A centre is the cluster's centroid; with `push` > 0 it is then moved horizontally away from `origin` by
-    push x the cluster's half-width across the horizontal line of sight (the silhouette's half-width, a
-    cylinder's radius), when the centroid is farther from the origin than that half-width. The radius is the
-    largest horizontal distance of a point from its centre, the half-height the largest vertical one."""
+    push x the cluster's half-width across the horizontal line of sight, when the centroid is farther from
+    the origin than that half-width. The half-width is sqrt(3) x the standard deviation of the points'
+    coordinate across the line of sight: a silhouette's half-width (a cylinder's radius) when the points
+    spread evenly across it, as rays from afar do, and steadier than the extreme points, which jump by a
+    ray's spacing as the view moves. The radius is the largest horizontal distance of a point from its
+    centre, the half-height the largest vertical one."""
     centres = np.zeros((count, 3))
     sizes = np.zeros(count, np.int64)
     for i in range(points.shape[0]):
@@ -152,20 +155,21 @@ def extents(points, labels, count, origin, push):
         for d in range(3):
             centres[k, d] /= max(sizes[k], 1)
     if push > 0.0:
-        # the line of sight's horizontal unit vector (bx, by) per cluster, and the extent across it
+        # the line of sight's horizontal direction (bx, by) / reach per cluster, and the spread across it
         bx = centres[:, 0] - origin[0]
         by = centres[:, 1] - origin[1]
         reach = np.sqrt(bx * bx + by * by)
-        lo = np.full(count, np.inf)
-        hi = np.full(count, -np.inf)
+        across = np.zeros(count)
+        across2 = np.zeros(count)
         for i in range(points.shape[0]):
             k = labels[i]
             if reach[k] > 0.0:
-                across = (-(points[i, 0] - origin[0]) * by[k] + (points[i, 1] - origin[1]) * bx[k]) / reach[k]
-                lo[k] = min(lo[k], across)
-                hi[k] = max(hi[k], across)
+                u = (-(points[i, 0] - origin[0]) * by[k] + (points[i, 1] - origin[1]) * bx[k]) / reach[k]
+                across[k] += u
+                across2[k] += u * u
         for k in range(count):
-            half = 0.5 * (hi[k] - lo[k])
+            mean = across[k] / sizes[k]
+            half = np.sqrt(3.0 * max(across2[k] / sizes[k] - mean * mean, 0.0))
             if reach[k] > 0.0 and reach[k] > half:
                 centres[k, 0] += push * half * bx[k] / reach[k]
                 centres[k, 1] += push * half * by[k] / reach[k]

@@ -17,21 +17,24 @@ INITIAL_SPEED_STD, so the first two measurements give it about their difference'
 
 A track is `moving` once confirmed (at least `confirm` updates) with a filtered speed of at least
 `moving_speed`; `update` returns, per point, whether it went to a moving track, so that the pipeline keeps
-those points out of the static map.
+those points out of the static map. Three updates make a noisy velocity: a static object seen from a
+moving sensor (its centre jittering by a few cm as the rays' grid slides over it) can read as moving for
+a scan or two around confirmation, and settles still within about half a second (tests/test_tracking.py).
 
 The centre of a cluster and its bias. A sensor sees only the near side of a surface, so the centroid of
 the points lies toward the sensor: for an upright cylinder of radius r seen from the side, by r times the
-mean of cos(a) over the visible half (a the angle from the line of sight), 2/pi r = 0.64 r when the points
-are spread evenly in angle around the axis and pi/4 r = 0.79 r when they are spread evenly across the
-silhouette, as a pinhole camera or a distant LiDAR spreads them; for a ball seen by a camera 2/3 r. Given
-the sensor's `origin`, `update` corrects it: the centroid is pushed horizontally away from the origin by
-PUSH = pi/4 times the cluster's half-width across the line of sight (the silhouette's half-width, which
-is r for a cylinder or a ball in full view). What remains is at most (pi/4 - 2/pi) r = 0.15 r for those
-spreads (0.05 m for a quad-sized mover), plus pi/8 of the rays' spacing at the object's range (its
-silhouette, sampled by rays, looks narrower by up to one spacing: 0.05 m at 5 m for 1.4 degree rays); a
-partly hidden object shows a narrower silhouette still, so it is pushed less, and its centre stays
-biased toward the sensor by at most r. Without `origin` the centroid
-is used as it is (biased by up to r). The push is horizontal only: a cylinder's height is seen whole.
+mean of cos(a) over the visible half (a the angle from the line of sight), pi/4 r = 0.79 r when the points
+are spread evenly across the silhouette, as the rays of a pinhole camera or of a LiDAR from a few radii
+away spread them (2/pi r = 0.64 r in the limit of points spread evenly in angle around the axis); for a
+ball seen so, 2/3 r. Given the sensor's `origin`, `update` corrects it: the centroid is pushed
+horizontally away from the origin by PUSH = pi/4 times the cluster's half-width across the line of
+sight, estimated as sqrt(3) x the points' standard deviation across it (a silhouette's half-width when
+the points spread evenly across it; it uses every point, so it is steadier than the extreme ones, which
+jump by a ray's spacing as the view moves). For a cylinder that is r, and the push exact; for a ball
+sqrt(3)/2 r, a push of 0.68 r for a bias of 0.67 r; at most (pi/4 - 2/pi) r = 0.15 r remains for the
+spreads above. A partly hidden object shows a narrower silhouette, so it is pushed less, and stays
+biased toward the sensor by at most r. Without `origin` the centroid is used as it is (biased by up to
+r). The push is horizontal only: a cylinder's height is seen whole.
 
 Extent: a track's `radius` is the largest horizontal distance of its cluster's points from the (pushed)
 centre, its `half_height` the largest vertical one, each smoothed over updates (EXTENT_SMOOTHING), so

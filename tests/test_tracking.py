@@ -3,20 +3,26 @@
 The clusters against scipy's single linkage (an independent O(N^2) reference) and compiled against
 interpreted; the filter against a textbook 6-state Kalman filter written here in matrices; tracks of
 scripted movers sampled as a sensor sees them (rays cast at a cylinder in closed form, the near side
-only, range-proportional noise) against their truth.
+only, range-proportional noise) against their truth; and tracks of a `crossing` world's movers from
+real MuJoCo depth scans (quadplan.perception.rays).
 """
 
 from __future__ import annotations
 
 import math
 
+import mujoco
 import numpy as np
 import pytest
 from scipy.cluster.hierarchy import fcluster, linkage
 
 from quadplan.kernels import clusters as kclusters
 from quadplan.kernels import interpreted
+from quadplan.perception.rays import DEPTH, RayCaster, depth_directions
 from quadplan.perception.tracking import Tracker, cluster
+from quadplan.worlds.families import generate
+from quadplan.worlds.geometry import solid_distance
+from quadplan.worlds.world import build_world
 
 reference = interpreted(kclusters)
 RATE = 20.0                      # Hz, the scans
@@ -79,17 +85,21 @@ def test_cluster_edge_cases():
             cluster(bad, 0.3)
     with pytest.raises(ValueError, match="cluster: link"):
         cluster(np.zeros((2, 3)), 0.0)
+    with pytest.raises(ValueError, match="cluster: the points span more than"):      # 2**21 cells an axis
+        cluster(np.array([[0.0, 0, 0], [1e6, 0, 0]]), 0.3)
 
 
 def test_the_extents_of_a_cluster():
-    """Centroid, horizontal radius and half-height around it, by hand; the push along the line of sight."""
+    """Centroid, horizontal radius and half-height around it, by hand; the push along the line of sight by
+    push x sqrt(3) x the points' standard deviation across it."""
     pts = np.array([[2.0, 0, 0], [2.0, 1, 0], [2.0, 0, 1], [2.0, 1, 1]])
     centres, sizes, radii, half = kclusters.extents(pts, np.zeros(4, np.int64), 1, np.zeros(3), 0.0)
     assert np.allclose(centres, [[2.0, 0.5, 0.5]]) and sizes.tolist() == [4]
     assert np.allclose(radii, [0.5]) and np.allclose(half, [0.5])
     origin = np.array([2.0 - 3.0, 0.5 - 4.0, 7.0])          # the line of sight along (3, 4) / 5
     centres, _, radii, _ = kclusters.extents(pts, np.zeros(4, np.int64), 1, origin, 0.5)
-    across = 0.5 * (3 / 5 * 1.0)                            # half the points' spread across (-4, 3) / 5
+    # across (-4, 3) / 5 the points lie in two pairs 3/5 apart: std 0.3, a half-width of sqrt(3) x that
+    across = math.sqrt(3) * 0.3
     assert np.allclose(centres, [[2.0 + 0.5 * across * 3 / 5, 0.5 + 0.5 * across * 4 / 5, 0.5]])
 
 
@@ -141,20 +151,21 @@ def still(x, y):
     return lambda t: (np.array([x, y]), np.zeros(2))
 
 
-def run(tracker, movers, duration, noise=0.01, seed=0, with_origin=True, sensor=SENSOR):
-    """Scan the movers ((path, radius) each; path(t) -> position (2,), velocity (2,)) from `sensor` at RATE
+def run(tracker, movers, duration, noise=0.01, seed=0, with_origin=True, sensor=lambda t: SENSOR):
+    """Scan the movers ((path, radius) each; path(t) -> position (2,), velocity (2,)) from sensor(t) at RATE
     for `duration` s; yield (t, truths [(position (3,), velocity (3,), points seen)], moving mask, points)."""
     rng = np.random.default_rng(seed)
     for n in range(int(duration * RATE) + 1):
         t = n / RATE
+        origin = sensor(t)
         at = [(path(t), radius) for path, radius in movers]
         truths, clouds_ = [], []
         for m, ((p, v), radius) in enumerate(at):
             others = [(q, r) for k, ((q, _), r) in enumerate(at) if k != m]
-            clouds_.append(cylinder_points(p, radius, 0.5, 1.5, noise, rng, sensor, others))
+            clouds_.append(cylinder_points(p, radius, 0.5, 1.5, noise, rng, origin, others))
             truths.append((np.array([p[0], p[1], 1.0]), np.array([v[0], v[1], 0.0]), len(clouds_[-1])))
         points = np.concatenate(clouds_)
-        mask = tracker.update(t, points, origin=sensor if with_origin else None)
+        mask = tracker.update(t, points, origin=origin if with_origin else None)
         yield t, truths, mask, points
 
 
@@ -183,9 +194,8 @@ def test_a_turning_mover_is_tracked_within_the_bounds():
 
 def test_the_centre_correction_removes_the_near_side_bias():
     """Without the sensor's origin the centroid lies about pi/4 r = 0.24 m toward the sensor; with it, under
-    0.07 m (the silhouette seen by rays 0.12 m apart at 5 m is narrower than the cylinder by up to a spacing,
-    so the push falls short by up to pi/8 of one). Across the line of sight the ray grid's phase shifts
-    the points by up to half a spacing."""
+    0.04 m. Across the line of sight the ray grid's phase shifts the points by up to half a spacing (0.06 m
+    at 5 m)."""
     def errors(with_origin):
         tracker = Tracker()
         out = []
@@ -194,7 +204,7 @@ def test_the_centre_correction_removes_the_near_side_bias():
         return np.mean(out, axis=0)
     bias, corrected = errors(False), errors(True)
     assert -0.3 < bias[0] < -0.15 and abs(bias[1]) < 0.07
-    assert abs(corrected[0]) < 0.07 and abs(corrected[1]) < 0.07 and abs(corrected[2]) < 0.02
+    assert abs(corrected[0]) < 0.04 and abs(corrected[1]) < 0.07 and abs(corrected[2]) < 0.02
 
 
 def test_a_static_cluster_is_never_moving():
@@ -204,6 +214,26 @@ def test_a_static_cluster_is_never_moving():
         [track] = tracker.tracks(t)
         assert not track.moving and track.id == 0
     assert track.hits == 201 and np.linalg.norm(track.velocity) < 0.1
+
+
+@pytest.mark.parametrize("with_origin", [True, False])
+def test_a_static_cylinder_flown_past_settles_still(with_origin):
+    """The sensor flies past a static cylinder at 2 m/s, 2.5 m off. The centroid's bias turns with the line
+    of sight, and the corrected centre jitters by a few cm as the rays' grid slides over the cylinder
+    (5-7 rays across it), so the velocity of 3 updates can read above moving_speed for a scan; from the
+    tenth update on the track is still and, with the correction, on the cylinder (within 0.1 m)."""
+    tracker = Tracker()
+    moving = 0
+    for t, [(p, _, _)], mask, _ in run(tracker, [(still(4.0, 0.0), 0.3)], 3.0, with_origin=with_origin,
+                                       sensor=lambda t: np.array([1.0 + 2.0 * t, -2.5, 1.0])):
+        [track] = tracker.tracks(t)
+        assert track.id == 0 and mask.all() == track.moving and not (mask.any() and not mask.all())
+        moving += track.moving
+        if track.hits >= 10:
+            assert not track.moving and np.linalg.norm(track.velocity) < 0.25
+            if with_origin:
+                assert np.linalg.norm(track.position[:2] - p[:2]) < 0.1
+    assert moving <= 2
 
 
 def test_two_movers_crossing_keep_their_ids():
@@ -308,3 +338,53 @@ def test_bad_input():
         tracker.update(2.0, np.zeros((4, 2)))
     with pytest.raises(ValueError, match="Tracker.update: origin"):
         tracker.update(2.0, np.zeros((4, 3)), origin=np.zeros(2))
+
+
+def test_the_movers_of_a_crossing_world_tracked_from_depth_scans():
+    """Real MuJoCo scans: `crossing` seed 0, the quad hovering at the start facing the goal, the default
+    depth camera (64 x 48, range noise and dropout) at 20 Hz for 12 s while both movers cross its view.
+    The points off the floor and off the static obstacles (their true geometry) go to the tracker. Every
+    mover in view (10 returns or more) has a confirmed moving track on it, but for the first scans of
+    its view; every track is on a mover; the tracks' horizontal position RMS error <= 0.15 m and their
+    velocity RMS error <= 0.3 m/s (the movers are prisms taller than the view, so their centre's height
+    is not seen)."""
+    scenario = generate("crossing", 0)
+    world = build_world(scenario)
+    start, goal = np.array([*scenario.start, scenario.start_altitude]), np.array(scenario.goal)
+    yaw = math.atan2(goal[1] - start[1], goal[0] - start[0])
+    world.data.qpos[world.qpos_adr:world.qpos_adr + 7] = [*start, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+    camera = RayCaster(world.model, world.data, world.quad_body,
+                       depth_directions(64, 48, DEPTH["hfov"], DEPTH["vfov"], DEPTH["pitch"]), DEPTH["range"],
+                       noise=DEPTH["noise"], dropout=DEPTH["dropout"], rng=np.random.default_rng(0))
+    statics = [h.spec for h in world.obstacles if h.mocap_id < 0]
+    tracker = Tracker()
+    pos_err, vel_err, in_view, untracked = [], [], 0, 0
+    for n in range(int(12 * RATE)):
+        t = n / RATE
+        world.move_obstacles(t)
+        mujoco.mj_forward(world.model, world.data)
+        scan = camera.scan()
+        points = scan.points
+        keep = points[:, 2] > 0.1
+        for o in statics:
+            keep &= solid_distance(points, o.shape, o.origin, o.radius, o.half_size, o.yaw, o.half_height) > 0.05
+        tracker.update(t, points[keep], origin=scan.origin)
+        tracks = tracker.tracks(t)
+        truths = [(h.spec.position3_at(t), h.spec.velocity3_at(t), int(np.sum(scan.geoms == h.geom_id)))
+                  for h in world.moving]
+        for track in tracks:
+            assert min(np.linalg.norm(track.position[:2] - p[:2]) for p, _, _ in truths) < 0.8, (t, track)
+        for p, v, returns in truths:
+            if returns < 10:
+                continue
+            in_view += 1
+            on = [k for k in tracks if k.moving and np.linalg.norm(k.position[:2] - p[:2]) < tracker.gate]
+            if not on:
+                untracked += 1
+                continue
+            track = min(on, key=lambda k: float(np.linalg.norm(k.position[:2] - p[:2])))
+            pos_err.append(np.linalg.norm(track.position[:2] - p[:2]))
+            vel_err.append(np.linalg.norm(track.velocity - v))
+    assert in_view > 300 and untracked <= 0.03 * in_view, (in_view, untracked)
+    pos_rms, vel_rms = math.sqrt(np.mean(np.square(pos_err))), math.sqrt(np.mean(np.square(vel_err)))
+    assert pos_rms <= 0.15 and vel_rms <= 0.3, (pos_rms, vel_rms)

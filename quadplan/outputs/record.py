@@ -65,6 +65,7 @@ Under perception (`sensing.source = depth | lidar`, SPEC §8: the planner's obse
                                camera's four edge rays and far rectangle, or the LiDAR's two cones (its top
                                and bottom rings), out to the range (LineStrips3D, static)
     perception/track_error     per tick, the mean distance (m) from each track to the nearest true mover
+                               (the truth of the tick: under latency the delay's error is in it too)
     world/obstacles/NAME       its colour over time as under a sensor above: bright while the newest scan
                                returned from it (the episode's `on_truth` visibility)
 

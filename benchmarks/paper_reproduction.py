@@ -756,12 +756,14 @@ own business:
 _DOC_PERCEPTION = """\
 Issue 24 asks the same of a planner that sees through its own sensor. Here both experiments are flown
 again by `fcd` and `fcdapf` (surface distance) under `depth`: a 64 x 48 depth camera on the quad's body
-(87 x 58 deg, 8 m, 20 Hz, 1 cm per metre of range noise, 1 % dropout), whose returns build a 0.1 m voxel
-map and whose unexplained returns are tracked (SPEC §8, `quadplan/perception/pipeline.py`). The planner's
-obstacles are the map's occupied voxels merged into boxes and the tracked movers as moving cylinders:
+(87 x 58 deg, 8 m, 20 Hz, 1 cm per metre of range noise, 1 % dropout), whose returns build a voxel map
+(`map.resolution`, {resolution:g} m) and whose unexplained returns are tracked (SPEC §8,
+`quadplan/perception/pipeline.py`). The planner's obstacles are the map's occupied voxels merged into
+boxes and the tracked movers as moving cylinders:
 many more obstacles than the scenario's two or four ("map boxes + tracks at take-off"), each a sliver
 of a surface, so planners that add a term per obstacle weigh a pillar by how much of it was seen. FCD's
-one-off map is what the camera saw from the floor before take-off. Same seeds and gusts.
+one-off map is what the camera saw from the floor before take-off: at 4.5 cm above the floor every
+return lies in the floor's voxel and is dropped, so its map is empty. Same seeds and gusts.
 """
 
 
@@ -802,7 +804,10 @@ def _sensing_section(rows: list[tuple] | None, verdict: list[str] | None) -> str
 def _perception_section(rows: list[tuple] | None, verdict: list[str] | None) -> str:
     if rows is None:
         return ""
-    return (f"## Under perception\n\n{_DOC_PERCEPTION}\n{_md_rows(PERCEPTION_COLUMNS, rows)}\n\n"
+    from quadplan.perception.occupancy import DEFAULT_RESOLUTION
+
+    intro = _DOC_PERCEPTION.format(resolution=DEFAULT_RESOLUTION)
+    return (f"## Under perception\n\n{intro}\n{_md_rows(PERCEPTION_COLUMNS, rows)}\n\n"
             "### Verdicts under perception\n\n" + "\n".join(f"- {v}" for v in verdict or ()) + "\n\n")
 
 

@@ -13,7 +13,7 @@ import pytest
 
 import quadplan
 
-LAYERS = {"worlds", "flight", "planners", "kernels", "sweeps", "outputs", "common"}
+LAYERS = {"worlds", "flight", "planners", "perception", "kernels", "sweeps", "outputs", "common"}
 
 
 def test_the_top_of_the_package_is_its_layers_and_the_two_entry_points():

@@ -54,7 +54,7 @@ class Harness:
         self.caster = RayCaster(world.model, world.data, world.quad_body, depth_directions(16, 12, 87.0, 58.0, 0.0),
                                 8.0, rng=np.random.default_rng(0))
         sx, sy = world.scenario.arena
-        self.array = np.full((round(sx / RESOLUTION), round(sy / RESOLUTION), 8), -1.0, dtype=np.float32)
+        self.array = np.full((round(sx / RESOLUTION), round(sy / RESOLUTION), 8), 0.0, dtype=np.float32)   # unknown
         self.points = np.empty((0, 3))
         self.recorder.on_start(world, planner)
 
@@ -69,7 +69,7 @@ class Harness:
             self.array[tuple(index[inside].T)] = 1.0
             self.visible = [h.geom_id in set(scan.geoms.tolist()) for h in self.world.obstacles]
         self.ticks += 1
-        self.occupied[t] = (np.argwhere(self.array >= 0.0) + 0.5) * RESOLUTION
+        self.occupied[t] = (np.argwhere(self.array > 0.0) + 0.5) * RESOLUTION
         movers = obs.moving_obstacles
         self.truth[t] = np.array([(o.position[0], o.position[1], o.z) for o in movers])
         tracks = tuple(ObstacleState(name=f"track:{i}", shape="cylinder", position=o.position + OFFSET[:2],

@@ -56,7 +56,7 @@ Under perception (`sensing.source = depth | lidar`, SPEC §8: the planner's obse
 `occupancy`), what the quad's own sensor made of the world, against the truth (none of it under `oracle`):
 
     world/perception/points    the scan's returns the planner was given (Points3D, world frame), each new scan
-    world/perception/voxels    the map's occupied voxels (log-odds >= 0) as boxes (Boxes3D), logged only when
+    world/perception/voxels    the map's occupied voxels (log-odds > 0) as boxes (Boxes3D), logged only when
                                the occupied set changed and at most every `voxel_every` planner ticks
     world/perception/tracks    the moving obstacles the planner observed (Cylinders3D wireframes of the
                                tracks' extents, a ball's as its bounding cylinder) against the true movers of
@@ -308,7 +308,7 @@ class Recorder:
         self._voxel_wait -= 1
         if occ is not None and self._voxel_wait <= 0:
             self._voxel_wait = self.voxel_every
-            occupied = np.argwhere(np.asarray(occ.array) >= _OCCUPIED)
+            occupied = np.argwhere(np.asarray(occ.array) > _OCCUPIED)
             origin, size = np.asarray(occ.origin, dtype=float), float(occ.resolution)
             key = occupied.tobytes() + origin.tobytes() + np.float64(size).tobytes()
             if key != self._voxel_key:
@@ -965,7 +965,7 @@ _OBSERVED_QUAD_RGBA = (255, 90, 220, 255)
 _POINTS_RGBA = (255, 90, 60, 255)       # perception: a scan's returns
 _VOXEL_RGBA = (120, 200, 255, 110)      # the map's occupied voxels, seen through
 _TRACK_RGBA = (255, 255, 80, 255)       # a tracked mover's estimated extent
-_OCCUPIED = 0.0                         # log-odds at which a voxel counts as occupied (the map's default)
+_OCCUPIED = 0.0                         # log-odds above which a voxel is occupied (as the map: unknown, 0, is not)
 _FRUSTUM_RING = 72                      # points on each LiDAR cone's ring
 _HEADING_RGBA = (255, 150, 40, 255)     # the paper planners' chosen heading
 _VELOCITY_RGBA = (255, 60, 200, 255)    # a velocity or force command (vo, apf)

@@ -27,8 +27,9 @@ Defaults (`DEPTH`, `LIDAR`; the `depth.*` and `lidar.*` condition keys of SPEC �
 camera is a common RGB-D unit's depth stream at low resolution, 64 × 48 pixels, 87° × 58° field of
 view, range 8 m, 20 Hz, noise 0.01 (1 cm per metre), dropout 0.01; the LiDAR a 16-channel unit, 16
 channels over a 30° vertical field of view, 360 azimuth samples (1°), range 15 m, 10 Hz, noise 0.003,
-no dropout. A 64 × 48 scan is 3,072 rays: 0.3-0.5 µs a ray of mj_multiRay on this shared machine, and
-the scan's own work (turn, noise, Scan) adds 15-40 % to that (benchmarks/perception_cost.py).
+no dropout. A 64 × 48 scan is 3,072 rays: mj_multiRay takes about 0.2 µs a ray on `forest` (0.1 on
+`crossing`, fewer geoms), and the scan's own work (the turn, the noise draws, the Scan) 0.2-0.3 ms more
+(benchmarks/perception_cost.py).
 """
 
 from __future__ import annotations

@@ -1,16 +1,17 @@
 """The occupancy map's cost against the rays it integrates, side by side in one run.
 
-    python benchmarks/occupancy_speed.py [--scenario dense:0] [--poses 20] [--repeat 5]
+    python benchmarks/occupancy_speed.py [--scenarios dense:0,crossing:0] [--poses 20] [--repeat 5]
 
-From poses along the scenario's start-goal line (1 m up, facing the goal) it casts a 64 x 48 depth scan
-(87 x 58 deg, 8 m) and a 16 x 360 LiDAR scan (+-15 deg, 8 m) with one `mujoco.mj_multiRay` call each,
-then integrates each scan into an `OccupancyMap` over the arena (4 m high) at 0.1 and 0.2 m, pose after
-pose as a flight would. Reported per scan, in microseconds: the rays, the map's `integrate`, `explains`
-of the scan's points and `boxes()` after it (a new version each scan here: no cache), and the map's
-share of the rays' cost. Returns from the floor (below one voxel) count as no return, as perception
-drops them: the ray clears up to the floor. Times are CPU time of this process (the machine is shared:
-a preempted call is not charged), each the best of `repeat` passes over the same poses, the rays and
-the map alternating within each pass.
+In each scenario (pillars and boxes everywhere; an open field with movers), from poses along its
+start-goal line (1 m up, facing the goal), it casts a 64 x 48 depth scan (87 x 58 deg, 8 m) and a
+16 x 360 LiDAR scan (+-15 deg, 8 m) with one `mujoco.mj_multiRay` call each, then integrates each scan
+into an `OccupancyMap` over the arena (4 m high) at 0.1 and 0.2 m, pose after pose as a flight would.
+Reported per scan, in microseconds: the rays, the map's `integrate`, `explains` of the scan's points
+and `boxes()` after it (a new version each scan here: no cache), and the map's share of the rays'
+cost. Returns from the floor (below one voxel) count as no return, as perception drops them: the ray
+clears up to the floor. Times are CPU time of this process (the machine is shared: a preempted call
+is not charged), each the best of `repeat` passes over the same poses, the rays and the map
+alternating within each pass.
 """
 
 from __future__ import annotations
@@ -94,24 +95,25 @@ def run(world, scenario, rays, resolution, n_poses, repeat):
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--scenario", default="dense:0", help="a 2-D scenario (default dense:0)")
+    p.add_argument("--scenarios", default="dense:0,crossing:0", help="2-D scenarios (default dense:0,crossing:0)")
     p.add_argument("--poses", type=int, default=20, help="poses along the start-goal line (default 20)")
     p.add_argument("--repeat", type=int, default=5, help="passes, the best kept (default 5)")
     args = p.parse_args(argv)
-    scenario = load_scenario(args.scenario)
-    world = build_world(scenario)
     scans = {"depth 64x48": pinhole(64, 48, 87.0, 58.0), "lidar 16x360": spinning(16, 30.0, 360)}
-    for res in (0.1, 0.2):                   # compile first
-        run(world, scenario, scans["depth 64x48"][:10], res, 2, 1)
-    print(f"{args.scenario}: {scenario.arena[0]:g} x {scenario.arena[1]:g} x {HEIGHT:g} m, range {RANGE:g} m, "
-          f"{args.poses} poses, best of {args.repeat} (us per scan)")
-    print(f"{'scan':14s} {'res':>5s} {'rays':>8s} {'integrate':>10s} {'explains':>9s} {'boxes':>8s} "
-          f"{'integrate/rays':>15s} {'all/rays':>9s}")
-    for name, rays in scans.items():
-        for res in (0.1, 0.2):
-            cost = run(world, scenario, rays, res, args.poses, args.repeat)
-            print(f"{name:14s} {res:5.1f} {cost[0]:8.0f} {cost[1]:10.0f} {cost[2]:9.0f} {cost[3]:8.0f} "
-                  f"{cost[1] / cost[0]:15.2f} {cost[1:].sum() / cost[0]:9.2f}")
+    for ref in args.scenarios.split(","):
+        scenario = load_scenario(ref)
+        world = build_world(scenario)
+        for res in (0.1, 0.2):                   # compile first
+            run(world, scenario, scans["depth 64x48"][:10], res, 2, 1)
+        print(f"{ref}: {scenario.arena[0]:g} x {scenario.arena[1]:g} x {HEIGHT:g} m, range {RANGE:g} m, "
+              f"{args.poses} poses, best of {args.repeat} (us per scan)")
+        print(f"{'scan':14s} {'res':>5s} {'rays':>8s} {'integrate':>10s} {'explains':>9s} {'boxes':>8s} "
+              f"{'integrate/rays':>15s} {'all/rays':>9s}")
+        for name, rays in scans.items():
+            for res in (0.1, 0.2):
+                cost = run(world, scenario, rays, res, args.poses, args.repeat)
+                print(f"{name:14s} {res:5.1f} {cost[0]:8.0f} {cost[1]:10.0f} {cost[2]:9.0f} {cost[3]:8.0f} "
+                      f"{cost[1] / cost[0]:15.2f} {cost[1:].sum() / cost[0]:9.2f}")
     return 0
 
 

@@ -68,7 +68,7 @@ def trace(lower, resolution, shape, start, end, voxels):
     tx = _face(lower[0], resolution, ix, sx, start[0], vx)   # the parameter at the next face, per axis
     ty = _face(lower[1], resolution, iy, sy, start[1], vy)
     tz = _face(lower[2], resolution, iz, sz, start[2], vz)
-    ex, ey, ez = resolution * abs(vx), resolution * abs(vy), resolution * abs(vz)   # between faces
+    ex, ey, ez = resolution * abs(vx), resolution * abs(vy), resolution * abs(vz)   # the parameter from face to face
     count = 0
     while count < voxels.shape[0]:
         voxels[count] = flat
@@ -136,7 +136,7 @@ def _inverse(d):
 @kernel(inline=True)
 def _face(lower, resolution, index, step, s, inverse):
     """The parameter at which the segment s + t d leaves voxel `index` along one axis (inf if d = 0);
-    `inverse` = 1 / d (a product is cheaper than a quotient in the walk's loop)."""
+    `inverse` = 1 / d."""
     if step == 0:
         return math.inf
     return (lower + (index + (1 if step > 0 else 0)) * resolution - s) * inverse
@@ -243,10 +243,10 @@ def merge_boxes(logodds, occupied, boxes):
                 while i1 < nx and not covered[i1, j, k] and logodds[i1, j, k] > occupied:
                     i1 += 1
                 j1 = j + 1
-                while j1 < ny and _free_block(logodds, covered, occupied, i, i1, j1, j1 + 1, k, k + 1):
+                while j1 < ny and _uncovered_occupied(logodds, covered, occupied, i, i1, j1, j1 + 1, k, k + 1):
                     j1 += 1
                 k1 = k + 1
-                while k1 < nz and _free_block(logodds, covered, occupied, i, i1, j, j1, k1, k1 + 1):
+                while k1 < nz and _uncovered_occupied(logodds, covered, occupied, i, i1, j, j1, k1, k1 + 1):
                     k1 += 1
                 covered[i:i1, j:j1, k:k1] = True
                 boxes[n, 0] = i
@@ -260,7 +260,7 @@ def merge_boxes(logodds, occupied, boxes):
 
 
 @kernel(inline=True)
-def _free_block(logodds, covered, occupied, i0, i1, j0, j1, k0, k1):
+def _uncovered_occupied(logodds, covered, occupied, i0, i1, j0, j1, k0, k1):
     """Is every voxel of the block occupied and not yet covered?"""
     for k in range(k0, k1):
         for j in range(j0, j1):

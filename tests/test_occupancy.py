@@ -142,6 +142,25 @@ def test_a_ray_frees_its_path_and_marks_its_end_and_version_follows_the_occupied
     assert grid.version == 2
 
 
+def test_the_count_and_version_follow_the_occupied_set_over_random_scans():
+    """A voxel updates at most once a scan, so the version moves exactly when the occupied set does."""
+    grid = OccupancyMap((0, 0, 0), (2, 2, 1), 0.1)
+    rng = np.random.default_rng(7)
+    before, changed = set(), 0
+    for scan in range(60):
+        origin = rng.uniform((0.2, 0.2, 0.2), (1.8, 1.8, 0.8))
+        n = 0 if scan % 3 == 2 else 60                      # some scans change nothing
+        ends = origin + rng.normal(size=(n, 3)) * 0.7
+        version = grid.version
+        grid.integrate(origin, ends, rng.random(n) < 0.5)
+        after = {tuple(v) for v in grid.occupied_voxels()}
+        assert grid.count == len(after)
+        assert grid.version == version + (after != before)
+        changed += after != before
+        before = after
+    assert 20 < changed == grid.version < 60
+
+
 def test_a_return_takes_precedence_over_free_space_in_its_scan_and_each_voxel_updates_once():
     grid = OccupancyMap((0, 0, 0), (2, 1, 1), 0.1)
     origin = np.array([0.05, 0.55, 0.55])

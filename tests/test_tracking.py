@@ -260,6 +260,29 @@ def test_two_movers_crossing_keep_their_ids():
     assert both_seen > 80 and hidden >= 5
 
 
+def test_two_movers_passing_closer_than_link_stay_apart():
+    """Two movers side by side at the same range close in to 0.06 m apart (surface to surface) and part:
+    their points form one cluster for about a second, which is split between their tracks, so that both
+    stay tracked (within 0.3 m at every scan), keep their ids and their velocity RMS error stays <= 0.3 m/s."""
+    def lane(side):
+        return lambda t: (np.array([3.0 + 0.5 * t, side * (0.33 + 0.25 * (t - 2) ** 2)]),
+                          np.array([0.5, side * 0.5 * (t - 2)]))
+    tracker = Tracker()
+    first, vel_err, merged = {}, [], 0
+    for t, truths, _, points in run(tracker, [(lane(1), 0.3), (lane(-1), 0.3)], 4.0):
+        merged += len(set(cluster(points, tracker.link).tolist())) == 1
+        if t < 0.3:
+            continue
+        tracks = tracker.tracks(t)
+        for m, (p, v, _) in enumerate(truths):
+            track = nearest(tracks, p)
+            assert np.linalg.norm(track.position[:2] - p[:2]) < 0.3, (t, m)
+            assert first.setdefault(m, track.id) == track.id, (t, m)
+            vel_err.append(np.linalg.norm(track.velocity - v))
+    assert merged >= 15 and first[0] != first[1]
+    assert math.sqrt(np.mean(np.square(vel_err))) <= 0.3
+
+
 def test_an_unseen_track_is_dropped_after_miss_time():
     tracker = Tracker(miss_time=0.5)
     pts = cylinder_points(np.array([3.0, 0.0]), 0.3, 0.5, 1.5, 0.0, np.random.default_rng(0))

@@ -168,6 +168,8 @@ def extents(points, labels, count, origin, push):
                 across[k] += u
                 across2[k] += u * u
         for k in range(count):
+            if sizes[k] == 0:
+                continue
             mean = across[k] / sizes[k]
             half = np.sqrt(3.0 * max(across2[k] / sizes[k] - mean * mean, 0.0))
             if reach[k] > 0.0 and reach[k] > half:

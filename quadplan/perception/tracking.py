@@ -2,11 +2,12 @@
 
 The pipeline (quadplan/perception/pipeline.py) hands `Tracker.update` the points of a scan that the static
 map does not explain. They are clustered (`cluster`: single linkage at `link`, quadplan/kernels/clusters.py);
-clusters of fewer than `min_points` points are ignored. Each remaining cluster is summarised by a centre and
-an extent, and associated to a track by gated nearest neighbour: the cluster-track pairs closer than `gate`
-(the cluster's centre against the track's position predicted to the scan's time) are taken greedily,
-nearest first, each cluster and track at most once. A cluster that matches no track starts one; a track
-unseen for longer than `miss_time` is dropped.
+clusters of fewer than `min_points` points are ignored. A cluster that reaches two or more confirmed tracks
+(movers passing closer than `link` merge into one) is first split between them (`_split`). Each remaining
+cluster is summarised by a centre and an extent, and associated to a track by gated nearest neighbour:
+the cluster-track pairs closer than `gate` (the cluster's centre against the track's position predicted
+to the scan's time) are taken greedily, nearest first, each cluster and track at most once. A cluster that
+matches no track starts one; a track unseen for longer than `miss_time` is dropped.
 
 Each track runs a constant-velocity Kalman filter on (x, y, z, vx, vy, vz): white-acceleration process noise
 (a piecewise-constant acceleration of std `accel_std` per step, so Q = accel_std^2 G G^T with G = (dt^2/2,
@@ -156,6 +157,7 @@ class Tracker:
         self._tracks = [k for k in self._tracks if t - k.seen <= self.miss_time]
         labels = _labels(points, self.link, "Tracker.update")
         count = int(labels.max()) + 1 if len(labels) else 0
+        count = self._split(t, points, labels, count)
         centres, sizes, radii, half_heights = kclusters.extents(
             points, labels, count, np.zeros(3) if origin is None else origin, 0.0 if origin is None else PUSH)
         kept = np.flatnonzero(sizes >= self.min_points)
@@ -187,6 +189,28 @@ class Tracker:
                 out.append(Track(k.id, f.position + (t - k.seen) * f.velocity, f.velocity.copy(), k.radius,
                                  k.half_height, self._moving(k), k.hits, t - k.born))
         return out
+
+    def _split(self, t: float, points: np.ndarray, labels: np.ndarray, count: int) -> int:
+        """Split, in `labels`, every cluster that reaches two or more confirmed tracks (movers passing closer
+        than `link` merge into one cluster) between them: each of its points goes to the track whose
+        predicted axis is nearest, horizontally, less the track's radius; a point reaches a track within
+        `link` of that cylinder. Returns the new number of labels."""
+        confirmed = [k for k in self._tracks if k.hits >= self.confirm]
+        if len(confirmed) < 2 or not count:
+            return count
+        axes = np.array([k.filter.position[:2] + (t - k.seen) * k.filter.velocity[:2] for k in confirmed])
+        gap = np.linalg.norm(points[:, None, :2] - axes[None], axis=2) - np.array([k.radius for k in confirmed])
+        near = gap <= self.link
+        for c in np.unique(labels[near.any(axis=1)]):
+            inside = np.flatnonzero(labels == c)
+            holders = np.flatnonzero(near[inside].any(axis=0))
+            if len(holders) < 2:
+                continue
+            owner = holders[np.argmin(gap[np.ix_(inside, holders)], axis=1)]
+            for h in holders[1:]:
+                labels[inside[owner == h]] = count
+                count += 1
+        return count
 
     def _moving(self, track: _Track) -> bool:
         return track.hits >= self.confirm and float(np.linalg.norm(track.filter.velocity)) >= self.moving_speed

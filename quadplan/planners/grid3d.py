@@ -84,8 +84,12 @@ def position_of(obs: Observation) -> np.ndarray:
 class StaticMap:
     """A world's static voxel layer (built at the first observation, grown when a static obstacle is
     first seen), the goal's voxel on it and, with `reverse`, the reverse search of its exact cost-to-go
-    (restarted whenever the layer grows); with `complete`, that search is run to its end at once, for a
-    planner that looks up voxels all over the map."""
+    (restarted when the layer grows, at most once per RESTART_PERIOD s of sim time: a perceived world's
+    map grows at nearly every scan, and in between the old search's values stay lower bounds of the
+    costs on the grown layer, whose blocked voxels every lookup sees at once); with `complete`, that
+    search is run to its end at once, for a planner that looks up voxels all over the map."""
+
+    RESTART_PERIOD = 1.0    # s
 
     def __init__(self, obs: Observation, resolution: float, margin: float, reverse: bool, who: str,
                  complete: bool = False):
@@ -107,6 +111,7 @@ class StaticMap:
 
     def _restart(self, obs: Observation) -> None:
         grid = self.grid
+        self._restarted, self._grown = float(obs.time), False
         self.goal_voxel = nearest_free(grid.blocked, grid.index_of(goal_point(obs)))
         self.reverse = vs.no_reverse()
         if self.use_reverse and self.goal_voxel is not None:
@@ -121,6 +126,8 @@ class StaticMap:
         if new:
             self.grid.mark(new, *self.inflation)
             self.seen |= {o.name for o in new}
+            self._grown = True
+        if self._grown and obs.time - self._restarted >= self.RESTART_PERIOD:
             self._restart(obs)
         return bool(new)
 

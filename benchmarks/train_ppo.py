@@ -7,9 +7,10 @@ benchmark's own seeds and write docs/learned-baseline.md with its training curve
     python benchmarks/train_ppo.py                       # the shipped policy: 2,000,000 steps, seed 0
     python benchmarks/train_ppo.py --steps 5000 --out /tmp/p.npz --no-eval --doc ''   # a smoke run
 
-Method. Each of `--envs` sub-environments (processes) flies one training family; every reset draws a
-fresh world and trial FAMILY:s with s from TRAIN_SEEDS, disjoint from the seeds the benchmark
-evaluates (0-119), so the evaluation worlds are never seen in training. The observation is
+Method. Each of `--envs` sub-environments (processes) flies all the training families: every REPEAT-th
+reset draws a family and a fresh world and trial FAMILY:s with s from TRAIN_SEEDS, disjoint from the
+seeds the benchmark evaluates (0-119), so the evaluation worlds are never seen in training; the resets
+between fly that world again (the policy samples its actions, so each of them is another flight). The observation is
 `quadplan.env.encode`'s (the k = 8 nearest obstacles), the keys KEYS flattened and normalised by
 `quadplan.env.normalisation`; the action is (vx, vy) = v_max * a for a in [-1, 1]^2; the reward is
 `quadplan.env.Reward()`'s default. PPO's policy network (two tanh layers of 64) is exported with its
@@ -42,27 +43,38 @@ SHIPPED = ROOT / "quadplan" / "planners" / "ppo.npz"
 DOC = ROOT / "docs" / "learned-baseline.md"
 EVAL_PLANNERS = ("straight", "apf", "fcdapf", "vo", "astar")
 CHECKPOINT = 50_000   # steps between progress notes (beside --out, .progress.json)
+# Episodes flown on each drawn world: composing and compiling a new world's MuJoCo model costs about ten
+# times the reset of one already built (cached), as much as a whole short episode.
+REPEAT = 4
 
 
-def make_training_env(family: str, seed: int):
-    """A Gymnasium env for PPO: flat, normalised observation; action in [-1, 1]^2; a new training world
-    and trial at every reset (drawn from a Generator seeded by `seed`)."""
+def make_training_env(families, seed: int):
+    """A Gymnasium env for PPO: flat, normalised observation; action in [-1, 1]^2. Every REPEAT-th reset
+    draws a new training world and trial (a family of `families`, then a seed of TRAIN_SEEDS, from a
+    Generator seeded by `seed`); the resets between fly the same one again."""
     import gymnasium
     from gymnasium import spaces
 
     from quadplan.env import V_MAX, GymPlanningEnv, normalisation
 
+    families = (families,) if isinstance(families, str) else tuple(families)
+
     class TrainingEnv(gymnasium.Env):
         metadata = {"render_modes": []}
 
         def __init__(self):
-            self.inner = GymPlanningEnv(family, seed=TRAIN_SEEDS[0], k=K)
+            self.inners = {f: GymPlanningEnv(f, seed=TRAIN_SEEDS[0], k=K) for f in families}
+            self.family = families[0]
+            self.inner = self.inners[self.family]
+            # Every family has the same arena, time limit and v_max, hence the same normalisation.
             scale = normalisation(self.inner)
             self.centre = np.concatenate([np.ravel(scale[k][0]) for k in KEYS])
             self.scale = np.concatenate([np.ravel(scale[k][1]) for k in KEYS])
             self.observation_space = spaces.Box(-np.inf, np.inf, self.centre.shape, np.float32)
             self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
             self.rng = np.random.default_rng(seed)
+            self.resets = 0
+            self.world_seed = TRAIN_SEEDS[0]
             self._terms: dict[str, float] = {}
 
         def _flat(self, ob):
@@ -72,7 +84,13 @@ def make_training_env(family: str, seed: int):
             super().reset(seed=seed)
             if seed is not None:
                 self.rng = np.random.default_rng(seed)
-            ob, info = self.inner.reset(seed=int(self.rng.integers(*TRAIN_SEEDS)))
+                self.resets = 0
+            if self.resets % REPEAT == 0:
+                self.family = families[int(self.rng.integers(len(families)))]
+                self.world_seed = int(self.rng.integers(*TRAIN_SEEDS))
+            self.resets += 1
+            self.inner = self.inners[self.family]
+            ob, info = self.inner.reset(seed=self.world_seed)
             self._terms = {"progress": 0.0, "time": 0.0, "terminal": 0.0}
             return self._flat(ob), info
 
@@ -82,17 +100,17 @@ def make_training_env(family: str, seed: int):
             for key, v in info["reward"].items():
                 self._terms[key] += v
             if terminated or truncated:
-                info = dict(info, summary={"family": family, "status": info["status"], **self._terms})
+                info = dict(info, summary={"family": self.family, "status": info["status"], **self._terms})
             return self._flat(ob), reward, terminated, truncated, info
 
     return TrainingEnv()
 
 
-def _env_factory(family: str, seed: int):
+def _env_factory(families, seed: int):
     def make():
         from stable_baselines3.common.monitor import Monitor
 
-        return Monitor(make_training_env(family, seed))
+        return Monitor(make_training_env(families, seed))
     return make
 
 
@@ -120,7 +138,7 @@ def train(steps: int, seed: int, n_envs: int, out: Path) -> dict:
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     torch.set_num_threads(1)
-    factories = [_env_factory(FAMILIES[i % len(FAMILIES)], seed * 1000 + i) for i in range(n_envs)]
+    factories = [_env_factory(FAMILIES, seed * 1000 + i) for i in range(n_envs)]
     vec = SubprocVecEnv(factories, start_method="spawn") if n_envs > 1 else DummyVecEnv(factories)
     curve: list[dict] = []
 
@@ -235,13 +253,14 @@ def write_doc(info: dict, records: list[dict], command: str, doc: Path) -> None:
             lo, hi = wilson_interval(k, len(recs))
             cells.append(f"{k}/{len(recs)} [{100 * lo:.0f}, {100 * hi:.0f}]")
         rows.append(f"| {'ppo' if p == 'ppo-candidate' else p} | " + " | ".join(cells) + " |")
+    standing = _standing(records)
     last = curve[-max(1, len(curve) // 10):]
     text = f"""# The learned baseline: `ppo`
 
 Written by `benchmarks/train_ppo.py` (do not edit by hand).
 
 **Command:** `{command}`. **Seed** {info['seed']}, **{info['steps']:,} environment steps** on
-{info['envs']} sub-environments (one training family each: {', '.join(FAMILIES)}), **{info['wall_time'] / 60:.1f}
+{info['envs']} sub-environments (each drawing from all of {', '.join(FAMILIES)}), **{info['wall_time'] / 60:.1f}
 minutes** of wall time on this machine ({os.cpu_count()} cores), {len(curve):,} training episodes.
 
 **Method.** PPO (stable-baselines3, `MlpPolicy`: two tanh layers of 64 for the policy, the same for the
@@ -250,8 +269,9 @@ statuses and record as `quadplan bench`. The observation is the k = 8 nearest ob
 velocity, half extents, surface distance, mask), the goal offset and the ego velocity, normalised by
 `quadplan.env.normalisation`; the action a velocity (vx, vy) up to 2 m/s; the reward `Reward()`'s default
 (progress towards the goal, a time cost, +10 on success, -10 on a collision, a divergence, the
-no-progress rule or the time limit). Every reset draws a new training world FAMILY:s with s in
-[{TRAIN_SEEDS[0]}, 2^31): the evaluation worlds (seeds 0-119) are never trained on. The policy's mean
+no-progress rule or the time limit). Every {REPEAT}th reset draws a family and a new training world
+FAMILY:s with s in [{TRAIN_SEEDS[0]}, 2^31), flown {REPEAT} times (the policy samples its actions): the
+evaluation worlds (seeds 0-119) are never trained on. The policy's mean
 network is exported to `quadplan/planners/ppo.npz` (`MLPPolicy`'s numpy format) and flown by the `ppo`
 planner; no deep-learning library is needed to run it.
 
@@ -268,8 +288,26 @@ Successes with 95 % Wilson intervals (%), through `quadplan bench` itself:
 
 Read it as any row of `summary.md`: intervals that do not overlap are a clear difference; N = 20 per
 family says "above 84 %" for 20/20.
+
+{standing}
 """
     doc.write_text(text)
+
+
+def _standing(records: list[dict]) -> str:
+    """Where the policy wins and where it loses, family by family, in successes (written out, so that the
+    doc says it whatever the numbers are)."""
+    def wins(planner, family):
+        return sum(r["status"] == "success" for r in records if r["planner"] == planner and r["family"] == family)
+
+    lines = []
+    for family in FAMILIES:
+        ours = wins("ppo-candidate", family)
+        above = [f"{p} ({wins(p, family)})" for p in EVAL_PLANNERS if wins(p, family) > ours]
+        below = [f"{p} ({wins(p, family)})" for p in EVAL_PLANNERS if wins(p, family) < ours]
+        lines.append(f"- `{family}`: ppo {ours} successes; it loses to {', '.join(above) or 'none'}; it beats "
+                     f"{', '.join(below) or 'none'}.")
+    return "**Where it wins and loses** (successes out of the same worlds):\n\n" + "\n".join(lines)
 
 
 def main(argv=None) -> int:
@@ -277,7 +315,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=2_000_000, help="environment steps (default 2,000,000)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--envs", type=int, default=min(6, (os.cpu_count() or 2) * 3),
-                    help="sub-environments (processes), one training family each")
+                    help="sub-environments (processes), each flying every training family")
     ap.add_argument("--out", type=Path, default=SHIPPED, help=f"the policy file (default {SHIPPED})")
     ap.add_argument("--doc", default=str(DOC), help="the markdown to write ('' for none)")
     ap.add_argument("--eval-seeds", default="0-19")

@@ -131,7 +131,12 @@ def export(model, path: Path, centre, scale) -> None:
               v_max=V_MAX).save(path)
 
 
-def train(steps: int, seed: int, n_envs: int, out: Path) -> dict:
+def train(steps: int, seed: int, n_envs: int, out: Path, minutes: float | None = None):
+    """PPO for `steps` environment steps, or fewer when `minutes` of wall time run out first (then the
+    rollout under way is dropped: the policy is the one after the last update, so `--steps` equal to
+    the steps it trained on reproduces it); the policy is exported to `out`, also every CHECKPOINT steps
+    on the way. Returns the SB3 model and the run's facts (its training curve: one entry per finished
+    episode; wall time, the steps trained on, seed, envs)."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
@@ -151,6 +156,10 @@ def train(steps: int, seed: int, n_envs: int, out: Path) -> dict:
         def __init__(self):
             super().__init__()
             self.next_dump = CHECKPOINT
+            self.trained = 0          # steps of the rollouts the policy has been updated on
+
+        def _on_rollout_start(self) -> None:
+            self.trained = self.num_timesteps
 
         def _on_step(self) -> bool:
             for info in self.locals["infos"]:
@@ -162,17 +171,22 @@ def train(steps: int, seed: int, n_envs: int, out: Path) -> dict:
                 progress.write_text(json.dumps({"steps": self.num_timesteps, "wall": time.perf_counter() - t0,
                                                 "success": float(np.mean([c["status"] == "success" for c in recent]))
                                                 if recent else None, "episodes": len(curve)}))
-            return True
+                export(model, out, probe.centre, probe.scale)
+            return minutes is None or time.perf_counter() - t0 < 60.0 * minutes
 
     model = PPO("MlpPolicy", vec, seed=seed, n_steps=512, batch_size=256, n_epochs=10,
                 learning_rate=3e-4, gamma=0.99, gae_lambda=0.95, ent_coef=0.0, device="cpu", verbose=0)
     t0 = time.perf_counter()
-    model.learn(total_timesteps=steps, callback=Curve(), progress_bar=False)
+    callback = Curve()
+    model.learn(total_timesteps=steps, callback=callback, progress_bar=False)
     wall = time.perf_counter() - t0
+    trained = model.num_timesteps if model.num_timesteps >= steps else callback.trained
+    curve[:] = [c for c in curve if c["steps"] <= trained]
     export(model, out, probe.centre, probe.scale)
     _check_export(model, out, probe)
     vec.close()
-    return {"curve": curve, "wall_time": wall, "steps": steps, "seed": seed, "envs": n_envs}
+    return model, {"curve": curve, "wall_time": wall, "steps": trained, "asked": steps, "seed": seed,
+                   "envs": n_envs}
 
 
 def _check_export(model, path: Path, probe) -> None:
@@ -254,6 +268,9 @@ def write_doc(info: dict, records: list[dict], command: str, doc: Path) -> None:
             cells.append(f"{k}/{len(recs)} [{100 * lo:.0f}, {100 * hi:.0f}]")
         rows.append(f"| {'ppo' if p == 'ppo-candidate' else p} | " + " | ".join(cells) + " |")
     standing = _standing(records)
+    budget = "" if info["steps"] >= info.get("asked", info["steps"]) else (
+        f" The wall-time budget (`--minutes`) stopped it before the {info['asked']:,} steps asked for; "
+        f"`--steps {info['steps']}` with the same options asks for exactly the steps it trained on.")
     last = curve[-max(1, len(curve) // 10):]
     text = f"""# The learned baseline: `ppo`
 
@@ -261,7 +278,7 @@ Written by `benchmarks/train_ppo.py` (do not edit by hand).
 
 **Command:** `{command}`. **Seed** {info['seed']}, **{info['steps']:,} environment steps** on
 {info['envs']} sub-environments (each drawing from all of {', '.join(FAMILIES)}), **{info['wall_time'] / 60:.1f}
-minutes** of wall time on this machine ({os.cpu_count()} cores), {len(curve):,} training episodes.
+minutes** of wall time on this machine ({os.cpu_count()} cores), {len(curve):,} training episodes.{budget}
 
 **Method.** PPO (stable-baselines3, `MlpPolicy`: two tanh layers of 64 for the policy, the same for the
 value) on `quadplan.env`'s Gymnasium environment: the same physics, controller, take-off, gusts, terminal
@@ -318,11 +335,13 @@ def main(argv=None) -> int:
                     help="sub-environments (processes), each flying every training family")
     ap.add_argument("--out", type=Path, default=SHIPPED, help=f"the policy file (default {SHIPPED})")
     ap.add_argument("--doc", default=str(DOC), help="the markdown to write ('' for none)")
+    ap.add_argument("--minutes", type=float, help="a wall-time budget: stop at the first step after it, "
+                    "keeping the policy of the last update (default: none)")
     ap.add_argument("--eval-seeds", default="0-19")
     ap.add_argument("--no-eval", action="store_true", help="train and export only")
     args = ap.parse_args(argv)
     command = "python benchmarks/train_ppo.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    info = train(args.steps, args.seed, args.envs, args.out)
+    _, info = train(args.steps, args.seed, args.envs, args.out, args.minutes)
     print(json.dumps({k: v for k, v in info.items() if k != "curve"}), f"episodes={len(info['curve'])}")
     # The whole curve beside the policy at once: an evaluation that fails later loses no training.
     args.out.with_name(args.out.stem + ".curve.json").write_text(json.dumps(info))

@@ -169,3 +169,27 @@ def test_normalisation_brings_every_observation_to_order_one():
             z = (s.observation[key] - centre) / sc
             assert np.all(np.abs(z) <= 2.0), key
     assert set(scale) == set(encode.__globals__["_shapes"](env.k))
+
+
+def test_the_shipped_ppo_planner_flies_the_packaged_network_in_numpy():
+    import subprocess
+    import sys
+
+    from quadplan.planners import make_planner, planner_names
+    from quadplan.planners.ppo import POLICY_FILE
+    from quadplan.sweeps.suite import planner_labels
+
+    assert "ppo" in planner_names() and "ppo" in planner_labels(None)      # in the default suite
+    planner = make_planner("ppo")
+    shipped = MLPPolicy.load(POLICY_FILE)
+    # A 64 x 64 tanh network over the training observation, acting as the file says, with its options.
+    assert [w.shape[1] for w in shipped.weights] == [64, 64, 2] and shipped.activation == "tanh"
+    assert (planner.k, planner.action, planner.v_max) == (shipped.k, shipped.action, shipped.v_max)
+    ob = PlanningEnv("dense:2", k=shipped.k).reset().observation
+    assert np.array_equal(planner.policy(ob), shipped(ob))
+    # No deep-learning library at run time: an episode in a fresh interpreter imports no torch.
+    code = ("import sys; from quadplan.flight.sim import run_episode; from quadplan.worlds.scenario import "
+            "load_scenario; r = run_episode(load_scenario('sparse:0'), 'ppo', seed=0).record; "
+            "assert 'torch' not in sys.modules and r['planner'] == 'ppo', r; print(r['status'])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr

@@ -285,9 +285,12 @@ def test_every_builtin_declares_exactly_its_constructor_parameters():
         for klass in cls.__mro__:
             if "__init__" not in vars(klass):
                 continue
-            for p in inspect.signature(klass.__init__).parameters.values():
-                if p.kind is p.KEYWORD_ONLY or (p.kind is p.POSITIONAL_OR_KEYWORD and p.name != "self"):
-                    taken.setdefault(p.name, p.default)
+            own = [p for p in inspect.signature(klass.__init__).parameters.values()
+                   if p.kind is p.KEYWORD_ONLY or (p.kind is p.POSITIONAL_OR_KEYWORD and p.name != "self")]
+            if not own:     # a constructor without parameters (ppo's) passes none on to its parents'
+                break
+            for p in own:
+                taken.setdefault(p.name, p.default)
         assert declared == taken, name
         assert all(isinstance(p, Param) and p.help for p in cls.params)
         make_planner(name)   # the defaults construct

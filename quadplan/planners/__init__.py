@@ -89,6 +89,7 @@ def _load_all() -> None:
         fcd,
         minsnap,
         mppi,
+        ppo,
         straight,
         thetastar,
         thetastar3d,

@@ -11,7 +11,7 @@ from quadplan.worlds.scenario import load_scenario
 
 CASES = [("paper-static", "fcdapf", 0), ("paper-dynamic", "fcd", 0), ("paper-dynamic", "fcdapf", 1),
          ("slalom", "astar", 1), ("head-on", "vo", 2), ("u-trap", "apf", 1), ("wall-gap", "dstar-lite", 0),
-         ("paper-static", "thetastar", 3), ("slalom", "straight", 0)]
+         ("paper-static", "thetastar", 3), ("slalom", "straight", 0), ("sparse:0", "ppo", 0)]
 PINNED = ["status", "time_to_goal", "sim_time", "collisions", "first_collision", "path_length", "min_clearance",
           "control_effort"]
 PATH = Path(__file__).parent / "data" / "pinned_records.json"

@@ -4,7 +4,8 @@ benchmark's own seeds and write docs/learned-baseline.md with its training curve
 
     pip install torch==2.13.0            # PyTorch's CPU build first (else pip fetches a CUDA build)
     pip install -e '.[train]'            # stable-baselines3
-    python benchmarks/train_ppo.py                       # the shipped policy: 2,000,000 steps, seed 0
+    python benchmarks/train_ppo.py --envs 2 --minutes 45 # the shipped policy (seed 0; 451,584 steps here)
+    python benchmarks/train_ppo.py --steps 2000000 --envs 2 --out my.npz --doc ''   # a longer variant
     python benchmarks/train_ppo.py --steps 5000 --out /tmp/p.npz --no-eval --doc ''   # a smoke run
 
 Method. Each of `--envs` sub-environments (processes) flies all the training families: every REPEAT-th

@@ -4,12 +4,14 @@ benchmark's own seeds and write docs/learned-baseline.md with its training curve
 
     pip install torch==2.13.0            # PyTorch's CPU build first (else pip fetches a CUDA build)
     pip install -e '.[train]'            # stable-baselines3
-    python benchmarks/train_ppo.py                       # the shipped policy: 2,000,000 steps, seed 0
+    python benchmarks/train_ppo.py --envs 2 --minutes 45 # the shipped policy (seed 0; 451,584 steps here)
+    python benchmarks/train_ppo.py --steps 2000000 --envs 2 --out my.npz --doc ''   # a longer variant
     python benchmarks/train_ppo.py --steps 5000 --out /tmp/p.npz --no-eval --doc ''   # a smoke run
 
-Method. Each of `--envs` sub-environments (processes) flies one training family; every reset draws a
-fresh world and trial FAMILY:s with s from TRAIN_SEEDS, disjoint from the seeds the benchmark
-evaluates (0-119), so the evaluation worlds are never seen in training. The observation is
+Method. Each of `--envs` sub-environments (processes) flies all the training families: every REPEAT-th
+reset draws a family and a fresh world and trial FAMILY:s with s from TRAIN_SEEDS, disjoint from the
+seeds the benchmark evaluates (0-119), so the evaluation worlds are never seen in training; the resets
+between fly that world again (the policy samples its actions, so each of them is another flight). The observation is
 `quadplan.env.encode`'s (the k = 8 nearest obstacles), the keys KEYS flattened and normalised by
 `quadplan.env.normalisation`; the action is (vx, vy) = v_max * a for a in [-1, 1]^2; the reward is
 `quadplan.env.Reward()`'s default. PPO's policy network (two tanh layers of 64) is exported with its
@@ -42,27 +44,38 @@ SHIPPED = ROOT / "quadplan" / "planners" / "ppo.npz"
 DOC = ROOT / "docs" / "learned-baseline.md"
 EVAL_PLANNERS = ("straight", "apf", "fcdapf", "vo", "astar")
 CHECKPOINT = 50_000   # steps between progress notes (beside --out, .progress.json)
+# Episodes flown on each drawn world: composing and compiling a new world's MuJoCo model costs about ten
+# times the reset of one already built (cached), as much as a whole short episode.
+REPEAT = 4
 
 
-def make_training_env(family: str, seed: int):
-    """A Gymnasium env for PPO: flat, normalised observation; action in [-1, 1]^2; a new training world
-    and trial at every reset (drawn from a Generator seeded by `seed`)."""
+def make_training_env(families, seed: int):
+    """A Gymnasium env for PPO: flat, normalised observation; action in [-1, 1]^2. Every REPEAT-th reset
+    draws a new training world and trial (a family of `families`, then a seed of TRAIN_SEEDS, from a
+    Generator seeded by `seed`); the resets between fly the same one again."""
     import gymnasium
     from gymnasium import spaces
 
     from quadplan.env import V_MAX, GymPlanningEnv, normalisation
 
+    families = (families,) if isinstance(families, str) else tuple(families)
+
     class TrainingEnv(gymnasium.Env):
         metadata = {"render_modes": []}
 
         def __init__(self):
-            self.inner = GymPlanningEnv(family, seed=TRAIN_SEEDS[0], k=K)
+            self.inners = {f: GymPlanningEnv(f, seed=TRAIN_SEEDS[0], k=K) for f in families}
+            self.family = families[0]
+            self.inner = self.inners[self.family]
+            # Every family has the same arena, time limit and v_max, hence the same normalisation.
             scale = normalisation(self.inner)
             self.centre = np.concatenate([np.ravel(scale[k][0]) for k in KEYS])
             self.scale = np.concatenate([np.ravel(scale[k][1]) for k in KEYS])
             self.observation_space = spaces.Box(-np.inf, np.inf, self.centre.shape, np.float32)
             self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
             self.rng = np.random.default_rng(seed)
+            self.resets = 0
+            self.world_seed = TRAIN_SEEDS[0]
             self._terms: dict[str, float] = {}
 
         def _flat(self, ob):
@@ -72,7 +85,13 @@ def make_training_env(family: str, seed: int):
             super().reset(seed=seed)
             if seed is not None:
                 self.rng = np.random.default_rng(seed)
-            ob, info = self.inner.reset(seed=int(self.rng.integers(*TRAIN_SEEDS)))
+                self.resets = 0
+            if self.resets % REPEAT == 0:
+                self.family = families[int(self.rng.integers(len(families)))]
+                self.world_seed = int(self.rng.integers(*TRAIN_SEEDS))
+            self.resets += 1
+            self.inner = self.inners[self.family]
+            ob, info = self.inner.reset(seed=self.world_seed)
             self._terms = {"progress": 0.0, "time": 0.0, "terminal": 0.0}
             return self._flat(ob), info
 
@@ -82,17 +101,17 @@ def make_training_env(family: str, seed: int):
             for key, v in info["reward"].items():
                 self._terms[key] += v
             if terminated or truncated:
-                info = dict(info, summary={"family": family, "status": info["status"], **self._terms})
+                info = dict(info, summary={"family": self.family, "status": info["status"], **self._terms})
             return self._flat(ob), reward, terminated, truncated, info
 
     return TrainingEnv()
 
 
-def _env_factory(family: str, seed: int):
+def _env_factory(families, seed: int):
     def make():
         from stable_baselines3.common.monitor import Monitor
 
-        return Monitor(make_training_env(family, seed))
+        return Monitor(make_training_env(families, seed))
     return make
 
 
@@ -113,14 +132,19 @@ def export(model, path: Path, centre, scale) -> None:
               v_max=V_MAX).save(path)
 
 
-def train(steps: int, seed: int, n_envs: int, out: Path) -> dict:
+def train(steps: int, seed: int, n_envs: int, out: Path, minutes: float | None = None):
+    """PPO for `steps` environment steps, or fewer when `minutes` of wall time run out first (then the
+    rollout under way is dropped: the policy is the one after the last update, so `--steps` equal to
+    the steps it trained on reproduces it); the policy is exported to `out`, also every CHECKPOINT steps
+    on the way. Returns the SB3 model and the run's facts (its training curve: one entry per finished
+    episode; wall time, the steps trained on, seed, envs)."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     torch.set_num_threads(1)
-    factories = [_env_factory(FAMILIES[i % len(FAMILIES)], seed * 1000 + i) for i in range(n_envs)]
+    factories = [_env_factory(FAMILIES, seed * 1000 + i) for i in range(n_envs)]
     vec = SubprocVecEnv(factories, start_method="spawn") if n_envs > 1 else DummyVecEnv(factories)
     curve: list[dict] = []
 
@@ -133,6 +157,10 @@ def train(steps: int, seed: int, n_envs: int, out: Path) -> dict:
         def __init__(self):
             super().__init__()
             self.next_dump = CHECKPOINT
+            self.trained = 0          # steps of the rollouts the policy has been updated on
+
+        def _on_rollout_start(self) -> None:
+            self.trained = self.num_timesteps
 
         def _on_step(self) -> bool:
             for info in self.locals["infos"]:
@@ -144,17 +172,22 @@ def train(steps: int, seed: int, n_envs: int, out: Path) -> dict:
                 progress.write_text(json.dumps({"steps": self.num_timesteps, "wall": time.perf_counter() - t0,
                                                 "success": float(np.mean([c["status"] == "success" for c in recent]))
                                                 if recent else None, "episodes": len(curve)}))
-            return True
+                export(model, out, probe.centre, probe.scale)
+            return minutes is None or time.perf_counter() - t0 < 60.0 * minutes
 
     model = PPO("MlpPolicy", vec, seed=seed, n_steps=512, batch_size=256, n_epochs=10,
                 learning_rate=3e-4, gamma=0.99, gae_lambda=0.95, ent_coef=0.0, device="cpu", verbose=0)
     t0 = time.perf_counter()
-    model.learn(total_timesteps=steps, callback=Curve(), progress_bar=False)
+    callback = Curve()
+    model.learn(total_timesteps=steps, callback=callback, progress_bar=False)
     wall = time.perf_counter() - t0
+    trained = model.num_timesteps if model.num_timesteps >= steps else callback.trained
+    curve[:] = [c for c in curve if c["steps"] <= trained]
     export(model, out, probe.centre, probe.scale)
     _check_export(model, out, probe)
     vec.close()
-    return {"curve": curve, "wall_time": wall, "steps": steps, "seed": seed, "envs": n_envs}
+    return model, {"curve": curve, "wall_time": wall, "steps": trained, "asked": steps, "seed": seed,
+                   "envs": n_envs}
 
 
 def _check_export(model, path: Path, probe) -> None:
@@ -235,14 +268,18 @@ def write_doc(info: dict, records: list[dict], command: str, doc: Path) -> None:
             lo, hi = wilson_interval(k, len(recs))
             cells.append(f"{k}/{len(recs)} [{100 * lo:.0f}, {100 * hi:.0f}]")
         rows.append(f"| {'ppo' if p == 'ppo-candidate' else p} | " + " | ".join(cells) + " |")
+    standing = _standing(records)
+    budget = "" if info["steps"] >= info.get("asked", info["steps"]) else (
+        f" The wall-time budget (`--minutes`) stopped it before the {info['asked']:,} steps asked for; "
+        f"`--steps {info['steps']}` with the same options asks for exactly the steps it trained on.")
     last = curve[-max(1, len(curve) // 10):]
     text = f"""# The learned baseline: `ppo`
 
 Written by `benchmarks/train_ppo.py` (do not edit by hand).
 
 **Command:** `{command}`. **Seed** {info['seed']}, **{info['steps']:,} environment steps** on
-{info['envs']} sub-environments (one training family each: {', '.join(FAMILIES)}), **{info['wall_time'] / 60:.1f}
-minutes** of wall time on this machine ({os.cpu_count()} cores), {len(curve):,} training episodes.
+{info['envs']} sub-environments (each drawing from all of {', '.join(FAMILIES)}), **{info['wall_time'] / 60:.1f}
+minutes** of wall time on this machine ({os.cpu_count()} cores), {len(curve):,} training episodes.{budget}
 
 **Method.** PPO (stable-baselines3, `MlpPolicy`: two tanh layers of 64 for the policy, the same for the
 value) on `quadplan.env`'s Gymnasium environment: the same physics, controller, take-off, gusts, terminal
@@ -250,8 +287,9 @@ statuses and record as `quadplan bench`. The observation is the k = 8 nearest ob
 velocity, half extents, surface distance, mask), the goal offset and the ego velocity, normalised by
 `quadplan.env.normalisation`; the action a velocity (vx, vy) up to 2 m/s; the reward `Reward()`'s default
 (progress towards the goal, a time cost, +10 on success, -10 on a collision, a divergence, the
-no-progress rule or the time limit). Every reset draws a new training world FAMILY:s with s in
-[{TRAIN_SEEDS[0]}, 2^31): the evaluation worlds (seeds 0-119) are never trained on. The policy's mean
+no-progress rule or the time limit). Every {REPEAT}th reset draws a family and a new training world
+FAMILY:s with s in [{TRAIN_SEEDS[0]}, 2^31), flown {REPEAT} times (the policy samples its actions): the
+evaluation worlds (seeds 0-119) are never trained on. The policy's mean
 network is exported to `quadplan/planners/ppo.npz` (`MLPPolicy`'s numpy format) and flown by the `ppo`
 planner; no deep-learning library is needed to run it.
 
@@ -268,8 +306,26 @@ Successes with 95 % Wilson intervals (%), through `quadplan bench` itself:
 
 Read it as any row of `summary.md`: intervals that do not overlap are a clear difference; N = 20 per
 family says "above 84 %" for 20/20.
+
+{standing}
 """
     doc.write_text(text)
+
+
+def _standing(records: list[dict]) -> str:
+    """Where the policy wins and where it loses, family by family, in successes (written out, so that the
+    doc says it whatever the numbers are)."""
+    def wins(planner, family):
+        return sum(r["status"] == "success" for r in records if r["planner"] == planner and r["family"] == family)
+
+    lines = []
+    for family in FAMILIES:
+        ours = wins("ppo-candidate", family)
+        above = [f"{p} ({wins(p, family)})" for p in EVAL_PLANNERS if wins(p, family) > ours]
+        below = [f"{p} ({wins(p, family)})" for p in EVAL_PLANNERS if wins(p, family) < ours]
+        lines.append(f"- `{family}`: ppo {ours} successes; it loses to {', '.join(above) or 'none'}; it beats "
+                     f"{', '.join(below) or 'none'}.")
+    return "**Where it wins and loses** (successes out of the same worlds):\n\n" + "\n".join(lines)
 
 
 def main(argv=None) -> int:
@@ -277,14 +333,16 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=2_000_000, help="environment steps (default 2,000,000)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--envs", type=int, default=min(6, (os.cpu_count() or 2) * 3),
-                    help="sub-environments (processes), one training family each")
+                    help="sub-environments (processes), each flying every training family")
     ap.add_argument("--out", type=Path, default=SHIPPED, help=f"the policy file (default {SHIPPED})")
     ap.add_argument("--doc", default=str(DOC), help="the markdown to write ('' for none)")
+    ap.add_argument("--minutes", type=float, help="a wall-time budget: stop at the first step after it, "
+                    "keeping the policy of the last update (default: none)")
     ap.add_argument("--eval-seeds", default="0-19")
     ap.add_argument("--no-eval", action="store_true", help="train and export only")
     args = ap.parse_args(argv)
     command = "python benchmarks/train_ppo.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    info = train(args.steps, args.seed, args.envs, args.out)
+    _, info = train(args.steps, args.seed, args.envs, args.out, args.minutes)
     print(json.dumps({k: v for k, v in info.items() if k != "curve"}), f"episodes={len(info['curve'])}")
     # The whole curve beside the policy at once: an evaluation that fails later loses no training.
     args.out.with_name(args.out.stem + ".curve.json").write_text(json.dumps(info))

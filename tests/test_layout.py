@@ -35,3 +35,14 @@ def test_python_dash_m_on_an_old_path_runs_the_moved_module(tmp_path):
     p = subprocess.run([sys.executable, "-m", "quadplan.report", str(tmp_path)], capture_output=True, text=True,
                        timeout=120, env=dict(os.environ, MUJOCO_GL="disable"))
     assert p.returncode == 2 and "no episodes.jsonl here" in p.stderr
+
+
+def test_every_package_of_the_source_tree_is_in_the_wheel():
+    """pyproject lists the packages explicitly: a new folder left out installs without it (the wheel then
+    fails at import, as the perception layer once did)."""
+    import tomllib
+
+    root = Path(quadplan.__file__).parent
+    listed = set(tomllib.loads((root.parent / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(("quadplan", *p.parent.relative_to(root).parts)) for p in root.rglob("__init__.py")}
+    assert found - listed == set()

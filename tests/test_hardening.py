@@ -392,7 +392,8 @@ def test_a_cold_kernel_cache_is_said_and_filled_once_in_the_driver(monkeypatch, 
     err = capsys.readouterr().err
     assert err.startswith("compiling quadplan's numba kernels once") and "compiled in" in err
     assert flown == ([("paper-dynamic", p, "noisy") for p in bench.WARM_UP_PLANNERS]
-                     + [("window-beam-ball", p, "oracle") for p in bench.WARM_UP_PLANNERS_3D])
+                     + [("window-beam-ball", p, "oracle") for p in bench.WARM_UP_PLANNERS_3D]
+                     + [("paper-dynamic", "straight", "depth")])
     monkeypatch.setattr(kernels, "cold", lambda: False)
     bench.warm_kernels()
     assert capsys.readouterr().err == ""

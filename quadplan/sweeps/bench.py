@@ -428,7 +428,7 @@ searches, D* Lite, the clearance in space, VO in 3-D), and its record the 3-D op
 def warm_kernels() -> None:
     """The first sweep after an install compiles the numba kernels (quadplan.kernels): say so, and do it
     here, once, by flying planners that call every kernel module on `paper-dynamic` (pillars and a
-    mover) under `noisy` (and tracking a few points), so that the workers start from the cache instead of
+    mover) under `noisy` and once under `depth`, so that the workers start from the cache instead of
     each compiling the same code for minutes."""
     from quadplan import kernels
 
@@ -448,15 +448,8 @@ def warm_kernels() -> None:
     for name in WARM_UP_PLANNERS_3D:
         with contextlib.suppress(Exception):
             run_episode(world3d, name, seed=0, config=EpisodeConfig(), condition="oracle")
-    from quadplan.perception.tracking import Tracker
-
-    Tracker().update(0.0, [[1.0, 0.0, 1.0], [1.1, 0.0, 1.0], [1.0, 0.1, 1.0]], origin=(0.0, 0.0, 0.0))  # the clusters
-    from quadplan.perception.occupancy import OccupancyMap  # perception's map: one ray, its queries
-
-    grid = OccupancyMap((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), 0.5)
-    grid.integrate((0.25, 0.25, 0.25), [(0.75, 0.75, 0.75)], [True])
-    grid.explains([(0.75, 0.75, 0.75)])
-    grid.boxes()
+    with contextlib.suppress(Exception):    # perception: the rays' map, its box cover and the tracker's clusters
+        run_episode(world, "straight", seed=0, config=EpisodeConfig(), condition="depth")
     print(f"compiled in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
 
 

@@ -84,6 +84,7 @@ class Perception:
         self.last_scan = None                   # the newest Scan (quadplan.perception.rays)
         self.points = np.empty((0, 3))          # its kept returns
         self._boxes: tuple[ObstacleState, ...] = ()
+        self._made: dict[tuple, ObstacleState] = {}    # the boxes' obstacles by their corners in voxels
         self._version = None
         self._occupancy: Occupancy = self.map.view()
 
@@ -136,13 +137,20 @@ class Perception:
         if self.map.version != self._version:
             self._version = self.map.version
             boxes = self.map.boxes()
-            lo, hi = boxes[:, :3], boxes[:, 3:]
-            centre, half = (lo + hi) / 2.0, (hi - lo) / 2.0
-            index = np.rint((lo - self.map.lower) / self.resolution).astype(int)
-            self._boxes = tuple(
-                ObstacleState(name=f"map:{i},{j},{k}", shape="box", position=c[:2], velocity=_STILL,
-                              half_size=(float(h[0]), float(h[1])), height=2.0 * float(h[2]), z=float(c[2]))
-                for (i, j, k), c, h in zip(index.tolist(), centre, half, strict=True))
+            # A scan flips a few voxels: most boxes are those of the last rebuild, reused (ObstacleState is
+            # frozen), keyed by their corners in voxels.
+            corners = np.rint((boxes - np.tile(self.map.lower, 2)) / self.resolution).astype(int).tolist()
+            known, self._made = self._made, {}
+            for key, row in zip(map(tuple, corners), boxes, strict=True):
+                o = known.get(key)
+                if o is None:
+                    lo, hi = row[:3], row[3:]
+                    c, h = (lo + hi) / 2.0, (hi - lo) / 2.0
+                    o = ObstacleState(name="map:{},{},{}".format(*key[:3]), shape="box", position=c[:2],
+                                      velocity=_STILL, half_size=(float(h[0]), float(h[1])), height=2.0 * float(h[2]),
+                                      z=float(c[2]))
+                self._made[key] = o
+            self._boxes = tuple(self._made.values())
         return self._boxes
 
     def _mover(self, track) -> ObstacleState:

@@ -256,6 +256,10 @@ class PlanningEnv(dm_env.Environment):
         self._last = True                   # the next step() starts an episode (a fresh env, or after LAST)
         self._distance = 0.0                # goal distance at the last tick
         self._t_obs = 0.0                   # when the last observation went to the agent
+        # The planner's view behind the encodings: the world at t = 0 (what `Planner.reset` gets) and the
+        # last observation emitted, so a classical planner can act alongside as a teacher (imitation).
+        self.start_observation: Observation | None = None
+        self.observation: Observation | None = None
 
     # ---------------------------------------------------------------- dm_env API
     def reset(self) -> dm_env.TimeStep:
@@ -266,7 +270,7 @@ class PlanningEnv(dm_env.Environment):
         self.reward_terms = {}
         self._run = run = EpisodeRun(self.scenario, self.name, self.seed, self.config, planner_params={},
                                      compiled=self.compiled, condition=self.condition)
-        run.start()
+        self.start_observation = run.start()
         obs = run.next_tick()
         if obs is None:                     # ended during the climb: the first step() reports it
             obs = self._final_observation()
@@ -325,6 +329,7 @@ class PlanningEnv(dm_env.Environment):
 
     # ---------------------------------------------------------------- helpers
     def _emit(self, obs: Observation) -> dict[str, np.ndarray]:
+        self.observation = obs
         self._distance = self._goal_distance(obs)
         out = encode(obs, self.k)
         self._t_obs = time.perf_counter()

@@ -4,6 +4,8 @@ and policies as files that round-trip to the bit."""
 
 from __future__ import annotations
 
+import math
+
 import gymnasium
 import numpy as np
 import pytest
@@ -149,6 +151,38 @@ def test_a_policy_forward_pass_is_the_textbook_mlp():
     h = np.tanh(np.tanh(x @ policy.weights[0] + policy.biases[0]) @ policy.weights[1] + policy.biases[1])
     y = h @ policy.weights[2] + policy.biases[2]
     np.testing.assert_allclose(policy(ob), 1.5 * np.clip(y, -1, 1), rtol=1e-12)
+
+
+def test_a_goal_frame_policy_is_the_world_frame_network_on_the_turned_observation(tmp_path):
+    """frame = "goal": the network sees the horizontal vectors turned so that the goal is along +x, and its
+    action is turned back; a file keeps its frame, and a file without one is in the world frame."""
+    rng = np.random.default_rng(2)
+    world = _random_policy(rng, k=4)
+    goal = MLPPolicy(world.weights, world.biases, activation="tanh", obs_keys=world.obs_keys,
+                     obs_centre=world.obs_centre, obs_scale=world.obs_scale, action_centre=world.action_centre,
+                     action_scale=world.action_scale, k=4, v_max=1.5, frame="goal")
+    for _ in range(5):
+        ob = {key: rng.normal(size=spec.shape) for key, spec in observation_spec(4).items()}
+        theta = math.atan2(ob["goal_relative"][1], ob["goal_relative"][0])
+        c, s_ = math.cos(theta), math.sin(theta)
+        turned = dict(ob)
+        for key in ("goal_relative", "velocity", "obstacle_position"):
+            v = np.array(ob[key], dtype=float)
+            x, y = v[..., 0].copy(), v[..., 1].copy()
+            v[..., 0], v[..., 1] = c * x + s_ * y, -s_ * x + c * y
+            turned[key] = v
+        assert turned["goal_relative"][1] == pytest.approx(0.0, abs=1e-12) and turned["goal_relative"][0] > 0
+        a = world(turned)
+        np.testing.assert_allclose(goal(ob), [c * a[0] - s_ * a[1], s_ * a[0] + c * a[1]], rtol=0, atol=1e-12)
+    goal.save(tmp_path / "goal.npz")
+    assert MLPPolicy.load(tmp_path / "goal.npz").frame == "goal"
+    with np.load(tmp_path / "goal.npz") as z:       # a file from before frames existed
+        np.savez(tmp_path / "old.npz", **{k: z[k] for k in z.files if k != "frame"})
+    assert MLPPolicy.load(tmp_path / "old.npz").frame == "world"
+    with pytest.raises(ValueError, match="frame must be one of"):
+        MLPPolicy(world.weights, world.biases, obs_keys=world.obs_keys, obs_centre=world.obs_centre,
+                  obs_scale=world.obs_scale, action_centre=world.action_centre, action_scale=world.action_scale,
+                  frame="body")
 
 
 def test_a_file_that_is_not_a_policy_is_one_clear_error(tmp_path):

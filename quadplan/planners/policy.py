@@ -141,6 +141,47 @@ class PolicyPlanner(Planner):
 
 MLP_FORMAT = "quadplan-mlp-1"
 ACTIVATIONS = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 0.0)}
+FRAMES = ("world", "goal")
+# The observation's horizontal vectors, turned with the frame (sizes, distances and masks are not).
+ROTATED = ("goal_relative", "velocity", "obstacle_position", "obstacle_velocity")
+
+
+def goal_angle(ob: dict) -> float:
+    """rad: the direction of the goal from the quad, the goal frame's +x."""
+    g = ob["goal_relative"]
+    return math.atan2(float(g[1]), float(g[0]))
+
+
+def rotated(ob: dict, angle: float) -> dict:
+    """`ob` with ROTATED's vectors expressed in a frame turned by `angle` (their first two components)."""
+    c, s = math.cos(angle), math.sin(angle)
+    out = dict(ob)
+    for key in ROTATED:
+        if key in ob:
+            v = np.array(ob[key], dtype=np.float64)
+            x, y = v[..., 0].copy(), v[..., 1].copy()
+            v[..., 0], v[..., 1] = c * x + s * y, -s * x + c * y
+            out[key] = v
+    return out
+
+
+def turn(action, angle: float, kind: str = "velocity") -> np.ndarray:
+    """An action given in a frame turned by `angle`, in the world frame."""
+    a = np.array(action, dtype=np.float64)
+    if kind == "heading":
+        a[0] = math.remainder(a[0] + angle, 2 * math.pi)
+        return a
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([c * a[0] - s * a[1], s * a[0] + c * a[1]])
+
+
+def policy_input(ob: dict, keys, centre, scale, frame: str = "world") -> np.ndarray:
+    """A network's input: in `frame` ("goal": the goal straight ahead along +x), the observation's `keys`
+    flattened, concatenated, centred and scaled."""
+    if frame == "goal":
+        ob = rotated(ob, goal_angle(ob))
+    x = np.concatenate([np.ravel(ob[key]) for key in keys])
+    return (x - centre) / scale
 
 
 class MLPPolicy:
@@ -152,10 +193,16 @@ class MLPPolicy:
     keys, flattened and concatenated in this order); `obs_centre`, `obs_scale` (the input is
     (x - centre) / scale); `action_centre`, `action_scale` (the action is centre + scale * clip(y, -1,
     1) of the last layer's y); `action` ("velocity" | "heading"), `k` and `v_max`, the env options the
-    policy was trained with."""
+    policy was trained with; optionally `frame` ("world", the default, or "goal": the network sees the
+    observation's horizontal vectors, ROTATED, in the frame whose +x points at the goal, and its action
+    is in that frame too, turned back to the world's before it is flown)."""
 
     def __init__(self, weights, biases, *, activation: str = "tanh", obs_keys, obs_centre, obs_scale,
-                 action_centre, action_scale, action: str = "velocity", k: int = K_NEAREST, v_max: float = V_MAX):
+                 action_centre, action_scale, action: str = "velocity", k: int = K_NEAREST, v_max: float = V_MAX,
+                 frame: str = "world"):
+        if frame not in FRAMES:
+            raise ValueError(f"frame must be one of {', '.join(FRAMES)}, got {frame!r}")
+        self.frame = frame
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {', '.join(ACTIVATIONS)}, got {activation!r}")
         self.weights = [np.asarray(w, dtype=np.float64) for w in weights]
@@ -177,12 +224,15 @@ class MLPPolicy:
         _check_action_options(self.k, self.action, self.v_max)
 
     def features(self, ob: dict) -> np.ndarray:
-        """The network's input: the observation's keys flattened, centred and scaled."""
-        x = np.concatenate([np.ravel(ob[key]) for key in self.obs_keys])
-        return (x - self.obs_centre) / self.obs_scale
+        """The network's input: the observation's keys (in the policy's frame) flattened, centred and scaled."""
+        return policy_input(ob, self.obs_keys, self.obs_centre, self.obs_scale, self.frame)
 
     def __call__(self, ob: dict) -> np.ndarray:
-        x = self.features(ob)
+        a = self.network(self.features(ob))
+        return turn(a, goal_angle(ob), self.action) if self.frame == "goal" else a
+
+    def network(self, x: np.ndarray) -> np.ndarray:
+        """The action, in the policy's frame, for a network input `x` (`features`)."""
         act = ACTIVATIONS[self.activation]
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             x = x @ w + b
@@ -195,7 +245,7 @@ class MLPPolicy:
         np.savez(path, format=np.array(MLP_FORMAT), activation=np.array(self.activation),
                  obs_keys=np.array(self.obs_keys), obs_centre=self.obs_centre, obs_scale=self.obs_scale,
                  action_centre=self.action_centre, action_scale=self.action_scale, action=np.array(self.action),
-                 k=np.array(self.k), v_max=np.array(self.v_max), **arrays)
+                 k=np.array(self.k), v_max=np.array(self.v_max), frame=np.array(self.frame), **arrays)
 
     @classmethod
     def load(cls, path) -> MLPPolicy:
@@ -212,6 +262,6 @@ class MLPPolicy:
                            activation=str(z["activation"]), obs_keys=[str(x) for x in z["obs_keys"]],
                            obs_centre=z["obs_centre"], obs_scale=z["obs_scale"], action_centre=z["action_centre"],
                            action_scale=z["action_scale"], action=str(z["action"]), k=int(z["k"]),
-                           v_max=float(z["v_max"]))
+                           v_max=float(z["v_max"]), frame=str(z["frame"]) if "frame" in z.files else "world")
         except (KeyError, OSError, ValueError) as e:
             raise ValueError(f"{path}: not a quadplan policy file: {' '.join(str(e).split())}") from None

@@ -47,16 +47,34 @@ CHECKPOINT = 50_000   # steps between progress notes (beside --out, .progress.js
 # Episodes flown on each drawn world: composing and compiling a new world's MuJoCo model costs about ten
 # times the reset of one already built (cached), as much as a whole short episode.
 REPEAT = 4
+FRAME = "goal"      # the network sees and acts in the frame whose +x points at the goal (MLPPolicy)
+NEAR = 2.0          # m, the scale of the obstacles' offsets and distances at the network's input
+GAMMA = 0.99
+TEACHER = "vo"      # the classical planner imitated before PPO (--imitate-minutes)
+# Replanned from where the quad is at every tick, so that its command is a function of the state the
+# policy is in (the state DAgger labels), not of a path planned from where the teacher would have been;
+# with twice vo's clearances (0.3 m to the map, 0.15 m on the look-ahead), so that a policy that flies
+# its commands a little off still clears what the teacher clears.
+TEACHER_PARAMS = {"replan_distance": 0.01, "margin": 0.3, "static_margin": 0.15}
+ROUND_WORLDS = 48   # episodes per imitation round
+# The teacher's share of the ticks, round by round (DAgger's beta), then 0: the policy flies, the
+# teacher labels what it would have done.
+BETAS = (1.0, 0.5, 0.25, 0.1)
+LOG_STD = -1.6      # PPO's exploration after imitation: std 0.2 of the action's range (0.4 m/s)
+NET = (128, 128)    # the imitating policy's and its critic's hidden layers (tanh)
+FIT_BATCHES = 1500  # gradient steps of the supervised fit after each round (batches of 512)
 
 
-def make_training_env(families, seed: int):
+def make_training_env(families, seed: int, index: int = 0, n_envs: int = 1):
     """A Gymnasium env for PPO: flat, normalised observation; action in [-1, 1]^2. Every REPEAT-th reset
     draws a new training world and trial (a family of `families`, then a seed of TRAIN_SEEDS, from a
-    Generator seeded by `seed`); the resets between fly the same one again."""
+    Generator seeded by `seed`); the resets between fly the same one again. `index` of `n_envs`: its share
+    of an imitation round (`teach`)."""
     import gymnasium
     from gymnasium import spaces
 
     from quadplan.env import V_MAX, GymPlanningEnv, normalisation
+    from quadplan.planners.policy import goal_angle, policy_input, turn
 
     families = (families,) if isinstance(families, str) else tuple(families)
 
@@ -67,19 +85,24 @@ def make_training_env(families, seed: int):
             self.inners = {f: GymPlanningEnv(f, seed=TRAIN_SEEDS[0], k=K) for f in families}
             self.family = families[0]
             self.inner = self.inners[self.family]
-            # Every family has the same arena, time limit and v_max, hence the same normalisation.
+            # Every family has the same arena, time limit and v_max, hence the same normalisation; the
+            # obstacles' offsets and distances by NEAR rather than the arena's diagonal, so that the
+            # difference between a pillar 0.3 m and 1 m away is of order one at the network's input.
             scale = normalisation(self.inner)
+            for key in ("obstacle_position", "obstacle_distance"):
+                scale[key] = (scale[key][0], np.full_like(scale[key][1], NEAR))
             self.centre = np.concatenate([np.ravel(scale[k][0]) for k in KEYS])
             self.scale = np.concatenate([np.ravel(scale[k][1]) for k in KEYS])
             self.observation_space = spaces.Box(-np.inf, np.inf, self.centre.shape, np.float32)
             self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
             self.rng = np.random.default_rng(seed)
+            self.index, self.n_envs = index, n_envs
             self.resets = 0
             self.world_seed = TRAIN_SEEDS[0]
             self._terms: dict[str, float] = {}
 
         def _flat(self, ob):
-            return ((np.concatenate([np.ravel(ob[k]) for k in KEYS]) - self.centre) / self.scale).astype(np.float32)
+            return policy_input(ob, KEYS, self.centre, self.scale, FRAME).astype(np.float32)
 
         def reset(self, *, seed=None, options=None):
             super().reset(seed=seed)
@@ -90,29 +113,130 @@ def make_training_env(families, seed: int):
                 self.family = families[int(self.rng.integers(len(families)))]
                 self.world_seed = int(self.rng.integers(*TRAIN_SEEDS))
             self.resets += 1
-            self.inner = self.inners[self.family]
-            ob, info = self.inner.reset(seed=self.world_seed)
+            return self._fly(self.family, self.world_seed)
+
+        def _fly(self, family, world_seed):
+            self.family, self.world_seed = family, world_seed
+            self.inner = self.inners[family]
+            ob, info = self.inner.reset(seed=world_seed)
+            self.ob = ob              # the last observation as the policy file's network reads it
             self._terms = {"progress": 0.0, "time": 0.0, "terminal": 0.0}
             return self._flat(ob), info
 
         def step(self, action):
-            a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-            ob, reward, terminated, truncated, info = self.inner.step(V_MAX * a)
+            """`action` in [-1, 1]^2, in FRAME: the velocity flown is v_max times it, in the world frame."""
+            a = V_MAX * np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+            return self._step_world(turn(a, goal_angle(self.ob)) if FRAME == "goal" else a)
+
+        def _step_world(self, velocity):
+            ob, reward, terminated, truncated, info = self.inner.step(velocity)
+            self.ob = ob
             for key, v in info["reward"].items():
                 self._terms[key] += v
             if terminated or truncated:
                 info = dict(info, summary={"family": self.family, "status": info["status"], **self._terms})
             return self._flat(ob), reward, terminated, truncated, info
 
+        def teach(self, worlds, policy_file, beta: float, round_seed: int):
+            """This env's share of an imitation round (DAgger): each of `worlds[index::n_envs]` (family,
+            seed) flown once, at every tick by the teacher with probability `beta`, else by the policy
+            in `policy_file` (none: the teacher only), the teacher's velocity command recorded as the
+            label of every tick's observation. Returns per episode the observations, the labels (as
+            actions in [-1, 1]^2), the discounted returns from each tick and the curve's summary."""
+            from quadplan.env import MLPPolicy
+            from quadplan.planners import PlannerStuck, make_planner
+
+            policy = MLPPolicy.load(policy_file) if policy_file and beta < 1.0 else None
+            rng = np.random.default_rng([round_seed, self.index])
+            out = []
+            for family, world_seed in worlds[self.index::self.n_envs]:
+                x, _ = self._fly(family, world_seed)
+                env = self.inner.env
+                teacher = make_planner(TEACHER, **TEACHER_PARAMS)
+                teacher.seed(world_seed)
+                teacher.reset(env.start_observation)
+                xs, ys, rewards = [], [], []
+                while True:
+                    try:
+                        label = np.asarray(teacher.plan(env.observation).velocity[:2], dtype=np.float64)
+                    except PlannerStuck:
+                        label = np.zeros(2)
+                    xs.append(x)
+                    framed = turn(label, -goal_angle(self.ob)) if FRAME == "goal" else label
+                    ys.append(np.clip(framed / V_MAX, -1.0, 1.0))
+                    own = policy is not None and rng.random() >= beta
+                    x, reward, terminated, truncated, info = self._step_world(policy(self.ob) if own else label)
+                    rewards.append(reward)
+                    if terminated or truncated:
+                        break
+                returns = np.zeros(len(rewards))
+                acc = 0.0
+                for i in range(len(rewards) - 1, -1, -1):
+                    acc = rewards[i] + GAMMA * acc
+                    returns[i] = acc
+                out.append({"x": np.array(xs, np.float32), "y": np.array(ys, np.float32),
+                            "returns": returns.astype(np.float32), "summary": info["summary"]})
+            return out
+
     return TrainingEnv()
 
 
-def _env_factory(families, seed: int):
+def _env_factory(families, seed: int, index: int, n_envs: int):
     def make():
         from stable_baselines3.common.monitor import Monitor
 
-        return Monitor(make_training_env(families, seed))
+        return Monitor(make_training_env(families, seed, index, n_envs))
     return make
+
+
+def imitate(model, vec, minutes: float, seed: int, policy_file: Path, centre, scale, curve: list) -> dict:
+    """DAgger from TEACHER for `minutes` of wall time, in rounds of ROUND_WORLDS fresh training worlds
+    flown by the sub-environments: the teacher flies a share BETAS[round] of the ticks (then none), the
+    policy the rest, and every tick is labelled with the teacher's command; after each round the
+    policy's mean network is fitted to all the labels so far, and its value network to the returns seen
+    (so PPO starts from a critic of this policy, not a random one). Appends each episode to `curve`."""
+    rng = np.random.default_rng(seed)
+    xs, ys, gs = [], [], []
+    steps = rounds = 0
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < 60.0 * minutes:
+        beta = BETAS[rounds] if rounds < len(BETAS) else 0.0
+        worlds = [(FAMILIES[int(rng.integers(len(FAMILIES)))], int(rng.integers(*TRAIN_SEEDS)))
+                  for _ in range(ROUND_WORLDS)]
+        shares = vec.env_method("teach", worlds, str(policy_file) if rounds else None, beta, seed * 1000 + rounds)
+        for share in shares:
+            for ep in share:
+                xs.append(ep["x"])
+                ys.append(ep["y"])
+                gs.append(ep["returns"])
+                steps += len(ep["x"])
+                curve.append({"steps": steps, "phase": "imitation", "beta": beta, **ep["summary"]})
+        loss = _fit(model, np.concatenate(xs), np.concatenate(ys), np.concatenate(gs), seed + rounds)
+        export(model, policy_file, centre, scale)
+        rounds += 1
+        recent = [c["status"] == "success" for c in curve[-ROUND_WORLDS:]]
+        print(f"imitation round {rounds} (beta {beta}): {steps} steps, {len(np.concatenate(ys))} labels, "
+              f"success {np.mean(recent):.2f}, loss {loss:.4f}, {time.perf_counter() - t0:.0f} s", flush=True)
+    return {"rounds": rounds, "steps": steps, "wall_time": time.perf_counter() - t0, "teacher": TEACHER}
+
+
+def _fit(model, x, y, returns, seed: int) -> float:
+    """Supervised steps on the SB3 policy: its mean action to the labels, its value to the returns."""
+    import torch
+
+    pol = model.policy
+    gen = torch.Generator().manual_seed(seed)
+    x, y, g = torch.as_tensor(x), torch.as_tensor(y), torch.as_tensor(returns)[:, None]
+    opt = torch.optim.Adam(pol.parameters(), lr=1e-3)
+    for _ in range(FIT_BATCHES):
+        idx = torch.randint(len(x), (512,), generator=gen)
+        latent_pi, latent_vf = pol.mlp_extractor(x[idx])
+        action_loss = ((pol.action_net(latent_pi) - y[idx]) ** 2).mean()
+        loss = action_loss + 0.1 * ((pol.value_net(latent_vf) - g[idx]) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return action_loss.item()
 
 
 def export(model, path: Path, centre, scale) -> None:
@@ -129,27 +253,29 @@ def export(model, path: Path, centre, scale) -> None:
     biases = [m.bias.detach().double().numpy().copy() for m in layers]
     MLPPolicy(weights, biases, activation=activation, obs_keys=KEYS, obs_centre=centre, obs_scale=scale,
               action_centre=np.zeros(2), action_scale=np.full(2, V_MAX), action="velocity", k=K,
-              v_max=V_MAX).save(path)
+              v_max=V_MAX, frame=FRAME).save(path)
 
 
-def train(steps: int, seed: int, n_envs: int, out: Path, minutes: float | None = None):
-    """PPO for `steps` environment steps, or fewer when `minutes` of wall time run out first (then the
-    rollout under way is dropped: the policy is the one after the last update, so `--steps` equal to
-    the steps it trained on reproduces it); the policy is exported to `out`, also every CHECKPOINT steps
-    on the way. Returns the SB3 model and the run's facts (its training curve: one entry per finished
-    episode; wall time, the steps trained on, seed, envs)."""
+def train(steps: int, seed: int, n_envs: int, out: Path, minutes: float | None = None, imitate_minutes: float = 0.0):
+    """`imitate_minutes` of DAgger from TEACHER (`imitate`; 0: none), then PPO for `steps` environment
+    steps, or fewer when `minutes` of wall time (the whole run's) run out first (then the rollout under
+    way is dropped: the policy is the one after the last update, so `--steps` equal to the steps it
+    trained on reproduces it); the policy is exported to `out`, also every CHECKPOINT steps on the way.
+    Returns the SB3 model and the run's facts (its training curve: one entry per finished episode, the
+    imitation rounds' first; wall time, the PPO steps trained on, seed, envs, the imitation's facts)."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     torch.set_num_threads(1)
-    factories = [_env_factory(FAMILIES, seed * 1000 + i) for i in range(n_envs)]
+    factories = [_env_factory(FAMILIES, seed * 1000 + i, i, n_envs) for i in range(n_envs)]
     vec = SubprocVecEnv(factories, start_method="spawn") if n_envs > 1 else DummyVecEnv(factories)
     curve: list[dict] = []
 
     probe = make_training_env(FAMILIES[0], 0)
     progress = out.with_name(out.stem + ".progress.json")
+    offset = 0        # the imitation's steps: the curve counts every environment step
 
     class Curve(BaseCallback):
         """Collects every finished training episode; every `CHECKPOINT` steps writes the curve so far."""
@@ -165,7 +291,7 @@ def train(steps: int, seed: int, n_envs: int, out: Path, minutes: float | None =
         def _on_step(self) -> bool:
             for info in self.locals["infos"]:
                 if "summary" in info:
-                    curve.append({"steps": int(self.num_timesteps), **info["summary"]})
+                    curve.append({"steps": offset + int(self.num_timesteps), "phase": "ppo", **info["summary"]})
             if self.num_timesteps >= self.next_dump:
                 self.next_dump += CHECKPOINT
                 recent = curve[-200:]
@@ -175,30 +301,48 @@ def train(steps: int, seed: int, n_envs: int, out: Path, minutes: float | None =
                 export(model, out, probe.centre, probe.scale)
             return minutes is None or time.perf_counter() - t0 < 60.0 * minutes
 
-    model = PPO("MlpPolicy", vec, seed=seed, n_steps=512, batch_size=256, n_epochs=10,
-                learning_rate=3e-4, gamma=0.99, gae_lambda=0.95, ent_coef=0.0, device="cpu", verbose=0)
+    if imitate_minutes > 0:
+        # Fine-tuning a policy that already flies: small steps, clipped tightly, stopped early when the
+        # policy moves too far, and exploration noise of about 0.4 m/s.
+        model = PPO("MlpPolicy", vec, seed=seed, n_steps=512, batch_size=256, n_epochs=5, learning_rate=1e-4,
+                    policy_kwargs={"net_arch": {"pi": list(NET), "vf": list(NET)}},
+                    clip_range=0.1, target_kl=0.03, gamma=GAMMA, gae_lambda=0.95, ent_coef=0.0, device="cpu",
+                    verbose=0)
+    else:
+        model = PPO("MlpPolicy", vec, seed=seed, n_steps=512, batch_size=256, n_epochs=10,
+                    learning_rate=3e-4, gamma=GAMMA, gae_lambda=0.95, ent_coef=0.0, device="cpu", verbose=0)
     t0 = time.perf_counter()
+    imitation = None
+    if imitate_minutes > 0:
+        imitation = imitate(model, vec, imitate_minutes, seed, out.with_name(out.stem + ".imitation.npz"),
+                            probe.centre, probe.scale, curve)
+        offset = imitation["steps"]
+        with torch.no_grad():
+            model.policy.log_std.fill_(LOG_STD)
     callback = Curve()
     model.learn(total_timesteps=steps, callback=callback, progress_bar=False)
     wall = time.perf_counter() - t0
     trained = model.num_timesteps if model.num_timesteps >= steps else callback.trained
-    curve[:] = [c for c in curve if c["steps"] <= trained]
+    curve[:] = [c for c in curve if c["steps"] <= offset + trained]
     export(model, out, probe.centre, probe.scale)
     _check_export(model, out, probe)
     vec.close()
     return model, {"curve": curve, "wall_time": wall, "steps": trained, "asked": steps, "seed": seed,
-                   "envs": n_envs}
+                   "envs": n_envs, "imitation": imitation}
 
 
 def _check_export(model, path: Path, probe) -> None:
     """The exported numpy policy acts as the torch one does (float32 against float64: to 1e-4)."""
     from quadplan.env import V_MAX, MLPPolicy
+    from quadplan.planners.policy import goal_angle, turn
 
     policy = MLPPolicy.load(path)
     ob, _ = probe.inner.reset(seed=TRAIN_SEEDS[0])
     for _ in range(50):
         flat = probe._flat(ob)
         torch_action = V_MAX * np.clip(model.predict(flat, deterministic=True)[0], -1.0, 1.0)
+        if FRAME == "goal":
+            torch_action = turn(torch_action, goal_angle(ob))
         ours = policy(ob)
         if not np.allclose(ours, torch_action, atol=1e-4):
             raise AssertionError(f"exported policy differs: {ours} vs {torch_action}")
@@ -207,21 +351,59 @@ def _check_export(model, path: Path, probe) -> None:
             break
 
 
-def evaluate(policy: Path, seeds: str, out: Path) -> list[dict]:
-    """The policy (as a plug-in planner over the file) and the classical planners on the training
-    families at the benchmark's seeds, through the benchmark itself."""
+PLUGIN = '''"""A quadplan plug-in: the policy in {file} (trained by benchmarks/train_ppo.py) as the planner
+{name!r}:
+
+    quadplan bench --plugin {plugin} --planners {name},ppo,apf --scenarios sparse,dense,crossing --seeds 0-19
+"""
+
+from pathlib import Path
+
+from quadplan.env import PolicyPlanner
+from quadplan.planners import register
+
+POLICY = Path(__file__).with_name({file!r})
+
+
+@register
+class TrainedPolicy(PolicyPlanner):
+    name = {name!r}
+    description = "a policy trained by benchmarks/train_ppo.py ({file})"
+    params = ()
+
+    def __init__(self):
+        loaded = PolicyPlanner.load(POLICY)
+        super().__init__(loaded.policy, k=loaded.k, action=loaded.action, v_max=loaded.v_max)
+'''
+
+
+def write_plugin(policy: Path, name: str | None = None) -> Path:
+    """Beside the policy file, a plug-in (STEM_plugin.py) that enters it in a sweep as the planner `name`
+    (default: the file's stem, e.g. my-policy for my_policy.npz); returns the plug-in's path."""
+    name = name or policy.stem.lower().replace("_", "-")
+    plugin = policy.with_name(f"{policy.stem}_plugin.py")
+    plugin.write_text(PLUGIN.format(file=policy.name, name=name, plugin=plugin.name))
+    return plugin
+
+
+def evaluate(policies: dict[str, Path], seeds: str, out: Path) -> list[dict]:
+    """The policies (planner name -> file, each entered by its `write_plugin` plug-in) and the classical
+    planners on the training families at the benchmark's seeds, through the benchmark itself."""
+    import shutil
+
     from quadplan.sweeps import bench
 
-    plugin = out / "ppo_candidate.py"
-    plugin.write_text(
-        "from quadplan.env import PolicyPlanner\nfrom quadplan.planners import register\n\n\n"
-        "@register\nclass Candidate(PolicyPlanner):\n    name = 'ppo-candidate'\n"
-        "    description = 'the policy being evaluated'\n    params = ()\n\n    def __init__(self):\n"
-        f"        loaded = PolicyPlanner.load({str(policy)!r})\n"
-        "        super().__init__(loaded.policy, k=loaded.k, action=loaded.action, v_max=loaded.v_max)\n")
-    sweep = bench.plan_sweep(["ppo-candidate", *EVAL_PLANNERS], list(FAMILIES), seeds, plugins=(str(plugin),))
-    bench.run_sweep(sweep, out / "eval", progress="none")
+    plugins = []
+    for name, path in policies.items():
+        copy = out / f"{name.replace('-', '_')}.npz"
+        shutil.copyfile(path, copy)
+        plugins.append(str(write_plugin(copy, name)))
+    sweep = bench.plan_sweep([*policies, *EVAL_PLANNERS], list(FAMILIES), seeds, plugins=tuple(plugins))
+    bench.run_sweep(sweep, out / "eval", progress="bar")
     return list(bench.read_episodes(out / "eval").values())
+
+
+SHOWN = {"ppo-candidate": "ppo", "imitation-only": "ppo before PPO (its imitation alone)"}
 
 
 def write_doc(info: dict, records: list[dict], command: str, doc: Path) -> None:
@@ -230,11 +412,13 @@ def write_doc(info: dict, records: list[dict], command: str, doc: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from quadplan.env import V_MAX
     from quadplan.outputs.report import wilson_interval
 
     curve = info["curve"]
     steps = np.array([c["steps"] for c in curve])
-    window = max(1, len(curve) // 40)
+    window = max(1, len(curve) // 60)
+    imitation = info.get("imitation")
 
     def smooth(v):
         v = np.asarray(v, dtype=float)
@@ -253,61 +437,105 @@ def write_doc(info: dict, records: list[dict], command: str, doc: Path) -> None:
         axes[2].plot(smooth(steps), smooth([c[key] for c in curve]), label=key)
     axes[2].set(title="reward components per episode", xlabel="environment steps")
     axes[2].legend()
+    if imitation:
+        for ax in axes:
+            ax.axvline(imitation["steps"], color="grey", ls="--", lw=1)
+        axes[1].text(imitation["steps"], 0.97, " PPO from here", va="top", fontsize=8, color="grey")
     fig.tight_layout()
     figure = doc.with_name("learned-curve.png")
     fig.savefig(figure, dpi=110)
     plt.close(fig)
 
-    planners = ["ppo-candidate", *EVAL_PLANNERS]
-    rows = ["| planner | " + " | ".join(FAMILIES) + " | all |", "|---|" + "---|" * (len(FAMILIES) + 1)]
-    for p in planners:
-        cells = []
-        for fams in [[f] for f in FAMILIES] + [list(FAMILIES)]:
-            recs = [r for r in records if r["planner"] == p and r["family"] in fams]
-            k = sum(r["status"] == "success" for r in recs)
-            lo, hi = wilson_interval(k, len(recs))
-            cells.append(f"{k}/{len(recs)} [{100 * lo:.0f}, {100 * hi:.0f}]")
-        rows.append(f"| {'ppo' if p == 'ppo-candidate' else p} | " + " | ".join(cells) + " |")
+    candidates = [p for p in SHOWN if any(r["planner"] == p for r in records)]
+    planners = [*candidates, *EVAL_PLANNERS]
+    n = min(sum(r["planner"] == p and r["family"] == f for r in records) for p in planners for f in FAMILIES)
+
+    def table(status):
+        rows = ["| planner | " + " | ".join(FAMILIES) + " | all |", "|---|" + "---|" * (len(FAMILIES) + 1)]
+        for p in planners:
+            cells = []
+            for fams in [[f] for f in FAMILIES] + [list(FAMILIES)]:
+                recs = [r for r in records if r["planner"] == p and r["family"] in fams]
+                k = sum(r["status"] == status for r in recs)
+                lo, hi = wilson_interval(k, len(recs))
+                cells.append(f"{k}/{len(recs)} [{100 * lo:.0f}, {100 * hi:.0f}]")
+            rows.append(f"| {SHOWN.get(p, p)} | " + " | ".join(cells) + " |")
+        return "\n".join(rows)
+
     standing = _standing(records)
     budget = "" if info["steps"] >= info.get("asked", info["steps"]) else (
-        f" The wall-time budget (`--minutes`) stopped it before the {info['asked']:,} steps asked for; "
-        f"`--steps {info['steps']}` with the same options asks for exactly the steps it trained on.")
-    last = curve[-max(1, len(curve) // 10):]
+        f" The wall-time budget (`--minutes`) stopped PPO after {info['steps']:,} of the {info['asked']:,} steps "
+        f"asked for; `--steps {info['steps']}` with the same options asks for exactly the steps it trained on.")
+    ppo_curve = [c for c in curve if c.get("phase", "ppo") == "ppo"]
+    last = ppo_curve[-max(1, len(ppo_curve) // 10):]
+    lo20 = 100 * wilson_interval(n, n)[0]
+    if imitation:
+        start = f"""
+1. **Imitation (DAgger).** For {imitation['wall_time'] / 60:.0f} minutes ({imitation['steps']:,} environment steps,
+   {imitation['rounds']} rounds of {ROUND_WORLDS} fresh training worlds), the classical planner `{imitation['teacher']}`
+   (replanned at every tick, with twice its default clearances: `{TEACHER_PARAMS}`) labels every tick with the
+   velocity it would command. In the first rounds it also flies a share of the ticks ({', '.join(map(str, BETAS))}),
+   then none: the policy flies and the teacher says what it should have done, so the labels cover the states the
+   policy itself gets into (Ross, Gordon & Bagnell, 2011). After each round the policy's mean network is fitted
+   to every label so far ({FIT_BATCHES} batches of 512, mean squared error) and its value network to the
+   returns seen.
+2. **PPO** then trains that policy on the reward alone, for the rest of the budget: {info['steps']:,} steps,
+   learning rate 1e-4, clip 0.1, early stop at a KL divergence of 0.03, exploration noise of
+   {V_MAX * np.exp(LOG_STD):.1f} m/s (log-std {LOG_STD}).
+"""
+    else:
+        start = f"""
+PPO from a random policy: {info['steps']:,} steps.
+"""
     text = f"""# The learned baseline: `ppo`
 
 Written by `benchmarks/train_ppo.py` (do not edit by hand).
 
-**Command:** `{command}`. **Seed** {info['seed']}, **{info['steps']:,} environment steps** on
-{info['envs']} sub-environments (each drawing from all of {', '.join(FAMILIES)}), **{info['wall_time'] / 60:.1f}
-minutes** of wall time on this machine ({os.cpu_count()} cores), {len(curve):,} training episodes.{budget}
+**Command:** `{command}`. **Seed** {info['seed']}, {info['envs']} sub-environments (processes, each drawing
+from all of {', '.join(FAMILIES)}), **{info['wall_time'] / 60:.1f} minutes** of wall time on this machine
+({os.cpu_count()} cores), {len(curve):,} training episodes.{budget}
 
-**Method.** PPO (stable-baselines3, `MlpPolicy`: two tanh layers of 64 for the policy, the same for the
-value) on `quadplan.env`'s Gymnasium environment: the same physics, controller, take-off, gusts, terminal
-statuses and record as `quadplan bench`. The observation is the k = 8 nearest obstacles (position,
-velocity, half extents, surface distance, mask), the goal offset and the ego velocity, normalised by
-`quadplan.env.normalisation`; the action a velocity (vx, vy) up to 2 m/s; the reward `Reward()`'s default
-(progress towards the goal, a time cost, +10 on success, -10 on a collision, a divergence, the
-no-progress rule or the time limit). Every {REPEAT}th reset draws a family and a new training world
-FAMILY:s with s in [{TRAIN_SEEDS[0]}, 2^31), flown {REPEAT} times (the policy samples its actions): the
-evaluation worlds (seeds 0-119) are never trained on. The policy's mean
-network is exported to `quadplan/planners/ppo.npz` (`MLPPolicy`'s numpy format) and flown by the `ppo`
-planner; no deep-learning library is needed to run it.
+**Method.** An MLP policy (stable-baselines3's `MlpPolicy`, two tanh layers of {NET[0]} for the policy and
+the same for the value) on `quadplan.env`'s Gymnasium environment: the same physics, controller, take-off,
+gusts, terminal statuses and record as `quadplan bench`. The observation is the k = {K} nearest obstacles
+(offset, velocity, half extents, surface distance, mask), the goal offset and the ego velocity, in the goal
+frame (+x towards the goal: `MLPPolicy`'s `frame = "goal"`), normalised by `quadplan.env.normalisation`
+except the obstacles' offsets and distances, by {NEAR} m; the action a velocity up to {V_MAX:.0f} m/s in that
+frame; the reward `Reward()`'s default (progress towards the goal, a time cost, +10 on success, -10 on a
+collision, a divergence, the no-progress rule or the time limit). Training worlds are FAMILY:s with s in
+[{TRAIN_SEEDS[0]}, 2^31), drawn from the seed: the evaluation worlds (seeds 0-119) are never trained on.
+{start}
+The policy's mean network is exported to `quadplan/planners/ppo.npz` (`MLPPolicy`'s numpy format) and
+flown by the `ppo` planner; no deep-learning library is needed to run it.
 
 ![training curve](learned-curve.png)
 
-In the last tenth of training, {100 * np.mean([c['status'] == 'success' for c in last]):.0f} % of training
-episodes reached the goal.
+In the last tenth of PPO, {100 * np.mean([c['status'] == 'success' for c in last]) if last else 0:.0f} % of
+training episodes (actions sampled, not the mean) reached the goal.
 
-## Where it stands (the benchmark's worlds, seeds 0-19, N = 20 per family)
+## Where it stands (the benchmark's worlds, N = {n} per family)
 
-Successes with 95 % Wilson intervals (%), through `quadplan bench` itself:
+Successes, with 95 % Wilson intervals (%), through `quadplan bench` itself:
 
-{chr(10).join(rows)}
+{table("success")}
 
-Read it as any row of `summary.md`: intervals that do not overlap are a clear difference; N = 20 per
-family says "above 84 %" for 20/20.
+Collisions:
+
+{table("collision")}
+
+Read it as any row of `summary.md`: intervals that do not overlap are a clear difference; N = {n} per
+family says "above {lo20:.0f} %" for {n}/{n}.
 
 {standing}
+
+## Your own variant
+
+    pip install torch==2.13.0 && pip install -e '.[train]'
+    python benchmarks/train_ppo.py --envs 2 --imitate-minutes 10 --minutes 30 --out my_policy.npz --doc ''
+    quadplan bench --plugin my_policy_plugin.py --planners my-policy,ppo,apf --scenarios sparse,dense,crossing
+
+The script writes the policy and, beside it, a plug-in (`my_policy_plugin.py`) that enters it as the planner
+`my-policy`; `--imitate-minutes 0` trains with PPO alone.
 """
     doc.write_text(text)
 
@@ -338,25 +566,41 @@ def main(argv=None) -> int:
     ap.add_argument("--doc", default=str(DOC), help="the markdown to write ('' for none)")
     ap.add_argument("--minutes", type=float, help="a wall-time budget: stop at the first step after it, "
                     "keeping the policy of the last update (default: none)")
-    ap.add_argument("--eval-seeds", default="0-19")
+    ap.add_argument("--imitate-minutes", type=float, default=0.0,
+                    help=f"minutes of DAgger from the {TEACHER} planner before PPO, within --minutes (default 0: "
+                    "PPO from scratch)")
+    ap.add_argument("--eval-seeds", default="0-39", help="the benchmark seeds of the evaluation (default 0-39)")
     ap.add_argument("--no-eval", action="store_true", help="train and export only")
+    ap.add_argument("--evaluate-only", action="store_true",
+                    help="no training: evaluate the policy at --out (and its imitation start) from its saved curve")
     args = ap.parse_args(argv)
     command = "python benchmarks/train_ppo.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    _, info = train(args.steps, args.seed, args.envs, args.out, args.minutes)
-    print(json.dumps({k: v for k, v in info.items() if k != "curve"}), f"episodes={len(info['curve'])}")
-    # The whole curve beside the policy at once: an evaluation that fails later loses no training.
-    args.out.with_name(args.out.stem + ".curve.json").write_text(json.dumps(info))
+    curve_file = args.out.with_name(args.out.stem + ".curve.json")
+    if args.evaluate_only:
+        info = json.loads(curve_file.read_text())
+    else:
+        _, info = train(args.steps, args.seed, args.envs, args.out, args.minutes, args.imitate_minutes)
+        info["command"] = command.strip()
+        print(json.dumps({k: v for k, v in info.items() if k != "curve"}), f"episodes={len(info['curve'])}")
+        # The whole curve beside the policy at once: an evaluation that fails later loses no training.
+        curve_file.write_text(json.dumps(info))
+        if args.out.resolve() != SHIPPED.resolve():
+            print("entered in a sweep by", write_plugin(args.out))
     if args.no_eval:
         return 0
     import tempfile
 
+    policies = {"ppo-candidate": args.out}
+    start = args.out.with_name(args.out.stem + ".imitation.npz")
+    if info.get("imitation") and start.exists():
+        policies["imitation-only"] = start
     with tempfile.TemporaryDirectory() as tmp:
-        records = evaluate(args.out, args.eval_seeds, Path(tmp))
-    for p in ("ppo-candidate", *EVAL_PLANNERS):
+        records = evaluate(policies, args.eval_seeds, Path(tmp))
+    for p in (*policies, *EVAL_PLANNERS):
         recs = [r for r in records if r["planner"] == p]
         print(p, sum(r["status"] == "success" for r in recs), "/", len(recs))
     if args.doc:
-        write_doc(info, records, command.strip(), Path(args.doc))
+        write_doc(info, records, info.get("command", command.strip()), Path(args.doc))
     return 0
 
 

@@ -172,6 +172,19 @@ def test_a_return_takes_precedence_over_free_space_in_its_scan_and_each_voxel_up
     assert a[19, 5, 5] == 0.0                              # the rays' ends without a return
 
 
+def test_a_ray_that_does_not_walk_marks_its_return_and_clears_nothing():
+    grid = OccupancyMap((0, 0, 0), (2, 1, 1), 0.1)
+    origin = np.array([0.05, 0.55, 0.55])
+    grid.integrate(origin, np.array([[1.05, 0.55, 0.55], [1.95, 0.55, 0.55]]), np.array([True, False]),
+                   np.array([False, False]))
+    a = grid.view().array
+    assert a[10, 5, 5] == np.float32(grid.hit) and np.count_nonzero(a) == 1
+    grid.integrate(origin, np.array([[1.05, 0.55, 0.55]]), np.array([True]), np.array([True]))
+    assert np.all(a[:10, 5, 5] == np.float32(grid.miss)) and a[10, 5, 5] == np.float32(2 * grid.hit)
+    with pytest.raises(ValueError, match="walk"):
+        grid.integrate(origin, np.array([[1.05, 0.55, 0.55]]), np.array([True]), np.array([True, False]))
+
+
 def test_explains_a_point_in_an_occupied_voxel_or_a_face_neighbour():
     grid = OccupancyMap((0, 0, 0), (1, 1, 1), 0.1)
     grid.integrate((0.05, 0.05, 0.05), np.array([[0.55, 0.55, 0.55]]), np.array([True]))
@@ -354,9 +367,10 @@ def test_the_kernels_compiled_equal_interpreted_bit_for_bit():
         origin = rng.uniform((0.0, 0.5, 0.3), (2.5, 2.0, 1.2))
         ends = origin + rng.normal(size=(250, 3)) * rng.uniform(0.3, 2.5, (250, 1))
         hit = rng.random(250) < 0.6
+        walk = rng.random(250) < 0.7
         for grid, module in zip(maps, (kocc, ref), strict=True):
             module.integrate(grid._logodds, grid._stamps, grid._state, grid.lower, grid.resolution, origin, ends,
-                             hit, grid.miss, grid.hit, *grid.clamp, grid.occupied)
+                             hit, walk, grid.miss, grid.hit, *grid.clamp, grid.occupied)
     a, b = maps
     assert a.count > 0 and a._logodds.tobytes() == b._logodds.tobytes()
     assert np.array_equal(a._stamps, b._stamps) and np.array_equal(a._state, b._state)

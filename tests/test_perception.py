@@ -156,6 +156,25 @@ def test_scans_come_at_the_sensor_s_rate_and_tracks_are_predicted_between(condit
     assert np.all(np.diff(new) == every)
 
 
+@pytest.mark.parametrize("condition, columns, rows", [("depth,depth.width=7,depth.height=5", 7, 5),
+                                                      ("lidar-16,lidar.azimuth_samples=9", 9, 16)])
+def test_free_space_is_cleared_by_every_other_column_and_row(condition, columns, rows):
+    """The rays that walk free space: a depth image's even columns of its even rows; a LiDAR's even azimuths of
+    every ring (rings are already far apart in elevation)."""
+    from quadplan.perception.pipeline import CLEAR_STRIDE
+
+    run = EpisodeRun(flat_world(), "test-hold", 0, None, None, Hold(), condition=condition)
+    run.start()
+    walk = run._sensor._perception._walk.reshape(rows, columns)
+    assert CLEAR_STRIDE == 2
+    if condition.startswith("depth"):
+        expected = np.zeros((rows, columns), bool)
+        expected[::2, ::2] = True
+    else:
+        expected = np.tile(np.arange(columns) % 2 == 0, (rows, 1))
+    np.testing.assert_array_equal(walk, expected)
+
+
 def test_points_lie_on_true_surfaces_and_floor_returns_are_dropped():
     _, pairs = fly(flat_world(movers=False), Hold(), "depth")
     x, y, r = PILLAR

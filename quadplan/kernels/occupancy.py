@@ -152,10 +152,11 @@ def _add(values, v, delta, low, high, occupied):
 
 
 @kernel
-def integrate(logodds, stamps, state, lower, resolution, origin, ends, hit, miss_value, hit_value, low, high,
+def integrate(logodds, stamps, state, lower, resolution, origin, ends, hit, walk, miss_value, hit_value, low, high,
               occupied):
-    """One scan: rays from `origin` to `ends` (n, 3), `hit` (n,) where a ray's end is a return. Updates
-    `logodds` and `stamps` (the box's shape, C order), and `state`."""
+    """One scan: rays from `origin` to `ends` (n, 3), `hit` (n,) where a ray's end is a return, `walk` (n,)
+    where the ray clears the free space before its end (else only its return counts). Updates `logodds`
+    and `stamps` (the box's shape, C order), and `state`."""
     shape = np.empty(3, dtype=np.int64)
     for a in range(3):
         shape[a] = logodds.shape[a]
@@ -168,7 +169,9 @@ def integrate(logodds, stamps, state, lower, resolution, origin, ends, hit, miss
     for r in range(ends.shape[0]):          # stamp the returns' voxels
         if hit[r] and _cell(lower, resolution, shape, ends[r], cell):
             marks[(cell[0] * shape[1] + cell[1]) * shape[2] + cell[2]] = returned
-    for r in range(ends.shape[0]):          # clear the rest of each ray
+    for r in range(ends.shape[0]):          # clear the rest of each ray walked
+        if not walk[r]:
+            continue
         count, inside = trace(lower, resolution, shape, origin, ends[r], voxels)
         if inside:
             count -= 1                      # the end voxel: a return, or where the range ran out

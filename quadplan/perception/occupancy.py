@@ -79,21 +79,24 @@ class OccupancyMap:
         """The number of occupied voxels."""
         return int(self._state[_k.COUNT])
 
-    def integrate(self, origin, ends, hit) -> None:
-        """One scan: rays from `origin` (3,) to `ends` (N, 3), `hit` (N,) where the end is a return."""
+    def integrate(self, origin, ends, hit, walk=None) -> None:
+        """One scan: rays from `origin` (3,) to `ends` (N, 3), `hit` (N,) where the end is a return; `walk`
+        (N,), default all: the rays that clear the free space before their end (the others mark their
+        return only)."""
         origin = _vector(origin, "integrate: origin")
         ends = np.ascontiguousarray(ends, dtype=float)
         hit = np.ascontiguousarray(hit, dtype=bool)
-        if ends.ndim != 2 or ends.shape[1] != 3 or hit.shape != (ends.shape[0],):
-            raise ValueError(f"occupancy map: integrate: expected ends (N, 3) and hit (N,), got {ends.shape} "
-                             f"and {hit.shape}")
+        walk = np.ones(len(hit), bool) if walk is None else np.ascontiguousarray(walk, dtype=bool)
+        if ends.ndim != 2 or ends.shape[1] != 3 or hit.shape != (ends.shape[0],) or walk.shape != hit.shape:
+            raise ValueError(f"occupancy map: integrate: expected ends (N, 3), hit (N,) and walk (N,), got "
+                             f"{ends.shape}, {hit.shape} and {walk.shape}")
         if not np.isfinite(ends).all():
             raise ValueError("occupancy map: integrate: ends must be finite (a ray without a return ends at range)")
         if self._state[_k.SCAN] >= _RESTAMP:
             self._stamps[:] = 0
             self._state[_k.SCAN] = 0
         _k.integrate(self._logodds, self._stamps, self._state, self.lower, self.resolution, origin, ends, hit,
-                     self.miss, self.hit, self.clamp[0], self.clamp[1], self.occupied)
+                     walk, self.miss, self.hit, self.clamp[0], self.clamp[1], self.occupied)
 
     def explains(self, points) -> np.ndarray:
         """(N,) bool: is the voxel of each point (N, 3), or one of its six face neighbours, occupied?"""

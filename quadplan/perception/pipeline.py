@@ -20,6 +20,10 @@ quadplan/flight/sensing.py, puts the ego noise and the latency on top). Per capt
    obstacle thus enters the map `confirm` scans after it is first seen.
    A dropped return is a ray without one: it clears free space up to the range, as a real sensor's
    missing pixel does not (a voxel's log-odds outvote the rare miss).
+   Free space is cleared by a thinned set of the rays (every CLEAR_STRIDE-th column and row of the depth image,
+   every CLEAR_STRIDE-th azimuth of each LiDAR ring; at the default 64 x 48 and 0.2 m voxels they are still
+   under a voxel apart within 4 m), every return marks its voxel, and a miss weighs MISS: slanted surfaces are
+   then kept (recall) and the map's walk costs about a quarter (benchmarks/perception_cost.py).
 4. The observation: `obstacles` = the map's occupied voxels merged into boxes (`ObstacleState(shape="box")`
    named `map:i,j,k` by their lowest voxel, rebuilt only when the map's `version` changes), then the moving
    tracks predicted to the tick (`track:ID`, moving, their filtered velocity): a cylinder of the track's
@@ -46,6 +50,11 @@ from quadplan.perception.rays import RayCaster, depth_directions, lidar_directio
 from quadplan.perception.tracking import Tracker
 from quadplan.planners.base import Observation, ObstacleState
 
+CLEAR_STRIDE = 2        # free space from every 2nd column and row of a depth image, every 2nd azimuth of a LiDAR
+# A miss weighs half the map's default: a surface seen at a slant is crossed by rays that end beyond it as often
+# as it is hit, and at -0.4 it went free (benchmarks/perception_quality.py, recall 0.85-0.94 at -0.4 against
+# 0.95-0.99 at -0.2 on most worlds, precision unchanged); from the clamp's 3.5 a voxel then turns free in 18 scans.
+MISS = -0.2
 SPHERE_RATIO = 1.25     # 3-D: a track whose radius and half-height are within this factor is a ball
 _STILL = np.zeros(2)
 _STILL.flags.writeable = False
@@ -61,8 +70,11 @@ class Perception:
         if source == "depth":
             directions = depth_directions(c["depth.width"], c["depth.height"], c["depth.hfov"], c["depth.vfov"],
                                           c["depth.pitch"])
+            rows, columns = np.divmod(np.arange(len(directions)), c["depth.width"])
+            self._walk = (rows % CLEAR_STRIDE == 0) & (columns % CLEAR_STRIDE == 0)
         elif source == "lidar":
             directions = lidar_directions(c["lidar.channels"], c["lidar.vfov"], c["lidar.azimuth_samples"])
+            self._walk = np.arange(len(directions)) % c["lidar.azimuth_samples"] % CLEAR_STRIDE == 0
         else:
             raise ValueError(f"perception needs sensing.source depth or lidar, not {source!r}")
         stream = np.random.SeedSequence(seed).spawn(len(SENSOR_STREAMS))[SENSOR_STREAMS["perception"]]
@@ -74,7 +86,7 @@ class Perception:
         self.resolution = res = float(c["map.resolution"])
         self.dims = int(s.dims)
         top = s.arena_height if s.arena_height is not None else 2.0 * s.altitude
-        self.map = OccupancyMap(np.zeros(3), np.array([s.arena[0], s.arena[1], top], dtype=float), res)
+        self.map = OccupancyMap(np.zeros(3), np.array([s.arena[0], s.arena[1], top], dtype=float), res, miss=MISS)
         self.tracker = Tracker()
         # Returns kept: above the floor's voxel and below the arena's top (a ceiling: its voxel too).
         self._floor = res
@@ -111,7 +123,7 @@ class Perception:
         held[fresh] |= self._on_probation(points[fresh], t)
         hit = np.zeros(len(scan.hit), bool)
         hit[rays[~held]] = True
-        self.map.integrate(scan.origin, scan.ends(self.range), hit)
+        self.map.integrate(scan.origin, scan.ends(self.range), hit, self._walk)
         self.points = points
         if self._snapshot:
             view = self.map.view()

@@ -175,17 +175,21 @@ def test_free_space_is_cleared_by_every_other_column_and_row(condition, columns,
     np.testing.assert_array_equal(walk, expected)
 
 
-def test_points_lie_on_true_surfaces_and_floor_returns_are_dropped():
+def test_points_lie_on_true_surfaces_and_floor_and_overhead_returns_are_dropped():
     _, pairs = fly(flat_world(movers=False), Hold(), "depth")
     x, y, r = PILLAR
     tolerance = 5 * DEPTH["noise"] * DEPTH["range"]      # five standard deviations at full range
-    seen = 0
+    seen, tops = 0, 0.0
     for _, view in pairs:
         p = view.points
         assert p.shape[1] == 3 and np.all(p[:, 2] >= DEFAULT_RESOLUTION)
         assert np.all(np.abs(np.hypot(p[:, 0] - x, p[:, 1] - y) - r) <= tolerance)
         seen += len(p)
+        tops = max(tops, float(p[:, 2].max(initial=0.0)))
     assert seen > 100
+    # The pillar (3 m) rises above the map of a 2-D world (twice the altitude): returns there cannot be
+    # mapped, and would reach the tracker as unexplained points; they are dropped.
+    assert tops <= 2.0 * flat_world(movers=False).altitude < 3.0
 
 
 def test_a_2d_planner_sees_a_scanned_pillar_as_boxes_in_its_band():

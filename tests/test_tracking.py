@@ -216,6 +216,20 @@ def test_a_static_cluster_is_never_moving():
     assert track.hits == 201 and np.linalg.norm(track.velocity) < 0.1
 
 
+def test_without_vertical_a_cluster_only_climbing_is_not_moving():
+    """A 2-D world's tracker (vertical=False) judges motion by the horizontal speed: a static pillar whose seen
+    part slides up the view does not become a mover; a 3-D world's does count the climb (a thrown ball)."""
+    rng = np.random.default_rng(3)
+    trackers = {True: Tracker(), False: Tracker(vertical=False)}
+    for n in range(20):
+        t = n / RATE
+        points = cylinder_points((3.0, 1.0), 0.3, 0.5 + 1.0 * t, 1.5 + 1.0 * t, 0.01, rng)
+        masks = {v: k.update(t, points, origin=SENSOR) for v, k in trackers.items()}
+    assert masks[True].all() and not masks[False].any()
+    [climbing], [still_] = trackers[True].tracks(t), trackers[False].tracks(t)
+    assert climbing.moving and not still_.moving and climbing.velocity[2] == pytest.approx(1.0, abs=0.2)
+
+
 @pytest.mark.parametrize("with_origin", [True, False])
 def test_a_static_cylinder_flown_past_settles_still(with_origin):
     """The sensor flies past a static cylinder at 2 m/s, 2.5 m off. The centroid's bias turns with the line

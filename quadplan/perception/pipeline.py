@@ -10,8 +10,9 @@ quadplan/flight/sensing.py, puts the ego noise and the latency on top). Per capt
    (quadplan.perception.rays) leave the quad's body with its attitude and draw their noise from the
    perception stream of the episode seed (`SENSOR_STREAMS["perception"]`).
 2. Returns dropped: on the floor (z below one voxel) and above the arena's top (an open top: above its
-   height; a solid ceiling, known to every planner: within one voxel of it). Their rays still clear the
-   free space up to them.
+   height; a solid ceiling, known to every planner: within one voxel of it; a 2-D world: above the map's
+   top, where nothing can be mapped, so the tops of tall pillars would reach the tracker unexplained and
+   pass for movers as their seen part slides). Their rays still clear the free space up to them.
 3. `explained = map.explains(points)`; the rest go to the tracker, `moving = tracker.update(t, rest)`;
    `map.integrate(origin, ends, hit)` with the hits of the points that are neither moving nor on probation
    (within a track not yet confirmed, `confirm` scans: else a mover's first scans would enter the map before
@@ -87,10 +88,10 @@ class Perception:
         self.dims = int(s.dims)
         top = s.arena_height if s.arena_height is not None else 2.0 * s.altitude
         self.map = OccupancyMap(np.zeros(3), np.array([s.arena[0], s.arena[1], top], dtype=float), res, miss=MISS)
-        self.tracker = Tracker()
+        self.tracker = Tracker(vertical=s.dims == 3)    # a 2-D world's movers move horizontally
         # Returns kept: above the floor's voxel and below the arena's top (a ceiling: its voxel too).
         self._floor = res
-        self._top = math.inf if s.arena_height is None else s.arena_height - (res if s.ceiling else 0.0)
+        self._top = top if s.arena_height is None else s.arena_height - (res if s.ceiling else 0.0)
         self._snapshot = snapshot
         self._frame = -1
         self.last_scan = None                   # the newest Scan (quadplan.perception.rays)

@@ -17,7 +17,9 @@ and the filter keeps that block alone (`_Filter`). The new track starts at rest 
 INITIAL_SPEED_STD, so the first two measurements give it about their difference's velocity.
 
 A track is `moving` once confirmed (at least `confirm` updates) with a filtered speed of at least
-`moving_speed`; `update` returns, per point, whether it went to a moving track, so that the pipeline keeps
+`moving_speed` (its horizontal speed with `vertical=False`, as in a 2-D world, whose movers move
+horizontally: the seen part of a pillar sliding up or down the view is then no motion); `update`
+returns, per point, whether it went to a moving track, so that the pipeline keeps
 those points out of the static map. Three updates make a noisy velocity: a static object seen from a
 moving sensor (its centre jittering by a few cm as the rays' grid slides over it) can read as moving for
 a scan or two around confirmation, and settles still within about half a second (tests/test_tracking.py).
@@ -125,7 +127,8 @@ class Tracker:
     """Tracks of the obstacles seen in points that the static map does not explain (see the module's doc)."""
 
     def __init__(self, *, link: float = 0.3, min_points: int = 3, gate: float = 0.8, confirm: int = 3,
-                 moving_speed: float = 0.3, miss_time: float = 0.5, accel_std: float = 2.0, meas_std: float = 0.05):
+                 moving_speed: float = 0.3, miss_time: float = 0.5, accel_std: float = 2.0, meas_std: float = 0.05,
+                 vertical: bool = True):
         for name, value in (("link", link), ("gate", gate), ("meas_std", meas_std)):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"Tracker: {name} must be a positive number, not {value!r}")
@@ -138,6 +141,7 @@ class Tracker:
         self.link, self.min_points, self.gate, self.confirm = float(link), min_points, float(gate), confirm
         self.moving_speed, self.miss_time = float(moving_speed), float(miss_time)
         self.accel_var, self.meas_var = float(accel_std) ** 2, float(meas_std) ** 2
+        self._axes = 3 if vertical else 2     # the velocity components that make a track moving
         self._tracks: list[_Track] = []
         self._next_id = 0
         self._t = -math.inf
@@ -213,7 +217,8 @@ class Tracker:
         return count
 
     def _moving(self, track: _Track) -> bool:
-        return track.hits >= self.confirm and float(np.linalg.norm(track.filter.velocity)) >= self.moving_speed
+        return track.hits >= self.confirm and \
+            float(np.linalg.norm(track.filter.velocity[:self._axes])) >= self.moving_speed
 
     def _associate(self, t: float, centres: np.ndarray) -> list[_Track | None]:
         """Per cluster centre, its track (or None): the pairs within `gate` of a track's predicted position,

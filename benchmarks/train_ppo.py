@@ -411,6 +411,7 @@ def write_doc(info: dict, records: list[dict], command: str, doc: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     from quadplan.env import V_MAX
     from quadplan.outputs.report import wilson_interval
@@ -432,15 +433,18 @@ def write_doc(info: dict, records: list[dict], command: str, doc: Path) -> None:
     axes[1].plot(smooth(steps), smooth([c["status"] == "collision" for c in curve]), label="collision")
     axes[1].plot(smooth(steps), smooth([c["status"] in ("stuck", "timeout") for c in curve]), label="stuck/timeout")
     axes[1].set(title="how training episodes end", xlabel="environment steps", ylim=(0, 1))
-    axes[1].legend()
+    axes[1].legend(loc="upper right", fontsize=8)
     for key in ("progress", "time", "terminal"):
         axes[2].plot(smooth(steps), smooth([c[key] for c in curve]), label=key)
     axes[2].set(title="reward components per episode", xlabel="environment steps")
-    axes[2].legend()
-    if imitation:
-        for ax in axes:
+    axes[2].legend(fontsize=8)
+    for ax in axes:
+        ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1e6:g}"))
+        ax.set_xlabel("environment steps (millions)")
+        if imitation:
             ax.axvline(imitation["steps"], color="grey", ls="--", lw=1)
-        axes[1].text(imitation["steps"], 0.97, " PPO from here", va="top", fontsize=8, color="grey")
+            ax.text(imitation["steps"], 0.02, " PPO from here", transform=ax.get_xaxis_transform(), fontsize=8,
+                    color="grey")
     fig.tight_layout()
     figure = doc.with_name("learned-curve.png")
     fig.savefig(figure, dpi=110)

@@ -91,7 +91,10 @@ After a LAST step, `step()` starts a new episode and returns its FIRST step, ign
 dm_env convention); Gymnasium wants `reset()`. An episode that ends before its first tick (e.g. a
 time limit shorter than the climb) returns FIRST, then LAST at the first step. `record()` gives the
 ended episode's record until the next episode starts; the record's planner tick times are the
-policy's: the wall time between an observation's return and the next `step()`.
+policy's: the wall time between an observation's return and the next `step()`. `env.start_observation` and
+`env.observation` are the planner's views behind it (the world at t = 0, what `Planner.reset` gets, and the
+`Observation` of the last encoding): a classical planner can act alongside as a teacher, as
+benchmarks/train_ppo.py's imitation does.
 
 Gymnasium: importing this module registers one id per built-in and per family
 (`quadplan/PaperStatic-v0`, `quadplan/Crossing-v0`, `gym_ids()`), so `gymnasium.make` and

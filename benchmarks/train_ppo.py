@@ -44,6 +44,12 @@ SHIPPED = ROOT / "quadplan" / "planners" / "ppo.npz"
 DOC = ROOT / "docs" / "learned-baseline.md"
 EVAL_PLANNERS = ("straight", "apf", "fcdapf", "vo", "astar")
 CHECKPOINT = 50_000   # steps between progress notes (beside --out, .progress.json)
+# The policy shipped is the one that did best on VALIDATION (worlds neither trained on nor evaluated),
+# flown deterministically after the imitation and every VALIDATE_EVERY steps of PPO: PPO's updates can
+# lower the mean action's success while the sampled one's rises (measured: 31 of 45 after imitation, 32
+# after 500,000 steps of PPO, 20 after 750,000).
+VALIDATION = tuple((family, seed) for family in FAMILIES for seed in range(500, 515))
+VALIDATE_EVERY = 100_000
 # Episodes flown on each drawn world: composing and compiling a new world's MuJoCo model costs about ten
 # times the reset of one already built (cached), as much as a whole short episode.
 REPEAT = 4
@@ -256,13 +262,30 @@ def export(model, path: Path, centre, scale) -> None:
               v_max=V_MAX, frame=FRAME).save(path)
 
 
-def train(steps: int, seed: int, n_envs: int, out: Path, minutes: float | None = None, imitate_minutes: float = 0.0):
+def validate(policy_file: Path, worlds=VALIDATION) -> int:
+    """Successes of the policy file's deterministic action on `worlds` ((family, seed): episode seed = seed,
+    as bench flies them)."""
+    from quadplan.env import PolicyPlanner
+    from quadplan.flight.sim import run_episode
+    from quadplan.worlds.scenario import load_scenario
+
+    return sum(run_episode(load_scenario(f"{family}:{s}"), PolicyPlanner.load(policy_file), seed=s).record["status"]
+               == "success" for family, s in worlds)
+
+
+def train(steps: int, seed: int, n_envs: int, out: Path, minutes: float | None = None, imitate_minutes: float = 0.0,
+          validate_every: int = VALIDATE_EVERY, validation=VALIDATION):
     """`imitate_minutes` of DAgger from TEACHER (`imitate`; 0: none), then PPO for `steps` environment
     steps, or fewer when `minutes` of wall time (the whole run's) run out first (then the rollout under
     way is dropped: the policy is the one after the last update, so `--steps` equal to the steps it
     trained on reproduces it); the policy is exported to `out`, also every CHECKPOINT steps on the way.
-    Returns the SB3 model and the run's facts (its training curve: one entry per finished episode, the
-    imitation rounds' first; wall time, the PPO steps trained on, seed, envs, the imitation's facts)."""
+    The model returned and exported is the one that did best on `validation` (`validate`: after the
+    imitation, every `validate_every` steps of PPO and at the end; ties go to the later). Returns the SB3
+    model and the run's facts (its training curve: one entry per finished episode, the imitation rounds'
+    first; wall time, the PPO steps trained on, seed, envs, the imitation's facts, the validations and the
+    one selected)."""
+    import copy
+
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
@@ -283,10 +306,14 @@ def train(steps: int, seed: int, n_envs: int, out: Path, minutes: float | None =
         def __init__(self):
             super().__init__()
             self.next_dump = CHECKPOINT
+            self.next_check = validate_every
             self.trained = 0          # steps of the rollouts the policy has been updated on
 
         def _on_rollout_start(self) -> None:
-            self.trained = self.num_timesteps
+            self.trained = self.num_timesteps       # the policy has just been updated on these steps
+            if self.num_timesteps >= self.next_check:
+                self.next_check += validate_every
+                check(self.num_timesteps)
 
         def _on_step(self) -> bool:
             for info in self.locals["infos"]:
@@ -311,6 +338,19 @@ def train(steps: int, seed: int, n_envs: int, out: Path, minutes: float | None =
     else:
         model = PPO("MlpPolicy", vec, seed=seed, n_steps=512, batch_size=256, n_epochs=10,
                     learning_rate=3e-4, gamma=GAMMA, gae_lambda=0.95, ent_coef=0.0, device="cpu", verbose=0)
+    validations: list[dict] = []
+    best: dict = {}
+    candidate = out.with_name(out.stem + ".candidate.npz")
+
+    def check(ppo_steps: int) -> None:
+        """Validate the policy as it is now; keep its weights if it does at least as well as the best."""
+        export(model, candidate, probe.centre, probe.scale)
+        k = validate(candidate, validation)
+        validations.append({"ppo_steps": int(ppo_steps), "successes": k, "worlds": len(validation)})
+        print(f"validation after {ppo_steps} PPO steps: {k}/{len(validation)}", flush=True)
+        if not best or k >= best["successes"]:
+            best.update(validations[-1], state=copy.deepcopy(model.policy.state_dict()))
+
     t0 = time.perf_counter()
     imitation = None
     if imitate_minutes > 0:
@@ -319,16 +359,20 @@ def train(steps: int, seed: int, n_envs: int, out: Path, minutes: float | None =
         offset = imitation["steps"]
         with torch.no_grad():
             model.policy.log_std.fill_(LOG_STD)
+        check(0)
     callback = Curve()
     model.learn(total_timesteps=steps, callback=callback, progress_bar=False)
-    wall = time.perf_counter() - t0
     trained = model.num_timesteps if model.num_timesteps >= steps else callback.trained
+    check(trained)
+    wall = time.perf_counter() - t0
     curve[:] = [c for c in curve if c["steps"] <= offset + trained]
+    model.policy.load_state_dict(best.pop("state"))
     export(model, out, probe.centre, probe.scale)
     _check_export(model, out, probe)
+    candidate.unlink(missing_ok=True)
     vec.close()
     return model, {"curve": curve, "wall_time": wall, "steps": trained, "asked": steps, "seed": seed,
-                   "envs": n_envs, "imitation": imitation}
+                   "envs": n_envs, "imitation": imitation, "validations": validations, "selected": best}
 
 
 def _check_export(model, path: Path, probe) -> None:
@@ -486,6 +530,15 @@ def write_doc(info: dict, records: list[dict], command: str, doc: Path) -> None:
 2. **PPO** then trains that policy on the reward alone, for the rest of the budget: {info['steps']:,} steps,
    learning rate 1e-4, clip 0.1, early stop at a KL divergence of 0.03, exploration noise of
    {V_MAX * np.exp(LOG_STD):.1f} m/s (log-std {LOG_STD}).
+"""
+    if info.get("validations"):
+        sel = info["selected"]
+        history = ", ".join(f"{v['successes']} after {v['ppo_steps']:,}" for v in info["validations"])
+        start += f"""
+**Selection.** The policy shipped is the one that did best, flying its mean action, on {sel['worlds']}
+validation worlds (FAMILY:500-514 of each family: neither trained on nor evaluated below), checked after the
+imitation and every {VALIDATE_EVERY:,} steps of PPO: successes {history} PPO steps. Selected: the policy after
+**{sel['ppo_steps']:,} PPO steps** ({sel['successes']}/{sel['worlds']}).
 """
     else:
         start = f"""

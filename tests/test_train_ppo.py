@@ -39,7 +39,8 @@ STEPS = 2048     # two PPO updates on two sub-environments (n_steps 512 each)
 def trained(tmp_path_factory):
     out = tmp_path_factory.mktemp("ppo") / "smoke.npz"
     # One imitation round (the budget runs out during it), then PPO: both phases in the curve.
-    model, info = train_ppo.train(STEPS, 0, 2, out, imitate_minutes=1e-3)
+    model, info = train_ppo.train(STEPS, 0, 2, out, imitate_minutes=1e-3, validate_every=1024,
+                                  validation=train_ppo.VALIDATION[::15])
     return model, info, out
 
 
@@ -47,6 +48,13 @@ def test_a_smoke_training_writes_a_policy_file_that_flies(trained):
     model, info, out = trained
     assert model.num_timesteps >= STEPS and info["steps"] == STEPS and info["envs"] == 2
     assert info["imitation"]["rounds"] == 1 and info["imitation"]["teacher"] == train_ppo.TEACHER
+    # Validated after the imitation, after each update from 1024 steps on and at the end; the best (the later
+    # of a tie) shipped.
+    checks = info["validations"]
+    assert [c["ppo_steps"] for c in checks] == [0, 1024, 2048] and {c["worlds"] for c in checks} == {3}
+    top = max(c["successes"] for c in checks)
+    assert info["selected"] == [c for c in checks if c["successes"] == top][-1]
+    assert train_ppo.validate(out, train_ppo.VALIDATION[::15]) == top
     planner = PolicyPlanner.load(out, name="smoke")
     assert (planner.k, planner.action, planner.v_max) == (train_ppo.K, "velocity", V_MAX)
     record = run_episode(load_scenario("sparse:0"), planner, seed=0).record

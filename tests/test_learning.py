@@ -216,8 +216,9 @@ def test_the_shipped_ppo_planner_flies_the_packaged_network_in_numpy():
     assert "ppo" in planner_names() and "ppo" in planner_labels(None)      # in the default suite
     planner = make_planner("ppo")
     shipped = MLPPolicy.load(POLICY_FILE)
-    # A 64 x 64 tanh network over the training observation, acting as the file says, with its options.
-    assert [w.shape[1] for w in shipped.weights] == [64, 64, 2] and shipped.activation == "tanh"
+    # A 128 x 128 tanh network over the training observation in the goal frame, acting as the file says.
+    assert [w.shape[1] for w in shipped.weights] == [128, 128, 2] and shipped.activation == "tanh"
+    assert shipped.frame == "goal"
     assert (planner.k, planner.action, planner.v_max) == (shipped.k, shipped.action, shipped.v_max)
     ob = PlanningEnv("dense:2", k=shipped.k).reset().observation
     assert np.array_equal(planner.policy(ob), shipped(ob))

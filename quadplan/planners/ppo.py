@@ -1,10 +1,11 @@
-"""`ppo`: the learned baseline, a policy trained with PPO on the generated families (sparse, dense,
-crossing) by benchmarks/train_ppo.py and shipped beside this module as `ppo.npz`.
+"""`ppo`: the learned baseline, a policy trained on the generated families (sparse, dense, crossing) by
+benchmarks/train_ppo.py (imitation of `vo`, then PPO, the best on validation worlds kept) and shipped
+beside this module as `ppo.npz`.
 
 It flies the network in numpy (`MLPPolicy`, no deep-learning library at run time) through the
 encoding every trained policy sees (`quadplan.planners.policy.encode`): the goal offset, the ego
-velocity and the 8 nearest obstacles; its action is a horizontal velocity up to 2 m/s. How it was
-trained and where it stands against the classical planners: docs/learned-baseline.md."""
+velocity and the 8 nearest obstacles, in the goal frame; its action is a horizontal velocity up to
+2 m/s. How it was trained and where it stands against the classical planners: docs/learned-baseline.md."""
 
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ def shipped_policy() -> MLPPolicy:
 @register
 class Ppo(PolicyPlanner):
     name = "ppo"
-    description = "the learned baseline: a PPO-trained MLP on the generated families, run in numpy"
+    description = "the learned baseline: an MLP trained by imitation of vo and PPO on the generated families"
     params = ()
 
     def __init__(self):

@@ -183,6 +183,6 @@ def _fly_the_plugin(plugin, mine, tmp_path):
     assert a["planner"] == "my-policy" and (a["status"], a["sim_time"], a["path_length"]) == \
         (b["status"], b["sim_time"], b["path_length"])
     sweep = bench.plan_sweep(["my-policy"], ["sparse"], "0", plugins=(str(plugin),))
-    bench.run_sweep(sweep, tmp_path / "sweep", progress="none")
+    bench.run_sweep(sweep, tmp_path / "sweep", workers=1, progress="none")
     (record,) = bench.read_episodes(tmp_path / "sweep").values()
-    assert record["planner"] == "my-policy" and record["status"] != "error"
+    assert record["planner"] == "my-policy" and record["status"] != "error", record["error"]

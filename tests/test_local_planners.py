@@ -160,17 +160,17 @@ def test_vo_adds_a_static_obstacle_seen_later_to_its_global_path():
     vo = VelocityObstacle()
     vo.reset(observe(0.0, start, ()))
     vo.plan(observe(0.0, start, ()))
-    blind = vo.follower.path.copy()
+    blind = vo.route.path.copy()
     assert np.allclose(blind[:, 1], 5.0, atol=0.2)           # straight through where the wall stands
     vo.plan(observe(0.05, start + [0.05, 0.0], (wall,)))
-    seen = vo.follower.path
+    seen = vo.route.path
     inflated = QUAD_RADIUS + vo.margin
     assert all(np.hypot(max(abs(x - 5.0) - 0.2, 0.0), max(abs(y - 5.0) - 3.0, 0.0)) >= inflated - 0.1
                for x, y in seen)                               # round the wall (waypoints at grid cell centres)
     assert max(abs(y - 5.0) for _, y in seen) > 3.0
     # Out of view again, the wall stays on the map: the path is not straightened.
     vo.plan(observe(0.1, start + [0.1, 0.0], ()))
-    assert np.array_equal(vo.follower.path, seen) or max(abs(y - 5.0) for _, y in vo.follower.path) > 3.0
+    assert np.array_equal(vo.route.path, seen) or max(abs(y - 5.0) for _, y in vo.route.path) > 3.0
 
 
 @pytest.mark.parametrize("planner", GRID_PLANNERS, ids=lambda p: p.name)

@@ -10,11 +10,10 @@ dist_B(p + v t, p_B + v_B t) < quad_radius + margin. Our obstacles do not react,
 full avoidance responsibility (no reciprocal ORCA-style split of the effort).
 
 Each tick:
-1. The preferred velocity comes from the shared `PathFollower` on a global Theta* path
-   (`thetastar.theta_star`) over the static obstacles only, planned once per episode and again when
-   an avoidance manoeuvre has taken the quad more than `replan_distance` off it, or when a static
-   obstacle is seen for the first time (limited sensing): it joins the static map where it was first
-   seen and stays, as in the grid planners.
+1. The preferred velocity follows a global Theta* path over the static obstacles only (`route.StaticRoute`),
+   planned once per episode and again when an avoidance manoeuvre has taken the quad more than
+   `replan_distance` off it, or when a static obstacle is seen for the first time (limited sensing): it
+   joins the static map where it was first seen and stays, as in the grid planners.
 2. Candidates: the preferred velocity, hovering (0), and `n_speeds` speeds up to cruise times
    `n_headings` headings.
 3. A candidate is admissible iff it is outside every moving obstacle's VO and its straight flight for
@@ -52,11 +51,10 @@ import numpy as np
 
 from quadplan.kernels import local
 from quadplan.planners import packing, register
-from quadplan.planners.base import SPEED, Observation, Planner, PlannerStuck, Setpoint
-from quadplan.planners.follower import PathFollower
-from quadplan.planners.grid import DEFAULT_RESOLUTION, OccupancyGrid, world_path
+from quadplan.planners.base import SPEED, Observation, Planner, Setpoint
+from quadplan.planners.grid import DEFAULT_RESOLUTION
 from quadplan.planners.params import Param
-from quadplan.planners.thetastar import theta_star
+from quadplan.planners.route import StaticRoute
 
 _SAMPLE = 0.05     # m, largest relative travel between two time samples
 
@@ -109,7 +107,7 @@ class VelocityObstacle(Planner):
         self.resolution = float(resolution)
         self.replan_distance = float(replan_distance)
         self.smoothing = float(smoothing)
-        self.follower = PathFollower(lookahead=lookahead)
+        self.route = StaticRoute(self.margin, self.resolution, lookahead, self.replan_distance, "vo")
         angles = np.arange(n_headings) * (2 * math.pi / n_headings)
         fractions = np.arange(1, n_speeds + 1) / n_speeds
         # The fixed part of the candidate set: hover plus speeds x headings (unit: cruise speed).
@@ -119,41 +117,14 @@ class VelocityObstacle(Planner):
         self.reset(None)
 
     def reset(self, obs: Observation | None) -> None:
-        self._static: OccupancyGrid | None = None
-        self._static_seen: set[str] = set()         # names of the static obstacles in _static
-        self.follower.set_path(None)
+        self.route.reset()
         self._debug: dict = {}
         self._previous: np.ndarray | None = None
         self._statics: dict[int, tuple] = {}       # id -> _static_entry of the static obstacles seen
 
-    def _plan_global(self, obs: Observation) -> None:
-        if self._static is None:
-            self._static = OccupancyGrid.from_obstacles(obs.arena, obs.static_obstacles,
-                                                        obs.quad_radius + self.margin, self.resolution)
-            self._static_seen = {o.name for o in obs.static_obstacles}
-        grid = self._static
-        start = grid.nearest_free(grid.cell_of(obs.xy))
-        goal = grid.nearest_free(grid.cell_of(obs.goal))
-        cells = None if start is None or goal is None else theta_star(grid, start, goal)[0]
-        if cells is None:
-            raise PlannerStuck("vo: no path to the goal on the static map")
-        self.follower.set_path(world_path(grid, obs.xy, cells, obs.goal))
-
-    def _remember_static(self, obs: Observation) -> bool:
-        """Static obstacles seen for the first time join the static map where they were seen (with every
-        obstacle in view from the first tick, the oracle, the map never changes): True if any did."""
-        new = [o for o in obs.static_obstacles if o.name not in self._static_seen]
-        for o in new:
-            self._static.mark(o, obs.quad_radius + self.margin)
-            self._static_seen.add(o.name)
-        return bool(new)
-
     def plan(self, obs: Observation) -> Setpoint:
         xy = np.asarray(obs.xy, dtype=float)
-        grew = self._static is not None and self._remember_static(obs)
-        if grew or self.follower.path is None or self.follower.distance_to_path(xy) > self.replan_distance:
-            self._plan_global(obs)
-        preferred = np.asarray(self.follower.setpoint(xy, self.speed).velocity)
+        preferred = self.route.velocity(obs, self.speed)
         if self._scaled is None or self._scaled[0] != self.speed:
             self._scaled = (self.speed, self.speed * self._samples)
         candidates = np.empty((len(self._samples) + 1, 2))     # np.vstack([preferred, speed x samples])
@@ -190,7 +161,7 @@ class VelocityObstacle(Planner):
         chosen = candidates[k]
         self._previous = chosen.copy()
         self._debug = {"velocity": chosen.copy(), "preferred": preferred, "admissible": n_admissible,
-                       "clearance": float(clearance[k]), "path": self.follower.path.copy()}
+                       "clearance": float(clearance[k]), "path": self.route.path.copy()}
         return Setpoint(velocity=(float(chosen[0]), float(chosen[1])))
 
     def _static_entry(self, o, quad_radius: float) -> tuple:

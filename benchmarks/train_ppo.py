@@ -35,10 +35,12 @@ os.environ.setdefault("MUJOCO_GL", "disable")
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from quadplan.planners.policy import GUIDE_MARGIN, GUIDE_REPLAN  # noqa: E402 - after the path is set
+
 FAMILIES = ("sparse", "dense", "crossing")
 TRAIN_SEEDS = (1000, 2**31 - 1)        # evaluation uses 0-119
 KEYS = ("goal_relative", "velocity", "obstacle_position", "obstacle_velocity", "obstacle_size",
-        "obstacle_distance", "obstacle_mask")
+        "obstacle_distance", "obstacle_mask", "guide")
 K = 8
 SHIPPED = ROOT / "quadplan" / "planners" / "ppo.npz"
 DOC = ROOT / "docs" / "learned-baseline.md"
@@ -61,7 +63,9 @@ TEACHER = "vo"      # the classical planner imitated before PPO (--imitate-minut
 # policy is in (the state DAgger labels), not of a path planned from where the teacher would have been;
 # with twice vo's clearances (0.3 m to the map, 0.15 m on the look-ahead), so that a policy that flies
 # its commands a little off still clears what the teacher clears.
-TEACHER_PARAMS = {"replan_distance": 0.01, "margin": 0.3, "static_margin": 0.15}
+# Its route is then the observation's guide (quadplan.planners.policy.Guide, the same margin and replanning):
+# what the policy must learn from the teacher is the way it leaves that route for what moves.
+TEACHER_PARAMS = {"replan_distance": GUIDE_REPLAN, "margin": GUIDE_MARGIN, "static_margin": 0.15}
 ROUND_WORLDS = 48   # episodes per imitation round
 # The teacher's share of the ticks, round by round (DAgger's beta), then 0: the policy flies, the
 # teacher labels what it would have done.
@@ -88,7 +92,7 @@ def make_training_env(families, seed: int, index: int = 0, n_envs: int = 1):
         metadata = {"render_modes": []}
 
         def __init__(self):
-            self.inners = {f: GymPlanningEnv(f, seed=TRAIN_SEEDS[0], k=K) for f in families}
+            self.inners = {f: GymPlanningEnv(f, seed=TRAIN_SEEDS[0], k=K, guide="guide" in KEYS) for f in families}
             self.family = families[0]
             self.inner = self.inners[self.family]
             # Every family has the same arena, time limit and v_max, hence the same normalisation; the
@@ -417,7 +421,7 @@ class TrainedPolicy(PolicyPlanner):
 
     def __init__(self):
         loaded = PolicyPlanner.load(POLICY)
-        super().__init__(loaded.policy, k=loaded.k, action=loaded.action, v_max=loaded.v_max)
+        super().__init__(loaded.policy, k=loaded.k, action=loaded.action, v_max=loaded.v_max, guide=loaded.guide)
 '''
 
 
@@ -636,6 +640,7 @@ def main(argv=None) -> int:
     if args.evaluate_only:
         info = json.loads(curve_file.read_text())
     else:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
         _, info = train(args.steps, args.seed, args.envs, args.out, args.minutes, args.imitate_minutes)
         info["command"] = command.strip()
         print(json.dumps({k: v for k, v in info.items() if k != "curve"}), f"episodes={len(info['curve'])}")

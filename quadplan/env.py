@@ -12,7 +12,7 @@ same encoding and action semantics, so a policy trained here enters a sweep like
         ts = env.step(policy(ts.observation))
     record = env.record()                    # the episode record, as `quadplan run --json` prints it
 
-Options (keywords of both environments; `PolicyPlanner` takes `k`, `action` and `v_max`):
+Options (keywords of both environments; `PolicyPlanner` takes `k`, `action`, `v_max` and `guide`):
 
     k          8           obstacles in the observation (the nearest, padded and masked)
     action     "velocity"  or "heading" (see Action)
@@ -23,6 +23,7 @@ Options (keywords of both environments; `PolicyPlanner` takes `k`, `action` and 
     compiled   None        as `EpisodeRun`: the compiled physics segment when built
     condition  None        a condition (`quadplan conditions`): limited or noisy sensing, wind, a weak
                            rotor; the observation is what the planner would see under it (default oracle)
+    guide      False       add the key `guide`: a global route's velocity (below)
 
 Seeds: the episode seed (the gusts) is `env.seed`, the constructor's `seed` (default: N for a
 `FAMILY:N` world, the trial `quadplan bench` flies there, else 0). `reset()` replays it: every episode
@@ -50,6 +51,15 @@ Observation: a dict of float64 arrays (`encode`, shared with `PolicyPlanner`), w
     obstacle_vertical  (k, 2)  the obstacle's vertical extent: its bottom - ego z and its top - ego z (a
                                pillar standing on the floor of a 2-D world: (-z, height - z))
     obstacle_vz        (k,)    the obstacle's vertical velocity (a thrown ball's; 0 for the others)
+
+With `guide=True` (`Guide`):
+
+    guide              (2,)    m/s: the velocity along the shortest any-angle (Theta*) route to the goal
+                               round the static obstacles seen so far, inflated by the quad's radius +
+                               0.3 m, replanned from where the quad is at every tick, at the planners'
+                               cruise speed (1 m/s, slower near the goal); (0, 0) if there is no route.
+                               It is `vo`'s preferred velocity: the way through, which eight obstacles
+                               cannot show; avoiding what moves is left to the policy
 
 Rows are the k obstacles nearest by `obstacle_distance`, nearest first (ties by scenario order),
 static and moving alike; fewer than k obstacles leave padding rows at the end. The actions are
@@ -146,6 +156,7 @@ from quadplan.planners.policy import (  # noqa: F401 - the encoding and the poli
     K_NEAREST,
     MLP_FORMAT,
     V_MAX,
+    Guide,
     MLPPolicy,
     PolicyPlanner,
     _check_action_options,
@@ -160,10 +171,10 @@ FAILURES = frozenset({"collision", "diverged"})
 
 # --------------------------------------------------------------------------- observation and action
 
-def observation_spec(k: int = K_NEAREST) -> dict[str, specs.Array]:
-    """dm_env specs of `encode`'s dict."""
+def observation_spec(k: int = K_NEAREST, guide: bool = False) -> dict[str, specs.Array]:
+    """dm_env specs of `encode`'s dict (with its `guide` key if `guide`)."""
     out = {}
-    for key, shape in _shapes(k).items():
+    for key, shape in _shapes(k, guide).items():
         if key == "yaw":
             out[key] = specs.BoundedArray(shape, np.float64, -math.pi, math.pi, name=key)
         elif key == "obstacle_mask":
@@ -234,7 +245,8 @@ class PlanningEnv(dm_env.Environment):
 
     def __init__(self, scenario: str | Scenario, seed: int | None = None, *, k: int = K_NEAREST,
                  action: str = "velocity", v_max: float = V_MAX, name: str = "policy", reward: Reward | None = None,
-                 config: EpisodeConfig | None = None, compiled: bool | None = None, condition=None):
+                 config: EpisodeConfig | None = None, compiled: bool | None = None, condition=None,
+                 guide: bool = False):
         from quadplan.flight.conditions import parse_condition
         from quadplan.worlds.families import REGISTRY as FAMILIES
 
@@ -254,6 +266,7 @@ class PlanningEnv(dm_env.Environment):
         self.k, self.action, self.v_max, self.name = k, action, float(v_max), str(name)
         self.reward_fn = reward if reward is not None else Reward()
         self.config, self.compiled = config, compiled
+        self.guide = Guide() if guide else None
         self._run: EpisodeRun | None = None
         self._episode: Episode | None = None
         self._last = True                   # the next step() starts an episode (a fresh env, or after LAST)
@@ -274,6 +287,8 @@ class PlanningEnv(dm_env.Environment):
         self._run = run = EpisodeRun(self.scenario, self.name, self.seed, self.config, planner_params={},
                                      compiled=self.compiled, condition=self.condition)
         self.start_observation = run.start()
+        if self.guide is not None:
+            self.guide.reset()
         obs = run.next_tick()
         if obs is None:                     # ended during the climb: the first step() reports it
             obs = self._final_observation()
@@ -303,7 +318,7 @@ class PlanningEnv(dm_env.Environment):
         return dm_env.truncation(reward, observation)
 
     def observation_spec(self) -> dict[str, specs.Array]:
-        return observation_spec(self.k)
+        return observation_spec(self.k, self.guide is not None)
 
     def action_spec(self) -> specs.BoundedArray:
         return action_spec(self.action, self.v_max)
@@ -334,7 +349,7 @@ class PlanningEnv(dm_env.Environment):
     def _emit(self, obs: Observation) -> dict[str, np.ndarray]:
         self.observation = obs
         self._distance = self._goal_distance(obs)
-        out = encode(obs, self.k)
+        out = encode(obs, self.k, self.guide)
         self._t_obs = time.perf_counter()
         return out
 
@@ -437,13 +452,14 @@ GYM_DOC = """`PlanningEnv` as a `gymnasium.Env`: the same episodes, observations
                --scenarios FAMILY --seeds n` flies (so sub-env i of a vector env seeded s flies FAMILY:s+i)
     seed       the episode seed (the gusts); default: N for FAMILY:N, else 0
     options    k (8 obstacles), action ("velocity" | "heading"), v_max (2 m/s), name, reward (Reward),
-               config (EpisodeConfig), compiled, condition: see quadplan.env's module docstring
+               config (EpisodeConfig), compiled, condition, guide: see quadplan.env's module docstring
 
     Observation space: a Dict of float64 Boxes, world frame (m, m/s, rad): position (3,), velocity (3,),
     yaw (1,), time (1,), goal (2,), goal_relative (2,), goal_relative_z (1,) (the goal's altitude - ego
     z), and the k nearest obstacles' rows obstacle_position (k, 2) (centre - ego), obstacle_velocity
     (k, 2), obstacle_size (k, 2) (half extents), obstacle_distance (k,) (to the surface), obstacle_mask
-    (k,) (1 real, 0 padding), obstacle_vertical (k, 2) (bottom - ego z, top - ego z), obstacle_vz (k,).
+    (k,) (1 real, 0 padding), obstacle_vertical (k, 2) (bottom - ego z, top - ego z), obstacle_vz (k,);
+    with guide=True also guide (2,) (a global route's velocity round the static obstacles).
     In a 3-D world the obstacles are those crossing the altitude band (the actions are horizontal).
     `normalisation(env)` gives a centre and a scale per key for a network's input.
 
@@ -491,7 +507,8 @@ def normalisation(env) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     scale is of order one for every key (positions by the arena's half size about its centre, distances
     by its diagonal, velocities by v_max, time by the time limit, yaw by pi; heights relative to the quad
     by the world's height span, `vertical_span`; vertical velocities by v_max or, faster, the fastest
-    vertical speed of an obstacle's motion). A 3-D arena with a height centres z on half of it."""
+    vertical speed of an obstacle's motion; the guide by v_max). A 3-D arena with a height centres z on
+    half of it."""
     inner = getattr(env, "env", env)
     sc = inner.scenario
     half = np.array(sc.arena, dtype=np.float64) / 2.0
@@ -517,7 +534,7 @@ def normalisation(env) -> dict[str, tuple[np.ndarray, np.ndarray]]:
             "obstacle_position": rows(0.0, diag, 2), "obstacle_velocity": rows(0.0, v, 2),
             "obstacle_size": rows(0.0, 1.0, 2), "obstacle_distance": rows(0.0, diag, 0),
             "obstacle_mask": rows(0.0, 1.0, 0), "obstacle_vertical": rows(0.0, span, 2),
-            "obstacle_vz": rows(0.0, vz, 0)}
+            "obstacle_vz": rows(0.0, vz, 0), "guide": (np.zeros(2), np.full(2, v))}
 
 
 def vertical_span(scenario: Scenario) -> float:

@@ -16,7 +16,7 @@ from collections.abc import Callable
 import numpy as np
 
 from quadplan.flight.control import Gains
-from quadplan.planners.base import Observation, Planner, Setpoint
+from quadplan.planners.base import SPEED, Observation, Planner, PlannerStuck, Setpoint
 
 K_NEAREST = 8
 V_MAX = Gains().v_max_xy    # m/s: the controller's own velocity limit (position mode)
@@ -27,10 +27,40 @@ _OBSTACLE_KEYS = (("obstacle_position", 2), ("obstacle_velocity", 2), ("obstacle
                   ("obstacle_distance", 0), ("obstacle_mask", 0), ("obstacle_vertical", 2), ("obstacle_vz", 0))
 
 
-def _shapes(k: int) -> dict[str, tuple[int, ...]]:
+# The optional `guide` (option guide=True): the velocity along a global route round the static obstacles
+# seen so far (`route.StaticRoute`), inflated by the quad's radius plus GUIDE_MARGIN (twice the grid
+# planners' margin) and replanned from where the quad is whenever it is GUIDE_REPLAN off it, i.e. at every
+# tick, so that the guide is a function of where the quad is, not of where it was.
+GUIDE_MARGIN = 0.3
+GUIDE_REPLAN = 0.01
+
+
+def _shapes(k: int, guide: bool = False) -> dict[str, tuple[int, ...]]:
     out = {key: (n,) for key, n in _VECTOR_KEYS}
     out.update({key: (k, n) if n else (k,) for key, n in _OBSTACLE_KEYS})
+    if guide:
+        out["guide"] = (2,)
     return out
+
+
+class Guide:
+    """The observation's `guide`: the velocity (m/s, at the planners' default cruise speed, slower near
+    the goal) along a Theta* route round the static obstacles seen so far (GUIDE_MARGIN, GUIDE_REPLAN);
+    (0, 0) when the static map leaves no way to the goal. One per episode: `reset()` forgets the map."""
+
+    def __init__(self):
+        from quadplan.planners.route import StaticRoute  # here: the route's modules import the registry
+
+        self.route = StaticRoute(GUIDE_MARGIN, replan_distance=GUIDE_REPLAN, name="guide")
+
+    def reset(self) -> None:
+        self.route.reset()
+
+    def __call__(self, obs: Observation) -> np.ndarray:
+        try:
+            return self.route.velocity(obs, SPEED.default)
+        except PlannerStuck:
+            return np.zeros(2)
 
 
 def _half_extents(o) -> tuple[float, float]:
@@ -41,9 +71,9 @@ def _half_extents(o) -> tuple[float, float]:
     return c * hx + s * hy, s * hx + c * hy
 
 
-def encode(obs: Observation, k: int = K_NEAREST) -> dict[str, np.ndarray]:
-    """The observation dict (quadplan.env's module docstring lists its keys) of one planner tick; fresh
-    arrays every call."""
+def encode(obs: Observation, k: int = K_NEAREST, guide: Guide | None = None) -> dict[str, np.ndarray]:
+    """The observation dict (quadplan.env's module docstring lists its keys) of one planner tick, with the
+    key `guide` when a `Guide` is given; fresh arrays every call."""
     xy = np.asarray(obs.position[:2], dtype=np.float64)
     z = float(obs.position[2])
     goal = np.asarray(obs.goal, dtype=np.float64)
@@ -63,6 +93,8 @@ def encode(obs: Observation, k: int = K_NEAREST) -> dict[str, np.ndarray]:
             rows["obstacle_vertical"][row] = (o.bottom - z, o.top - z)
             rows["obstacle_vz"][row] = o.vz
     out.update(rows)
+    if guide is not None:
+        out["guide"] = np.array(guide(obs), dtype=np.float64)
     return out
 
 
@@ -97,8 +129,9 @@ def _check_action_options(k: int, action: str, v_max: float) -> None:
 class PolicyPlanner(Planner):
     """A policy (callable: `encode`'s observation dict -> action) as a planner.
 
-    `name` (default: the class's, "policy") is the record's planner label; `k`, `action` and `v_max`
-    must be those the policy was trained with (class attributes, so a subclass can set them). A policy
+    `name` (default: the class's, "policy") is the record's planner label; `k`, `action`, `v_max` and
+    `guide` (the observation's `guide` key) must be those the policy was trained with (class attributes,
+    so a subclass can set them). A policy
     with a `reset()` method has it called at the start of every episode. A policy that raises, or
     returns a non-finite action, ends its episode with status `error` as any planner would."""
 
@@ -108,9 +141,11 @@ class PolicyPlanner(Planner):
     k: int = K_NEAREST
     action: str = "velocity"
     v_max: float = V_MAX
+    guide: bool = False
 
     def __init__(self, policy: Callable[[dict[str, np.ndarray]], object], name: str | None = None, *,
-                 k: int | None = None, action: str | None = None, v_max: float | None = None):
+                 k: int | None = None, action: str | None = None, v_max: float | None = None,
+                 guide: bool | None = None):
         super().__init__()
         if not callable(policy):
             raise TypeError(f"policy must be callable, got {type(policy).__name__}")
@@ -120,21 +155,25 @@ class PolicyPlanner(Planner):
         self.k = self.k if k is None else k
         self.action = self.action if action is None else action
         self.v_max = self.v_max if v_max is None else v_max
+        self.guide = bool(self.guide if guide is None else guide)
         _check_action_options(self.k, self.action, self.v_max)
+        self._guide = Guide() if self.guide else None
 
     @classmethod
     def load(cls, path, name: str | None = None) -> PolicyPlanner:
         """A planner flying the policy file at `path` (`MLPPolicy`'s .npz format), with the options it was
         trained with."""
         policy = MLPPolicy.load(path)
-        return cls(policy, name, k=policy.k, action=policy.action, v_max=policy.v_max)
+        return cls(policy, name, k=policy.k, action=policy.action, v_max=policy.v_max, guide=policy.guide)
 
     def reset(self, obs: Observation) -> None:
+        if self._guide is not None:
+            self._guide.reset()
         if callable(getattr(self.policy, "reset", None)):
             self.policy.reset()
 
     def plan(self, obs: Observation) -> Setpoint:
-        return to_setpoint(self.policy(encode(obs, self.k)), self.action, self.v_max)
+        return to_setpoint(self.policy(encode(obs, self.k, self._guide)), self.action, self.v_max)
 
 
 # --------------------------------------------------------------------------- a policy as a file
@@ -143,7 +182,7 @@ MLP_FORMAT = "quadplan-mlp-1"
 ACTIVATIONS = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 0.0)}
 FRAMES = ("world", "goal")
 # The observation's horizontal vectors, turned with the frame (sizes, distances and masks are not).
-ROTATED = ("goal_relative", "velocity", "obstacle_position", "obstacle_velocity")
+ROTATED = ("goal_relative", "velocity", "obstacle_position", "obstacle_velocity", "guide")
 
 
 def goal_angle(ob: dict) -> float:
@@ -195,7 +234,8 @@ class MLPPolicy:
     1) of the last layer's y); `action` ("velocity" | "heading"), `k` and `v_max`, the env options the
     policy was trained with; optionally `frame` ("world", the default, or "goal": the network sees the
     observation's horizontal vectors, ROTATED, in the frame whose +x points at the goal, and its action
-    is in that frame too, turned back to the world's before it is flown)."""
+    is in that frame too, turned back to the world's before it is flown). A policy whose `obs_keys` hold
+    `guide` is flown with the observation's guide (`guide` is True)."""
 
     def __init__(self, weights, biases, *, activation: str = "tanh", obs_keys, obs_centre, obs_scale,
                  action_centre, action_scale, action: str = "velocity", k: int = K_NEAREST, v_max: float = V_MAX,
@@ -222,6 +262,7 @@ class MLPPolicy:
             raise ValueError("the last layer, action_centre and action_scale must have 2 entries (an action)")
         self.action, self.k, self.v_max = str(action), int(k), float(v_max)
         _check_action_options(self.k, self.action, self.v_max)
+        self.guide = "guide" in self.obs_keys
 
     def features(self, ob: dict) -> np.ndarray:
         """The network's input: the observation's keys (in the policy's frame) flattened, centred and scaled."""

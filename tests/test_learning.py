@@ -22,8 +22,9 @@ from quadplan.env import (
 )
 from quadplan.flight.metrics import WALL_CLOCK_KEYS
 from quadplan.flight.sim import run_episode
+from quadplan.planners.policy import rotated
 from quadplan.worlds.scenario import load_scenario
-from tests.test_env import fly, hover, toward_goal
+from tests.test_env import fly, hover, same_record, toward_goal
 
 
 def _return(env) -> tuple[float, str, list[dict]]:
@@ -112,9 +113,9 @@ def test_a_vector_env_gives_each_sub_env_the_world_it_was_asked_for(mode):
         envs.close()
 
 
-def _random_policy(rng, k=4, action="velocity") -> MLPPolicy:
-    keys = ("goal_relative", "velocity", "obstacle_position", "obstacle_mask")
-    n = 2 + 3 + 2 * k + k
+def _random_policy(rng, k=4, action="velocity", guide=False) -> MLPPolicy:
+    keys = ("goal_relative", "velocity", "obstacle_position", "obstacle_mask") + (("guide",) if guide else ())
+    n = 2 + 3 + 2 * k + k + 2 * guide
     sizes = [n, 16, 16, 2]
     return MLPPolicy([rng.normal(size=(a, b)) for a, b in zip(sizes, sizes[1:], strict=False)],
                      [rng.normal(size=b) for b in sizes[1:]], activation="tanh", obs_keys=keys,
@@ -172,6 +173,9 @@ def test_a_goal_frame_policy_is_the_world_frame_network_on_the_turned_observatio
             v[..., 0], v[..., 1] = c * x + s_ * y, -s_ * x + c * y
             turned[key] = v
         assert turned["goal_relative"][1] == pytest.approx(0.0, abs=1e-12) and turned["goal_relative"][0] > 0
+        # The guide is a horizontal vector too: one along the goal's direction turns onto +x.
+        along = rotated({**ob, "guide": ob["goal_relative"] / 7.0}, theta)["guide"]
+        assert along[1] == pytest.approx(0.0, abs=1e-12) and along[0] > 0
         a = world(turned)
         np.testing.assert_allclose(goal(ob), [c * a[0] - s_ * a[1], s_ * a[0] + c * a[1]], rtol=0, atol=1e-12)
     goal.save(tmp_path / "goal.npz")
@@ -185,6 +189,54 @@ def test_a_goal_frame_policy_is_the_world_frame_network_on_the_turned_observatio
                   frame="body")
 
 
+@pytest.mark.parametrize("world", ["dense:0", "dense:1", "crossing:0"])
+def test_the_guide_is_vos_route_and_flying_it_clears_the_static_obstacles(world):
+    """The observation's guide is, tick by tick, the preferred velocity of `vo` with the guide's margin and
+    replanning (its route round the static obstacles); flown alone at its 1 m/s it reaches the goal
+    through dense pillars without a contact."""
+    from quadplan.planners import make_planner
+    from quadplan.planners.policy import GUIDE_MARGIN, GUIDE_REPLAN
+
+    env = PlanningEnv(world, guide=True)
+    assert env.observation_spec()["guide"].shape == (2,) and "guide" not in PlanningEnv(world).observation_spec()
+    vo = make_planner("vo", margin=GUIDE_MARGIN, replan_distance=GUIDE_REPLAN)
+    steps = [env.reset()]
+    vo.reset(env.start_observation)
+    while not steps[-1].last():
+        guide = steps[-1].observation["guide"]
+        vo.plan(env.observation)
+        assert np.array_equal(guide, vo.debug()["preferred"])
+        assert np.linalg.norm(guide) <= 1.0 + 1e-9
+        steps.append(env.step(guide))
+    record = env.record()
+    assert record["planner_ticks"] == len(steps) - 1
+    if world.startswith("dense"):
+        assert record["status"] == "success" and record["collisions"] == 0
+
+
+def test_a_policy_that_reads_the_guide_flies_it_in_a_sweep_as_in_the_env(tmp_path):
+    """A file whose obs_keys list `guide` makes a planner that computes it (`PolicyPlanner.load`), and the
+    sweep's episode is the env's, tick for tick; a policy without it is given none."""
+    rng = np.random.default_rng(3)
+    policy = _random_policy(rng, guide=True)
+    policy.save(tmp_path / "guided.npz")
+    planner = PolicyPlanner.load(tmp_path / "guided.npz")
+    assert planner.guide and MLPPolicy.load(tmp_path / "guided.npz").guide
+    assert not PolicyPlanner.load(_saved(_random_policy(rng), tmp_path / "plain.npz")).guide
+    env = PlanningEnv("sparse:2", k=4, v_max=1.5, guide=True)
+    fly(env, policy)
+    same_record(env.record(), run_episode(load_scenario("sparse:2"), planner, seed=2).record, ignore=("planner",))
+    seen = []
+    plain = PolicyPlanner(lambda ob: seen.append(set(ob)) or np.zeros(2), k=4)
+    run_episode(load_scenario("sparse:2"), plain, seed=2)
+    assert seen and "guide" not in seen[0]
+
+
+def _saved(policy: MLPPolicy, path):
+    policy.save(path)
+    return path
+
+
 def test_a_file_that_is_not_a_policy_is_one_clear_error(tmp_path):
     bad = tmp_path / "bad.npz"
     np.savez(bad, w0=np.zeros((2, 2)))
@@ -195,14 +247,14 @@ def test_a_file_that_is_not_a_policy_is_one_clear_error(tmp_path):
 
 
 def test_normalisation_brings_every_observation_to_order_one():
-    env = PlanningEnv("crossing:2")
+    env = PlanningEnv("crossing:2", guide=True)
     scale = normalisation(env)
     steps = fly(env, toward_goal(1.0))
     for s in steps:
         for key, (centre, sc) in scale.items():
             z = (s.observation[key] - centre) / sc
             assert np.all(np.abs(z) <= 2.0), key
-    assert set(scale) == set(encode.__globals__["_shapes"](env.k))
+    assert set(scale) == set(encode.__globals__["_shapes"](env.k, guide=True))
 
 
 def test_the_shipped_ppo_planner_flies_the_packaged_network_in_numpy():

@@ -1,22 +1,24 @@
-"""Train the `ppo` baseline: PPO (stable-baselines3, an MLP) on the generated families, exported as the
-numpy policy file the `ppo` planner flies; then evaluate it against the classical planners on the
-benchmark's own seeds and write docs/learned-baseline.md with its training curve.
+"""Train the `ppo` baseline: imitation of `vo` (DAgger), then PPO (stable-baselines3, an MLP), on the
+generated families, exported as the numpy policy file the `ppo` planner flies; then evaluate it against
+the classical planners on the benchmark's own seeds and write docs/learned-baseline.md with its curve.
 
     pip install torch==2.13.0            # PyTorch's CPU build first (else pip fetches a CUDA build)
     pip install -e '.[train]'            # stable-baselines3
-    python benchmarks/train_ppo.py --envs 2 --minutes 45 # the shipped policy (seed 0; 451,584 steps here)
-    python benchmarks/train_ppo.py --steps 2000000 --envs 2 --out my.npz --doc ''   # a longer variant
+    python benchmarks/train_ppo.py --envs 2 --imitate-minutes 15 --minutes 30     # the shipped policy
+    python benchmarks/train_ppo.py --envs 2 --imitate-minutes 10 --minutes 30 --out my.npz --doc ''   # a variant
     python benchmarks/train_ppo.py --steps 5000 --out /tmp/p.npz --no-eval --doc ''   # a smoke run
 
 Method. Each of `--envs` sub-environments (processes) flies all the training families: every REPEAT-th
 reset draws a family and a fresh world and trial FAMILY:s with s from TRAIN_SEEDS, disjoint from the
 seeds the benchmark evaluates (0-119), so the evaluation worlds are never seen in training; the resets
-between fly that world again (the policy samples its actions, so each of them is another flight). The observation is
-`quadplan.env.encode`'s (the k = 8 nearest obstacles), the keys KEYS flattened and normalised by
-`quadplan.env.normalisation`; the action is (vx, vy) = v_max * a for a in [-1, 1]^2; the reward is
-`quadplan.env.Reward()`'s default. PPO's policy network (two tanh layers of 64) is exported with its
-action head as an `MLPPolicy` (.npz), whose deterministic action is the network's mean clipped to
-[-1, 1], as SB3's `predict(deterministic=True)` gives it.
+between fly that world again (the policy samples its actions, so each of them is another flight). The
+observation is `quadplan.env.encode`'s with its guide (the k = 8 nearest obstacles, the goal, the ego
+velocity and the velocity along a global route round the static obstacles), the keys KEYS flattened, in
+the goal frame, normalised by `quadplan.env.normalisation` (the obstacles' offsets and distances by NEAR);
+the action is (vx, vy) = v_max * a for a in [-1, 1]^2 in that frame; the reward is `quadplan.env.Reward()`'s
+default. The policy's mean network is exported with its action head as an `MLPPolicy` (.npz), whose
+deterministic action is the network's mean clipped to [-1, 1], as SB3's `predict(deterministic=True)`
+gives it.
 """
 
 from __future__ import annotations
@@ -559,11 +561,18 @@ from all of {', '.join(FAMILIES)}), **{info['wall_time'] / 60:.1f} minutes** of 
 **Method.** An MLP policy (stable-baselines3's `MlpPolicy`, two tanh layers of {NET[0]} for the policy and
 the same for the value) on `quadplan.env`'s Gymnasium environment: the same physics, controller, take-off,
 gusts, terminal statuses and record as `quadplan bench`. The observation is the k = {K} nearest obstacles
-(offset, velocity, half extents, surface distance, mask), the goal offset and the ego velocity, in the goal
+(offset, velocity, half extents, surface distance, mask), the goal offset, the ego velocity and the
+**guide** (the env's `guide=True`: the velocity along the shortest Theta* route to the goal round the static
+obstacles seen so far, replanned from where the quad is at every tick; the route `vo` follows), in the goal
 frame (+x towards the goal: `MLPPolicy`'s `frame = "goal"`), normalised by `quadplan.env.normalisation`
 except the obstacles' offsets and distances, by {NEAR} m; the action a velocity up to {V_MAX:.0f} m/s in that
-frame; the reward `Reward()`'s default (progress towards the goal, a time cost, +10 on success, -10 on a
-collision, a divergence, the no-progress rule or the time limit). Training worlds are FAMILY:s with s in
+frame. The guide takes the way through the field out of what is learned (eight obstacles cannot show it;
+without it, a policy trained the same way reached 7 of 40 dense worlds, apf 8), as learned flight in
+clutter is usually set up (Loquercio et al. 2021 feed their network a reference trajectory from a global
+planner): what the network learns is when and how to leave the route for what moves and what is near.
+The reward is
+`Reward()`'s default (progress towards the goal, a time cost, +10 on success, -10 on a collision, a
+divergence, the no-progress rule or the time limit). Training worlds are FAMILY:s with s in
 [{TRAIN_SEEDS[0]}, 2^31), drawn from the seed: the evaluation worlds (seeds 0-119) are never trained on.
 {start}
 The policy's mean network is exported to `quadplan/planners/ppo.npz` (`MLPPolicy`'s numpy format) and

@@ -270,9 +270,10 @@ def test_the_shipped_ppo_planner_flies_the_packaged_network_in_numpy():
     shipped = MLPPolicy.load(POLICY_FILE)
     # A 128 x 128 tanh network over the training observation in the goal frame, acting as the file says.
     assert [w.shape[1] for w in shipped.weights] == [128, 128, 2] and shipped.activation == "tanh"
-    assert shipped.frame == "goal"
-    assert (planner.k, planner.action, planner.v_max) == (shipped.k, shipped.action, shipped.v_max)
-    ob = PlanningEnv("dense:2", k=shipped.k).reset().observation
+    assert shipped.frame == "goal" and shipped.guide and "guide" in shipped.obs_keys
+    assert (planner.k, planner.action, planner.v_max, planner.guide) == (shipped.k, shipped.action, shipped.v_max,
+                                                                         shipped.guide)
+    ob = PlanningEnv("dense:2", k=shipped.k, guide=True).reset().observation
     assert np.array_equal(planner.policy(ob), shipped(ob))
     # No deep-learning library at run time: an episode in a fresh interpreter imports no torch.
     code = ("import sys; from quadplan.flight.sim import run_episode; from quadplan.worlds.scenario import "

@@ -88,7 +88,7 @@ def test_the_export_is_the_trained_networks_deterministic_action(trained):
             parts = []
             for key in train_ppo.KEYS:
                 v = np.array(ob[key], dtype=np.float64)
-                if key in ("goal_relative", "velocity", "obstacle_position", "obstacle_velocity"):
+                if key in ("goal_relative", "velocity", "obstacle_position", "obstacle_velocity", "guide"):
                     v[..., :2] = v[..., :2] @ to_goal.T
                 parts.append(v.ravel())
             x = (np.concatenate(parts) - probe.centre) / probe.scale

@@ -4,8 +4,9 @@ beside this module as `ppo.npz`.
 
 It flies the network in numpy (`MLPPolicy`, no deep-learning library at run time) through the
 encoding every trained policy sees (`quadplan.planners.policy.encode`): the goal offset, the ego
-velocity and the 8 nearest obstacles, in the goal frame; its action is a horizontal velocity up to
-2 m/s. How it was trained and where it stands against the classical planners: docs/learned-baseline.md."""
+velocity, the 8 nearest obstacles and the guide (the velocity along `vo`'s Theta* route round the
+static obstacles, `policy.Guide`), in the goal frame; its action is a horizontal velocity up to 2 m/s.
+How it was trained and where it stands against the classical planners: docs/learned-baseline.md."""
 
 from __future__ import annotations
 
@@ -27,7 +28,8 @@ def shipped_policy() -> MLPPolicy:
 @register
 class Ppo(PolicyPlanner):
     name = "ppo"
-    description = "the learned baseline: an MLP trained by imitation of vo and PPO on the generated families"
+    description = ("the learned baseline: an MLP on a global route's guide and the nearest obstacles, trained by "
+                   "imitation of vo and PPO on the generated families")
     params = ()
 
     def __init__(self):

@@ -15,7 +15,9 @@ same scan see on it. Log-odds are float32 in the map, updated in float64 and cla
 occupied when its log-odds exceed `occupied`.
 
 The bookkeeping `state` (int64) is [version, occupied count, scan]: the version counts the scans that
-changed the occupied set; stamps are 2 scan (a return) and 2 scan + 1 (done this scan).
+changed the occupied set; stamps are 2 scan (a return) and 2 scan + 1 (done this scan). `columns` (int32,
+(nx, ny)) counts the occupied voxels of each vertical column, so that the box cover visits only the columns
+that hold some (a map is mostly empty: forest:0's 252,000 voxels hold about 900).
 """
 
 from __future__ import annotations
@@ -152,16 +154,17 @@ def _add(values, v, delta, low, high, occupied):
 
 
 @kernel
-def integrate(logodds, stamps, state, lower, resolution, origin, ends, hit, walk, miss_value, hit_value, low, high,
-              occupied):
+def integrate(logodds, stamps, state, columns, lower, resolution, origin, ends, hit, walk, miss_value, hit_value, low,
+              high, occupied):
     """One scan: rays from `origin` to `ends` (n, 3), `hit` (n,) where a ray's end is a return, `walk` (n,)
     where the ray clears the free space before its end (else only its return counts). Updates `logodds`
-    and `stamps` (the box's shape, C order), and `state`."""
+    and `stamps` (the box's shape, C order), `state` and `columns`."""
     shape = np.empty(3, dtype=np.int64)
     for a in range(3):
         shape[a] = logodds.shape[a]
     voxels = np.empty(shape[0] + shape[1] + shape[2] + 1, dtype=np.int64)
-    values, marks = logodds.reshape(-1), stamps.reshape(-1)   # flat views
+    values, marks, counts = logodds.reshape(-1), stamps.reshape(-1), columns.reshape(-1)   # flat views
+    nz = shape[2]
     cell = np.empty(3, dtype=np.int64)
     state[SCAN] += 1
     returned, done = 2 * state[SCAN], 2 * state[SCAN] + 1
@@ -180,6 +183,7 @@ def integrate(logodds, stamps, state, lower, resolution, origin, ends, hit, walk
             if marks[v] < returned:
                 marks[v] = done
                 change = _add(values, v, miss_value, low, high, occupied)
+                counts[v // nz] += change
                 changes += change
                 flips = flips or change != 0
     for r in range(ends.shape[0]):          # one hit per stamped voxel
@@ -188,6 +192,7 @@ def integrate(logodds, stamps, state, lower, resolution, origin, ends, hit, walk
             if marks[v] == returned:
                 marks[v] = done
                 change = _add(values, v, hit_value, low, high, occupied)
+                counts[v // nz] += change
                 changes += change
                 flips = flips or change != 0
     state[COUNT] += changes
@@ -229,16 +234,20 @@ def explains(logodds, lower, resolution, occupied, points, out):
 
 
 @kernel
-def merge_boxes(logodds, occupied, boxes):
+def merge_boxes(logodds, occupied, columns, boxes):
     """Cover the occupied voxels exactly by disjoint boxes, greedily: from each uncovered occupied
     voxel in turn (in memory order: z fastest), a run along x, grown in y while every voxel of its next
-    row is occupied and uncovered, then in z likewise. Rows of `boxes` (at least the occupied count, 6)
-    get the boxes' index ranges [i0, j0, k0, i1, j1, k1) (upper ends excluded); return their number."""
+    row is occupied and uncovered, then in z likewise. `columns` (nx, ny): the occupied voxels per
+    column, or any count that is 0 only where a column holds none (its voxels are not visited as
+    seeds). Rows of `boxes` (at least the occupied count, 6) get the boxes' index ranges [i0, j0, k0,
+    i1, j1, k1) (upper ends excluded); return their number."""
     nx, ny, nz = logodds.shape
     covered = np.zeros(logodds.shape, dtype=np.bool_)
     n = 0
-    for i in range(nx):                     # seeds in memory order: most voxels are not occupied
+    for i in range(nx):                     # seeds in memory order, in the columns that hold some
         for j in range(ny):
+            if columns[i, j] == 0:
+                continue
             for k in range(nz):
                 if not logodds[i, j, k] > occupied or covered[i, j, k]:
                     continue

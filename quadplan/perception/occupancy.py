@@ -66,8 +66,9 @@ class OccupancyMap:
         self.occupied = float(np.float32(occupied))
         self._logodds = np.zeros(shape, dtype=np.float32)
         self._stamps = np.zeros(shape, dtype=np.int32)
+        self._columns = np.zeros(shape[:2], dtype=np.int32)     # occupied voxels per vertical column
         self._state = np.zeros(_k.STATE_SIZE, dtype=np.int64)
-        self._boxes = (-1, np.zeros((0, 6)))       # (version, boxes) of the last boxes()
+        self._boxes = (-1, np.zeros((0, 6), np.int64), None)    # (version, box_cells, boxes) of the last
 
     @property
     def version(self) -> int:
@@ -95,8 +96,8 @@ class OccupancyMap:
         if self._state[_k.SCAN] >= _RESTAMP:
             self._stamps[:] = 0
             self._state[_k.SCAN] = 0
-        _k.integrate(self._logodds, self._stamps, self._state, self.lower, self.resolution, origin, ends, hit,
-                     walk, self.miss, self.hit, self.clamp[0], self.clamp[1], self.occupied)
+        _k.integrate(self._logodds, self._stamps, self._state, self._columns, self.lower, self.resolution, origin,
+                     ends, hit, walk, self.miss, self.hit, self.clamp[0], self.clamp[1], self.occupied)
 
     def explains(self, points) -> np.ndarray:
         """(N,) bool: is the voxel of each point (N, 3), or one of its six face neighbours, occupied?"""
@@ -109,18 +110,28 @@ class OccupancyMap:
         """(K, 3) int: the indices of the occupied voxels."""
         return np.argwhere(self._logodds > self.occupied)
 
-    def boxes(self) -> np.ndarray:
-        """(B, 6) float64 rows (xlo, ylo, zlo, xhi, yhi, zhi): disjoint boxes covering exactly the occupied
-        voxels (merged greedily: runs along x, grown in y, then in z), recomputed only when `version`
-        has changed (read-only)."""
+    def box_cells(self) -> np.ndarray:
+        """(B, 6) int64 rows [i0, j0, k0, i1, j1, k1): the voxel index ranges (upper ends excluded) of
+        disjoint boxes covering exactly the occupied voxels (merged greedily: runs along x, grown in y,
+        then in z), recomputed only when `version` has changed (read-only)."""
         version = self.version
         if self._boxes[0] != version:
             index = np.empty((self.count, 6), dtype=np.int64)
-            n = _k.merge_boxes(self._logodds, self.occupied, index)
-            boxes = np.concatenate([self.lower, self.lower]) + index[:n] * self.resolution
-            boxes.flags.writeable = False
-            self._boxes = (version, boxes)
+            n = _k.merge_boxes(self._logodds, self.occupied, self._columns, index)
+            cells = index[:n]
+            cells.flags.writeable = False
+            self._boxes = (version, cells, None)
         return self._boxes[1]
+
+    def boxes(self) -> np.ndarray:
+        """(B, 6) float64 rows (xlo, ylo, zlo, xhi, yhi, zhi): `box_cells` in metres (read-only, cached
+        likewise)."""
+        cells = self.box_cells()
+        if self._boxes[2] is None:
+            boxes = np.concatenate([self.lower, self.lower]) + cells * self.resolution
+            boxes.flags.writeable = False
+            self._boxes = (*self._boxes[:2], boxes)
+        return self._boxes[2]
 
     def view(self) -> Occupancy:
         """The map as a read-only `Occupancy` (no copy)."""

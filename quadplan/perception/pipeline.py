@@ -89,7 +89,12 @@ class Perception:
         self.dims = int(s.dims)
         top = s.arena_height if s.arena_height is not None else 2.0 * s.altitude
         self.map = OccupancyMap(np.zeros(3), np.array([s.arena[0], s.arena[1], top], dtype=float), res, miss=MISS)
-        self.tracker = Tracker(vertical=s.dims == 3)    # a 2-D world's movers move horizontally
+        # A track moves by its horizontal speed, in 3-D worlds too: every mover of the families moves across
+        # (dodge's balls at 2 m/s and more), while the seen part of a standing structure slides up and down as it
+        # comes out from behind others or as the map explains some of it. Counted in 3-D, forest:2's tree-7 read
+        # as a mover rising at 1.3 m/s for over a second, was kept out of the map and never entered it (recall
+        # 0.85 under depth; 0.96 with this).
+        self.tracker = Tracker(vertical=False)
         # Returns kept: above the floor's voxel and below the arena's top (a ceiling: its voxel too).
         self._floor = res
         self._top = top if s.arena_height is None else s.arena_height - (res if s.ceiling else 0.0)
@@ -150,15 +155,16 @@ class Perception:
         """The map's boxes as obstacles, rebuilt when the occupied set changed."""
         if self.map.version != self._version:
             self._version = self.map.version
-            boxes = self.map.boxes()
+            cells = self.map.box_cells()
             # A scan flips a few voxels: most boxes are those of the last rebuild, reused (ObstacleState is
             # frozen), keyed by their corners in voxels.
-            corners = np.rint((boxes - np.tile(self.map.lower, 2)) / self.resolution).astype(int).tolist()
             known, self._made = self._made, {}
-            for key, row in zip(map(tuple, corners), boxes, strict=True):
+            lower, res = self.map.lower, self.resolution
+            for key in map(tuple, cells.tolist()):
                 o = known.get(key)
                 if o is None:
-                    lo, hi = row[:3], row[3:]
+                    lo = lower + np.array(key[:3]) * res
+                    hi = lower + np.array(key[3:]) * res
                     c, h = (lo + hi) / 2.0, (hi - lo) / 2.0
                     o = ObstacleState(name="map:{},{},{}".format(*key[:3]), shape="box", position=c[:2],
                                       velocity=_STILL, half_size=(float(h[0]), float(h[1])), height=2.0 * float(h[2]),

@@ -17,8 +17,8 @@ and the filter keeps that block alone (`_Filter`). The new track starts at rest 
 INITIAL_SPEED_STD, so the first two measurements give it about their difference's velocity.
 
 A track is `moving` once confirmed (at least `confirm` updates) with a filtered speed of at least
-`moving_speed` (its horizontal speed with `vertical=False`, as in a 2-D world, whose movers move
-horizontally: the seen part of a pillar sliding up or down the view is then no motion); `update`
+`moving_speed` (its horizontal speed with `vertical=False`, as perception's pipeline uses it: the seen part of
+a pillar sliding up or down the view is then no motion); `update`
 returns, per point, whether it went to a moving track, so that the pipeline keeps
 those points out of the static map. Three updates make a noisy velocity: a static object seen from a
 moving sensor (its centre jittering by a few cm as the rays' grid slides over it) can read as moving for

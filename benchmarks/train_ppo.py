@@ -72,7 +72,12 @@ ROUND_WORLDS = 48   # episodes per imitation round
 # The teacher's share of the ticks, round by round (DAgger's beta), then 0: the policy flies, the
 # teacher labels what it would have done.
 BETAS = (1.0, 0.5, 0.25, 0.1)
-LOG_STD = -1.6      # PPO's exploration after imitation: std 0.2 of the action's range (0.4 m/s)
+# PPO after imitation, in small steps: at a learning rate of 1e-4, a KL stop of 0.03 and exploration of 0.4 m/s
+# it lowered the imitation's validation successes from 41/45 to 28-31/45 within 100,000 steps, flying
+# faster and colliding more (the run of 2026-12-21).
+FINE_LR = 1e-5
+FINE_KL = 0.01
+LOG_STD = -2.3      # PPO's exploration after imitation: std 0.1 of the action's range (0.2 m/s)
 NET = (128, 128)    # the imitating policy's and its critic's hidden layers (tanh)
 FIT_BATCHES = 1500  # gradient steps of the supervised fit after each round (batches of 512)
 
@@ -336,10 +341,10 @@ def train(steps: int, seed: int, n_envs: int, out: Path, minutes: float | None =
 
     if imitate_minutes > 0:
         # Fine-tuning a policy that already flies: small steps, clipped tightly, stopped early when the
-        # policy moves too far, and exploration noise of about 0.4 m/s.
-        model = PPO("MlpPolicy", vec, seed=seed, n_steps=512, batch_size=256, n_epochs=5, learning_rate=1e-4,
+        # policy moves too far, and exploration noise of about 0.2 m/s.
+        model = PPO("MlpPolicy", vec, seed=seed, n_steps=512, batch_size=256, n_epochs=5, learning_rate=FINE_LR,
                     policy_kwargs={"net_arch": {"pi": list(NET), "vf": list(NET)}},
-                    clip_range=0.1, target_kl=0.03, gamma=GAMMA, gae_lambda=0.95, ent_coef=0.0, device="cpu",
+                    clip_range=0.1, target_kl=FINE_KL, gamma=GAMMA, gae_lambda=0.95, ent_coef=0.0, device="cpu",
                     verbose=0)
     else:
         model = PPO("MlpPolicy", vec, seed=seed, n_steps=512, batch_size=256, n_epochs=10,
@@ -534,7 +539,7 @@ def write_doc(info: dict, records: list[dict], command: str, doc: Path) -> None:
    to every label so far ({FIT_BATCHES} batches of 512, mean squared error) and its value network to the
    returns seen.
 2. **PPO** then trains that policy on the reward alone, for the rest of the budget: {info['steps']:,} steps,
-   learning rate 1e-4, clip 0.1, early stop at a KL divergence of 0.03, exploration noise of
+   learning rate {FINE_LR:g}, clip 0.1, early stop at a KL divergence of {FINE_KL:g}, exploration noise of
    {V_MAX * np.exp(LOG_STD):.1f} m/s (log-std {LOG_STD}).
 """
     if info.get("validations"):

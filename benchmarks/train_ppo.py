@@ -73,8 +73,9 @@ ROUND_WORLDS = 48   # episodes per imitation round
 # teacher labels what it would have done.
 BETAS = (1.0, 0.5, 0.25, 0.1)
 # PPO after imitation, in small steps: at a learning rate of 1e-4, a KL stop of 0.03 and exploration of 0.4 m/s
-# it lowered the imitation's validation successes from 41/45 to 28-31/45 within 100,000 steps, flying
-# faster and colliding more (the run of 2026-12-21).
+# it lowered the imitation's validation successes from 41/45 to 31/45 within 100,000 steps; at these (the
+# shipped run) from 42/45 to 41/45 after 100,000 and 27-28/45 after 500,000. Either way it learns to fly
+# faster (the time cost per episode falls) and collides more; the selection keeps the imitation then.
 FINE_LR = 1e-5
 FINE_KL = 0.01
 LOG_STD = -2.3      # PPO's exploration after imitation: std 0.1 of the action's range (0.2 m/s)

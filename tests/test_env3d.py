@@ -154,7 +154,7 @@ def test_the_vertical_keys_of_a_2d_world():
 
 def test_normalisation_brings_a_3d_world_s_observations_to_order_one():
     sc = world()
-    env = PlanningEnv(sc)
+    env = PlanningEnv(sc, guide=True)
     scale = normalisation(env)
     assert scale["position"][0][2] == 1.5 and scale["position"][1][2] == 1.5      # half the arena's height
     assert np.all(scale["obstacle_vertical"][1] == 3.0) and np.all(scale["goal_relative_z"][1] == 3.0)
@@ -165,7 +165,7 @@ def test_normalisation_brings_a_3d_world_s_observations_to_order_one():
     for s in steps:
         for key, (centre, sc_) in scale.items():
             assert np.all(np.abs((s.observation[key] - centre) / sc_) <= 2.0), key
-    assert set(scale) == set(qenv.observation_spec(env.k))
+    assert set(scale) == set(qenv.observation_spec(env.k, guide=True))
     # Without an arena height: the tallest top over the motion (the ball's apex) sets the span.
     apex = parse_scenario(tomllib.loads(WORLD.replace("size = [6.0, 4.0, 3.0]\nceiling = true",
                                                       "size = [6.0, 4.0]")), "open")

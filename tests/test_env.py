@@ -394,7 +394,12 @@ def test_the_docstring_plugin_runs_from_the_command_line(tiny, tmp_path, capsys)
     code = textwrap.dedent(doc[doc.rindex("\n", 0, doc.index("# my_policy.py:")) + 1:])
     plugin = tmp_path / "my_policy.py"
     plugin.write_text(code)
-    assert main(["run", tiny, "--planner", "my-policy", "--plugin", str(plugin), "--seed", "4", "--json"]) == 0
+    from quadplan import planners
+
+    try:
+        assert main(["run", tiny, "--planner", "my-policy", "--plugin", str(plugin), "--seed", "4", "--json"]) == 0
+    finally:    # the plug-in's planner leaves with this test (another test's plug-in may take the name)
+        planners.REGISTRY.pop("my-policy", None)
     rec = json.loads(capsys.readouterr().out)
     assert rec.pop("scenario_file") == os.path.abspath(tiny)     # `run` adds which file flew
     assert rec["planner"] == "my-policy" and rec["status"] == "success"

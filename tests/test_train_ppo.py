@@ -161,28 +161,28 @@ def test_the_written_plugin_enters_the_policy_in_a_sweep(trained, tmp_path):
     from quadplan.sweeps.plugins import load_plugins
 
     _, _, out = trained
-    mine = tmp_path / "my_policy.npz"
+    mine = tmp_path / "my_variant.npz"       # a name no other test's plug-in takes in this process
     shutil.copyfile(out, mine)
     plugin = train_ppo.write_plugin(mine)
-    assert plugin == tmp_path / "my_policy_plugin.py"
+    assert plugin == tmp_path / "my_variant_plugin.py"
     load_plugins([str(plugin)])
     try:
         _fly_the_plugin(plugin, mine, tmp_path)
     finally:
-        planners.REGISTRY.pop("my-policy", None)     # the plug-in's planner stays in this test
+        planners.REGISTRY.pop("my-variant", None)    # the plug-in's planner stays in this test
 
 
 def _fly_the_plugin(plugin, mine, tmp_path):
     from quadplan.planners import make_planner
     from quadplan.sweeps import bench
 
-    planner = make_planner("my-policy")
+    planner = make_planner("my-variant")
     reference = PolicyPlanner.load(mine)
     a = run_episode(load_scenario("crossing:3"), planner, seed=3).record
     b = run_episode(load_scenario("crossing:3"), reference, seed=3).record
-    assert a["planner"] == "my-policy" and (a["status"], a["sim_time"], a["path_length"]) == \
+    assert a["planner"] == "my-variant" and (a["status"], a["sim_time"], a["path_length"]) == \
         (b["status"], b["sim_time"], b["path_length"])
-    sweep = bench.plan_sweep(["my-policy"], ["sparse"], "0", plugins=(str(plugin),))
+    sweep = bench.plan_sweep(["my-variant"], ["sparse"], "0", plugins=(str(plugin),))
     bench.run_sweep(sweep, tmp_path / "sweep", workers=1, progress="none")
     (record,) = bench.read_episodes(tmp_path / "sweep").values()
-    assert record["planner"] == "my-policy" and record["status"] != "error", record["error"]
+    assert record["planner"] == "my-variant" and record["status"] != "error", record["error"]

@@ -229,9 +229,11 @@ def test_losing_the_head_stops_the_sweep_with_the_resume_command(cluster, world,
         if driver.poll() is None:
             os.killpg(driver.pid, signal.SIGKILL)
             driver.wait()
-    assert driver.returncode == 1
+    assert driver.returncode == 1, err[-3000:]
     lines = [x for x in err.strip().splitlines() if not x.startswith(("[", "20"))]   # progress and Ray's logs
-    assert lines[-2].startswith("lost the executor: the Ray cluster at ") and "continue with:" in lines[-2]
+    assert len(lines) >= 2, err[-3000:]
+    assert lines[-2].startswith("lost the executor: the Ray cluster at ") and "continue with:" in lines[-2], \
+        err[-3000:]
     resume = lines[-1].strip()
     assert resume.startswith("quadplan bench ") and resume.endswith("--resume") and "--executor ray" in resume
     kept = rows(out)

@@ -415,7 +415,7 @@ PLUGIN = '''"""A quadplan plug-in: the policy in {file} (trained by benchmarks/t
 
 from pathlib import Path
 
-from quadplan.env import PolicyPlanner
+from quadplan.env import MLPPolicy, PolicyPlanner
 from quadplan.planners import register
 
 POLICY = Path(__file__).with_name({file!r})
@@ -428,8 +428,8 @@ class TrainedPolicy(PolicyPlanner):
     params = ()
 
     def __init__(self):
-        loaded = PolicyPlanner.load(POLICY)
-        super().__init__(loaded.policy, k=loaded.k, action=loaded.action, v_max=loaded.v_max, guide=loaded.guide)
+        policy = MLPPolicy.load(POLICY)
+        super().__init__(policy, **policy.options)
 '''
 
 

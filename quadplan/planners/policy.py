@@ -164,7 +164,7 @@ class PolicyPlanner(Planner):
         """A planner flying the policy file at `path` (`MLPPolicy`'s .npz format), with the options it was
         trained with."""
         policy = MLPPolicy.load(path)
-        return cls(policy, name, k=policy.k, action=policy.action, v_max=policy.v_max, guide=policy.guide)
+        return cls(policy, name, **policy.options)
 
     def reset(self, obs: Observation) -> None:
         if self._guide is not None:
@@ -263,6 +263,12 @@ class MLPPolicy:
         self.action, self.k, self.v_max = str(action), int(k), float(v_max)
         _check_action_options(self.k, self.action, self.v_max)
         self.guide = "guide" in self.obs_keys
+
+    @property
+    def options(self) -> dict:
+        """The env options the policy was trained with, as `PolicyPlanner` takes them (k, action, v_max,
+        guide)."""
+        return {"k": self.k, "action": self.action, "v_max": self.v_max, "guide": self.guide}
 
     def features(self, ob: dict) -> np.ndarray:
         """The network's input: the observation's keys (in the policy's frame) flattened, centred and scaled."""

@@ -34,4 +34,4 @@ class Ppo(PolicyPlanner):
 
     def __init__(self):
         policy = shipped_policy()
-        super().__init__(policy, k=policy.k, action=policy.action, v_max=policy.v_max, guide=policy.guide)
+        super().__init__(policy, **policy.options)

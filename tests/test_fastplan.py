@@ -13,7 +13,7 @@ from quadplan.kernels import interpreted, local
 from quadplan.planners import packing
 from quadplan.planners.apf import _EPS, _MIN_RHO, APF
 from quadplan.planners.base import Observation, ObstacleState
-from quadplan.planners.follower import PathFollower
+from quadplan.planners.follower import PathFollower, PathFollower3D
 from quadplan.planners.vo import VelocityObstacle, _samples, _term
 
 slow = interpreted(local)
@@ -260,6 +260,64 @@ def test_follower_is_numpys_compiled_and_interpreted():
             want = numpy_point_at(f, float(s))
             assert np.array_equal(f.point_at(float(s)), want)
             assert np.array_equal(slow.follow_point(f.path, f._arc, float(s)), want)
+
+
+def numpy_project3d(f, p):
+    """PathFollower3D's projection as first written, in numpy: (segment, progress)."""
+    best, best_s, best_k = math.inf, f.progress, f.segment
+    for k in range(f.segment, len(f._len)):
+        if f._arc[k] > f.progress + 2.0 * f.lookahead:
+            break
+        u = 0.0 if f._len[k] == 0.0 else float(np.clip((p - f.path[k]) @ f._legs[k] / f._len[k] ** 2, 0.0, 1.0))
+        s = f._arc[k] + u * f._len[k]
+        if s < f.progress:
+            s, u = f.progress, (f.progress - f._arc[k]) / f._len[k] if f._len[k] else 0.0
+        d = float(np.linalg.norm(f.path[k] + u * f._legs[k] - p))
+        if d < best:
+            best, best_s, best_k = d, s, k
+    return best_k, best_s, best
+
+
+def test_follower3d_is_numpys_compiled_and_interpreted():
+    """The 3-D follower's kernels against the numpy it was first written in (to 1e-12 m: numpy's `@` fuses
+    multiply-adds, the kernel does not) and interpreted against compiled, exactly; progress never goes back,
+    the command keeps to the speed and the climb limit."""
+    rng = np.random.default_rng(5)
+    for trial in range(200):
+        n = int(rng.integers(1, 30))
+        path = np.cumsum(np.vstack([rng.uniform(0, 10, 3), rng.integers(-1, 2, (n, 3)) * 0.1]), axis=0) \
+            if trial % 2 else rng.uniform(0, 10, (n, 3))
+        f = PathFollower3D(lookahead=float(rng.uniform(0.1, 1.5)), climb_max=float(rng.uniform(0.3, 2.0)))
+        f.set_path(path)
+        p = f.path[0] + rng.normal(0, 0.3, 3)
+        for _tick in range(30):
+            want_segment, want_progress, want_distance = numpy_project3d(f, p)
+            before = f.progress
+            args = (f.path, f._legs, f._len, f._arc, f.segment, f.progress, f.lookahead, *map(float, p))
+            slow_out = slow.follow3d(*args) if trial % 4 == 0 else None
+            sp = f.setpoint(p, 1.3)
+            # The same projection, or one as near where two are tied to rounding (a grid path doubling back).
+            projected = numpy_point_at3d(f, f.progress)
+            assert np.linalg.norm(projected - p) == pytest.approx(want_distance, abs=1e-12), trial
+            if (f.segment, f.progress) != (want_segment, want_progress):
+                assert f.progress == pytest.approx(want_progress, abs=1e-12) or abs(
+                    np.linalg.norm(numpy_point_at3d(f, want_progress) - p) - want_distance) < 1e-12, trial
+            assert f.progress >= before
+            if slow_out is not None:
+                assert tuple(slow_out[:2]) == (f.segment, f.progress), trial
+            v = np.asarray(sp.velocity)
+            assert abs(v[2]) <= f.climb_max + 1e-12 and np.linalg.norm(v) <= 1.3 + 1e-12
+            p = p + 0.08 * v + rng.normal(0, 0.05, 3)
+        for s in (-1.0, 0.0, float(f._arc[-1]), float(f._arc[-1]) + 1.0, *rng.uniform(0, f._arc[-1] + 1e-9, 5)):
+            got = f.point_at(float(s))
+            assert np.array_equal(np.array(slow.follow_point3d(f.path, f._legs, f._len, f._arc, float(s))), got)
+            assert np.array_equal(got, numpy_point_at3d(f, s))
+
+
+def numpy_point_at3d(f, s):
+    s = min(max(float(s), 0.0), float(f._arc[-1]))
+    k = min(int(np.searchsorted(f._arc, s, side="right")) - 1, len(f._len) - 1)
+    return f.path[k].copy() if f._len[k] == 0.0 else f.path[k] + (s - f._arc[k]) / f._len[k] * f._legs[k]
 
 
 # -- apf -------------------------------------------------------------------------------------------------

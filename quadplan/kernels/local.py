@@ -285,6 +285,48 @@ def follow(path, arc, segment, progress, lookahead, x, y):
     return segment, progress, cx, cy
 
 
+@kernel
+def follow3d(path, legs, lengths, arc, segment, progress, lookahead, x, y, z):
+    """PathFollower3D's tick on a 3-D polyline (legs = its differences, lengths = their norms, arc = the
+    arc length at each point): the projection (the closest point on the legs from `segment` on that begin
+    within 2 x lookahead of `progress`, never behind it) and the carrot `lookahead` ahead of it.
+    Returns (segment, progress, carrot x, y, z)."""
+    best, best_s, best_k = math.inf, progress, segment
+    for k in range(segment, lengths.shape[0]):
+        if arc[k] > progress + 2.0 * lookahead:
+            break
+        length = lengths[k]
+        ax, ay, az = path[k, 0], path[k, 1], path[k, 2]
+        lx, ly, lz = legs[k, 0], legs[k, 1], legs[k, 2]
+        u = 0.0
+        if length != 0.0:
+            u = ((x - ax) * lx + (y - ay) * ly + (z - az) * lz) / (length * length)
+            u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+        s = arc[k] + u * length
+        if s < progress:
+            s = progress
+            u = (progress - arc[k]) / length if length != 0.0 else 0.0
+        ex, ey, ez = ax + u * lx - x, ay + u * ly - y, az + u * lz - z
+        d = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if d < best:
+            best, best_s, best_k = d, s, k
+    cx, cy, cz = follow_point3d(path, legs, lengths, arc, best_s + lookahead)
+    return best_k, best_s, cx, cy, cz
+
+
+@kernel
+def follow_point3d(path, legs, lengths, arc, s):
+    """PathFollower3D.point_at: the point at arc length s along the polyline, clipped to its ends."""
+    m = lengths.shape[0]
+    s = 0.0 if s < 0.0 else s
+    s = arc[m] if arc[m] < s else s
+    k = min(_search_right(arc, s) - 1, m - 1)
+    if lengths[k] == 0.0:
+        return path[k, 0], path[k, 1], path[k, 2]
+    t = (s - arc[k]) / lengths[k]
+    return path[k, 0] + t * legs[k, 0], path[k, 1] + t * legs[k, 1], path[k, 2] + t * legs[k, 2]
+
+
 # -- apf ---------------------------------------------------------------------------------------------------
 
 @kernel

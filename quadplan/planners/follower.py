@@ -85,9 +85,10 @@ class PathFollower:
 
 class PathFollower3D:
     """The pure-pursuit follower in space: the same projection (never backwards, at most 2 x lookahead
-    ahead), carrot and slow-down as `PathFollower`, on a 3-D polyline, in numpy. The command is the 3-D
-    velocity towards the carrot at cruise speed, scaled down as a whole when its climb would exceed
-    `climb_max` (the controller's v_max_z), so the quad keeps to the path on a steep leg."""
+    ahead), carrot and slow-down as `PathFollower`, on a 3-D polyline (kernels: `follow3d`,
+    `follow_point3d`). The command is the 3-D velocity towards the carrot at cruise speed, scaled down as a
+    whole when its climb would exceed `climb_max` (the controller's v_max_z), so the quad keeps to the path
+    on a steep leg."""
 
     def __init__(self, lookahead: float = 0.6, slow_distance: float = 1.0, min_speed_fraction: float = 0.25,
                  climb_max: float = 1.0):
@@ -100,7 +101,7 @@ class PathFollower3D:
         if path is None:
             self.path = None
             return
-        path = np.asarray(path, dtype=float).reshape(-1, 3)
+        path = np.ascontiguousarray(np.asarray(path, dtype=float).reshape(-1, 3))
         if len(path) == 1:
             path = np.vstack([path, path])
         self.path = path
@@ -110,38 +111,23 @@ class PathFollower3D:
         self.segment, self.progress = 0, 0.0
 
     def point_at(self, s: float) -> np.ndarray:
-        s = min(max(float(s), 0.0), float(self._arc[-1]))
-        k = min(int(np.searchsorted(self._arc, s, side="right")) - 1, len(self._len) - 1)
-        if self._len[k] == 0.0:
-            return self.path[k].copy()
-        return self.path[k] + (s - self._arc[k]) / self._len[k] * self._legs[k]
+        return np.array(local.follow_point3d(self.path, self._legs, self._len, self._arc, float(s)))
 
     def setpoint(self, p, speed: float) -> Setpoint:
         if self.path is None:
             raise ValueError("no path to follow")
-        p = np.asarray(p, dtype=float)
-        best, best_s, best_k = math.inf, self.progress, self.segment
-        for k in range(self.segment, len(self._len)):
-            if self._arc[k] > self.progress + 2.0 * self.lookahead:
-                break
-            u = 0.0 if self._len[k] == 0.0 else float(np.clip((p - self.path[k]) @ self._legs[k] / self._len[k] ** 2,
-                                                              0.0, 1.0))
-            s = self._arc[k] + u * self._len[k]
-            if s < self.progress:
-                s, u = self.progress, (self.progress - self._arc[k]) / self._len[k] if self._len[k] else 0.0
-            d = float(np.linalg.norm(self.path[k] + u * self._legs[k] - p))
-            if d < best:
-                best, best_s, best_k = d, s, k
-        self.segment, self.progress = best_k, best_s
-        carrot = self.point_at(self.progress + self.lookahead)
+        x, y, z = float(p[0]), float(p[1]), float(p[2])
+        self.segment, self.progress, cx, cy, cz = local.follow3d(self.path, self._legs, self._len, self._arc,
+                                                                 self.segment, self.progress, self.lookahead, x, y, z)
         remaining = self._arc[-1] - self.progress
         if self.slow_distance > 0:
             speed *= min(1.0, max(self.min_speed_fraction, remaining / self.slow_distance))
-        d = carrot - p
-        n = float(np.linalg.norm(d))
+        dx, dy, dz = cx - x, cy - y, cz - z
+        n = math.sqrt(dx * dx + dy * dy + dz * dz)
         if n < 1e-9:
             return Setpoint(velocity=(0.0, 0.0, 0.0))
-        v = d / n * speed
-        if abs(v[2]) > self.climb_max:
-            v *= self.climb_max / abs(v[2])
-        return Setpoint(velocity=(float(v[0]), float(v[1]), float(v[2])))
+        vx, vy, vz = dx / n * speed, dy / n * speed, dz / n * speed
+        if abs(vz) > self.climb_max:
+            scale = self.climb_max / abs(vz)
+            vx, vy, vz = vx * scale, vy * scale, vz * scale
+        return Setpoint(velocity=(float(vx), float(vy), float(vz)))

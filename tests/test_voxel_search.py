@@ -173,7 +173,7 @@ def test_the_static_cost_to_go_stays_an_exact_search_heuristic_when_movers_block
         ref = dijkstra(_graph(now), indices=int(np.ravel_multi_index(b, now.shape)))[np.ravel_multi_index(a, now.shape)]
         _, cost = vs.voxel_search(now, a, b, False, *reverse, *work, search)
         assert cost == pytest.approx(ref, abs=1e-9) or (math.isinf(cost) and math.isinf(ref))
-        rg, rclosed = reverse[2], reverse[3]
+        rg, rclosed = reverse[3], reverse[4]
         assert rclosed.any() and np.array_equal(rg[rclosed], field[rclosed])
 
 
@@ -186,11 +186,66 @@ def test_a_completed_reverse_search_holds_dijkstras_field_everywhere(seed):
     a, b = _free_pair(blocked, np.random.default_rng(7 + seed))
     reverse = vs.reverse_search(blocked, b, a)
     vs.complete_reverse(*reverse)
-    rg, rclosed, rn = reverse[2], reverse[3], reverse[7]
+    rg, rclosed, rn = reverse[3], reverse[4], reverse[8]
     ref = dijkstra(_graph(blocked), indices=int(np.ravel_multi_index(b, blocked.shape)))
     reach = np.isfinite(ref)
     assert rn[0] == 0 and np.array_equal(rclosed, reach)
     assert np.allclose(rg[reach], ref[reach], atol=1e-9) and np.isinf(rg[~reach]).all()
+
+
+def _column_world(seed, shape=(16, 14, 6)):
+    """Scatter, plus pillars from floor to top (whole columns blocked) and a wall of them with one gap."""
+    rng = np.random.default_rng(seed)
+    blocked = rng.random(shape) < 0.15
+    for _ in range(12):
+        blocked[rng.integers(shape[0]), rng.integers(shape[1]), :] = True
+    at = rng.integers(3, shape[0] - 3)
+    blocked[at, :, :] = True
+    blocked[at, rng.integers(shape[1]), rng.integers(shape[2])] = False
+    return blocked
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_column_bound_is_scipys_dijkstra_over_the_open_columns(seed):
+    blocked = _column_world(seed)
+    nx, ny, _ = blocked.shape
+    open_ = ~blocked.all(axis=2)
+    rows, cols, costs = [], [], []
+    for i, j in itertools.product(range(nx), range(ny)):
+        for di, dj in itertools.product((-1, 0, 1), repeat=2):
+            a, b = i + di, j + dj
+            if (di, dj) != (0, 0) and 0 <= a < nx and 0 <= b < ny and open_[i, j] and open_[a, b]:
+                rows.append(i * ny + j)
+                cols.append(a * ny + b)
+                costs.append(S2 if di and dj else 1.0)
+    graph = csr_array((costs, (rows, cols)), shape=(nx * ny, nx * ny))
+    free = np.argwhere(~blocked)
+    for first in free[np.random.default_rng(seed).integers(len(free), size=4)]:
+        ref = dijkstra(graph, indices=int(first[0] * ny + first[1]))
+        got = vs.column_bound(blocked, first.astype(np.int64))
+        assert np.array_equal(np.isinf(got), np.isinf(ref)) and np.allclose(got[np.isfinite(ref)],
+                                                                             ref[np.isfinite(ref)], atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_reverse_heuristic_is_admissible_and_consistent(seed):
+    """On worlds with whole columns blocked (where the column bound is above the octile distance), the
+    reverse search's heuristic is at most scipy's exact cost to `first` at every voxel, changes by at most
+    a move's cost along every move, and is above the octile distance somewhere (so it does something)."""
+    blocked = _column_world(seed)
+    graph = _graph(blocked)
+    nx, ny, nz = blocked.shape
+    first = _free_pair(blocked, np.random.default_rng(seed))[0]
+    exact = dijkstra(graph, indices=int(np.ravel_multi_index(first, blocked.shape)))
+    columns = vs.column_bound(blocked, first)
+    h = np.array([vs.reverse_h(first, columns, ny, i, j, k)
+                  for i, j, k in itertools.product(range(nx), range(ny), range(nz))])
+    octile = np.array([vs.octile3(i, j, k, *first) for i, j, k in itertools.product(range(nx), range(ny), range(nz))])
+    free = ~blocked.reshape(-1)
+    assert np.all(h[free] <= exact[free] + 1e-12)
+    u, w = graph.nonzero()
+    assert np.all(h[u] <= graph[u, w] + h[w] + 1e-12)
+    assert np.any(h[free & np.isfinite(exact)] > octile[free & np.isfinite(exact)] + 0.1)
 
 
 def test_nearest_free_is_the_nearest_by_brute_force():

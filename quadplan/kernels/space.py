@@ -61,7 +61,7 @@ def least_clearance(rows, x, y, z, t, quad_radius, quad_half_height):
 
 
 @kernel(inline=True)
-def _cost_to_go(origin, resolution, goal, rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn, x, y, z):
+def _cost_to_go(origin, resolution, goal, rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, x, y, z):
     """The cost-to-go (m) at (x, y, z): the static map's exact one at its voxel (`voxel_search.cost_to_go`,
     the reverse search resumed as needed), or the straight line to the goal without a map (an empty
     reverse search); in a blocked or unreachable voxel, or off the map, 1 km plus the straight line."""
@@ -74,7 +74,7 @@ def _cost_to_go(origin, resolution, goal, rblocked, first, rg, rclosed, rkeys, r
     k = int(math.floor((z - origin[2]) / resolution)) if nz > 1 else 0
     if not (0 <= i < nx and 0 <= j < ny and 0 <= k < nz) or rblocked[i, j, k]:
         return 1e3 + euclid
-    h = cost_to_go(rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn, (i * ny + j) * nz + k)
+    h = cost_to_go(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, (i * ny + j) * nz + k)
     return 1e3 + euclid if h == math.inf else h * resolution
 
 
@@ -91,7 +91,7 @@ def mppi_rollouts(state, nominal, noise, rows, dt, a_max, az_max, v_max, vz_max,
     az_max; none vertically when `planar`) and its velocity capped (v_max, vz_max); the clipped
     accelerations go to controls (K, H, 3) and the costs to costs (K,)."""
     n_samples, horizon = noise.shape[0], noise.shape[1]
-    rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn = reverse
+    rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn = reverse
     w_goal, w_term, w_effort, w_near, w_hit = weights[0], weights[1], weights[2], weights[3], weights[4]
     for s in range(n_samples):
         x, y, z, vx, vy, vz = state[0], state[1], state[2], state[3], state[4], state[5]
@@ -111,8 +111,8 @@ def mppi_rollouts(state, nominal, noise, rows, dt, a_max, az_max, v_max, vz_max,
                 vx, vy = vx * v_max / n, vy * v_max / n
             vz = min(max(vz, -vz_max), vz_max)
             x, y, z = x + vx * dt, y + vy * dt, z + vz * dt
-            cost += (w_goal * _cost_to_go(origin, resolution, goal, rblocked, first, rg, rclosed, rkeys, rverts, rpos,
-                                          rn, x, y, z)
+            cost += (w_goal * _cost_to_go(origin, resolution, goal, rblocked, first, rcolumns, rg, rclosed, rkeys,
+                                          rverts, rpos, rn, x, y, z)
                      + w_effort * (ax * ax + ay * ay + az * az)) * dt
             if not (bounds[0] <= x <= bounds[1] and bounds[2] <= y <= bounds[3] and bounds[4] <= z <= bounds[5]):
                 cost += w_hit
@@ -121,8 +121,8 @@ def mppi_rollouts(state, nominal, noise, rows, dt, a_max, az_max, v_max, vz_max,
                 cost += w_hit
             elif c < margin:
                 cost += w_near * (margin - c) * (margin - c) / (margin * margin)
-        costs[s] = cost + w_term * _cost_to_go(origin, resolution, goal, rblocked, first, rg, rclosed, rkeys, rverts,
-                                               rpos, rn, x, y, z)
+        costs[s] = cost + w_term * _cost_to_go(origin, resolution, goal, rblocked, first, rcolumns, rg, rclosed,
+                                               rkeys, rverts, rpos, rn, x, y, z)
 
 
 @kernel

@@ -178,12 +178,78 @@ def line_of_sight(blocked, ai, aj, ak, bi, bj, bk):
 # (D. Silver, "Cooperative Pathfinding", AIIDE 2005.) An A* from the goal towards the first start over the
 # static map, kept between searches: a vertex it has closed has its exact static cost-to-go; a forward
 # search that needs the cost of another resumes it until that vertex is closed. Its state: the static
-# grid, the first start (its heuristic's target), g, closed, its heap and the heap's size (rn[0]).
+# grid, the first start (its heuristic's target), the column bound below, g, closed, its heap and the heap's
+# size (rn[0]).
+#
+# Its heuristic (`reverse_h`) is the larger of two consistent lower bounds on the cost to the first start: the
+# octile distance, and a bound from the columns. Octile alone lets the search spread through every layer of
+# the grid wherever obstacles make the route longer than the straight line (forest:0's first search closed
+# 178,000 of 400,000 voxels). The column bound: every 3-D path projects onto an 8-connected path over the
+# columns that are not blocked from floor to top (corners cut), costing no more (1, sqrt 2 or sqrt 3 per
+# move against the projection's 0, 1 or sqrt 2), so its cost L >= the columns' shortest, D2; and climbing c
+# voxels costs at least (sqrt 3 - sqrt 2) per voxel riding on one of the at most L moves, and 1 per voxel
+# beyond. So cost >= D2 + (sqrt 3 - sqrt 2) min(c, D2) + max(c - D2, 0), a bound that changes by at most a
+# move's cost along it (consistent; scaled by 1 - 1e-9 against rounding). The costs it finds are exact
+# whatever the heuristic (dyadic sums), so only the work changes.
+
+CLIMB = SQRT3 - SQRT2       # the least a voxel of climb adds to a move
+SAFE = 1.0 - 1e-9
+
+
+@kernel
+def column_bound(blocked, first):
+    """D2 per column (nx * ny,): the cost of the cheapest 8-connected path, corners cut, from `first`'s column
+    over the columns not blocked from floor to top (Dijkstra); inf where there is none."""
+    nx, ny, nz = blocked.shape
+    open_ = np.zeros(nx * ny, dtype=np.bool_)
+    for i in range(nx):
+        for j in range(ny):
+            for k in range(nz):
+                if not blocked[i, j, k]:
+                    open_[i * ny + j] = True
+                    break
+    dist = np.full(nx * ny, INF)
+    keys, verts, pos = new_heap(nx * ny)
+    src = first[0] * ny + first[1]
+    if not open_[src]:
+        return dist
+    dist[src] = 0.0
+    n = heap_set(keys, verts, pos, 0, src, 0.0, 0.0, 0.0)
+    while n > 0:
+        u = verts[0]
+        n = heap_remove(keys, verts, pos, n, u)
+        ui, uj = u // ny, u % ny
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                a, b = ui + di, uj + dj
+                if (di == 0 and dj == 0) or not (0 <= a < nx and 0 <= b < ny) or not open_[a * ny + b]:
+                    continue
+                d = dist[u] + (SQRT2 if di != 0 and dj != 0 else 1.0)
+                w = a * ny + b
+                if d < dist[w]:
+                    dist[w] = d
+                    n = heap_push_min(keys, verts, pos, n, w, d, 0.0, 0.0)
+    return dist
+
+
+@kernel(inline=True)
+def reverse_h(first, rcolumns, ny, a, b, c):
+    """The reverse search's heuristic at voxel (a, b, c): the larger of the octile distance to `first` and
+    the column bound (the comment above); octile alone without a column table or where D2 is inf."""
+    h = octile3(a, b, c, first[0], first[1], first[2])
+    if rcolumns.shape[0] == 0:
+        return h
+    d2 = rcolumns[a * ny + b]
+    if d2 == INF:
+        return h
+    climb = float(abs(c - first[2]))
+    return max(h, (d2 + CLIMB * min(climb, d2) + max(climb - d2, 0.0)) * SAFE)
 
 
 def no_reverse():
     """The arguments of `voxel_search` for no reverse search."""
-    return (np.zeros((1, 1, 1), dtype=np.bool_), np.zeros(3, dtype=np.int64), np.zeros(0), np.zeros(0, dtype=np.bool_),
+    return (np.zeros((1, 1, 1), dtype=np.bool_), np.zeros(3, dtype=np.int64), np.zeros(0), np.zeros(0),
+            np.zeros(0, dtype=np.bool_),
             np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.int64))
 
 
@@ -191,8 +257,9 @@ def reverse_search(rblocked, goal, first):
     """A reverse search's arguments of `voxel_search`, begun at `goal` towards `first` on the static grid."""
     rg, rclosed, rkeys, rverts, rpos, rn = reverse_space(rblocked.size)
     goal, first = np.asarray(goal, dtype=np.int64), np.asarray(first, dtype=np.int64)
-    reverse_start(rblocked, goal, first, rg, rclosed, rkeys, rverts, rpos, rn)
-    return rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn
+    rcolumns = column_bound(rblocked, first)
+    reverse_start(rblocked, goal, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn)
+    return rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn
 
 
 @kernel
@@ -203,34 +270,33 @@ def reverse_space(size):
 
 
 @kernel
-def reverse_start(rblocked, goal, first, rg, rclosed, rkeys, rverts, rpos, rn):
+def reverse_start(rblocked, goal, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn):
     """Begin the reverse search at voxel `goal` towards voxel `first`."""
     nx, ny, nz = rblocked.shape
     v = (goal[0] * ny + goal[1]) * nz + goal[2]
     rg[v] = 0.0
-    rn[0] = heap_set(rkeys, rverts, rpos, 0, v, octile3(goal[0], goal[1], goal[2], first[0], first[1], first[2]),
-                     0.0, 0.0)
+    rn[0] = heap_set(rkeys, rverts, rpos, 0, v, reverse_h(first, rcolumns, ny, goal[0], goal[1], goal[2]), 0.0, 0.0)
 
 
 @kernel(inline=True)
-def cost_to_go(rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn, t):
+def cost_to_go(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, t):
     """Vertex t's exact static cost-to-go (voxels; inf when the goal cannot be reached from it), resuming
     the reverse search until t is closed."""
     if rclosed[t]:
         return rg[t]
-    resume(rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn, t)
+    resume(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, t)
     return rg[t] if rclosed[t] else INF
 
 
 @kernel
-def complete_reverse(rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn):
+def complete_reverse(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn):
     """Run the reverse search to its end: every voxel's cost-to-go exact, each later lookup one read
     (for a planner that asks for many voxels all over the map, as MPPI's roll-outs do)."""
-    resume(rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn, -1)
+    resume(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, -1)
 
 
 @kernel(inline=True)
-def resume(rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn, t):
+def resume(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, t):
     """Expand the reverse search until vertex t is closed (t = -1: until nothing is left open)."""
     nx, ny, nz = rblocked.shape
     n = rn[0]
@@ -247,15 +313,14 @@ def resume(rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn, t):
             d = rg[u] + COST[m]
             if not rclosed[w] and d < rg[w]:
                 rg[w] = d
-                n = heap_push_min(rkeys, rverts, rpos, n, w, d + octile3(a, b, c, first[0], first[1], first[2]),
-                                  -d, 0.0)
+                n = heap_push_min(rkeys, rverts, rpos, n, w, d + reverse_h(first, rcolumns, ny, a, b, c), -d, 0.0)
         if u == t:
             break
     rn[0] = n
 
 
 @kernel
-def voxel_search(blocked, s, goal, theta, rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn,
+def voxel_search(blocked, s, goal, theta, rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn,
                  g, parent, closed, seen, keys, verts, pos, search):
     """A* (keys (f, -g, push counter)), or with `theta` Lazy Theta* (Nash, Koenig and Tovey 2010: keys
     (f, 0, push counter); a vertex takes its parent's parent on trust when queued and is checked when
@@ -280,7 +345,7 @@ def voxel_search(blocked, s, goal, theta, rblocked, first, rg, rclosed, rkeys, r
     parent[start] = start
     tie = 0
     if reverse:
-        h0 = cost_to_go(rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn, start)
+        h0 = cost_to_go(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, start)
     else:
         h0 = euclid3(si, sj, sk, gi, gj, gk) if theta else octile3(si, sj, sk, gi, gj, gk)
     if h0 == INF:
@@ -323,7 +388,7 @@ def voxel_search(blocked, s, goal, theta, rblocked, first, rg, rclosed, rkeys, r
                 src, gt = u, g[u] + COST[m]
             if gt < g[t]:
                 if reverse:
-                    h = cost_to_go(rblocked, first, rg, rclosed, rkeys, rverts, rpos, rn, t)
+                    h = cost_to_go(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, t)
                     if h == INF:                    # the goal cannot be reached from t even without movers
                         continue
                 else:

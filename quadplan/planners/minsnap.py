@@ -147,7 +147,8 @@ class MinSnap(VoxelBase):
             start = nearest_free(blocked, self._static.index_of(p))
             voxels = np.empty((0, 3), dtype=np.int64)
             if start is not None and self._goal_voxel is not None:
-                voxels, _ = self.search(blocked, np.array(start), np.array(self._goal_voxel), self._reverse)
+                voxels, _ = self.search(blocked, np.array(start), np.array(self._goal_voxel),
+                                        self._map.reverse_from(start))
             self._traj = None if not len(voxels) else self._trajectory(blocked, p, v, voxels, self._goal(obs))
             self._t0, t = obs.time, 0.0
         if self._traj is None:

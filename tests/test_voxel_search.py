@@ -121,7 +121,10 @@ def test_the_line_of_sight_sees_no_voxel_a_dense_walk_finds_blocked():
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_lazy_theta_paths_are_free_and_no_longer_than_astars(seed):
+@pytest.mark.parametrize("guided", [False, True])
+def test_lazy_theta_paths_are_free_and_no_longer_than_astars(seed, guided):
+    """Guided by the straight line, or (as thetastar3d and vo3d fly it) by the static cost-to-go over
+    ANY_ANGLE: its paths are clear and no longer than A*'s."""
     blocked = _world(seed, density=0.1)
     rng = np.random.default_rng(200 + seed)
     work = vs.search_space(blocked.size)
@@ -129,7 +132,8 @@ def test_lazy_theta_paths_are_free_and_no_longer_than_astars(seed):
     for search in range(1, 12):
         a, b = _free_pair(blocked, rng)
         _, astar = vs.voxel_search(blocked, a, b, False, *none, *work, 2 * search)
-        path, theta = vs.voxel_search(blocked, a, b, True, *none, *work, 2 * search + 1)
+        guide = vs.reverse_search(blocked, b, a) if guided else none
+        path, theta = vs.voxel_search(blocked, a, b, True, *guide, *work, 2 * search + 1)
         if not math.isfinite(astar):
             assert not math.isfinite(theta)
             continue

@@ -329,8 +329,9 @@ def voxel_search(blocked, s, goal, theta, rblocked, first, rcolumns, rg, rclosed
 
     The heuristic: with a reverse search (`reverse_space`, `reverse_start` on the static map, towards
     the goal; rg non-empty) A* takes its exact static cost-to-go (`cost_to_go`): exact where nothing
-    moved, admissible and consistent whatever more `blocked` blocks; without one, octile3 (A*) or the
-    straight line (Theta*). Returns (voxels (n, 3), cost in voxels), or an empty (0, 3) array and inf when
+    moved, admissible and consistent whatever more `blocked` blocks; Theta* takes that cost over
+    ANY_ANGLE, or the straight line where that is longer (`any_angle_h`). Without one, octile3 (A*) or
+    the straight line (Theta*). Returns (voxels (n, 3), cost in voxels), or an empty (0, 3) array and inf when
     unreachable or an end is blocked."""
     nx, ny, nz = blocked.shape
     si, sj, sk = s[0], s[1], s[2]
@@ -338,7 +339,7 @@ def voxel_search(blocked, s, goal, theta, rblocked, first, rcolumns, rg, rclosed
     if not (0 <= si < nx and 0 <= sj < ny and 0 <= sk < nz and 0 <= gi < nx and 0 <= gj < ny and 0 <= gk < nz) \
             or blocked[si, sj, sk] or blocked[gi, gj, gk]:
         return np.empty((0, 3), dtype=np.int64), INF
-    reverse = rg.shape[0] == blocked.size and not theta
+    reverse = rg.shape[0] == blocked.size
     start, target = (si * ny + sj) * nz + sk, (gi * ny + gj) * nz + gk
     _touch(g, closed, seen, pos, search, start)
     g[start] = 0.0
@@ -346,6 +347,8 @@ def voxel_search(blocked, s, goal, theta, rblocked, first, rcolumns, rg, rclosed
     tie = 0
     if reverse:
         h0 = cost_to_go(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, start)
+        if theta:
+            h0 = any_angle_h(h0, si, sj, sk, gi, gj, gk)
     else:
         h0 = euclid3(si, sj, sk, gi, gj, gk) if theta else octile3(si, sj, sk, gi, gj, gk)
     if h0 == INF:
@@ -391,6 +394,8 @@ def voxel_search(blocked, s, goal, theta, rblocked, first, rcolumns, rg, rclosed
                     h = cost_to_go(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, t)
                     if h == INF:                    # the goal cannot be reached from t even without movers
                         continue
+                    if theta:
+                        h = any_angle_h(h, a, b, c, gi, gj, gk)
                 else:
                     h = euclid3(a, b, c, gi, gj, gk) if theta else octile3(a, b, c, gi, gj, gk)
                 g[t] = gt
@@ -398,6 +403,21 @@ def voxel_search(blocked, s, goal, theta, rblocked, first, rcolumns, rg, rclosed
                 tie += 1
                 n = heap_push_min(keys, verts, pos, n, t, gt + h, 0.0 if theta else -gt, tie)
     return np.empty((0, 3), dtype=np.int64), INF
+
+
+# The grid's cost-to-go over an any-angle path's length is at most max over directions of octile / Euclid
+# (1.12809, at (1, 0.415, 0.317)) in open space; next to solids, where the grid may not cut a corner the line
+# of sight passes, it can be a little more: Theta* guided by it is then a slightly weighted search. Guided by
+# the straight line alone, it fans out behind every wall (a window's detour: 46 ms a search on windows:0,
+# against about 1 ms so).
+ANY_ANGLE = 1.1281
+
+
+@kernel(inline=True)
+def any_angle_h(cost, a, b, c, gi, gj, gk):
+    """Theta*'s heuristic from the static cost-to-go `cost` (voxels) at voxel (a, b, c): cost / ANY_ANGLE,
+    or the straight line to the goal where that is longer."""
+    return max(cost / ANY_ANGLE, euclid3(a, b, c, gi, gj, gk))
 
 
 @kernel

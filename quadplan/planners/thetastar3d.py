@@ -9,8 +9,9 @@ expanded neighbours instead. One line of sight per expansion instead of one per 
 makes Theta* affordable in 3-D. The line of sight walks every voxel the segment between two centres
 passes through (conservative where it crosses an edge or corner exactly), so the paths are clear of the
 inflated solids at the voxel resolution and never longer than A*'s (tests/test_voxel_search.py). The
-heuristic is the straight line (the grid's cost-to-go overestimates an any-angle path). Grid, replanning
-and follower: quadplan.planners.grid3d.
+heuristic is the static map's grid cost-to-go (astar3d's reverse search) scaled to an any-angle length
+(`voxel_search.any_angle_h`): the straight line alone let a search fan out behind every wall. Grid,
+replanning and follower: quadplan.planners.grid3d.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ from quadplan.planners.grid3d import SPACE, VoxelPlanner
 class ThetaStar3D(VoxelPlanner):
     name = "thetastar3d"
     description = "Lazy Theta* (any-angle) on a voxel grid (0.1 m), replanned every 0.5 s or when blocked"
+
+    uses_reverse = True
 
     def search(self, blocked: np.ndarray, start, goal, reverse: tuple):
         work, search = SPACE.arrays(blocked.size)

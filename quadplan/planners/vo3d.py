@@ -6,7 +6,8 @@ International Journal of Robotics Research 17(7), 1998.
 As `vo` (quadplan.planners.vo), with velocities, obstacles and the path in 3-D:
 
 1. The preferred velocity comes from `PathFollower3D` on a global Lazy Theta* path
-   (`voxel_search.voxel_search` with theta) over the static voxel map (`grid3d.StaticMap`: voxels of
+   (`voxel_search.voxel_search` with theta, guided by the map's cost-to-go as `thetastar3d` is) over the
+   static voxel map (`grid3d.StaticMap`: voxels of
    `resolution`, solids inflated by the quad's radius and half-height plus `map_margin`), planned at the
    first tick and again every `replan_period` s, when the quad is more than `replan_distance` off it, or
    when a static obstacle is first seen (limited sensing: it joins the map where it was seen).
@@ -121,7 +122,7 @@ class VelocityObstacle3D(Planner):
         self._debug: dict = {}
         self.follower.set_path(None)
         if obs is not None:      # the grid's size is checked (and refused in one line) before take-off
-            self._map = StaticMap(obs, self.resolution, self.map_margin, False, self.name)
+            self._map = StaticMap(obs, self.resolution, self.map_margin, True, self.name)
 
     def _plan_global(self, obs: Observation, p: np.ndarray) -> None:
         grid = self._map.grid
@@ -130,7 +131,7 @@ class VelocityObstacle3D(Planner):
         if start is not None and self._map.goal_voxel is not None:
             work, search = SPACE.arrays(grid.blocked.size)
             voxels, _ = vs.voxel_search(grid.blocked, np.array(start), np.array(self._map.goal_voxel), True,
-                                        *vs.no_reverse(), *work, search)
+                                        *self._map.reverse_from(start), *work, search)
         if not len(voxels):
             raise PlannerStuck("vo3d: no path to the goal on the static map")
         self.follower.set_path(np.vstack([p, grid.centre(voxels), goal_point(obs)]))
@@ -139,7 +140,7 @@ class VelocityObstacle3D(Planner):
     def _preferred(self, obs: Observation, p: np.ndarray) -> np.ndarray:
         """The follower's velocity toward its carrot, the global path replanned first when due (docstring)."""
         if self._map is None:
-            self._map = StaticMap(obs, self.resolution, self.map_margin, False, self.name)
+            self._map = StaticMap(obs, self.resolution, self.map_margin, True, self.name)
         grew = self._map.update(obs)
         path = self.follower.path
         if (grew or path is None or obs.time - self._last_plan >= self.replan_period

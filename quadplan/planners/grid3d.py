@@ -29,7 +29,6 @@ from __future__ import annotations
 import math
 import threading
 from abc import abstractmethod
-from dataclasses import replace
 
 import numpy as np
 
@@ -38,7 +37,7 @@ from quadplan.planners.base import SPEED, Observation, Planner, PlannerStuck, Se
 from quadplan.planners.follower import PathFollower3D
 from quadplan.planners.grid import DEFAULT_MARGIN
 from quadplan.planners.params import Param
-from quadplan.planners.voxels import VoxelGrid
+from quadplan.planners.voxels import VoxelGrid, swept_rows
 
 MAX_VOXELS = 4_000_000
 OPEN_TOP = 1.0          # m above the highest thing in an open world without a height
@@ -172,6 +171,7 @@ class VoxelBase(Planner):
 
     def reset(self, obs: Observation | None) -> None:
         self._map: StaticMap | None = None
+        self._work: np.ndarray | None = None
         self._last_replan = -math.inf
         self._no_path_since: float | None = None
         self._replanned, self._replans = False, 0
@@ -207,21 +207,16 @@ class VoxelBase(Planner):
     _position = staticmethod(position_of)
 
     def current_grid(self, obs: Observation) -> np.ndarray:
-        """The static layer with the movers marked on a copy, swept along their velocity."""
-        blocked = self._static.blocked.copy()
-        movers = obs.moving_obstacles
-        if movers:
-            grid = VoxelGrid.__new__(VoxelGrid)
-            grid.origin, grid.resolution, grid.shape, grid.blocked = (self._static.origin, self.resolution,
-                                                                      self._static.shape, blocked)
-            swept = []
-            for o in movers:
-                speed = math.hypot(float(o.velocity[0]), float(o.velocity[1]), float(o.vz))
-                n = 0 if speed == 0.0 else min(int(math.ceil(speed * self.sweep_horizon / (self.resolution / 2))), 20)
-                for t in np.linspace(0.0, self.sweep_horizon, n + 1):
-                    swept.append(replace(o, position=o.position + o.velocity * t, z=o.z + o.vz * t))
-            grid.mark(swept, *self._inflation(obs))
-        return blocked
+        """The static layer with the movers marked, swept along their velocity, on a buffer kept from tick
+        to tick (a fresh copy of a grid of millions of voxels each tick cost more than the marking):
+        valid until the next call."""
+        static = self._static.blocked
+        if self._work is None or self._work.shape != static.shape:
+            self._work = np.empty_like(static)
+        np.copyto(self._work, static)
+        rows = swept_rows(obs.moving_obstacles, self.sweep_horizon, self.resolution / 2)
+        self._static.mark_rows(rows, *self._inflation(obs), into=self._work)
+        return self._work
 
     # -- the tick -------------------------------------------------------------------------------------
 

@@ -36,6 +36,23 @@ def solid_rows(obstacles) -> np.ndarray:
     return rows
 
 
+def swept_rows(movers, horizon: float, step: float) -> np.ndarray:
+    """The kernel's rows of moving `ObstacleState`s swept along their observed velocity over `horizon` s:
+    each at n + 1 evenly spaced times from 0 to `horizon`, n = ceil(speed x horizon / step), at most 20."""
+    out = [np.zeros((0, _k.ROW_WIDTH))]
+    for o in movers:
+        speed = math.hypot(float(o.velocity[0]), float(o.velocity[1]), float(o.vz))
+        n = 0 if speed == 0.0 else min(int(math.ceil(speed * horizon / step)), 20)
+        t = np.arange(n + 1) * (horizon / max(n, 1))     # np.linspace(0, horizon, n + 1), without its overhead
+        t[-1] = horizon if n else 0.0
+        rows = np.repeat(solid_rows([o]), n + 1, axis=0)
+        rows[:, _k.X] = o.position[0] + o.velocity[0] * t
+        rows[:, _k.Y] = o.position[1] + o.velocity[1] * t
+        rows[:, _k.Z] = o.z + o.vz * t
+        out.append(rows)
+    return np.concatenate(out)
+
+
 class VoxelGrid:
     """A boolean occupancy array (True = blocked) over a box of space."""
 
@@ -59,7 +76,13 @@ class VoxelGrid:
     def mark(self, obstacles, horizontal: float, vertical: float) -> None:
         """Block the voxels the inflated obstacles hold."""
         if len(obstacles):
-            _k.mark(self.blocked, self.origin, self.resolution, solid_rows(obstacles), float(horizontal),
+            self.mark_rows(solid_rows(obstacles), horizontal, vertical)
+
+    def mark_rows(self, rows: np.ndarray, horizontal: float, vertical: float, into: np.ndarray | None = None) -> None:
+        """Block the voxels the inflated solids (the kernel's rows) hold, in `blocked` or in `into` (an array
+        of the grid's shape)."""
+        if len(rows):
+            _k.mark(self.blocked if into is None else into, self.origin, self.resolution, rows, float(horizontal),
                     float(vertical))
 
     def index_of(self, point) -> tuple[int, int, int]:

@@ -95,13 +95,35 @@ def test_the_choice_is_the_nearest_admissible_to_the_preferred_and_previous_velo
     p, cand, terms = _random_case(8, n_terms=5)
     clearance = np.empty(len(cand))
     pref, prev = np.array([1.0, 0.2, 0.1]), np.array([0.5, -0.5, 0.0])
-    k, n = vo3d.select(*p, cand, terms, R, H, 0.0, 4.0, 0.5, 0.05, clearance, *pref, True, *prev, 0.5)
+    vo3d.candidate_clearances(*p, cand, terms, R, H, 0.0, 4.0, 0.5, 0.05, clearance)
+    k, n = vo3d.choose(cand, clearance, *pref, True, *prev, 0.5)
     ok = clearance > 0
     assert 0 < n == ok.sum() < len(cand)
     cost = np.linalg.norm(cand - pref, axis=1) + 0.5 * np.linalg.norm(cand - prev, axis=1)
     assert k == int(np.argmin(np.where(ok, cost, np.inf)))
     k, n = vo3d.choose(cand, clearance - 100.0, *pref, True, *prev, 0.5)       # none admissible
     assert n == 0 and k == int(np.argmax(clearance))
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_select_chooses_as_choose_on_every_clearance_with_fewer_of_them(seed):
+    """`select` evaluates candidates in order of preference until the first admissible one: the same index
+    as `choose` over every candidate's clearance (ties included: duplicated candidates), fewer clearances
+    evaluated when some candidate is admissible, and all of them when none is."""
+    rng = np.random.default_rng(seed)
+    p, cand, terms = _random_case(seed, n_terms=int(rng.integers(1, 12)))
+    cand = np.vstack([cand, cand[: len(cand) // 3]])                        # exact ties of cost
+    pref, prev = rng.normal(0, 1, 3), rng.normal(0, 1, 3)
+    for top, has_previous in ((4.0, True), (4.0, False), (p[2] + 0.05, True)):   # the last: none admissible
+        every = np.empty(len(cand))
+        vo3d.candidate_clearances(*p, cand, terms, R, H, 0.0, top, 0.5, 0.05, every)
+        want, admissible = vo3d.choose(cand, every, *pref, has_previous, *prev, 0.5)
+        some = np.empty(len(cand))
+        got = vo3d.select(*p, cand, terms, R, H, 0.0, top, 0.5, 0.05, some, *pref, has_previous, *prev, 0.5)
+        assert got == want
+        done = ~np.isnan(some)
+        assert np.array_equal(some[done], every[done])
+        assert done.all() if admissible == 0 else done.sum() <= len(cand) - admissible + 1
 
 
 def test_the_kernels_compiled_equal_the_kernels_interpreted():

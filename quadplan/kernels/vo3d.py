@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from quadplan.kernels import kernel
 from quadplan.kernels.space import HH, HX, HY, KIND, PRISM_BOX, PX, PY, PZ, RADIUS, ROW_WIDTH, VX, VY, VZ, clearance
 
@@ -75,21 +77,28 @@ def candidate_clearances(x, y, z, cand, terms, quad_radius, quad_half_height, fl
     `level_margin` (planes: the least is at an end). Terms whose bounding balls stay farther apart than
     the least so far cannot lower it and are skipped."""
     for m in range(cand.shape[0]):
-        vx, vy, vz = cand[m, 0], cand[m, 1], cand[m, 2]
-        z_end = z + vz * level_horizon
-        low = z if z < z_end else z_end
-        high = z if z > z_end else z_end
-        best = min(low - quad_half_height - floor, top - high - quad_half_height) - level_margin
-        for k in range(terms.shape[0]):
-            term = terms[k]
-            lower = (_approach(term, x, y, z, vx, vy, vz) - _bound(term, quad_radius, quad_half_height)
-                     - term[HALF_STEP] - term[MARGIN])
-            if lower >= best:
-                continue
-            c = horizon_clearance(term, x, y, z, vx, vy, vz, quad_radius, quad_half_height)
-            if c < best:
-                best = c
-        out[m] = best
+        out[m] = candidate_clearance(x, y, z, cand[m, 0], cand[m, 1], cand[m, 2], terms, quad_radius,
+                                     quad_half_height, floor, top, level_horizon, level_margin)
+
+
+@kernel(inline=True)
+def candidate_clearance(x, y, z, vx, vy, vz, terms, quad_radius, quad_half_height, floor, top, level_horizon,
+                        level_margin):
+    """One candidate velocity's clearance (`candidate_clearances`)."""
+    z_end = z + vz * level_horizon
+    low = z if z < z_end else z_end
+    high = z if z > z_end else z_end
+    best = min(low - quad_half_height - floor, top - high - quad_half_height) - level_margin
+    for k in range(terms.shape[0]):
+        term = terms[k]
+        lower = (_approach(term, x, y, z, vx, vy, vz) - _bound(term, quad_radius, quad_half_height)
+                 - term[HALF_STEP] - term[MARGIN])
+        if lower >= best:
+            continue
+        c = horizon_clearance(term, x, y, z, vx, vy, vz, quad_radius, quad_half_height)
+        if c < best:
+            best = c
+    return best
 
 
 @kernel
@@ -111,18 +120,38 @@ def choose(cand, clearance_of, px, py, pz, has_previous, qx, qy, qz, smoothing):
     for m in range(cand.shape[0]):
         if not clearance_of[m] > 0.0:
             continue
-        cost = math.sqrt((cand[m, 0] - px) ** 2 + (cand[m, 1] - py) ** 2 + (cand[m, 2] - pz) ** 2)
-        if has_previous:
-            cost += smoothing * math.sqrt((cand[m, 0] - qx) ** 2 + (cand[m, 1] - qy) ** 2 + (cand[m, 2] - qz) ** 2)
+        cost = _cost(cand, m, px, py, pz, has_previous, qx, qy, qz, smoothing)
         if cost < least:
             best, least = m, cost
     return best, admissible
 
 
+@kernel(inline=True)
+def _cost(cand, m, px, py, pz, has_previous, qx, qy, qz, smoothing):
+    """|v - preferred| + smoothing |v - previous| of candidate m."""
+    cost = math.sqrt((cand[m, 0] - px) ** 2 + (cand[m, 1] - py) ** 2 + (cand[m, 2] - pz) ** 2)
+    if has_previous:
+        cost += smoothing * math.sqrt((cand[m, 0] - qx) ** 2 + (cand[m, 1] - qy) ** 2 + (cand[m, 2] - qz) ** 2)
+    return cost
+
+
 @kernel
 def select(x, y, z, cand, terms, quad_radius, quad_half_height, floor, top, level_horizon, level_margin,
            clearance_of, px, py, pz, has_previous, qx, qy, qz, smoothing):
-    """candidate_clearances into `clearance_of`, then choose: one call per tick."""
+    """`choose`'s choice on `candidate_clearances`, with as few clearances as it takes: the candidates in
+    order of cost (ties by index, as `choose` breaks them) until the first admissible one, which is its
+    choice; every candidate only when none is. clearance_of[m] holds the clearances evaluated, NaN for the
+    others. Returns the chosen index. One call per tick."""
+    n = cand.shape[0]
+    costs = np.empty(n)
+    for m in range(n):
+        costs[m] = _cost(cand, m, px, py, pz, has_previous, qx, qy, qz, smoothing)
+        clearance_of[m] = np.nan
+    for m in np.argsort(costs, kind="mergesort"):
+        clearance_of[m] = candidate_clearance(x, y, z, cand[m, 0], cand[m, 1], cand[m, 2], terms, quad_radius,
+                                              quad_half_height, floor, top, level_horizon, level_margin)
+        if clearance_of[m] > 0.0 and costs[m] == costs[m]:
+            return m
     candidate_clearances(x, y, z, cand, terms, quad_radius, quad_half_height, floor, top, level_horizon,
                          level_margin, clearance_of)
-    return choose(cand, clearance_of, px, py, pz, has_previous, qx, qy, qz, smoothing)
+    return choose(cand, clearance_of, px, py, pz, has_previous, qx, qy, qz, smoothing)[0]

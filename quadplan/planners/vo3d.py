@@ -202,19 +202,25 @@ class VelocityObstacle3D(Planner):
         top = obs.arena_height if obs.arena_height is not None else math.inf
         clearances = np.empty(len(candidates))
         q = (0.0, 0.0, 0.0) if self._previous is None else tuple(float(v) for v in self._previous)
-        k, admissible = vo3d.select(float(p[0]), float(p[1]), float(p[2]), candidates, self._terms(obs, p),
-                                    float(obs.quad_radius), float(obs.quad_half_height), 0.0, float(top),
-                                    self.static_horizon, self.static_margin, clearances,
-                                    float(preferred[0]), float(preferred[1]), float(preferred[2]),
-                                    self._previous is not None, *q, self.smoothing)
+        scene = (float(p[0]), float(p[1]), float(p[2]), candidates, self._terms(obs, p), float(obs.quad_radius),
+                 float(obs.quad_half_height), 0.0, float(top), self.static_horizon, self.static_margin)
+        k = vo3d.select(*scene, clearances, float(preferred[0]), float(preferred[1]), float(preferred[2]),
+                        self._previous is not None, *q, self.smoothing)
         chosen = candidates[k].copy()
         self._previous = chosen
         self._debug = {"path": self.follower.path.copy(), "velocity": chosen, "preferred": preferred,
-                       "admissible": int(admissible), "clearance": float(clearances[k]),
-                       "candidates": candidates, "clearances": clearances}
+                       "clearance": float(clearances[k]), "candidates": candidates}
+        self._scene = scene
         if planar:
             return Setpoint(velocity=(float(chosen[0]), float(chosen[1])))
         return Setpoint(velocity=(float(chosen[0]), float(chosen[1]), float(chosen[2])))
 
     def debug(self) -> dict:
-        return dict(self._debug)
+        """The tick's values; every candidate's clearance is computed here, for an observer (the choice
+        needs only those up to the first admissible candidate in order of preference)."""
+        out = dict(self._debug)
+        if "candidates" in out:
+            clearances = np.empty(len(out["candidates"]))
+            vo3d.candidate_clearances(*self._scene, clearances)
+            out.update(clearances=clearances, admissible=int((clearances > 0.0).sum()))
+        return out

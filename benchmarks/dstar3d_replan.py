@@ -40,7 +40,7 @@ class SideBySide(DStarLite3DPlanner):
         path, cost = super().search(blocked, start, goal, reverse)
         t1 = time.perf_counter()
         work, n = SPACE.arrays(blocked.size)
-        _, expect = vs.voxel_search(blocked, start, goal, False, *reverse, *work, n)
+        _, expect = vs.voxel_search(blocked, start, goal, False, *reverse(), *work, n)
         t2 = time.perf_counter()
         self.rows.append(((t1 - t0) * 1e3, (t2 - t1) * 1e3, self._dstar.changed, cost == expect))
         return path, cost

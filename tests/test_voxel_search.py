@@ -144,6 +144,32 @@ def test_lazy_theta_paths_are_free_and_no_longer_than_astars(seed, guided):
             assert vs.line_of_sight(blocked, *p, *q) and _segment_voxels_free(blocked, p, q)
 
 
+@pytest.mark.parametrize("theta", [False, True])
+def test_a_search_on_a_budget_gives_the_same_answer_or_gives_up(theta):
+    """With `budget` expansions a search returns what it returns without one, or gives up (-1): the more
+    budget the later it gives up, and with more budget than voxels it never does."""
+    blocked = _world(4, density=0.12)
+    rng = np.random.default_rng(31)
+    work = vs.search_space(blocked.size)
+    none = vs.no_reverse()
+    number = iter(range(1, 10_000))
+    gave_up = kept = 0
+    for _ in range(10):
+        a, b = _free_pair(blocked, rng)
+        path, cost = vs.voxel_search(blocked, a, b, theta, *none, *work, next(number))
+        outcomes = []
+        for budget in (1, 5, 20, 80, 320, blocked.size + 1):
+            got, c = vs.voxel_search(blocked, a, b, theta, *none, *work, next(number), budget)
+            outcomes.append(c == -1.0)
+            if c == -1.0:
+                assert len(got) == 0
+            else:
+                assert c == cost and np.array_equal(got, path)
+        assert outcomes == sorted(outcomes, reverse=True) and not outcomes[-1]   # gives up, then never again
+        gave_up, kept = gave_up + sum(outcomes), kept + outcomes.count(False)
+    assert gave_up and kept
+
+
 def test_compiled_kernels_equal_interpreted():
     ref = kernels.interpreted(vs)
     blocked = _world(9, shape=(10, 9, 6))

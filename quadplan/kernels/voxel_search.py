@@ -321,7 +321,7 @@ def resume(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, t):
 
 @kernel
 def voxel_search(blocked, s, goal, theta, rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn,
-                 g, parent, closed, seen, keys, verts, pos, search):
+                 g, parent, closed, seen, keys, verts, pos, search, budget=0):
     """A* (keys (f, -g, push counter)), or with `theta` Lazy Theta* (Nash, Koenig and Tovey 2010: keys
     (f, 0, push counter); a vertex takes its parent's parent on trust when queued and is checked when
     expanded), from voxel `s` to voxel `goal` (index triples), in `search_space`'s arrays as search
@@ -332,7 +332,8 @@ def voxel_search(blocked, s, goal, theta, rblocked, first, rcolumns, rg, rclosed
     moved, admissible and consistent whatever more `blocked` blocks; Theta* takes that cost over
     ANY_ANGLE, or the straight line where that is longer (`any_angle_h`). Without one, octile3 (A*) or
     the straight line (Theta*). Returns (voxels (n, 3), cost in voxels), or an empty (0, 3) array and inf when
-    unreachable or an end is blocked."""
+    unreachable or an end is blocked; with `budget` > 0, an empty array and -1 once that many vertices are
+    expanded without reaching the goal."""
     nx, ny, nz = blocked.shape
     si, sj, sk = s[0], s[1], s[2]
     gi, gj, gk = goal[0], goal[1], goal[2]
@@ -354,6 +355,7 @@ def voxel_search(blocked, s, goal, theta, rblocked, first, rcolumns, rg, rclosed
     if h0 == INF:
         return np.empty((0, 3), dtype=np.int64), INF
     n = heap_set(keys, verts, pos, 0, start, h0, 0.0, tie)
+    expanded = 0
     while n > 0:
         u = verts[0]
         n = heap_remove(keys, verts, pos, n, u)
@@ -375,6 +377,9 @@ def voxel_search(blocked, s, goal, theta, rblocked, first, rcolumns, rg, rclosed
         if u == target:
             return trace(parent, start, target, ny, nz), g[target]
         closed[u] = True
+        expanded += 1
+        if expanded == budget:
+            return np.empty((0, 3), dtype=np.int64), -1.0
         pu = parent[u]
         pi, pj, pk = pu // (ny * nz), (pu // nz) % ny, pu % nz
         for m in range(26):

@@ -30,4 +30,4 @@ class AStar3D(VoxelPlanner):
 
     def search(self, blocked: np.ndarray, start, goal, reverse: tuple):
         work, search = SPACE.arrays(blocked.size)
-        return vs.voxel_search(blocked, start, goal, False, *reverse, *work, search)
+        return vs.voxel_search(blocked, start, goal, False, *reverse(), *work, search)

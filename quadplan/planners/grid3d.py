@@ -150,7 +150,7 @@ STUCK = Param("stuck_timeout", float, 10.0, "s without a path before stuck", 0.0
 
 class VoxelBase(Planner):
     """What every voxel planner has: the static map, movers marked each tick, the search. Subclasses
-    implement `search(blocked, start, goal, reverse) -> (voxels (n, 3), cost)` (`reverse` the static
+    implement `search(blocked, start, goal, reverse) -> (voxels (n, 3), cost)` (`reverse()` the static
     cost-to-go's reverse search, `voxel_search.reverse_search`, when `uses_reverse`) and `plan`."""
 
     dims = 3
@@ -195,8 +195,12 @@ class VoxelBase(Planner):
         return self._map.update(obs)
 
     @abstractmethod
-    def search(self, blocked: np.ndarray, start, goal, reverse: tuple) -> tuple[np.ndarray, float]:
-        """Voxels (n, 3) from start to goal joined by line of sight, and the cost; none when unreachable."""
+    def search(self, blocked: np.ndarray, start, goal, reverse) -> tuple[np.ndarray, float]:
+        """Voxels (n, 3) from start to goal joined by line of sight, and the cost; none when unreachable.
+        `reverse()`: the static cost-to-go's reverse search, begun towards `start` at the first call."""
+
+    def _reverse_from(self, start):
+        return lambda: self._map.reverse_from(start)
 
     # -- the grid -------------------------------------------------------------------------------------
 
@@ -258,7 +262,7 @@ class VoxelPlanner(VoxelBase):
             voxels = np.empty((0, 3), dtype=np.int64)
             if start is not None and self._goal_voxel is not None:
                 voxels, _ = self.search(blocked, np.array(start), np.array(self._goal_voxel),
-                                        self._map.reverse_from(start))
+                                        self._reverse_from(start))
             self._voxels = voxels if len(voxels) else None
             self.follower.set_path(None if self._voxels is None else
                                    np.vstack([p, self._static.centre(self._voxels), self._goal(obs)]))

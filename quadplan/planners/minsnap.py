@@ -93,7 +93,7 @@ class MinSnap(VoxelBase):
 
     def search(self, blocked, start, goal, reverse):
         work, search = SPACE.arrays(blocked.size)
-        return vs.voxel_search(blocked, start, goal, False, *reverse, *work, search)
+        return vs.voxel_search(blocked, start, goal, False, *reverse(), *work, search)
 
     # -- the trajectory -----------------------------------------------------------------------------
 
@@ -148,7 +148,7 @@ class MinSnap(VoxelBase):
             voxels = np.empty((0, 3), dtype=np.int64)
             if start is not None and self._goal_voxel is not None:
                 voxels, _ = self.search(blocked, np.array(start), np.array(self._goal_voxel),
-                                        self._map.reverse_from(start))
+                                        self._reverse_from(start))
             self._traj = None if not len(voxels) else self._trajectory(blocked, p, v, voxels, self._goal(obs))
             self._t0, t = obs.time, 0.0
         if self._traj is None:

@@ -9,9 +9,10 @@ expanded neighbours instead. One line of sight per expansion instead of one per 
 makes Theta* affordable in 3-D. The line of sight walks every voxel the segment between two centres
 passes through (conservative where it crosses an edge or corner exactly), so the paths are clear of the
 inflated solids at the voxel resolution and never longer than A*'s (tests/test_voxel_search.py). The
-heuristic is the static map's grid cost-to-go (astar3d's reverse search) scaled to an any-angle length
-(`voxel_search.any_angle_h`): the straight line alone let a search fan out behind every wall. Grid,
-replanning and follower: quadplan.planners.grid3d.
+heuristic is the straight line while a search stays within a budget of expansions (`straight_line_first`);
+once one does not (behind a wall it fans out), the episode's searches take the static map's grid cost-to-go
+(astar3d's reverse search) scaled to an any-angle length (`voxel_search.any_angle_h`). Grid, replanning
+and follower: quadplan.planners.grid3d.
 """
 
 from __future__ import annotations
@@ -30,6 +31,29 @@ class ThetaStar3D(VoxelPlanner):
 
     uses_reverse = True
 
-    def search(self, blocked: np.ndarray, start, goal, reverse: tuple):
+    def reset(self, obs) -> None:
+        super().reset(obs)
+        self._guided = False
+
+    def search(self, blocked: np.ndarray, start, goal, reverse):
+        if not self._guided:
+            voxels, cost = straight_line_first(blocked, start, goal)
+            if cost >= 0.0:
+                return voxels, cost
+            self._guided = True
         work, search = SPACE.arrays(blocked.size)
-        return vs.voxel_search(blocked, start, goal, True, *reverse, *work, search)
+        return vs.voxel_search(blocked, start, goal, True, *reverse(), *work, search)
+
+
+BUDGET = 100        # expansions per voxel of straight-line distance before Theta* takes the cost-to-go's guidance
+
+
+def straight_line_first(blocked: np.ndarray, start, goal) -> tuple[np.ndarray, float]:
+    """Lazy Theta* guided by the straight line, given up after BUDGET expansions per voxel of the distance
+    between the ends (at least 1,000; cost -1 then). In open worlds it expands a few hundred voxels (forest,
+    canopy, urban, dodge: at most 85 per voxel of distance); behind a wall it fans out (windows: up to 565,
+    250 ms a search), and the cost-to-go's guidance, whose reverse search is paid for once, is cheaper."""
+    work, search = SPACE.arrays(blocked.size)
+    distance = float(np.linalg.norm(np.asarray(start, dtype=float) - np.asarray(goal, dtype=float)))
+    return vs.voxel_search(blocked, start, goal, True, *vs.no_reverse(), *work, search,
+                           max(int(BUDGET * distance), 1000))

@@ -209,18 +209,20 @@ def test_the_static_cost_to_go_stays_an_exact_search_heuristic_when_movers_block
 
 @pytest.mark.parametrize("seed", range(3))
 def test_a_completed_reverse_search_holds_dijkstras_field_everywhere(seed):
-    """Run to its end (what mppi does once per static map), the reverse search has closed every voxel the
-    goal can be reached from, with scipy's Dijkstra cost, and left the others open at inf: each later
-    lookup is one read."""
+    """As if run to its end (what mppi takes once per static map), the reverse search has closed every voxel
+    the goal can be reached from, with scipy's Dijkstra cost, and left the others open at inf: each later
+    lookup is one read, the value a search resumed on demand finds."""
     blocked = _world(seed)
     a, b = _free_pair(blocked, np.random.default_rng(7 + seed))
-    reverse = vs.reverse_search(blocked, b, a)
-    vs.complete_reverse(*reverse)
+    reverse = vs.completed_reverse(blocked, b)
     rg, rclosed, rn = reverse[3], reverse[4], reverse[8]
     ref = dijkstra(_graph(blocked), indices=int(np.ravel_multi_index(b, blocked.shape)))
     reach = np.isfinite(ref)
     assert rn[0] == 0 and np.array_equal(rclosed, reach)
     assert np.allclose(rg[reach], ref[reach], atol=1e-9) and np.isinf(rg[~reach]).all()
+    lazy = vs.reverse_search(blocked, b, a)
+    for t in np.random.default_rng(seed).integers(blocked.size, size=40):
+        assert vs.cost_to_go(*lazy, int(t)) == vs.cost_to_go(*reverse, int(t))
 
 
 def _column_world(seed, shape=(16, 14, 6)):

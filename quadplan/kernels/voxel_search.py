@@ -288,11 +288,15 @@ def cost_to_go(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, 
     return rg[t] if rclosed[t] else INF
 
 
-@kernel
-def complete_reverse(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn):
-    """Run the reverse search to its end: every voxel's cost-to-go exact, each later lookup one read
-    (for a planner that asks for many voxels all over the map, as MPPI's roll-outs do)."""
-    resume(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, -1)
+def completed_reverse(rblocked, goal):
+    """A reverse search's arguments, as if run to its end: every voxel's cost-to-go exact, each later lookup
+    one read (for a planner that asks for voxels all over the map, as MPPI's roll-outs do). It is Dijkstra's
+    field from `goal` (`distance_field`: the same dyadic sums, a third cheaper than running the search out
+    with its heuristic), closed where finite, the heap empty."""
+    goal = np.asarray(goal, dtype=np.int64)
+    rg = distance_field(rblocked, goal[0], goal[1], goal[2]).reshape(-1)
+    keys, verts, pos = new_heap(1)
+    return rblocked, goal, np.zeros(0), rg, np.isfinite(rg), keys, verts, pos, np.zeros(1, dtype=np.int64)
 
 
 @kernel(inline=True)

@@ -119,15 +119,14 @@ class StaticMap:
         # it needs no aim.
         self._begun = not (self.use_reverse and self.goal_voxel is not None)
         if not self._begun and self.complete:
-            self.reverse_from(nearest_free(grid.blocked, grid.index_of(position_of(obs))) or self.goal_voxel)
+            self._begun = True
+            self.reverse = vs.completed_reverse(grid.blocked, self.goal_voxel)
 
     def reverse_from(self, start) -> tuple:
         """The reverse search (`voxel_search.reverse_search`), begun towards voxel `start` if not yet begun."""
         if not self._begun:
             self._begun = True
             self.reverse = vs.reverse_search(self.grid.blocked, self.goal_voxel, start)
-            if self.complete:
-                vs.complete_reverse(*self.reverse)
         return self.reverse
 
     def update(self, obs: Observation) -> bool:

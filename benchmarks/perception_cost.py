@@ -12,10 +12,13 @@ absolute times).
 
 The pipeline after the rays (quadplan/perception/pipeline.py: the returns filtered, `explains`, the tracker,
 the map's integration, then per tick the boxes and tracks as obstacles), measured inside flown episodes
-under the default depth camera (64 × 48, 20 Hz) and the LiDAR, on the same two worlds: per scan, the
-rays (`RayCaster.scan`) against the rest, each stage timed around its call. And the whole episode's wall
-time under `depth` and `lidar-16` against `oracle`, the same planner, scenario and seed, flown in turn
-in each round (`--episodes-only` / `--scans-only` run one part).
+under the default depth camera (64 × 48, 20 Hz) and the LiDAR, on the same two worlds, each stage timed
+around its call. Per scan: `mj_multiRay` alone (timed around its call inside `RayCaster.scan`), the whole
+`RayCaster.scan`, and the rest of perception against each: "after scan" is everything but
+`RayCaster.scan`; "after multiRay" everything but `mj_multiRay` (the scan's turn of the rays, its noise
+models and its `Scan` too), the issue's measure (target: at most 1.0 × `mj_multiRay`). And the whole
+episode's wall time under `depth` and `lidar-16` against `oracle`, the same planner, scenario and seed,
+flown in turn in each round (`--episodes-only` / `--scans-only` run one part).
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import numpy as np
 os.environ.setdefault("MUJOCO_GL", "disable")
 
 from quadplan.flight.sim import EpisodeRun  # noqa: E402
+from quadplan.perception import rays as rays_module  # noqa: E402
 from quadplan.perception.rays import DEPTH, LIDAR, RayCaster, depth_directions, lidar_directions  # noqa: E402
 from quadplan.worlds.scenario import load_scenario  # noqa: E402
 from quadplan.worlds.world import build_world  # noqa: E402
@@ -130,21 +134,40 @@ def fly(ref: str, planner: str, condition: str, stages: dict | None = None) -> f
     obs = run.start()
     if stages is not None:
         _instrument(run._sensor._perception, stages)
-    p.seed(0)
-    p.reset(obs)
-    while (obs := run.next_tick()) is not None:
-        try:
-            sp = p.plan(obs)
-        except Exception as e:  # noqa: BLE001 - a stuck planner ends its episode, as in run_episode
-            run.end_with("stuck", str(e))
-            break
-        run.apply(sp)
+    try:
+        p.seed(0)
+        p.reset(obs)
+        while (obs := run.next_tick()) is not None:
+            try:
+                sp = p.plan(obs)
+            except Exception as e:  # noqa: BLE001 - a stuck planner ends its episode, as in run_episode
+                run.end_with("stuck", str(e))
+                break
+            run.apply(sp)
+    finally:
+        rays_module.mujoco = mujoco
     return time.perf_counter() - t0
 
 
+class _TimedMuJoCo:
+    """The mujoco module as the rays module sees it, with `mj_multiRay` timed into `stages["multiray"]`."""
+
+    def __init__(self, stages: dict):
+        self._stages = stages
+
+    def __getattr__(self, name):
+        return getattr(mujoco, name)
+
+    def mj_multiRay(self, *args):
+        t0 = time.perf_counter()
+        mujoco.mj_multiRay(*args)
+        self._stages["multiray"] = self._stages.get("multiray", 0.0) + time.perf_counter() - t0
+
+
 def _instrument(perception, stages: dict) -> None:
-    """Time the rays, the scan's whole processing and the whole capture around their calls (the instance's
-    methods wrapped; the code under test is unchanged)."""
+    """Time mj_multiRay, the rays, the scan's whole processing and the whole capture around their calls (the
+    instance's methods wrapped, the rays module's mujoco swapped for a timed one until the flight ends; the
+    code under test is unchanged)."""
     def timed(name, f):
         def call(*args, **kwargs):
             t0 = time.perf_counter()
@@ -154,13 +177,15 @@ def _instrument(perception, stages: dict) -> None:
             return out
         return call
 
+    rays_module.mujoco = _TimedMuJoCo(stages)
     perception.caster.scan = timed("rays", perception.caster.scan)
     perception._scan = timed("scan", perception._scan)
     perception.capture = timed("capture", perception.capture)
 
 
 def measure_pipeline(rounds: int) -> list[dict]:
-    """Per scan: the rays against the pipeline after them, in flown episodes (fastest round)."""
+    """Per scan: mj_multiRay and the rays against the pipeline after them, in flown episodes (the round with
+    the least after mj_multiRay)."""
     rows = []
     for ref in WORLDS:
         for condition in ("depth", "lidar-16"):
@@ -169,13 +194,15 @@ def measure_pipeline(rounds: int) -> list[dict]:
                 stages: dict = {}
                 fly(ref, "straight", condition, stages)
                 scans, ticks = stages["rays#"], stages["capture#"]
-                rays = stages["rays"] / scans
-                after = (stages["capture"] - stages["rays"]) / scans      # all but the rays, per scan
-                row = dict(world=ref, condition=condition, scans=scans, ticks=ticks, rays_us=rays * 1e6,
-                           map_track_us=(stages["scan"] - stages["rays"]) / scans * 1e6,
+                multiray, rays = stages["multiray"] / scans, stages["rays"] / scans
+                after = (stages["capture"] - stages["rays"]) / scans      # all but RayCaster.scan, per scan
+                rest = (stages["capture"] - stages["multiray"]) / scans   # all but mj_multiRay, per scan
+                row = dict(world=ref, condition=condition, scans=scans, ticks=ticks, multiray_us=multiray * 1e6,
+                           rays_us=rays * 1e6, map_track_us=(stages["scan"] - stages["rays"]) / scans * 1e6,
                            obstacles_us_per_tick=(stages["capture"] - stages["scan"]) / ticks * 1e6,
-                           after_us=after * 1e6, ratio=after / rays)
-                if best is None or row["after_us"] < best["after_us"]:
+                           after_us=after * 1e6, ratio=after / rays, rest_us=rest * 1e6,
+                           rest_ratio=rest / multiray)
+                if best is None or row["rest_us"] < best["rest_us"]:
                     best = row
             rows.append(best)
     return rows
@@ -215,12 +242,14 @@ def main(argv=None) -> int:
         out["pipeline"] = rows = measure_pipeline(args.flights)
         print(f"\nThe pipeline after the rays, per scan, in flown episodes (planner straight, seed 0; fastest of "
               f"{args.flights})")
-        print(f"{'world':12} {'condition':9} {'scans':>5} | {'rays us':>8} | {'map+track us':>12} "
-              f"{'obstacles us/tick':>17} | {'after rays us':>13} {'ratio':>5}")
+        print(f"{'':28} | {'multiRay':>8} {'scan':>5} | {'map+track':>9} {'obstacles':>9} | {'after scan':>14} | "
+              f"{'after multiRay':>14}")
+        print(f"{'world':12} {'condition':9} {'scans':>5} | {'us':>8} {'us':>5} | {'us':>9} {'us/tick':>9} | "
+              f"{'us':>6} {'ratio':>7} | {'us':>6} {'ratio':>7}")
         for r in rows:
-            print(f"{r['world']:12} {r['condition']:9} {r['scans']:5d} | {r['rays_us']:8.0f} | "
-                  f"{r['map_track_us']:12.0f} {r['obstacles_us_per_tick']:17.0f} | {r['after_us']:13.0f} "
-                  f"{r['ratio']:5.2f}")
+            print(f"{r['world']:12} {r['condition']:9} {r['scans']:5d} | {r['multiray_us']:8.0f} {r['rays_us']:5.0f} | "
+                  f"{r['map_track_us']:9.0f} {r['obstacles_us_per_tick']:9.0f} | {r['after_us']:6.0f} "
+                  f"{r['ratio']:7.2f} | {r['rest_us']:6.0f} {r['rest_ratio']:7.2f}")
         out["episodes"] = rows = measure_episodes(args.flights)
         print(f"\nWhole episodes, wall time (seed 0; fastest of {args.flights})")
         print(f"{'world':12} {'planner':9} | {'oracle s':>8} {'depth s':>8} {'lidar s':>8} | {'depth x':>7} "

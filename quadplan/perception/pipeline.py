@@ -103,7 +103,11 @@ class Perception:
         self.last_scan = None                   # the newest Scan (quadplan.perception.rays)
         self.points = np.empty((0, 3))          # its kept returns
         self._boxes: tuple[ObstacleState, ...] = ()
-        self._made: dict[tuple, ObstacleState] = {}    # the boxes' obstacles by their corners in voxels
+        self._made: dict[int, ObstacleState] = {}      # the boxes' obstacles by their packed corners in voxels
+        # A box's corners [i0, j0, k0, i1, j1, k1] (i1 <= nx) packed into one int64 (mixed radix n + 1 per
+        # corner: at most ((nx + 1)(ny + 1)(nz + 1))^2 <= (8 MAX_VOXELS)^2, well inside int64).
+        radix = [n + 1 for n in self.map.shape] * 2
+        self._pack = np.array([math.prod(radix[a + 1:]) for a in range(6)], dtype=np.int64)
         self._version = None
         self._occupancy: Occupancy = self.map.view()
 
@@ -113,24 +117,29 @@ class Perception:
         frame = math.floor(round(t * self.planner_rate) * self.rate / self.planner_rate + 1e-9)
         if frame > self._frame:
             self._frame = frame
-            self._scan(t)
-        movers = tuple(self._mover(k) for k in self.tracker.tracks(t) if k.moving)
+            tracks = self._scan(t)
+        else:
+            tracks = self.tracker.tracks(t)
+        movers = tuple(self._mover(k) for k in tracks if k.moving)
         return replace(truth, obstacles=self._static() + movers, points=self.points, occupancy=self._occupancy)
 
-    def _scan(self, t: float) -> None:
+    def _scan(self, t: float) -> list:
+        """Scan, track and map (module docstring, steps 1-3); return the tracks at t."""
         scan = self.last_scan = self.caster.scan()
+        ends = scan.ends(self.range)
         rays = np.flatnonzero(scan.hit)
-        points = scan.points
+        points = ends[rays]                         # the returns (Scan.points)
         kept = (points[:, 2] >= self._floor) & (points[:, 2] <= self._top)
         rays, points = rays[kept], points[kept]
         explained = self.map.explains(points)
         fresh = ~explained
         held = np.zeros(len(points), bool)          # kept out of the map this scan
         held[fresh] = self.tracker.update(t, points[fresh], origin=scan.origin)
-        held[fresh] |= self._on_probation(points[fresh], t)
+        tracks = self.tracker.tracks(t)
+        held[fresh] |= self._on_probation(points[fresh], tracks)
         hit = np.zeros(len(scan.hit), bool)
         hit[rays[~held]] = True
-        self.map.integrate(scan.origin, scan.ends(self.range), hit, self._walk)
+        self.map.integrate(scan.origin, ends, hit, self._walk)
         self.points = points
         if self._snapshot:
             view = self.map.view()
@@ -139,11 +148,13 @@ class Perception:
             self._occupancy = replace(view, array=array)
         else:
             self._occupancy = self.map.view()
+        return tracks
 
-    def _on_probation(self, points: np.ndarray, t: float) -> np.ndarray:
-        """Per point, whether it lies in a track not yet confirmed (moving or not): a mover's first scans would
-        otherwise enter the map before its track has a speed, and the map would then explain (and hide) it."""
-        young = [k for k in self.tracker.tracks(t) if k.hits < self.tracker.confirm]
+    def _on_probation(self, points: np.ndarray, tracks: list) -> np.ndarray:
+        """Per point, whether it lies in one of the `tracks` not yet confirmed (moving or not): a mover's first
+        scans would otherwise enter the map before its track has a speed, and the map would then explain (and
+        hide) it."""
+        young = [k for k in tracks if k.hits < self.tracker.confirm]
         out = np.zeros(len(points), bool)
         reach = self.tracker.link
         for k in young:
@@ -157,16 +168,17 @@ class Perception:
             self._version = self.map.version
             cells = self.map.box_cells()
             # A scan flips a few voxels: most boxes are those of the last rebuild, reused (ObstacleState is
-            # frozen), keyed by their corners in voxels.
+            # frozen), keyed by their packed corners; only the new ones are built.
             known, self._made = self._made, {}
             lower, res = self.map.lower, self.resolution
-            for key in map(tuple, cells.tolist()):
+            for i, key in enumerate((cells @ self._pack).tolist()):
                 o = known.get(key)
                 if o is None:
-                    lo = lower + np.array(key[:3]) * res
-                    hi = lower + np.array(key[3:]) * res
+                    row = cells[i]
+                    lo = lower + row[:3] * res
+                    hi = lower + row[3:] * res
                     c, h = (lo + hi) / 2.0, (hi - lo) / 2.0
-                    o = ObstacleState(name="map:{},{},{}".format(*key[:3]), shape="box", position=c[:2],
+                    o = ObstacleState(name="map:{},{},{}".format(*row[:3].tolist()), shape="box", position=c[:2],
                                       velocity=_STILL, half_size=(float(h[0]), float(h[1])), height=2.0 * float(h[2]),
                                       z=float(c[2]))
                 self._made[key] = o

@@ -72,6 +72,53 @@ def test_the_cluster_kernels_compiled_equal_interpreted():
                 assert x.dtype == y.dtype and np.array_equal(x, y)
 
 
+def split_reference(points, labels, count, axes, radii, link):
+    """The split in numpy (the tracker's before its kernel): each point's gap to every track, the clusters that
+    reach two or more, their points by least gap, the extra holders' labels from `count` on."""
+    labels = labels.copy()
+    gap = np.linalg.norm(points[:, None, :2] - axes[None], axis=2) - radii
+    near = gap <= link
+    for c in np.unique(labels[near.any(axis=1)]):
+        inside = np.flatnonzero(labels == c)
+        holders = np.flatnonzero(near[inside].any(axis=0))
+        if len(holders) < 2:
+            continue
+        owner = holders[np.argmin(gap[np.ix_(inside, holders)], axis=1)]
+        for h in holders[1:]:
+            labels[inside[owner == h]] = count
+            count += 1
+    return labels, count
+
+
+def test_the_split_kernel_equals_numpy_and_interpreted():
+    rng = np.random.default_rng(11)
+    for trial in range(40):
+        points = rng.uniform(0, 3, (int(rng.integers(0, 300)), 3))
+        if trial % 4 == 0:
+            points = np.round(points, 1)            # ties between tracks' gaps
+        labels = kclusters.label(points, 0.3)
+        count = int(labels.max()) + 1 if len(labels) else 0
+        m = int(rng.integers(1, 6))
+        axes = rng.uniform(0, 3, (m, 2)) if trial % 4 else np.round(rng.uniform(0, 3, (m, 2)), 1)
+        radii = rng.uniform(0, 0.6, m) if trial % 4 else np.full(m, 0.2)
+        want, total = split_reference(points, labels, count, axes, radii, 0.3)
+        for k in (kclusters, reference):
+            got = labels.copy()
+            assert k.split(points, got, count, axes, radii, 0.3) == total
+            assert np.array_equal(got, want)
+
+
+def test_the_span_kernel():
+    rng = np.random.default_rng(3)
+    for points in clouds(rng):
+        assert kclusters.span(points) == reference.span(points) == float(np.max(np.ptp(points, axis=0)))
+    assert kclusters.span(np.zeros((0, 3))) == reference.span(np.zeros((0, 3))) == 0.0
+    for bad in (np.nan, np.inf, -np.inf):
+        points = rng.uniform(0, 1, (5, 3))
+        points[3, 1] = bad
+        assert kclusters.span(points) == reference.span(points) == -1.0
+
+
 def test_cluster_edge_cases():
     assert cluster(np.zeros((0, 3)), 0.3).shape == (0,)
     assert cluster(np.zeros((1, 3)), 0.3).tolist() == [0]

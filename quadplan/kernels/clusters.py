@@ -1,4 +1,5 @@
-"""Kernels of the tracker (quadplan/perception/tracking.py): Euclidean clusters of a point cloud and their extents.
+"""Kernels of the tracker (quadplan/perception/tracking.py): Euclidean clusters of a point cloud, their split
+between tracks, their extents, and the span that bounds the cells' coordinates.
 
 `label` is single-linkage clustering at distance `link`: two points at most `link` apart are in one cluster,
 and clusters chain. Points are binned into cubic cells of side SIDE x link, a hair under link / sqrt(3), so
@@ -12,6 +13,8 @@ surface costs a few tests per cell, not per pair of points: expected time O(N) a
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -184,3 +187,61 @@ def extents(points, labels, count, origin, push):
         radii[k] = max(radii[k], np.sqrt(ex * ex + ey * ey))
         half_heights[k] = max(half_heights[k], abs(points[i, 2] - centres[k, 2]))
     return centres, sizes, radii, half_heights
+
+
+@kernel
+def span(points):
+    """The points' (N, 3) largest extent along an axis (max - min; 0 for none), or -1 if a coordinate is not
+    finite: one pass for the tracker's checks of its input."""
+    out = 0.0
+    for d in range(3):
+        lo, hi = math.inf, -math.inf
+        for i in range(points.shape[0]):
+            x = points[i, d]
+            if not math.isfinite(x):
+                return -1.0
+            lo = min(lo, x)
+            hi = max(hi, x)
+        if points.shape[0]:
+            out = max(out, hi - lo)
+    return out
+
+
+@kernel
+def split(points, labels, count, axes, radii, link):
+    """Split, in `labels` (the points' (N, 3) clusters, `count` of them), every cluster that reaches two or more
+    tracks between them; return the new number of labels. Track h is a vertical axis at axes[h] (x, y) of
+    radius radii[h]; a point's gap to it is its horizontal distance to the axis less the radius, and it reaches
+    the track within `link`. A cluster's tracks (its holders, in index order) take its points by least gap (the
+    first holder at a tie); the points of the second holder on get new labels count, count + 1, ..., one per
+    holder, cluster by cluster in label order (a label for each such holder even when it takes no point)."""
+    n, m = points.shape[0], axes.shape[0]
+    gap = np.empty((n, m))
+    reach = np.zeros((count, m), np.bool_)       # which tracks each cluster reaches
+    for i in range(n):
+        for h in range(m):
+            dx = points[i, 0] - axes[h, 0]
+            dy = points[i, 1] - axes[h, 1]
+            gap[i, h] = np.sqrt(dx * dx + dy * dy) - radii[h]
+            if gap[i, h] <= link:
+                reach[labels[i], h] = True
+    # per cluster and track: the label its points get, -1 if not a holder (the first holder keeps the cluster's)
+    new = np.full((count, m), -1, np.int64)
+    holders = np.zeros(count, np.int64)
+    total = count
+    for c in range(count):
+        for h in range(m):
+            if reach[c, h]:
+                holders[c] += 1
+                new[c, h] = c if holders[c] == 1 else total
+                total += 1 if holders[c] > 1 else 0
+    for i in range(n):
+        c = labels[i]
+        if holders[c] < 2:
+            continue
+        best = -1
+        for h in range(m):
+            if new[c, h] >= 0 and (best < 0 or gap[i, h] < gap[i, best]):
+                best = h
+        labels[i] = new[c, best]
+    return total

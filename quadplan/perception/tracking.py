@@ -65,7 +65,7 @@ def cluster(points: np.ndarray, link: float) -> np.ndarray:
     clusters chain (single linkage); the clusters are numbered 0, 1, ... in the order of their first point."""
     if not (math.isfinite(link) and link > 0):
         raise ValueError(f"cluster: link must be a positive number of metres, not {link!r}")
-    return _labels(_points(points, "cluster"), float(link), "cluster")
+    return kclusters.label(_points(points, float(link), "cluster"), float(link))
 
 
 @dataclass(frozen=True)
@@ -121,6 +121,7 @@ class _Track:
         self.radius, self.half_height = radius, half_height
         self.hits = 1
         self.born = self.seen = t
+        self.moving = False     # kept by the tracker: it changes only when the track is updated
 
 
 class Tracker:
@@ -150,7 +151,7 @@ class Tracker:
         """Take the unexplained points (N, 3) of the scan at time t (s, not before the last scan's) and return
         per point whether it belongs to a moving track. `origin` (3,): the sensor's position at the scan;
         given, the clusters' centres are corrected for seeing only their near side (module doc)."""
-        points = _points(points, "Tracker.update")
+        points = _points(points, self.link, "Tracker.update")
         if not math.isfinite(t) or t < self._t:
             raise ValueError(f"Tracker.update: time {t!r} is before the last scan's ({self._t})")
         if origin is not None:
@@ -159,7 +160,7 @@ class Tracker:
                 raise ValueError(f"Tracker.update: origin must be 3 finite numbers, not shape {origin.shape}")
         self._t = t
         self._tracks = [k for k in self._tracks if t - k.seen <= self.miss_time]
-        labels = _labels(points, self.link, "Tracker.update")
+        labels = kclusters.label(points, self.link)
         count = int(labels.max()) + 1 if len(labels) else 0
         count = self._split(t, points, labels, count)
         centres, sizes, radii, half_heights = kclusters.extents(
@@ -180,7 +181,8 @@ class Tracker:
                 track.half_height += EXTENT_SMOOTHING * (float(half_heights[k]) - track.half_height)
                 track.hits += 1
                 track.seen = t
-            if self._moving(track):
+            track.moving = self._moving(track)
+            if track.moving:
                 track_of[k] = track.id
         return track_of[labels] >= 0 if count else np.zeros(len(points), bool)
 
@@ -191,7 +193,7 @@ class Tracker:
             if t - k.seen <= self.miss_time:
                 f = k.filter
                 out.append(Track(k.id, f.position + (t - k.seen) * f.velocity, f.velocity.copy(), k.radius,
-                                 k.half_height, self._moving(k), k.hits, t - k.born))
+                                 k.half_height, k.moving, k.hits, t - k.born))
         return out
 
     def _split(self, t: float, points: np.ndarray, labels: np.ndarray, count: int) -> int:
@@ -203,18 +205,7 @@ class Tracker:
         if len(confirmed) < 2 or not count:
             return count
         axes = np.array([k.filter.position[:2] + (t - k.seen) * k.filter.velocity[:2] for k in confirmed])
-        gap = np.linalg.norm(points[:, None, :2] - axes[None], axis=2) - np.array([k.radius for k in confirmed])
-        near = gap <= self.link
-        for c in np.unique(labels[near.any(axis=1)]):
-            inside = np.flatnonzero(labels == c)
-            holders = np.flatnonzero(near[inside].any(axis=0))
-            if len(holders) < 2:
-                continue
-            owner = holders[np.argmin(gap[np.ix_(inside, holders)], axis=1)]
-            for h in holders[1:]:
-                labels[inside[owner == h]] = count
-                count += 1
-        return count
+        return kclusters.split(points, labels, count, axes, np.array([k.radius for k in confirmed]), self.link)
 
     def _moving(self, track: _Track) -> bool:
         return track.hits >= self.confirm and \
@@ -238,18 +229,15 @@ class Tracker:
         return owner
 
 
-def _labels(points: np.ndarray, link: float, where: str) -> np.ndarray:
-    """The kernel's labels of checked points, once their span fits its cell coordinates."""
-    cells = kclusters.CELLS - 2 * kclusters.REACH - 1
-    if len(points) and float(np.max(np.ptp(points, axis=0))) / (kclusters.SIDE * link) >= cells:
-        raise ValueError(f"{where}: the points span more than {cells} cells of {kclusters.SIDE * link:g} m")
-    return kclusters.label(points, link)
-
-
-def _points(points: np.ndarray, where: str) -> np.ndarray:
+def _points(points: np.ndarray, link: float, where: str) -> np.ndarray:
+    """Checked points (N, 3), float64 in C order: finite, their span within the cluster kernel's cell coordinates."""
     points = np.ascontiguousarray(points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"{where}: points must be an (N, 3) array, not shape {points.shape}")
-    if not np.all(np.isfinite(points)):
+    span = kclusters.span(points)
+    if span < 0:
         raise ValueError(f"{where}: points must be finite")
+    cells = kclusters.CELLS - 2 * kclusters.REACH - 1
+    if span / (kclusters.SIDE * link) >= cells:
+        raise ValueError(f"{where}: the points span more than {cells} cells of {kclusters.SIDE * link:g} m")
     return points

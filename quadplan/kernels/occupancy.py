@@ -169,9 +169,11 @@ def integrate(logodds, stamps, state, columns, lower, resolution, origin, ends, 
     state[SCAN] += 1
     returned, done = 2 * state[SCAN], 2 * state[SCAN] + 1
     changes, flips = 0, False
+    returns = np.full(ends.shape[0], -1, dtype=np.int64)    # each return's flat voxel, -1 outside the box
     for r in range(ends.shape[0]):          # stamp the returns' voxels
         if hit[r] and _cell(lower, resolution, shape, ends[r], cell):
-            marks[(cell[0] * shape[1] + cell[1]) * shape[2] + cell[2]] = returned
+            returns[r] = (cell[0] * shape[1] + cell[1]) * shape[2] + cell[2]
+            marks[returns[r]] = returned
     for r in range(ends.shape[0]):          # clear the rest of each ray walked
         if not walk[r]:
             continue
@@ -183,18 +185,19 @@ def integrate(logodds, stamps, state, columns, lower, resolution, origin, ends, 
             if marks[v] < returned:
                 marks[v] = done
                 change = _add(values, v, miss_value, low, high, occupied)
-                counts[v // nz] += change
-                changes += change
-                flips = flips or change != 0
+                if change != 0:             # rare: most misses leave a voxel on its side (no division then)
+                    counts[v // nz] += change
+                    changes += change
+                    flips = True
     for r in range(ends.shape[0]):          # one hit per stamped voxel
-        if hit[r] and _cell(lower, resolution, shape, ends[r], cell):
-            v = (cell[0] * shape[1] + cell[1]) * shape[2] + cell[2]
-            if marks[v] == returned:
-                marks[v] = done
-                change = _add(values, v, hit_value, low, high, occupied)
+        v = returns[r]
+        if v >= 0 and marks[v] == returned:
+            marks[v] = done
+            change = _add(values, v, hit_value, low, high, occupied)
+            if change != 0:
                 counts[v // nz] += change
                 changes += change
-                flips = flips or change != 0
+                flips = True
     state[COUNT] += changes
     if flips:
         state[VERSION] += 1

@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 from scipy.stats import binomtest, chi2
 
+from quadplan.kernels import interpreted
+from quadplan.kernels import rays as krays
 from quadplan.perception.rays import DEPTH, LIDAR, RayCaster, depth_directions, lidar_directions
 from quadplan.worlds.scenario import parse_scenario
 from quadplan.worlds.world import build_world
@@ -398,3 +400,32 @@ def test_seeds_and_a_fixed_number_of_draws():
         caster, done = scans(5, **noise)
         assert done[0].hit.any() != up
         assert caster.rng.bit_generator.state == reference.bit_generator.state
+
+
+# --- the kernels ---
+
+def test_the_ray_kernels_equal_numpy_and_interpreted():
+    """returns and ends against the numpy they replaced (the scan's formulas, op for op), compiled and
+    interpreted, on random casts: misses (-1), hits beyond range, every sensor model on and off."""
+    reference = interpreted(krays)
+    rng = np.random.default_rng(5)
+    for trial in range(12):
+        n, reach = int(rng.integers(1, 400)), 8.0
+        geoms = np.where(rng.random(n) < 0.3, -1, rng.integers(0, 9, n)).astype(np.int32)
+        raw = np.where(geoms >= 0, rng.uniform(0, 1.2 * reach, n), -1.0)
+        z, u = rng.standard_normal(n), rng.random(n)
+        noise, dropout, quantum = [(0.0, 0.0, 0.0), (0.01, 0.1, 0.0), (0.05, 0.5, 0.1)][trial % 3]
+        hit = (geoms >= 0) & (raw <= reach) & (u >= dropout)
+        dist = raw + noise * raw * z
+        if quantum > 0:
+            dist = np.round(dist / quantum) * quantum
+        dist = np.where(hit, np.clip(dist, 0.0, reach), np.inf)
+        origin, directions = rng.normal(size=3), rng.normal(size=(n, 3))
+        want_ends = origin + np.where(hit, dist, reach)[:, None] * directions
+        for k in (krays, reference):
+            g, d, h = geoms.copy(), raw.copy(), np.empty(n, bool)
+            k.returns(g, d, z, u, reach, noise, dropout, quantum, h)
+            assert np.array_equal(h, hit) and np.array_equal(d, dist) and np.array_equal(g, np.where(hit, geoms, -1))
+            out = np.empty((n, 3))
+            k.ends(origin, directions, d, h, reach, out)
+            assert np.array_equal(out, want_ends)

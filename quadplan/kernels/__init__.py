@@ -84,8 +84,8 @@ def interpreted(module: ModuleType) -> ModuleType:
     return copy
 
 
-KERNEL_MODULES = ("cells", "clusters", "grid", "local", "occupancy", "sense", "solids", "space", "vo3d", "voxel",
-                  "voxel_dstar", "voxel_search")
+KERNEL_MODULES = ("cells", "clusters", "grid", "local", "occupancy", "rays", "sense", "solids", "space", "vo3d",
+                  "voxel", "voxel_dstar", "voxel_search")
 
 
 def cold() -> bool:

@@ -41,6 +41,8 @@ from types import MappingProxyType
 import mujoco
 import numpy as np
 
+from quadplan.kernels import rays as _k
+
 DEPTH = MappingProxyType(dict(width=64, height=48, hfov=87.0, vfov=58.0, pitch=0.0, range=8.0, rate=20.0,
                               noise=0.01, dropout=0.01))
 """The depth camera's defaults (angles in degrees, range m, rate Hz, noise std per metre of range)."""
@@ -116,8 +118,9 @@ class Scan:
 
     def ends(self, range: float) -> np.ndarray:
         """(N, 3) per ray its return, or the point at `range` along it (free space up to there)."""
-        reach = np.where(self.hit, self.distances, float(range))
-        return self.origin + reach[:, None] * self.directions
+        out = np.empty((len(self.hit), 3))
+        _k.ends(self.origin, self.directions, self.distances, self.hit, float(range), out)
+        return out
 
 
 class RayCaster:
@@ -164,12 +167,8 @@ class RayCaster:
         z = self.rng.standard_normal(n)               # fixed draws: noise then dropout, for every ray
         u = self.rng.random(n)
         # No hit is -1; the cutoff culls geoms by their bounds, so a hit beyond range can still come back.
-        hit = (geoms >= 0) & (dist <= self.range) & (u >= self.dropout)
-        dist = dist + self.noise * dist * z
-        if self.quantum > 0:
-            dist = np.round(dist / self.quantum) * self.quantum
-        dist = np.where(hit, np.clip(dist, 0.0, self.range), np.inf)
-        geoms[~hit] = -1
+        hit = np.empty(n, dtype=bool)
+        _k.returns(geoms, dist, z, u, self.range, self.noise, self.dropout, self.quantum, hit)
         return Scan(origin, rotation, world, dist, hit, geoms)
 
 

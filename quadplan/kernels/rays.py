@@ -1,0 +1,41 @@
+"""Kernels of the ray sensors (quadplan/perception/rays.py): a cast's sensor models and its rays' ends, one
+pass over the rays each (numpy took a pass per operation, about ten over a scan's 3,072 rays).
+
+The arithmetic is numpy's, in its order: the same scans to the bit (tests/test_perception_rays.py).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from quadplan.kernels import kernel
+
+
+@kernel
+def returns(geoms, distances, normals, uniforms, reach, noise, dropout, quantum, hit):
+    """The sensor models on one cast (perception/rays.py's module doc), in place. Per ray: a return (`hit`)
+    when a geom came back (>= 0) within `reach` and its uniform is at least `dropout`; its distance then
+    d + noise d z (z its normal), rounded to a multiple of `quantum` when that is > 0, clipped to [0, reach];
+    without a return the distance is inf and the geom -1."""
+    for r in range(distances.shape[0]):
+        d = distances[r]
+        hit[r] = geoms[r] >= 0 and d <= reach and uniforms[r] >= dropout
+        if hit[r]:
+            d = d + noise * d * normals[r]
+            if quantum > 0:
+                d = np.round(d / quantum) * quantum
+            distances[r] = min(max(d, 0.0), reach)
+        else:
+            distances[r] = math.inf
+            geoms[r] = -1
+
+
+@kernel
+def ends(origin, directions, distances, hit, reach, out):
+    """out (N, 3): per ray origin + its distance x its direction when it returned, else its point at `reach`."""
+    for r in range(directions.shape[0]):
+        d = distances[r] if hit[r] else reach
+        for a in range(3):
+            out[r, a] = origin[a] + d * directions[r, a]

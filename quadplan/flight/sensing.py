@@ -126,7 +126,8 @@ class Sensor:
             from quadplan.perception.pipeline import Perception
 
             self._perception = Perception(c, world, planner_rate, seed, snapshot=self.latency > 0)
-            self._geom_ids = np.array(self._geoms, dtype=np.int32)
+            self._geom_ids = np.array(self._geoms, dtype=np.intp)
+            self._returned = np.zeros(world.model.ngeom, dtype=bool)     # per geom: some return of the scan
 
     # ---------------------------------------------------------------- the episode's calls
     def reset_view(self, truth: Observation) -> Observation:
@@ -165,7 +166,11 @@ class Sensor:
         """Perception's capture, with the ego noise on top (a row of 6 normals: position, velocity)."""
         obs = self._perception.capture(truth)
         scan = self._perception.last_scan
-        self.last_visible = np.isin(self._geom_ids, scan.geoms[scan.hit]).tolist()
+        # which obstacles' geoms the scan returned from: a mask over the geoms (np.isin sorted both, 50 us)
+        returned = self._returned
+        returned[:] = False
+        returned[scan.geoms[scan.hit]] = True
+        self.last_visible = returned[self._geom_ids].tolist()
         if self.sd_ego_pos > 0 or self.sd_ego_vel > 0:
             z = self._normals.row(6)
             obs = _observation(obs, _float64(truth.position) + z[:3], _float64(truth.velocity) + z[3:], obs.obstacles)

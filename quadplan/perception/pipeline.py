@@ -166,21 +166,19 @@ class Perception:
         """The map's boxes as obstacles, rebuilt when the occupied set changed."""
         if self.map.version != self._version:
             self._version = self.map.version
-            cells = self.map.box_cells()
+            cells, boxes = self.map.box_cells(), self.map.boxes()
             # A scan flips a few voxels: most boxes are those of the last rebuild, reused (ObstacleState is
-            # frozen), keyed by their packed corners; only the new ones are built.
+            # frozen), keyed by their packed corners; only the new ones are built, in Python floats (a box's
+            # sums and halves are the same IEEE operations as numpy's, without its per-call cost).
             known, self._made = self._made, {}
-            lower, res = self.map.lower, self.resolution
             for i, key in enumerate((cells @ self._pack).tolist()):
                 o = known.get(key)
                 if o is None:
-                    row = cells[i]
-                    lo = lower + row[:3] * res
-                    hi = lower + row[3:] * res
-                    c, h = (lo + hi) / 2.0, (hi - lo) / 2.0
-                    o = ObstacleState(name="map:{},{},{}".format(*row[:3].tolist()), shape="box", position=c[:2],
-                                      velocity=_STILL, half_size=(float(h[0]), float(h[1])), height=2.0 * float(h[2]),
-                                      z=float(c[2]))
+                    x0, y0, z0, x1, y1, z1 = boxes[i].tolist()
+                    o = ObstacleState(name="map:{},{},{}".format(*cells[i, :3].tolist()), shape="box",
+                                      position=np.array([(x0 + x1) / 2.0, (y0 + y1) / 2.0]), velocity=_STILL,
+                                      half_size=((x1 - x0) / 2.0, (y1 - y0) / 2.0), height=2.0 * ((z1 - z0) / 2.0),
+                                      z=(z0 + z1) / 2.0)
                 self._made[key] = o
             self._boxes = tuple(self._made.values())
         return self._boxes

@@ -25,7 +25,10 @@ quadplan/flight/sensing.py, puts the ego noise and the latency on top). Per capt
    every CLEAR_STRIDE-th azimuth of each LiDAR ring; at the default 64 x 48 and 0.2 m voxels they are still
    under a voxel apart within 4 m), every return marks its voxel, and a miss weighs MISS: slanted surfaces are
    then kept (recall), and map and tracking cost 1.0 ms a 64 x 48 scan on forest:0 against 1.75 ms with every
-   ray walked at a miss of -0.4 (benchmarks/perception_cost.py, side by side).
+   ray walked at a miss of -0.4 (benchmarks/perception_cost.py, side by side). Since, with the scan's models,
+   the tracker's split and the map's bookkeeping in kernels, all of perception after RayCaster.scan costs
+   0.77 ms a scan there against 1.12 ms before (2.5 x mj_multiRay alone against 3.0; side by side, on a shared
+   machine), the map's walk of the rays the largest share (about 0.33 ms).
 4. The observation: `obstacles` = the map's occupied voxels merged into boxes (`ObstacleState(shape="box")`
    named `map:i,j,k` by their lowest voxel, rebuilt only when the map's `version` changes), then the moving
    tracks predicted to the tick (`track:ID`, moving, their filtered velocity): a cylinder of the track's

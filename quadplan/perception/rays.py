@@ -28,8 +28,9 @@ camera is a common RGB-D unit's depth stream at low resolution, 64 × 48 pixels,
 view, range 8 m, 20 Hz, noise 0.01 (1 cm per metre), dropout 0.01; the LiDAR a 16-channel unit, 16
 channels over a 30° vertical field of view, 360 azimuth samples (1°), range 15 m, 10 Hz, noise 0.003,
 no dropout. A 64 × 48 scan is 3,072 rays: mj_multiRay takes about 0.2 µs a ray on `forest` (0.1 on
-`crossing`, fewer geoms), and the scan's own work (the turn, the noise draws, the Scan) 0.2-0.3 ms more
-(benchmarks/perception_cost.py).
+`crossing`, fewer geoms), and the scan's own work (the turn, the noise draws, the Scan) about 0.1 ms more,
+most of it the fixed draws (0.06 ms for 3,072 normals and uniforms; the sensor models are one kernel pass,
+quadplan/kernels/rays.py) (benchmarks/perception_cost.py).
 """
 
 from __future__ import annotations

@@ -28,8 +28,9 @@ camera is a common RGB-D unit's depth stream at low resolution, 64 × 48 pixels,
 view, range 8 m, 20 Hz, noise 0.01 (1 cm per metre), dropout 0.01; the LiDAR a 16-channel unit, 16
 channels over a 30° vertical field of view, 360 azimuth samples (1°), range 15 m, 10 Hz, noise 0.003,
 no dropout. A 64 × 48 scan is 3,072 rays: mj_multiRay takes about 0.2 µs a ray on `forest` (0.1 on
-`crossing`, fewer geoms), and the scan's own work (the turn, the noise draws, the Scan) 0.2-0.3 ms more
-(benchmarks/perception_cost.py).
+`crossing`, fewer geoms), and the scan's own work (the turn, the noise draws, the Scan) about 0.1 ms more,
+most of it the fixed draws (0.06 ms for 3,072 normals and uniforms; the sensor models are one kernel pass,
+quadplan/kernels/rays.py) (benchmarks/perception_cost.py).
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ from types import MappingProxyType
 
 import mujoco
 import numpy as np
+
+from quadplan.kernels import rays as _k
 
 DEPTH = MappingProxyType(dict(width=64, height=48, hfov=87.0, vfov=58.0, pitch=0.0, range=8.0, rate=20.0,
                               noise=0.01, dropout=0.01))
@@ -116,8 +119,9 @@ class Scan:
 
     def ends(self, range: float) -> np.ndarray:
         """(N, 3) per ray its return, or the point at `range` along it (free space up to there)."""
-        reach = np.where(self.hit, self.distances, float(range))
-        return self.origin + reach[:, None] * self.directions
+        out = np.empty((len(self.hit), 3))
+        _k.ends(self.origin, self.directions, self.distances, self.hit, float(range), out)
+        return out
 
 
 class RayCaster:
@@ -164,12 +168,8 @@ class RayCaster:
         z = self.rng.standard_normal(n)               # fixed draws: noise then dropout, for every ray
         u = self.rng.random(n)
         # No hit is -1; the cutoff culls geoms by their bounds, so a hit beyond range can still come back.
-        hit = (geoms >= 0) & (dist <= self.range) & (u >= self.dropout)
-        dist = dist + self.noise * dist * z
-        if self.quantum > 0:
-            dist = np.round(dist / self.quantum) * self.quantum
-        dist = np.where(hit, np.clip(dist, 0.0, self.range), np.inf)
-        geoms[~hit] = -1
+        hit = np.empty(n, dtype=bool)
+        _k.returns(geoms, dist, z, u, self.range, self.noise, self.dropout, self.quantum, hit)
         return Scan(origin, rotation, world, dist, hit, geoms)
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from quadplan import kernels
 from quadplan.flight.sim import EpisodeConfig, run_episode
-from quadplan.kernels import vo3d
+from quadplan.kernels import space, vo3d
 from quadplan.planners import make_planner
 from quadplan.planners.base import Observation, ObstacleState
 from quadplan.planners.packing import rows3d
@@ -210,3 +210,21 @@ def test_its_parameters_are_declared_and_checked():
     for bad in ("vo3d[n_climbs=0]", "vo3d[horizon=0]", "vo3d[accel_limit=-1]"):
         with pytest.raises(SpecError):
             make_planner(bad)
+
+
+def test_a_static_obstacles_row_is_kept_with_it_and_a_movers_packed_afresh():
+    """rows3d keeps a static obstacle's row with the obstacle: the same object gives the same row, an equal
+    but other object its own (built again), a mover is packed every call, and a row written over by a
+    caller does not reach the next one."""
+    ball = ObstacleState("b", "sphere", np.array([1.0, 2.0]), np.zeros(2), radius=0.3, height=0.6, z=1.5)
+    box = ObstacleState("w", "box", np.array([4.0, 5.0]), np.zeros(2), half_size=(0.2, 1.0), yaw=0.4, height=2.0)
+    mover = ObstacleState("m", "cylinder", np.array([3.0, 3.0]), np.array([0.5, -0.2]), radius=0.2, moving=True)
+    first = rows3d((ball, box, mover))
+    first[0] = 0.0
+    again = rows3d((ball, box, mover))
+    assert np.array_equal(again[1], first[1])
+    assert again[0, space.PX] == 1.0 and again[0, space.KIND] == 2.0 and again[0, space.RADIUS] == 0.3
+    moved = ObstacleState("m", "cylinder", np.array([3.5, 2.8]), np.array([0.5, -0.2]), radius=0.2, moving=True)
+    assert np.array_equal(rows3d((ball, box, moved))[2, :2], [3.5, 2.8])
+    shifted = ObstacleState("w", "box", np.array([4.5, 5.0]), np.zeros(2), half_size=(0.2, 1.0), yaw=0.4, height=2.0)
+    assert rows3d((shifted,))[0, 0] == 4.5

@@ -87,14 +87,28 @@ def shapes(obstacles) -> np.ndarray:
     return out
 
 
+_STATIC_ROWS: dict[int, tuple] = {}    # id -> (the static obstacle, its row): the same objects come every tick
+
+
 def rows3d(obstacles) -> np.ndarray:
-    """(n, 13) float64: the obstacles as quadplan.kernels.space takes them (centre, velocity, solid)."""
+    """(n, 13) float64: the obstacles as quadplan.kernels.space takes them (centre, velocity, solid). A static
+    obstacle's row is kept with the obstacle itself (frozen: the row cannot change; kept, its id cannot be
+    reused), so a tick packs only the movers."""
     out = np.empty((len(obstacles), 13))
     for k, o in enumerate(obstacles):
+        if not o.moving:
+            kept = _STATIC_ROWS.get(id(o))
+            if kept is not None and kept[0] is o:
+                out[k] = kept[1]
+                continue
         if o.shape == "sphere":
             solid = (2.0, float(o.radius), 0.0, 0.0, 0.0, 0.0, float(o.radius))
         else:
             box, radius, hx, hy, c, s = footprint(o)[1]
             solid = (box, radius, hx, hy, c, s, float(o.height) / 2.0)
         out[k] = (*floats(o.position), float(o.z), *floats(o.velocity), float(o.vz), *solid)
+        if not o.moving:
+            if len(_STATIC_ROWS) > 4096:
+                _STATIC_ROWS.clear()
+            _STATIC_ROWS[id(o)] = (o, out[k].copy())
     return out

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
+from quadplan.planners import snap
 from quadplan.planners.snap import allocate, leg_times, min_snap
 
 WAYPOINTS = np.array([[0.0, 0.0, 1.0], [2.0, 1.0, 1.5], [3.0, 3.0, 2.5], [5.0, 3.5, 1.0]])
@@ -91,3 +92,21 @@ def test_the_allocation_keeps_speed_and_acceleration_within_the_limits():
         assert v <= v_max * 1.01 and a <= a_max * 1.01, (v_max, a_max, v, a)
         assert traj.duration >= leg_times(WAYPOINTS, v_max, a_max).sum() * 0.5
         assert v > 0.6 * v_max or a > 0.6 * a_max                  # not needlessly slow
+
+
+@pytest.mark.parametrize("legs", [3, snap.SPARSE_LEGS, 40])
+def test_the_dense_and_the_sparse_solve_agree(legs, monkeypatch):
+    """min_snap solves its KKT system dense below SPARSE_LEGS legs and sparse from there: both give the same
+    polynomials (to rounding) on the same waypoints, at either side of the switch."""
+    rng = np.random.default_rng(legs)
+    w = np.cumsum(rng.normal(0, 1, (legs + 1, 3)), axis=0)
+    T = rng.uniform(0.3, 1.5, legs)
+    start = rng.normal(0, 0.5, (3, 3))
+    out = {}
+    for name, switch in (("dense", legs + 1), ("sparse", 1)):
+        monkeypatch.setattr(snap, "SPARSE_LEGS", switch)
+        out[name] = snap.min_snap(w, T, start)
+    t = np.linspace(0, T.sum(), 200)
+    for order in range(5):
+        a, b = out["dense"].at(t, order), out["sparse"].at(t, order)
+        assert np.allclose(a, b, rtol=1e-7, atol=1e-7 * (1 + np.abs(a).max())), order

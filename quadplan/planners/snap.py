@@ -10,8 +10,9 @@ trajectory minimises J = sum over segments of the integral of |d^4 p / dt^4|^2 d
 waypoint passed at its segment boundary; velocity, acceleration and jerk given at the start (the state
 the quad is in) and zero at the end; velocity, acceleration and jerk continuous at every interior
 waypoint. It is the equality-constrained QP min c'Qc s.t. Ac = b, solved exactly through its KKT
-system (one sparse LU factorisation for the three axes). The optimum is continuous to the sixth derivative at
-interior waypoints (the Euler-Lagrange condition of J; tests/test_minsnap.py measures it).
+system (one LU factorisation for the three axes, sparse for many legs). The optimum is continuous to the
+sixth derivative at interior waypoints (the Euler-Lagrange condition of J; tests/test_minsnap.py measures
+it).
 
 Time allocation: durations start from the trapezoidal time of each leg at `v_max`, `a_max`; then all
 durations are scaled by one factor k (time scaling: velocity / k, acceleration / k^2, the shape kept)
@@ -32,6 +33,7 @@ from scipy.sparse.linalg import MatrixRankWarning, spsolve
 DEGREE = 7
 N_COEF = DEGREE + 1
 CONTINUOUS = 3          # derivatives constrained continuous at interior waypoints (the optimum is C6)
+SPARSE_LEGS = 15        # legs from which the KKT system is solved sparse (min_snap)
 
 
 @lru_cache(maxsize=16)
@@ -140,18 +142,30 @@ def min_snap(waypoints, durations, start_derivatives=None) -> PiecewisePolynomia
             row[(i + 1) * N_COEF:(i + 2) * N_COEF] = -_derivative_row(order, 0.0) / T[i + 1] ** order
             rows.append(row)
             rhs.append(np.zeros(dims))
-    a, b = sparse.csr_array(np.array(rows)), np.array(rhs)
-    q = sparse.block_diag([_snap_cost_unit() / t ** 7 for t in T], format="csr")
-    kkt = sparse.block_array([[2.0 * q, a.T], [a, None]], format="csc")
+    a, b = np.array(rows), np.array(rhs)
     rhs = np.concatenate([np.zeros((n, dims)), b])
-    # The constraints are independent, so the KKT matrix is regular; it is sparse (each leg's coefficients
-    # meet only its neighbours'), and a sparse LU takes O(M) where a dense one took O(M^3): 35 ms a solve
-    # at the 60 legs of a dodge route. Should it be singular after all: least squares.
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", MatrixRankWarning)
-        solution = np.asarray(spsolve(kkt, rhs)).reshape(len(rhs), dims)
-    if not np.all(np.isfinite(solution)):
-        solution = np.linalg.lstsq(kkt.toarray(), rhs, rcond=None)[0]
+    # The constraints are independent, so the KKT matrix is regular (LU, not least squares; should it be
+    # singular after all: least squares). It is sparse, each leg's coefficients meeting only its neighbours':
+    # from SPARSE_LEGS legs on a sparse LU (O(M)) is the faster, 3 ms a solve at a dodge route's 60 legs
+    # against 35 ms dense (O(M^3)); below, building the sparse matrix costs more (1 ms against 0.1-0.7 ms).
+    if m < SPARSE_LEGS:
+        q = np.zeros((n, n))
+        for i in range(m):
+            q[i * N_COEF:(i + 1) * N_COEF, i * N_COEF:(i + 1) * N_COEF] = _snap_cost_unit() / T[i] ** 7
+        kkt = np.block([[2.0 * q, a.T], [a, np.zeros((len(a), len(a)))]])
+        try:
+            solution = np.linalg.solve(kkt, rhs)
+        except np.linalg.LinAlgError:
+            solution = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
+    else:
+        a = sparse.csr_array(a)
+        q = sparse.block_diag([_snap_cost_unit() / t ** 7 for t in T], format="csr")
+        kkt = sparse.block_array([[2.0 * q, a.T], [a, None]], format="csc")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", MatrixRankWarning)
+            solution = np.asarray(spsolve(kkt, rhs)).reshape(len(rhs), dims)
+        if not np.all(np.isfinite(solution)):
+            solution = np.linalg.lstsq(kkt.toarray(), rhs, rcond=None)[0]
     return PiecewisePolynomial(solution[:n].reshape(m, N_COEF, dims), T.copy())
 
 

@@ -58,6 +58,34 @@ class SearchSpace(threading.local):
 SPACE = SearchSpace()
 
 
+class AnyAngleSearch:
+    """Lazy Theta* on a voxel grid for one episode (thetastar3d, vo3d's global path): guided by the straight
+    line while a search stays within BUDGET expansions per voxel of the distance between its ends (at least
+    1,000), and after the first that does not by the static cost-to-go (`voxel_search.any_angle_h`), whose
+    reverse search is then paid for once. Open worlds expand a few hundred voxels a search (forest, canopy,
+    urban, dodge: at most 85 per voxel of distance); behind a wall the straight line's search fans out
+    (windows: up to 565, 250 ms a search)."""
+
+    BUDGET = 100
+
+    def __init__(self):
+        self.guided = False
+
+    def __call__(self, blocked: np.ndarray, start, goal, reverse) -> tuple[np.ndarray, float]:
+        """(voxels (n, 3), cost) from voxel `start` to `goal`; `reverse()`: the static cost-to-go's reverse
+        search."""
+        if not self.guided:
+            work, search = SPACE.arrays(blocked.size)
+            distance = float(np.linalg.norm(np.asarray(start, dtype=float) - np.asarray(goal, dtype=float)))
+            voxels, cost = vs.voxel_search(blocked, start, goal, True, *vs.no_reverse(), *work, search,
+                                           max(int(self.BUDGET * distance), 1000))
+            if cost >= 0.0:
+                return voxels, cost
+            self.guided = True
+        work, search = SPACE.arrays(blocked.size)
+        return vs.voxel_search(blocked, start, goal, True, *reverse(), *work, search)
+
+
 def world_volume(obs: Observation, resolution: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
     """(size, origin) of the grid over the world's volume (module docstring)."""
     if obs.dims == 2:                   # one layer, centred on the flight altitude
@@ -184,7 +212,6 @@ class VoxelBase(Planner):
     @property
     def _goal_voxel(self):
         return self._map.goal_voxel
-
 
     def _update_map(self, obs: Observation) -> bool:
         """The static map, built at the first plan (or reset) and grown as obstacles are first seen."""

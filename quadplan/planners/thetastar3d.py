@@ -9,7 +9,7 @@ expanded neighbours instead. One line of sight per expansion instead of one per 
 makes Theta* affordable in 3-D. The line of sight walks every voxel the segment between two centres
 passes through (conservative where it crosses an edge or corner exactly), so the paths are clear of the
 inflated solids at the voxel resolution and never longer than A*'s (tests/test_voxel_search.py). The
-heuristic is the straight line while a search stays within a budget of expansions (`straight_line_first`);
+heuristic is the straight line while a search stays within a budget of expansions (`grid3d.AnyAngleSearch`);
 once one does not (behind a wall it fans out), the episode's searches take the static map's grid cost-to-go
 (astar3d's reverse search) scaled to an any-angle length (`voxel_search.any_angle_h`). Grid, replanning
 and follower: quadplan.planners.grid3d.
@@ -19,9 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from quadplan.kernels import voxel_search as vs
 from quadplan.planners import register
-from quadplan.planners.grid3d import SPACE, VoxelPlanner
+from quadplan.planners.grid3d import AnyAngleSearch, VoxelPlanner
 
 
 @register
@@ -33,27 +32,7 @@ class ThetaStar3D(VoxelPlanner):
 
     def reset(self, obs) -> None:
         super().reset(obs)
-        self._guided = False
+        self._search = AnyAngleSearch()
 
     def search(self, blocked: np.ndarray, start, goal, reverse):
-        if not self._guided:
-            voxels, cost = straight_line_first(blocked, start, goal)
-            if cost >= 0.0:
-                return voxels, cost
-            self._guided = True
-        work, search = SPACE.arrays(blocked.size)
-        return vs.voxel_search(blocked, start, goal, True, *reverse(), *work, search)
-
-
-BUDGET = 100        # expansions per voxel of straight-line distance before Theta* takes the cost-to-go's guidance
-
-
-def straight_line_first(blocked: np.ndarray, start, goal) -> tuple[np.ndarray, float]:
-    """Lazy Theta* guided by the straight line, given up after BUDGET expansions per voxel of the distance
-    between the ends (at least 1,000; cost -1 then). In open worlds it expands a few hundred voxels (forest,
-    canopy, urban, dodge: at most 85 per voxel of distance); behind a wall it fans out (windows: up to 565,
-    250 ms a search), and the cost-to-go's guidance, whose reverse search is paid for once, is cheaper."""
-    work, search = SPACE.arrays(blocked.size)
-    distance = float(np.linalg.norm(np.asarray(start, dtype=float) - np.asarray(goal, dtype=float)))
-    return vs.voxel_search(blocked, start, goal, True, *vs.no_reverse(), *work, search,
-                           max(int(BUDGET * distance), 1000))
+        return self._search(blocked, start, goal, reverse)

@@ -6,7 +6,7 @@ International Journal of Robotics Research 17(7), 1998.
 As `vo` (quadplan.planners.vo), with velocities, obstacles and the path in 3-D:
 
 1. The preferred velocity comes from `PathFollower3D` on a global Lazy Theta* path
-   (`voxel_search.voxel_search` with theta, guided as `thetastar3d`'s: `straight_line_first`) over the
+   (`grid3d.AnyAngleSearch`, guided as `thetastar3d`'s) over the
    static voxel map (`grid3d.StaticMap`: voxels of
    `resolution`, solids inflated by the quad's radius and half-height plus `map_margin`), planned at the
    first tick and again every `replan_period` s, when the quad is more than `replan_distance` off it, or
@@ -38,14 +38,12 @@ import math
 import numpy as np
 
 from quadplan.kernels import space, vo3d
-from quadplan.kernels import voxel_search as vs
 from quadplan.planners import packing, register
 from quadplan.planners.base import SPEED, Observation, Planner, PlannerStuck, Setpoint
 from quadplan.planners.follower import PathFollower3D
 from quadplan.planners.grid import DEFAULT_MARGIN
-from quadplan.planners.grid3d import SPACE, StaticMap, goal_point, nearest_free, position_of
+from quadplan.planners.grid3d import AnyAngleSearch, StaticMap, goal_point, nearest_free, position_of
 from quadplan.planners.params import Param
-from quadplan.planners.thetastar3d import straight_line_first
 from quadplan.planners.vo import VelocityObstacle
 
 _VO = {p.name: p for p in VelocityObstacle.params}      # the parameters it shares with `vo`
@@ -117,7 +115,7 @@ class VelocityObstacle3D(Planner):
 
     def reset(self, obs: Observation | None) -> None:
         self._map: StaticMap | None = None
-        self._guided = False
+        self._search = AnyAngleSearch()
         self._last_plan = -math.inf
         self._previous: np.ndarray | None = None
         self._seen: dict[str, np.ndarray] = {}     # mover name -> (time, vx, vy, vz) at the last tick
@@ -131,14 +129,8 @@ class VelocityObstacle3D(Planner):
         start = nearest_free(grid.blocked, grid.index_of(p))
         voxels = np.empty((0, 3), dtype=np.int64)
         if start is not None and self._map.goal_voxel is not None:
-            goal, cost = np.array(self._map.goal_voxel), -1.0
-            if not self._guided:
-                voxels, cost = straight_line_first(grid.blocked, np.array(start), goal)
-                self._guided = cost < 0.0
-            if cost < 0.0:
-                work, search = SPACE.arrays(grid.blocked.size)
-                voxels, _ = vs.voxel_search(grid.blocked, np.array(start), goal, True,
-                                            *self._map.reverse_from(start), *work, search)
+            voxels, _ = self._search(grid.blocked, np.array(start), np.array(self._map.goal_voxel),
+                                     lambda: self._map.reverse_from(start))
         if not len(voxels):
             raise PlannerStuck("vo3d: no path to the goal on the static map")
         self.follower.set_path(np.vstack([p, grid.centre(voxels), goal_point(obs)]))

@@ -1,6 +1,7 @@
 """How well perception sees, against the truth (issue 24's quality figures).
 
-    python benchmarks/perception_quality.py [--seeds 3] [--json out.json]
+    python benchmarks/perception_quality.py [--seeds 3] [--first-seed 0] [--only maps|tracks]
+        [--conditions depth,lidar-16] [--json out.json]
 
 The map, in static worlds scanned along flown episodes (`paper-static` with astar, `forest` with astar3d,
 under `depth` and `lidar-16`, default noise), at the episode's end:
@@ -140,14 +141,34 @@ def _rms(values: list[float]) -> float:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 per world and condition")
+    parser.add_argument("--seeds", type=int, default=3, help="N seeds per world and condition")
+    parser.add_argument("--first-seed", type=int, default=0,
+                        help="seeds first..first+N-1 (develop on seeds the reported figures do not use)")
+    parser.add_argument("--only", choices=("maps", "tracks"), help="measure only the map or only the tracks")
+    parser.add_argument("--conditions", default=",".join(CONDITIONS),
+                        help="comma-separated, of " + ", ".join(CONDITIONS))
     parser.add_argument("--json", help="also write the rows to this file")
     args = parser.parse_args(argv)
-    if args.seeds < 1:
-        print("error: perception_quality: --seeds must be >= 1", file=sys.stderr)
+    conditions = [c for c in args.conditions.split(",") if c]
+    if args.seeds < 1 or args.first_seed < 0 or not conditions or not set(conditions) <= set(CONDITIONS):
+        print("error: perception_quality: --seeds must be >= 1, --first-seed >= 0, --conditions of "
+              + ", ".join(CONDITIONS), file=sys.stderr)
         return 2
-    maps = [map_quality(ref, planner, c, seed) for ref, planner in MAPS for c in CONDITIONS
-            for seed in range(args.seeds)]
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    maps = [] if args.only == "tracks" else [map_quality(ref, planner, c, seed) for ref, planner in MAPS
+                                             for c in conditions for seed in seeds]
+    if maps:
+        _print_maps(maps)
+    tracks = [] if args.only == "maps" else [track_quality(c, seed) for c in conditions for seed in seeds]
+    if tracks:
+        _print_tracks(tracks, conditions)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"maps": maps, "tracks": tracks}, f, indent=1)
+    return 0
+
+
+def _print_maps(maps: list[dict]) -> None:
     print("The map against true surfaces, at the end of flown episodes (precision: occupied voxels within 1.5 "
           "voxels of a surface; recall: surface voxels in view explained)")
     print(f"{'world':14} {'planner':8} {'condition':9} {'status':8} | {'occupied':>8} {'precision':>9} | "
@@ -155,25 +176,25 @@ def main(argv=None) -> int:
     for r in maps:
         print(f"{r['world']:14} {r['planner']:8} {r['condition']:9} {r['status']:8} | {r['occupied']:8d} "
               f"{r['precision']:9.3f} | {r['surface_voxels']:7d} {r['recall']:6.3f}")
-    tracks = [track_quality(c, seed) for c in CONDITIONS for seed in range(args.seeds)]
+
+
+def _print_tracks(tracks: list[dict], conditions: list[str]) -> None:
     print(f"\nTracks of movers on crossing (vo), against the truth (matched within {MATCH} m)")
     print(f"{'world':12} {'condition':9} {'status':8} | {'pairs':>5} {'pos RMS m':>9} {'vel RMS m/s':>11} | "
           f"{'in view':>7} {'untracked':>9} | {'false':>5}")
     for r in tracks:
         print(f"{r['world']:12} {r['condition']:9} {r['status']:8} | {r['pairs']:5d} {r['position_rms']:9.3f} "
               f"{r['velocity_rms']:11.3f} | {r['in_view']:7d} {r['untracked_share']:9.1%} | {r['false_share']:5.1%}")
-    for c in CONDITIONS:
+    for c in conditions:
         rows = [r for r in tracks if r["condition"] == c]
         n = sum(r["pairs"] for r in rows)
         p = math.sqrt(sum(r["position_rms"] ** 2 * r["pairs"] for r in rows if r["pairs"]) / n) if n else math.nan
         v = math.sqrt(sum(r["velocity_rms"] ** 2 * r["pairs"] for r in rows if r["pairs"]) / n) if n else math.nan
-        iv = sum(r["in_view"] for r in rows)
+        iv, rep = sum(r["in_view"] for r in rows), sum(r["reported"] for r in rows)
         print(f"pooled {c:9}: position RMS {p:.3f} m, velocity RMS {v:.3f} m/s over {n} pairs; untracked "
-              f"{sum(r['untracked'] for r in rows) / iv if iv else math.nan:.1%} of {iv} in view")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"maps": maps, "tracks": tracks}, f, indent=1)
-    return 0
+              f"{sum(r['untracked'] for r in rows) / iv if iv else math.nan:.1%} of {iv} in view; false "
+              f"{sum(r['false'] for r in rows) / rep if rep else math.nan:.1%} of {rep} reported; "
+              f"{sum(r['status'] != 'success' for r in rows)} flights not successful")
 
 
 if __name__ == "__main__":

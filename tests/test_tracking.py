@@ -227,15 +227,16 @@ def test_a_turning_mover_is_tracked_within_the_bounds():
         assert len(points) > 20
         [track] = tracker.tracks(t)
         ids.add(track.id)
-        if track.hits >= tracker.confirm:
+        if track.settled:
             assert track.moving and mask.all()
             pos_err.append(np.linalg.norm(track.position - p))
             vel_err.append(np.linalg.norm(track.velocity - v))
         else:
             assert not mask.any()
     assert ids == {0} and len(pos_err) > 90
+    assert 5 <= 101 - len(pos_err) <= 7           # settled once its velocity std is <= moving_speed: 6 scans
     pos_rms, vel_rms = math.sqrt(np.mean(np.square(pos_err))), math.sqrt(np.mean(np.square(vel_err)))
-    assert pos_rms <= 0.15 and vel_rms <= 0.3, (pos_rms, vel_rms)
+    assert pos_rms <= 0.05 and vel_rms <= 0.2, (pos_rms, vel_rms)      # the circle fit: 0.017 m, 0.12 m/s
     assert 0.25 <= track.radius <= 0.45 and 0.45 <= track.half_height <= 0.6
 
 
@@ -252,6 +253,45 @@ def test_the_centre_correction_removes_the_near_side_bias():
     bias, corrected = errors(False), errors(True)
     assert -0.3 < bias[0] < -0.15 and abs(bias[1]) < 0.07
     assert abs(corrected[0]) < 0.04 and abs(corrected[1]) < 0.07 and abs(corrected[2]) < 0.02
+
+
+def test_the_circle_fit_finds_the_centre_of_a_cylinder_seen_close():
+    """From 1.0 m a 0.3 m cylinder shows less than its half (the tangents at 73 degrees from the line of
+    sight) to a camera's rays; the pushed centroid then lies over 0.05 m short of the axis, the circle fit of
+    one scan (its radius free, held by a light prior: the extent about the pushed centre) within 0.035 m, and
+    its radius within 0.035 m of the truth."""
+    sensor = np.array([0.0, 0.0, 1.0])
+    rng = np.random.default_rng(5)
+    for bearing in np.linspace(0.0, 1.0, 5):
+        centre = 1.0 * np.array([math.cos(bearing), math.sin(bearing)])
+        points = cylinder_points(centre, 0.3, 0.5, 1.5, 0.01, rng, sensor)
+        labels = np.zeros(len(points), np.int64)
+        pushed, _, radii, _ = kclusters.extents(points, labels, 1, sensor, math.pi / 4)
+        fitted = pushed.copy()
+        [r] = kclusters.fit_circles(points, labels, 1, fitted, radii, 0.1, sensor, 5)
+        slow = pushed.copy()
+        assert reference.fit_circles(points, labels, 1, slow, radii, 0.1, sensor, 5) == pytest.approx([r])
+        assert np.allclose(slow, fitted)
+        assert np.linalg.norm(pushed[0, :2] - centre) > 0.05
+        assert np.linalg.norm(fitted[0, :2] - centre) < 0.035 and abs(r - 0.3) < 0.035, (bearing, fitted, r)
+
+
+def test_a_track_settles_when_its_velocity_is_known():
+    """A track's points wait (neither moving nor still) until its velocity std is at most moving_speed, or has
+    stopped falling: at 20 Hz with the default noise, 6 scans; with a filter whose steady std stays above
+    moving_speed, when it is steady."""
+    pts = cylinder_points(np.array([3.0, 0.0]), 0.3, 0.5, 1.5, 0.0, np.random.default_rng(0))
+    for tracker, settles in ((Tracker(), 6), (Tracker(accel_std=20.0), None)):
+        for n in range(40):
+            tracker.update(n / RATE, pts, origin=SENSOR)
+            [track] = tracker.tracks(n / RATE)
+            if track.settled:
+                break
+        assert not track.moving
+        if settles is not None:
+            assert track.hits == settles
+        else:
+            assert track.settled and tracker.confirm <= track.hits < 40   # its std never gets to 0.3 m/s
 
 
 def test_a_static_cluster_is_never_moving():
@@ -429,9 +469,9 @@ def test_the_movers_of_a_crossing_world_tracked_from_depth_scans():
     depth camera (64 x 48, range noise and dropout) at 20 Hz for 12 s while both movers cross its view.
     The points off the floor and off the static obstacles (their true geometry) go to the tracker. Every
     mover in view (10 returns or more) has a confirmed moving track on it, but for the first scans of
-    its view; every track is on a mover; the tracks' horizontal position RMS error <= 0.15 m and their
-    velocity RMS error <= 0.3 m/s (the movers are prisms taller than the view, so their centre's height
-    is not seen)."""
+    its view (a track is reported once settled, 6 scans); every track is on a mover; the tracks' horizontal
+    position RMS error <= 0.1 m and their velocity RMS error <= 0.25 m/s (the movers are prisms taller than
+    the view, so their centre's height is not seen)."""
     scenario = generate("crossing", 0)
     world = build_world(scenario)
     start, goal = np.array([*scenario.start, scenario.start_altitude]), np.array(scenario.goal)
@@ -469,6 +509,6 @@ def test_the_movers_of_a_crossing_world_tracked_from_depth_scans():
             track = min(on, key=lambda k: float(np.linalg.norm(k.position[:2] - p[:2])))
             pos_err.append(np.linalg.norm(track.position[:2] - p[:2]))
             vel_err.append(np.linalg.norm(track.velocity - v))
-    assert in_view > 300 and untracked <= 0.03 * in_view, (in_view, untracked)
+    assert in_view > 300 and untracked <= 0.05 * in_view, (in_view, untracked)     # 15 of 388: 6 scans each to settle
     pos_rms, vel_rms = math.sqrt(np.mean(np.square(pos_err))), math.sqrt(np.mean(np.square(vel_err)))
-    assert pos_rms <= 0.15 and vel_rms <= 0.3, (pos_rms, vel_rms)
+    assert pos_rms <= 0.1 and vel_rms <= 0.25, (pos_rms, vel_rms)      # 0.066 m, 0.18 m/s

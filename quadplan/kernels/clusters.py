@@ -1,5 +1,6 @@
 """Kernels of the tracker (quadplan/perception/tracking.py): Euclidean clusters of a point cloud, their split
-between tracks, their extents, and the span that bounds the cells' coordinates.
+between tracks, their extents, the circle fitted to a cluster's points for its centre (`fit_circles`, and
+`spread`, the extents about the fitted centre), and the span that bounds the cells' coordinates.
 
 `label` is single-linkage clustering at distance `link`: two points at most `link` apart are in one cluster,
 and clusters chain. Points are binned into cubic cells of side SIDE x link, a hair under link / sqrt(3), so
@@ -245,3 +246,98 @@ def split(points, labels, count, axes, radii, link):
                 best = h
         labels[i] = new[c, best]
     return total
+
+
+@kernel
+def fit_circles(points, labels, count, centres, prior_radii, prior_share, origin, iterations):
+    """Refine, in place, the horizontal centres (count, 3) of the clusters k with prior_radii[k] > 0 by fitting
+    an upright cylinder's circle to their points: Gauss-Newton on (cx, cy, r), the points' residuals
+    |p - c| - r, plus a prior pulling r toward prior_radii[k] with the weight of prior_share x the cluster's
+    points (it holds r where a short arc leaves the curvature unknown). The start is the given centre. A fit
+    is kept only if it is finite, its radius within (0, 2 prior), and its centre farther from `origin` than
+    the points' centroid (a near side bulges toward the sensor); else the centre stays as given and the
+    cluster's radius is 0. Returns the fitted radii (count,)."""
+    sums = np.zeros((count, 9))      # J^T J (xx, xy, xr, yy, yr, rr) and J^T f (x, y, r) per cluster
+    fit = np.zeros((count, 3))
+    mean = np.zeros((count, 2))
+    sizes = np.zeros(count)
+    for i in range(points.shape[0]):
+        k = labels[i]
+        if k < count and prior_radii[k] > 0.0:
+            sizes[k] += 1.0
+            mean[k, 0] += points[i, 0]
+            mean[k, 1] += points[i, 1]
+    for k in range(count):
+        fit[k, 0], fit[k, 1], fit[k, 2] = centres[k, 0], centres[k, 1], prior_radii[k]
+        if sizes[k] > 0:
+            mean[k, 0] /= sizes[k]
+            mean[k, 1] /= sizes[k]
+    for _ in range(iterations):
+        sums[:, :] = 0.0
+        for i in range(points.shape[0]):
+            k = labels[i]
+            if k >= count or prior_radii[k] <= 0.0:
+                continue
+            dx = points[i, 0] - fit[k, 0]
+            dy = points[i, 1] - fit[k, 1]
+            d = np.sqrt(dx * dx + dy * dy)
+            if d < 1e-9:
+                continue
+            jx, jy = -dx / d, -dy / d          # d f / d (cx, cy); d f / d r = -1
+            f = d - fit[k, 2]
+            sums[k, 0] += jx * jx
+            sums[k, 1] += jx * jy
+            sums[k, 2] -= jx
+            sums[k, 3] += jy * jy
+            sums[k, 4] -= jy
+            sums[k, 5] += 1.0
+            sums[k, 6] += jx * f
+            sums[k, 7] += jy * f
+            sums[k, 8] -= f
+        for k in range(count):
+            if prior_radii[k] <= 0.0 or sizes[k] < 3:
+                continue
+            w = prior_share * sizes[k]
+            a, b, c = sums[k, 0], sums[k, 1], sums[k, 2]
+            e, g, h = sums[k, 3], sums[k, 4], sums[k, 5] + w
+            u, v, s = -sums[k, 6], -sums[k, 7], -(sums[k, 8] + w * (fit[k, 2] - prior_radii[k]))
+            # the 3 x 3 symmetric system [[a, b, c], [b, e, g], [c, g, h]] step = (u, v, s), by Cramer's rule
+            det = a * (e * h - g * g) - b * (b * h - g * c) + c * (b * g - e * c)
+            if not abs(det) > 1e-12:
+                fit[k, 2] = -1.0                 # singular: no fit
+                continue
+            sx = (u * (e * h - g * g) - b * (v * h - g * s) + c * (v * g - e * s)) / det
+            sy = (a * (v * h - g * s) - u * (b * h - g * c) + c * (b * s - v * c)) / det
+            sr = (a * (e * s - v * g) - b * (b * s - v * c) + u * (b * g - e * c)) / det
+            fit[k, 0] += sx
+            fit[k, 1] += sy
+            fit[k, 2] += sr
+    out = np.zeros(count)
+    for k in range(count):
+        r0 = prior_radii[k]
+        if r0 <= 0.0 or sizes[k] < 3:
+            continue
+        r = fit[k, 2]
+        near = (mean[k, 0] - origin[0]) ** 2 + (mean[k, 1] - origin[1]) ** 2
+        far = (fit[k, 0] - origin[0]) ** 2 + (fit[k, 1] - origin[1]) ** 2
+        if math.isfinite(fit[k, 0]) and math.isfinite(fit[k, 1]) and 0.0 < r < 2.0 * r0 and far > near:
+            centres[k, 0], centres[k, 1] = fit[k, 0], fit[k, 1]
+            out[k] = r
+    return out
+
+
+@kernel
+def spread(points, labels, count, centres):
+    """Per cluster k < count, around centres[k]: the largest horizontal distance of its points (radii) and the
+    largest vertical one (half_heights)."""
+    radii = np.zeros(count)
+    half_heights = np.zeros(count)
+    for i in range(points.shape[0]):
+        k = labels[i]
+        if k >= count:
+            continue
+        ex = points[i, 0] - centres[k, 0]
+        ey = points[i, 1] - centres[k, 1]
+        radii[k] = max(radii[k], np.sqrt(ex * ex + ey * ey))
+        half_heights[k] = max(half_heights[k], abs(points[i, 2] - centres[k, 2]))
+    return radii, half_heights

@@ -13,12 +13,15 @@ quadplan/flight/sensing.py, puts the ego noise and the latency on top). Per capt
    height; a solid ceiling, known to every planner: within one voxel of it; a 2-D world: above the map's
    top, where nothing can be mapped, so the tops of tall pillars would reach the tracker unexplained and
    pass for movers as their seen part slides). Their rays still clear the free space up to them.
-3. `explained = map.explains(points)`; the rest go to the tracker, `moving = tracker.update(t, rest)`;
+3. `explained = map.explains(points)`, except within a voxel of a moving track's cylinder (predicted to the
+   scan): the map's voxels there are the mover's trace, or where it stood before it moved, and a mover whose
+   points the map explained would be hit there every scan, the map growing along with it, and lost to its
+   track. The rest go to the tracker, `moving = tracker.update(t, rest)`;
    `map.integrate(origin, ends, hit)` with the hits of the points that are neither moving nor on probation
-   (within a track not yet confirmed, `confirm` scans: else a mover's first scans would enter the map before
-   its track has a speed, and the map would explain it from then on); their rays clear the free space
+   (within a track not yet settled, `Track.settled`: else a mover's first scans, its speed not yet known,
+   would enter the map, and the map would explain it from then on); their rays clear the free space
    before them and leave no mark, rays without a return clear up to the sensor's range. A new static
-   obstacle thus enters the map `confirm` scans after it is first seen.
+   obstacle thus enters the map once its track has settled (6 scans of a 20 Hz camera, 4 of a 10 Hz LiDAR).
    A dropped return is a ray without one: it clears free space up to the range, as a real sensor's
    missing pixel does not (a voxel's log-odds outvote the rare miss).
    Free space is cleared by a thinned set of the rays (every CLEAR_STRIDE-th column and row of the depth image,
@@ -97,7 +100,8 @@ class Perception:
         # comes out from behind others or as the map explains some of it. Counted in 3-D, forest:2's tree-7 read
         # as a mover rising at 1.3 m/s for over a second, was kept out of the map and never entered it (recall
         # 0.85 under depth; 0.96 with this).
-        self.tracker = Tracker(vertical=False)
+        # The circle fit of a cluster's centre holds for upright prisms, the obstacles of a 2-D world.
+        self.tracker = Tracker(vertical=False, circles=self.dims == 2)
         # Returns kept: above the floor's voxel and below the arena's top (a ceiling: its voxel too).
         self._floor = res
         self._top = top if s.arena_height is None else s.arena_height - (res if s.ceiling else 0.0)
@@ -135,6 +139,10 @@ class Perception:
         kept = (points[:, 2] >= self._floor) & (points[:, 2] <= self._top)
         rays, points = rays[kept], points[kept]
         explained = self.map.explains(points)
+        # a moving track's points stay the tracker's where the map explains them (its trace, or where it was
+        # mapped before it moved): else the map, hit there, follows the mover and takes it from its track
+        movers = [k for k in self.tracker.tracks(t) if k.moving]
+        explained &= ~_within(points, movers, self.resolution)
         fresh = ~explained
         held = np.zeros(len(points), bool)          # kept out of the map this scan
         held[fresh] = self.tracker.update(t, points[fresh], origin=scan.origin)
@@ -154,16 +162,10 @@ class Perception:
         return tracks
 
     def _on_probation(self, points: np.ndarray, tracks: list) -> np.ndarray:
-        """Per point, whether it lies in one of the `tracks` not yet confirmed (moving or not): a mover's first
+        """Per point, whether it lies in one of the `tracks` not yet settled (moving or not): a mover's first
         scans would otherwise enter the map before its track has a speed, and the map would then explain (and
         hide) it."""
-        young = [k for k in tracks if k.hits < self.tracker.confirm]
-        out = np.zeros(len(points), bool)
-        reach = self.tracker.link
-        for k in young:
-            across = np.hypot(points[:, 0] - k.position[0], points[:, 1] - k.position[1])
-            out |= (across <= k.radius + reach) & (np.abs(points[:, 2] - k.position[2]) <= k.half_height + reach)
-        return out
+        return _within(points, [k for k in tracks if not k.settled], self.tracker.link)
 
     def _static(self) -> tuple[ObstacleState, ...]:
         """The map's boxes as obstacles, rebuilt when the occupied set changed."""
@@ -197,3 +199,12 @@ class Perception:
             shape = "cylinder"
         return ObstacleState(name=f"track:{track.id}", shape=shape, position=p[:2].copy(), velocity=v[:2].copy(),
                              radius=r, height=2.0 * h, moving=True, z=float(p[2]), vz=float(v[2]))
+
+
+def _within(points: np.ndarray, tracks: list, reach: float) -> np.ndarray:
+    """Per point (N, 3), whether it lies within `reach` of the cylinder of one of the `tracks`."""
+    out = np.zeros(len(points), bool)
+    for k in tracks:
+        across = np.hypot(points[:, 0] - k.position[0], points[:, 1] - k.position[1])
+        out |= (across <= k.radius + reach) & (np.abs(points[:, 2] - k.position[2]) <= k.half_height + reach)
+    return out

@@ -16,32 +16,46 @@ their transition, noise and measurement model, so the 6 x 6 covariance is three 
 and the filter keeps that block alone (`_Filter`). The new track starts at rest with a velocity std of
 INITIAL_SPEED_STD, so the first two measurements give it about their difference's velocity.
 
-A track is `moving` once confirmed (at least `confirm` updates) with a filtered speed of at least
-`moving_speed` (its horizontal speed with `vertical=False`, as perception's pipeline uses it: the seen part of
-a pillar sliding up or down the view is then no motion); `update`
-returns, per point, whether it went to a moving track, so that the pipeline keeps
-those points out of the static map. Three updates make a noisy velocity: a static object seen from a
-moving sensor (its centre jittering by a few cm as the rays' grid slides over it) can read as moving for
-a scan or two around confirmation, and settles still within about half a second (tests/test_tracking.py).
+A track is `settled` once confirmed (at least `confirm` updates) and its velocity known well enough to tell
+whether it moves: its velocity std at most `moving_speed`, or no longer falling (by under 1 % an update: the
+filter's steady state, for a filter whose noise keeps it above). At 20 Hz with the defaults that is 6 updates
+(the std after 3 is 0.67 m/s, so a mover at 0.7 m/s could read as still), at 10 Hz 4. A settled track is
+`moving` with a filtered speed of at least `moving_speed` (its horizontal speed with `vertical=False`, as
+perception's pipeline uses it: the seen part of a pillar sliding up or down the view is then no motion);
+`update` returns, per point, whether it went to a moving track, so that the pipeline keeps those points out
+of the static map, and the pipeline keeps the points of an unsettled track out of it too. (Settling at 3
+updates, a mover read as still went into the map for a scan, and the map then explained it, hit by its
+points, and followed it: crossing seeds 10-19, 41 % of the movers' returns in view taken by the map, half
+of the tracks' position error.) A static object seen from a moving sensor (its centre jittering by a few
+cm as the rays' grid slides over it) can read as moving for a scan or two after settling, and settles still
+within about half a second (tests/test_tracking.py).
 
-The centre of a cluster and its bias. A sensor sees only the near side of a surface, so the centroid of
+The centre of a cluster. A sensor sees only the near side of a surface, so the centroid of
 the points lies toward the sensor: for an upright cylinder of radius r seen from the side, by r times the
 mean of cos(a) over the visible half (a the angle from the line of sight), pi/4 r = 0.79 r when the points
 are spread evenly across the silhouette, as the rays of a pinhole camera or of a LiDAR from a few radii
 away spread them (2/pi r = 0.64 r in the limit of points spread evenly in angle around the axis); for a
-ball seen so, 2/3 r. Given the sensor's `origin`, `update` corrects it: the centroid is pushed
-horizontally away from the origin by PUSH = pi/4 times the cluster's half-width across the line of
-sight, estimated as sqrt(3) x the points' standard deviation across it (a silhouette's half-width when
-the points spread evenly across it; it uses every point, so it is steadier than the extreme ones, which
-jump by a ray's spacing as the view moves). For a cylinder that is r, and the push exact; for a ball
-sqrt(3)/2 r, a push of 0.68 r for a bias of 0.67 r; at most (pi/4 - 2/pi) r = 0.15 r remains for the
-spreads above. A partly hidden object shows a narrower silhouette, so it is pushed less, and stays
-biased toward the sensor by at most r. Without `origin` the centroid is used as it is (biased by up to
-r). The push is horizontal only: a cylinder's height is seen whole.
+ball seen so, 2/3 r. Given the sensor's `origin`, `update` corrects it in two steps. First the centroid is
+pushed horizontally away from the origin by PUSH = pi/4 times the cluster's half-width across the line of
+sight, estimated as sqrt(3) x the points' standard deviation across it (a silhouette's half-width when the
+points spread evenly across it). That is exact only for a whole silhouette seen from afar: seen from a few
+radii, the near side is less than half the circle, and a partly hidden object shows a narrower silhouette,
+so the pushed centre stays short of the axis (on crossing seeds 10-19 under depth by 0.09 m on average,
+0.15 m RMS, most of it within 2 m). Then a circle is fitted to the points, horizontally
+(`kclusters.fit_circles`: Gauss-Newton on the centre and radius from the pushed centroid, the residuals the
+points' distances to the circle, with a prior pulling the radius toward the track's fitted radius, or for a
+new track the extent about the pushed centre, of the weight of PRIOR_SHARE of the points, so that a short
+arc, whose curvature the noise hides, keeps the known radius). The fit is kept when its radius is within
+(0, 2 x the prior) and its centre lies beyond the centroid from the sensor, else the pushed centroid stays.
+On a mover's own returns the fit is within 0.04 m RMS of its axis against 0.15 m for the pushed centroid.
+With `circles=False` the fit is skipped (perception's pipeline in a 3-D world, whose movers are balls: a
+ball's points do not lie on one upright circle). Without `origin` the centroid is used as it is (biased by
+up to r). The correction is horizontal only: a cylinder's height is seen whole.
 
-Extent: a track's `radius` is the largest horizontal distance of its cluster's points from the (pushed)
+Extent: a track's `radius` is the largest horizontal distance of its cluster's points from the (corrected)
 centre, its `half_height` the largest vertical one, each smoothed over updates (EXTENT_SMOOTHING), so
-they bound the seen points (noise included) rather than fit the surface.
+they bound the seen points (noise included) rather than fit the surface; the fitted circle's radius is
+smoothed so too and is only the next fit's prior.
 
 No random numbers are drawn: the same scans give the same tracks.
 """
@@ -56,6 +70,9 @@ import numpy as np
 from quadplan.kernels import clusters as kclusters
 
 PUSH = math.pi / 4          # the centre lies this many half-widths beyond the centroid (see above)
+PRIOR_SHARE = 0.1           # the circle fit's radius prior weighs as this share of the cluster's points
+FIT_ITERATIONS = 5          # Gauss-Newton steps of the circle fit, from the pushed centroid
+STEADY = 0.99               # a velocity variance that falls by less than this factor in an update is settled
 INITIAL_SPEED_STD = 2.0     # m/s: a new track's velocity prior (at rest), wide enough for any mover here
 EXTENT_SMOOTHING = 0.3      # the weight of a new cluster's radius and half-height in a track's
 
@@ -72,7 +89,8 @@ def cluster(points: np.ndarray, link: float) -> np.ndarray:
 class Track:
     """A tracked obstacle at some time: its filtered position and velocity predicted to then (world frame,
     m and m/s), its bounding cylinder's radius and half-height, whether it moves, how many scans updated
-    it and how long ago it was first seen (s)."""
+    it and how long ago it was first seen (s), and whether it is settled: its velocity known well enough to
+    tell whether it moves (until then its points belong neither to a mover nor to the static map)."""
 
     id: int
     position: np.ndarray
@@ -82,6 +100,7 @@ class Track:
     moving: bool
     hits: int
     age: float
+    settled: bool = True
 
 
 class _Filter:
@@ -119,9 +138,12 @@ class _Track:
         self.id = ident
         self.filter = _Filter(centre, meas_var)
         self.radius, self.half_height = radius, half_height
+        self.circle = 0.0       # the fitted circle's radius, smoothed (0 until a fit holds)
         self.hits = 1
         self.born = self.seen = t
         self.moving = False     # kept by the tracker: it changes only when the track is updated
+        self.settled = False    # likewise
+        self.steady = False     # the velocity variance has stopped falling
 
 
 class Tracker:
@@ -129,7 +151,7 @@ class Tracker:
 
     def __init__(self, *, link: float = 0.3, min_points: int = 3, gate: float = 0.8, confirm: int = 3,
                  moving_speed: float = 0.3, miss_time: float = 0.5, accel_std: float = 2.0, meas_std: float = 0.05,
-                 vertical: bool = True):
+                 vertical: bool = True, circles: bool = True):
         for name, value in (("link", link), ("gate", gate), ("meas_std", meas_std)):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"Tracker: {name} must be a positive number, not {value!r}")
@@ -143,6 +165,7 @@ class Tracker:
         self.moving_speed, self.miss_time = float(moving_speed), float(miss_time)
         self.accel_var, self.meas_var = float(accel_std) ** 2, float(meas_std) ** 2
         self._axes = 3 if vertical else 2     # the velocity components that make a track moving
+        self._circles = circles
         self._tracks: list[_Track] = []
         self._next_id = 0
         self._t = -math.inf
@@ -167,20 +190,37 @@ class Tracker:
             points, labels, count, np.zeros(3) if origin is None else origin, 0.0 if origin is None else PUSH)
         kept = np.flatnonzero(sizes >= self.min_points)
         owner = self._associate(t, centres[kept])
+        circles = np.zeros(count)
+        if origin is not None and self._circles and len(kept):
+            # the circle fit, its radius prior the track's fitted one (or, new, the extent about the pushed centre)
+            prior = np.zeros(count)
+            for j, k in enumerate(kept):
+                prior[k] = owner[j].circle if owner[j] is not None and owner[j].circle > 0 else radii[k]
+            circles = kclusters.fit_circles(points, labels, count, centres, prior, PRIOR_SHARE, origin,
+                                            FIT_ITERATIONS)
+            radii, half_heights = kclusters.spread(points, labels, count, centres)
         track_of = np.full(count, -1)
         for j, k in enumerate(kept):
             track = owner[j]
             if track is None:
                 track = _Track(self._next_id, t, centres[k], float(radii[k]), float(half_heights[k]), self.meas_var)
+                track.circle = float(circles[k])
                 self._next_id += 1
                 self._tracks.append(track)
             else:
+                variance = track.filter.c
                 track.filter.predict(t - track.seen, self.accel_var)
                 track.filter.correct(centres[k], self.meas_var)
+                track.steady = track.filter.c > STEADY * variance
                 track.radius += EXTENT_SMOOTHING * (float(radii[k]) - track.radius)
                 track.half_height += EXTENT_SMOOTHING * (float(half_heights[k]) - track.half_height)
+                if circles[k] > 0:
+                    track.circle = float(circles[k]) if track.circle <= 0 else \
+                        track.circle + EXTENT_SMOOTHING * (float(circles[k]) - track.circle)
                 track.hits += 1
                 track.seen = t
+            track.settled = track.hits >= self.confirm and \
+                (track.steady or math.sqrt(track.filter.c) <= self.moving_speed)
             track.moving = self._moving(track)
             if track.moving:
                 track_of[k] = track.id
@@ -193,7 +233,7 @@ class Tracker:
             if t - k.seen <= self.miss_time:
                 f = k.filter
                 out.append(Track(k.id, f.position + (t - k.seen) * f.velocity, f.velocity.copy(), k.radius,
-                                 k.half_height, k.moving, k.hits, t - k.born))
+                                 k.half_height, k.moving, k.hits, t - k.born, k.settled))
         return out
 
     def _split(self, t: float, points: np.ndarray, labels: np.ndarray, count: int) -> int:
@@ -208,7 +248,7 @@ class Tracker:
         return kclusters.split(points, labels, count, axes, np.array([k.radius for k in confirmed]), self.link)
 
     def _moving(self, track: _Track) -> bool:
-        return track.hits >= self.confirm and \
+        return track.settled and \
             float(np.linalg.norm(track.filter.velocity[:self._axes])) >= self.moving_speed
 
     def _associate(self, t: float, centres: np.ndarray) -> list[_Track | None]:

@@ -7,7 +7,7 @@ import pytest
 
 from quadplan.flight.conditions import parse_condition
 from quadplan.flight.sim import STATUSES, EpisodeConfig, EpisodeRun, run_episode
-from quadplan.planners import Planner, PlannerStuck, Setpoint, register
+from quadplan.planners import Planner, PlannerStuck, Setpoint, packing, register
 from quadplan.worlds.scenario import parse_scenario
 
 REQUIRED = ["scenario", "planner", "seed", "status", "time_to_goal", "sim_time", "path_length", "optimal_length",
@@ -130,6 +130,22 @@ def test_the_observation_is_read_from_the_simulation():
         np.testing.assert_allclose(m.velocity, spec.velocity_at(obs.time), atol=0.01)
         assert obs.quad_radius == pytest.approx(0.27)
         assert abs(obs.position[2] - 1.0) < 0.06
+
+
+def test_the_movers_rows_reach_the_kernels_as_observed():
+    # observe hands out the rows of one (n, 2) array per field, so packing.states takes them whole (no copy
+    # per tick; a 3-D world's (n, 3) rows once made it copy)
+    movers = [{"name": f"m{k}", "shape": "cylinder", "position": [2.0 + 2 * k, 8.0], "radius": 0.3,
+               "motion": {"kind": "circle", "center": [3.0 + 2 * k, 8.0], "speed": 0.9}} for k in range(3)]
+    planner = Hover()
+    run_episode(world(movers, time_limit=1.5), planner, config=CALM)
+    obs = planner.seen[-1]
+    moving = obs.moving_obstacles
+    positions, velocities = packing.states(moving)
+    assert positions is moving[0].position.base and velocities is moving[0].velocity.base
+    np.testing.assert_array_equal(positions, [o.position for o in moving])
+    np.testing.assert_array_equal(velocities, [o.velocity for o in moving])
+    assert all(isinstance(o.z, float) and isinstance(o.vz, float) for o in moving)
 
 
 @pytest.mark.parametrize("planner, status, text", [

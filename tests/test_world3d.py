@@ -448,6 +448,13 @@ def test_a_trajectory_setpoint_tracks_with_feed_forward():
         Setpoint(position=(1.0, 2.0, 3.0), acceleration=(0.0, 0.0, 0.0))
     with pytest.raises(ValueError, match="one dimension"):
         Setpoint.trajectory((1.0, 2.0, 3.0), (0.0, 0.0))
+    with pytest.raises(ValueError, match="belongs to a trajectory"):
+        Setpoint(velocity=(1.0, 0.0), acceleration=(0.0, 0.0))
+    with pytest.raises(ValueError, match="a position, a velocity or both"):
+        Setpoint()
+    for bad in ({"position": (1.0,)}, {"velocity": (1.0, 2.0, 3.0, 4.0)}, {"position": (1.0,), "velocity": (1.0,)}):
+        with pytest.raises(ValueError, match="2 or 3 components"):
+            Setpoint(**bad)
     a = run_episode(s, CircleTracker("full"), seed=2, compiled=True).record
     b = run_episode(s, CircleTracker("full"), seed=2, compiled=False).record
     wall = {"wall_time", "real_time_factor", "planner_tick_mean_ms", "planner_tick_p95_ms"}

@@ -184,10 +184,12 @@ def observe(world: World, goal_tolerance: float, velocities: np.ndarray,
     if world.moving:
         if mover_shapes is None:
             mover_shapes = [_shape_of(world, h) for h in world.moving]
-        pos = d.mocap_pos[[h.mocap_id for h in world.moving]]      # fresh arrays: their rows are handed out
-        xy, vel = pos[:, :2], np.array(velocities, dtype=float)
-        moving = tuple(ObstacleState(position=xy[k], velocity=vel[k, :2], z=float(pos[k, 2]), vz=float(vel[k, 2]),
-                                     **shape) for k, shape in enumerate(mover_shapes))
+        pos = d.mocap_pos[[h.mocap_id for h in world.moving]]
+        vel = np.asarray(velocities, dtype=float)
+        # Fresh (n, 2) arrays whose rows are handed out: quadplan.planners.packing.states takes them whole.
+        xy, vxy, z, vz = pos[:, :2].copy(), vel[:, :2].copy(), pos[:, 2].tolist(), vel[:, 2].tolist()
+        moving = tuple(ObstacleState(position=xy[k], velocity=vxy[k], z=z[k], vz=vz[k], **shape)
+                       for k, shape in enumerate(mover_shapes))
     return Observation(
         time=float(d.time), position=d.qpos[a:a + 3].copy(), velocity=d.qvel[v:v + 3].copy(),
         yaw=yaw_of(d.sensordata[world.quat_adr:world.quat_adr + 4].tolist()), goal=np.array(s.goal, dtype=float),

@@ -124,14 +124,19 @@ class Setpoint:
     acceleration: tuple[float, ...] | None = None
 
     def __post_init__(self):
-        if self.position is None and self.velocity is None:
-            raise ValueError("a Setpoint has a position, a velocity or both (a trajectory)")
-        if self.acceleration is not None and not self.is_trajectory:
-            raise ValueError("an acceleration belongs to a trajectory setpoint (position and velocity)")
-        given = [v for v in (self.position, self.velocity, self.acceleration) if v is not None]
-        if any(len(v) not in (2, 3) for v in given):
-            raise ValueError(f"a Setpoint has 2 or 3 components, got {[len(v) for v in given]}")
-        if len({len(v) for v in given}) > 1:
+        p, v, a = self.position, self.velocity, self.acceleration
+        if p is None or v is None:          # the common case, made every tick: checked in few steps
+            if p is None and v is None:
+                raise ValueError("a Setpoint has a position, a velocity or both (a trajectory)")
+            if a is not None:
+                raise ValueError("an acceleration belongs to a trajectory setpoint (position and velocity)")
+            if len(p if v is None else v) not in (2, 3):
+                raise ValueError(f"a Setpoint has 2 or 3 components, got {len(p if v is None else v)}")
+            return
+        given = [x for x in (p, v, a) if x is not None]
+        if any(len(x) not in (2, 3) for x in given):
+            raise ValueError(f"a Setpoint has 2 or 3 components, got {[len(x) for x in given]}")
+        if len({len(x) for x in given}) > 1:
             raise ValueError("a trajectory setpoint's position, velocity and acceleration have one dimension")
 
     @property

@@ -101,26 +101,38 @@ def test_apf_progress_rule_alone_reports_the_trap():
         fly(APF(min_gradient=0.0), (1.5, 5.0), (8.0, 5.0), obstacles=U_TRAP, time_limit=60.0)
 
 
-def test_apf_skips_only_obstacles_out_of_range(monkeypatch):
-    """The bounding-disc test that skips far obstacles changes no force: the same floats as evaluating
-    every obstacle's footprint distance; and the compiled repulsion is the same floats too."""
-    import quadplan.planners.apf as apf_module
+def test_apf_repulsion_is_the_sum_over_the_obstacles_in_range_and_kept_rows_change_nothing():
+    """Every obstacle goes to the kernel: the same floats as the repulsion of only those whose bounding disc
+    comes within rho0 (the others add no term); a planner that keeps its static rows across ticks gives
+    the same floats as a fresh one, with movers packed anew, and new static objects replace the kept rows."""
+    from quadplan.kernels import local
+    from quadplan.planners import packing
 
     rng = np.random.default_rng(4)
-    for _ in range(300):
-        obstacles = tuple(
-            cylinder(f"c{k}", *rng.uniform(0, 10, 2), rng.uniform(0.1, 1.0)) if rng.random() < 0.5 else
-            box(f"b{k}", *rng.uniform(0, 10, 2), *rng.uniform(0.1, 3.0, 2), rng.uniform(-3, 3)) for k in range(8))
+    planner = APF(rho0=1.0)
+
+    def shapes(n, moving):
+        out = tuple(cylinder(f"c{k}", *rng.uniform(0, 10, 2), rng.uniform(0.1, 1.0)) if rng.random() < 0.5 else
+                    box(f"b{k}", *rng.uniform(0, 10, 2), *rng.uniform(0.1, 3.0, 2), rng.uniform(-3, 3))
+                    for k in range(n))
+        return tuple(replace(o, velocity=rng.uniform(-1, 1, 2), moving=True) for o in out) if moving else out
+
+    statics = shapes(6, False)
+    for tick in range(300):
+        if tick % 50 == 49:
+            statics = shapes(int(rng.integers(0, 8)), False)       # another world: the kept rows replaced
+        obstacles = statics + shapes(int(rng.integers(0, 4)), True)
         xy = rng.uniform(0, 10, 2)
         obs = Observation(time=0.0, position=np.array([*xy, 1.0]), velocity=np.zeros(3), yaw=0.0,
                           goal=np.array([9.0, 9.0]), goal_tolerance=0.2, arena=(10.0, 10.0), altitude=1.0,
                           quad_radius=QUAD_RADIUS, obstacles=obstacles)
-        planner = APF(rho0=float(rng.uniform(0.2, 2.0)))
-        monkeypatch.setattr(apf_module, "_FAR", 1e-6)
-        pruned = planner.forces(obs)
-        monkeypatch.setattr(apf_module, "_FAR", math.inf)      # nothing skipped
-        every = planner.forces(obs)
-        assert all(np.array_equal(a, b) for a, b in zip(pruned, every, strict=True))
+        near = [(*packing.floats(o.position), 0.0, 0.0, *packing.footprint(o)[1]) for o in obstacles
+                if math.hypot(*(np.asarray(o.position) - xy)) - o.bounding_radius - QUAD_RADIUS <= 1.0 + 1e-6]
+        pruned = local.apf_repulsion(float(xy[0]), float(xy[1]), np.array(near, dtype=float).reshape(-1, 10),
+                                     QUAD_RADIUS, 1.0, planner.eta, 1e-4, 0.01, 2.0)
+        kept, fresh = planner.forces(obs), APF(rho0=1.0).forces(obs)
+        assert np.array_equal(kept[1], np.array(pruned)) and np.array_equal(fresh[1], kept[1])
+        assert np.array_equal(kept[0], fresh[0])
 
 
 def head_on():

@@ -37,7 +37,6 @@ from quadplan.planners.params import Param
 
 _EPS = 1e-4        # m, finite-difference step for the obstacle normal
 _MIN_RHO = 0.01    # m, clearance floor in the repulsive term
-_FAR = 1e-6        # m: an obstacle whose bounding disc is this much beyond rho0 is out of range for sure
 
 
 @register
@@ -72,6 +71,7 @@ class APF(Planner):
     def reset(self, obs: Observation | None) -> None:
         self._history: collections.deque[tuple[float, float]] = collections.deque()
         self._debug: dict = {}
+        self._static: tuple = ((), np.zeros((0, 10)))     # the static obstacles and their rows (_rows)
 
     def forces(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
         """(-grad U_att, -grad U_rep) at the quad's position, in m/s."""
@@ -79,18 +79,34 @@ class APF(Planner):
         to_goal = np.asarray(obs.goal, dtype=float) - xy
         d = math.hypot(*to_goal)
         attract = self.zeta * to_goal if d <= self.d_star else self.zeta * self.d_star * to_goal / d
-        x, y = float(xy[0]), float(xy[1])
-        near = []
-        for obstacle in obs.obstacles:
-            # The footprint lies in its bounding disc: clearly beyond it, rho > rho0 (skipped by the kernel
-            # anyway, so this only saves packing it).
-            px, py = packing.floats(obstacle.position)
-            bound, shape = packing.footprint(obstacle)
-            if not math.hypot(px - x, py - y) - bound - obs.quad_radius > self.rho0 + _FAR:
-                near.append((px, py, 0.0, 0.0, *shape))
-        rows = np.array(near, dtype=float).reshape(-1, 10)
-        r = local.apf_repulsion(x, y, rows, float(obs.quad_radius), self.rho0, self.eta, _EPS, _MIN_RHO, 2.0)
+        # Every obstacle goes to the kernel: one beyond rho0 adds no term there, so the sum is the same.
+        r = local.apf_repulsion(float(xy[0]), float(xy[1]), self._rows(obs.obstacles), float(obs.quad_radius),
+                                self.rho0, self.eta, _EPS, _MIN_RHO, 2.0)
         return attract, np.array(r, dtype=float)
+
+    def _rows(self, obstacles) -> np.ndarray:
+        """The obstacles as kernels.local's rows (position, a velocity the repulsion does not read, footprint).
+        The leading static obstacles' rows are kept while they come as the same objects (every tick under
+        `oracle`), so a tick packs only the movers, whose arrays the simulation made (packing.states)."""
+        kept, block = self._static
+        k = len(kept)
+        if not (k <= len(obstacles) and (k == len(obstacles) or obstacles[k].moving)
+                and all(a is b for a, b in zip(kept, obstacles[:k], strict=True))):
+            k = 0
+            while k < len(obstacles) and not obstacles[k].moving:
+                k += 1
+            kept = obstacles[:k]
+            block = np.array([(*packing.floats(o.position), 0.0, 0.0, *packing.footprint(o)[1]) for o in kept],
+                             dtype=float).reshape(-1, 10)
+            self._static = (kept, block)
+        if k == len(obstacles):
+            return block
+        rest = obstacles[k:]
+        rows = np.zeros((len(obstacles), 10))
+        rows[:k] = block
+        rows[k:, local.PX:local.PY + 1] = packing.states(rest)[0]
+        rows[k:, local.BOX:] = packing.shapes(rest)
+        return rows
 
     def goal_distance(self, obs: Observation) -> float:
         return math.hypot(*(np.asarray(obs.goal) - obs.xy))

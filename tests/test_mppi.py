@@ -66,6 +66,34 @@ def test_clearance_is_the_distance_between_the_quad_cylinder_and_the_solid():
                 assert c < 0.0
 
 
+def test_near_clearance_is_the_least_clearance_wherever_it_is_below_the_margin():
+    """Skipping the rows clear beyond the margin by their bounds changes nothing MPPI reads: where the least
+    clearance over every row is below the margin, near_clearance is that value (the same float); elsewhere
+    it is at least the margin. Compiled and interpreted alike; points near the bounds' edges included."""
+    ref = kernels.interpreted(space)
+    rng = np.random.default_rng(11)
+    for case in range(40):
+        states = _random_states(rng, int(rng.integers(1, 10)))
+        rows = rows3d(states)
+        margin = float(rng.choice([0.05, 0.3, 1.0]))
+        reach = space.reaches(rows, R, H, margin)
+        np.testing.assert_array_equal(reach, ref.reaches(rows, R, H, margin))
+        below = 0
+        for _ in range(200):
+            o = states[int(rng.integers(len(states)))]
+            p = np.array([*o.position, o.z]) + rng.uniform(-1.5, 1.5, 3)
+            t = float(rng.uniform(0.0, 2.0))
+            least = min(space.clearance(row, *p, t, R, H) for row in rows)
+            near = space.near_clearance(rows, reach, *p, t, R, H)
+            assert near == ref.near_clearance(rows, reach, *p, t, R, H)
+            if least < margin:
+                assert near == least
+                below += 1
+            else:
+                assert near >= margin
+        assert below > 0, case
+
+
 def test_the_kernels_compiled_equal_the_kernels_interpreted():
     ref = kernels.interpreted(space)
     rng = np.random.default_rng(3)

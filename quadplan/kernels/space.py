@@ -25,6 +25,7 @@ from quadplan.kernels.voxel_search import cost_to_go
 PX, PY, PZ, VX, VY, VZ, KIND, RADIUS, HX, HY, COS, SIN, HH = range(13)
 ROW_WIDTH = 13
 PRISM_DISC, PRISM_BOX, BALL = 0.0, 1.0, 2.0
+SLACK = 1e-9        # m: far wider than the rounding of a clearance, so a row skipped is clear beyond doubt
 
 
 @kernel(inline=True)
@@ -49,12 +50,41 @@ def clearance(row, x, y, z, t, quad_radius, quad_half_height):
     return _corner(across, dz - row[HH] - quad_half_height)
 
 
+@kernel
+def reaches(rows, quad_radius, quad_half_height, margin):
+    """Per row, how near (horizontally, vertically) the quad's centre must come to the obstacle's centre for
+    their clearance to be below `margin` (`near_clearance`), (n, 2): the bounding radius (a box's half
+    diagonal), and the half-height (a ball's radius), grown by the quad and the margin, plus SLACK."""
+    out = np.empty((rows.shape[0], 2))
+    for k in range(rows.shape[0]):
+        row = rows[k]
+        if row[KIND] == PRISM_BOX:
+            bound, up = math.sqrt(row[HX] * row[HX] + row[HY] * row[HY]), row[HH]
+        elif row[KIND] == BALL:
+            bound, up = row[RADIUS], row[RADIUS]
+        else:
+            bound, up = row[RADIUS], row[HH]
+        out[k, 0] = bound + quad_radius + margin + SLACK
+        out[k, 1] = up + quad_half_height + margin + SLACK
+    return out
+
+
 @kernel(inline=True)
-def least_clearance(rows, x, y, z, t, quad_radius, quad_half_height):
-    """The smallest clearance to any of the rows at time t (inf without rows)."""
+def near_clearance(rows, reach, x, y, z, t, quad_radius, quad_half_height):
+    """The smallest clearance at time t to the rows that can be nearer than the margin of `reach` (`reaches`),
+    inf when no row can. A row skipped is at least that margin clear: its footprint (or ball) lies within its bounding
+    radius of its centre and its solid within its half-height, and `clearance` is at least the horizontal
+    and the vertical gap (`_corner` is at least the larger of its two excesses), so the smallest clearance
+    is the same whenever it is below the margin, the only case in which MPPI's cost reads it."""
     best = math.inf
     for k in range(rows.shape[0]):
-        c = clearance(rows[k], x, y, z, t, quad_radius, quad_half_height)
+        row = rows[k]
+        dx = x - (row[PX] + row[VX] * t)
+        dy = y - (row[PY] + row[VY] * t)
+        dz = abs(z - (row[PZ] + row[VZ] * t))
+        if dx * dx + dy * dy > reach[k, 0] * reach[k, 0] or dz > reach[k, 1]:
+            continue
+        c = clearance(row, x, y, z, t, quad_radius, quad_half_height)
         if c < best:
             best = c
     return best
@@ -65,17 +95,18 @@ def _cost_to_go(origin, resolution, goal, rblocked, first, rcolumns, rg, rclosed
     """The cost-to-go (m) at (x, y, z): the static map's exact one at its voxel (`voxel_search.cost_to_go`,
     the reverse search resumed as needed), or the straight line to the goal without a map (an empty
     reverse search); in a blocked or unreachable voxel, or off the map, 1 km plus the straight line."""
-    euclid = math.sqrt((x - goal[0]) ** 2 + (y - goal[1]) ** 2 + (z - goal[2]) ** 2)
     if rg.shape[0] == 0:
-        return euclid
+        return math.sqrt((x - goal[0]) ** 2 + (y - goal[1]) ** 2 + (z - goal[2]) ** 2)
     nx, ny, nz = rblocked.shape
     i = int(math.floor((x - origin[0]) / resolution))
     j = int(math.floor((y - origin[1]) / resolution))
     k = int(math.floor((z - origin[2]) / resolution)) if nz > 1 else 0
-    if not (0 <= i < nx and 0 <= j < ny and 0 <= k < nz) or rblocked[i, j, k]:
-        return 1e3 + euclid
-    h = cost_to_go(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, (i * ny + j) * nz + k)
-    return 1e3 + euclid if h == math.inf else h * resolution
+    h = math.inf
+    if 0 <= i < nx and 0 <= j < ny and 0 <= k < nz and not rblocked[i, j, k]:
+        h = cost_to_go(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, (i * ny + j) * nz + k)
+    if h == math.inf:       # the straight line only here: most look-ups never need its square root
+        return 1e3 + math.sqrt((x - goal[0]) ** 2 + (y - goal[1]) ** 2 + (z - goal[2]) ** 2)
+    return h * resolution
 
 
 @kernel
@@ -93,6 +124,7 @@ def mppi_rollouts(state, nominal, noise, rows, dt, a_max, az_max, v_max, vz_max,
     n_samples, horizon = noise.shape[0], noise.shape[1]
     rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn = reverse
     w_goal, w_term, w_effort, w_near, w_hit = weights[0], weights[1], weights[2], weights[3], weights[4]
+    reach = reaches(rows, quad_radius, quad_half_height, margin)
     for s in range(n_samples):
         x, y, z, vx, vy, vz = state[0], state[1], state[2], state[3], state[4], state[5]
         cost = 0.0
@@ -116,7 +148,7 @@ def mppi_rollouts(state, nominal, noise, rows, dt, a_max, az_max, v_max, vz_max,
                      + w_effort * (ax * ax + ay * ay + az * az)) * dt
             if not (bounds[0] <= x <= bounds[1] and bounds[2] <= y <= bounds[3] and bounds[4] <= z <= bounds[5]):
                 cost += w_hit
-            c = least_clearance(rows, x, y, z, (t + 1) * dt, quad_radius, quad_half_height)
+            c = near_clearance(rows, reach, x, y, z, (t + 1) * dt, quad_radius, quad_half_height)
             if c < 0.0:
                 cost += w_hit
             elif c < margin:

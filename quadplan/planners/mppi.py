@@ -82,6 +82,7 @@ class MPPI(Planner):
     def reset(self, obs: Observation) -> None:
         self._nominal = np.zeros((self.horizon, 3))
         self._costs = np.empty(self.samples)
+        self._noise = np.empty((self.samples, self.horizon, 3))
         self._controls = np.empty((self.samples, self.horizon, 3))
         self._weights = np.array([1.0, 1.0, self.effort_weight, self.proximity_weight, 1e4])
         self._map = None
@@ -116,7 +117,7 @@ class MPPI(Planner):
         if planar:
             state[2], state[5] = obs.altitude, 0.0
             goal = np.array([obs.goal[0], obs.goal[1], obs.altitude])
-        noise = self._rng.standard_normal((self.samples, self.horizon, 3))
+        noise = self._rng.standard_normal(out=self._noise)      # into a kept buffer: the same draws, no new pages
         noise *= self.noise
         if self._map is not None:
             self._map.update(obs)

@@ -4,24 +4,31 @@
                                     [--planners a,b] [--json out.json]
 
 `--before` is a checkout of the code before the kernels (quadplan/_fastgrid.c, _fastplan.c and _fastctl.c,
-built in place: `python setup.py build_ext --inplace`); this checkout flies the kernels. One worker process
-per tree (kernels_vs_c.worker) flies the planners the two trees share on the paper's worlds and the default
-suite's 2-D families under `oracle`, the two trees back to back episode by episode, alternating which goes
-first, so that drift of the shared machine hits both alike: each episode once to warm up, then `--repeat`
-times, keeping its best wall time and best mean planner tick. Reported: now / before per planner x family
-(geometric mean over the family's seeds), per planner, and the ratio of the sums; and whether the two trees
-flew the same flights (status, time to goal and path length equal).
+built in place: `python setup.py build_ext --inplace`); this checkout flies the kernels. Both fly in this one
+process: `--before`'s package is copied to a temporary directory as `quadplan_before` (its imports of
+itself renamed, its built extension modules and assets beside it), so that the two are timed episode by
+episode in turn, alternating which goes first, under the same load: the machine is shared, and two
+processes drift apart by more than the difference measured. The planners the two trees share fly the
+paper's worlds and the default suite's 2-D families under `oracle`: each episode once to warm up, then
+`--repeat` times, keeping its best wall time and best mean planner tick. Reported: now / before per planner
+x family (geometric mean over the family's seeds), per planner, and the ratio of the sums; and whether the
+two trees flew the same flights (status, time to goal and path length equal).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
+import math
+import os
+import re
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from kernels_vs_c import ROOT, _fly, _gmean, _spawn_worker  # noqa: E402
+os.environ.setdefault("MUJOCO_GL", "disable")
 
 PLANNERS = ("straight", "fcd", "fcd-online", "fcdapf", "apf", "astar", "thetastar", "dstar-lite", "vo")
 FIXED = ("paper-static", "paper-dynamic")
@@ -34,6 +41,28 @@ def _seeds(text: str) -> list[int]:
     return list(range(int(a), int(b or a) + 1))
 
 
+def _gmean(xs) -> float:
+    return math.exp(sum(map(math.log, xs)) / len(xs))
+
+
+def renamed_copy(tree: Path, into: Path, name: str = "quadplan_before") -> None:
+    """`tree`'s quadplan package copied into `into` as `name`, its imports of itself renamed, with its built
+    extension modules (whose init functions are named by the module's last part) and its assets."""
+    shutil.copytree(tree / "quadplan", into / name, ignore=shutil.ignore_patterns("__pycache__"))
+    for py in (into / name).rglob("*.py"):
+        py.write_text(re.sub(r"\bquadplan\b", name, py.read_text()))
+    shutil.copytree(tree / "assets", into / "assets")
+
+
+def _episode_runners(name: str):
+    """(load_scenario, run_episode) of package `name`, in the layered tree's modules or the flat one's."""
+    try:
+        sim, scenario = (importlib.import_module(f"{name}.{m}") for m in ("flight.sim", "worlds.scenario"))
+    except ImportError:
+        sim, scenario = (importlib.import_module(f"{name}.{m}") for m in ("sim", "scenario"))
+    return scenario.load_scenario, sim.run_episode
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--before", required=True, type=Path)
@@ -44,27 +73,28 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     planners = args.planners.split(",")
     worlds = [(w, 0) for w in FIXED] + [(f"{f}:{s}", s) for f in FAMILIES for s in _seeds(args.seeds)]
-    episodes = [(w, p, seed, "oracle") for w, seed in worlds for p in planners]
-    workers = {"before": _spawn_worker(args.before.resolve()), "now": _spawn_worker(ROOT)}
+    episodes = [(w, p, seed) for w, seed in worlds for p in planners]
     best: dict[str, dict] = {"before": {}, "now": {}}
     total = len(episodes) * (args.repeat + 1)
-    try:
+    with tempfile.TemporaryDirectory() as tmp:
+        renamed_copy(args.before.resolve(), Path(tmp))
+        sys.path.insert(0, tmp)
+        sides = {"before": _episode_runners("quadplan_before"), "now": _episode_runners("quadplan")}
+        scenarios = {(name, w): load(w) for name, (load, _) in sides.items() for w, _ in worlds}
         for r in range(args.repeat + 1):
-            for i, episode in enumerate(episodes):
-                key = "/".join(map(str, episode[:2]))
+            for i, (world, planner, seed) in enumerate(episodes):
+                key = f"{world}/{planner}"
                 for name in (("before", "now") if (r + i) % 2 else ("now", "before")):
-                    v = _fly(workers[name], episode)
+                    rec = sides[name][1](scenarios[name, world], planner, seed=seed).record
                     if r == 0:                      # warm-up: worlds built, kernels loaded
                         continue
-                    old = best[name].setdefault(key, dict(v))
+                    v = {"wall": rec["wall_time"], "tick_ms": rec["planner_tick_mean_ms"],
+                         **{k: rec[k] for k in SAME}}
+                    old = best[name].setdefault(key, v)
                     for k in ("wall", "tick_ms"):
                         old[k] = min(old[k], v[k])
                 print(f"\r{r * len(episodes) + i + 1}/{total} episodes per tree", end="", file=sys.stderr)
         print(file=sys.stderr)
-    finally:
-        for w in workers.values():
-            w.stdin.close()
-            w.wait()
 
     rows = []
     for key, b in best["before"].items():

@@ -75,14 +75,19 @@ class APF(Planner):
 
     def forces(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
         """(-grad U_att, -grad U_rep) at the quad's position, in m/s."""
-        xy = np.asarray(obs.xy, dtype=float)
-        to_goal = np.asarray(obs.goal, dtype=float) - xy
-        d = math.hypot(*to_goal)
-        attract = self.zeta * to_goal if d <= self.d_star else self.zeta * self.d_star * to_goal / d
+        # In Python floats: the same operations, in the same order, as numpy's on the (2,) arrays.
+        x, y = float(obs.position[0]), float(obs.position[1])
+        tx, ty = float(obs.goal[0]) - x, float(obs.goal[1]) - y
+        d = math.hypot(tx, ty)
+        if d <= self.d_star:
+            attract = (self.zeta * tx, self.zeta * ty)
+        else:
+            pull = self.zeta * self.d_star
+            attract = (pull * tx / d, pull * ty / d)
         # Every obstacle goes to the kernel: one beyond rho0 adds no term there, so the sum is the same.
-        r = local.apf_repulsion(float(xy[0]), float(xy[1]), self._rows(obs.obstacles), float(obs.quad_radius),
-                                self.rho0, self.eta, _EPS, _MIN_RHO, 2.0)
-        return attract, np.array(r, dtype=float)
+        r = local.apf_repulsion(x, y, self._rows(obs.obstacles), float(obs.quad_radius), self.rho0, self.eta, _EPS,
+                                _MIN_RHO, 2.0)
+        return np.array(attract), np.array(r, dtype=float)
 
     def _rows(self, obstacles) -> np.ndarray:
         """The obstacles as kernels.local's rows (position, a velocity the repulsion does not read, footprint).
@@ -109,12 +114,12 @@ class APF(Planner):
         return rows
 
     def goal_distance(self, obs: Observation) -> float:
-        return math.hypot(*(np.asarray(obs.goal) - obs.xy))
+        return math.hypot(float(obs.goal[0]) - float(obs.position[0]), float(obs.goal[1]) - float(obs.position[1]))
 
     def plan(self, obs: Observation) -> Setpoint:
         attract, repulse = self.forces(obs)
         force = attract + repulse
-        magnitude = math.hypot(*force)
+        magnitude = math.hypot(*force.tolist())
         dist = self.goal_distance(obs)
         self._debug = {"attractive": attract, "repulsive": repulse, "force": force}
 
@@ -133,7 +138,7 @@ class APF(Planner):
         if magnitude == 0:
             return Setpoint(velocity=(0.0,) * len(force))
         v = force * (min(magnitude, self.speed) / magnitude)
-        return Setpoint(velocity=tuple(float(c) for c in v))
+        return Setpoint(velocity=tuple(v.tolist()))
 
     def debug(self) -> dict:
         return dict(self._debug)

@@ -146,10 +146,13 @@ class VelocityObstacle(Planner):
             reach = (self.speed + speed) * self.horizon + bound + inflation
             if math.hypot(px - x, py - y) <= reach:
                 terms.append(_term((px, py, vx, vy), footprint, self.horizon, self.speed + speed, inflation, None))
+        statics, quad_radius = self._statics, obs.quad_radius
         for o in obs.obstacles:
             if o.moving:
                 continue
-            entry = self._static_entry(o, obs.quad_radius)
+            entry = statics.get(id(o))      # _static_entry's look-up inline: a call per obstacle costs as much
+            if entry is None or entry[0] is not o or entry[1] != quad_radius:
+                entry = self._static_entry(o, quad_radius)
             if math.hypot(entry[2] - x, entry[3] - y) <= entry[4]:
                 terms.append(entry[5])
         clearance = np.empty(len(candidates))

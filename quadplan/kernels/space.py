@@ -95,18 +95,17 @@ def _cost_to_go(origin, resolution, goal, rblocked, first, rcolumns, rg, rclosed
     """The cost-to-go (m) at (x, y, z): the static map's exact one at its voxel (`voxel_search.cost_to_go`,
     the reverse search resumed as needed), or the straight line to the goal without a map (an empty
     reverse search); in a blocked or unreachable voxel, or off the map, 1 km plus the straight line."""
+    euclid = math.sqrt((x - goal[0]) ** 2 + (y - goal[1]) ** 2 + (z - goal[2]) ** 2)
     if rg.shape[0] == 0:
-        return math.sqrt((x - goal[0]) ** 2 + (y - goal[1]) ** 2 + (z - goal[2]) ** 2)
+        return euclid
     nx, ny, nz = rblocked.shape
     i = int(math.floor((x - origin[0]) / resolution))
     j = int(math.floor((y - origin[1]) / resolution))
     k = int(math.floor((z - origin[2]) / resolution)) if nz > 1 else 0
-    h = math.inf
-    if 0 <= i < nx and 0 <= j < ny and 0 <= k < nz and not rblocked[i, j, k]:
-        h = cost_to_go(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, (i * ny + j) * nz + k)
-    if h == math.inf:       # the straight line only here: most look-ups never need its square root
-        return 1e3 + math.sqrt((x - goal[0]) ** 2 + (y - goal[1]) ** 2 + (z - goal[2]) ** 2)
-    return h * resolution
+    if not (0 <= i < nx and 0 <= j < ny and 0 <= k < nz) or rblocked[i, j, k]:
+        return 1e3 + euclid
+    h = cost_to_go(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, (i * ny + j) * nz + k)
+    return 1e3 + euclid if h == math.inf else h * resolution
 
 
 @kernel

@@ -1,10 +1,11 @@
 """Every 2-D planner x every default-suite world against the tree with the hand-written C (issue 21's measure).
 
     python benchmarks/suite_vs_c.py --before /path/to/tree/with/_fastgrid [--seeds 0-2] [--repeat 3]
-                                    [--planners a,b] [--json out.json]
+                                    [--planners a,b] [--families f,g] [--fixed s,t] [--json out.json]
 
 `--before` is a checkout of the code before the kernels (quadplan/_fastgrid.c, _fastplan.c and _fastctl.c,
-built in place: `python setup.py build_ext --inplace`); this checkout flies the kernels. Both fly in this one
+built in place: `python setup.py build_ext --inplace`), or any other checkout to compare with (its compiled
+segment copied or built in place); this checkout flies the kernels. Both fly in this one
 process: `--before`'s package is copied to a temporary directory as `quadplan_before` (its imports of
 itself renamed, its built extension modules and assets beside it), so that the two are timed episode by
 episode in turn, alternating which goes first, under the same load: the machine is shared, and two
@@ -69,10 +70,14 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="0-2", help="seeds of each family (a or a-b)")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--planners", default=",".join(PLANNERS))
+    ap.add_argument("--families", default=",".join(FAMILIES),
+                    help="generated families (e.g. the 3-D ones, against a tree that has them)")
+    ap.add_argument("--fixed", default=",".join(FIXED), help="fixed scenarios ('' for none)")
     ap.add_argument("--json")
     args = ap.parse_args(argv)
     planners = args.planners.split(",")
-    worlds = [(w, 0) for w in FIXED] + [(f"{f}:{s}", s) for f in FAMILIES for s in _seeds(args.seeds)]
+    fixed, families = [w for w in args.fixed.split(",") if w], [f for f in args.families.split(",") if f]
+    worlds = [(w, 0) for w in fixed] + [(f"{f}:{s}", s) for f in families for s in _seeds(args.seeds)]
     episodes = [(w, p, seed) for w, seed in worlds for p in planners]
     best: dict[str, dict] = {"before": {}, "now": {}}
     total = len(episodes) * (args.repeat + 1)
@@ -103,7 +108,7 @@ def main(argv=None) -> int:
         rows.append({"planner": planner, "family": world.split(":")[0], "world": world, "before": b, "now": n,
                      "wall": n["wall"] / b["wall"], "tick": n["tick_ms"] / b["tick_ms"],
                      "same": all(b[k] == n[k] for k in SAME)})
-    families = list(FIXED) + list(FAMILIES)
+    families = fixed + families
     print("wall time now / before (geometric mean over seeds); tick in brackets")
     print(f"{'':12s}" + "".join(f"{f:>16s}" for f in families) + f"{'all':>16s}")
     summary = {}

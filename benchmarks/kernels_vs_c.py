@@ -36,12 +36,11 @@ ROOT = Path(__file__).resolve().parent.parent
 PLANNERS = ("fcdapf", "fcd-online", "apf", "vo")
 WORLDS = ("paper-static", "paper-dynamic", "head-on", "swarm:1", "crossing:1", "sparse:1", "trap:1")
 CONDITIONS = ("oracle", "noisy")
-TIMED = ("wall", "tick_ms", "capture_us")   # of a worker's answer, the figures kept at their best
 
 
 def worker() -> None:
     """Serve episodes: read (world, planner, seed, condition) as JSON lines on stdin, fly each, write its wall
-    time, tick mean, capture mean, status, time to goal and path length as a JSON line."""
+    time, tick mean and capture mean as a JSON line."""
     os.environ.setdefault("MUJOCO_GL", "disable")
     try:
         import quadplan.flight.sensing as sensing
@@ -71,9 +70,7 @@ def worker() -> None:
         spent[:] = [0.0, 0]
         rec = run_episode(scenarios[world], planner, seed=seed, condition=condition).record
         print(json.dumps({"wall": rec["wall_time"], "tick_ms": rec["planner_tick_mean_ms"],
-                          "capture_us": spent[0] / spent[1] * 1e6 if spent[1] else None,
-                          "status": rec["status"], "time_to_goal": rec["time_to_goal"],
-                          "path_length": rec["path_length"]}), flush=True)
+                          "capture_us": spent[0] / spent[1] * 1e6 if spent[1] else None}), flush=True)
 
 
 def _tick_of(world: str, planner: str, condition: str, at: float = 3.0):
@@ -261,9 +258,9 @@ def main(argv=None) -> int:
                     if r == 0:                      # warm-up: worlds built, kernels loaded
                         continue
                     old = best[name].setdefault(key, v)
-                    for k in TIMED:
-                        if v[k] is not None and v[k] < old[k]:
-                            old[k] = v[k]
+                    for k, x in v.items():
+                        if x is not None and x < old[k]:
+                            old[k] = x
     finally:
         for w in workers.values():
             w.stdin.close()
@@ -273,7 +270,7 @@ def main(argv=None) -> int:
     print(f"{'episode':45s} {'wall':>7s} {'tick':>7s} {'capture':>8s}   (now / before)")
     for key in best["before"]:
         b, n = best["before"][key], best["now"][key]
-        ratio = {k: (n[k] / b[k] if b[k] and n[k] is not None else None) for k in TIMED}
+        ratio = {k: (n[k] / b[k] if b[k] and n[k] is not None else None) for k in b}
         rows.append({"episode": key, "before": b, "now": n, "ratio": ratio})
         cap = f"{ratio['capture_us']:8.3f}" if ratio["capture_us"] else f"{'':8s}"
         print(f"{key:45s} {ratio['wall']:7.3f} {ratio['tick_ms']:7.3f} {cap}")

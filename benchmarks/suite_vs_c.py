@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import math
 import os
 import re
 import shutil
@@ -30,6 +29,8 @@ import tempfile
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "disable")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from kernels_vs_c import _gmean  # noqa: E402
 
 PLANNERS = ("straight", "fcd", "fcd-online", "fcdapf", "apf", "astar", "thetastar", "dstar-lite", "vo")
 FIXED = ("paper-static", "paper-dynamic")
@@ -40,10 +41,6 @@ SAME = ("status", "time_to_goal", "path_length")
 def _seeds(text: str) -> list[int]:
     a, _, b = text.partition("-")
     return list(range(int(a), int(b or a) + 1))
-
-
-def _gmean(xs) -> float:
-    return math.exp(sum(map(math.log, xs)) / len(xs))
 
 
 def renamed_copy(tree: Path, into: Path, name: str = "quadplan_before") -> None:

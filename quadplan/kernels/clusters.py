@@ -179,14 +179,7 @@ def extents(points, labels, count, origin, push):
             if reach[k] > 0.0 and reach[k] > half:
                 centres[k, 0] += push * half * bx[k] / reach[k]
                 centres[k, 1] += push * half * by[k] / reach[k]
-    radii = np.zeros(count)
-    half_heights = np.zeros(count)
-    for i in range(points.shape[0]):
-        k = labels[i]
-        ex = points[i, 0] - centres[k, 0]
-        ey = points[i, 1] - centres[k, 1]
-        radii[k] = max(radii[k], np.sqrt(ex * ex + ey * ey))
-        half_heights[k] = max(half_heights[k], abs(points[i, 2] - centres[k, 2]))
+    radii, half_heights = spread(points, labels, count, centres)
     return centres, sizes, radii, half_heights
 
 

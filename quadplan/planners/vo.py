@@ -150,7 +150,7 @@ class VelocityObstacle(Planner):
         for o in obs.obstacles:
             if o.moving:
                 continue
-            entry = statics.get(id(o))      # _static_entry's look-up inline: a call per obstacle costs as much
+            entry = statics.get(id(o))      # looked up here: a call per obstacle and tick costs as much
             if entry is None or entry[0] is not o or entry[1] != quad_radius:
                 entry = self._static_entry(o, quad_radius)
             if math.hypot(entry[2] - x, entry[3] - y) <= entry[4]:
@@ -168,20 +168,19 @@ class VelocityObstacle(Planner):
         return Setpoint(velocity=(float(chosen[0]), float(chosen[1])))
 
     def _static_entry(self, o, quad_radius: float) -> tuple:
-        """(o, quad_radius, x, y, reach, vo_select term) of a static obstacle: the simulation hands out the
-        same objects every tick, so this is worked out once per obstacle and episode."""
-        entry = self._statics.get(id(o))
-        if entry is None or entry[0] is not o or entry[1] != quad_radius:
-            if len(self._statics) > 1024:
-                self._statics.clear()
-            px, py = packing.floats(o.position)
-            vx, vy = packing.floats(o.velocity)
-            bound, footprint = packing.footprint(o)
-            reach = self.speed * self.static_horizon + bound + quad_radius + self.static_margin
-            entry = self._statics[id(o)] = (
-                o, quad_radius, px, py, reach,
-                _term((px, py, vx, vy), footprint, self.static_horizon, self.speed + math.hypot(vx, vy),
-                      float(quad_radius), self.static_margin))
+        """(o, quad_radius, x, y, reach, vo_select term) of a static obstacle, kept in `_statics` by its id: the
+        simulation hands out the same objects every tick, so this is worked out once per obstacle and episode
+        (`plan` looks the entry up)."""
+        if len(self._statics) > 1024:
+            self._statics.clear()
+        px, py = packing.floats(o.position)
+        vx, vy = packing.floats(o.velocity)
+        bound, footprint = packing.footprint(o)
+        reach = self.speed * self.static_horizon + bound + quad_radius + self.static_margin
+        entry = self._statics[id(o)] = (
+            o, quad_radius, px, py, reach,
+            _term((px, py, vx, vy), footprint, self.static_horizon, self.speed + math.hypot(vx, vy),
+                  float(quad_radius), self.static_margin))
         return entry
 
     def debug(self) -> dict:

@@ -262,6 +262,21 @@ def test_follower_is_numpys_compiled_and_interpreted():
             assert np.array_equal(slow.follow_point(f.path, f._arc, float(s)), want)
 
 
+def test_arc_lengths_are_numpys_compiled_and_interpreted():
+    """The follower's arc lengths as first written (np.hypot of np.diff, np.cumsum after a 0), exactly."""
+    rng = np.random.default_rng(5)
+    for _trial in range(300):
+        path = np.ascontiguousarray(_random_path(rng), dtype=float).reshape(-1, 2)
+        want = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+        for module in (local, slow):
+            out = np.full(len(path), np.nan)
+            module.arc_lengths(path, out)
+            assert np.array_equal(out, want)
+        f = PathFollower()
+        f.set_path(path)
+        assert np.array_equal(f._arc, want if len(path) > 1 else [0.0, 0.0]) and f.length == want[-1]
+
+
 def numpy_project3d(f, p):
     """PathFollower3D's projection as first written, in numpy: (segment, progress)."""
     best, best_s, best_k = math.inf, f.progress, f.segment

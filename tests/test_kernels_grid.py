@@ -9,6 +9,7 @@ numpy's distances at every sweep sample (the formula of planners/grid.py's docst
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -111,6 +112,23 @@ def test_marking_is_the_same(case):
     np.testing.assert_array_equal(fast, numpy_marking(arena, obstacles, res, inflation, horizon))
 
 
+@settings(max_examples=100, deadline=None)
+@given(moving_obstacles())
+def test_moving_footprints_are_the_rows_of_each_mover(case):
+    """The movers' rows from their state arrays and kept columns equal `footprints` row by row, tick after
+    tick as the movers move (positions and velocities handed out as rows of one array, as the simulation
+    does, or each its own), and with another inflation or horizon."""
+    _, obstacles, _, inflation, horizon = case
+    rng = np.random.default_rng(len(obstacles))
+    for tick in range(4):
+        positions, velocities = rng.uniform(-1, 9, (len(obstacles), 2)), rng.normal(size=(len(obstacles), 2))
+        movers = [dataclasses.replace(o, position=positions[k] if tick % 2 else positions[k].copy(),
+                                      velocity=velocities[k]) for k, o in enumerate(obstacles)]
+        for infl, h in ((inflation, horizon), (inflation + 0.1, horizon), (inflation, horizon + 0.5)):
+            np.testing.assert_array_equal(grid_module.moving_footprints(movers, infl, h), footprints(movers, infl, h))
+    assert grid_module.moving_footprints([], 0.1, 1.0).shape == (0, kernels.FOOTPRINT)
+
+
 def test_marking_is_the_same_on_the_rim():
     # Centres on the cell lattice and radii that are whole cells: many cell centres lie exactly (to
     # rounding) on an inflated rim, where the marking falls back to the reference's formula.
@@ -195,6 +213,23 @@ def test_line_of_sight_and_nearest_free_are_the_same(case):
         assert fast[1] is None
     else:
         assert fast[1] == tuple(free[np.argmin(((free - start) ** 2).sum(axis=1))])
+
+
+def test_world_path_is_the_stacked_centres():
+    """The follower's path from the robot through the cells' centres to the goal, as first written in numpy
+    (np.vstack of the start, OccupancyGrid.centres and the goal), compiled and interpreted, exactly."""
+    rng = np.random.default_rng(11)
+    reference = interpreted(kernels)
+    for _ in range(200):
+        grid = OccupancyGrid((10.0, 8.0), float(rng.choice([0.05, 0.1, 0.13, 0.25])))
+        cells = rng.integers(0, 80, (int(rng.integers(0, 30)), 2))
+        start, goal = rng.uniform(0, 10, 2), tuple(rng.uniform(0, 10, 2).tolist())
+        want = np.vstack([start, grid.centres(cells), np.asarray(goal)])
+        assert np.array_equal(grid_module.world_path(grid, start, cells, goal), want)
+        assert np.array_equal(grid_module.world_path(grid, start, cells.tolist(), goal), want)
+        out = np.empty_like(want)
+        reference.world_path(cells, grid.resolution, *start.tolist(), *goal, out)
+        assert np.array_equal(out, want)
 
 
 def test_euclid_is_the_correctly_rounded_distance():

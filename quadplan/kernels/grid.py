@@ -258,6 +258,18 @@ def path_blocked_among(blocked, res, cells, first, fps):
 
 
 @kernel
+def world_path(cells, res, sx, sy, gx, gy, out):
+    """out (n + 2, 2): (sx, sy), the centres of the n `cells` ((cell + 0.5) x res, as OccupancyGrid.centres),
+    then (gx, gy): the path the follower flies."""
+    n = cells.shape[0]
+    out[0, 0], out[0, 1] = sx, sy
+    for k in range(n):
+        out[k + 1, 0] = (float(cells[k, 0]) + 0.5) * res
+        out[k + 1, 1] = (float(cells[k, 1]) + 0.5) * res
+    out[n + 1, 0], out[n + 1, 1] = gx, gy
+
+
+@kernel
 def nearest_free(blocked, ci, cj):
     """The free cell nearest to (ci, cj) in squared cell distance, the first in row-major order among
     equals (np.argmin over np.argwhere), or (-1, -1) when every cell is blocked."""
@@ -408,15 +420,54 @@ def mark(blocked, res, fps):
     radius it is; only the cells in between are judged by the reference's formula."""
     nx, ny = blocked.shape
     s = np.empty(SETUP)
+    samples = np.empty((2, 64))             # a swept disc's sample centres, grown as needed
     for q in range(fps.shape[0]):
         f = fps[q]
         footprint_setup(f, res, nx, ny, s)
         n, step, reach, reach2, inner2 = int(s[N]), s[STEP], f[REACH], s[REACH2], s[INNER2]
         if s[SWEPT] != 0.0:
+            # A cell is blocked only within `reach` of a sample on both axes (footprint_blocks), so each row
+            # visits the columns of the samples within reach of it, plus a cell of slack for rounding.
+            px, py, vx, vy, horizon, slack = f[PX], f[PY], f[VX], f[VY], f[HORIZON], reach + res
+            j0, j1, inv = int(s[J0]), int(s[J1]), s[INV]
+            if samples.shape[1] < n + 1:
+                samples = np.empty((2, n + 1))
+            sx, sy = samples[0], samples[1]
+            for m in range(n + 1):
+                sx[m], sy[m] = sample_centre(f, n, step, m)
             for i in range(int(s[I0]), int(s[I1])):
-                for j in range(int(s[J0]), int(s[J1])):
-                    if not blocked[i, j] and footprint_blocks(f, s, res, nx, ny, i, j):
+                x = (i + 0.5) * res
+                lo, hi = 0.0, horizon           # the times whose sample is within `slack` of x across
+                if vx != 0.0:
+                    ta, tb = (x - slack - px) / vx, (x + slack - px) / vx
+                    lo, hi = max(lo, min(ta, tb)), min(hi, max(ta, tb))
+                    if lo > hi:
+                        continue
+                elif abs(x - px) > slack:
+                    continue
+                ya, yb = py + lo * vy, py + hi * vy
+                ja = max(j0, int(math.floor((min(ya, yb) - slack) / res - 0.5)))
+                jb = min(j1, int(math.ceil((max(ya, yb) + slack) / res - 0.5)) + 1)
+                for j in range(ja, jb):
+                    if blocked[i, j]:
+                        continue
+                    # swept_settles, the samples' centres looked up
+                    y = (j + 0.5) * res
+                    kf = math.floor(((x - px) * vx + (y - py) * vy) * inv)
+                    k = 0 if kf < 0.0 else (n - 1 if kf > n - 1 else int(kf))
+                    ax, ay, bx, by = x - sx[k], y - sy[k], x - sx[k + 1], y - sy[k + 1]
+                    best, d2 = ax * ax + ay * ay, bx * bx + by * by
+                    if d2 < best:
+                        best = d2
+                    if best > reach2:
+                        continue
+                    if best < inner2:
                         blocked[i, j] = True
+                        continue
+                    for m in range(n + 1):      # on the rim: every sample, exactly
+                        if sample_blocks(f, n, step, res, nx, ny, m, i, j):
+                            blocked[i, j] = True
+                            break
             continue
         for k in range(n + 1):
             cx, cy = sample_centre(f, n, step, k)
@@ -521,11 +572,14 @@ def grid_search(blocked, si, sj, ti, tj, theta, g, parent, closed, seen, keys, v
         if u == goal:
             return trace(parent, start, goal, ny), g[goal]
         closed[u] = True
-        ui, uj = u // ny, u % ny
+        ui = u // ny                        # (a remainder is a second division: a product is not)
+        uj = u - ui * ny
         pu = parent[u]
-        pi, pj = pu // ny, pu % ny
+        pi = pu // ny
+        pj = pu - pi * ny
+        legal = legal_moves(blocked, ui, uj)   # can_move for the eight moves, from one look at the 3 x 3
         for m in range(8):
-            if not can_move(blocked, ui, uj, m):
+            if not (legal >> m) & 1:
                 continue
             a, b = ui + MDI[m], uj + MDJ[m]
             t = a * ny + b

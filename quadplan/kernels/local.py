@@ -277,6 +277,17 @@ def follow_point(path, arc, s):
 
 
 @kernel
+def arc_lengths(path, out):
+    """out[k] = the length of the polyline `path` (N, 2) up to its waypoint k: np.cumsum of the legs'
+    np.hypot after a 0, the same floats (numpy's cumsum adds in order)."""
+    total = 0.0
+    out[0] = total
+    for k in range(1, path.shape[0]):
+        total += np.hypot(path[k, 0] - path[k - 1, 0], path[k, 1] - path[k - 1, 1])
+        out[k] = total
+
+
+@kernel
 def follow(path, arc, segment, progress, lookahead, x, y):
     """One tick of the follower: the projection, then the carrot `lookahead` ahead of it.
     Returns (segment, progress, carrot x, carrot y)."""

@@ -112,7 +112,7 @@ class Observation:
         return tuple(o for o in self.obstacles if o.moving)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Setpoint:
     """A command: fly to `position`, or fly at `velocity`, or follow a trajectory (`Setpoint.trajectory`:
     the position now with its velocity and acceleration as feed-forward). Two entries are horizontal
@@ -123,9 +123,13 @@ class Setpoint:
     velocity: tuple[float, ...] | None = None
     acceleration: tuple[float, ...] | None = None
 
-    def __post_init__(self):
-        p, v, a = self.position, self.velocity, self.acceleration
-        if p is None or v is None:          # the common case, made every tick: checked in few steps
+    def __init__(self, position: tuple[float, ...] | None = None, velocity: tuple[float, ...] | None = None,
+                 acceleration: tuple[float, ...] | None = None):
+        # Made every tick by every planner: the fields go into the instance's dict at once (a frozen
+        # dataclass's own __init__ sets each through object.__setattr__), then the checks.
+        d = self.__dict__
+        d["position"], d["velocity"], d["acceleration"] = p, v, a = position, velocity, acceleration
+        if p is None or v is None:          # the common case: checked in few steps
             if p is None and v is None:
                 raise ValueError("a Setpoint has a position, a velocity or both (a trajectory)")
             if a is not None:

@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import functools
 import math
+import operator
 from dataclasses import dataclass
 
 import numpy as np
@@ -307,8 +308,7 @@ class CellMap:
     def same_static(self, other: CellMap) -> bool:
         """Whether `other` has this map's grid, goal, parameters and static obstacles (the same objects)."""
         # The obstacles first: under noise they are new every tick.
-        return (len(self.static) == len(other.static)
-                and all(a is b for a, b in zip(self.static, other.static, strict=True))
+        return (len(self.static) == len(other.static) and all(map(operator.is_, self.static, other.static))
                 and (self.grid is other.grid or self.grid == other.grid) and self.goal == other.goal
                 and (self.gains is other.gains or self.gains == other.gains)
                 and self.distance == other.distance and self.quad_radius == other.quad_radius)

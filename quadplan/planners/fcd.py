@@ -162,9 +162,9 @@ class FuzzyCellPlanner(Planner):
         self._map_of: tuple | None = None                    # the obstacles tuple the online map was made from
         self._goal_cell: tuple | None = None                 # (goal, its cell)
         self._target_cell: tuple[int, int] | None = None     # "next" mode: the neighbour being flown to
-        self._anchor: np.ndarray | None = None               # centre of the disc the quad is in
+        self._anchor: tuple | None = None                    # centre of the disc the quad is in
         self._churned = 0.0                                   # m flown since it entered that disc
-        self._last_xy: np.ndarray | None = None
+        self._last_xy: tuple | None = None
         self._stall: tuple[float, float] | None = None       # (since, value) of the current local minimum
         self._debug: dict = {}
 
@@ -189,7 +189,8 @@ class FuzzyCellPlanner(Planner):
             self._map_of = obs.obstacles
             self._keep_static_part()
         cmap = self._map
-        xy = np.asarray(obs.xy, dtype=float)
+        x, y = np.asarray(obs.position[:2], dtype=float).tolist()   # floats: the checks below need no arrays
+        xy = (x, y)
         here = grid.cell_of(xy)
         if self._goal_cell is None or self._goal_cell[0] != goal:
             self._goal_cell = (goal, grid.cell_of(goal))
@@ -213,7 +214,7 @@ class FuzzyCellPlanner(Planner):
         self._check_oscillation(xy)
 
         if self.follow == "continuous":
-            target = tuple(xy + self.speed * np.array([math.cos(heading), math.sin(heading)]))
+            target = tuple(np.array(xy) + self.speed * np.array([math.cos(heading), math.sin(heading)]))
             self._debug["target"] = target
             return Setpoint.heading(heading, self.speed)
         if self.follow == "next":
@@ -270,16 +271,16 @@ class FuzzyCellPlanner(Planner):
         if position:
             return Setpoint(position=target)
         # np.asarray(target) - xy, element by element: the same floats
-        return Setpoint.heading(math.atan2(target[1] - float(xy[1]), target[0] - float(xy[0])), self.speed)
+        return Setpoint.heading(math.atan2(target[1] - xy[1], target[0] - xy[0]), self.speed)
 
-    def _check_oscillation(self, xy: np.ndarray) -> None:
+    def _check_oscillation(self, xy: tuple[float, float]) -> None:
         """Has the quad flown `churn` m without leaving `confine` of one point?"""
         if self._anchor is None or math.dist(xy, self._anchor) > self.confine:
-            self._anchor, self._churned, self._last_xy = xy.copy(), 0.0, xy.copy()
+            self._anchor, self._churned, self._last_xy = xy, 0.0, xy
         elif (step := math.dist(xy, self._last_xy)) >= _CHURN_STEP:
             # Counted in steps of a few cm so that hover jitter does not add up to a path.
             self._churned += step
-            self._last_xy = xy.copy()
+            self._last_xy = xy
         if self._churned >= self.churn:
             x, y = self._anchor
             raise PlannerStuck(f"{self.name}: oscillating: flew {self._churned:.2f} m without leaving "
@@ -357,7 +358,11 @@ class FCDOnline(FuzzyCellPlanner):
         # lookahead 0: at its position): the same terms in the same order, so the same floats, and the
         # static part is kept while the static obstacles stay the same objects.
         obstacles = obs.obstacles
-        split = next((k for k, o in enumerate(obstacles) if o.moving), len(obstacles))
+        split = len(obstacles)
+        for k, o in enumerate(obstacles):
+            if o.moving:
+                split = k
+                break
         goal = (float(obs.goal[0]), float(obs.goal[1]))
         static, moving = tuple(obstacles[:split]), tuple(obstacles[split:])
         return (self._remade(grid, goal, static, moving, obs.quad_radius, FCD_GAINS, 0.0)
@@ -392,9 +397,9 @@ class FCDAPF(FuzzyCellPlanner):
 
     def _make_map(self, grid: CellGrid, obs: Observation) -> CellMap:
         obstacles = obs.obstacles
-        moving = tuple(o for o in obstacles if o.moving)
-        static = tuple(o for o in obstacles if not o.moving) if moving else tuple(obstacles)
-        return (self._remade(grid, tuple(map(float, obs.goal)), static, moving, obs.quad_radius, self.gains,
-                             self.lookahead)
+        moving = tuple([o for o in obstacles if o.moving])
+        static = tuple([o for o in obstacles if not o.moving]) if moving else tuple(obstacles)
+        goal = (float(obs.goal[0]), float(obs.goal[1]))
+        return (self._remade(grid, goal, static, moving, obs.quad_radius, self.gains, self.lookahead)
                 or CellMap.fcdapf(grid, obs.goal, static, moving, self.gains, distance=self.distance,
                                   quad_radius=obs.quad_radius, lookahead=self.lookahead))

@@ -44,15 +44,16 @@ class PathFollower:
         if len(path) == 1:
             path = np.vstack([path, path])
         self.path = path
-        seg = np.hypot(*np.diff(path, axis=0).T)
-        self._arc = np.concatenate([[0.0], np.cumsum(seg)])   # arc length at each waypoint
+        self._arc = np.empty(len(path))                       # arc length at each waypoint
+        local.arc_lengths(path, self._arc)
+        self._end = float(self._arc[-1])
         self.segment = 0                                      # index of the segment the robot is on
         self.progress = 0.0                                   # arc length of the robot's projection
         self.carrot = path[0].copy()
 
     @property
     def length(self) -> float:
-        return 0.0 if self.path is None else float(self._arc[-1])
+        return 0.0 if self.path is None else self._end
 
     def point_at(self, s: float) -> np.ndarray:
         """The point at arc length s along the path (clipped to its ends)."""
@@ -67,7 +68,7 @@ class PathFollower:
         """Heading towards the carrot at cruise `speed`, slowing down near the end of the path."""
         if self.path is None:
             raise ValueError("no path to follow")
-        x, y = float(xy[0]), float(xy[1])
+        x, y = xy.tolist() if type(xy) is np.ndarray else (float(xy[0]), float(xy[1]))
         # The projection: the closest point at or ahead of the last one, looking only 2 x lookahead ahead
         # so that a path that later passes near the robot again (a detour round an obstacle) is not
         # short-cut through the obstacle; then the carrot lookahead further along.
@@ -75,7 +76,7 @@ class PathFollower:
                                                            self.lookahead, x, y)
         self.carrot = np.array((cx, cy))
         dx, dy = cx - x, cy - y
-        remaining = self._arc[-1] - self.progress
+        remaining = self._end - self.progress
         if self.slow_distance > 0:
             speed *= min(1.0, max(self.min_speed_fraction, remaining / self.slow_distance))
         if math.hypot(dx, dy) < 1e-9:

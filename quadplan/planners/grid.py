@@ -53,6 +53,7 @@ from abc import abstractmethod
 import numpy as np
 
 from quadplan.kernels import grid as kernels
+from quadplan.planners import packing
 from quadplan.planners.base import SPEED, Observation, ObstacleState, Planner, PlannerStuck, Setpoint
 from quadplan.planners.follower import PathFollower
 from quadplan.planners.params import Param
@@ -194,15 +195,11 @@ class OccupancyGrid:
 
 def footprint_args(obstacle: ObstacleState, inflation: float, sweep_horizon: float) -> tuple:
     """An obstacle as the marking kernels take it: a row of `kernels.grid.FOOTPRINT` floats."""
-    (px, py), (vx, vy) = obstacle.position.tolist(), obstacle.velocity.tolist()
-    if obstacle.shape == "cylinder":
-        return (0.0, px, py, vx, vy, sweep_horizon, obstacle.radius, 0.0, 0.0, 1.0, 0.0,
-                obstacle.radius + inflation, inflation)
-    if obstacle.shape == "box":
-        # cos and sin by numpy, as geometry.rect_distance takes them
-        return (1.0, px, py, vx, vy, sweep_horizon, 0.0, obstacle.half_size[0], obstacle.half_size[1],
-                np.cos(obstacle.yaw), np.sin(obstacle.yaw), obstacle.bounding_radius + inflation, inflation)
-    raise ValueError(f"unknown shape {obstacle.shape!r}")
+    reach, (box, radius, hx, hy, c, s) = packing.footprint(obstacle)   # cos and sin by numpy, as geometry takes them
+    (px, py), (vx, vy) = packing.floats(obstacle.position), packing.floats(obstacle.velocity)
+    if box:
+        return (1.0, px, py, vx, vy, sweep_horizon, 0.0, hx, hy, c, s, reach + inflation, inflation)
+    return (0.0, px, py, vx, vy, sweep_horizon, radius, 0.0, 0.0, 1.0, 0.0, radius + inflation, inflation)
 
 
 def footprints(obstacles, inflation: float, sweep_horizon: float) -> np.ndarray:
@@ -213,10 +210,37 @@ def footprints(obstacles, inflation: float, sweep_horizon: float) -> np.ndarray:
     return np.array(flat, dtype=float).reshape(-1, kernels.FOOTPRINT)
 
 
+def moving_footprints(movers, inflation: float, sweep_horizon: float) -> np.ndarray:
+    """`footprints` of moving obstacles (every one swept), from their state arrays (`packing.states`, which
+    the simulation hands out uncopied) and rows whose other columns are kept per set of shapes (the
+    movers of an episode keep theirs): a few array operations a tick instead of a row per mover."""
+    if not movers:
+        return _NO_FOOTPRINTS
+    shapes = packing.shapes(movers)         # one array per set of shapes (cached: the same object)
+    key = (id(shapes), inflation, sweep_horizon)
+    kept = _MOVING_ROWS.get(key)
+    if kept is None or kept[0] is not shapes:
+        if len(_MOVING_ROWS) > 1024:
+            _MOVING_ROWS.clear()
+        kept = _MOVING_ROWS[key] = (shapes, footprints(movers, inflation, sweep_horizon))
+    positions, velocities = packing.states(movers)
+    rows = kept[1].copy()
+    rows[:, kernels.PX:kernels.PY + 1] = positions
+    rows[:, kernels.VX:kernels.VY + 1] = velocities
+    return rows
+
+
+_NO_FOOTPRINTS = np.zeros((0, kernels.FOOTPRINT))
+_MOVING_ROWS: dict[tuple, tuple] = {}       # (id of the shapes array, inflation, horizon) -> (it, its rows)
+
+
 def world_path(grid: OccupancyGrid, start_xy, cells, goal_xy) -> np.ndarray:
     """The path the follower flies: from the robot through the cell centres to the goal, (N, 2)."""
-    return np.vstack([np.asarray(start_xy, dtype=float)[:2], grid.centres(cells),
-                      np.asarray(goal_xy, dtype=float)[:2]])
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    out = np.empty((len(cells) + 2, 2))
+    kernels.world_path(cells, grid.resolution, float(start_xy[0]), float(start_xy[1]), float(goal_xy[0]),
+                       float(goal_xy[1]), out)
+    return out
 
 
 class GridPlanner(Planner):
@@ -266,7 +290,7 @@ class GridPlanner(Planner):
 
     def movers(self, obs: Observation) -> np.ndarray:
         """The moving obstacles' footprint rows, inflated and swept as this planner marks them."""
-        return footprints(obs.moving_obstacles, obs.quad_radius + self.margin, self.sweep_horizon)
+        return moving_footprints(obs.moving_obstacles, obs.quad_radius + self.margin, self.sweep_horizon)
 
     def current_grid(self, obs: Observation, movers: np.ndarray | None = None) -> OccupancyGrid:
         """The static layer (built once per episode) with the moving footprints (`movers(obs)`)
@@ -293,7 +317,8 @@ class GridPlanner(Planner):
         """Static obstacles seen for the first time join the static layer where they were first seen,
         and stay (under limited sensing cells never seen are free, as D* Lite expects). With every
         obstacle in view from the first tick (the oracle) the layer never changes after it is built."""
-        new = [o for o in obs.static_obstacles if o.name not in self._static_seen]
+        seen = self._static_seen
+        new = [o for o in obs.obstacles if not o.moving and o.name not in seen]
         if not new:
             return
         inflation = obs.quad_radius + self.margin

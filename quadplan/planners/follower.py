@@ -22,6 +22,7 @@ import numpy as np
 
 from quadplan.kernels import local
 from quadplan.planners.base import Setpoint
+from quadplan.planners.packing import floats
 
 
 class PathFollower:
@@ -62,13 +63,14 @@ class PathFollower:
     def distance_to_path(self, xy) -> float:
         """Distance from xy to the robot's current projection on the path."""
         px, py = local.follow_point(self.path, self._arc, self.progress)
-        return float(np.hypot(float(xy[0]) - px, float(xy[1]) - py))
+        x, y = floats(xy)
+        return float(np.hypot(x - px, y - py))
 
     def setpoint(self, xy, speed: float) -> Setpoint:
         """Heading towards the carrot at cruise `speed`, slowing down near the end of the path."""
         if self.path is None:
             raise ValueError("no path to follow")
-        x, y = xy.tolist() if type(xy) is np.ndarray else (float(xy[0]), float(xy[1]))
+        x, y = floats(xy)
         # The projection: the closest point at or ahead of the last one, looking only 2 x lookahead ahead
         # so that a path that later passes near the robot again (a detour round an obstacle) is not
         # short-cut through the obstacle; then the carrot lookahead further along.

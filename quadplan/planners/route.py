@@ -67,7 +67,8 @@ class StaticRoute:
     def _remember_static(self, obs: Observation) -> bool:
         """Static obstacles seen for the first time join the map where they were seen (with every obstacle
         in view from the first tick, the oracle, the map never changes): True if any did."""
-        new = [o for o in obs.static_obstacles if o.name not in self._static_seen]
+        seen = self._static_seen
+        new = [o for o in obs.obstacles if not o.moving and o.name not in seen]
         for o in new:
             self._static.mark(o, obs.quad_radius + self.margin)
             self._static_seen.add(o.name)

@@ -133,7 +133,7 @@ class VelocityObstacle(Planner):
 
         # The obstacles that can matter within the horizons, as `_term`s: moving ones first, then static ones
         # (`_static_entry`).
-        x, y = float(xy[0]), float(xy[1])
+        x, y = xy.tolist()
         inflation = obs.quad_radius + self.margin
         terms = []
         for o in obs.obstacles:

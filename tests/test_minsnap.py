@@ -110,3 +110,25 @@ def test_the_dense_and_the_sparse_solve_agree(legs, monkeypatch):
     for order in range(5):
         a, b = out["dense"].at(t, order), out["sparse"].at(t, order)
         assert np.allclose(a, b, rtol=1e-7, atol=1e-7 * (1 + np.abs(a).max())), order
+
+
+def test_evaluation_is_the_polynomial_of_each_segment():
+    """evaluate and derivatives against numpy's polynomial derivative of each segment's coefficients, in time,
+    at random times (clamped outside the trajectory), derivatives the same floats as evaluate one order at a
+    time."""
+    rng = np.random.default_rng(4)
+    for _trial in range(20):
+        legs = int(rng.integers(1, 6))
+        traj = min_snap(rng.uniform(0, 5, (legs + 1, 3)), rng.uniform(0.5, 3.0, legs), rng.normal(size=(3, 3)))
+        bounds = np.concatenate([[0.0], np.cumsum(traj.durations)])
+        for t in (-1.0, 0.0, traj.duration, traj.duration + 2.0, *rng.uniform(0, traj.duration, 8)):
+            got = traj.derivatives(t, 4)
+            clamped = min(max(t, 0.0), traj.duration)
+            i = min(int(np.searchsorted(bounds, clamped, side="right")) - 1, legs - 1)
+            T = traj.durations[i]
+            for k in range(4):
+                assert np.array_equal(got[k], traj.evaluate(t, k))
+                poly = np.polynomial.polynomial
+                want = [poly.polyval((clamped - bounds[i]) / T, poly.polyder(traj.coefficients[i][:, d], k)) / T ** k
+                        for d in range(3)]
+                np.testing.assert_allclose(got[k], want, rtol=1e-9, atol=1e-9)

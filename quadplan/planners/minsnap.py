@@ -158,9 +158,9 @@ class MinSnap(VoxelBase):
             return Setpoint(velocity=(0.0, 0.0) if obs.dims == 2 else (0.0, 0.0, 0.0))
         self._no_path_since = None
         at = t + TICK_AHEAD
-        pos, vel, acc = (self._traj.evaluate(at, k) for k in range(3))
+        pos, vel, acc = self._traj.derivatives(at, 3)
         n = 2 if obs.dims == 2 else 3
-        return Setpoint.trajectory(pos[:n], vel[:n], acc[:n])
+        return Setpoint.trajectory(pos[:n].tolist(), vel[:n].tolist(), acc[:n].tolist())
 
     def debug(self) -> dict:
         path = np.empty((0, 3)) if self._traj is None else self._traj.sample(8)

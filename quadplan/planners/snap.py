@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 from scipy import sparse
@@ -36,13 +36,16 @@ CONTINUOUS = 3          # derivatives constrained continuous at interior waypoin
 SPARSE_LEGS = 15        # legs from which the KKT system is solved sparse (min_snap)
 
 
-@lru_cache(maxsize=16)
+# k! / (k - order)!, the factor d^order/ds^order brings down from s^k (0 where k < order)
+_FALLING = tuple(tuple(math.factorial(k) / math.factorial(k - order) if k >= order else 0.0 for k in range(N_COEF))
+                 for order in range(N_COEF))
+
+
 def _derivative_row(order: int, s: float) -> np.ndarray:
     """d^order/ds^order of (1, s, s^2, ..., s^7) at s: the row that picks a coefficient vector's value."""
+    falling = _FALLING[order]
     row = np.zeros(N_COEF)
-    for k in range(order, N_COEF):
-        row[k] = math.factorial(k) / math.factorial(k - order) * s ** (k - order)
-    row.setflags(write=False)
+    row[order:] = [falling[k] * s ** (k - order) for k in range(order, N_COEF)]
     return row
 
 
@@ -77,13 +80,30 @@ class PiecewisePolynomial:
     def duration(self) -> float:
         return float(self.durations.sum())
 
+    @cached_property
+    def _bounds(self) -> tuple[np.ndarray, float]:
+        """The segments' start times and the end, (M + 1,), and the end as a float (asked every tick)."""
+        bounds = np.concatenate([[0.0], np.cumsum(self.durations)])
+        return bounds, float(bounds[-1])
+
     def evaluate(self, t: float, order: int = 0) -> np.ndarray:
         """The `order`-th time derivative at time t (clamped to [0, duration])."""
-        bounds = np.concatenate([[0.0], np.cumsum(self.durations)])
-        t = min(max(float(t), 0.0), float(bounds[-1]))
+        i, s, T = self._segment(t)
+        return (_derivative_row(order, s) @ self.coefficients[i]) / T ** order
+
+    def derivatives(self, t: float, orders: int = 3) -> list[np.ndarray]:
+        """[evaluate(t, k) for k in range(orders)], the segment found once."""
+        i, s, T = self._segment(t)
+        c = self.coefficients[i]
+        return [(_derivative_row(k, s) @ c) / T ** k for k in range(orders)]
+
+    def _segment(self, t: float) -> tuple[int, float, float]:
+        """The segment holding time t (clamped to [0, duration]), t in its normalised time and its duration."""
+        bounds, end = self._bounds
+        t = min(max(float(t), 0.0), end)
         i = min(int(np.searchsorted(bounds, t, side="right")) - 1, len(self.durations) - 1)
         T = float(self.durations[i])
-        return (_derivative_row(order, (t - bounds[i]) / T) @ self.coefficients[i]) / T ** order
+        return i, (t - bounds[i]) / T, T
 
     def sample(self, n_per_segment: int = 20, order: int = 0) -> np.ndarray:
         """The derivative at n evenly spaced points per segment, and at the end: (M * n + 1, D)."""

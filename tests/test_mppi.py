@@ -117,6 +117,29 @@ def test_the_kernels_compiled_equal_the_kernels_interpreted():
         assert np.array_equal(a, b)
 
 
+def test_a_completed_reverse_search_scores_as_the_resumed_one():
+    """The roll-outs read a search run to its end (`completed_reverse`, MPPI's map) in one look-up per step, and
+    resume a search begun at the goal as they go: the costs are the same floats, compiled and interpreted, with
+    obstacles in reach and without."""
+    rng = np.random.default_rng(8)
+    state = np.array([1.0, 5.0, 1.5, 0.5, 0.0, 0.0])
+    nominal, noise = rng.normal(0, 0.5, (20, 3)), rng.normal(0, 1.5, (64, 20, 3))
+    bounds, weights = np.array([0.0, 10.0, 0.0, 10.0, 0.14, 3.9]), np.array([1.0, 1.0, 0.05, 20.0, 1e4])
+    blocked = rng.random((20, 20, 8)) < 0.25
+    blocked[18, 10, 3] = blocked[2, 10, 3] = False
+    goal = np.array([9.0, 5.0, 1.5])
+    for mod, vsm in ((space, voxel_search), (kernels.interpreted(space), kernels.interpreted(voxel_search))):
+        for rows in (rows3d(_random_states(rng, 12)), np.zeros((0, space.ROW_WIDTH))):
+            costs = []
+            for reverse in (vsm.completed_reverse(blocked, np.array([18, 10, 3])),
+                            vsm.reverse_search(blocked, np.array([18, 10, 3]), np.array([2, 10, 3]))):
+                out = np.empty(64)
+                mod.mppi_rollouts(state, nominal, noise, rows, 0.1, 3.0, 2.0, 1.5, 1.0, R, H, 0.3, bounds, np.zeros(3),
+                                  0.5, reverse, goal, weights, False, out, np.empty((64, 20, 3)))
+                costs.append(out)
+            assert np.array_equal(*costs) and np.isfinite(costs[0]).all()
+
+
 def _obs(**kw) -> Observation:
     base = dict(time=2.0, position=np.array([1.0, 5.0, 1.5]), velocity=np.array([0.3, 0.1, 0.0]), yaw=0.0,
                 goal=np.array([9.0, 5.0]), goal_tolerance=0.3, arena=(10.0, 10.0), altitude=1.5, quad_radius=R,

@@ -91,21 +91,28 @@ def near_clearance(rows, reach, x, y, z, t, quad_radius, quad_half_height):
 
 
 @kernel(inline=True)
-def _cost_to_go(origin, resolution, goal, rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, x, y, z):
+def _straight(goal, x, y, z):
+    return math.sqrt((x - goal[0]) ** 2 + (y - goal[1]) ** 2 + (z - goal[2]) ** 2)
+
+
+@kernel(inline=True)
+def _cost_to_go(origin, resolution, goal, rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, complete, x,
+                y, z):
     """The cost-to-go (m) at (x, y, z): the static map's exact one at its voxel (`voxel_search.cost_to_go`,
-    the reverse search resumed as needed), or the straight line to the goal without a map (an empty
-    reverse search); in a blocked or unreachable voxel, or off the map, 1 km plus the straight line."""
-    euclid = math.sqrt((x - goal[0]) ** 2 + (y - goal[1]) ** 2 + (z - goal[2]) ** 2)
+    the reverse search resumed as needed; `complete`, a search run to its end, whose heap is empty: one read,
+    inf where it never reached), or the straight line to the goal without a map (an empty reverse search); in
+    a blocked or unreachable voxel, or off the map, 1 km plus the straight line."""
     if rg.shape[0] == 0:
-        return euclid
+        return _straight(goal, x, y, z)
     nx, ny, nz = rblocked.shape
     i = int(math.floor((x - origin[0]) / resolution))
     j = int(math.floor((y - origin[1]) / resolution))
     k = int(math.floor((z - origin[2]) / resolution)) if nz > 1 else 0
     if not (0 <= i < nx and 0 <= j < ny and 0 <= k < nz) or rblocked[i, j, k]:
-        return 1e3 + euclid
-    h = cost_to_go(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, (i * ny + j) * nz + k)
-    return 1e3 + euclid if h == math.inf else h * resolution
+        return 1e3 + _straight(goal, x, y, z)
+    v = (i * ny + j) * nz + k
+    h = rg[v] if complete else cost_to_go(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, v)
+    return 1e3 + _straight(goal, x, y, z) if h == math.inf else h * resolution
 
 
 @kernel
@@ -120,6 +127,20 @@ def mppi_rollouts(state, nominal, noise, rows, dt, a_max, az_max, v_max, vz_max,
     proximity, collision. Each sample's acceleration is clipped (horizontally to a_max, vertically to
     az_max; none vertically when `planar`) and its velocity capped (v_max, vz_max); the clipped
     accelerations go to controls (K, H, 3) and the costs to costs (K,)."""
+    rn = reverse[8]
+    if rn[0] == 0:      # the reverse search has run to its end (MPPI's map): one read per cost-to-go
+        _rollouts(state, nominal, noise, rows, dt, a_max, az_max, v_max, vz_max, quad_radius, quad_half_height,
+                  margin, bounds, origin, resolution, reverse, goal, weights, planar, costs, controls, True)
+    else:
+        _rollouts(state, nominal, noise, rows, dt, a_max, az_max, v_max, vz_max, quad_radius, quad_half_height,
+                  margin, bounds, origin, resolution, reverse, goal, weights, planar, costs, controls, False)
+
+
+@kernel(inline=True)
+def _rollouts(state, nominal, noise, rows, dt, a_max, az_max, v_max, vz_max, quad_radius, quad_half_height, margin,
+              bounds, origin, resolution, reverse, goal, weights, planar, costs, controls, complete):
+    """mppi_rollouts, with `complete` a constant in each of its two uses: the loop without the search's resumption
+    is compiled apart (with it the loop ran 1.5-1.6x slower, even where it was never taken)."""
     n_samples, horizon = noise.shape[0], noise.shape[1]
     rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn = reverse
     w_goal, w_term, w_effort, w_near, w_hit = weights[0], weights[1], weights[2], weights[3], weights[4]
@@ -143,17 +164,19 @@ def mppi_rollouts(state, nominal, noise, rows, dt, a_max, az_max, v_max, vz_max,
             vz = min(max(vz, -vz_max), vz_max)
             x, y, z = x + vx * dt, y + vy * dt, z + vz * dt
             cost += (w_goal * _cost_to_go(origin, resolution, goal, rblocked, first, rcolumns, rg, rclosed, rkeys,
-                                          rverts, rpos, rn, x, y, z)
+                                          rverts, rpos, rn, complete, x, y, z)
                      + w_effort * (ax * ax + ay * ay + az * az)) * dt
             if not (bounds[0] <= x <= bounds[1] and bounds[2] <= y <= bounds[3] and bounds[4] <= z <= bounds[5]):
                 cost += w_hit
+            if rows.shape[0] == 0:          # no obstacle in reach (near_clearance: inf)
+                continue
             c = near_clearance(rows, reach, x, y, z, (t + 1) * dt, quad_radius, quad_half_height)
             if c < 0.0:
                 cost += w_hit
             elif c < margin:
                 cost += w_near * (margin - c) * (margin - c) / (margin * margin)
         costs[s] = cost + w_term * _cost_to_go(origin, resolution, goal, rblocked, first, rcolumns, rg, rclosed,
-                                               rkeys, rverts, rpos, rn, x, y, z)
+                                               rkeys, rverts, rpos, rn, complete, x, y, z)
 
 
 @kernel

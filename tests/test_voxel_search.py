@@ -225,6 +225,58 @@ def test_a_completed_reverse_search_holds_dijkstras_field_everywhere(seed):
         assert vs.cost_to_go(*lazy, int(t)) == vs.cost_to_go(*reverse, int(t))
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_a_reverse_search_in_reused_arrays_is_a_fresh_one(seed):
+    """reverse_search in the arrays of another world's search, resumed all over that world (every array dirty),
+    gives the fresh search's cost-to-go everywhere, and as much of it closed after the same lookups; arrays of
+    another size are refused."""
+    rng = np.random.default_rng(seed)
+    other, blocked = _world(seed + 10), _world(seed)
+    a, b = _free_pair(other, rng)
+    used = vs.reverse_search(other, b, a)
+    for t in rng.integers(other.size, size=60):
+        vs.cost_to_go(*used, int(t))
+    a, b = _free_pair(blocked, rng)
+    fresh, reused = vs.reverse_search(blocked, b, a), vs.reverse_search(blocked, b, a, used[3:])
+    assert reused[3] is used[3]
+    for t in rng.integers(blocked.size, size=60):
+        assert vs.cost_to_go(*reused, int(t)) == vs.cost_to_go(*fresh, int(t))
+    assert np.array_equal(reused[3], fresh[3]) and np.array_equal(reused[4], fresh[4]) and reused[8][0] == fresh[8][0]
+    with pytest.raises(ValueError, match="vertices for a grid"):
+        vs.reverse_search(blocked[:-1], b, a, used[3:])
+
+
+def test_a_static_map_hands_its_reverse_arrays_back_and_two_live_maps_never_share_them():
+    """grid3d.REVERSE_SPACES: a StaticMap's reverse arrays go back when it restarts its search or is collected,
+    and the next map of that size takes them; two maps alive at once hold different arrays."""
+    import gc
+
+    from quadplan.planners.base import Observation, ObstacleState
+    from quadplan.planners.grid3d import REVERSE_SPACES, StaticMap
+
+    pillar = ObstacleState("p", "cylinder", np.array([5.0, 5.0]), np.zeros(2), radius=0.5, height=3.0)
+    obs = Observation(time=2.0, position=np.array([1.0, 5.0, 1.5]), velocity=np.zeros(3), yaw=0.0,
+                      goal=np.array([9.0, 5.0]), goal_tolerance=0.3, arena=(10.0, 10.0), altitude=1.5,
+                      quad_radius=0.12, obstacles=(pillar,), goal_z=1.5, arena_height=4.0, dims=3)
+    REVERSE_SPACES._free.clear()
+
+    def begun():
+        m = StaticMap(obs, 0.2, 0.05, True, "test")
+        return m, m.reverse_from(np.array(m.grid.index_of(np.asarray(obs.position, dtype=float))))
+
+    first, r1 = begun()
+    second, r2 = begun()
+    assert r1[3] is not r2[3] and r1[5] is not r2[5]          # alive together: their own arrays
+    kept = r1[3]
+    del first, r1
+    gc.collect()
+    third, r3 = begun()
+    assert r3[3] is kept                                      # the collected map's arrays, reused
+    assert np.array_equal(r3[3], r2[3]) and np.array_equal(r3[4], r2[4])   # and reset: the same search
+    third._restart(obs)
+    assert REVERSE_SPACES.take(third.grid.blocked.size)[0] is kept          # handed back at the restart
+
+
 def _column_world(seed, shape=(16, 14, 6)):
     """Scatter, plus pillars from floor to top (whole columns blocked) and a wall of them with one gap."""
     rng = np.random.default_rng(seed)

@@ -253,9 +253,19 @@ def no_reverse():
             np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.int64))
 
 
-def reverse_search(rblocked, goal, first):
-    """A reverse search's arguments of `voxel_search`, begun at `goal` towards `first` on the static grid."""
-    rg, rclosed, rkeys, rverts, rpos, rn = reverse_space(rblocked.size)
+def reverse_search(rblocked, goal, first, space=None):
+    """A reverse search's arguments of `voxel_search`, begun at `goal` towards `first` on the static grid, in the
+    arrays `space` of an earlier `reverse_space` of this size (reset here) or in new ones."""
+    if space is None:
+        space = reverse_space(rblocked.size)
+    elif space[0].shape[0] != rblocked.size:
+        raise ValueError(f"reverse_search: a space of {space[0].shape[0]} vertices for a grid of {rblocked.size}")
+    else:                                   # as reverse_space leaves it
+        space[0].fill(INF)
+        space[1].fill(False)
+        space[4].fill(-1)
+        space[5][0] = 0
+    rg, rclosed, rkeys, rverts, rpos, rn = space
     goal, first = np.asarray(goal, dtype=np.int64), np.asarray(first, dtype=np.int64)
     rcolumns = column_bound(rblocked, first)
     reverse_start(rblocked, goal, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn)

@@ -21,13 +21,15 @@ Without a path it brakes; after `stuck_timeout` s without one it is stuck.
 
 Memory: the forward and reverse searches' arrays take about 100 bytes a voxel; a world whose grid
 would exceed MAX_VOXELS (4 million: 400 MB at that rate, e.g. 40 x 20 x 5 m at 0.1 m) is refused with
-one line at reset (use a coarser `resolution`).
+one line at reset (use a coarser `resolution`). A process keeps one free reverse search's arrays (49 bytes a
+voxel) for each of the last ReverseSpaces.KEEP grid sizes, so that the next episode's map reuses them.
 """
 
 from __future__ import annotations
 
 import math
 import threading
+import weakref
 from abc import abstractmethod
 
 import numpy as np
@@ -56,6 +58,37 @@ class SearchSpace(threading.local):
 
 
 SPACE = SearchSpace()
+
+
+class ReverseSpaces:
+    """Reverse searches' work arrays (`voxel_search.reverse_space`), handed back by a StaticMap when it restarts
+    its search or is collected, and handed out again: fresh arrays of 400,000 voxels cost 10-20 ms of page
+    faults (each episode's first search, and a perceived map's restart every RESTART_PERIOD), reused ones a
+    reset. One free set is kept per grid size, for the KEEP sizes handed back last (49 bytes a voxel: 20 MB
+    for forest's 400,000)."""
+
+    KEEP = 3
+
+    def __init__(self):
+        self._free: dict[int, tuple] = {}      # size -> a free set, the last handed back last
+        self._lock = threading.Lock()          # a map may be collected in another thread
+
+    def take(self, size: int) -> tuple | None:
+        with self._lock:
+            return self._free.pop(size, None)
+
+    def give(self, held: list) -> None:
+        """Take back the sets in `held` (a StaticMap's), emptying it."""
+        with self._lock:
+            while held:
+                space = held.pop()
+                self._free.pop(space[0].shape[0], None)
+                self._free[space[0].shape[0]] = space
+                while len(self._free) > self.KEEP:
+                    del self._free[next(iter(self._free))]
+
+
+REVERSE_SPACES = ReverseSpaces()
 
 
 class AnyAngleSearch:
@@ -134,12 +167,15 @@ class StaticMap:
             self.grid = VoxelGrid.from_obstacles(size, obs.static_obstacles, *self.inflation, resolution,
                                                  ceiling=obs.ceiling, origin=origin)
         self.seen = {o.name for o in obs.static_obstacles}
+        self._held: list[tuple] = []     # the reverse search's arrays, handed back when done with (REVERSE_SPACES)
+        weakref.finalize(self, REVERSE_SPACES.give, self._held)
         self._restart(obs)
 
     def _restart(self, obs: Observation) -> None:
         grid = self.grid
         self._restarted, self._grown = float(obs.time), False
         self.goal_voxel = nearest_free(grid.blocked, grid.index_of(goal_point(obs)))
+        REVERSE_SPACES.give(self._held)
         self.reverse = vs.no_reverse()
         # The reverse search heads for where the next search starts: begun by `reverse_from` at that search
         # (at take-off the quad still rests on the floor, and a search aimed there spreads through every
@@ -154,7 +190,9 @@ class StaticMap:
         """The reverse search (`voxel_search.reverse_search`), begun towards voxel `start` if not yet begun."""
         if not self._begun:
             self._begun = True
-            self.reverse = vs.reverse_search(self.grid.blocked, self.goal_voxel, start)
+            space = REVERSE_SPACES.take(self.grid.blocked.size)
+            self.reverse = vs.reverse_search(self.grid.blocked, self.goal_voxel, start, space)
+            self._held.append(self.reverse[3:])   # rg, rclosed, rkeys, rverts, rpos, rn
         return self.reverse
 
     def update(self, obs: Observation) -> bool:

@@ -89,8 +89,9 @@ HELP_DESCRIPTION = _paragraphs(
     be set); --plugin FILE.py adds your own. --executor ray runs the episodes on Ray (a local instance, or
     the cluster at --ray-address).""",
     """With no options: the default suite, every planner on paper-static and paper-dynamic at seeds 0-19
-    and on every generated family at seeds 0-19 (N = 20 per planner and family; about 70 s on two
-    quiet cores, measured, plus about 2 minutes of compiling the kernels once after an install).
+    and on every generated family, 2-D and 3-D, at seeds 0-19 (N = 20 per planner and family; 4,420
+    episodes in about 7 minutes on two quiet cores, measured, plus 3-4 minutes of compiling the kernels
+    once after an install).
     --full: every built-in and every family at seeds 0-119, for papers.""")
 
 HELP_EPILOG = _paragraphs(

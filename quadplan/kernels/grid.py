@@ -372,24 +372,37 @@ def sample_blocks(f, n, step, res, nx, ny, k, i, j):
 
 
 @kernel(inline=True)
+def sweep_sample(f, inv, n, x, y):
+    """The sweep sample just below the projection of (x, y) on the sweep line, clamped to [0, n - 1]: it or the
+    next one is the nearest (`swept_settles`)."""
+    kf = math.floor(((x - f[PX]) * f[VX] + (y - f[PY]) * f[VY]) * inv)
+    return 0 if kf < 0.0 else (n - 1 if kf > n - 1 else int(kf))
+
+
+@kernel(inline=True)
+def settles(x, y, ax, ay, bx, by, reach2, inner2):
+    """1: (x, y) is blocked by the nearer of samples (ax, ay) and (bx, by), 0: not, -1: on the rim (`swept_settles`)."""
+    best, d2 = (x - ax) * (x - ax) + (y - ay) * (y - ay), (x - bx) * (x - bx) + (y - by) * (y - by)
+    if d2 < best:
+        best = d2
+    if best > reach2:
+        return 0
+    if best < inner2:
+        return 1
+    return -1
+
+
+@kernel(inline=True)
 def swept_settles(f, s, res, i, j):
     """A swept disc: the squared distance to the samples is convex along the sweep, so the nearest
     sample to cell (i, j) is one of the two around its projection on the sweep line. 1: blocked, 0:
     not, -1: on the rim (within the margins), for every sample to decide exactly."""
     n, step = int(s[N]), s[STEP]
     x, y = (i + 0.5) * res, (j + 0.5) * res
-    kf = math.floor(((x - f[PX]) * f[VX] + (y - f[PY]) * f[VY]) * s[INV])
-    k = 0 if kf < 0.0 else (n - 1 if kf > n - 1 else int(kf))
+    k = sweep_sample(f, s[INV], n, x, y)
     ax, ay = sample_centre(f, n, step, k)
     bx, by = sample_centre(f, n, step, k + 1)
-    best, d2 = (x - ax) * (x - ax) + (y - ay) * (y - ay), (x - bx) * (x - bx) + (y - by) * (y - by)
-    if d2 < best:
-        best = d2
-    if best > s[REACH2]:
-        return 0
-    if best < s[INNER2]:
-        return 1
-    return -1
+    return settles(x, y, ax, ay, bx, by, s[REACH2], s[INNER2])
 
 
 @kernel(inline=True)
@@ -451,23 +464,16 @@ def mark(blocked, res, fps):
                 for j in range(ja, jb):
                     if blocked[i, j]:
                         continue
-                    # swept_settles, the samples' centres looked up
-                    y = (j + 0.5) * res
-                    kf = math.floor(((x - px) * vx + (y - py) * vy) * inv)
-                    k = 0 if kf < 0.0 else (n - 1 if kf > n - 1 else int(kf))
-                    ax, ay, bx, by = x - sx[k], y - sy[k], x - sx[k + 1], y - sy[k + 1]
-                    best, d2 = ax * ax + ay * ay, bx * bx + by * by
-                    if d2 < best:
-                        best = d2
-                    if best > reach2:
-                        continue
-                    if best < inner2:
+                    y = (j + 0.5) * res         # swept_settles, the samples' centres looked up
+                    k = sweep_sample(f, inv, n, x, y)
+                    settled = settles(x, y, sx[k], sy[k], sx[k + 1], sy[k + 1], reach2, inner2)
+                    if settled == 1:
                         blocked[i, j] = True
-                        continue
-                    for m in range(n + 1):      # on the rim: every sample, exactly
-                        if sample_blocks(f, n, step, res, nx, ny, m, i, j):
-                            blocked[i, j] = True
-                            break
+                    elif settled < 0:
+                        for m in range(n + 1):  # on the rim: every sample, exactly
+                            if sample_blocks(f, n, step, res, nx, ny, m, i, j):
+                                blocked[i, j] = True
+                                break
             continue
         for k in range(n + 1):
             cx, cy = sample_centre(f, n, step, k)

@@ -255,16 +255,13 @@ def no_reverse():
 
 def reverse_search(rblocked, goal, first, space=None):
     """A reverse search's arguments of `voxel_search`, begun at `goal` towards `first` on the static grid, in the
-    arrays `space` of an earlier `reverse_space` of this size (reset here) or in new ones."""
+    arrays `space` of an earlier `reverse_space` of this size (cleared here) or in new ones."""
     if space is None:
         space = reverse_space(rblocked.size)
     elif space[0].shape[0] != rblocked.size:
         raise ValueError(f"reverse_search: a space of {space[0].shape[0]} vertices for a grid of {rblocked.size}")
-    else:                                   # as reverse_space leaves it
-        space[0].fill(INF)
-        space[1].fill(False)
-        space[4].fill(-1)
-        space[5][0] = 0
+    else:
+        clear_reverse(space)
     rg, rclosed, rkeys, rverts, rpos, rn = space
     goal, first = np.asarray(goal, dtype=np.int64), np.asarray(first, dtype=np.int64)
     rcolumns = column_bound(rblocked, first)
@@ -272,11 +269,22 @@ def reverse_search(rblocked, goal, first, space=None):
     return rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn
 
 
-@kernel
 def reverse_space(size):
-    """The arrays of a reverse search over `size` vertices: g, closed, the heap, its size."""
-    keys, verts, pos = new_heap(size)
-    return np.full(size, INF), np.zeros(size, dtype=np.bool_), keys, verts, pos, np.zeros(1, dtype=np.int64)
+    """The arrays of a reverse search over `size` vertices: g, closed, the heap (keys, verts, pos), its size;
+    cleared (`clear_reverse`)."""
+    space = (np.empty(size), np.empty(size, dtype=np.bool_), np.empty((size, 3)), np.empty(size, dtype=np.int64),
+             np.empty(size, dtype=np.int64), np.empty(1, dtype=np.int64))
+    clear_reverse(space)
+    return space
+
+
+def clear_reverse(space) -> None:
+    """A reverse search's arrays as before its start: every g inf, nothing closed, the heap empty."""
+    rg, rclosed, _, _, rpos, rn = space
+    rg.fill(INF)
+    rclosed.fill(False)
+    rpos.fill(-1)
+    rn[0] = 0
 
 
 @kernel

@@ -216,6 +216,26 @@ def test_a_2d_planner_sees_a_scanned_pillar_as_boxes_in_its_band():
     assert any(o.bottom > hi for _, view in pairs3 for o in view.static_obstacles)
 
 
+def test_a_map_box_is_the_obstacle_the_dataclass_makes():
+    """The pipeline sets a box's fields directly: the same fields, values and types as ObstacleState(...)."""
+    from dataclasses import fields
+
+    from quadplan.perception.pipeline import _STILL, _box
+    from quadplan.planners.base import ObstacleState
+
+    cell, box = np.array([3, 4, 5, 6, 9, 7]), np.array([0.6, 0.8, 1.0, 1.2, 1.8, 1.4])
+    got = _box(cell, box)
+    want = ObstacleState(name="map:3,4,5", shape="box", position=np.array([(0.6 + 1.2) / 2, (0.8 + 1.8) / 2]),
+                         velocity=_STILL,
+                         half_size=((1.2 - 0.6) / 2, (1.8 - 0.8) / 2), height=2 * ((1.4 - 1.0) / 2), z=(1.0 + 1.4) / 2)
+    assert type(got) is ObstacleState and list(vars(got)) == [f.name for f in fields(ObstacleState)]
+    for f in fields(ObstacleState):
+        a, b = getattr(got, f.name), getattr(want, f.name)
+        assert type(a) is type(b) and np.array_equal(a, b), f.name
+    with pytest.raises(AttributeError):
+        got.z = 0.0                     # still frozen
+
+
 def test_a_crossing_mover_is_tracked_near_its_truth():
     _, pairs = fly(flat_world(), Hold(), "depth")
     errors = []

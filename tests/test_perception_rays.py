@@ -429,3 +429,28 @@ def test_the_ray_kernels_equal_numpy_and_interpreted():
             out = np.empty((n, 3))
             k.ends(origin, directions, d, h, reach, out)
             assert np.array_equal(out, want_ends)
+
+
+def test_the_kept_returns_kernel_equals_numpy_and_interpreted():
+    """kept_returns against the numpy it replaced in the pipeline (ends, then the returns' rows whose height is
+    within [floor, top], in ray order), compiled and interpreted; a return exactly at floor or top is kept."""
+    reference = interpreted(krays)
+    rng = np.random.default_rng(8)
+    for trial in range(12):
+        n, reach = int(rng.integers(1, 400)), 8.0
+        origin, directions = rng.normal(size=3), rng.normal(size=(n, 3))
+        hit = rng.random(n) < 0.6
+        dist = np.where(hit, rng.uniform(0, reach, n), np.inf)
+        floor, top = sorted(rng.uniform(-3, 3, 2))
+        ends = np.empty((n, 3))
+        krays.ends(origin, directions, dist, hit, reach, ends)
+        if trial % 2 and hit.any():          # returns exactly at the bounds
+            i = np.flatnonzero(hit)
+            floor, top = ends[i[0], 2], max(ends[i[-1], 2], ends[i[0], 2])
+        rays = np.flatnonzero(hit)
+        rays = rays[(ends[rays, 2] >= floor) & (ends[rays, 2] <= top)]
+        for k in (krays, reference):
+            out, got_rays, got_points = np.empty((n, 3)), np.empty(n, np.int64), np.empty((n, 3))
+            m = k.kept_returns(origin, directions, dist, hit, reach, floor, top, out, got_rays, got_points)
+            assert np.array_equal(out, ends)
+            assert np.array_equal(got_rays[:m], rays) and np.array_equal(got_points[:m], ends[rays])

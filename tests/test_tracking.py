@@ -512,3 +512,51 @@ def test_the_movers_of_a_crossing_world_tracked_from_depth_scans():
     assert in_view > 300 and untracked <= 0.05 * in_view, (in_view, untracked)     # 15 of 388: 6 scans each to settle
     pos_rms, vel_rms = math.sqrt(np.mean(np.square(pos_err))), math.sqrt(np.mean(np.square(vel_err)))
     assert pos_rms <= 0.1 and vel_rms <= 0.25, (pos_rms, vel_rms)      # 0.066 m, 0.18 m/s
+
+
+def _numpy_associate(centres, predicted, gate):
+    """The association as the tracker wrote it in numpy: pairs by numpy's norm, nearest first (a stable sort)."""
+    owner = [-1] * len(centres)
+    distance = np.linalg.norm(centres[:, None, :] - predicted[None, :, :], axis=2)
+    taken = np.zeros(len(predicted), bool)
+    for flat in np.argsort(distance, axis=None, kind="stable"):
+        j, k = divmod(int(flat), len(predicted))
+        if distance[j, k] > gate:
+            break
+        if owner[j] < 0 and not taken[k]:
+            owner[j], taken[k] = k, True
+    return owner
+
+
+def test_the_association_kernel_equals_numpy_and_interpreted():
+    """Gated nearest-first association against numpy's norms and stable sort, compiled and interpreted, ties
+    included (two tracks at one place, a cluster on a track)."""
+    rng = np.random.default_rng(12)
+    for trial in range(400):
+        centres = rng.normal(size=(int(rng.integers(1, 8)), 3))
+        predicted = rng.normal(size=(int(rng.integers(1, 6)), 3))
+        if trial % 3 == 0:
+            predicted[0] = centres[0]
+        if trial % 5 == 0 and len(predicted) > 1:
+            predicted[1] = predicted[0]
+        want = _numpy_associate(centres, predicted, 1.0)
+        for module in (kclusters, reference):
+            assert module.associate(centres, predicted, 1.0).tolist() == want, trial
+
+
+def test_the_within_kernel_equals_numpy_and_interpreted():
+    """Points within cylinders [x, y, z, radius, half_height] against numpy's hypot and abs, boundaries too."""
+    rng = np.random.default_rng(13)
+    for trial in range(40):
+        points = rng.uniform(-2, 2, (int(rng.integers(0, 300)), 3))
+        cylinders = np.column_stack([rng.uniform(-2, 2, (4, 3)), rng.uniform(0.1, 1, (4, 2))])[:int(rng.integers(0, 5))]
+        if len(points) and len(cylinders):   # a point on a cylinder's rim and one on its top
+            points[0] = cylinders[0, :3] + [cylinders[0, 3], 0.0, 0.0]
+            points[-1] = cylinders[0, :3] + [0.0, 0.0, cylinders[0, 4]]
+        want = np.zeros(len(points), bool)
+        for c in cylinders:
+            want |= (np.hypot(points[:, 0] - c[0], points[:, 1] - c[1]) <= c[3]) & (np.abs(points[:, 2] - c[2]) <= c[4])
+        for module in (kclusters, reference):
+            got = np.zeros(len(points), bool)
+            module.within(points, cylinders, got)
+            assert np.array_equal(got, want), trial

@@ -1,6 +1,7 @@
 """Kernels of the tracker (quadplan/perception/tracking.py): Euclidean clusters of a point cloud, their split
 between tracks, their extents, the circle fitted to a cluster's points for its centre (`fit_circles`, and
-`spread`, the extents about the fitted centre), and the span that bounds the cells' coordinates.
+`spread`, the extents about the fitted centre), the span that bounds the cells' coordinates, the clusters'
+association to tracks (`associate`), and which points lie within reach of tracks' cylinders (`within`).
 
 `label` is single-linkage clustering at distance `link`: two points at most `link` apart are in one cluster,
 and clusters chain. Points are binned into cubic cells of side SIDE x link, a hair under link / sqrt(3), so
@@ -334,3 +335,40 @@ def spread(points, labels, count, centres):
         radii[k] = max(radii[k], np.sqrt(ex * ex + ey * ey))
         half_heights[k] = max(half_heights[k], abs(points[i, 2] - centres[k, 2]))
     return radii, half_heights
+
+
+@kernel
+def within(points, cylinders, out):
+    """out[n] |= whether point n (N, 3) lies in one of the `cylinders` (M, 5) rows [x, y, z, radius,
+    half_height]: horizontally within radius of (x, y) and vertically within half_height of z."""
+    for n in range(points.shape[0]):
+        for c in range(cylinders.shape[0]):
+            across = np.hypot(points[n, 0] - cylinders[c, 0], points[n, 1] - cylinders[c, 1])
+            if across <= cylinders[c, 3] and abs(points[n, 2] - cylinders[c, 2]) <= cylinders[c, 4]:
+                out[n] = True
+                break
+
+
+@kernel
+def associate(centres, predicted, gate):
+    """Per cluster centre (C, 3), the index of its track among the tracks' `predicted` positions (T, 3), or -1:
+    the pairs within `gate`, nearest first (ties in the order of cluster, then track), each cluster and each
+    track taken once. Distances as numpy's norm sums them: x^2 + y^2, + z^2, then the root."""
+    nc, nt = centres.shape[0], predicted.shape[0]
+    distance = np.empty(nc * nt)
+    for j in range(nc):
+        for k in range(nt):
+            dx = centres[j, 0] - predicted[k, 0]
+            dy = centres[j, 1] - predicted[k, 1]
+            dz = centres[j, 2] - predicted[k, 2]
+            distance[j * nt + k] = np.sqrt(dx * dx + dy * dy + dz * dz)
+    owner = np.full(nc, -1, np.int64)
+    taken = np.zeros(nt, np.bool_)
+    for flat in np.argsort(distance, kind="mergesort"):
+        if distance[flat] > gate:
+            break
+        j, k = flat // nt, flat % nt
+        if owner[j] < 0 and not taken[k]:
+            owner[j] = k
+            taken[k] = True
+    return owner

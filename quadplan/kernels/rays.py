@@ -1,5 +1,6 @@
-"""Kernels of the ray sensors (quadplan/perception/rays.py): a cast's sensor models and its rays' ends, one
-pass over the rays each (numpy took a pass per operation, about ten over a scan's 3,072 rays).
+"""Kernels of the ray sensors (quadplan/perception/rays.py): a cast's sensor models, its rays' ends and the
+returns perception keeps, one pass over the rays each (numpy took a pass per operation, about ten over a
+scan's 3,072 rays).
 
 The arithmetic is numpy's, in its order: the same scans to the bit (tests/test_perception_rays.py).
 """
@@ -39,3 +40,18 @@ def ends(origin, directions, distances, hit, reach, out):
         d = distances[r] if hit[r] else reach
         for a in range(3):
             out[r, a] = origin[a] + d * directions[r, a]
+
+
+@kernel
+def kept_returns(origin, directions, distances, hit, reach, floor, top, out, rays, points):
+    """`ends` into out (N, 3); the returns whose height is within [floor, top], in ray order: their rays'
+    indices into `rays` (N,) and their points into `points` (N, 3). Returns their number."""
+    ends(origin, directions, distances, hit, reach, out)
+    n = 0
+    for r in range(directions.shape[0]):
+        if hit[r] and floor <= out[r, 2] <= top:
+            rays[n] = r
+            for a in range(3):
+                points[n, a] = out[r, a]
+            n += 1
+    return n

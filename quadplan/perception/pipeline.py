@@ -53,6 +53,8 @@ from dataclasses import replace
 import numpy as np
 
 from quadplan.flight.sensing import SENSOR_STREAMS
+from quadplan.kernels import clusters as _kclusters
+from quadplan.kernels import rays as _krays
 from quadplan.perception.occupancy import Occupancy, OccupancyMap
 from quadplan.perception.rays import RayCaster, depth_directions, lidar_directions
 from quadplan.perception.tracking import Tracker
@@ -133,11 +135,11 @@ class Perception:
     def _scan(self, t: float) -> list:
         """Scan, track and map (module docstring, steps 1-3); return the tracks at t."""
         scan = self.last_scan = self.caster.scan()
-        ends = scan.ends(self.range)
-        rays = np.flatnonzero(scan.hit)
-        points = ends[rays]                         # the returns (Scan.points)
-        kept = (points[:, 2] >= self._floor) & (points[:, 2] <= self._top)
-        rays, points = rays[kept], points[kept]
+        n = len(scan.hit)
+        ends, rays, points = np.empty((n, 3)), np.empty(n, np.int64), np.empty((n, 3))
+        kept = _krays.kept_returns(scan.origin, scan.directions, scan.distances, scan.hit, self.range, self._floor,
+                                   self._top, ends, rays, points)
+        rays, points = rays[:kept], points[:kept]
         explained = self.map.explains(points)
         # a moving track's points stay the tracker's where the map explains them (its trace, or where it was
         # mapped before it moved): else the map, hit there, follows the mover and takes it from its track
@@ -148,7 +150,7 @@ class Perception:
         held[fresh] = self.tracker.update(t, points[fresh], origin=scan.origin)
         tracks = self.tracker.tracks(t)
         held[fresh] |= self._on_probation(points[fresh], tracks)
-        hit = np.zeros(len(scan.hit), bool)
+        hit = np.zeros(n, bool)
         hit[rays[~held]] = True
         self.map.integrate(scan.origin, ends, hit, self._walk)
         self.points = points
@@ -171,21 +173,17 @@ class Perception:
         """The map's boxes as obstacles, rebuilt when the occupied set changed."""
         if self.map.version != self._version:
             self._version = self.map.version
-            cells, boxes = self.map.box_cells(), self.map.boxes()
+            cells = self.map.box_cells()
             # A scan flips a few voxels: most boxes are those of the last rebuild, reused (ObstacleState is
-            # frozen), keyed by their packed corners; only the new ones are built, in Python floats (a box's
-            # sums and halves are the same IEEE operations as numpy's, without its per-call cost).
-            known, self._made = self._made, {}
-            for i, key in enumerate((cells @ self._pack).tolist()):
-                o = known.get(key)
-                if o is None:
-                    x0, y0, z0, x1, y1, z1 = boxes[i].tolist()
-                    o = ObstacleState(name="map:{},{},{}".format(*cells[i, :3].tolist()), shape="box",
-                                      position=np.array([(x0 + x1) / 2.0, (y0 + y1) / 2.0]), velocity=_STILL,
-                                      half_size=((x1 - x0) / 2.0, (y1 - y0) / 2.0), height=2.0 * ((z1 - z0) / 2.0),
-                                      z=(z0 + z1) / 2.0)
-                self._made[key] = o
-            self._boxes = tuple(self._made.values())
+            # frozen), keyed by their packed corners; only the new ones are built.
+            known = self._made
+            made = self._made = {key: known.get(key) for key in (cells @ self._pack).tolist()}
+            new = [i for i, o in enumerate(made.values()) if o is None]
+            if new:
+                boxes, keys = self.map.boxes(), list(made)
+                for i in new:
+                    made[keys[i]] = _box(cells[i], boxes[i])
+            self._boxes = tuple(made.values())
         return self._boxes
 
     def _mover(self, track) -> ObstacleState:
@@ -201,10 +199,24 @@ class Perception:
                              radius=r, height=2.0 * h, moving=True, z=float(p[2]), vz=float(v[2]))
 
 
+def _box(cell: np.ndarray, box: np.ndarray) -> ObstacleState:
+    """The map box of voxel index ranges `cell` [i0, j0, k0, i1, j1, k1) and corners `box` (xlo, ylo, zlo, xhi,
+    yhi, zhi) as an obstacle, named by its lowest voxel. Its sums and halves are numpy's IEEE operations in
+    Python floats; its fields are set as the frozen dataclass's __init__ sets them (a quarter of its cost;
+    tests/test_perception.py holds the two equal)."""
+    x0, y0, z0, x1, y1, z1 = box.tolist()
+    o = object.__new__(ObstacleState)
+    o.__dict__.update(name="map:{},{},{}".format(*cell[:3].tolist()), shape="box",
+                      position=np.array([(x0 + x1) / 2.0, (y0 + y1) / 2.0]), velocity=_STILL, radius=0.0,
+                      half_size=((x1 - x0) / 2.0, (y1 - y0) / 2.0), yaw=0.0, height=2.0 * ((z1 - z0) / 2.0),
+                      moving=False, z=(z0 + z1) / 2.0, vz=0.0)
+    return o
+
+
 def _within(points: np.ndarray, tracks: list, reach: float) -> np.ndarray:
     """Per point (N, 3), whether it lies within `reach` of the cylinder of one of the `tracks`."""
     out = np.zeros(len(points), bool)
-    for k in tracks:
-        across = np.hypot(points[:, 0] - k.position[0], points[:, 1] - k.position[1])
-        out |= (across <= k.radius + reach) & (np.abs(points[:, 2] - k.position[2]) <= k.half_height + reach)
+    if tracks:
+        cylinders = np.array([(*k.position.tolist(), k.radius + reach, k.half_height + reach) for k in tracks])
+        _kclusters.within(points, cylinders, out)
     return out

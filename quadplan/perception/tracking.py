@@ -179,8 +179,8 @@ class Tracker:
             raise ValueError(f"Tracker.update: time {t!r} is before the last scan's ({self._t})")
         if origin is not None:
             origin = np.asarray(origin, dtype=np.float64)
-            if origin.shape != (3,) or not np.all(np.isfinite(origin)):
-                raise ValueError(f"Tracker.update: origin must be 3 finite numbers, not shape {origin.shape}")
+            if origin.shape != (3,) or not all(map(math.isfinite, origin.tolist())):
+                raise ValueError(f"Tracker.update: origin must be 3 finite numbers, not {origin.tolist()}")
         self._t = t
         self._tracks = [k for k in self._tracks if t - k.seen <= self.miss_time]
         labels = kclusters.label(points, self.link)
@@ -248,8 +248,9 @@ class Tracker:
         return kclusters.split(points, labels, count, axes, np.array([k.radius for k in confirmed]), self.link)
 
     def _moving(self, track: _Track) -> bool:
+        # the speed as numpy's norm sums it (in order, then the root), in Python floats
         return track.settled and \
-            float(np.linalg.norm(track.filter.velocity[:self._axes])) >= self.moving_speed
+            math.sqrt(sum(v * v for v in track.filter.velocity[:self._axes].tolist())) >= self.moving_speed
 
     def _associate(self, t: float, centres: np.ndarray) -> list[_Track | None]:
         """Per cluster centre, its track (or None): the pairs within `gate` of a track's predicted position,
@@ -258,14 +259,9 @@ class Tracker:
         if not self._tracks or not len(centres):
             return owner
         predicted = np.array([k.filter.position + (t - k.seen) * k.filter.velocity for k in self._tracks])
-        distance = np.linalg.norm(centres[:, None, :] - predicted[None, :, :], axis=2)
-        taken = np.zeros(len(self._tracks), bool)
-        for flat in np.argsort(distance, axis=None, kind="stable"):
-            j, k = divmod(int(flat), len(self._tracks))
-            if distance[j, k] > self.gate:
-                break
-            if owner[j] is None and not taken[k]:
-                owner[j], taken[k] = self._tracks[k], True
+        for j, k in enumerate(kclusters.associate(centres, predicted, self.gate).tolist()):
+            if k >= 0:
+                owner[j] = self._tracks[k]
         return owner
 
 

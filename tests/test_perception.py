@@ -156,23 +156,41 @@ def test_scans_come_at_the_sensor_s_rate_and_tracks_are_predicted_between(condit
     assert np.all(np.diff(new) == every)
 
 
-@pytest.mark.parametrize("condition, columns, rows", [("depth,depth.width=7,depth.height=5", 7, 5),
-                                                      ("lidar-16,lidar.azimuth_samples=9", 9, 16)])
-def test_free_space_is_cleared_by_every_other_column_and_row(condition, columns, rows):
-    """The rays that walk free space: a depth image's even columns of its even rows; a LiDAR's even azimuths of
-    every ring (rings are already far apart in elevation)."""
-    from quadplan.perception.pipeline import CLEAR_STRIDE
+@pytest.mark.parametrize("condition, columns, rows, phases", [
+    ("depth,depth.width=17,depth.height=5", 17, 5, 4),
+    ("depth,depth.width=9,depth.height=5,depth.rate=10", 9, 5, 2),
+    ("lidar-16,lidar.azimuth_samples=10", 10, 16, 1),
+    ("lidar-16,lidar.azimuth_samples=13,lidar.rate=30", 13, 16, 3)])
+def test_free_space_is_cleared_by_every_other_column_and_row_in_turn(condition, columns, rows, phases):
+    """The rays that walk free space: a depth image's even columns of its even rows, a LiDAR's even azimuths of
+    every ring (rings are already far apart in elevation); a sensor at rate r takes those columns in turn over
+    r / CLEAR_RATE scans (a 20 Hz camera every 4th even column a scan, a 10 Hz LiDAR every even column every
+    scan), so that each is walked at CLEAR_RATE. Checked on the rays each scan hands the map."""
+    from quadplan.perception import pipeline
 
-    run = EpisodeRun(flat_world(), "test-hold", 0, None, None, Hold(), condition=condition)
-    run.start()
-    walk = run._sensor._perception._walk.reshape(rows, columns)
-    assert CLEAR_STRIDE == 2
-    if condition.startswith("depth"):
-        expected = np.zeros((rows, columns), bool)
-        expected[::2, ::2] = True
-    else:
-        expected = np.tile(np.arange(columns) % 2 == 0, (rows, 1))
-    np.testing.assert_array_equal(walk, expected)
+    assert pipeline.CLEAR_STRIDE == 2 and dict(pipeline.CLEAR_RATE) == {"depth": 5.0, "lidar": 10.0}
+    hold = Hold()
+    run = EpisodeRun(flat_world(), "test-hold", 0, None, None, hold, condition=condition)
+    obs = run.start()
+    hold.reset(obs)
+    perception = run._sensor._perception
+    done = perception._scans             # the scans before these (the first tick's)
+    assert done == 1
+    walked = []
+    integrate = perception.map.integrate
+    perception.map.integrate = lambda origin, ends, hit, walk: walked.append(walk.copy()) or integrate(origin, ends,
+                                                                                                        hit, walk)
+    while len(walked) < 2 * phases and (obs := run.next_tick()) is not None:
+        run.apply(hold.plan(obs))
+    assert len(walked) == 2 * phases
+    even = np.zeros((rows, columns), bool)
+    even[::2 if condition.startswith("depth") else 1, ::2] = True
+    for k, walk in enumerate(walked):
+        phase = (done + k) % phases
+        want = even.copy()
+        want[:, [j for j in range(columns) if j % (2 * phases) != 2 * phase]] = False
+        np.testing.assert_array_equal(walk.reshape(rows, columns), want, err_msg=str(k))
+    assert np.array_equal(np.logical_or.reduce(walked[:phases]).reshape(rows, columns), even)
 
 
 def test_points_lie_on_true_surfaces_and_floor_and_overhead_returns_are_dropped():
@@ -224,7 +242,7 @@ def test_a_map_box_is_the_obstacle_the_dataclass_makes():
     from quadplan.planners.base import ObstacleState
 
     cell, box = np.array([3, 4, 5, 6, 9, 7]), np.array([0.6, 0.8, 1.0, 1.2, 1.8, 1.4])
-    got = _box(cell, box)
+    got = _box(cell[:3].tolist(), box.tolist())
     want = ObstacleState(name="map:3,4,5", shape="box", position=np.array([(0.6 + 1.2) / 2, (0.8 + 1.8) / 2]),
                          velocity=_STILL,
                          half_size=((1.2 - 0.6) / 2, (1.8 - 0.8) / 2), height=2 * ((1.4 - 1.0) / 2), z=(1.0 + 1.4) / 2)

@@ -28,10 +28,18 @@ quadplan/flight/sensing.py, puts the ego noise and the latency on top). Per capt
    every CLEAR_STRIDE-th azimuth of each LiDAR ring; at the default 64 x 48 and 0.2 m voxels they are still
    under a voxel apart within 4 m), every return marks its voxel, and a miss weighs MISS: slanted surfaces are
    then kept (recall), and map and tracking cost 1.0 ms a 64 x 48 scan on forest:0 against 1.75 ms with every
-   ray walked at a miss of -0.4 (benchmarks/perception_cost.py, side by side). Since, with the scan's models,
-   the tracker's split and the map's bookkeeping in kernels, all of perception after RayCaster.scan costs
-   0.77 ms a scan there against 1.12 ms before (2.5 x mj_multiRay alone against 3.0; side by side, on a shared
-   machine), the map's walk of the rays the largest share (about 0.33 ms).
+   ray walked at a miss of -0.4 (benchmarks/perception_cost.py, side by side). Those rays take turns, so that
+   each walks at CLEAR_RATE: a sensor at rate r walks every (r / CLEAR_RATE)-th of the thinned columns a scan,
+   the next scans the ones between (the 20 Hz camera every 8th column, in four phases; the 10 Hz LiDAR every
+   other azimuth every scan). The walk was the map's largest cost, most of it in the voxels far from the
+   sensor that few rays reach (walking the near voxels, which many rays cross, from fewer rays saved under
+   15 %); in four phases it costs under half (on forest:0 0.12-0.15 ms a scan against 0.30-0.44 before,
+   side by side). benchmarks/perception_quality.py kept its figures or bettered
+   them: maps' precision >= 0.999, recall 0.956-1.000 against 0.955-0.990 with every thinned ray each scan;
+   the movers' tracks on crossing seeds 0-9 under depth 0.080 m and 0.211 m/s RMS against 0.080 and 0.214,
+   11.7 % untracked against 13.4 %; and over 180 flights under depth (astar, astar3d, vo on dense and
+   crossing, seeds 0-29) 114 successes against 109. The LiDAR in two phases lost on its tracks (0.080 m and
+   0.262 m/s against 0.068 and 0.220), so it keeps every scan.
 4. The observation: `obstacles` = the map's occupied voxels merged into boxes (`ObstacleState(shape="box")`
    named `map:i,j,k` by their lowest voxel, rebuilt only when the map's `version` changes), then the moving
    tracks predicted to the tick (`track:ID`, moving, their filtered velocity): a cylinder of the track's
@@ -49,6 +57,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from types import MappingProxyType
 
 import numpy as np
 
@@ -61,6 +70,9 @@ from quadplan.perception.tracking import Tracker
 from quadplan.planners.base import Observation, ObstacleState
 
 CLEAR_STRIDE = 2        # free space from every 2nd column and row of a depth image, every 2nd azimuth of a LiDAR
+# Hz: each of those rays walks at this rate, the rays taking turns over rate / CLEAR_RATE scans (a 20 Hz camera's
+# over 4, a 10 Hz LiDAR's every scan: at 5 Hz its tracks on crossing came out worse, module docstring)
+CLEAR_RATE = MappingProxyType({"depth": 5.0, "lidar": 10.0})
 # A miss weighs half the map's default: a surface seen at a slant is crossed by rays that end beyond it as often
 # as it is hit, and at -0.4 it went free (benchmarks/perception_quality.py, recall 0.85-0.94 at -0.4 against
 # 0.95-0.99 at -0.2 on most worlds, precision unchanged); from the clamp's 3.5 a voxel then turns free in 18 scans.
@@ -81,10 +93,11 @@ class Perception:
             directions = depth_directions(c["depth.width"], c["depth.height"], c["depth.hfov"], c["depth.vfov"],
                                           c["depth.pitch"])
             rows, columns = np.divmod(np.arange(len(directions)), c["depth.width"])
-            self._walk = (rows % CLEAR_STRIDE == 0) & (columns % CLEAR_STRIDE == 0)
+            thinned = rows % CLEAR_STRIDE == 0
         elif source == "lidar":
             directions = lidar_directions(c["lidar.channels"], c["lidar.vfov"], c["lidar.azimuth_samples"])
-            self._walk = np.arange(len(directions)) % c["lidar.azimuth_samples"] % CLEAR_STRIDE == 0
+            columns = np.arange(len(directions)) % c["lidar.azimuth_samples"]
+            thinned = np.ones(len(directions), bool)
         else:
             raise ValueError(f"perception needs sensing.source depth or lidar, not {source!r}")
         stream = np.random.SeedSequence(seed).spawn(len(SENSOR_STREAMS))[SENSOR_STREAMS["perception"]]
@@ -94,6 +107,11 @@ class Perception:
                                 rng=np.random.default_rng(stream))
         self.rate, self.planner_rate = float(c[f"{source}.rate"]), float(planner_rate)
         self.resolution = res = float(c["map.resolution"])
+        # The rays that clear free space, by scan: of every CLEAR_STRIDE-th column, one scan takes every
+        # phases-th, the next scans the ones between (module docstring, step 3).
+        phases = max(1, round(float(c[f"{source}.rate"]) / CLEAR_RATE[source]))
+        self._walks = tuple(thinned & (columns % (phases * CLEAR_STRIDE) == k * CLEAR_STRIDE) for k in range(phases))
+        self._scans = 0
         self.dims = int(s.dims)
         top = s.arena_height if s.arena_height is not None else 2.0 * s.altitude
         self.map = OccupancyMap(np.zeros(3), np.array([s.arena[0], s.arena[1], top], dtype=float), res, miss=MISS)
@@ -152,7 +170,8 @@ class Perception:
         held[fresh] |= self._on_probation(points[fresh], tracks)
         hit = np.zeros(n, bool)
         hit[rays[~held]] = True
-        self.map.integrate(scan.origin, ends, hit, self._walk)
+        self.map.integrate(scan.origin, ends, hit, self._walks[self._scans % len(self._walks)])
+        self._scans += 1
         self.points = points
         if self._snapshot:
             view = self.map.view()
@@ -180,9 +199,9 @@ class Perception:
             made = self._made = {key: known.get(key) for key in (cells @ self._pack).tolist()}
             new = [i for i, o in enumerate(made.values()) if o is None]
             if new:
-                boxes, keys = self.map.boxes(), list(made)
-                for i in new:
-                    made[keys[i]] = _box(cells[i], boxes[i])
+                keys = list(made)
+                for i, voxel, box in zip(new, cells[new, :3].tolist(), self.map.boxes()[new].tolist(), strict=True):
+                    made[keys[i]] = _box(voxel, box)
             self._boxes = tuple(made.values())
         return self._boxes
 
@@ -199,14 +218,14 @@ class Perception:
                              radius=r, height=2.0 * h, moving=True, z=float(p[2]), vz=float(v[2]))
 
 
-def _box(cell: np.ndarray, box: np.ndarray) -> ObstacleState:
-    """The map box of voxel index ranges `cell` [i0, j0, k0, i1, j1, k1) and corners `box` (xlo, ylo, zlo, xhi,
-    yhi, zhi) as an obstacle, named by its lowest voxel. Its sums and halves are numpy's IEEE operations in
-    Python floats; its fields are set as the frozen dataclass's __init__ sets them (a quarter of its cost;
-    tests/test_perception.py holds the two equal)."""
-    x0, y0, z0, x1, y1, z1 = box.tolist()
+def _box(voxel: list, box: list) -> ObstacleState:
+    """The map box whose lowest voxel is `voxel` [i, j, k] and whose corners are `box` [xlo, ylo, zlo, xhi, yhi,
+    zhi] as an obstacle. Its sums and halves are numpy's IEEE operations in Python floats; its fields are set as
+    the frozen dataclass's __init__ sets them (a quarter of its cost; tests/test_perception.py holds the two
+    equal)."""
+    x0, y0, z0, x1, y1, z1 = box
     o = object.__new__(ObstacleState)
-    o.__dict__.update(name="map:{},{},{}".format(*cell[:3].tolist()), shape="box",
+    o.__dict__.update(name=f"map:{voxel[0]},{voxel[1]},{voxel[2]}", shape="box",
                       position=np.array([(x0 + x1) / 2.0, (y0 + y1) / 2.0]), velocity=_STILL, radius=0.0,
                       half_size=((x1 - x0) / 2.0, (y1 - y0) / 2.0), yaw=0.0, height=2.0 * ((z1 - z0) / 2.0),
                       moving=False, z=(z0 + z1) / 2.0, vz=0.0)

@@ -235,21 +235,30 @@ def test_a_2d_planner_sees_a_scanned_pillar_as_boxes_in_its_band():
 
 
 def test_a_map_box_is_the_obstacle_the_dataclass_makes():
-    """The pipeline sets a box's fields directly: the same fields, values and types as ObstacleState(...)."""
+    """The pipeline makes a map box's corners from its voxel indices and sets its fields directly: the same
+    fields, values (to the bit) and types as ObstacleState(...) of the corners OccupancyMap.boxes() gives."""
     from dataclasses import fields
 
+    from quadplan.perception.occupancy import OccupancyMap
     from quadplan.perception.pipeline import _STILL, _box
     from quadplan.planners.base import ObstacleState
 
-    cell, box = np.array([3, 4, 5, 6, 9, 7]), np.array([0.6, 0.8, 1.0, 1.2, 1.8, 1.4])
-    got = _box(cell[:3].tolist(), box.tolist())
-    want = ObstacleState(name="map:3,4,5", shape="box", position=np.array([(0.6 + 1.2) / 2, (0.8 + 1.8) / 2]),
-                         velocity=_STILL,
-                         half_size=((1.2 - 0.6) / 2, (1.8 - 0.8) / 2), height=2 * ((1.4 - 1.0) / 2), z=(1.0 + 1.4) / 2)
-    assert type(got) is ObstacleState and list(vars(got)) == [f.name for f in fields(ObstacleState)]
-    for f in fields(ObstacleState):
-        a, b = getattr(got, f.name), getattr(want, f.name)
-        assert type(a) is type(b) and np.array_equal(a, b), f.name
+    grid = OccupancyMap((0.3, -0.1, 0.0), (10.0, 10.0, 4.0), 0.2)
+    rng = np.random.default_rng(4)
+    ends = rng.uniform((0.3, -0.1, 0.0), (10.0, 9.9, 4.0), (400, 3))
+    grid.integrate(np.array([5.0, 5.0, 2.0]), ends, np.ones(400, bool))
+    cells, boxes = grid.box_cells(), grid.boxes()
+    assert len(cells) > 100
+    for cell, box in zip(cells.tolist(), boxes.tolist(), strict=True):
+        got = _box(cell, grid.lower.tolist(), grid.resolution)
+        x0, y0, z0, x1, y1, z1 = box
+        want = ObstacleState(name="map:{},{},{}".format(*cell[:3]), shape="box",
+                             position=np.array([(x0 + x1) / 2, (y0 + y1) / 2]), velocity=_STILL,
+                             half_size=((x1 - x0) / 2, (y1 - y0) / 2), height=2 * ((z1 - z0) / 2), z=(z0 + z1) / 2)
+        assert type(got) is ObstacleState and list(vars(got)) == [f.name for f in fields(ObstacleState)]
+        for f in fields(ObstacleState):
+            a, b = getattr(got, f.name), getattr(want, f.name)
+            assert type(a) is type(b) and np.array_equal(a, b), f.name
     with pytest.raises(AttributeError):
         got.z = 0.0                     # still frozen
 

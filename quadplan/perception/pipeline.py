@@ -173,13 +173,11 @@ class Perception:
         self.map.integrate(scan.origin, ends, hit, self._walks[self._scans % len(self._walks)])
         self._scans += 1
         self.points = points
-        if self._snapshot:
+        if self._snapshot:                          # else the live view made at the start stays the map's
             view = self.map.view()
             array = view.array.copy()
             array.flags.writeable = False
             self._occupancy = replace(view, array=array)
-        else:
-            self._occupancy = self.map.view()
         return tracks
 
     def _on_probation(self, points: np.ndarray, tracks: list) -> np.ndarray:

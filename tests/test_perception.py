@@ -158,6 +158,7 @@ def test_scans_come_at_the_sensor_s_rate_and_tracks_are_predicted_between(condit
 
 @pytest.mark.parametrize("condition, columns, rows, phases", [
     ("depth,depth.width=17,depth.height=5", 17, 5, 4),
+    ("depth,depth.width=3,depth.height=5", 3, 5, 2),        # two thinned columns: two phases, not four
     ("depth,depth.width=9,depth.height=5,depth.rate=10", 9, 5, 2),
     ("lidar-16,lidar.azimuth_samples=10", 10, 16, 1),
     ("lidar-16,lidar.azimuth_samples=13,lidar.rate=30", 13, 16, 3)])

@@ -108,8 +108,9 @@ class Perception:
         self.rate, self.planner_rate = float(c[f"{source}.rate"]), float(planner_rate)
         self.resolution = res = float(c["map.resolution"])
         # The rays that clear free space, by scan: of every CLEAR_STRIDE-th column, one scan takes every
-        # phases-th, the next scans the ones between (module docstring, step 3).
-        phases = max(1, round(float(c[f"{source}.rate"]) / CLEAR_RATE[source]))
+        # phases-th, the next scans the ones between (module docstring, step 3); never more phases than columns.
+        thinned_columns = -(-(int(columns.max()) + 1) // CLEAR_STRIDE)
+        phases = max(1, min(round(float(c[f"{source}.rate"]) / CLEAR_RATE[source]), thinned_columns))
         self._walks = tuple(thinned & (columns % (phases * CLEAR_STRIDE) == k * CLEAR_STRIDE) for k in range(phases))
         self._scans = 0
         self.dims = int(s.dims)

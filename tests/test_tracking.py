@@ -59,6 +59,31 @@ def test_clusters_are_single_linkage_at_link(seed, link):
         assert first == sorted(first)                                # numbered by first point
 
 
+def test_clusters_at_exactly_link_apart_across_cells():
+    """Pairs `link` apart up to rounding (some joined, some just beyond, by the kernel's own rounded arithmetic),
+    along the axes and in random directions, so from cells of every offset: joined or not as single linkage
+    by brute force says, compiled and interpreted (the cells' and the bounding boxes' pruning must never drop
+    a pair at the limit)."""
+    rng = np.random.default_rng(21)
+    link = 0.3
+    outcomes = set()
+    for trial in range(90):
+        base = rng.uniform(-2, 2, 3)
+        direction = np.eye(3)[trial // 3 % 3] if trial % 3 == 0 else rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        other = base + link * direction
+        d = other - base
+        outcomes.add(float(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) <= link * link)
+        points = np.vstack([base, base + rng.uniform(-0.05, 0.05, (5, 3)), other, other + 2 * link * direction])
+        within = np.array([[float(np.sum((p - q) ** 2)) <= link * link for q in points] for p in points])
+        for k in range(len(points)):            # single linkage: the transitive closure of the pairs within link
+            within |= within[:, [k]] & within[[k], :]
+        for module in (kclusters, reference):
+            labels = module.label(points, link)
+            assert np.array_equal(labels[:, None] == labels[None, :], within), trial
+    assert outcomes == {True, False}
+
+
 def test_the_cluster_kernels_compiled_equal_interpreted():
     rng = np.random.default_rng(7)
     for points in clouds(rng):

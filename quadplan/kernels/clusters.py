@@ -10,12 +10,13 @@ a point's partners lie in its own cell or in one of the 124 cells at most two st
 (three steps away is 2 SIDE link > link). The cells live in an open-addressing hash table (no grid over
 the cloud's bounding box, so memory is O(N) however far apart the points are); the points are
 counting-sorted by cell. Each pair of neighbouring cells is looked at once, and only while they are in
-different clusters: then its points' pairs are tested, exactly, until one is within `link`. So a dense
+different clusters: then its points' pairs are tested, exactly, until one is within `link` (a point farther
+than `link` from the other cell's bounding box is passed over with its pairs). So a dense
 surface costs a few tests per cell, not per pair of points: expected time O(N) at bounded density. A second
 table marks the vertical columns (x, y) that hold cells (by hash, so a collision only costs a look), and a
 neighbouring column it does not mark is skipped with its five cells: a cell's 62 neighbours take 13 column
-looks and 5 probes in each marked one (the label kernel 0.63-0.86 x its cost on the tracker's points of
-forest and crossing depth episodes, the same labels).
+looks and 5 probes in each marked one. With both, the label kernel costs 0.64-0.68 x what it did on the
+tracker's points of forest and crossing depth episodes, with the same labels.
 """
 
 from __future__ import annotations
@@ -53,10 +54,18 @@ def _root(parent, i):
 
 
 @kernel(inline=True)
-def _touch(points, order, a0, a1, b0, b1, link2):
-    """Whether some point order[a0:a1] is within sqrt(link2) of some point order[b0:b1]."""
+def _touch(points, order, a0, a1, b0, b1, link2, bounds, e):
+    """Whether some point order[a0:a1] is within sqrt(link2) of some point order[b0:b1] (cell e, its points'
+    bounding box bounds[e]). A point farther than that from the box is skipped: the box's gap to it, rounded as
+    the points' differences are, bounds its rounded distance to every point of e from below."""
     for a in range(a0, a1):
         i = order[a]
+        gap2 = 0.0
+        for d in range(3):
+            g = max(bounds[e, d] - points[i, d], points[i, d] - bounds[e, 3 + d], 0.0)
+            gap2 += g * g
+        if gap2 > link2:
+            continue
         for b in range(b0, b1):
             j = order[b]
             ex = points[i, 0] - points[j, 0]
@@ -118,6 +127,15 @@ def label(points, link):
         fill[c] += 1
     parent = np.arange(ncells)
     link2 = link * link
+    bounds = np.empty((ncells, 6))              # each cell's points' bounding box: lower x, y, z, upper x, y, z
+    for c in range(ncells):
+        for d in range(3):
+            bounds[c, d], bounds[c, 3 + d] = math.inf, -math.inf
+    for i in range(n):
+        c = cell_of[i]
+        for d in range(3):
+            bounds[c, d] = min(bounds[c, d], points[i, d])
+            bounds[c, 3 + d] = max(bounds[c, 3 + d], points[i, d])
     for c in range(ncells):
         p = order[start[c]]
         for dx in range(0, REACH + 1):          # the neighbours after the cell (lexicographically): each pair once
@@ -134,7 +152,8 @@ def label(points, link):
                         continue
                     e = ids[h]
                     rc, re = _root(parent, c), _root(parent, e)
-                    if rc != re and _touch(points, order, start[c], start[c + 1], start[e], start[e + 1], link2):
+                    if rc != re and _touch(points, order, start[c], start[c + 1], start[e], start[e + 1], link2,
+                                           bounds, e):
                         parent[max(rc, re)] = min(rc, re)
     # number the clusters by their first point
     name = np.full(ncells, -1, np.int64)

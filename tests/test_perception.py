@@ -236,8 +236,8 @@ def test_a_2d_planner_sees_a_scanned_pillar_as_boxes_in_its_band():
 
 
 def test_a_map_box_is_the_obstacle_the_dataclass_makes():
-    """The pipeline makes a map box's corners from its voxel indices and sets its fields directly: the same
-    fields, values (to the bit) and types as ObstacleState(...) of the corners OccupancyMap.boxes() gives."""
+    """The pipeline sets a map box's fields directly: the same fields, values (to the bit) and types as
+    ObstacleState(...) of the corners OccupancyMap.boxes() gives."""
     from dataclasses import fields
 
     from quadplan.perception.occupancy import OccupancyMap
@@ -251,7 +251,7 @@ def test_a_map_box_is_the_obstacle_the_dataclass_makes():
     cells, boxes = grid.box_cells(), grid.boxes()
     assert len(cells) > 100
     for cell, box in zip(cells.tolist(), boxes.tolist(), strict=True):
-        got = _box(cell, grid.lower.tolist(), grid.resolution)
+        got = _box(cell[:3], box)
         x0, y0, z0, x1, y1, z1 = box
         want = ObstacleState(name="map:{},{},{}".format(*cell[:3]), shape="box",
                              position=np.array([(x0 + x1) / 2, (y0 + y1) / 2]), velocity=_STILL,

@@ -198,9 +198,9 @@ class Perception:
             made = self._made = {key: known.get(key) for key in (cells @ self._pack).tolist()}
             new = [i for i, o in enumerate(made.values()) if o is None]
             if new:
-                keys, lower = list(made), self.map.lower.tolist()
-                for i, cell in zip(new, cells[new].tolist(), strict=True):
-                    made[keys[i]] = _box(cell, lower, self.map.resolution)
+                keys = list(made)
+                for i, voxel, box in zip(new, cells[new, :3].tolist(), self.map.boxes()[new].tolist(), strict=True):
+                    made[keys[i]] = _box(voxel, box)
             self._boxes = tuple(made.values())
         return self._boxes
 
@@ -217,20 +217,17 @@ class Perception:
                              radius=r, height=2.0 * h, moving=True, z=float(p[2]), vz=float(v[2]))
 
 
-def _box(cell: list, lower: list, resolution: float) -> ObstacleState:
-    """The map box of voxel index ranges `cell` [i0, j0, k0, i1, j1, k1) (upper ends excluded) of a map whose
-    lowest corner is `lower` [x, y, z], as an obstacle named by its lowest voxel. Its corners are
-    OccupancyMap.boxes()'s (lower + index x resolution) and its sums and halves numpy's, the same IEEE
-    operations in Python floats; its fields are set as the frozen dataclass's __init__ sets them (a quarter of
-    its cost; tests/test_perception.py holds the two equal)."""
-    i0, j0, k0, i1, j1, k1 = cell
-    lx, ly, lz = lower
-    x0, y0, z0 = lx + i0 * resolution, ly + j0 * resolution, lz + k0 * resolution
-    x1, y1, z1 = lx + i1 * resolution, ly + j1 * resolution, lz + k1 * resolution
+def _box(voxel: list, box: list) -> ObstacleState:
+    """The map box whose lowest voxel is `voxel` [i, j, k] and whose corners are `box` [xlo, ylo, zlo, xhi, yhi,
+    zhi] (a row of OccupancyMap.boxes()) as an obstacle. Its sums and halves are numpy's IEEE operations in
+    Python floats; its fields are set as the frozen dataclass's __init__ sets them (a quarter of its cost;
+    tests/test_perception.py holds the two equal)."""
+    x0, y0, z0, x1, y1, z1 = box
     o = object.__new__(ObstacleState)
-    o.__dict__.update(name=f"map:{i0},{j0},{k0}", shape="box", position=np.array([(x0 + x1) / 2.0, (y0 + y1) / 2.0]),
-                      velocity=_STILL, radius=0.0, half_size=((x1 - x0) / 2.0, (y1 - y0) / 2.0), yaw=0.0,
-                      height=2.0 * ((z1 - z0) / 2.0), moving=False, z=(z0 + z1) / 2.0, vz=0.0)
+    o.__dict__.update(name=f"map:{voxel[0]},{voxel[1]},{voxel[2]}", shape="box",
+                      position=np.array([(x0 + x1) / 2.0, (y0 + y1) / 2.0]), velocity=_STILL, radius=0.0,
+                      half_size=((x1 - x0) / 2.0, (y1 - y0) / 2.0), yaw=0.0, height=2.0 * ((z1 - z0) / 2.0),
+                      moving=False, z=(z0 + z1) / 2.0, vz=0.0)
     return o
 
 

@@ -238,18 +238,22 @@ def test_the_boxes_cover_exactly_the_occupied_voxels_without_overlap(density):
     shape = (14, 11, 7)
     logodds = np.where(rng.random(shape) < density, 1.0, rng.choice([-1.0, 0.0], shape)).astype(np.float32)
     index = np.empty((int((logodds > 0).sum()), 6), dtype=np.int64)
-    n = kocc.merge_boxes(logodds, 0.0, (logodds > 0).sum(axis=2).astype(np.int32), index)
+    covered = np.zeros(shape, bool)
+    n = kocc.merge_boxes(logodds, 0.0, (logodds > 0).sum(axis=2).astype(np.int32), covered, index)
+    assert n > 0 and not covered.any()                  # the scratch is left clear
     lower = np.array([0.3, -2.0, 0.0])
     boxes = np.concatenate([lower, lower]) + index[:n] * 0.2
     assert np.array_equal(cover_count(boxes, lower, 0.2, shape), (logodds > 0).astype(int))
     assert n < index.shape[0] or density < 0.1          # merging does merge
     full = np.ones((6, 5, 4), np.float32)
-    assert kocc.merge_boxes(full, 0.0, np.full((6, 5), 4, np.int32), np.empty((120, 6), np.int64)) == 1
+    assert kocc.merge_boxes(full, 0.0, np.full((6, 5), 4, np.int32), np.zeros(full.shape, bool),
+                            np.empty((120, 6), np.int64)) == 1
     # A column counted empty is not visited: its voxels seed no box.
     skipped = np.full((6, 5), 4, np.int32)
     skipped[:, 0] = 0
     index = np.empty((120, 6), np.int64)
-    assert kocc.merge_boxes(full, 0.0, skipped, index) == 1 and index[0].tolist() == [0, 1, 0, 6, 5, 4]
+    assert kocc.merge_boxes(full, 0.0, skipped, np.zeros(full.shape, bool), index) == 1
+    assert index[0].tolist() == [0, 1, 0, 6, 5, 4]
 
 
 def test_the_maps_boxes_are_cached_by_version():
@@ -387,8 +391,8 @@ def test_the_kernels_compiled_equal_interpreted_bit_for_bit():
         module.explains(a._logodds, a.lower, a.resolution, a.occupied, points, o)
     assert np.array_equal(*out) and out[0].any()
     boxes = [np.zeros((a.count, 6), np.int64) for _ in range(2)]
-    n = [module.merge_boxes(a._logodds, a.occupied, a._columns, bx) for module, bx in zip((kocc, ref), boxes,
-                                                                                           strict=True)]
+    n = [module.merge_boxes(a._logodds, a.occupied, a._columns, np.zeros(a.shape, bool), bx)
+         for module, bx in zip((kocc, ref), boxes, strict=True)]
     assert n[0] == n[1] and np.array_equal(*boxes)
     for start, end in segments(rng, a.lower, a.upper, 0.1, 30):
         assert walked(kocc, a.lower, 0.1, a.shape, start, end) == walked(ref, a.lower, 0.1, a.shape, start, end)

@@ -391,3 +391,30 @@ def test_perception_conditions_make_a_degradation_curve_in_the_report(tmp_path):
     (out / EPISODES).write_text("".join(json.dumps(r) + "\n" for r in recs))
     assert report.main([str(out)]) == 0
     assert (out / "plots" / "degradation_sensing_source.png").is_file()
+
+
+@pytest.mark.parametrize("dims", [2, 3])
+def test_a_tracked_mover_is_the_obstacle_the_dataclass_makes(dims):
+    """A moving track's obstacle is set field by field at once (quadplan.common.frozen.make): the same fields,
+    values and types as ObstacleState(...) of the same track, a cylinder or (3-D, as tall as wide) a sphere."""
+    from dataclasses import fields
+    from types import SimpleNamespace
+
+    from quadplan.perception.pipeline import Perception
+    from quadplan.perception.tracking import Track
+    from quadplan.planners.base import ObstacleState
+
+    owner = SimpleNamespace(resolution=0.2, dims=dims)
+    for radius, half_height in ((0.3, 0.32), (0.25, 1.5), (0.05, 0.05)):
+        track = Track(7, np.array([1.0, 2.0, 1.5]), np.array([0.5, -0.25, 0.1]), radius, half_height, True, 9, 1.2)
+        got = Perception._mover(owner, track)
+        r, h = max(radius, 0.2), max(half_height, 0.2)
+        ball = dims == 3 and max(r, h) <= 1.25 * min(r, h)
+        if ball:
+            r = h = max(r, h)
+        want = ObstacleState(name="track:7", shape="sphere" if ball else "cylinder", position=np.array([1.0, 2.0]),
+                             velocity=np.array([0.5, -0.25]), radius=r, height=2.0 * h, moving=True, z=1.5, vz=0.1)
+        assert list(vars(got)) == [f.name for f in fields(ObstacleState)]
+        for f in fields(ObstacleState):
+            a, b = getattr(got, f.name), getattr(want, f.name)
+            assert type(a) is type(b) and np.array_equal(a, b), (f.name, a, b)

@@ -578,6 +578,12 @@ def test_the_within_kernel_equals_numpy_and_interpreted():
         if len(points) and len(cylinders):   # a point on a cylinder's rim and one on its top
             points[0] = cylinders[0, :3] + [cylinders[0, 3], 0.0, 0.0]
             points[-1] = cylinders[0, :3] + [0.0, 0.0, cylinders[0, 4]]
+        if trial % 2 and len(points) > 2 and len(cylinders):   # points within a few ulps of the rim, all around
+            a = rng.uniform(0, 2 * math.pi, len(points) - 2)
+            scale = 1.0 + rng.integers(-4, 5, len(a)) * np.finfo(float).eps
+            points[1:-1, :2] = cylinders[0, :2] + (cylinders[0, 3] * scale)[:, None] * np.column_stack([np.cos(a),
+                                                                                                   np.sin(a)])
+            points[1:-1, 2] = cylinders[0, 2]
         want = np.zeros(len(points), bool)
         for c in cylinders:
             want |= (np.hypot(points[:, 0] - c[0], points[:, 1] - c[1]) <= c[3]) & (np.abs(points[:, 2] - c[2]) <= c[4])
@@ -585,3 +591,27 @@ def test_the_within_kernel_equals_numpy_and_interpreted():
             got = np.zeros(len(points), bool)
             module.within(points, cylinders, got)
             assert np.array_equal(got, want), trial
+
+
+def test_a_track_is_the_one_the_dataclass_makes():
+    """`tracks` sets a Track's fields at once (quadplan.common.frozen.make): every field in the instance's own
+    dict (a field left out would read the class default, `settled` True), of the types Track(...) is given,
+    and the track still frozen."""
+    from dataclasses import fields
+
+    from quadplan.perception.tracking import Track
+
+    tracker = Tracker()
+    mover = (lambda t: (np.array([3.0 + 0.8 * t, 0.5]), np.array([0.8, 0.0])), 0.3)
+    last = max(t for t, _, _, _ in run(tracker, [mover], 1.0))
+    tracks = tracker.tracks(last + 0.02)
+    assert tracks and any(k.moving for k in tracks)
+    for got in tracks:
+        assert list(vars(got)) == [f.name for f in fields(Track)]
+        assert type(got.position) is np.ndarray and got.position.dtype == float and got.position.shape == (3,)
+        assert type(got.velocity) is np.ndarray and got.velocity.dtype == float and got.velocity.shape == (3,)
+        assert all(type(getattr(got, n)) is float for n in ("radius", "half_height", "age"))
+        assert type(got.id) is int and type(got.hits) is int and type(got.moving) is bool
+        assert type(got.settled) is bool
+        with pytest.raises(AttributeError):
+            got.radius = 0.0

@@ -68,6 +68,7 @@ from collections import deque
 import mujoco
 import numpy as np
 
+from quadplan.common.frozen import evolve
 from quadplan.flight.conditions import Condition
 from quadplan.kernels import sense
 from quadplan.planners import packing
@@ -384,22 +385,13 @@ def _float64(a) -> np.ndarray:
 
 
 def _observation(truth: Observation, position, velocity, obstacles) -> Observation:
-    """A copy of the true observation with another ego state and obstacles (frozen dataclass, no __init__)."""
-    new = object.__new__(Observation)
-    d = new.__dict__
-    d.update(truth.__dict__)
-    d["position"], d["velocity"], d["obstacles"] = position, velocity, obstacles
-    return new
+    """A copy of the true observation with another ego state and obstacles."""
+    return evolve(truth, position=position, velocity=velocity, obstacles=obstacles)
 
 
 def _with(o: ObstacleState, position: np.ndarray, velocity: np.ndarray, z: float | None = None,
           vz: float | None = None) -> ObstacleState:
-    """A copy of an obstacle's state at another position and velocity (and, given, z and vz) (frozen dataclass,
-    no __init__)."""
-    new = object.__new__(ObstacleState)
-    d = new.__dict__
-    d.update(o.__dict__)
-    d["position"], d["velocity"] = position, velocity
-    if z is not None:
-        d["z"], d["vz"] = z, vz
-    return new
+    """A copy of an obstacle's state at another position and velocity (and, given, z and vz)."""
+    if z is None:
+        return evolve(o, position=position, velocity=velocity)
+    return evolve(o, position=position, velocity=velocity, z=z, vz=vz)

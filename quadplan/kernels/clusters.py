@@ -369,11 +369,20 @@ def spread(points, labels, count, centres):
 @kernel
 def within(points, cylinders, out):
     """out[n] |= whether point n (N, 3) lies in one of the `cylinders` (M, 5) rows [x, y, z, radius,
-    half_height]: horizontally within radius of (x, y) and vertically within half_height of z."""
+    half_height]: horizontally within radius of (x, y) (np.hypot) and vertically within half_height of z. The
+    vertical test comes first and the horizontal one is settled by the squares where they are clear of the
+    radius by far more than rounding (np.hypot is within an ulp of the root, the sum of squares within two
+    of the square): the same answers, the root taken only near and inside the cylinder."""
     for n in range(points.shape[0]):
         for c in range(cylinders.shape[0]):
-            across = np.hypot(points[n, 0] - cylinders[c, 0], points[n, 1] - cylinders[c, 1])
-            if across <= cylinders[c, 3] and abs(points[n, 2] - cylinders[c, 2]) <= cylinders[c, 4]:
+            if not abs(points[n, 2] - cylinders[c, 2]) <= cylinders[c, 4]:
+                continue
+            dx = points[n, 0] - cylinders[c, 0]
+            dy = points[n, 1] - cylinders[c, 1]
+            r = cylinders[c, 3]
+            if dx * dx + dy * dy > r * r * (1.0 + 1e-9):
+                continue
+            if np.hypot(dx, dy) <= r:
                 out[n] = True
                 break
 

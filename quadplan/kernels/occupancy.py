@@ -237,15 +237,16 @@ def explains(logodds, lower, resolution, occupied, points, out):
 
 
 @kernel
-def merge_boxes(logodds, occupied, columns, boxes):
+def merge_boxes(logodds, occupied, columns, covered, boxes):
     """Cover the occupied voxels exactly by disjoint boxes, greedily: from each uncovered occupied
     voxel in turn (in memory order: z fastest), a run along x, grown in y while every voxel of its next
     row is occupied and uncovered, then in z likewise. `columns` (nx, ny): the occupied voxels per
     column, or any count that is 0 only where a column holds none (its voxels are not visited as
-    seeds). Rows of `boxes` (at least the occupied count, 6) get the boxes' index ranges [i0, j0, k0,
-    i1, j1, k1) (upper ends excluded); return their number."""
+    seeds). `covered` (bool, the map's shape): scratch, all False on entry and left so (kept by the
+    caller: zeroing a map-sized array each call cost an eighth of the cover of forest:0's map). Rows of
+    `boxes` (at least the occupied count, 6) get the boxes' index ranges [i0, j0, k0, i1, j1, k1) (upper
+    ends excluded); return their number."""
     nx, ny, nz = logodds.shape
-    covered = np.zeros(logodds.shape, dtype=np.bool_)
     n = 0
     for i in range(nx):                     # seeds in memory order, in the columns that hold some
         for j in range(ny):
@@ -263,7 +264,7 @@ def merge_boxes(logodds, occupied, columns, boxes):
                 k1 = k + 1
                 while k1 < nz and _uncovered_occupied(logodds, covered, occupied, i, i1, j, j1, k1, k1 + 1):
                     k1 += 1
-                covered[i:i1, j:j1, k:k1] = True
+                _mark(covered, i, i1, j, j1, k, k1, True)
                 boxes[n, 0] = i
                 boxes[n, 1] = j
                 boxes[n, 2] = k
@@ -271,7 +272,18 @@ def merge_boxes(logodds, occupied, columns, boxes):
                 boxes[n, 4] = j1
                 boxes[n, 5] = k1
                 n += 1
+    for b in range(n):
+        _mark(covered, boxes[b, 0], boxes[b, 3], boxes[b, 1], boxes[b, 4], boxes[b, 2], boxes[b, 5], False)
     return n
+
+
+@kernel(inline=True)
+def _mark(covered, i0, i1, j0, j1, k0, k1, value):
+    """Set the block [i0, i1) x [j0, j1) x [k0, k1) of `covered` to `value`."""
+    for i in range(i0, i1):
+        for j in range(j0, j1):
+            for k in range(k0, k1):
+                covered[i, j, k] = value
 
 
 @kernel(inline=True)

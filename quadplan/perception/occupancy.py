@@ -69,6 +69,7 @@ class OccupancyMap:
         self._columns = np.zeros(shape[:2], dtype=np.int32)     # occupied voxels per vertical column
         self._state = np.zeros(_k.STATE_SIZE, dtype=np.int64)
         self._boxes = (-1, np.zeros((0, 6), np.int64), None)    # (version, box_cells, boxes) of the last
+        self._covered = None                                    # the cover's scratch, made at its first use
 
     @property
     def version(self) -> int:
@@ -117,7 +118,9 @@ class OccupancyMap:
         version = self.version
         if self._boxes[0] != version:
             index = np.empty((self.count, 6), dtype=np.int64)
-            n = _k.merge_boxes(self._logodds, self.occupied, self._columns, index)
+            if self._covered is None:
+                self._covered = np.zeros(self.shape, dtype=np.bool_)
+            n = _k.merge_boxes(self._logodds, self.occupied, self._columns, self._covered, index)
             cells = index[:n]
             cells.flags.writeable = False
             self._boxes = (version, cells, None)

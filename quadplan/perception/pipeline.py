@@ -61,6 +61,7 @@ from types import MappingProxyType
 
 import numpy as np
 
+from quadplan.common.frozen import evolve, make
 from quadplan.flight.sensing import SENSOR_STREAMS
 from quadplan.kernels import clusters as _kclusters
 from quadplan.kernels import rays as _krays
@@ -131,9 +132,11 @@ class Perception:
         self.last_scan = None                   # the newest Scan (quadplan.perception.rays)
         self.points = np.empty((0, 3))          # its kept returns
         self._boxes: tuple[ObstacleState, ...] = ()
-        self._made: dict[int, ObstacleState] = {}      # the boxes' obstacles by their packed corners in voxels
-        # A box's corners [i0, j0, k0, i1, j1, k1] (i1 <= nx) packed into one int64 (mixed radix n + 1 per
-        # corner: at most ((nx + 1)(ny + 1)(nz + 1))^2 <= (8 MAX_VOXELS)^2, well inside int64).
+        # The boxes' obstacles of the last rebuild, keyed by their packed corners in voxels (ascending): a box's
+        # corners [i0, j0, k0, i1, j1, k1] (i1 <= nx) packed into one int64 (mixed radix n + 1 per corner: at most
+        # ((nx + 1)(ny + 1)(nz + 1))^2 <= (8 MAX_VOXELS)^2, well inside int64), so that keys sort as the rows do.
+        self._keys = np.zeros(0, np.int64)
+        self._made = np.empty(0, object)
         radix = [n + 1 for n in self.map.shape] * 2
         self._pack = np.array([math.prod(radix[a + 1:]) for a in range(6)], dtype=np.int64)
         self._version = None
@@ -149,7 +152,7 @@ class Perception:
         else:
             tracks = self.tracker.tracks(t)
         movers = tuple(self._mover(k) for k in tracks if k.moving)
-        return replace(truth, obstacles=self._static() + movers, points=self.points, occupancy=self._occupancy)
+        return evolve(truth, obstacles=self._static() + movers, points=self.points, occupancy=self._occupancy)
 
     def _scan(self, t: float) -> list:
         """Scan, track and map (module docstring, steps 1-3); return the tracks at t."""
@@ -193,15 +196,20 @@ class Perception:
             self._version = self.map.version
             cells = self.map.box_cells()
             # A scan flips a few voxels: most boxes are those of the last rebuild, reused (ObstacleState is
-            # frozen), keyed by their packed corners; only the new ones are built.
-            known = self._made
-            made = self._made = {key: known.get(key) for key in (cells @ self._pack).tolist()}
-            new = [i for i, o in enumerate(made.values()) if o is None]
-            if new:
-                keys = list(made)
-                for i, voxel, box in zip(new, cells[new, :3].tolist(), self.map.boxes()[new].tolist(), strict=True):
-                    made[keys[i]] = _box(voxel, box)
-            self._boxes = tuple(made.values())
+            # frozen); only the new ones are built. The cover lists its boxes by their lowest voxel in memory
+            # order, that is by key: the last keys are searched, not hashed.
+            keys, known = cells @ self._pack, self._keys
+            at = np.minimum(np.searchsorted(known, keys), max(len(known) - 1, 0))
+            kept = known[at] == keys if len(known) else np.zeros(len(keys), bool)
+            made = np.empty(len(keys), object)
+            made[kept] = self._made[at[kept]]
+            new = np.flatnonzero(~kept)
+            if len(new):
+                for i, voxel, box in zip(new.tolist(), cells[new, :3].tolist(), self.map.boxes()[new].tolist(),
+                                         strict=True):
+                    made[i] = _box(voxel, box)
+            self._keys, self._made = keys, made
+            self._boxes = tuple(made.tolist())
         return self._boxes
 
     def _mover(self, track) -> ObstacleState:
@@ -213,22 +221,20 @@ class Perception:
             shape = "sphere"
         else:
             shape = "cylinder"
-        return ObstacleState(name=f"track:{track.id}", shape=shape, position=p[:2].copy(), velocity=v[:2].copy(),
-                             radius=r, height=2.0 * h, moving=True, z=float(p[2]), vz=float(v[2]))
+        return make(ObstacleState, name=f"track:{track.id}", shape=shape, position=p[:2].copy(), velocity=v[:2].copy(),
+                    radius=r, half_size=(0.0, 0.0), yaw=0.0, height=2.0 * h, moving=True, z=float(p[2]),
+                    vz=float(v[2]))
 
 
 def _box(voxel: list, box: list) -> ObstacleState:
     """The map box whose lowest voxel is `voxel` [i, j, k] and whose corners are `box` [xlo, ylo, zlo, xhi, yhi,
     zhi] (a row of OccupancyMap.boxes()) as an obstacle. Its sums and halves are numpy's IEEE operations in
-    Python floats; its fields are set as the frozen dataclass's __init__ sets them (a quarter of its cost;
-    tests/test_perception.py holds the two equal)."""
+    Python floats."""
     x0, y0, z0, x1, y1, z1 = box
-    o = object.__new__(ObstacleState)
-    o.__dict__.update(name=f"map:{voxel[0]},{voxel[1]},{voxel[2]}", shape="box",
-                      position=np.array([(x0 + x1) / 2.0, (y0 + y1) / 2.0]), velocity=_STILL, radius=0.0,
-                      half_size=((x1 - x0) / 2.0, (y1 - y0) / 2.0), yaw=0.0, height=2.0 * ((z1 - z0) / 2.0),
-                      moving=False, z=(z0 + z1) / 2.0, vz=0.0)
-    return o
+    return make(ObstacleState, name=f"map:{voxel[0]},{voxel[1]},{voxel[2]}", shape="box",
+                position=np.array([(x0 + x1) / 2.0, (y0 + y1) / 2.0]), velocity=_STILL, radius=0.0,
+                half_size=((x1 - x0) / 2.0, (y1 - y0) / 2.0), yaw=0.0, height=2.0 * ((z1 - z0) / 2.0),
+                moving=False, z=(z0 + z1) / 2.0, vz=0.0)
 
 
 def _within(points: np.ndarray, tracks: list, reach: float) -> np.ndarray:

@@ -67,6 +67,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quadplan.common.frozen import make
 from quadplan.kernels import clusters as kclusters
 
 PUSH = math.pi / 4          # the centre lies this many half-widths beyond the centroid (see above)
@@ -105,35 +106,42 @@ class Track:
 
 class _Filter:
     """Constant-velocity Kalman filter on three axes with one shared 2 x 2 covariance [[a, b], [b, c]]
-    (position variance a, position-velocity covariance b, velocity variance c, the same on every axis)."""
+    (position variance a, position-velocity covariance b, velocity variance c, the same on every axis). The
+    state is kept in Python floats (position and velocity lists): per axis the same IEEE operations numpy's
+    elementwise ones would do, without a small array's cost per operation."""
 
-    def __init__(self, position: np.ndarray, meas_var: float):
-        self.position = position.copy()
-        self.velocity = np.zeros(3)
+    def __init__(self, position: list[float], meas_var: float):
+        self.position = list(position)
+        self.velocity = [0.0, 0.0, 0.0]
         self.a, self.b, self.c = meas_var, 0.0, INITIAL_SPEED_STD ** 2
+
+    def at(self, dt: float) -> list[float]:
+        """The position predicted dt later."""
+        return [p + dt * v for p, v in zip(self.position, self.velocity, strict=True)]
 
     def predict(self, dt: float, accel_var: float) -> None:
         """x <- F x, P <- F P F^T + Q, F = [[1, dt], [0, 1]], Q = accel_var [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]."""
-        self.position = self.position + dt * self.velocity
+        self.position = self.at(dt)
         a, b, c = self.a, self.b, self.c
         self.a = a + 2 * dt * b + dt * dt * c + accel_var * dt ** 4 / 4
         self.b = b + dt * c + accel_var * dt ** 3 / 2
         self.c = c + accel_var * dt * dt
 
-    def correct(self, measured: np.ndarray, meas_var: float) -> None:
+    def correct(self, measured: list[float], meas_var: float) -> None:
         """The update with a measured position: gain K = (a, b) / (a + meas_var)."""
         a, b, c = self.a, self.b, self.c
         s = a + meas_var
-        innovation = measured - self.position
-        self.position = self.position + (a / s) * innovation
-        self.velocity = self.velocity + (b / s) * innovation
+        ka, kb = a / s, b / s
+        innovation = [m - p for m, p in zip(measured, self.position, strict=True)]
+        self.position = [p + ka * e for p, e in zip(self.position, innovation, strict=True)]
+        self.velocity = [v + kb * e for v, e in zip(self.velocity, innovation, strict=True)]
         self.a, self.b, self.c = a * meas_var / s, b * meas_var / s, c - b * b / s
 
 
 class _Track:
     """A live track: its filter, extent and bookkeeping (times of the last update and of the first)."""
 
-    def __init__(self, ident: int, t: float, centre: np.ndarray, radius: float, half_height: float,
+    def __init__(self, ident: int, t: float, centre: list[float], radius: float, half_height: float,
                  meas_var: float):
         self.id = ident
         self.filter = _Filter(centre, meas_var)
@@ -203,14 +211,15 @@ class Tracker:
         for j, k in enumerate(kept):
             track = owner[j]
             if track is None:
-                track = _Track(self._next_id, t, centres[k], float(radii[k]), float(half_heights[k]), self.meas_var)
+                track = _Track(self._next_id, t, centres[k].tolist(), float(radii[k]), float(half_heights[k]),
+                               self.meas_var)
                 track.circle = float(circles[k])
                 self._next_id += 1
                 self._tracks.append(track)
             else:
                 variance = track.filter.c
                 track.filter.predict(t - track.seen, self.accel_var)
-                track.filter.correct(centres[k], self.meas_var)
+                track.filter.correct(centres[k].tolist(), self.meas_var)
                 track.steady = track.filter.c > STEADY * variance
                 track.radius += EXTENT_SMOOTHING * (float(radii[k]) - track.radius)
                 track.half_height += EXTENT_SMOOTHING * (float(half_heights[k]) - track.half_height)
@@ -232,8 +241,9 @@ class Tracker:
         for k in self._tracks:
             if t - k.seen <= self.miss_time:
                 f = k.filter
-                out.append(Track(k.id, f.position + (t - k.seen) * f.velocity, f.velocity.copy(), k.radius,
-                                 k.half_height, k.moving, k.hits, t - k.born, k.settled))
+                out.append(make(Track, id=k.id, position=np.array(f.at(t - k.seen)), velocity=np.array(f.velocity),
+                                radius=k.radius, half_height=k.half_height, moving=k.moving, hits=k.hits,
+                                age=t - k.born, settled=k.settled))
         return out
 
     def _split(self, t: float, points: np.ndarray, labels: np.ndarray, count: int) -> int:
@@ -244,13 +254,13 @@ class Tracker:
         confirmed = [k for k in self._tracks if k.hits >= self.confirm]
         if len(confirmed) < 2 or not count:
             return count
-        axes = np.array([k.filter.position[:2] + (t - k.seen) * k.filter.velocity[:2] for k in confirmed])
+        axes = np.array([k.filter.at(t - k.seen)[:2] for k in confirmed])
         return kclusters.split(points, labels, count, axes, np.array([k.radius for k in confirmed]), self.link)
 
     def _moving(self, track: _Track) -> bool:
         # the speed as numpy's norm sums it (in order, then the root), in Python floats
         return track.settled and \
-            math.sqrt(sum(v * v for v in track.filter.velocity[:self._axes].tolist())) >= self.moving_speed
+            math.sqrt(sum(v * v for v in track.filter.velocity[:self._axes])) >= self.moving_speed
 
     def _associate(self, t: float, centres: np.ndarray) -> list[_Track | None]:
         """Per cluster centre, its track (or None): the pairs within `gate` of a track's predicted position,
@@ -258,7 +268,7 @@ class Tracker:
         owner: list[_Track | None] = [None] * len(centres)
         if not self._tracks or not len(centres):
             return owner
-        predicted = np.array([k.filter.position + (t - k.seen) * k.filter.velocity for k in self._tracks])
+        predicted = np.array([k.filter.at(t - k.seen) for k in self._tracks])
         for j, k in enumerate(kclusters.associate(centres, predicted, self.gate).tolist()):
             if k >= 0:
                 owner[j] = self._tracks[k]

@@ -241,7 +241,7 @@ def test_a_map_box_is_the_obstacle_the_dataclass_makes():
     from dataclasses import fields
 
     from quadplan.perception.occupancy import OccupancyMap
-    from quadplan.perception.pipeline import _STILL, _box
+    from quadplan.perception.pipeline import _STILL, _boxes
     from quadplan.planners.base import ObstacleState
 
     grid = OccupancyMap((0.3, -0.1, 0.0), (10.0, 10.0, 4.0), 0.2)
@@ -250,8 +250,7 @@ def test_a_map_box_is_the_obstacle_the_dataclass_makes():
     grid.integrate(np.array([5.0, 5.0, 2.0]), ends, np.ones(400, bool))
     cells, boxes = grid.box_cells(), grid.boxes()
     assert len(cells) > 100
-    for cell, box in zip(cells.tolist(), boxes.tolist(), strict=True):
-        got = _box(cell[:3], box)
+    for cell, box, got in zip(cells.tolist(), boxes.tolist(), _boxes(cells[:, :3], boxes), strict=True):
         x0, y0, z0, x1, y1, z1 = box
         want = ObstacleState(name="map:{},{},{}".format(*cell[:3]), shape="box",
                              position=np.array([(x0 + x1) / 2, (y0 + y1) / 2]), velocity=_STILL,

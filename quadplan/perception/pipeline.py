@@ -205,9 +205,7 @@ class Perception:
             made[kept] = self._made[at[kept]]
             new = np.flatnonzero(~kept)
             if len(new):
-                for i, voxel, box in zip(new.tolist(), cells[new, :3].tolist(), self.map.boxes()[new].tolist(),
-                                         strict=True):
-                    made[i] = _box(voxel, box)
+                made[new] = _boxes(cells[new, :3], self.map.boxes()[new])
             self._keys, self._made = keys, made
             self._boxes = tuple(made.tolist())
         return self._boxes
@@ -226,15 +224,19 @@ class Perception:
                     vz=float(v[2]))
 
 
-def _box(voxel: list, box: list) -> ObstacleState:
-    """The map box whose lowest voxel is `voxel` [i, j, k] and whose corners are `box` [xlo, ylo, zlo, xhi, yhi,
-    zhi] (a row of OccupancyMap.boxes()) as an obstacle. Its sums and halves are numpy's IEEE operations in
-    Python floats."""
-    x0, y0, z0, x1, y1, z1 = box
-    return make(ObstacleState, name=f"map:{voxel[0]},{voxel[1]},{voxel[2]}", shape="box",
-                position=np.array([(x0 + x1) / 2.0, (y0 + y1) / 2.0]), velocity=_STILL, radius=0.0,
-                half_size=((x1 - x0) / 2.0, (y1 - y0) / 2.0), yaw=0.0, height=2.0 * ((z1 - z0) / 2.0),
-                moving=False, z=(z0 + z1) / 2.0, vz=0.0)
+def _boxes(voxels: np.ndarray, boxes: np.ndarray) -> list[ObstacleState]:
+    """The map boxes whose lowest voxels are `voxels` (B, 3) [i, j, k] and whose corners are `boxes` (B, 6)
+    [xlo, ylo, zlo, xhi, yhi, zhi] (rows of OccupancyMap.boxes()) as obstacles: their centres, half sides,
+    heights and mid-heights computed for all at once (the same IEEE operations per box)."""
+    lower, upper = boxes[:, :3], boxes[:, 3:]
+    centres = (lower[:, :2] + upper[:, :2]) / 2.0
+    halves = ((upper[:, :2] - lower[:, :2]) / 2.0).tolist()
+    heights = (2.0 * ((upper[:, 2] - lower[:, 2]) / 2.0)).tolist()
+    mids = ((lower[:, 2] + upper[:, 2]) / 2.0).tolist()
+    return [make(ObstacleState, name=f"map:{i},{j},{k}", shape="box", position=position, velocity=_STILL, radius=0.0,
+                 half_size=(half[0], half[1]), yaw=0.0, height=height, moving=False, z=z, vz=0.0)
+            for (i, j, k), position, half, height, z in zip(voxels.tolist(), centres, halves, heights, mids,
+                                                             strict=True)]
 
 
 def _within(points: np.ndarray, tracks: list, reach: float) -> np.ndarray:

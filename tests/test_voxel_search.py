@@ -342,3 +342,19 @@ def test_nearest_free_is_the_nearest_by_brute_force():
         expect = tuple(free[np.flatnonzero(d == d.min())[0]])    # argwhere is in index order
         assert vs.nearest_free(blocked, *q) == expect
     assert vs.nearest_free(np.ones((3, 3, 3), dtype=bool), 1, 1, 1) == (-1, -1, -1)
+
+
+def test_a_moves_legality_from_the_block_about_it_is_can_moves():
+    """`legal(free_around(...), m)` (one read of the 3 x 3 x 3 block per vertex) against `can_move` (each move's
+    bounding box read), compiled and interpreted, for every voxel and move of random grids, at every face,
+    edge and corner of the grid and next to blocked voxels."""
+    ref = kernels.interpreted(vs)
+    rng = np.random.default_rng(21)
+    for density in (0.0, 0.2, 0.5, 0.9):
+        blocked = rng.random((5, 4, 6)) < density
+        for module in (vs, ref):
+            for i, j, k in itertools.product(range(5), range(4), range(6)):
+                free = module.free_around(blocked, i, j, k)
+                got = [bool(module.legal(free, m)) for m in range(26)]
+                want = [bool(vs.can_move(blocked, i, j, k, m)) for m in range(26)]
+                assert got == want, (density, i, j, k)

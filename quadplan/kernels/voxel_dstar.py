@@ -20,7 +20,7 @@ import numpy as np
 
 from quadplan.kernels import kernel
 from quadplan.kernels.grid import changed_cells, copy_cells, heap_remove, heap_set, new_heap
-from quadplan.kernels.voxel_search import COST, MDI, MDJ, MDK, can_move, octile3
+from quadplan.kernels.voxel_search import COST, MDI, MDJ, MDK, free_around, legal, octile3
 
 INF = math.inf
 
@@ -31,8 +31,9 @@ def legal_moves(cells, i, j, k):
     out = 0
     if cells[i, j, k]:
         return out
+    free = free_around(cells, i, j, k)
     for m in range(26):
-        if can_move(cells, i, j, k, m):
+        if legal(free, m):
             out |= 1 << m
     return out
 
@@ -53,8 +54,9 @@ def best_rhs(cells, g, i, j, k):
     best = INF
     if cells[i, j, k]:
         return best
+    free = free_around(cells, i, j, k)
     for m in range(26):
-        if can_move(cells, i, j, k, m):
+        if legal(free, m):
             best = min(best, COST[m] + g[((i + MDI[m]) * ny + j + MDJ[m]) * nz + k + MDK[m]])
     return best
 
@@ -104,8 +106,9 @@ def compute_shortest_path(cells, g, rhs, near, keys, verts, pos, n, start, goal,
         if overconsistent:
             n = heap_remove(keys, verts, pos, n, u)
         if not cells[i, j, k]:
+            free = free_around(cells, i, j, k)
             for m in range(26):
-                if not can_move(cells, i, j, k, m):
+                if not legal(free, m):
                     continue
                 a, b, c = i + MDI[m], j + MDJ[m], k + MDK[m]
                 s = (a * ny + b) * nz + c
@@ -211,8 +214,9 @@ def dstar_path(cells, g, start, goal):
         i, j, k = u // (ny * nz), (u // nz) % ny, u % nz
         best, nxt = INF, -1
         if not cells[i, j, k]:
+            free = free_around(cells, i, j, k)
             for m in range(26):
-                if not can_move(cells, i, j, k, m):
+                if not legal(free, m):
                     continue
                 s = ((i + MDI[m]) * ny + j + MDJ[m]) * nz + k + MDK[m]
                 v = COST[m] + g[s]

@@ -70,6 +70,52 @@ def can_move(blocked, i, j, k, m):
     return True
 
 
+def _needs():
+    """Per move, the bits of the 3 x 3 x 3 block about a voxel (bit (di + 1) 9 + (dj + 1) 3 + dk + 1) that its
+    bounding box covers, the voxel itself left out: the voxels that must be free for the move (`can_move`)."""
+    out = []
+    for di, dj, dk in MOVES.tolist():
+        bits = 0
+        for x in range(2 if di else 1):
+            for y in range(2 if dj else 1):
+                for z in range(2 if dk else 1):
+                    if x or y or z:
+                        bits |= 1 << ((x * di + 1) * 9 + (y * dj + 1) * 3 + z * dk + 1)
+        out.append(bits)
+    return np.array(out, dtype=np.int64)
+
+
+NEED = _needs()
+
+
+@kernel(inline=True)
+def free_around(blocked, i, j, k):
+    """The free voxels of the 3 x 3 x 3 block about voxel (i, j, k) as bits (`_needs`' numbering); a voxel
+    outside the grid is not free. Read once per expanded vertex, it answers its 26 moves (`legal`) with 27
+    reads instead of the 98 of their bounding boxes."""
+    nx, ny, nz = blocked.shape
+    free = 0
+    for a in range(-1, 2):
+        x = i + a
+        if not 0 <= x < nx:
+            continue
+        for b in range(-1, 2):
+            y = j + b
+            if not 0 <= y < ny:
+                continue
+            for c in range(-1, 2):
+                z = k + c
+                if 0 <= z < nz and not blocked[x, y, z]:
+                    free |= 1 << ((a + 1) * 9 + (b + 1) * 3 + c + 1)
+    return free
+
+
+@kernel(inline=True)
+def legal(free, m):
+    """`can_move` of move m from the voxel whose `free_around` is `free`."""
+    return (free & NEED[m]) == NEED[m]
+
+
 @kernel
 def search_space(size):
     """The work arrays of a search over `size` vertices: g, parent, closed, seen (the number of the
@@ -105,8 +151,9 @@ def distance_field(blocked, ti, tj, tk):
         u = verts[0]
         n = heap_remove(keys, verts, pos, n, u)
         ui, uj, uk = u // (ny * nz), (u // nz) % ny, u % nz
+        free = free_around(blocked, ui, uj, uk)
         for m in range(26):
-            if not can_move(blocked, ui, uj, uk, m):
+            if not legal(free, m):
                 continue
             t = ((ui + MDI[m]) * ny + uj + MDJ[m]) * nz + uk + MDK[m]
             d = flat[u] + COST[m]
@@ -327,8 +374,9 @@ def resume(rblocked, first, rcolumns, rg, rclosed, rkeys, rverts, rpos, rn, t):
         n = heap_remove(rkeys, rverts, rpos, n, u)
         rclosed[u] = True
         ui, uj, uk = u // (ny * nz), (u // nz) % ny, u % nz
+        free = free_around(rblocked, ui, uj, uk)
         for m in range(26):
-            if not can_move(rblocked, ui, uj, uk, m):
+            if not legal(free, m):
                 continue
             a, b, c = ui + MDI[m], uj + MDJ[m], uk + MDK[m]
             w = (a * ny + b) * nz + c
@@ -404,8 +452,9 @@ def voxel_search(blocked, s, goal, theta, rblocked, first, rcolumns, rg, rclosed
             return np.empty((0, 3), dtype=np.int64), -1.0
         pu = parent[u]
         pi, pj, pk = pu // (ny * nz), (pu // nz) % ny, pu % nz
+        free = free_around(blocked, ui, uj, uk)
         for m in range(26):
-            if not can_move(blocked, ui, uj, uk, m):
+            if not legal(free, m):
                 continue
             a, b, c = ui + MDI[m], uj + MDJ[m], uk + MDK[m]
             t = (a * ny + b) * nz + c

@@ -120,6 +120,42 @@ def test_the_line_of_sight_sees_no_voxel_a_dense_walk_finds_blocked():
     assert not vs.line_of_sight(flat, 0, 0, 0, 4, 2, 0)
 
 
+def _sight_by_fractions(blocked, a, b) -> bool:
+    """The line of sight's rule with exact rational crossing times: the voxels the segment between the centres
+    enters, and at an edge or corner crossing every voxel meeting there."""
+    from fractions import Fraction
+
+    if blocked[tuple(a)] or blocked[tuple(b)]:
+        return False
+    d = [abs(int(y) - int(x)) for x, y in zip(a, b, strict=True)]
+    step = [int(y > x) - int(y < x) for x, y in zip(a, b, strict=True)]
+    times = sorted({Fraction(2 * n + 1, 2 * d[ax]) for ax in range(3) for n in range(d[ax])})
+    at = [int(x) for x in a]
+    for t in times:
+        axes = [ax for ax in range(3) if d[ax] and (t * 2 * d[ax]).denominator == 1 and t * 2 * d[ax] % 2 == 1]
+        for corner in itertools.product(*[(0, 1) if ax in axes else (0,) for ax in range(3)]):
+            if blocked[tuple(at[ax] + corner[ax] * step[ax] for ax in range(3))]:
+                return False
+        for ax in axes:
+            at[ax] += step[ax]
+    return True
+
+
+def test_the_line_of_sight_equals_its_rule_in_exact_fractions():
+    """The walk's integer crossings against rational ones, compiled and interpreted: random segments, and
+    segments along axes and diagonals whose crossings tie at edges and corners."""
+    ref = kernels.interpreted(vs)
+    rng = np.random.default_rng(17)
+    for trial in range(60):
+        blocked = rng.random((7, 6, 5)) < (0.05, 0.15, 0.3)[trial % 3]
+        a = rng.integers(0, (7, 6, 5))
+        b = rng.integers(0, (7, 6, 5)) if trial % 2 else np.clip(a + rng.integers(-4, 5) * rng.integers(-1, 2, 3),
+                                                                 0, (6, 5, 4))
+        want = _sight_by_fractions(blocked, a, b)
+        for module in (vs, ref):
+            assert bool(module.line_of_sight(blocked, *a.tolist(), *b.tolist())) == want, (trial, a, b)
+
+
 @pytest.mark.parametrize("seed", range(3))
 @pytest.mark.parametrize("guided", [False, True])
 def test_lazy_theta_paths_are_free_and_no_longer_than_astars(seed, guided):

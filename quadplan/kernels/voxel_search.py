@@ -181,44 +181,46 @@ def trace(parent, start, goal, ny, nz):
 @kernel
 def line_of_sight(blocked, ai, aj, ak, bi, bj, bk):
     """Whether the segment between the centres of two voxels passes through free voxels only: a voxel
-    walk (Amanatides and Woo) in exact integer arithmetic (the segment crosses the n-th boundary along
-    an axis of extent D at t = (2n + 1) / 2D), which, where it crosses an edge or a corner exactly, also
-    checks every voxel meeting there (conservative at ties)."""
+    walk (Amanatides and Woo) in exact integer arithmetic, which, where it crosses an edge or a corner
+    exactly, also checks every voxel meeting there (conservative at ties). The segment crosses the n-th
+    boundary along an axis of extent D at t = (2n + 1) / 2D; scaled by 2 P, P the product of the non-zero
+    extents, that is (2n + 1) P / D, an integer stepped by 2 P / D: the crossings are compared, and ties
+    found, with no division or product in the walk."""
     if blocked[ai, aj, ak] or blocked[bi, bj, bk]:
         return False
     di, dj, dk = abs(bi - ai), abs(bj - aj), abs(bk - ak)
     si = 1 if bi > ai else (-1 if bi < ai else 0)
     sj = 1 if bj > aj else (-1 if bj < aj else 0)
     sk = 1 if bk > ak else (-1 if bk < ak else 0)
+    scale = max(di, 1) * max(dj, 1) * max(dk, 1)
+    never = 2 * scale * (di + dj + dk) + 1              # later than every crossing
+    ti, tj, tk = (scale // di if di else never), (scale // dj if dj else never), (scale // dk if dk else never)
+    ei, ej, ek = (2 * scale // di if di else 0), (2 * scale // dj if dj else 0), (2 * scale // dk if dk else 0)
     ni, nj, nk = 0, 0, 0                                  # boundaries crossed per axis
     i, j, k = ai, aj, ak
-    while ni < di or nj < dj or nk < dk:
-        # the next crossing time as a fraction num / den (den = 2D; compared by cross-multiplying)
-        num, den = 1, 0                                   # +inf
-        if ni < di:
-            num, den = 2 * ni + 1, 2 * di
-        if nj < dj and (den == 0 or (2 * nj + 1) * den < num * 2 * dj):
-            num, den = 2 * nj + 1, 2 * dj
-        if nk < dk and (den == 0 or (2 * nk + 1) * den < num * 2 * dk):
-            num, den = 2 * nk + 1, 2 * dk
-        mi = ni < di and (2 * ni + 1) * den == num * 2 * di
-        mj = nj < dj and (2 * nj + 1) * den == num * 2 * dj
-        mk = nk < dk and (2 * nk + 1) * den == num * 2 * dk
-        for x in range(2 if mi else 1):                   # every voxel meeting at this crossing
+    while True:
+        t = min(ti, min(tj, tk))
+        if t >= never:
+            return True
+        mi, mj, mk = ti == t, tj == t, tk == t
+        # every voxel meeting at this crossing but the one left (checked when entered)
+        for x in range(2 if mi else 1):
             for y in range(2 if mj else 1):
                 for z in range(2 if mk else 1):
-                    if blocked[i + x * si, j + y * sj, k + z * sk]:
+                    if (x or y or z) and blocked[i + x * si, j + y * sj, k + z * sk]:
                         return False
         if mi:
             i += si
             ni += 1
+            ti = ti + ei if ni < di else never
         if mj:
             j += sj
             nj += 1
+            tj = tj + ej if nj < dj else never
         if mk:
             k += sk
             nk += 1
-    return True
+            tk = tk + ek if nk < dk else never
 
 
 # -- the static cost-to-go on demand: Reverse Resumable A* ---------------------------------------------

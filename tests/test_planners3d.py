@@ -128,3 +128,34 @@ def test_minsnap_flies_its_trajectory_within_its_limits():
     rec = run_episode(WORLDS["high-window"], "minsnap", config=CALM, observer=Spy()).record
     assert rec["status"] == "success" and rec["max_speed"] < 1.25
     assert seen and all(isinstance(sp, Setpoint) and sp.is_trajectory and sp.acceleration is not None for sp in seen)
+
+
+def test_the_grid_with_movers_taken_back_tick_to_tick_is_a_fresh_copy_marked():
+    """`current_grid` keeps one buffer and takes the last tick's mover marks back over the boxes they visited:
+    at every tick of a dodge episode (balls thrown across) it equals the static layer copied and marked
+    afresh, also after the static layer has grown (a newly seen obstacle marked into it)."""
+    from quadplan.flight.sim import EpisodeRun
+    from quadplan.planners.base import ObstacleState
+    from quadplan.planners.voxels import swept_rows
+
+    planner = make_planner("astar3d")
+    run = EpisodeRun(load_scenario("dodge:1"), "astar3d", 0, None, None, planner)
+    obs = run.start()
+    planner.seed(0)
+    planner.reset(obs)
+    ticks = moving = 0
+    while (obs := run.next_tick()) is not None:
+        planner._update_map(obs)
+        if ticks == 40:                 # the static layer grows (a newly seen pillar): the buffer must follow it
+            pillar = ObstacleState(name="seen-late", shape="cylinder", position=np.array([1.5, 8.5]),
+                                   velocity=np.zeros(2), radius=0.3, height=2.0)
+            planner._static.mark([pillar], 0.3, 0.1)
+        got = planner.current_grid(obs).copy()
+        want = planner._static.blocked.copy()
+        planner._static.mark_rows(swept_rows(obs.moving_obstacles, planner.sweep_horizon, planner.resolution / 2),
+                                  *planner._inflation(obs), into=want)
+        assert np.array_equal(got, want), ticks
+        moving += bool(obs.moving_obstacles) and not np.array_equal(want, planner._static.blocked)
+        ticks += 1
+        run.apply(planner.plan(obs))
+    assert ticks > 60 and moving > 30

@@ -35,6 +35,7 @@ from abc import abstractmethod
 import numpy as np
 
 from quadplan.kernels import voxel_search as vs
+from quadplan.kernels.voxel import restore
 from quadplan.planners.base import SPEED, Observation, Planner, PlannerStuck, Setpoint
 from quadplan.planners.follower import PathFollower3D
 from quadplan.planners.grid import DEFAULT_MARGIN
@@ -237,6 +238,8 @@ class VoxelBase(Planner):
     def reset(self, obs: Observation | None) -> None:
         self._map: StaticMap | None = None
         self._work: np.ndarray | None = None
+        self._work_of: tuple = (None, -1)                    # the static layer and its version the buffer copies
+        self._marked = np.zeros((0, 6), dtype=np.int64)     # the boxes the movers' marks of the last tick visited
         self._last_replan = -math.inf
         self._no_path_since: float | None = None
         self._replanned, self._replans = False, 0
@@ -276,14 +279,17 @@ class VoxelBase(Planner):
 
     def current_grid(self, obs: Observation) -> np.ndarray:
         """The static layer with the movers marked, swept along their velocity, on a buffer kept from tick
-        to tick (a fresh copy of a grid of millions of voxels each tick cost more than the marking):
-        valid until the next call."""
-        static = self._static.blocked
-        if self._work is None or self._work.shape != static.shape:
-            self._work = np.empty_like(static)
-        np.copyto(self._work, static)
+        to tick: the last tick's marks are taken back over the boxes they visited (a copy of the whole layer
+        each tick cost as much as the marking), the buffer copied afresh only when the static layer has
+        changed since. Valid until the next call."""
+        grid = self._static
+        if self._work_of != (grid, grid.version):
+            self._work = grid.blocked.copy()
+            self._work_of = (grid, grid.version)
+        else:
+            restore(self._work, grid.blocked, self._marked, len(self._marked))
         rows = swept_rows(obs.moving_obstacles, self.sweep_horizon, self.resolution / 2)
-        self._static.mark_rows(rows, *self._inflation(obs), into=self._work)
+        self._marked = grid.mark_rows(rows, *self._inflation(obs), into=self._work)
         return self._work
 
     # -- the tick -------------------------------------------------------------------------------------

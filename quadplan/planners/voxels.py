@@ -38,19 +38,30 @@ def solid_rows(obstacles) -> np.ndarray:
 
 def swept_rows(movers, horizon: float, step: float) -> np.ndarray:
     """The kernel's rows of moving `ObstacleState`s swept along their observed velocity over `horizon` s:
-    each at n + 1 evenly spaced times from 0 to `horizon`, n = ceil(speed x horizon / step), at most 20."""
-    out = [np.zeros((0, _k.ROW_WIDTH))]
+    each at n + 1 evenly spaced times from 0 to `horizon`, n = ceil(speed x horizon / step), at most 20 (all
+    movers' rows at once: per mover the products and sums a mover's own arrays would take)."""
+    if not movers:
+        return np.zeros((0, _k.ROW_WIDTH))
+    counts, scales, ends = [], [], []
     for o in movers:
         speed = math.hypot(float(o.velocity[0]), float(o.velocity[1]), float(o.vz))
         n = 0 if speed == 0.0 else min(int(math.ceil(speed * horizon / step)), 20)
-        t = np.arange(n + 1) * (horizon / max(n, 1))     # np.linspace(0, horizon, n + 1), without its overhead
-        t[-1] = horizon if n else 0.0
-        rows = np.repeat(solid_rows([o]), n + 1, axis=0)
-        rows[:, _k.X] = o.position[0] + o.velocity[0] * t
-        rows[:, _k.Y] = o.position[1] + o.velocity[1] * t
-        rows[:, _k.Z] = o.z + o.vz * t
-        out.append(rows)
-    return np.concatenate(out)
+        counts.append(n + 1)
+        scales.append(horizon / max(n, 1))
+        ends.append(horizon if n else 0.0)
+    counts = np.array(counts)
+    last = np.cumsum(counts) - 1
+    # t = arange(n + 1) x horizon / max(n, 1) per mover (np.linspace(0, horizon, n + 1) without its overhead),
+    # its last time exactly horizon
+    t = (np.arange(last[-1] + 1) - np.repeat(last + 1 - counts, counts)) * np.repeat(scales, counts)
+    t[last] = ends
+    motion = np.repeat(np.array([(o.position[0], o.position[1], o.z, o.velocity[0], o.velocity[1], o.vz)
+                                 for o in movers], dtype=float), counts, axis=0)
+    rows = np.repeat(solid_rows(movers), counts, axis=0)
+    rows[:, _k.X] = motion[:, 0] + motion[:, 3] * t
+    rows[:, _k.Y] = motion[:, 1] + motion[:, 4] * t
+    rows[:, _k.Z] = motion[:, 2] + motion[:, 5] * t
+    return rows
 
 
 class VoxelGrid:
@@ -61,6 +72,7 @@ class VoxelGrid:
         self.resolution = float(resolution)
         self.shape = tuple(max(int(math.ceil(s / self.resolution - 1e-9)), 1) for s in size)
         self.blocked = np.zeros(self.shape, dtype=bool)
+        self.version = 0        # counts the marks into `blocked` (a copy made before one is stale)
 
     @classmethod
     def from_obstacles(cls, size, obstacles, horizontal: float, vertical: float,
@@ -78,12 +90,17 @@ class VoxelGrid:
         if len(obstacles):
             self.mark_rows(solid_rows(obstacles), horizontal, vertical)
 
-    def mark_rows(self, rows: np.ndarray, horizontal: float, vertical: float, into: np.ndarray | None = None) -> None:
+    def mark_rows(self, rows: np.ndarray, horizontal: float, vertical: float,
+                  into: np.ndarray | None = None) -> np.ndarray:
         """Block the voxels the inflated solids (the kernel's rows) hold, in `blocked` or in `into` (an array
-        of the grid's shape)."""
+        of the grid's shape); return the index ranges each solid visited ((n, 6), quadplan.kernels.voxel.mark)."""
+        boxes = np.empty((len(rows), 6), dtype=np.int64)
         if len(rows):
+            if into is None:
+                self.version += 1
             _k.mark(self.blocked if into is None else into, self.origin, self.resolution, rows, float(horizontal),
-                    float(vertical))
+                    float(vertical), boxes)
+        return boxes
 
     def index_of(self, point) -> tuple[int, int, int]:
         """The voxel holding a point (x, y, z), clipped into the grid."""

@@ -52,10 +52,13 @@ def test_the_kernel_compiled_equals_interpreted():
     ref = interpreted(kvoxel)
     shape = (40, 30, 25)
     a, b = np.zeros(shape, bool), np.zeros(shape, bool)
-    boxes = [np.empty((len(rows), 6), np.int64) for _ in range(2)]
-    kvoxel.mark(a, np.zeros(3), 0.1, rows, H, V, boxes[0])
-    ref.mark(b, np.zeros(3), 0.1, rows, H, V, boxes[1])
-    assert np.array_equal(*boxes)
+    changed = [np.empty(a.size, np.int64) for _ in range(2)]
+    counts = [kvoxel.mark(a, np.zeros(3), 0.1, rows, H, V, changed[0]), ref.mark(b, np.zeros(3), 0.1, rows, H, V,
+                                                                                changed[1])]
+    assert counts[0] == counts[1] == a.sum() and np.array_equal(changed[0][:counts[0]], changed[1][:counts[1]])
+    cleared = a.copy()
+    kvoxel.unmark(cleared, changed[0], counts[0])
+    assert not cleared.any()
     assert a.any() and not a.all()
     assert np.array_equal(a, b)
     kvoxel.mark_slabs(a, np.zeros(3), 0.1, 0.0, 2.5, V)

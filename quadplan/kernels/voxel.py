@@ -45,11 +45,12 @@ def touches(row, dx, dy, dz, horizontal, vertical):
 
 
 @kernel
-def mark(blocked, origin, resolution, rows, horizontal, vertical, boxes):
+def mark(blocked, origin, resolution, rows, horizontal, vertical, changed):
     """Set blocked[i, j, k] for every voxel whose centre the inflated solids (rows, (n, ROW_WIDTH)) hold;
-    each solid visits only the voxels of its inflated bounding box, whose index ranges [lo_i, hi_i, lo_j, hi_j,
-    lo_k, hi_k) go into its row of `boxes` (n, 6) (what `restore` takes back)."""
+    each solid visits only the voxels of its inflated bounding box. Returns how many voxels it set; their
+    flat indices go into `changed` while it has room (`unmark` takes them back)."""
     ni, nj, nk = blocked.shape
+    count = 0
     for n in range(rows.shape[0]):
         row = rows[n]
         if row[SHAPE] == BOX:
@@ -63,8 +64,6 @@ def mark(blocked, origin, resolution, rows, horizontal, vertical, boxes):
         hi_j = min(int(math.ceil((row[Y] + reach - origin[1]) / resolution)), nj)
         lo_k = max(int(math.floor((row[Z] - tall - origin[2]) / resolution)), 0)
         hi_k = min(int(math.ceil((row[Z] + tall - origin[2]) / resolution)), nk)
-        boxes[n, 0], boxes[n, 1], boxes[n, 2] = lo_i, hi_i, lo_j
-        boxes[n, 3], boxes[n, 4], boxes[n, 5] = hi_j, lo_k, hi_k
         for i in range(lo_i, hi_i):
             dx = origin[0] + (i + 0.5) * resolution - row[X]
             for j in range(lo_j, hi_j):
@@ -72,18 +71,21 @@ def mark(blocked, origin, resolution, rows, horizontal, vertical, boxes):
                 for k in range(lo_k, hi_k):
                     if not blocked[i, j, k]:
                         dz = origin[2] + (k + 0.5) * resolution - row[Z]
-                        blocked[i, j, k] = touches(row, dx, dy, dz, horizontal, vertical)
+                        if touches(row, dx, dy, dz, horizontal, vertical):
+                            blocked[i, j, k] = True
+                            if count < changed.shape[0]:
+                                changed[count] = (i * nj + j) * nk + k
+                            count += 1
+    return count
 
 
 @kernel
-def restore(into, blocked, boxes, n):
-    """Copy `blocked` into `into` over the first n `boxes` (`mark`'s index ranges): a copy of `blocked` that
-    `mark` marked is `blocked` again (the voxels it can have set lie in those boxes)."""
-    for b in range(n):
-        for i in range(boxes[b, 0], boxes[b, 1]):
-            for j in range(boxes[b, 2], boxes[b, 3]):
-                for k in range(boxes[b, 4], boxes[b, 5]):
-                    into[i, j, k] = blocked[i, j, k]
+def unmark(blocked, changed, n):
+    """Clear the first n voxels of `changed` (flat indices `mark` set): a copy of a grid that `mark` marked,
+    with every voxel it set recorded, is the grid again."""
+    flat = blocked.reshape(-1)
+    for q in range(n):
+        flat[changed[q]] = False
 
 
 @kernel

@@ -35,7 +35,7 @@ from abc import abstractmethod
 import numpy as np
 
 from quadplan.kernels import voxel_search as vs
-from quadplan.kernels.voxel import restore
+from quadplan.kernels.voxel import unmark
 from quadplan.planners.base import SPEED, Observation, Planner, PlannerStuck, Setpoint
 from quadplan.planners.follower import PathFollower3D
 from quadplan.planners.grid import DEFAULT_MARGIN
@@ -238,8 +238,9 @@ class VoxelBase(Planner):
     def reset(self, obs: Observation | None) -> None:
         self._map: StaticMap | None = None
         self._work: np.ndarray | None = None
-        self._work_of: tuple = (None, -1)                    # the static layer and its version the buffer copies
-        self._marked = np.zeros((0, 6), dtype=np.int64)     # the boxes the movers' marks of the last tick visited
+        self._work_of: tuple = (None, -1)           # the static layer and its version the buffer copies
+        self._changed = np.empty(4096, dtype=np.int64)     # the voxels the movers' marks of the last tick set
+        self._marked = 0                                   # how many
         self._last_replan = -math.inf
         self._no_path_since: float | None = None
         self._replanned, self._replans = False, 0
@@ -279,17 +280,19 @@ class VoxelBase(Planner):
 
     def current_grid(self, obs: Observation) -> np.ndarray:
         """The static layer with the movers marked, swept along their velocity, on a buffer kept from tick
-        to tick: the last tick's marks are taken back over the boxes they visited (a copy of the whole layer
-        each tick cost as much as the marking), the buffer copied afresh only when the static layer has
-        changed since. Valid until the next call."""
+        to tick: the voxels the last tick's marks set are cleared again (a copy of the whole layer each tick
+        cost as much as the marking), the buffer copied afresh when the static layer has changed since or the
+        last marks set more voxels than were recorded. Valid until the next call."""
         grid = self._static
-        if self._work_of != (grid, grid.version):
+        if self._work_of != (grid, grid.version) or self._marked > len(self._changed):
+            if self._marked > len(self._changed):
+                self._changed = np.empty(2 * self._marked, dtype=np.int64)
             self._work = grid.blocked.copy()
             self._work_of = (grid, grid.version)
         else:
-            restore(self._work, grid.blocked, self._marked, len(self._marked))
+            unmark(self._work, self._changed, self._marked)
         rows = swept_rows(obs.moving_obstacles, self.sweep_horizon, self.resolution / 2)
-        self._marked = grid.mark_rows(rows, *self._inflation(obs), into=self._work)
+        self._marked = grid.mark_rows(rows, *self._inflation(obs), into=self._work, changed=self._changed)
         return self._work
 
     # -- the tick -------------------------------------------------------------------------------------

@@ -20,6 +20,7 @@ from quadplan.planners.base import ObstacleState
 
 DEFAULT_RESOLUTION = 0.1   # m
 _NEIGHBOURS = np.ones((3, 3, 3), dtype=bool)   # 26-connectivity
+_NONE = np.zeros(0, dtype=np.int64)             # no room to record the voxels a mark sets
 
 
 def solid_rows(obstacles) -> np.ndarray:
@@ -90,17 +91,16 @@ class VoxelGrid:
         if len(obstacles):
             self.mark_rows(solid_rows(obstacles), horizontal, vertical)
 
-    def mark_rows(self, rows: np.ndarray, horizontal: float, vertical: float,
-                  into: np.ndarray | None = None) -> np.ndarray:
+    def mark_rows(self, rows: np.ndarray, horizontal: float, vertical: float, into: np.ndarray | None = None,
+                  changed: np.ndarray | None = None) -> int:
         """Block the voxels the inflated solids (the kernel's rows) hold, in `blocked` or in `into` (an array
-        of the grid's shape); return the index ranges each solid visited ((n, 6), quadplan.kernels.voxel.mark)."""
-        boxes = np.empty((len(rows), 6), dtype=np.int64)
-        if len(rows):
-            if into is None:
-                self.version += 1
-            _k.mark(self.blocked if into is None else into, self.origin, self.resolution, rows, float(horizontal),
-                    float(vertical), boxes)
-        return boxes
+        of the grid's shape); return how many it set, their flat indices in `changed` while it has room."""
+        if not len(rows):
+            return 0
+        if into is None:
+            self.version += 1
+        return _k.mark(self.blocked if into is None else into, self.origin, self.resolution, rows, float(horizontal),
+                       float(vertical), _NONE if changed is None else changed)
 
     def index_of(self, point) -> tuple[int, int, int]:
         """The voxel holding a point (x, y, z), clipped into the grid."""

@@ -41,19 +41,26 @@ _FALLING = tuple(tuple(math.factorial(k) / math.factorial(k - order) if k >= ord
                  for order in range(N_COEF))
 
 
+_FALLING_ROWS = tuple(np.array(f) for f in _FALLING)
+_POWERS = tuple(np.maximum(np.arange(N_COEF) - order, 0) for order in range(N_COEF))
+
+
 def _derivative_row(order: int, s: float) -> np.ndarray:
     """d^order/ds^order of (1, s, s^2, ..., s^7) at s: the row that picks a coefficient vector's value."""
     falling = _FALLING[order]
-    row = np.zeros(N_COEF)
-    row[order:] = [falling[k] * s ** (k - order) for k in range(order, N_COEF)]
-    return row
+    return np.array([0.0] * order + [falling[k] * s ** (k - order) for k in range(order, N_COEF)])
+
+
+def _derivative_rows(orders: int, s: float) -> list[np.ndarray]:
+    """[_derivative_row(k, s) for k in range(orders)], the powers of s taken once (the same floats)."""
+    powers = [s ** m for m in range(N_COEF)]
+    return [np.array([0.0] * order + [_FALLING[order][k] * powers[k - order] for k in range(order, N_COEF)])
+            for order in range(orders)]
 
 
 def _basis(order: int, s: np.ndarray) -> np.ndarray:
     """`_derivative_row` at many s: (len(s), 8)."""
-    k = np.arange(N_COEF)
-    coef = np.array([math.factorial(j) / math.factorial(j - order) if j >= order else 0.0 for j in k])
-    return coef * np.asarray(s, dtype=float)[:, None] ** np.maximum(k - order, 0)
+    return _FALLING_ROWS[order] * np.asarray(s, dtype=float)[:, None] ** _POWERS[order]
 
 
 @lru_cache(maxsize=1)
@@ -95,7 +102,7 @@ class PiecewisePolynomial:
         """[evaluate(t, k) for k in range(orders)], the segment found once."""
         i, s, T = self._segment(t)
         c = self.coefficients[i]
-        return [(_derivative_row(k, s) @ c) / T ** k for k in range(orders)]
+        return [(row @ c) / T ** k for k, row in enumerate(_derivative_rows(orders, s))]
 
     def _segment(self, t: float) -> tuple[int, float, float]:
         """The segment holding time t (clamped to [0, duration]), t in its normalised time and its duration."""
@@ -115,7 +122,7 @@ class PiecewisePolynomial:
 
     def at(self, times, order: int = 0) -> np.ndarray:
         """The derivative at many times (clamped to [0, duration]): (len(times), D)."""
-        bounds = np.concatenate([[0.0], np.cumsum(self.durations)])
+        bounds = self._bounds[0]
         t = np.clip(np.asarray(times, dtype=float), 0.0, bounds[-1])
         seg = np.minimum(np.searchsorted(bounds, t, side="right") - 1, len(self.durations) - 1)
         T = self.durations[seg]

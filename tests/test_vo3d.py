@@ -228,3 +228,44 @@ def test_a_static_obstacles_row_is_kept_with_it_and_a_movers_packed_afresh():
     assert np.array_equal(rows3d((ball, box, moved))[2, :2], [3.5, 2.8])
     shifted = ObstacleState("w", "box", np.array([4.5, 5.0]), np.zeros(2), half_size=(0.2, 1.0), yaw=0.4, height=2.0)
     assert rows3d((shifted,))[0, 0] == 4.5
+
+
+def _near_terms_numpy(rows, moving, accel, p, quad_radius, quad_half_height, own, horizon, static_horizon, margin,
+                      static_margin):
+    """vo3d's terms in numpy, as the planner built them before the kernel: the near rows by their bounding
+    balls, movers then static ones, each with its horizon's samples and margin."""
+    across = np.where(rows[:, space.KIND] == space.PRISM_BOX, np.hypot(rows[:, space.HX], rows[:, space.HY]),
+                      rows[:, space.RADIUS])
+    bound = np.hypot(across + quad_radius, rows[:, space.HH] + quad_half_height)
+    h = np.where(moving, horizon, static_horizon)
+    relative = own + np.linalg.norm(rows[:, space.VX:space.VZ + 1], axis=1) + np.linalg.norm(accel, axis=1) * h
+    distance = np.linalg.norm(rows[:, space.PX:space.PZ + 1] - p, axis=1)
+    near = distance <= relative * h + bound + np.where(moving, margin, static_margin)
+
+    def terms(mask, span, room):
+        n = np.maximum(2, np.ceil(relative[mask] * span / vo3d.SAMPLE) + 1)
+        return np.hstack([rows[mask], np.column_stack([accel[mask], np.full(mask.sum(), span), n,
+                                                       0.5 * relative[mask] * span / (n - 1),
+                                                       np.full(mask.sum(), room)])])
+
+    return np.vstack([terms(near & moving, horizon, margin), terms(near & ~moving, static_horizon, static_margin)])
+
+
+def test_the_near_terms_kernel_equals_numpy_and_interpreted():
+    """`near_terms` against the numpy it replaced (to the bit), compiled and interpreted: random movers and
+    static solids, accelerations, horizons (a zero static one too) and positions, some rows at the reach."""
+    ref = kernels.interpreted(vo3d)
+    rng = np.random.default_rng(23)
+    for trial in range(60):
+        states = _random_states(rng, int(rng.integers(1, 25)))
+        rows = rows3d(states)
+        moving = rng.random(len(rows)) < 0.5
+        accel = np.where(moving[:, None], rng.normal(0, 2, (len(rows), 3)), 0.0)
+        p = rng.uniform(0, 10, 3)
+        args = (0.27, 0.05, float(np.hypot(2.0, 1.0)), 2.0, (0.0, 0.5, 1.5)[trial % 3], 0.1, 0.05)
+        want = _near_terms_numpy(rows, moving, accel, p, *args)
+        assert 0 < len(want) < len(rows) or trial % 3 == 0 or len(rows) < 4
+        for module in (vo3d, ref):
+            out = np.empty((len(rows), vo3d.TERM_WIDTH))
+            n = module.near_terms(rows, moving, accel, *p.tolist(), *args, out)
+            assert n == len(want) and np.array_equal(out[:n], want), trial

@@ -30,6 +30,45 @@ AX, AY, AZ, HORIZON, SAMPLES, HALF_STEP, MARGIN = range(ROW_WIDTH, ROW_WIDTH + 7
 TERM_WIDTH = ROW_WIDTH + 7
 
 
+SAMPLE = 0.05      # m, the largest relative travel between two time samples of a term
+
+
+@kernel
+def near_terms(rows, moving, accel, x, y, z, quad_radius, quad_half_height, own, horizon, static_horizon, margin,
+               static_margin, out):
+    """The terms (module docstring) of the obstacle `rows` (n, ROW_WIDTH) that some candidate could come within
+    its margin of within its horizon, into `out` (at least n, TERM_WIDTH): movers (`moving`) over `horizon` with
+    `margin`, then the static ones over `static_horizon` with `static_margin`, each in row order; returns
+    their number. A row is near when its centre lies within relative x horizon + bound + margin of the quad
+    at (x, y, z), relative = own + its speed + |its acceleration| x horizon (a bound on the speed between
+    them over the horizon; `own` the quad's) and bound the radius of a ball holding it grown by the quad's
+    cylinder; its samples number max(2, ceil(relative x horizon / SAMPLE) + 1). Norms and hypots as numpy's
+    (the squares summed in order, then the root)."""
+    n = 0
+    for movers in (True, False):
+        for r in range(rows.shape[0]):
+            if moving[r] != movers:
+                continue
+            h, m = (horizon, margin) if movers else (static_horizon, static_margin)
+            row = rows[r]
+            across = np.hypot(row[HX], row[HY]) if row[KIND] == PRISM_BOX else row[RADIUS]
+            bound = np.hypot(across + quad_radius, row[HH] + quad_half_height)
+            speed = math.sqrt(row[VX] * row[VX] + row[VY] * row[VY] + row[VZ] * row[VZ])
+            a = math.sqrt(accel[r, 0] * accel[r, 0] + accel[r, 1] * accel[r, 1] + accel[r, 2] * accel[r, 2])
+            relative = own + speed + a * h
+            dx, dy, dz = row[PX] - x, row[PY] - y, row[PZ] - z
+            if not math.sqrt(dx * dx + dy * dy + dz * dz) <= relative * h + bound + m:
+                continue
+            for c in range(ROW_WIDTH):
+                out[n, c] = row[c]
+            out[n, AX], out[n, AY], out[n, AZ] = accel[r, 0], accel[r, 1], accel[r, 2]
+            samples = max(2.0, math.ceil(relative * h / SAMPLE) + 1.0)
+            out[n, HORIZON], out[n, SAMPLES] = h, samples
+            out[n, HALF_STEP], out[n, MARGIN] = 0.5 * relative * h / (samples - 1.0), m
+            n += 1
+    return n
+
+
 @kernel(inline=True)
 def _bound(term, quad_radius, quad_half_height):
     """Radius of a ball about the solid's centre holding the solid grown by the quad's cylinder."""

@@ -49,7 +49,6 @@ from quadplan.planners.vo import VelocityObstacle
 _VO = {p.name: p for p in VelocityObstacle.params}      # the parameters it shares with `vo`
 
 VZ_MAX = 1.0       # m/s: the controller's climb limit (Gains.v_max_z)
-_SAMPLE = 0.05     # m, largest relative travel between two time samples
 
 
 def _unit_candidates(n_headings: int, n_speeds: int, climbs: np.ndarray) -> np.ndarray:
@@ -60,15 +59,6 @@ def _unit_candidates(n_headings: int, n_speeds: int, climbs: np.ndarray) -> np.n
     still = [(0.0, 0.0, 0.0)] + [(0.0, 0.0, c) for c in climbs if c != 0.0]
     moving = [(f * math.cos(a), f * math.sin(a), c) for f in fractions for a in angles for c in climbs]
     return np.array(still + moving, dtype=float)
-
-
-def _terms(rows: np.ndarray, accel: np.ndarray, horizon: float, relative: np.ndarray, margin: float) -> np.ndarray:
-    """Obstacle rows and accelerations (n, 3) as vo3d's terms: the horizon's samples at `relative` speed (per
-    row, a bound over the horizon), the margin."""
-    n = np.maximum(2, np.ceil(relative * horizon / _SAMPLE) + 1)
-    extra = np.column_stack([accel, np.full(len(rows), horizon), n, 0.5 * relative * horizon / (n - 1),
-                             np.full(len(rows), margin)])
-    return np.hstack([rows, extra])
 
 
 @register
@@ -149,25 +139,18 @@ class VelocityObstacle3D(Planner):
 
     def _terms(self, obs: Observation, p: np.ndarray) -> np.ndarray:
         """The obstacles some candidate could come within its margin of within its horizon, as vo3d's terms:
-        movers over `horizon`, static solids over `static_horizon` (bounding balls against the reach)."""
+        movers over `horizon`, static solids over `static_horizon` (bounding balls against the reach;
+        quadplan.kernels.vo3d.near_terms)."""
         rows = packing.rows3d(obs.obstacles)
         if not len(rows):
             return np.empty((0, vo3d.TERM_WIDTH))
         moving = np.array([o.moving for o in obs.obstacles], dtype=bool)
         accel = self._accelerations(obs, rows, moving)
-        across = np.where(rows[:, space.KIND] == space.PRISM_BOX, np.hypot(rows[:, space.HX], rows[:, space.HY]),
-                          rows[:, space.RADIUS])
-        bound = np.hypot(across + obs.quad_radius, rows[:, space.HH] + obs.quad_half_height)
-        own = math.hypot(self.speed, VZ_MAX if obs.dims == 3 else 0.0)
-        horizon = np.where(moving, self.horizon, self.static_horizon)
-        speeds = np.linalg.norm(rows[:, space.VX:space.VZ + 1], axis=1)
-        relative = own + speeds + np.linalg.norm(accel, axis=1) * horizon      # a bound over the horizon
-        distance = np.linalg.norm(rows[:, space.PX:space.PZ + 1] - p, axis=1)
-        margin = np.where(moving, self.margin, self.static_margin)
-        near = distance <= relative * horizon + bound + margin
-        m, f = near & moving, near & ~moving
-        return np.vstack([_terms(rows[m], accel[m], self.horizon, relative[m], self.margin),
-                          _terms(rows[f], accel[f], self.static_horizon, relative[f], self.static_margin)])
+        out = np.empty((len(rows), vo3d.TERM_WIDTH))
+        n = vo3d.near_terms(rows, moving, accel, float(p[0]), float(p[1]), float(p[2]), float(obs.quad_radius),
+                            float(obs.quad_half_height), math.hypot(self.speed, VZ_MAX if obs.dims == 3 else 0.0),
+                            self.horizon, self.static_horizon, self.margin, self.static_margin, out)
+        return out[:n]
 
     def _accelerations(self, obs: Observation, rows: np.ndarray, moving: np.ndarray) -> np.ndarray:
         """(n, 3): each mover's change of observed velocity since the last tick over the time between, none

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import secrets
 import signal
 import socket
 import subprocess
@@ -47,10 +48,13 @@ def _ray(*args, env=None):
 
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
-    """`ray start --head` on 127.0.0.1 with one CPU, and a second node joining it with one CPU."""
+    """`ray start --head` on 127.0.0.1 with one CPU, and a second node joining it with one CPU, with token
+    authentication and a token of their own (`ray start` makes none since Ray 2.61, and one in ~/.ray, left by an
+    earlier local cluster or not, is not this test's to rely on)."""
     pids = tmp_path_factory.mktemp("pids")
-    env = dict(os.environ, RAY_AUTH_MODE="token", RAY_worker_niceness="0", QUADPLAN_TEST_PIDS=str(pids),
-               MUJOCO_GL="disable")
+    env = dict(os.environ, RAY_AUTH_MODE="token", RAY_AUTH_TOKEN=secrets.token_hex(32), RAY_worker_niceness="0",
+               QUADPLAN_TEST_PIDS=str(pids), MUJOCO_GL="disable")
+    env.pop("RAY_AUTH_TOKEN_PATH", None)
     port = _free_port()
     head = _ray("start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port), "--num-cpus", "1",
                 "--include-dashboard", "false", "--disable-usage-stats", env=env)
@@ -119,6 +123,7 @@ def test_the_drivers_kernel_backend_reaches_the_workers(cluster, world, tmp_path
     plugin = tmp_path / "backend_planner.py"
     plugin.write_text(f"""
 import os
+import secrets
 from quadplan import kernels
 from quadplan.planners import register
 from quadplan.planners.straight import Straight

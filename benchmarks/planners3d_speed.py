@@ -2,10 +2,10 @@
 
     python benchmarks/planners3d_speed.py [--seeds 0-4] [--planners astar3d,mppi,...] [--json out.json]
 
-1. Every 3-D planner x 3-D family: whole closed-loop episodes (controller, planner, observation, metrics)
-   in physics steps per wall second, as a ratio to `mj_step` alone on the same world (perf.py's
-   `raw_steps_per_second`); the median per cell, the worst cell (target >= 0.25) and the mix's efficiency
-   (steps over all episodes at the raw rate / their wall time; target >= 0.3).
+1. Every 3-D planner x 3-D family: whole closed-loop episodes (controller, planner, observation, metrics;
+   no observer, as in a sweep without recordings) in physics steps per wall second, as a ratio to `mj_step`
+   alone on the same world (perf.py's `raw_steps_per_second`); the median per cell, the worst cell (target
+   >= 0.25) and the mix's efficiency (steps over all episodes at the raw rate / their wall time; target >= 0.3).
 2. The planners' tick times (mean, p95) per family, the first tick (the map, the cost-to-go's first
    search) apart from the rest.
 3. `astar3d`'s replans on forest worlds: p95 of the ticks that replanned (target <= 5 ms).
@@ -36,37 +36,22 @@ from quadplan.worlds.scenario import load_scenario  # noqa: E402
 FAMILIES_3D = ("forest", "windows", "canopy", "urban", "dodge")
 
 
-class Ticks:
-    """An observer that times nothing itself: it keeps each tick's `replanned` flag in order."""
-
-    def __init__(self):
-        self.replanned = []
-
-    def on_start(self, world, planner):
-        pass
-
-    def on_tick(self, t, obs, setpoint, debug):
-        self.replanned.append(bool((debug or {}).get("replanned", False)))
-
-    def on_event(self, t, kind, text):
-        pass
-
-
 def _seeds(text: str) -> list[int]:
     a, _, b = text.partition("-")
     return list(range(int(a), int(b or a) + 1))
 
 
 def run(planners: list[str], seeds: list[int]) -> dict:
+    """The cells: every planner on every family's worlds, flown as a sweep flies them (no observer: one would
+    ask the planner for its debug values every tick, which only a recording does)."""
     warm_kernels()
-    cells, ticks, at_raw, wall, replans = {}, {}, 0.0, 0.0, []
+    cells, ticks, at_raw, wall = {}, {}, 0.0, 0.0
     for family in FAMILIES_3D:
         for seed in seeds:
             s = load_scenario(f"{family}:{seed}")
             raw = raw_steps_per_second(s, 5000)
             for name in planners:
-                spy = Ticks()
-                ep = run_episode(s, make_planner(name), seed=seed, config=EpisodeConfig(), observer=spy)
+                ep = run_episode(s, make_planner(name), seed=seed, config=EpisodeConfig())
                 rec = ep.record
                 steps = rec["sim_time"] / 0.002
                 raw = max(raw, raw_steps_per_second(s, 5000))
@@ -75,8 +60,6 @@ def run(planners: list[str], seeds: list[int]) -> dict:
                 wall += rec["wall_time"]
                 ticks.setdefault((name, family), []).append((rec["planner_tick_mean_ms"], rec["planner_tick_p95_ms"],
                                                              rec["status"]))
-                if name == "astar3d" and family == "forest":
-                    replans.append(spy)
     median = {f"{p} | {f}": statistics.median(v) for (p, f), v in sorted(cells.items())}
     worst = min(median.items(), key=lambda kv: kv[1])
     tick_table = {f"{p} | {f}": {"mean_ms": statistics.median(x[0] for x in v),

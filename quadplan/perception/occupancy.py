@@ -12,9 +12,9 @@ rays to 8 m, CPU time side by side with `mj_multiRay` for the same rays). A ray 
 resolution voxels, so the map costs nearly half at 0.2 m what it does at 0.1 m: integrating a 64 x 48
 depth scan costs about 1.2-1.4 x its rays at 0.1 m (a 16 x 360 LiDAR scan 1.6-1.8 x) and 0.7-0.8 x at
 0.2 m (LiDAR 0.75-0.9 x), so only 0.2 m leaves the rest of perception a share of the rays' budget. The box then
-holds 50,000 voxels (400 kB); a surface is blurred by under 0.2 m, against a quad 0.27 m in radius.
-Memory is 8 bytes a voxel (log-odds and the scan's stamp); a map above MAX_VOXELS (8 million, 64 MB:
-e.g. 40 x 40 x 5 m at 0.1 m, 100 x 100 x 6.4 m at 0.2 m) is refused in one line.
+holds 50,000 voxels (450 kB); a surface is blurred by under 0.2 m, against a quad 0.27 m in radius.
+Memory is 9 bytes a voxel (log-odds, the scan's stamp, the box cover's scratch); a map above MAX_VOXELS
+(8 million, 72 MB: e.g. 40 x 40 x 5 m at 0.1 m, 100 x 100 x 6.4 m at 0.2 m) is refused in one line.
 """
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ class OccupancyMap:
         self._columns = np.zeros(shape[:2], dtype=np.int32)     # occupied voxels per vertical column
         self._state = np.zeros(_k.STATE_SIZE, dtype=np.int64)
         self._boxes = (-1, np.zeros((0, 6), np.int64), None)    # (version, box_cells, boxes) of the last
-        self._covered = None                                    # the cover's scratch, made at its first use
+        self._covered = np.zeros(shape, dtype=np.bool_)         # the box cover's scratch, kept clear
 
     @property
     def version(self) -> int:
@@ -118,8 +118,6 @@ class OccupancyMap:
         version = self.version
         if self._boxes[0] != version:
             index = np.empty((self.count, 6), dtype=np.int64)
-            if self._covered is None:
-                self._covered = np.zeros(self.shape, dtype=np.bool_)
             n = _k.merge_boxes(self._logodds, self.occupied, self._columns, self._covered, index)
             cells = index[:n]
             cells.flags.writeable = False

@@ -45,17 +45,21 @@ _FALLING_ROWS = tuple(np.array(f) for f in _FALLING)
 _POWERS = tuple(np.maximum(np.arange(N_COEF) - order, 0) for order in range(N_COEF))
 
 
+def _row(order: int, powers: list[float]) -> np.ndarray:
+    """d^order/ds^order of (1, s, s^2, ..., s^7), given the powers [s^0, s^1, ..., s^7]."""
+    falling = _FALLING[order]
+    return np.array([0.0] * order + [falling[k] * powers[k - order] for k in range(order, N_COEF)])
+
+
 def _derivative_row(order: int, s: float) -> np.ndarray:
     """d^order/ds^order of (1, s, s^2, ..., s^7) at s: the row that picks a coefficient vector's value."""
-    falling = _FALLING[order]
-    return np.array([0.0] * order + [falling[k] * s ** (k - order) for k in range(order, N_COEF)])
+    return _row(order, [s ** m for m in range(N_COEF)])
 
 
 def _derivative_rows(orders: int, s: float) -> list[np.ndarray]:
-    """[_derivative_row(k, s) for k in range(orders)], the powers of s taken once (the same floats)."""
+    """[_derivative_row(k, s) for k in range(orders)], the powers of s taken once."""
     powers = [s ** m for m in range(N_COEF)]
-    return [np.array([0.0] * order + [_FALLING[order][k] * powers[k - order] for k in range(order, N_COEF)])
-            for order in range(orders)]
+    return [_row(order, powers) for order in range(orders)]
 
 
 def _basis(order: int, s: np.ndarray) -> np.ndarray:
